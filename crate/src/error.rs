@@ -1,0 +1,52 @@
+//! The core's error types. Each variant names its cause; the message says what to fix.
+
+use thiserror::Error;
+
+/// A trace line that could not be read.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[error("trace line {line}: field `{field}`: {message}")]
+pub struct TraceError {
+    /// 1-based line number in the trace file.
+    pub line: usize,
+    /// The offending field (empty when the whole line is malformed).
+    pub field: String,
+    /// What is wrong with it.
+    pub message: String,
+}
+
+impl TraceError {
+    /// Builds an error for `line` and `field`.
+    pub fn new(line: usize, field: &str, message: &str) -> Self {
+        Self { line, field: field.to_string(), message: message.to_string() }
+    }
+}
+
+/// Errors of the core outside trace parsing.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CoreError {
+    /// The site file is not valid JSON or misses a required field.
+    #[error("site file: {0}")]
+    SiteJson(String),
+    /// A site field has an impossible value.
+    #[error("site file: field `{field}`: {message}")]
+    SiteField {
+        /// Dotted path of the field, e.g. `anchors[2].x`.
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A trace could not be read.
+    #[error(transparent)]
+    Trace(#[from] TraceError),
+    /// A replay or calibration option is out of range.
+    #[error("option `{option}`: {message}")]
+    BadOption {
+        /// Option name as on the command line (`threshold_m`).
+        option: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// Not enough data to do what was asked (e.g. fit a gait profile from no steps).
+    #[error("not enough data: {0}")]
+    NotEnoughData(String),
+}

@@ -1,0 +1,23 @@
+//! # tofu-core
+//!
+//! The fusion core of Tofu (ToF + fUsion): pedestrian dead reckoning from phone sensors,
+//! Wi-Fi time-of-flight ranging and Kalman fusion, after the ETH Zürich master thesis
+//! "Smartphone app for Fused Indoor Localization" (2015).
+//!
+//! The core does no I/O and reads no clock: every update takes the sample's own time (s).
+//! Replaying a recording therefore gives bit-identical output on every run and on every
+//! platform (transcendental maths goes through `libm`, so native and wasm32 agree).
+//!
+//! Units are SI everywhere: metres, seconds, radians, m/s², rad/s, µT.
+#![warn(missing_docs)]
+
+pub mod angle;
+pub mod error;
+pub mod pdr;
+pub mod ranging;
+pub mod site;
+pub mod trace;
+
+pub use error::{CoreError, TraceError};
+pub use site::Site;
+pub use trace::{Event, EventKind};

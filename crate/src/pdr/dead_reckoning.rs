@@ -1,0 +1,1 @@
+//! Dead reckoning with honest uncertainty. (Implementation in progress.)

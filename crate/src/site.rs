@@ -1,0 +1,290 @@
+//! The site file (JSON), a stable interface (`DESIGN.md`, "Site file").
+//!
+//! `tof`, `gait`, `floorplan` and anchor `z` are optional; the defaults are the thesis's
+//! values. Unknown fields are ignored so that newer tools can extend the file.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::CoreError;
+
+/// A venue: its frame, anchors and calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Site {
+    /// Human-readable name.
+    #[serde(default)]
+    pub name: String,
+    /// How the site frame relates to geographic north.
+    #[serde(default)]
+    pub frame: Frame,
+    /// Fixed Wi-Fi anchors (access points).
+    #[serde(default)]
+    pub anchors: Vec<Anchor>,
+    /// Raw ToF calibration (thesis §1.2).
+    #[serde(default)]
+    pub tof: TofCalibration,
+    /// Gait profile: step size from step frequency (thesis eq. 3.1-3.3).
+    #[serde(default)]
+    pub gait: GaitParams,
+    /// Floor plan image placement, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub floorplan: Option<Floorplan>,
+}
+
+/// Site frame: metres, x to the right and y up on the floor plan.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    /// Bearing (clockwise from true north) of the site's +y axis, degrees.
+    #[serde(default)]
+    pub rotation_deg: f64,
+    /// Magnetic declination, east-positive, degrees (1.8° at Thun, thesis §2.3.1).
+    /// `tofu calibrate gait` may fold a measured site heading offset into it.
+    #[serde(default)]
+    pub declination_deg: f64,
+}
+
+impl Default for Frame {
+    fn default() -> Self {
+        Self { rotation_deg: 0.0, declination_deg: 0.0 }
+    }
+}
+
+impl Frame {
+    /// Converts a magnetic bearing (rad, clockwise from magnetic north) to a site bearing:
+    /// psi_site = psi_magnetic + declination − rotation (DESIGN.md, "Coordinates and units").
+    pub fn site_bearing_rad(&self, psi_magnetic_rad: f64) -> f64 {
+        crate::angle::wrap_pi(
+            psi_magnetic_rad + (self.declination_deg - self.rotation_deg).to_radians(),
+        )
+    }
+}
+
+/// A fixed anchor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Anchor {
+    /// Identifier used in `tof` and `range` events.
+    pub id: String,
+    /// Site x, m.
+    pub x: f64,
+    /// Site y, m.
+    pub y: f64,
+    /// Height, m (0 when unknown: ranges are then treated as 2D).
+    #[serde(default)]
+    pub z: f64,
+    /// Range offset for every device, m (measured − true), subtracted from ranges.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bias_m: Option<f64>,
+    /// Range offset per device id, m; overrides `bias_m` for that device.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub bias_by_device_m: BTreeMap<String, f64>,
+}
+
+impl Anchor {
+    /// Range bias for `device` (m): per device, else per anchor, else 0.
+    pub fn bias_for(&self, device: Option<&str>) -> f64 {
+        device
+            .and_then(|d| self.bias_by_device_m.get(d).copied())
+            .or(self.bias_m)
+            .unwrap_or(0.0)
+    }
+}
+
+/// Raw ToF calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TofCalibration {
+    /// Chipset clock, Hz (88 MHz, Broadcom 4318, thesis §1.2.2).
+    #[serde(default = "default_clock_hz")]
+    pub clock_hz: f64,
+    /// Zero-distance round trip per PHY rate in cycles, keyed by rate in Mb/s as a string
+    /// ("1", "2", "5.5", "11"; thesis Table 1.1).
+    #[serde(default = "default_ref0")]
+    pub ref0_cycles: BTreeMap<String, f64>,
+    /// Multipath percentile model of eq. 1.5.
+    #[serde(default)]
+    pub percentile_model: PercentileModel,
+}
+
+fn default_clock_hz() -> f64 {
+    88e6
+}
+
+fn default_ref0() -> BTreeMap<String, f64> {
+    // Thesis Table 1.1, cycles.
+    [("1", 27908.0), ("2", 22994.0), ("5.5", 19932.0), ("11", 19040.0)]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect()
+}
+
+impl Default for TofCalibration {
+    fn default() -> Self {
+        Self {
+            clock_hz: default_clock_hz(),
+            ref0_cycles: default_ref0(),
+            percentile_model: PercentileModel::default(),
+        }
+    }
+}
+
+impl TofCalibration {
+    /// ref0 for a PHY rate, cycles, if the site knows that rate.
+    pub fn ref0_for(&self, rate_mbps: f64) -> Option<f64> {
+        self.ref0_cycles.get(&rate_key(rate_mbps)).copied()
+    }
+
+    /// Metres per clock cycle of round trip: c / (2·clock_hz) (eq. 1.4) = 1.70337 m at 88 MHz.
+    pub fn metres_per_cycle(&self) -> f64 {
+        SPEED_OF_LIGHT_MPS / (2.0 * self.clock_hz)
+    }
+}
+
+/// Speed of light in vacuum, m/s (exact, SI).
+pub const SPEED_OF_LIGHT_MPS: f64 = 299_792_458.0;
+
+/// The key a PHY rate has in `ref0_cycles`: "1", "2", "5.5", "11".
+pub fn rate_key(rate_mbps: f64) -> String {
+    if rate_mbps.fract() == 0.0 {
+        format!("{}", rate_mbps as i64)
+    } else {
+        format!("{rate_mbps}")
+    }
+}
+
+/// Multipath percentile model: median ToF y = intercept + slope·x, x the optimal
+/// percentile (thesis eq. 1.5).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PercentileModel {
+    /// Cycles.
+    pub intercept: f64,
+    /// Cycles per unit percentile.
+    pub slope: f64,
+}
+
+impl Default for PercentileModel {
+    fn default() -> Self {
+        // Thesis eq. 1.5.
+        Self { intercept: -0.341668, slope: 21.384868 }
+    }
+}
+
+/// Gait profile: step size (m) = slope·f + intercept, f in steps/s (thesis eq. 3.1-3.3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GaitParams {
+    /// m per (step/s).
+    pub slope: f64,
+    /// m.
+    pub intercept: f64,
+}
+
+impl Default for GaitParams {
+    fn default() -> Self {
+        // Thesis eq. 3.3.
+        Self { slope: 0.5254, intercept: -0.0967 }
+    }
+}
+
+/// Where the floor plan image sits in the site frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Floorplan {
+    /// Image path, relative to the site file.
+    pub image: String,
+    /// Site x of the image's lower-left corner, m.
+    pub origin_x_m: f64,
+    /// Site y of the image's lower-left corner, m.
+    pub origin_y_m: f64,
+    /// Image width, m.
+    pub width_m: f64,
+    /// Image height, m.
+    pub height_m: f64,
+}
+
+impl Site {
+    /// Reads and validates a site file.
+    pub fn from_json(text: &str) -> Result<Self, CoreError> {
+        let site: Site =
+            serde_json::from_str(text).map_err(|e| CoreError::SiteJson(e.to_string()))?;
+        site.validate()?;
+        Ok(site)
+    }
+
+    /// Pretty JSON for writing back to disk.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_default()
+    }
+
+    /// Checks every number is finite and every anchor id is unique.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        let bad = |field: String, message: &str| {
+            Err(CoreError::SiteField { field, message: message.to_string() })
+        };
+        for (name, v) in [
+            ("frame.rotation_deg", self.frame.rotation_deg),
+            ("frame.declination_deg", self.frame.declination_deg),
+            ("gait.slope", self.gait.slope),
+            ("gait.intercept", self.gait.intercept),
+            ("tof.clock_hz", self.tof.clock_hz),
+        ] {
+            if !v.is_finite() {
+                return bad(name.into(), "not a finite number");
+            }
+        }
+        if self.tof.clock_hz <= 0.0 {
+            return bad("tof.clock_hz".into(), "must be positive");
+        }
+        for (i, a) in self.anchors.iter().enumerate() {
+            if a.id.is_empty() {
+                return bad(format!("anchors[{i}].id"), "empty");
+            }
+            if self.anchors[..i].iter().any(|b| b.id == a.id) {
+                return bad(format!("anchors[{i}].id"), "duplicate anchor id");
+            }
+            for (f, v) in [("x", a.x), ("y", a.y), ("z", a.z)] {
+                if !v.is_finite() {
+                    return bad(format!("anchors[{i}].{f}"), "not a finite number");
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The anchor with this id.
+    pub fn anchor(&self, id: &str) -> Option<&Anchor> {
+        self.anchors.iter().find(|a| a.id == id)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_design_example_and_defaults() {
+        let s = Site::from_json(
+            r#"{"name":"t","frame":{"rotation_deg":0.0,"declination_deg":1.8},
+               "anchors":[{"id":"A1","x":0.0,"y":0.0,"z":2.5,"bias_by_device_m":{"M2":3.1},"bias_m":1.0}],
+               "future_field": 1}"#,
+        )
+        .unwrap();
+        assert_eq!(s.tof.ref0_for(5.5), Some(19932.0));
+        assert_eq!(s.tof.ref0_for(11.0), Some(19040.0));
+        assert_eq!(s.gait, GaitParams::default());
+        // c/(2·88 MHz) = 1.70337 m (DESIGN.md).
+        assert!((s.tof.metres_per_cycle() - 1.70337).abs() < 1e-5);
+        let a = s.anchor("A1").unwrap();
+        assert_eq!(a.bias_for(Some("M2")), 3.1);
+        assert_eq!(a.bias_for(Some("M1")), 1.0);
+        assert_eq!(a.bias_for(None), 1.0);
+        let back = Site::from_json(&s.to_json()).unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn rejects_duplicates_and_missing_fields() {
+        let e = Site::from_json(r#"{"anchors":[{"id":"A","x":0,"y":0},{"id":"A","x":1,"y":0}]}"#)
+            .unwrap_err();
+        assert!(e.to_string().contains("anchors[1].id"), "{e}");
+        let e = Site::from_json(r#"{"anchors":[{"id":"A","x":0}]}"#).unwrap_err();
+        assert!(e.to_string().contains("`y`"), "{e}");
+    }
+}

@@ -1,0 +1,387 @@
+//! The trace file format (JSON Lines), a stable interface (`DESIGN.md`, "Trace file").
+//!
+//! One event per line, ordered by `t` (seconds from the start of the trace, non-decreasing).
+//! Unknown fields and unknown `type`s are ignored; a malformed line is an error naming its
+//! line number and field. Parsing works on `&str`, so the browser's `window.tofu.replay`
+//! reads traces with the very same code as the CLI.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::TraceError;
+
+/// Raw two-way ToF echo, or a converted range, or a sensor sample: one line of a trace.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Event {
+    /// Seconds from the start of the trace.
+    pub t: f64,
+    /// What was measured.
+    pub kind: EventKind,
+}
+
+/// The payload of an [`Event`]. Vectors are in the device frame (W3C / Android: x right,
+/// y up the screen, z out of the screen).
+#[derive(Debug, Clone, PartialEq)]
+pub enum EventKind {
+    /// Accelerometer including gravity, m/s².
+    Accel([f64; 3]),
+    /// Gyroscope, rad/s.
+    Gyro([f64; 3]),
+    /// Magnetometer, µT.
+    Mag([f64; 3]),
+    /// Absolute attitude quaternion `[x, y, z, w]` rotating device coordinates into
+    /// East-North-Up (W3C AbsoluteOrientationSensor).
+    Orientation([f64; 4]),
+    /// A step reported by the platform's own step detector.
+    Step,
+    /// A GNSS fix.
+    Gps(Gps),
+    /// One raw two-way ToF echo, in chipset clock cycles.
+    Tof(TofEcho),
+    /// A converted range (Android RTT / 802.11mc FTM).
+    Range(RangeMeasurement),
+    /// Ground-truth position in the site frame, metres.
+    TruthPosition {
+        /// East-like site coordinate, m.
+        x: f64,
+        /// North-like site coordinate, m.
+        y: f64,
+    },
+    /// Ground-truth cumulative step count.
+    TruthSteps(u64),
+}
+
+/// A GNSS fix as the browser's Geolocation API reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gps {
+    /// Latitude, degrees.
+    pub lat: f64,
+    /// Longitude, degrees.
+    pub lon: f64,
+    /// Horizontal accuracy (1-sigma radius), m.
+    pub accuracy_m: f64,
+    /// Ground speed, m/s, when the receiver reports it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_mps: Option<f64>,
+}
+
+/// One raw two-way ToF echo (thesis §1.2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TofEcho {
+    /// Anchor id as in the site file.
+    pub anchor: String,
+    /// PHY rate of the exchange, Mb/s (1, 2, 5.5 or 11).
+    pub rate_mbps: f64,
+    /// Measured round-trip time in chipset clock cycles.
+    pub cycles: f64,
+}
+
+/// A range already converted to metres (Android RTT / FTM).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RangeMeasurement {
+    /// Anchor id as in the site file.
+    pub anchor: String,
+    /// Measured distance, m.
+    pub distance_m: f64,
+    /// Reported standard deviation, m (may be 0 in real data: floor it before use).
+    pub std_m: f64,
+    /// Which phone measured it (for per-device bias), if known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device: Option<String>,
+}
+
+/// Every field any line type may carry; unknown fields are ignored by serde.
+#[derive(Deserialize)]
+struct RawLine {
+    t: Option<f64>,
+    #[serde(rename = "type")]
+    kind: Option<String>,
+    x: Option<f64>,
+    y: Option<f64>,
+    z: Option<f64>,
+    quat: Option<Vec<f64>>,
+    lat: Option<f64>,
+    lon: Option<f64>,
+    accuracy_m: Option<f64>,
+    speed_mps: Option<f64>,
+    anchor: Option<String>,
+    rate_mbps: Option<f64>,
+    cycles: Option<f64>,
+    distance_m: Option<f64>,
+    std_m: Option<f64>,
+    device: Option<String>,
+    steps: Option<f64>,
+}
+
+fn need(line: usize, field: &'static str, v: Option<f64>) -> Result<f64, TraceError> {
+    match v {
+        None => Err(TraceError::new(line, field, "missing")),
+        Some(x) if !x.is_finite() => Err(TraceError::new(line, field, "not a finite number")),
+        Some(x) => Ok(x),
+    }
+}
+
+fn need_str(line: usize, field: &'static str, v: Option<String>) -> Result<String, TraceError> {
+    match v {
+        Some(s) if !s.is_empty() => Ok(s),
+        _ => Err(TraceError::new(line, field, "missing or empty")),
+    }
+}
+
+fn vec3(line: usize, r: &RawLine) -> Result<[f64; 3], TraceError> {
+    Ok([need(line, "x", r.x)?, need(line, "y", r.y)?, need(line, "z", r.z)?])
+}
+
+/// Parses one trace line. `line_no` is 1-based and only used in errors.
+/// Returns `Ok(None)` for blank lines and unknown event types.
+pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceError> {
+    let text = text.trim();
+    if text.is_empty() {
+        return Ok(None);
+    }
+    let raw: RawLine = serde_json::from_str(text)
+        .map_err(|e| TraceError::new(line_no, "", &format!("malformed JSON: {e}")))?;
+    let t = need(line_no, "t", raw.t)?;
+    let Some(kind_name) = raw.kind.as_deref() else {
+        return Err(TraceError::new(line_no, "type", "missing"));
+    };
+    let kind = match kind_name {
+        "accel" => EventKind::Accel(vec3(line_no, &raw)?),
+        "gyro" => EventKind::Gyro(vec3(line_no, &raw)?),
+        "mag" => EventKind::Mag(vec3(line_no, &raw)?),
+        "orientation" => {
+            let q = raw
+                .quat
+                .as_deref()
+                .ok_or_else(|| TraceError::new(line_no, "quat", "missing"))?;
+            if q.len() != 4 {
+                return Err(TraceError::new(line_no, "quat", "must have 4 elements [x, y, z, w]"));
+            }
+            if q.iter().any(|v| !v.is_finite()) {
+                return Err(TraceError::new(line_no, "quat", "not finite"));
+            }
+            let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+            if !(0.5..=1.5).contains(&n) {
+                return Err(TraceError::new(line_no, "quat", "not a unit quaternion"));
+            }
+            EventKind::Orientation([q[0] / n, q[1] / n, q[2] / n, q[3] / n])
+        }
+        "step" => EventKind::Step,
+        "gps" => {
+            let accuracy_m = need(line_no, "accuracy_m", raw.accuracy_m)?;
+            if accuracy_m < 0.0 {
+                return Err(TraceError::new(line_no, "accuracy_m", "negative"));
+            }
+            EventKind::Gps(Gps {
+                lat: need(line_no, "lat", raw.lat)?,
+                lon: need(line_no, "lon", raw.lon)?,
+                accuracy_m,
+                speed_mps: raw.speed_mps.filter(|v| v.is_finite()),
+            })
+        }
+        "tof" => EventKind::Tof(TofEcho {
+            anchor: need_str(line_no, "anchor", raw.anchor)?,
+            rate_mbps: need(line_no, "rate_mbps", raw.rate_mbps)?,
+            cycles: need(line_no, "cycles", raw.cycles)?,
+        }),
+        "range" => {
+            let std_m = need(line_no, "std_m", raw.std_m)?;
+            if std_m < 0.0 {
+                return Err(TraceError::new(line_no, "std_m", "negative"));
+            }
+            EventKind::Range(RangeMeasurement {
+                anchor: need_str(line_no, "anchor", raw.anchor)?,
+                distance_m: need(line_no, "distance_m", raw.distance_m)?,
+                std_m,
+                device: raw.device.filter(|d| !d.is_empty()),
+            })
+        }
+        "truth" => match (raw.x, raw.y, raw.steps) {
+            (Some(_), _, _) | (_, Some(_), _) => EventKind::TruthPosition {
+                x: need(line_no, "x", raw.x)?,
+                y: need(line_no, "y", raw.y)?,
+            },
+            (None, None, Some(_)) => {
+                let s = need(line_no, "steps", raw.steps)?;
+                if s < 0.0 || s.fract() != 0.0 {
+                    return Err(TraceError::new(line_no, "steps", "must be a non-negative integer"));
+                }
+                EventKind::TruthSteps(s as u64)
+            }
+            _ => return Err(TraceError::new(line_no, "x", "truth needs x and y, or steps")),
+        },
+        _ => return Ok(None),
+    };
+    Ok(Some(Event { t, kind }))
+}
+
+/// Parses a whole trace. Times must be non-decreasing; the error names the first line
+/// that goes back in time.
+pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
+    let mut out = Vec::new();
+    let mut last_t = f64::NEG_INFINITY;
+    for (i, line) in text.lines().enumerate() {
+        if let Some(ev) = parse_line(i + 1, line)? {
+            if ev.t < last_t {
+                return Err(TraceError::new(
+                    i + 1,
+                    "t",
+                    &format!("goes back in time ({} after {})", ev.t, last_t),
+                ));
+            }
+            last_t = ev.t;
+            out.push(ev);
+        }
+    }
+    Ok(out)
+}
+
+/// Formats a float so that it parses back to the identical value (Rust's shortest
+/// round-trip representation), always with a decimal point or exponent.
+pub fn fmt_f64(v: f64) -> String {
+    format!("{v:?}")
+}
+
+/// Serialises one event as a trace line (no trailing newline).
+pub fn to_line(ev: &Event) -> String {
+    let t = fmt_f64(ev.t);
+    let esc = |s: &str| serde_json::to_string(s).unwrap_or_else(|_| "\"\"".into());
+    match &ev.kind {
+        EventKind::Accel(v) | EventKind::Gyro(v) | EventKind::Mag(v) => {
+            let name = match ev.kind {
+                EventKind::Accel(_) => "accel",
+                EventKind::Gyro(_) => "gyro",
+                _ => "mag",
+            };
+            format!(
+                "{{\"t\":{t},\"type\":\"{name}\",\"x\":{},\"y\":{},\"z\":{}}}",
+                fmt_f64(v[0]),
+                fmt_f64(v[1]),
+                fmt_f64(v[2])
+            )
+        }
+        EventKind::Orientation(q) => format!(
+            "{{\"t\":{t},\"type\":\"orientation\",\"quat\":[{},{},{},{}]}}",
+            fmt_f64(q[0]),
+            fmt_f64(q[1]),
+            fmt_f64(q[2]),
+            fmt_f64(q[3])
+        ),
+        EventKind::Step => format!("{{\"t\":{t},\"type\":\"step\"}}"),
+        EventKind::Gps(g) => {
+            let mut s = format!(
+                "{{\"t\":{t},\"type\":\"gps\",\"lat\":{},\"lon\":{},\"accuracy_m\":{}",
+                fmt_f64(g.lat),
+                fmt_f64(g.lon),
+                fmt_f64(g.accuracy_m)
+            );
+            if let Some(v) = g.speed_mps {
+                s.push_str(&format!(",\"speed_mps\":{}", fmt_f64(v)));
+            }
+            s.push('}');
+            s
+        }
+        EventKind::Tof(e) => format!(
+            "{{\"t\":{t},\"type\":\"tof\",\"anchor\":{},\"rate_mbps\":{},\"cycles\":{}}}",
+            esc(&e.anchor),
+            fmt_rate(e.rate_mbps),
+            fmt_int_or_f64(e.cycles)
+        ),
+        EventKind::Range(r) => {
+            let mut s = format!(
+                "{{\"t\":{t},\"type\":\"range\",\"anchor\":{},\"distance_m\":{},\"std_m\":{}",
+                esc(&r.anchor),
+                fmt_f64(r.distance_m),
+                fmt_f64(r.std_m)
+            );
+            if let Some(d) = &r.device {
+                s.push_str(&format!(",\"device\":{}", esc(d)));
+            }
+            s.push('}');
+            s
+        }
+        EventKind::TruthPosition { x, y } => format!(
+            "{{\"t\":{t},\"type\":\"truth\",\"x\":{},\"y\":{}}}",
+            fmt_f64(*x),
+            fmt_f64(*y)
+        ),
+        EventKind::TruthSteps(n) => format!("{{\"t\":{t},\"type\":\"truth\",\"steps\":{n}}}"),
+    }
+}
+
+fn fmt_int_or_f64(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e15 {
+        format!("{}", v as i64)
+    } else {
+        fmt_f64(v)
+    }
+}
+
+fn fmt_rate(v: f64) -> String {
+    fmt_int_or_f64(v)
+}
+
+/// Serialises a whole trace, one line per event, each ending in `\n`.
+pub fn to_jsonl(events: &[Event]) -> String {
+    let mut s = String::with_capacity(events.len() * 64);
+    for e in events {
+        s.push_str(&to_line(e));
+        s.push('\n');
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SAMPLE: &str = r#"{"t":0.010,"type":"accel","x":0.1,"y":4.2,"z":8.9}
+{"t":0.010,"type":"gyro","x":0.0,"y":0.0,"z":0.1}
+{"t":0.010,"type":"mag","x":12.0,"y":-30.1,"z":-25.0}
+{"t":0.010,"type":"orientation","quat":[0,0,0.7071067811865476,0.7071067811865476]}
+{"t":1.520,"type":"step"}
+{"t":2.000,"type":"gps","lat":46.75,"lon":7.63,"accuracy_m":4.0,"speed_mps":1.3}
+{"t":2.100,"type":"tof","anchor":"A1","rate_mbps":11,"cycles":19052}
+{"t":2.100,"type":"range","anchor":"AP1","distance_m":5.21,"std_m":0.30,"device":"M1"}
+{"t":2.000,"type":"truth","x":3.2,"y":-8.0,"extra":"ignored"}
+{"t":9.870,"type":"truth","steps":12}
+{"t":9.9,"type":"wifi","bssid":"ignored"}
+"#;
+
+    #[test]
+    fn parses_every_documented_line_type() {
+        let evs: Vec<Event> =
+            SAMPLE.lines().enumerate().filter_map(|(i, l)| parse_line(i + 1, l).unwrap()).collect();
+        assert_eq!(evs.len(), 10, "unknown type is skipped");
+        assert_eq!(evs[0].kind, EventKind::Accel([0.1, 4.2, 8.9]));
+        assert_eq!(evs[4].kind, EventKind::Step);
+        assert!(matches!(evs[6].kind, EventKind::Tof(ref e) if e.cycles == 19052.0 && e.rate_mbps == 11.0));
+        assert!(matches!(evs[7].kind, EventKind::Range(ref r) if r.device.as_deref() == Some("M1")));
+        assert_eq!(evs[8].kind, EventKind::TruthPosition { x: 3.2, y: -8.0 });
+        assert_eq!(evs[9].kind, EventKind::TruthSteps(12));
+    }
+
+    #[test]
+    fn round_trips_exactly() {
+        let evs: Vec<Event> =
+            SAMPLE.lines().enumerate().filter_map(|(i, l)| parse_line(i + 1, l).unwrap()).collect();
+        let text = to_jsonl(&evs);
+        let back: Vec<Event> =
+            text.lines().enumerate().filter_map(|(i, l)| parse_line(i + 1, l).unwrap()).collect();
+        assert_eq!(evs, back);
+    }
+
+    #[test]
+    fn errors_name_line_and_field() {
+        let text = "{\"t\":0,\"type\":\"accel\",\"x\":1,\"y\":2,\"z\":3}\n{\"t\":1,\"type\":\"accel\",\"x\":1,\"z\":3}\n";
+        let e = parse_trace(text).unwrap_err();
+        assert_eq!(e.line, 2);
+        assert_eq!(e.field, "y");
+        let e = parse_trace("{\"t\":0,\"type\":\"accel\"\n").unwrap_err();
+        assert_eq!(e.line, 1);
+        assert!(e.to_string().contains("line 1"), "{e}");
+        let e = parse_trace("{\"t\":2,\"type\":\"step\"}\n{\"t\":1,\"type\":\"step\"}\n").unwrap_err();
+        assert_eq!((e.line, e.field.as_str()), (2, "t"));
+        let e = parse_line(7, "{\"t\":1,\"type\":\"range\",\"anchor\":\"A\",\"distance_m\":1,\"std_m\":-1}").unwrap_err();
+        assert_eq!((e.line, e.field.as_str()), (7, "std_m"));
+    }
+}

@@ -1,0 +1,1 @@
+//! Microsoft Indoor Location Competition 2.0 path files. (Implementation in progress.)

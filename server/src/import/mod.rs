@@ -1,0 +1,4 @@
+//! Importers from public recording formats into the Tofu trace format.
+
+pub mod ilc;
+pub mod oxford;

@@ -1,0 +1,1 @@
+//! Oxford step-counter validation files. (Implementation in progress.)

@@ -1,0 +1,4 @@
+//! The `tofu` command line and server, as a library so that `tofu-tests` can call the
+//! importers and commands directly.
+
+pub mod import;
