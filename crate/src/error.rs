@@ -17,7 +17,11 @@ pub struct TraceError {
 impl TraceError {
     /// Builds an error for `line` and `field`.
     pub fn new(line: usize, field: &str, message: &str) -> Self {
-        Self { line, field: field.to_string(), message: message.to_string() }
+        Self {
+            line,
+            field: field.to_string(),
+            message: message.to_string(),
+        }
     }
 }
 

@@ -13,10 +13,14 @@
 
 pub mod angle;
 pub mod error;
+pub mod evaluate;
+pub mod filter;
 pub mod pdr;
 pub mod ranging;
+pub mod replay;
 pub mod site;
 pub mod trace;
+pub mod tracker;
 
 pub use error::{CoreError, TraceError};
 pub use site::Site;

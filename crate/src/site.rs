@@ -46,7 +46,10 @@ pub struct Frame {
 
 impl Default for Frame {
     fn default() -> Self {
-        Self { rotation_deg: 0.0, declination_deg: 0.0 }
+        Self {
+            rotation_deg: 0.0,
+            declination_deg: 0.0,
+        }
     }
 }
 
@@ -111,10 +114,15 @@ fn default_clock_hz() -> f64 {
 
 fn default_ref0() -> BTreeMap<String, f64> {
     // Thesis Table 1.1, cycles.
-    [("1", 27908.0), ("2", 22994.0), ("5.5", 19932.0), ("11", 19040.0)]
-        .into_iter()
-        .map(|(k, v)| (k.to_string(), v))
-        .collect()
+    [
+        ("1", 27908.0),
+        ("2", 22994.0),
+        ("5.5", 19932.0),
+        ("11", 19040.0),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
 }
 
 impl Default for TofCalibration {
@@ -164,7 +172,10 @@ pub struct PercentileModel {
 impl Default for PercentileModel {
     fn default() -> Self {
         // Thesis eq. 1.5.
-        Self { intercept: -0.341668, slope: 21.384868 }
+        Self {
+            intercept: -0.341668,
+            slope: 21.384868,
+        }
     }
 }
 
@@ -180,7 +191,10 @@ pub struct GaitParams {
 impl Default for GaitParams {
     fn default() -> Self {
         // Thesis eq. 3.3.
-        Self { slope: 0.5254, intercept: -0.0967 }
+        Self {
+            slope: 0.5254,
+            intercept: -0.0967,
+        }
     }
 }
 
@@ -216,7 +230,10 @@ impl Site {
     /// Checks every number is finite and every anchor id is unique.
     pub fn validate(&self) -> Result<(), CoreError> {
         let bad = |field: String, message: &str| {
-            Err(CoreError::SiteField { field, message: message.to_string() })
+            Err(CoreError::SiteField {
+                field,
+                message: message.to_string(),
+            })
         };
         for (name, v) in [
             ("frame.rotation_deg", self.frame.rotation_deg),

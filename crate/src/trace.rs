@@ -128,7 +128,11 @@ fn need_str(line: usize, field: &'static str, v: Option<String>) -> Result<Strin
 }
 
 fn vec3(line: usize, r: &RawLine) -> Result<[f64; 3], TraceError> {
-    Ok([need(line, "x", r.x)?, need(line, "y", r.y)?, need(line, "z", r.z)?])
+    Ok([
+        need(line, "x", r.x)?,
+        need(line, "y", r.y)?,
+        need(line, "z", r.z)?,
+    ])
 }
 
 /// Parses one trace line. `line_no` is 1-based and only used in errors.
@@ -154,7 +158,11 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
                 .as_deref()
                 .ok_or_else(|| TraceError::new(line_no, "quat", "missing"))?;
             if q.len() != 4 {
-                return Err(TraceError::new(line_no, "quat", "must have 4 elements [x, y, z, w]"));
+                return Err(TraceError::new(
+                    line_no,
+                    "quat",
+                    "must have 4 elements [x, y, z, w]",
+                ));
             }
             if q.iter().any(|v| !v.is_finite()) {
                 return Err(TraceError::new(line_no, "quat", "not finite"));
@@ -203,11 +211,21 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
             (None, None, Some(_)) => {
                 let s = need(line_no, "steps", raw.steps)?;
                 if s < 0.0 || s.fract() != 0.0 {
-                    return Err(TraceError::new(line_no, "steps", "must be a non-negative integer"));
+                    return Err(TraceError::new(
+                        line_no,
+                        "steps",
+                        "must be a non-negative integer",
+                    ));
                 }
                 EventKind::TruthSteps(s as u64)
             }
-            _ => return Err(TraceError::new(line_no, "x", "truth needs x and y, or steps")),
+            _ => {
+                return Err(TraceError::new(
+                    line_no,
+                    "x",
+                    "truth needs x and y, or steps",
+                ))
+            }
         },
         _ => return Ok(None),
     };
@@ -349,24 +367,37 @@ mod tests {
 
     #[test]
     fn parses_every_documented_line_type() {
-        let evs: Vec<Event> =
-            SAMPLE.lines().enumerate().filter_map(|(i, l)| parse_line(i + 1, l).unwrap()).collect();
+        let evs: Vec<Event> = SAMPLE
+            .lines()
+            .enumerate()
+            .filter_map(|(i, l)| parse_line(i + 1, l).unwrap())
+            .collect();
         assert_eq!(evs.len(), 10, "unknown type is skipped");
         assert_eq!(evs[0].kind, EventKind::Accel([0.1, 4.2, 8.9]));
         assert_eq!(evs[4].kind, EventKind::Step);
-        assert!(matches!(evs[6].kind, EventKind::Tof(ref e) if e.cycles == 19052.0 && e.rate_mbps == 11.0));
-        assert!(matches!(evs[7].kind, EventKind::Range(ref r) if r.device.as_deref() == Some("M1")));
+        assert!(
+            matches!(evs[6].kind, EventKind::Tof(ref e) if e.cycles == 19052.0 && e.rate_mbps == 11.0)
+        );
+        assert!(
+            matches!(evs[7].kind, EventKind::Range(ref r) if r.device.as_deref() == Some("M1"))
+        );
         assert_eq!(evs[8].kind, EventKind::TruthPosition { x: 3.2, y: -8.0 });
         assert_eq!(evs[9].kind, EventKind::TruthSteps(12));
     }
 
     #[test]
     fn round_trips_exactly() {
-        let evs: Vec<Event> =
-            SAMPLE.lines().enumerate().filter_map(|(i, l)| parse_line(i + 1, l).unwrap()).collect();
+        let evs: Vec<Event> = SAMPLE
+            .lines()
+            .enumerate()
+            .filter_map(|(i, l)| parse_line(i + 1, l).unwrap())
+            .collect();
         let text = to_jsonl(&evs);
-        let back: Vec<Event> =
-            text.lines().enumerate().filter_map(|(i, l)| parse_line(i + 1, l).unwrap()).collect();
+        let back: Vec<Event> = text
+            .lines()
+            .enumerate()
+            .filter_map(|(i, l)| parse_line(i + 1, l).unwrap())
+            .collect();
         assert_eq!(evs, back);
     }
 
@@ -379,9 +410,14 @@ mod tests {
         let e = parse_trace("{\"t\":0,\"type\":\"accel\"\n").unwrap_err();
         assert_eq!(e.line, 1);
         assert!(e.to_string().contains("line 1"), "{e}");
-        let e = parse_trace("{\"t\":2,\"type\":\"step\"}\n{\"t\":1,\"type\":\"step\"}\n").unwrap_err();
+        let e =
+            parse_trace("{\"t\":2,\"type\":\"step\"}\n{\"t\":1,\"type\":\"step\"}\n").unwrap_err();
         assert_eq!((e.line, e.field.as_str()), (2, "t"));
-        let e = parse_line(7, "{\"t\":1,\"type\":\"range\",\"anchor\":\"A\",\"distance_m\":1,\"std_m\":-1}").unwrap_err();
+        let e = parse_line(
+            7,
+            "{\"t\":1,\"type\":\"range\",\"anchor\":\"A\",\"distance_m\":1,\"std_m\":-1}",
+        )
+        .unwrap_err();
         assert_eq!((e.line, e.field.as_str()), (7, "std_m"));
     }
 }

@@ -136,7 +136,9 @@ impl GaitCalibrator {
                 + 2.0 * d0.slope * d0.intercept * self.sfn
                 + d0.intercept * d0.intercept * self.snn;
             if den <= 0.0 {
-                return Err(CoreError::NotEnoughData("gait segments carry no steps".into()));
+                return Err(CoreError::NotEnoughData(
+                    "gait segments carry no steps".into(),
+                ));
             }
             let k = num / den;
             (k * d0.slope, k * d0.intercept, 1.0)
@@ -151,7 +153,10 @@ impl GaitCalibrator {
         let sigma2 = rss / dof;
         let (slope_se, intercept_se) = if cond_ok {
             // Cov(a, b) = σ² (AᵀWA)⁻¹
-            ((sigma2 * self.snn / det).sqrt(), (sigma2 * self.sff / det).sqrt())
+            (
+                (sigma2 * self.snn / det).sqrt(),
+                (sigma2 * self.sff / det).sqrt(),
+            )
         } else {
             (f64::NAN, f64::NAN)
         };
@@ -160,10 +165,21 @@ impl GaitCalibrator {
             return Err(CoreError::NotEnoughData("gait fit is singular".into()));
         }
         Ok(GaitFit {
-            params: GaitParams { slope: a, intercept: b },
+            params: GaitParams {
+                slope: a,
+                intercept: b,
+            },
             residual_rms_m,
-            slope_se: if slope_se.is_finite() { slope_se } else { f64::INFINITY },
-            intercept_se: if intercept_se.is_finite() { intercept_se } else { f64::INFINITY },
+            slope_se: if slope_se.is_finite() {
+                slope_se
+            } else {
+                f64::INFINITY
+            },
+            intercept_se: if intercept_se.is_finite() {
+                intercept_se
+            } else {
+                f64::INFINITY
+            },
             segments: self.segments,
             steps: self.steps,
         })
@@ -185,13 +201,20 @@ mod tests {
 
     #[test]
     fn recovers_a_known_profile() {
-        let truth = GaitParams { slope: 0.42, intercept: 0.05 };
+        let truth = GaitParams {
+            slope: 0.42,
+            intercept: 0.05,
+        };
         let mut cal = GaitCalibrator::new();
         for j in 0..6 {
             let f = 1.4 + 0.15 * j as f64;
             let freqs = vec![f; 30 + j];
             let d: f64 = freqs.iter().map(|&f| truth.stride_m(f)).sum();
-            assert!(cal.add(&GaitSegment { distance_m: d, step_freqs_hz: freqs, weight: 1.0 }));
+            assert!(cal.add(&GaitSegment {
+                distance_m: d,
+                step_freqs_hz: freqs,
+                weight: 1.0
+            }));
         }
         let fit = cal.fit().unwrap();
         assert!((fit.params.slope - 0.42).abs() < 1e-9, "{fit:?}");
@@ -203,10 +226,19 @@ mod tests {
     fn one_segment_scales_the_default() {
         let mut cal = GaitCalibrator::new();
         let freqs = vec![1.8; 20];
-        let d0: f64 = freqs.iter().map(|&f| GaitParams::default().stride_m(f)).sum();
-        cal.add(&GaitSegment { distance_m: 0.8 * d0, step_freqs_hz: freqs, weight: 1.0 });
+        let d0: f64 = freqs
+            .iter()
+            .map(|&f| GaitParams::default().stride_m(f))
+            .sum();
+        cal.add(&GaitSegment {
+            distance_m: 0.8 * d0,
+            step_freqs_hz: freqs,
+            weight: 1.0,
+        });
         let fit = cal.fit().unwrap();
-        assert!((fit.params.stride_m(1.8) - 0.8 * GaitParams::default().stride_m(1.8)).abs() < 1e-9);
+        assert!(
+            (fit.params.stride_m(1.8) - 0.8 * GaitParams::default().stride_m(1.8)).abs() < 1e-9
+        );
         assert!(GaitCalibrator::new().fit().is_err());
     }
 }

@@ -1,0 +1,372 @@
+//! Scoring a track against a trace's ground truth (DESIGN.md, "`tofu evaluate`").
+//!
+//! For each truth position, the latest estimate at or before it is scored (truth before the
+//! first estimate is counted as `unscored`). Beside the error statistics, the 2-sigma
+//! coverage checks the uncertainty is honest: at every track row inside the truth's time
+//! span, truth is interpolated linearly (walks are straight between waypoints) and the
+//! squared Mahalanobis distance d² = eᵀC⁻¹e is compared with 4 (the 2-sigma ellipse holds
+//! 1 − e^(−2) = 86.5 % of a 2D Gaussian).
+
+use crate::error::CoreError;
+use crate::trace::{Event, EventKind};
+use crate::tracker::{Source, TrackRow};
+
+/// The scores; field names are the `--json` keys of DESIGN.md (plus extensions).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Evaluation {
+    /// Truth rows scored.
+    pub scored: usize,
+    /// Truth rows before the first estimate.
+    pub unscored: usize,
+    /// Mean error, m.
+    pub mean_m: f64,
+    /// Median error, m.
+    pub median_m: f64,
+    /// 75th percentile, m.
+    pub p75_m: f64,
+    /// 90th percentile, m.
+    pub p90_m: f64,
+    /// RMSE, m.
+    pub rmse_m: f64,
+    /// Max error, m.
+    pub max_m: f64,
+    /// Error at the last truth position, m.
+    pub end_m: f64,
+    /// Truth path length, m.
+    pub distance_m: f64,
+    /// `end_m` as % of `distance_m`.
+    pub end_pct_of_distance: f64,
+    /// Steps in the track (last row), if the truth has steps.
+    pub steps: Option<u64>,
+    /// Truth steps (last truth step count), if any.
+    pub truth_steps: Option<u64>,
+    /// (steps − truth_steps)/truth_steps, %.
+    pub step_err_pct: Option<f64>,
+    /// Fraction of track rows whose true error lies inside the 2-sigma ellipse.
+    pub coverage_2sigma: Option<f64>,
+    /// Rows the coverage was computed on.
+    pub coverage_rows: usize,
+    /// Every scored error, m, in truth order (for the ECDF).
+    pub errors_m: Vec<f64>,
+}
+
+/// Linear percentile (0–100) of sorted values.
+pub fn percentile(sorted: &[f64], pct: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let pos = (pct / 100.0).clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
+    let i = libm::floor(pos) as usize;
+    let frac = pos - i as f64;
+    if i + 1 < sorted.len() {
+        sorted[i] * (1.0 - frac) + sorted[i + 1] * frac
+    } else {
+        sorted[i]
+    }
+}
+
+/// Truth positions `(t, x, y)` of a trace.
+pub fn truth_positions(events: &[Event]) -> Vec<(f64, f64, f64)> {
+    events
+        .iter()
+        .filter_map(|e| match e.kind {
+            EventKind::TruthPosition { x, y } => Some((e.t, x, y)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Truth position at `t` by linear interpolation, inside the truth's time span only.
+pub fn interpolate_truth(truth: &[(f64, f64, f64)], t: f64) -> Option<(f64, f64)> {
+    let first = truth.first()?;
+    let last = truth.last()?;
+    if t < first.0 || t > last.0 {
+        return None;
+    }
+    let i = truth.partition_point(|p| p.0 <= t);
+    if i == 0 {
+        return Some((first.1, first.2));
+    }
+    if i >= truth.len() {
+        return Some((last.1, last.2));
+    }
+    let (a, b) = (truth[i - 1], truth[i]);
+    let w = if b.0 > a.0 {
+        (t - a.0) / (b.0 - a.0)
+    } else {
+        1.0
+    };
+    Some((a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2)))
+}
+
+/// Scores `rows` against the truth in `events`.
+pub fn evaluate(events: &[Event], rows: &[TrackRow]) -> Evaluation {
+    let truth = truth_positions(events);
+    let mut ev = Evaluation::default();
+    let mut j = 0usize; // rows[..j] are at or before the current truth time
+    for &(t, x, y) in &truth {
+        while j < rows.len() && rows[j].t <= t {
+            j += 1;
+        }
+        if j == 0 {
+            ev.unscored += 1;
+            continue;
+        }
+        let r = &rows[j - 1];
+        ev.errors_m
+            .push(((r.x - x).powi(2) + (r.y - y).powi(2)).sqrt());
+    }
+    ev.scored = ev.errors_m.len();
+    if ev.scored > 0 {
+        let mut s = ev.errors_m.clone();
+        s.sort_by(f64::total_cmp);
+        let n = s.len() as f64;
+        ev.mean_m = s.iter().sum::<f64>() / n;
+        ev.rmse_m = (s.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+        ev.median_m = percentile(&s, 50.0);
+        ev.p75_m = percentile(&s, 75.0);
+        ev.p90_m = percentile(&s, 90.0);
+        ev.max_m = s[s.len() - 1];
+        ev.end_m = ev.errors_m[ev.errors_m.len() - 1];
+    }
+    ev.distance_m = truth
+        .windows(2)
+        .map(|w| ((w[1].1 - w[0].1).powi(2) + (w[1].2 - w[0].2).powi(2)).sqrt())
+        .sum();
+    ev.end_pct_of_distance = if ev.distance_m > 0.0 {
+        100.0 * ev.end_m / ev.distance_m
+    } else {
+        f64::NAN
+    };
+    let truth_steps = events.iter().rev().find_map(|e| match e.kind {
+        EventKind::TruthSteps(n) => Some(n),
+        _ => None,
+    });
+    if let Some(ts) = truth_steps {
+        let steps = rows.last().map_or(0, |r| r.steps);
+        ev.truth_steps = Some(ts);
+        ev.steps = Some(steps);
+        ev.step_err_pct = (ts > 0).then(|| 100.0 * (steps as f64 - ts as f64) / ts as f64);
+    }
+    let mut inside = 0usize;
+    for r in rows.iter().filter(|r| r.source != Source::Init) {
+        let Some((x, y)) = interpolate_truth(&truth, r.t) else {
+            continue;
+        };
+        let (ex, ey) = (r.x - x, r.y - y);
+        let det = r.cov_xx * r.cov_yy - r.cov_xy * r.cov_xy;
+        if !(det > 0.0) {
+            continue;
+        }
+        // d² = eᵀ C⁻¹ e with C⁻¹ = [cyy −cxy; −cxy cxx]/det
+        let d2 = (ex * ex * r.cov_yy - 2.0 * ex * ey * r.cov_xy + ey * ey * r.cov_xx) / det;
+        ev.coverage_rows += 1;
+        if d2 <= 4.0 {
+            inside += 1;
+        }
+    }
+    if ev.coverage_rows > 0 {
+        ev.coverage_2sigma = Some(inside as f64 / ev.coverage_rows as f64);
+    }
+    ev
+}
+
+impl Evaluation {
+    /// The `--json` object (DESIGN.md keys, then extensions).
+    pub fn to_json(&self) -> serde_json::Value {
+        let num = |v: f64| {
+            if v.is_finite() {
+                serde_json::json!(v)
+            } else {
+                serde_json::Value::Null
+            }
+        };
+        serde_json::json!({
+            "scored": self.scored,
+            "unscored": self.unscored,
+            "mean_m": num(self.mean_m),
+            "median_m": num(self.median_m),
+            "p75_m": num(self.p75_m),
+            "p90_m": num(self.p90_m),
+            "rmse_m": num(self.rmse_m),
+            "max_m": num(self.max_m),
+            "end_m": num(self.end_m),
+            "distance_m": num(self.distance_m),
+            "end_pct_of_distance": num(self.end_pct_of_distance),
+            "steps": self.steps,
+            "truth_steps": self.truth_steps,
+            "step_err_pct": self.step_err_pct,
+            "coverage_2sigma": self.coverage_2sigma,
+            "coverage_rows": self.coverage_rows,
+        })
+    }
+
+    /// ECDF of the errors as CSV `error_m,fraction`.
+    pub fn ecdf_csv(&self) -> String {
+        let mut s = self.errors_m.clone();
+        s.sort_by(f64::total_cmp);
+        let n = s.len() as f64;
+        let mut out = String::from("error_m,fraction\n");
+        for (i, e) in s.iter().enumerate() {
+            out.push_str(&format!(
+                "{},{}\n",
+                crate::trace::fmt_f64(*e),
+                (i + 1) as f64 / n
+            ));
+        }
+        out
+    }
+}
+
+/// Parses TRACK.csv (header `t,x,y,cov_xx,cov_xy,cov_yy,source,steps`, more columns allowed).
+pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
+    let mut lines = text.lines().enumerate();
+    let bad = |line: usize, m: String| CoreError::BadOption {
+        option: format!("track line {line}"),
+        message: m,
+    };
+    let (_, header) = lines
+        .next()
+        .ok_or_else(|| bad(1, "empty track file".into()))?;
+    let cols: Vec<&str> = header.trim().split(',').collect();
+    let idx = |name: &str| {
+        cols.iter()
+            .position(|c| *c == name)
+            .ok_or_else(|| bad(1, format!("header lacks column `{name}`")))
+    };
+    let (it, ix, iy, ixx, ixy, iyy, isrc, isteps) = (
+        idx("t")?,
+        idx("x")?,
+        idx("y")?,
+        idx("cov_xx")?,
+        idx("cov_xy")?,
+        idx("cov_yy")?,
+        idx("source")?,
+        idx("steps")?,
+    );
+    let mut rows = Vec::new();
+    for (i, line) in lines {
+        let line_no = i + 1;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.trim().split(',').collect();
+        let get = |k: usize, name: &str| -> Result<f64, CoreError> {
+            let s = f
+                .get(k)
+                .ok_or_else(|| bad(line_no, format!("missing column `{name}`")))?;
+            let v: f64 = s
+                .parse()
+                .map_err(|_| bad(line_no, format!("`{name}` is not a number: {s}")))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(bad(line_no, format!("`{name}` is not finite")))
+            }
+        };
+        let source = match f.get(isrc).copied() {
+            Some("init") => Source::Init,
+            Some("fix") => Source::Fix,
+            _ => Source::Step,
+        };
+        let steps = get(isteps, "steps")?;
+        rows.push(TrackRow {
+            t: get(it, "t")?,
+            x: get(ix, "x")?,
+            y: get(iy, "y")?,
+            cov_xx: get(ixx, "cov_xx")?,
+            cov_xy: get(ixy, "cov_xy")?,
+            cov_yy: get(iyy, "cov_yy")?,
+            source,
+            steps: steps.max(0.0) as u64,
+        });
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(t: f64, x: f64, y: f64, steps: u64) -> TrackRow {
+        TrackRow {
+            t,
+            x,
+            y,
+            cov_xx: 1.0,
+            cov_xy: 0.0,
+            cov_yy: 1.0,
+            source: Source::Step,
+            steps,
+        }
+    }
+
+    #[test]
+    fn scores_latest_estimate_at_or_before_truth() {
+        let events = vec![
+            Event {
+                t: 0.0,
+                kind: EventKind::TruthPosition { x: 0.0, y: 0.0 },
+            },
+            Event {
+                t: 1.0,
+                kind: EventKind::TruthPosition { x: 3.0, y: 0.0 },
+            },
+            Event {
+                t: 2.0,
+                kind: EventKind::TruthPosition { x: 3.0, y: 4.0 },
+            },
+            Event {
+                t: 2.0,
+                kind: EventKind::TruthSteps(10),
+            },
+        ];
+        let rows = vec![
+            row(0.5, 0.0, 0.0, 1),
+            row(1.0, 3.0, 1.0, 5),
+            row(1.5, 0.0, 0.0, 9),
+        ];
+        let ev = evaluate(&events, &rows);
+        assert_eq!((ev.scored, ev.unscored), (2, 1));
+        assert_eq!(ev.errors_m, vec![1.0, 5.0]);
+        assert_eq!(ev.end_m, 5.0);
+        assert_eq!(ev.distance_m, 7.0);
+        assert!((ev.end_pct_of_distance - 500.0 / 7.0).abs() < 1e-12);
+        assert_eq!(ev.step_err_pct, Some(-10.0));
+        assert_eq!(ev.max_m, 5.0);
+        assert!((ev.rmse_m - 13f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn coverage_counts_mahalanobis_inside_two_sigma() {
+        let events = vec![
+            Event {
+                t: 0.0,
+                kind: EventKind::TruthPosition { x: 0.0, y: 0.0 },
+            },
+            Event {
+                t: 4.0,
+                kind: EventKind::TruthPosition { x: 4.0, y: 0.0 },
+            },
+        ];
+        // at t=1 truth is (1,0): error 1.5 (inside 2σ=2); at t=2 truth (2,0): error 3 (outside)
+        let rows = vec![row(1.0, 2.5, 0.0, 1), row(2.0, 5.0, 0.0, 2)];
+        let ev = evaluate(&events, &rows);
+        assert_eq!(ev.coverage_rows, 2);
+        assert_eq!(ev.coverage_2sigma, Some(0.5));
+    }
+
+    #[test]
+    fn track_csv_round_trips() {
+        let rows = vec![row(0.1, 1.0 / 3.0, -2.5e-7, 3)];
+        let text = crate::replay::track_csv(&rows);
+        assert_eq!(parse_track_csv(&text).unwrap(), rows);
+        assert!(parse_track_csv("t,x\n").is_err());
+        assert!(
+            parse_track_csv("t,x,y,cov_xx,cov_xy,cov_yy,source,steps\n1,2,x,1,0,1,step,0\n")
+                .unwrap_err()
+                .to_string()
+                .contains("line 2")
+        );
+    }
+}

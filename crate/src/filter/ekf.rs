@@ -1,0 +1,214 @@
+//! The tracker's extended Kalman filter: position, heading bias and stride scale.
+//!
+//! State `x = [p_x, p_y, b, k]ᵀ`: position in the site frame (m), heading bias b (rad,
+//! measured − true bearing) and stride scale error k (true stride = (1 + k)·profile stride).
+//! Heading error is mostly a bias (magnetic disturbances, the phone held at an angle), and
+//! stride error mostly a scale (an uncalibrated gait profile is 20–30 % long, thesis §4.1),
+//! so both are states: their uncertainty makes the position covariance grow with distance,
+//! and fixes estimate them through the correlations the steps build up.
+//!
+//! Step model (PDR, thesis §3; DESIGN.md "Coordinates"): with measured site bearing ψ and
+//! profile stride s,
+//!   p_x' = p_x + (1 + k)·s·sin(ψ − b),  p_y' = p_y + (1 + k)·s·cos(ψ − b),
+//! Jacobian F = ∂f/∂x, and per-step noise Q = σ_s²·u·uᵀ + s²·σ_ψ²·n·nᵀ on position
+//! (u along the step, n across it; DESIGN.md, "Kalman filter"), plus slow random walks of
+//! b and k. Between steps, a position random walk of spectral density q (m²/s) stands for
+//! motion the step detector does not see.
+
+use nalgebra::{Matrix2, Matrix4, Vector2, Vector4};
+
+/// Number of states.
+pub const N: usize = 4;
+/// Index of the heading bias state.
+pub const IDX_BIAS: usize = 2;
+/// Index of the stride scale state.
+pub const IDX_SCALE: usize = 3;
+
+/// Filter state and covariance, as a value (adskalman's `StateAndCovariance`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// `[p_x (m), p_y (m), b (rad), k (1)]`.
+    pub x: Vector4<f64>,
+    /// Covariance of `x`, 4×4, symmetric positive definite.
+    pub p: Matrix4<f64>,
+}
+
+/// Process-noise parameters. Every standard deviation is a 1-sigma, named by unit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProcessNoise {
+    /// White stride noise, as a fraction of the stride (1).
+    pub stride_white_frac: f64,
+    /// Heading bias random walk, rad/√s.
+    pub bias_walk_rad_per_sqrt_s: f64,
+    /// Stride-scale random walk, 1/√s.
+    pub scale_walk_per_sqrt_s: f64,
+    /// Position random walk while moving without detected steps, m/√s.
+    pub pos_walk_moving_m_per_sqrt_s: f64,
+    /// Position random walk while standing still, m/√s.
+    pub pos_walk_still_m_per_sqrt_s: f64,
+}
+
+impl Default for ProcessNoise {
+    fn default() -> Self {
+        Self {
+            // Step-to-step stride variation of a steady walker is ~5 % (thesis §4.1.2 used
+            // exponential smoothing because single strides scatter that much).
+            stride_white_frac: 0.05,
+            // Indoor magnetic disturbances and hand motion change the bias over tens of
+            // seconds: 0.5°/√s gives ~5° after 100 s.
+            bias_walk_rad_per_sqrt_s: 0.5_f64.to_radians(),
+            scale_walk_per_sqrt_s: 0.002,
+            // A shuffling user (no steps) can drift ~0.3 m/s.
+            pos_walk_moving_m_per_sqrt_s: 0.3,
+            // A still user barely moves: 2 cm/√s (≈ 0.2 m after 100 s).
+            pos_walk_still_m_per_sqrt_s: 0.02,
+        }
+    }
+}
+
+impl Estimate {
+    /// An estimate at `pos` with position std `pos_std_m`, heading-bias std `bias_std_rad`
+    /// and stride-scale std `scale_std`.
+    pub fn new(pos: Vector2<f64>, pos_std_m: f64, bias_std_rad: f64, scale_std: f64) -> Self {
+        let p = Matrix4::from_diagonal(&Vector4::new(
+            pos_std_m * pos_std_m,
+            pos_std_m * pos_std_m,
+            bias_std_rad * bias_std_rad,
+            scale_std * scale_std,
+        ));
+        Self {
+            x: Vector4::new(pos.x, pos.y, 0.0, 0.0),
+            p,
+        }
+    }
+
+    /// Position, m.
+    pub fn position(&self) -> Vector2<f64> {
+        Vector2::new(self.x[0], self.x[1])
+    }
+
+    /// Position covariance, m².
+    pub fn position_cov(&self) -> Matrix2<f64> {
+        self.p.fixed_view::<2, 2>(0, 0).into_owned()
+    }
+
+    /// 1-sigma semi-major axis of the position ellipse, m: √λ_max of the 2×2 covariance.
+    pub fn semi_major_m(&self) -> f64 {
+        semi_major_m(&self.position_cov())
+    }
+
+    /// Predicts one step of profile stride `stride_m` along measured site bearing
+    /// `bearing_rad`, with white heading noise `heading_std_rad`.
+    pub fn predict_step(
+        &mut self,
+        stride_m: f64,
+        bearing_rad: f64,
+        heading_std_rad: f64,
+        noise: &ProcessNoise,
+    ) {
+        if !(stride_m.is_finite() && bearing_rad.is_finite() && heading_std_rad.is_finite()) {
+            return;
+        }
+        let (b, k) = (self.x[IDX_BIAS], self.x[IDX_SCALE]);
+        let psi = bearing_rad - b;
+        let (sn, cs) = (libm::sin(psi), libm::cos(psi));
+        let s_true = (1.0 + k).max(0.0) * stride_m;
+        // f(x): p' = p + (1+k)·s·[sin ψ, cos ψ]
+        self.x[0] += s_true * sn;
+        self.x[1] += s_true * cs;
+        // F = ∂f/∂x; ∂p'/∂b = (1+k)·s·[−cos ψ, sin ψ], ∂p'/∂k = s·[sin ψ, cos ψ]
+        #[rustfmt::skip]
+        let f = Matrix4::new(
+            1.0, 0.0, -s_true * cs, stride_m * sn,
+            0.0, 1.0,  s_true * sn, stride_m * cs,
+            0.0, 0.0,  1.0,         0.0,
+            0.0, 0.0,  0.0,         1.0,
+        );
+        // Q = σ_s²·u·uᵀ + s²·σ_ψ²·n·nᵀ, u = [sin ψ, cos ψ], n = [cos ψ, −sin ψ].
+        let sig_s = noise.stride_white_frac * s_true;
+        let sig_n = s_true * heading_std_rad;
+        let u = Vector2::new(sn, cs);
+        let n = Vector2::new(cs, -sn);
+        let q2 = u * u.transpose() * (sig_s * sig_s) + n * n.transpose() * (sig_n * sig_n);
+        let mut q = Matrix4::zeros();
+        q.fixed_view_mut::<2, 2>(0, 0).copy_from(&q2);
+        // P' = F P Fᵀ + Q
+        self.p = f * self.p * f.transpose() + q;
+        self.symmetrize();
+    }
+
+    /// Predicts `dt_s` seconds of time: random walks of position, heading bias and stride
+    /// scale, Q = diag(q_pos·dt, q_pos·dt, q_b·dt, q_k·dt). `unseen_motion` is true while the
+    /// accelerometer shows motion but no step has been detected for a while (a shuffling
+    /// user): the faster position walk applies. Otherwise (standing still, or walking, where
+    /// the per-step terms carry the motion) only the slow walk does.
+    pub fn predict_time(&mut self, dt_s: f64, unseen_motion: bool, noise: &ProcessNoise) {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return;
+        }
+        let pw = if unseen_motion {
+            noise.pos_walk_moving_m_per_sqrt_s
+        } else {
+            noise.pos_walk_still_m_per_sqrt_s
+        };
+        let qp = pw * pw * dt_s;
+        self.p[(0, 0)] += qp;
+        self.p[(1, 1)] += qp;
+        self.p[(2, 2)] += noise.bias_walk_rad_per_sqrt_s.powi(2) * dt_s;
+        self.p[(3, 3)] += noise.scale_walk_per_sqrt_s.powi(2) * dt_s;
+    }
+
+    /// Keeps P exactly symmetric (numerical hygiene after each update).
+    pub fn symmetrize(&mut self) {
+        self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+}
+
+/// √λ_max of a 2×2 symmetric covariance, m.
+pub fn semi_major_m(c: &Matrix2<f64>) -> f64 {
+    let (a, b, d) = (c[(0, 0)], c[(0, 1)], c[(1, 1)]);
+    let tr = 0.5 * (a + d);
+    let disc = (0.25 * (a - d) * (a - d) + b * b).sqrt();
+    (tr + disc).max(0.0).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_moves_along_bearing() {
+        let mut e = Estimate::new(Vector2::new(1.0, 2.0), 0.5, 0.1, 0.1);
+        let noise = ProcessNoise::default();
+        e.predict_step(0.8, core::f64::consts::FRAC_PI_2, 0.05, &noise);
+        assert!((e.x[0] - 1.8).abs() < 1e-12 && (e.x[1] - 2.0).abs() < 1e-12);
+        // East-going step: the bias uncertainty spreads across the track (y).
+        let c = e.position_cov();
+        assert!(c[(1, 1)] > c[(0, 0)] - 0.01, "{c}");
+    }
+
+    #[test]
+    fn bias_makes_uncertainty_grow_linearly_with_distance() {
+        let noise = ProcessNoise {
+            stride_white_frac: 0.0,
+            ..Default::default()
+        };
+        let mut e = Estimate::new(Vector2::zeros(), 0.0, 0.1, 0.0);
+        for _ in 0..100 {
+            e.predict_step(1.0, 0.0, 0.0, &noise);
+        }
+        // 100 m along north with σ_b = 0.1 rad: cross-track σ = 10 m (linear, not √N).
+        assert!(
+            (e.p[(0, 0)].sqrt() - 10.0).abs() < 1e-9,
+            "{}",
+            e.p[(0, 0)].sqrt()
+        );
+        assert!(e.p[(1, 1)] < 1e-9);
+    }
+
+    #[test]
+    fn semi_major() {
+        let c = Matrix2::new(4.0, 0.0, 0.0, 1.0);
+        assert!((semi_major_m(&c) - 2.0).abs() < 1e-12);
+    }
+}

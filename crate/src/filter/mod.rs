@@ -1,0 +1,3 @@
+//! Kalman filtering: the tracker's EKF (position, heading bias, stride scale).
+
+pub mod ekf;
