@@ -12,6 +12,7 @@
 #![warn(missing_docs)]
 
 pub mod angle;
+pub mod calibrate;
 pub mod error;
 pub mod evaluate;
 pub mod filter;

@@ -1,4 +1,6 @@
 //! The `tofu` command line and server, as a library so that `tofu-tests` can call the
 //! importers and commands directly.
 
+pub mod cli;
 pub mod import;
+pub mod plot;

@@ -1,5 +1,14 @@
-//! `tofu`: replay, evaluate, import, calibrate, simulate, sweep, serve.
+//! `tofu`: replay, evaluate, import, calibrate (more to come: simulate, sweep, serve).
 
-fn main() {
-    println!("tofu {}", env!("CARGO_PKG_VERSION"));
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    let cli = tofu::cli::Cli::parse();
+    match tofu::cli::run(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
 }

@@ -1,0 +1,250 @@
+//! Gait-profile and site-heading calibration from recorded walks (`tofu calibrate gait`).
+//!
+//! Two sources of known distance:
+//! - **Truth**: consecutive truth positions (waypoints) bound segments; the distance between
+//!   them and the steps detected in between give one segment each. The same segments give
+//!   the site heading offset: the circular mean of (measured site bearing − truth bearing)
+//!   over the steps of segments at least [`MIN_HEADING_SEGMENT_M`] long.
+//! - **GPS**: displacement between GPS fixes at least [`MIN_GPS_WINDOW_M`] apart, weighted by
+//!   1/(σ₁² + σ₂²) from the fixes' `accuracy_m`, skipping fixes worse than
+//!   [`MAX_GPS_ACCURACY_M`]. Never instantaneous GPS speed: the thesis showed that fails
+//!   (§4.4). A window's distance is the straight-line displacement, so windows assume the
+//!   walk between the two fixes is roughly straight; curved windows make the fit short.
+
+use crate::angle::wrap_pi;
+use crate::pdr::dead_reckoning::{PdrFrontEnd, StepMotion, StepSource};
+use crate::pdr::gait::GaitSegment;
+use crate::site::Site;
+use crate::trace::{Event, EventKind};
+use crate::tracker::TrackerConfig;
+
+/// Shortest GPS window, m (issue: "windows of at least 20 m").
+pub const MIN_GPS_WINDOW_M: f64 = 20.0;
+/// GPS fixes with a worse accuracy are skipped, m.
+pub const MAX_GPS_ACCURACY_M: f64 = 10.0;
+/// Truth segments shorter than this do not vote on the heading offset, m.
+pub const MIN_HEADING_SEGMENT_M: f64 = 2.0;
+/// Mean Earth radius, m (IUGG).
+const EARTH_RADIUS_M: f64 = 6_371_008.8;
+
+/// Runs the PDR front end over a trace and returns every step it would apply.
+pub fn steps_of(events: &[Event], site: &Site, cfg: &TrackerConfig) -> Vec<StepMotion> {
+    let mut pcfg = cfg.pdr;
+    if events.iter().any(|e| matches!(e.kind, EventKind::Step)) {
+        pcfg.step_source = StepSource::Platform;
+    }
+    let mut fe = PdrFrontEnd::new(pcfg, site.frame, site.gait);
+    let mut out = Vec::new();
+    for e in events {
+        match &e.kind {
+            EventKind::Accel(a) => out.extend(fe.accel(e.t, *a)),
+            EventKind::Gyro(w) => fe.gyro(e.t, *w),
+            EventKind::Mag(m) => fe.mag(e.t, *m),
+            EventKind::Orientation(q) => fe.orientation(e.t, *q),
+            EventKind::Step => out.extend(fe.platform_step(e.t)),
+            _ => {}
+        }
+    }
+    out
+}
+
+/// Steps whose time lies in (t0, t1].
+fn steps_between(steps: &[StepMotion], t0: f64, t1: f64) -> &[StepMotion] {
+    let a = steps.partition_point(|s| s.t <= t0);
+    let b = steps.partition_point(|s| s.t <= t1);
+    &steps[a..b.max(a)]
+}
+
+/// Gait segments between consecutive truth positions.
+pub fn segments_from_truth(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSegment> {
+    let truth = crate::evaluate::truth_positions(events);
+    truth
+        .windows(2)
+        .filter_map(|w| {
+            let d = ((w[1].1 - w[0].1).powi(2) + (w[1].2 - w[0].2).powi(2)).sqrt();
+            let s = steps_between(steps, w[0].0, w[1].0);
+            (!s.is_empty()).then(|| GaitSegment {
+                distance_m: d,
+                step_freqs_hz: s.iter().map(|m| m.freq_hz).collect(),
+                weight: 1.0,
+            })
+        })
+        .collect()
+}
+
+/// Heading offset votes: (measured − truth) site bearing per step of long truth segments, rad.
+pub fn heading_offsets_from_truth(events: &[Event], steps: &[StepMotion]) -> Vec<f64> {
+    let truth = crate::evaluate::truth_positions(events);
+    let mut out = Vec::new();
+    for w in truth.windows(2) {
+        let (dx, dy) = (w[1].1 - w[0].1, w[1].2 - w[0].2);
+        if (dx * dx + dy * dy).sqrt() < MIN_HEADING_SEGMENT_M {
+            continue;
+        }
+        // Bearing clockwise from +y: atan2(dx, dy).
+        let truth_bearing = libm::atan2(dx, dy);
+        for s in steps_between(steps, w[0].0, w[1].0) {
+            if let Some(b) = s.bearing_rad {
+                out.push(wrap_pi(b - truth_bearing));
+            }
+        }
+    }
+    out
+}
+
+/// Circular mean of angles, rad (None for no angles).
+pub fn circular_mean(angles: &[f64]) -> Option<f64> {
+    if angles.is_empty() {
+        return None;
+    }
+    let (s, c) = angles.iter().fold((0.0, 0.0), |(s, c), a| {
+        (s + libm::sin(*a), c + libm::cos(*a))
+    });
+    Some(libm::atan2(s, c))
+}
+
+/// Gait segments from GPS displacement windows.
+pub fn segments_from_gps(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSegment> {
+    let fixes: Vec<(f64, f64, f64, f64)> = events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::Gps(g) if g.accuracy_m <= MAX_GPS_ACCURACY_M => {
+                Some((e.t, g.lat, g.lon, g.accuracy_m.max(0.5)))
+            }
+            _ => None,
+        })
+        .collect();
+    let Some(&(_, lat0, lon0, _)) = fixes.first() else {
+        return Vec::new();
+    };
+    // Local equirectangular projection around the first fix (error < 1e-4 over a few km).
+    let coslat = libm::cos(lat0.to_radians());
+    let en = |lat: f64, lon: f64| {
+        (
+            EARTH_RADIUS_M * (lon - lon0).to_radians() * coslat,
+            EARTH_RADIUS_M * (lat - lat0).to_radians(),
+        )
+    };
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < fixes.len() {
+        let (ti, lati, loni, ai) = fixes[i];
+        let pi = en(lati, loni);
+        let mut j = i + 1;
+        let mut found = None;
+        while j < fixes.len() {
+            let (tj, latj, lonj, aj) = fixes[j];
+            let pj = en(latj, lonj);
+            let d = ((pj.0 - pi.0).powi(2) + (pj.1 - pi.1).powi(2)).sqrt();
+            if d >= MIN_GPS_WINDOW_M {
+                found = Some((tj, d, aj));
+                break;
+            }
+            j += 1;
+        }
+        let Some((tj, d, aj)) = found else { break };
+        let s = steps_between(steps, ti, tj);
+        if !s.is_empty() {
+            out.push(GaitSegment {
+                distance_m: d,
+                step_freqs_hz: s.iter().map(|m| m.freq_hz).collect(),
+                weight: 1.0 / (ai * ai + aj * aj),
+            });
+        }
+        i = j;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pdr::gait::GaitCalibrator;
+    use crate::site::GaitParams;
+    use crate::trace::Gps;
+
+    /// A simulated straight GPS walk: platform steps at cadences that vary per minute, a
+    /// known true profile, GPS every second with seeded noise of its reported accuracy.
+    fn gps_walk(truth: GaitParams) -> Vec<Event> {
+        let mut ev = Vec::new();
+        let mut t = 0.0;
+        let mut north_m = 0.0;
+        let mut seed: u64 = 42;
+        let mut gauss = move || {
+            // Box–Muller on a 64-bit LCG: deterministic, good enough for a test.
+            let mut u = || {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * libm::log(a)).sqrt() * libm::cos(core::f64::consts::TAU * b)
+        };
+        let mut next_gps = 0.0;
+        for minute in 0..6 {
+            let f = 1.5 + 0.15 * minute as f64;
+            let end = t + 60.0;
+            while t < end {
+                while next_gps <= t {
+                    let acc = if (next_gps as i64) % 17 == 0 {
+                        25.0
+                    } else {
+                        4.0
+                    };
+                    let n = north_m + acc * 0.5 * gauss();
+                    ev.push(Event {
+                        t: next_gps,
+                        kind: EventKind::Gps(Gps {
+                            lat: 46.75 + (n / EARTH_RADIUS_M).to_degrees(),
+                            lon: 7.63,
+                            accuracy_m: acc,
+                            speed_mps: Some(9.9), // deliberately wrong: must not be used
+                        }),
+                    });
+                    next_gps += 1.0;
+                }
+                t += 1.0 / f;
+                north_m += truth.stride_m(f);
+                ev.push(Event {
+                    t,
+                    kind: EventKind::Step,
+                });
+            }
+        }
+        ev.sort_by(|a, b| a.t.total_cmp(&b.t));
+        ev
+    }
+
+    #[test]
+    fn fits_gait_from_simulated_gps_walk() {
+        let truth = GaitParams {
+            slope: 0.40,
+            intercept: 0.02,
+        };
+        let events = gps_walk(truth);
+        let site = Site::from_json("{}").unwrap();
+        let steps = steps_of(&events, &site, &TrackerConfig::default());
+        let segs = segments_from_gps(&events, &steps);
+        assert!(segs.len() > 20, "{} segments", segs.len());
+        assert!(segs.iter().all(|s| s.distance_m >= MIN_GPS_WINDOW_M));
+        let mut cal = GaitCalibrator::new();
+        for s in &segs {
+            cal.add(s);
+        }
+        let fit = cal.fit().unwrap();
+        // Stride at the walk's cadences within 3 % of the truth.
+        for f in [1.6, 2.0, 2.2] {
+            let rel = fit.params.stride_m(f) / truth.stride_m(f) - 1.0;
+            assert!(rel.abs() < 0.03, "f={f}: {rel:+.3} {fit:?}");
+        }
+        assert!(fit.slope_se.is_finite() && fit.slope_se < 0.1, "{fit:?}");
+    }
+
+    #[test]
+    fn circular_mean_wraps() {
+        let m = circular_mean(&[3.1, -3.1]).unwrap();
+        assert!((m.abs() - core::f64::consts::PI).abs() < 1e-9);
+        assert_eq!(circular_mean(&[]), None);
+    }
+}

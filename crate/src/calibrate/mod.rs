@@ -1,0 +1,3 @@
+//! Calibration from recordings with ground truth (`tofu calibrate ...`).
+
+pub mod gait;

@@ -1,0 +1,60 @@
+//! `tofu import ...`: public recordings into the trace format.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Subcommand;
+
+use super::files::{read_text, write_text};
+
+/// Importers.
+#[derive(Debug, Subcommand)]
+pub enum ImportCommand {
+    /// Microsoft Indoor Location Competition 2.0 path file (TYPE_* lines, tab-separated).
+    Ilc {
+        /// Path file (`<floor>/path_data_files/*.txt`).
+        path: PathBuf,
+        /// Output trace (JSON Lines).
+        #[arg(long, env = "TOFU_OUT")]
+        out: PathBuf,
+        /// Also write the floor's site file (floor size from `floor_info.json`).
+        #[arg(long, env = "TOFU_SITE_OUT")]
+        site_out: Option<PathBuf>,
+    },
+    /// Oxford step-counter validation file (CSV without header, 100 Hz accelerometer).
+    Oxford {
+        /// CSV file.
+        file: PathBuf,
+        /// Output trace (JSON Lines).
+        #[arg(long, env = "TOFU_OUT")]
+        out: PathBuf,
+    },
+}
+
+/// Runs an importer.
+pub fn run(c: ImportCommand) -> Result<()> {
+    match c {
+        ImportCommand::Ilc {
+            path,
+            out,
+            site_out,
+        } => {
+            let events = crate::import::ilc::import(&read_text(&path)?)
+                .with_context(|| format!("importing {}", path.display()))?;
+            write_text(&out, &tofu_core::trace::to_jsonl(&events))?;
+            eprintln!("wrote {} events to {}", events.len(), out.display());
+            if let Some(s) = site_out {
+                let site = crate::import::ilc::site_for(&path)?;
+                write_text(&s, &site.to_json())?;
+                eprintln!("wrote site {}", s.display());
+            }
+        }
+        ImportCommand::Oxford { file, out } => {
+            let events = crate::import::oxford::import(&read_text(&file)?)
+                .with_context(|| format!("importing {}", file.display()))?;
+            write_text(&out, &tofu_core::trace::to_jsonl(&events))?;
+            eprintln!("wrote {} events to {}", events.len(), out.display());
+        }
+    }
+    Ok(())
+}

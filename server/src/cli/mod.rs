@@ -1,0 +1,44 @@
+//! Command-line interface: argument definitions (clap) and one module per command.
+//! Every flag also reads an environment variable `TOFU_<FLAG>` (DESIGN.md).
+
+pub mod calibrate;
+pub mod evaluate;
+pub mod files;
+pub mod import;
+pub mod replay;
+
+use clap::{Parser, Subcommand};
+
+/// Tofu: indoor positioning by pedestrian dead reckoning fused with Wi-Fi time-of-flight.
+#[derive(Debug, Parser)]
+#[command(name = "tofu", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Replay a trace through the tracker and write the track (TRACK.csv) and a summary.
+    Replay(replay::ReplayArgs),
+    /// Score a track against the ground truth of its trace.
+    Evaluate(evaluate::EvaluateArgs),
+    /// Convert a public recording into a Tofu trace (and site).
+    #[command(subcommand)]
+    Import(import::ImportCommand),
+    /// Calibrate a site file from recordings with ground truth.
+    #[command(subcommand)]
+    Calibrate(calibrate::CalibrateCommand),
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Replay(a) => replay::run(a),
+        Command::Evaluate(a) => evaluate::run(a),
+        Command::Import(c) => import::run(c),
+        Command::Calibrate(c) => calibrate::run(c),
+    }
+}

@@ -1,0 +1,68 @@
+//! `tofu replay` (DESIGN.md, stable interface).
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
+
+use super::files::{read_site, read_trace, write_text};
+
+/// `tofu replay --site SITE.json --trace TRACE.jsonl --mode MODE ...`
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// Site file (JSON).
+    #[arg(long, env = "TOFU_SITE")]
+    pub site: PathBuf,
+    /// Trace file (JSON Lines).
+    #[arg(long, env = "TOFU_TRACE")]
+    pub trace: PathBuf,
+    /// pdr (dead reckoning only), tof (ranging fixes only), fused (a fix every cycle),
+    /// ondemand (a fix only when the 1-sigma semi-major axis exceeds --threshold-m).
+    #[arg(long, env = "TOFU_MODE", default_value = "pdr")]
+    pub mode: Mode,
+    /// ekf (range-level EKF) or thesis-kf (the thesis's linear KF on fixes, Table 5.1).
+    #[arg(long, env = "TOFU_FILTER", default_value = "ekf")]
+    pub filter: FilterKind,
+    /// On-demand threshold on the 1-sigma semi-major axis, metres.
+    #[arg(long, env = "TOFU_THRESHOLD_M", default_value_t = 1.5)]
+    pub threshold_m: f64,
+    /// Network delay from the end of a ranging cycle to the phone, seconds.
+    #[arg(long, env = "TOFU_NETWORK_DELAY_S", default_value_t = 0.2)]
+    pub network_delay_s: f64,
+    /// Ranging cycle length, seconds.
+    #[arg(long, env = "TOFU_CYCLE_S", default_value_t = 0.8)]
+    pub cycle_s: f64,
+    /// Where to write TRACK.csv (default: standard output).
+    #[arg(long, env = "TOFU_OUT")]
+    pub out: Option<PathBuf>,
+    /// Where to write SUMMARY.json (default: standard error).
+    #[arg(long, env = "TOFU_SUMMARY")]
+    pub summary: Option<PathBuf>,
+}
+
+/// Runs `tofu replay`.
+pub fn run(a: ReplayArgs) -> Result<()> {
+    let site = read_site(&a.site)?;
+    let events = read_trace(&a.trace)?;
+    let opts = ReplayOptions {
+        mode: a.mode,
+        filter: a.filter,
+        threshold_m: a.threshold_m,
+        cycle_s: a.cycle_s,
+        network_delay_s: a.network_delay_s,
+        ..Default::default()
+    };
+    let out = replay(&events, &site, &opts)?;
+    let csv = tofu_core::replay::track_csv(&out.rows);
+    let summary = tofu_core::replay::summary_json(&out.summary);
+    match &a.out {
+        Some(p) => write_text(p, &csv)?,
+        None => print!("{csv}"),
+    }
+    match &a.summary {
+        Some(p) => write_text(p, &summary)?,
+        None => eprintln!("{summary}"),
+    }
+    Ok(())
+}
