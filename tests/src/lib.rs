@@ -1,6 +1,9 @@
-//! Shared helpers for the cross-component tests: where the shared real recordings live.
+//! Shared helpers for the cross-component tests: where the shared real recordings live,
+//! and the evaluations that tests assert and examples print.
 
 use std::path::PathBuf;
+
+pub mod ilc_pdr;
 
 /// `../shared/data` relative to the repository root, or `$TOFU_DATA_DIR` when set.
 /// Panics with a clear message when the data is missing: tests that need it fail, never skip.
