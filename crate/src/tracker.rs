@@ -3,7 +3,10 @@
 
 use nalgebra::Vector2;
 
-use crate::filter::ekf::{Estimate, ProcessNoise, IDX_BIAS, IDX_SCALE};
+use nalgebra::Matrix2;
+
+use crate::filter::delayed::{Gates, History, Input, MeasureReport, Measurement};
+use crate::filter::ekf::{Estimate, ProcessNoise, RangeObs, IDX_BIAS, IDX_SCALE};
 use crate::pdr::dead_reckoning::{PdrConfig, PdrFrontEnd, StepMotion};
 use crate::site::{Frame, GaitParams, Site};
 
@@ -23,6 +26,19 @@ pub struct TrackerConfig {
     pub still_after_s: f64,
     /// The filter's time-noise is applied at least this often, s.
     pub tick_s: f64,
+    /// Measurement gates.
+    pub gates: Gates,
+    /// How long inputs are kept for late measurements, s.
+    pub history_s: f64,
+    /// On-demand policy: request a fix when the 1-sigma semi-major axis exceeds this, m.
+    pub threshold_m: f64,
+    /// Minimum time between two fix requests, s.
+    pub min_request_interval_s: f64,
+    /// A request with no answer after this long is dropped, s.
+    pub request_timeout_s: f64,
+    /// After this many fixes in a row are gated, the filter trusts the fix and resets its
+    /// position (the estimate had drifted outside its own uncertainty).
+    pub max_gated_fixes: u32,
 }
 
 impl Default for TrackerConfig {
@@ -34,6 +50,12 @@ impl Default for TrackerConfig {
             scale_std: 0.10,
             still_after_s: 2.0,
             tick_s: 0.1,
+            gates: Gates::default(),
+            history_s: 30.0,
+            threshold_m: 1.5,
+            min_request_interval_s: 1.0,
+            request_timeout_s: 5.0,
+            max_gated_fixes: 3,
         }
     }
 }
@@ -108,6 +130,10 @@ pub struct TrackerState {
     pub heading_bias_rad: f64,
     /// Estimated stride scale error (1).
     pub stride_scale: f64,
+    /// Fix requests so far.
+    pub fixes_requested: u64,
+    /// Fixes (or range sets) applied so far.
+    pub fixes_applied: u64,
 }
 
 /// Owns the PDR front end and the filter estimate.
@@ -124,6 +150,12 @@ pub struct Tracker {
     last_step_t: Option<f64>,
     freq_hz: f64,
     distance_walked_m: f64,
+    history: History,
+    pending_since: Option<f64>,
+    last_request_t: Option<f64>,
+    gated_in_row: u32,
+    fixes_requested: u64,
+    fixes_applied: u64,
 }
 
 impl Tracker {
@@ -144,6 +176,12 @@ impl Tracker {
             last_step_t: None,
             freq_hz: 0.0,
             distance_walked_m: 0.0,
+            history: History::new(cfg.history_s),
+            pending_since: None,
+            last_request_t: None,
+            gated_in_row: 0,
+            fixes_requested: 0,
+            fixes_applied: 0,
         }
     }
 
@@ -180,6 +218,7 @@ impl Tracker {
             self.cfg.scale_std,
         ));
         self.t_filter = t;
+        self.history.clear();
         self.touch(t);
         self.row(Source::Init)
     }
@@ -203,7 +242,13 @@ impl Tracker {
         }
         let unseen_motion = self.not_walking(t) && !self.pdr.accel_quiet();
         if let Some(e) = self.est.as_mut() {
-            e.predict_time(t - self.t_filter, unseen_motion, &self.cfg.noise);
+            let input = Input::Time {
+                from_s: self.t_filter,
+                to_s: t,
+                unseen_motion,
+            };
+            self.history
+                .push(e, t, input, &self.cfg.noise, &self.cfg.gates);
         }
         self.t_filter = t;
     }
@@ -258,15 +303,156 @@ impl Tracker {
         let scale = self.est.map_or(0.0, |e| e.x[IDX_SCALE]);
         self.distance_walked_m += (1.0 + scale).max(0.0) * s.stride_m;
         let est = self.est.as_mut()?;
-        match s.bearing_rad {
-            Some(b) => est.predict_step(s.stride_m, b, s.heading_std_rad, &self.cfg.noise),
-            None => {
-                // No heading yet: the step happened somewhere within a stride.
-                est.p[(0, 0)] += s.stride_m * s.stride_m;
-                est.p[(1, 1)] += s.stride_m * s.stride_m;
-            }
-        }
+        let input = Input::Step {
+            stride_m: s.stride_m,
+            bearing_rad: s.bearing_rad,
+            heading_std_rad: s.heading_std_rad,
+        };
+        self.history
+            .push(est, now, input, &self.cfg.noise, &self.cfg.gates);
         self.row(Source::Step)
+    }
+
+    /// On-demand policy: true when a fix should be requested now (at `t`, s). The first
+    /// position is always requested; afterwards, when the 1-sigma semi-major axis exceeds
+    /// `threshold_m`. Never while a request is pending, nor sooner than
+    /// `min_request_interval_s` after the last one.
+    pub fn wants_fix(&mut self, t: f64) -> bool {
+        if let Some(p) = self.pending_since {
+            if t - p < self.cfg.request_timeout_s {
+                return false;
+            }
+            self.pending_since = None; // timed out: dead reckoning goes on, ask again
+        }
+        if self
+            .last_request_t
+            .is_some_and(|l| t - l < self.cfg.min_request_interval_s)
+        {
+            return false;
+        }
+        if self.est.is_none() {
+            return true;
+        }
+        self.propagate_to(t);
+        self.semi_major_m() > self.cfg.threshold_m
+    }
+
+    /// Records that a fix was requested at `t`.
+    pub fn fix_requested(&mut self, t: f64) {
+        self.pending_since = Some(t);
+        self.last_request_t = Some(t);
+        self.fixes_requested += 1;
+    }
+
+    /// Records that the pending request failed (timeout, offline, no anchors).
+    pub fn fix_failed(&mut self) {
+        self.pending_since = None;
+    }
+
+    /// Fix requests so far.
+    pub fn fixes_requested(&self) -> u64 {
+        self.fixes_requested
+    }
+
+    /// Fixes (or range sets) applied so far.
+    pub fn fixes_applied(&self) -> u64 {
+        self.fixes_applied
+    }
+
+    /// The current threshold, m.
+    pub fn set_threshold_m(&mut self, threshold_m: f64) {
+        if threshold_m.is_finite() && threshold_m > 0.0 {
+            self.cfg.threshold_m = threshold_m;
+        }
+    }
+
+    fn measure(&mut self, t_m: f64, m: Measurement) -> Option<MeasureReport> {
+        let est = self.est.as_mut()?;
+        if t_m >= self.t_filter {
+            self.propagate_to(t_m);
+            let est = self.est.as_mut()?;
+            let tt = self.t_filter;
+            Some(
+                self.history
+                    .push(est, tt, Input::Measure(m), &self.cfg.noise, &self.cfg.gates),
+            )
+        } else {
+            self.history
+                .insert_late(est, t_m, m, &self.cfg.noise, &self.cfg.gates)
+        }
+    }
+
+    /// Applies a position fix measured at `t_m` (s; may be in the past) with covariance
+    /// `cov` (m²). Initialises the tracker when it has no position. Returns a `fix` row
+    /// when the fix was used.
+    pub fn apply_fix(&mut self, t_m: f64, x: f64, y: f64, cov: [[f64; 2]; 2]) -> Option<TrackRow> {
+        self.pending_since = None;
+        let vals = [t_m, x, y, cov[0][0], cov[0][1], cov[1][0], cov[1][1]];
+        if !vals.iter().all(|v| v.is_finite()) || cov[0][0] <= 0.0 || cov[1][1] <= 0.0 {
+            return None;
+        }
+        let r = Matrix2::new(
+            cov[0][0],
+            0.5 * (cov[0][1] + cov[1][0]),
+            0.5 * (cov[0][1] + cov[1][0]),
+            cov[1][1],
+        );
+        if r.determinant() <= 0.0 {
+            return None;
+        }
+        if self.est.is_none() {
+            self.init(t_m.max(self.t_last.min(t_m)), x, y, 1.0)?;
+            if let Some(e) = self.est.as_mut() {
+                e.p.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
+            }
+            self.fixes_applied += 1;
+            self.touch(t_m);
+            return self.row(Source::Fix);
+        }
+        let z = nalgebra::Vector2::new(x, y);
+        let rep = self.measure(t_m, Measurement::Fix { z, r })?;
+        if rep.applied > 0 {
+            self.gated_in_row = 0;
+            self.fixes_applied += 1;
+            return self.row(Source::Fix);
+        }
+        self.gated_in_row += 1;
+        if self.gated_in_row >= self.cfg.max_gated_fixes {
+            // The estimate has left its own uncertainty: trust the fixes again.
+            self.gated_in_row = 0;
+            if let Some(e) = self.est.as_mut() {
+                e.x[0] = x;
+                e.x[1] = y;
+                for i in 0..2 {
+                    for j in 0..4 {
+                        e.p[(i, j)] = 0.0;
+                        e.p[(j, i)] = 0.0;
+                    }
+                }
+                e.p.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
+            }
+            self.history.clear();
+            self.fixes_applied += 1;
+            return self.row(Source::Fix);
+        }
+        None
+    }
+
+    /// Applies ranges measured at `t_m` (s; may be in the past), bias already removed.
+    /// Needs a position (ranges alone cannot initialise with fewer than 3 anchors: use a
+    /// fix first). Returns a `fix` row when at least one range was used.
+    pub fn apply_ranges(&mut self, t_m: f64, ranges: &[RangeObs]) -> Option<TrackRow> {
+        self.pending_since = None;
+        if !t_m.is_finite() || ranges.is_empty() {
+            return None;
+        }
+        let rep = self.measure(t_m, Measurement::Ranges(ranges.to_vec()))?;
+        if rep.applied > 0 {
+            self.fixes_applied += 1;
+            self.row(Source::Fix)
+        } else {
+            None
+        }
     }
 
     /// The current estimate as a track row, if initialised.
@@ -333,6 +519,85 @@ impl Tracker {
             speed_mps: v,
             heading_bias_rad: bias,
             stride_scale: scale,
+            fixes_requested: self.fixes_requested,
+            fixes_applied: self.fixes_applied,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Feeds a synthetic walk from `t0` to `t1` (s): 50 Hz gyro/mag/accel, a platform
+    /// step every 0.5 s.
+    fn feed(tr: &mut Tracker, t0: f64, t1: f64) {
+        let mut k = libm::round(t0 * 50.0) as i64;
+        loop {
+            let t = k as f64 / 50.0;
+            if t > t1 + 1e-12 {
+                break;
+            }
+            if t >= t0 - 1e-12 {
+                let yaw = 0.3 * libm::sin(0.1 * t);
+                tr.accel(t, [0.0, 0.0, 9.81]);
+                tr.gyro(t, [0.0, 0.0, 0.03 * libm::cos(0.1 * t)]);
+                tr.mag(t, [20.0 * libm::sin(yaw), 20.0 * libm::cos(yaw), -40.0]);
+                if k % 25 == 0 && t > 0.0 {
+                    tr.platform_step(t);
+                }
+            }
+            k += 1;
+        }
+    }
+
+    #[test]
+    fn delayed_fix_equals_on_time_fix() {
+        let site = Site::from_json("{}").unwrap();
+        let mk = || {
+            let mut tr = Tracker::new(&site, TrackerConfig::default());
+            tr.init(0.0, 0.0, 0.0, 0.3);
+            tr
+        };
+        let cov = [[0.5, 0.1], [0.1, 0.7]];
+        let (mut a, mut b) = (mk(), mk());
+        // A: the fix measured at 5.0 s is applied at 5.0 s.
+        feed(&mut a, 0.0, 5.0);
+        a.apply_fix(5.0, 3.0, 4.0, cov).unwrap();
+        feed(&mut a, 5.02, 12.0);
+        // B: the same fix arrives 1.8 s late (cycle 0.8 s + network 1.0 s).
+        feed(&mut b, 0.0, 6.8);
+        b.apply_fix(5.0, 3.0, 4.0, cov).unwrap();
+        feed(&mut b, 6.82, 12.0);
+        let (ea, eb) = (a.estimate().unwrap(), b.estimate().unwrap());
+        assert!((ea.x - eb.x).amax() < 1e-9, "{} vs {}", ea.x, eb.x);
+        assert!((ea.p - eb.p).amax() < 1e-9, "{} vs {}", ea.p, eb.p);
+        assert_eq!(a.steps(), b.steps());
+        // And the fix did something: without it the estimate differs.
+        let mut c = mk();
+        feed(&mut c, 0.0, 12.0);
+        assert!((c.estimate().unwrap().x - ea.x).amax() > 0.1);
+    }
+
+    #[test]
+    fn policy_requests_first_position_then_on_threshold() {
+        let site = Site::from_json("{}").unwrap();
+        let mut tr = Tracker::new(
+            &site,
+            TrackerConfig {
+                threshold_m: 1.0,
+                ..Default::default()
+            },
+        );
+        assert!(tr.wants_fix(0.0), "first position is always requested");
+        tr.fix_requested(0.0);
+        assert!(!tr.wants_fix(0.1), "never two requests at once");
+        tr.apply_fix(0.0, 0.0, 0.0, [[0.04, 0.0], [0.0, 0.04]])
+            .unwrap();
+        assert!(!tr.wants_fix(0.5), "minimum interval");
+        assert!(!tr.wants_fix(1.5), "uncertainty below threshold");
+        feed(&mut tr, 0.0, 60.0);
+        assert!(tr.semi_major_m() > 1.0);
+        assert!(tr.wants_fix(60.0));
     }
 }

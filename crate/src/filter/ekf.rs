@@ -164,6 +164,125 @@ impl Estimate {
     }
 }
 
+/// Result of a measurement update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum UpdateOutcome {
+    /// The measurement was fused; `nis` is its normalised innovation squared.
+    Applied {
+        /// Normalised innovation squared, yᵀS⁻¹y.
+        nis: f64,
+    },
+    /// Rejected by the Mahalanobis gate (likely non-line-of-sight or a wrong fix).
+    Gated {
+        /// Normalised innovation squared that exceeded the gate.
+        nis: f64,
+    },
+    /// Not usable (non-finite, singular, degenerate geometry).
+    Invalid,
+}
+
+impl UpdateOutcome {
+    /// True when the measurement changed the estimate.
+    pub fn applied(&self) -> bool {
+        matches!(self, UpdateOutcome::Applied { .. })
+    }
+}
+
+/// A range to a fixed anchor, ready for the filter (bias already removed).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeObs {
+    /// Anchor position in the site frame, m.
+    pub anchor_x_m: f64,
+    /// Anchor position, m.
+    pub anchor_y_m: f64,
+    /// Height difference anchor − device, m (0 for 2D ranges).
+    pub dz_m: f64,
+    /// Measured range, m.
+    pub distance_m: f64,
+    /// 1-sigma, m.
+    pub std_m: f64,
+}
+
+impl Estimate {
+    /// Fuses a position fix z with covariance R (m²). H = [I₂ 0].
+    /// Gate: reject when yᵀS⁻¹y > `gate_nis` (χ²₂: 13.8 is the 99.9 % point).
+    ///
+    /// K = P Hᵀ S⁻¹, S = H P Hᵀ + R; x = x + K y;
+    /// P = (I − KH) P (I − KH)ᵀ + K R Kᵀ — the Joseph form, which stays symmetric positive
+    /// definite even for a non-optimal K (Bucy & Joseph 1968; FilterPy `update`).
+    pub fn update_position(
+        &mut self,
+        z: Vector2<f64>,
+        r: Matrix2<f64>,
+        gate_nis: f64,
+    ) -> UpdateOutcome {
+        if !(z.iter().all(|v| v.is_finite()) && r.iter().all(|v| v.is_finite())) {
+            return UpdateOutcome::Invalid;
+        }
+        let mut h = nalgebra::Matrix2x4::zeros();
+        h[(0, 0)] = 1.0;
+        h[(1, 1)] = 1.0;
+        let y = z - self.position();
+        let s = h * self.p * h.transpose() + r;
+        let Some(s_inv) = s.try_inverse() else {
+            return UpdateOutcome::Invalid;
+        };
+        let nis = (y.transpose() * s_inv * y)[(0, 0)];
+        if !nis.is_finite() || nis < 0.0 {
+            return UpdateOutcome::Invalid;
+        }
+        if nis > gate_nis {
+            return UpdateOutcome::Gated { nis };
+        }
+        let k = self.p * h.transpose() * s_inv;
+        self.x += k * y;
+        let ikh = Matrix4::identity() - k * h;
+        self.p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
+        self.symmetrize();
+        UpdateOutcome::Applied { nis }
+    }
+
+    /// Fuses one range (EKF, SAIL-style range-level fusion: works with one or two anchors).
+    /// h(x) = √((p_x − a_x)² + (p_y − a_y)² + Δz²), H = [(p_x − a_x)/h, (p_y − a_y)/h, 0, 0].
+    /// Gate: reject when y²/S > `gate_nis` (χ²₁: 10.8 is the 99.9 % point).
+    pub fn update_range(&mut self, obs: &RangeObs, gate_nis: f64) -> UpdateOutcome {
+        let vals = [
+            obs.anchor_x_m,
+            obs.anchor_y_m,
+            obs.dz_m,
+            obs.distance_m,
+            obs.std_m,
+        ];
+        if !vals.iter().all(|v| v.is_finite()) || obs.std_m <= 0.0 {
+            return UpdateOutcome::Invalid;
+        }
+        let (dx, dy) = (self.x[0] - obs.anchor_x_m, self.x[1] - obs.anchor_y_m);
+        let pred = (dx * dx + dy * dy + obs.dz_m * obs.dz_m).sqrt();
+        if pred < 1e-3 {
+            // At the anchor the direction is undefined: no information on position.
+            return UpdateOutcome::Invalid;
+        }
+        let h = nalgebra::RowVector4::new(dx / pred, dy / pred, 0.0, 0.0);
+        let y = obs.distance_m - pred;
+        let r = obs.std_m * obs.std_m;
+        let s = (h * self.p * h.transpose())[(0, 0)] + r;
+        if !(s > 0.0) {
+            return UpdateOutcome::Invalid;
+        }
+        let nis = y * y / s;
+        if nis > gate_nis {
+            return UpdateOutcome::Gated { nis };
+        }
+        let k = self.p * h.transpose() / s;
+        self.x += k * y;
+        // Joseph form, as in update_position.
+        let ikh = Matrix4::identity() - k * h;
+        self.p = ikh * self.p * ikh.transpose() + k * k.transpose() * r;
+        self.symmetrize();
+        UpdateOutcome::Applied { nis }
+    }
+}
+
 /// √λ_max of a 2×2 symmetric covariance, m.
 pub fn semi_major_m(c: &Matrix2<f64>) -> f64 {
     let (a, b, d) = (c[(0, 0)], c[(0, 1)], c[(1, 1)]);
@@ -204,6 +323,47 @@ mod tests {
             e.p[(0, 0)].sqrt()
         );
         assert!(e.p[(1, 1)] < 1e-9);
+    }
+
+    #[test]
+    fn position_update_pulls_and_shrinks() {
+        let mut e = Estimate::new(Vector2::new(0.0, 0.0), 2.0, 0.1, 0.1);
+        let out = e.update_position(Vector2::new(1.0, 0.0), Matrix2::identity() * 4.0, 13.8);
+        assert!(out.applied());
+        // Equal variances: halfway, variance halved.
+        assert!((e.x[0] - 0.5).abs() < 1e-12);
+        assert!((e.p[(0, 0)] - 2.0).abs() < 1e-12);
+        let gated = e.update_position(Vector2::new(100.0, 0.0), Matrix2::identity(), 13.8);
+        assert!(matches!(gated, UpdateOutcome::Gated { .. }));
+        assert!((e.x[0] - 0.5).abs() < 1e-12, "gated fix leaves the state");
+        let bad = e.update_position(Vector2::new(f64::NAN, 0.0), Matrix2::identity(), 13.8);
+        assert_eq!(bad, UpdateOutcome::Invalid);
+    }
+
+    #[test]
+    fn ranges_from_three_anchors_converge() {
+        let anchors: [(f64, f64); 3] = [(0.0, 0.0), (10.0, 0.0), (0.0, 10.0)];
+        let truth: (f64, f64) = (3.0, 4.0);
+        let mut e = Estimate::new(Vector2::new(5.0, 5.0), 5.0, 0.1, 0.1);
+        for _ in 0..5 {
+            for a in anchors {
+                let d = ((truth.0 - a.0).powi(2) + (truth.1 - a.1).powi(2)).sqrt();
+                let obs = RangeObs {
+                    anchor_x_m: a.0,
+                    anchor_y_m: a.1,
+                    dz_m: 0.0,
+                    distance_m: d,
+                    std_m: 0.1,
+                };
+                assert!(e.update_range(&obs, 1e9).applied());
+            }
+        }
+        assert!(
+            (e.x[0] - 3.0).abs() < 0.05 && (e.x[1] - 4.0).abs() < 0.05,
+            "{}",
+            e.x
+        );
+        assert!(e.semi_major_m() < 0.2);
     }
 
     #[test]
