@@ -29,6 +29,20 @@ pub enum ImportCommand {
         #[arg(long, env = "TOFU_OUT")]
         out: PathBuf,
     },
+    /// Wi-Fi RTT walk of the haiyaoyu indoor data set (cleaned `N13.csv` / `N24.csv` rows).
+    RttHaiyaoyu {
+        /// Cleaned walk file.
+        walk: PathBuf,
+        /// AP coordinates (`AP_idx_*.csv`).
+        #[arg(long, env = "TOFU_APS")]
+        aps: PathBuf,
+        /// Output trace (JSON Lines).
+        #[arg(long, env = "TOFU_OUT")]
+        out: PathBuf,
+        /// Also write the site file (anchors from the AP file).
+        #[arg(long, env = "TOFU_SITE_OUT")]
+        site_out: Option<PathBuf>,
+    },
 }
 
 /// Runs an importer.
@@ -54,6 +68,40 @@ pub fn run(c: ImportCommand) -> Result<()> {
                 .with_context(|| format!("importing {}", file.display()))?;
             write_text(&out, &tofu_core::trace::to_jsonl(&events))?;
             eprintln!("wrote {} events to {}", events.len(), out.display());
+        }
+        ImportCommand::RttHaiyaoyu {
+            walk,
+            aps,
+            out,
+            site_out,
+        } => {
+            let aps_text = read_text(&aps)?;
+            let site = crate::import::rtt_haiyaoyu::site_from_aps(&aps_text, "rtt-haiyaoyu")
+                .with_context(|| format!("reading {}", aps.display()))?;
+            let (events, device) = crate::import::rtt_haiyaoyu::import(&read_text(&walk)?)
+                .with_context(|| format!("importing {}", walk.display()))?;
+            for e in &events {
+                if let tofu_core::EventKind::Range(r) = &e.kind {
+                    if site.anchor(&r.anchor).is_none() {
+                        anyhow::bail!(
+                            "{}: AP `{}` is not in {}",
+                            walk.display(),
+                            r.anchor,
+                            aps.display()
+                        );
+                    }
+                }
+            }
+            write_text(&out, &tofu_core::trace::to_jsonl(&events))?;
+            eprintln!(
+                "wrote {} events of phone {device} to {}",
+                events.len(),
+                out.display()
+            );
+            if let Some(s) = site_out {
+                write_text(&s, &site.to_json())?;
+                eprintln!("wrote site {}", s.display());
+            }
         }
     }
     Ok(())

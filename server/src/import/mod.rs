@@ -2,3 +2,4 @@
 
 pub mod ilc;
 pub mod oxford;
+pub mod rtt_haiyaoyu;

@@ -1,0 +1,307 @@
+//! Wi-Fi RTT walks of the "RTT-Indoor-localization-data-set" (github.com/haiyaoyu, MIT):
+//! cleaned per-sample rows `N13.csv` (phone M1) and `N24.csv` (phone M2).
+//!
+//! Columns: `M1 Time Stamp (ms)` (relative, integer or float), then per AP
+//! `APk True Distance (m), APk RTT Distance (m), APk RTT std (m), APk RSS (dBm)`
+//! (a missing reading is all four 0.0), `AccX..MagZ`, `Azimuth, Pitch, Roll` (rad), and the
+//! truth either as one `M1 Ground Truth` string `"[x, y]"` or as `… Ground Truth_x` /
+//! `… Ground Truth_y` columns (matched by suffix). CRLF line endings. Valid rows with
+//! std 0 occur: the importer keeps the reported value and the range pipeline floors it.
+
+use std::collections::BTreeMap;
+
+use anyhow::{anyhow, bail, Context, Result};
+use tofu_core::site::{Anchor, Site};
+use tofu_core::trace::{Event, EventKind, RangeMeasurement};
+
+struct ApCols {
+    name: String,
+    rtt: usize,
+    std: usize,
+    truth: usize,
+    rss: usize,
+}
+
+/// Index of the column whose header ends with `suffix` (after trimming).
+fn find_suffix(headers: &[String], suffix: &str) -> Option<usize> {
+    headers.iter().position(|h| h.trim().ends_with(suffix))
+}
+
+/// Imports one cleaned walk file. Returns the events (sorted by time) and the phone name.
+pub fn import(text: &str) -> Result<(Vec<Event>, String)> {
+    let mut rdr = csv::ReaderBuilder::new()
+        .flexible(true)
+        .from_reader(text.as_bytes());
+    let headers: Vec<String> = rdr
+        .headers()
+        .context("reading the header row")?
+        .iter()
+        .map(|h| h.trim_start_matches('\u{feff}').trim().to_string())
+        .collect();
+    let ts_col = find_suffix(&headers, "Time Stamp (ms)")
+        .ok_or_else(|| anyhow!("header has no `… Time Stamp (ms)` column"))?;
+    let device = headers[ts_col]
+        .split_whitespace()
+        .next()
+        .unwrap_or("M?")
+        .to_string();
+    // AP columns: "APk RTT Distance (m)" and its siblings.
+    let mut aps = Vec::new();
+    for (i, h) in headers.iter().enumerate() {
+        if let Some(name) = h.strip_suffix(" RTT Distance (m)") {
+            let col = |s: &str| {
+                headers
+                    .iter()
+                    .position(|x| x == &format!("{name} {s}"))
+                    .ok_or_else(|| anyhow!("AP {name}: no `{name} {s}` column"))
+            };
+            aps.push(ApCols {
+                name: name.to_string(),
+                rtt: i,
+                std: col("RTT std (m)")?,
+                truth: col("True Distance (m)")?,
+                rss: col("RSS (dBm)")?,
+            });
+        }
+    }
+    if aps.is_empty() {
+        bail!("header has no `APk RTT Distance (m)` columns");
+    }
+    let imu = [
+        "AccX", "AccY", "AccZ", "GyroX", "GyroY", "GyroZ", "MagX", "MagY", "MagZ",
+    ]
+    .map(|n| headers.iter().position(|h| h == n));
+    let gt_one = find_suffix(&headers, "Ground Truth");
+    let gt_x = find_suffix(&headers, "Ground Truth_x");
+    let gt_y = find_suffix(&headers, "Ground Truth_y");
+    if gt_one.is_none() && (gt_x.is_none() || gt_y.is_none()) {
+        bail!("header has neither `… Ground Truth` nor `… Ground Truth_x`/`_y` columns");
+    }
+    let mut events = Vec::new();
+    for (i, rec) in rdr.records().enumerate() {
+        let line = i + 2;
+        let rec = rec.with_context(|| format!("line {line}: malformed CSV"))?;
+        if rec.iter().all(|f| f.trim().is_empty()) {
+            continue;
+        }
+        let num = |c: usize, what: &str| -> Result<f64> {
+            let s = rec
+                .get(c)
+                .ok_or_else(|| anyhow!("line {line}: missing column `{what}`"))?;
+            let v: f64 = s
+                .trim()
+                .parse()
+                .map_err(|_| anyhow!("line {line}: `{what}` is not a number: {s:?}"))?;
+            if !v.is_finite() {
+                bail!("line {line}: `{what}` is not finite");
+            }
+            Ok(v)
+        };
+        let t = num(ts_col, &headers[ts_col])? / 1000.0;
+        for ap in &aps {
+            let vals = [
+                num(ap.truth, &headers[ap.truth])?,
+                num(ap.rtt, &headers[ap.rtt])?,
+                num(ap.std, &headers[ap.std])?,
+                num(ap.rss, &headers[ap.rss])?,
+            ];
+            if vals.iter().all(|v| *v == 0.0) {
+                continue; // missing reading
+            }
+            if vals[2] < 0.0 {
+                bail!("line {line}: `{}` is negative", headers[ap.std]);
+            }
+            events.push(Event {
+                t,
+                kind: EventKind::Range(RangeMeasurement {
+                    anchor: ap.name.clone(),
+                    distance_m: vals[1],
+                    std_m: vals[2],
+                    device: Some(device.clone()),
+                }),
+            });
+        }
+        if let [Some(ax), Some(ay), Some(az), Some(gx), Some(gy), Some(gz), Some(mx), Some(my), Some(mz)] =
+            imu
+        {
+            events.push(Event {
+                t,
+                kind: EventKind::Accel([num(ax, "AccX")?, num(ay, "AccY")?, num(az, "AccZ")?]),
+            });
+            events.push(Event {
+                t,
+                kind: EventKind::Gyro([num(gx, "GyroX")?, num(gy, "GyroY")?, num(gz, "GyroZ")?]),
+            });
+            events.push(Event {
+                t,
+                kind: EventKind::Mag([num(mx, "MagX")?, num(my, "MagY")?, num(mz, "MagZ")?]),
+            });
+        }
+        let (x, y) = match (gt_x, gt_y) {
+            (Some(cx), Some(cy)) => (num(cx, "Ground Truth_x")?, num(cy, "Ground Truth_y")?),
+            _ => {
+                let c = gt_one.expect("checked above");
+                let s = rec
+                    .get(c)
+                    .ok_or_else(|| anyhow!("line {line}: missing ground truth"))?;
+                parse_point(s)
+                    .ok_or_else(|| anyhow!("line {line}: ground truth {s:?} is not \"[x, y]\""))?
+            }
+        };
+        events.push(Event {
+            t,
+            kind: EventKind::TruthPosition { x, y },
+        });
+    }
+    if events.is_empty() {
+        bail!("no data rows");
+    }
+    // Stable sort: rows are already in time order in the files seen, but be safe.
+    events.sort_by(|a, b| a.t.total_cmp(&b.t));
+    let t0 = events[0].t;
+    for e in &mut events {
+        e.t -= t0;
+    }
+    Ok((events, device))
+}
+
+/// Parses `"[x, y]"`.
+fn parse_point(s: &str) -> Option<(f64, f64)> {
+    let inner = s.trim().strip_prefix('[')?.strip_suffix(']')?;
+    let mut it = inner.split(',').map(|p| p.trim().parse::<f64>());
+    let x = it.next()?.ok()?;
+    let y = it.next()?.ok()?;
+    (it.next().is_none() && x.is_finite() && y.is_finite()).then_some((x, y))
+}
+
+/// Reads `AP_idx_*.csv` (BOM, empty first header cell; rows `APk,x,y` in metres) into a site.
+/// AP heights are not given (true distances are 2D), so z = 0.
+pub fn site_from_aps(text: &str, name: &str) -> Result<Site> {
+    let mut rdr = csv::ReaderBuilder::new()
+        .flexible(true)
+        .from_reader(text.as_bytes());
+    let headers: Vec<String> = rdr
+        .headers()?
+        .iter()
+        .map(|h| h.trim_start_matches('\u{feff}').trim().to_lowercase())
+        .collect();
+    let xi = headers
+        .iter()
+        .position(|h| h == "x")
+        .ok_or_else(|| anyhow!("AP file: no `x` column"))?;
+    let yi = headers
+        .iter()
+        .position(|h| h == "y")
+        .ok_or_else(|| anyhow!("AP file: no `y` column"))?;
+    let mut anchors = Vec::new();
+    for (i, rec) in rdr.records().enumerate() {
+        let line = i + 2;
+        let rec = rec?;
+        let id = rec
+            .get(0)
+            .unwrap_or("")
+            .trim()
+            .trim_start_matches('\u{feff}')
+            .to_string();
+        if id.is_empty() {
+            continue;
+        }
+        let f = |c: usize| -> Result<f64> {
+            rec.get(c)
+                .and_then(|s| s.trim().parse::<f64>().ok())
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| anyhow!("AP file line {line}: column {} is not a number", c + 1))
+        };
+        anchors.push(Anchor {
+            id,
+            x: f(xi)?,
+            y: f(yi)?,
+            z: 0.0,
+            bias_m: None,
+            bias_by_device_m: BTreeMap::new(),
+        });
+    }
+    let site = Site {
+        name: name.to_string(),
+        anchors,
+        ..Site::from_json("{}")?
+    };
+    site.validate()?;
+    Ok(site)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ONE_COLUMN: &str = "M1 Time Stamp (ms),AP1 True Distance (m),AP1 RTT Distance (m),AP1 RTT std (m),AP1 RSS (dBm),AP2 True Distance (m),AP2 RTT Distance (m),AP2 RTT std (m),AP2 RSS (dBm),AccX,AccY,AccZ,GyroX,GyroY,GyroZ,MagX,MagY,MagZ,Azimuth,Pitch,Roll,M1 Ground Truth\r\n\
+0.0,5.0,6.1,0.1,-60,3.0,3.5,0.0,-50,0.1,0.2,9.8,0,0,0.01,20,-5,-40,1.0,0.1,0.0,\"[-2.4, -14.43]\"\r\n\
+250.5,5.0,6.0,0.2,-61,0.0,0.0,0.0,0.0,0.1,0.2,9.8,0,0,0.01,20,-5,-40,1.0,0.1,0.0,\"[-2.5, -14.40]\"\r\n";
+
+    #[test]
+    fn imports_one_column_truth_crlf_missing_and_zero_std() {
+        let (ev, dev) = import(ONE_COLUMN).unwrap();
+        assert_eq!(dev, "M1");
+        let ranges: Vec<_> = ev
+            .iter()
+            .filter_map(|e| match &e.kind {
+                EventKind::Range(r) => Some((e.t, r.clone())),
+                _ => None,
+            })
+            .collect();
+        // Row 2 has AP2 all zero: missing, skipped. Row 1 AP2 has std 0: kept.
+        assert_eq!(ranges.len(), 3);
+        assert_eq!(ranges[1].1.std_m, 0.0);
+        assert_eq!(ranges[1].1.device.as_deref(), Some("M1"));
+        assert!((ranges[2].0 - 0.2505).abs() < 1e-12);
+        let truth: Vec<_> = ev
+            .iter()
+            .filter(|e| matches!(e.kind, EventKind::TruthPosition { .. }))
+            .collect();
+        assert_eq!(
+            truth[0].kind,
+            EventKind::TruthPosition { x: -2.4, y: -14.43 }
+        );
+        assert_eq!(
+            ev.iter()
+                .filter(|e| matches!(e.kind, EventKind::Accel(_)))
+                .count(),
+            2
+        );
+    }
+
+    #[test]
+    fn imports_split_truth_columns() {
+        let text = "M2 Time Stamp (ms),AP1 True Distance (m),AP1 RTT Distance (m),AP1 RTT std (m),AP1 RSS (dBm),M2 Ground Truth_x,M2 Ground Truth_y\n\
+10,5.0,6.1,0.1,-60,1.5,2.5\n";
+        let (ev, dev) = import(text).unwrap();
+        assert_eq!(dev, "M2");
+        assert!(ev
+            .iter()
+            .any(|e| e.kind == EventKind::TruthPosition { x: 1.5, y: 2.5 }));
+    }
+
+    #[test]
+    fn errors_name_the_line() {
+        let bad = ONE_COLUMN.replace("250.5,5.0,6.0", "250.5,5.0,abc");
+        let e = import(&bad).unwrap_err().to_string();
+        assert!(
+            e.contains("line 3") && e.contains("AP1 RTT Distance"),
+            "{e}"
+        );
+        let bad = ONE_COLUMN.replace("\"[-2.5, -14.40]\"", "\"[-2.5]\"");
+        assert!(import(&bad).unwrap_err().to_string().contains("line 3"));
+    }
+
+    #[test]
+    fn reads_ap_file_with_bom() {
+        let s = site_from_aps(
+            "\u{feff},x,y\r\nAP1,-14.44,-11.03\r\nAP3,0,0\r\n",
+            "canteen",
+        )
+        .unwrap();
+        assert_eq!(s.anchors.len(), 2);
+        assert_eq!(s.anchors[0].id, "AP1");
+        assert_eq!(s.anchors[0].x, -14.44);
+    }
+}
