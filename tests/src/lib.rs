@@ -15,3 +15,4 @@ pub fn data_dir() -> PathBuf {
     );
     dir
 }
+pub mod steps_lopo;
