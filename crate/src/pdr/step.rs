@@ -17,9 +17,9 @@
 //!
 //! A first-order low-pass with time constant τ over an interval dt is
 //! `y ← y + α (x − y)`, `α = 1 − exp(−dt/τ)` (exact discretisation of `τ ẏ = x − y` for a
-//! input held over dt), so irregular sampling is handled exactly. Its group delay at low
-//! frequency is τ, so the two cascaded stages delay the signal by `2·lowpass_tau_s`, which is
-//! subtracted from the peak time to give when the step happened.
+//! input held over dt), so irregular sampling is handled exactly. At the step frequency f it
+//! delays the signal by atan(2πfτ)/(2πf); twice that is subtracted from the filtered peak's
+//! time to give when the step happened.
 
 /// A step is reported at most this long after it happened (s).
 pub const MAX_REPORT_DELAY_S: f64 = 0.5;
@@ -34,6 +34,41 @@ const MAX_PLAUSIBLE_ACC_M_S2: f64 = 400.0;
 
 /// Number of recent step intervals whose median gives the step frequency.
 const FREQ_WINDOW: usize = 5;
+
+/// The quiet test's window is split into this many blocks of `quiet_window_s / QUIET_BLOCKS`.
+const QUIET_BLOCKS: usize = 4;
+
+/// Count, mean and sum of squared deviations of |a| over one block (Welford 1962).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Moments {
+    n: f64,
+    mean: f64,
+    m2: f64,
+}
+
+impl Moments {
+    fn add(&mut self, x: f64) {
+        self.n += 1.0;
+        let d = x - self.mean;
+        self.mean += d / self.n;
+        self.m2 += d * (x - self.mean);
+    }
+
+    /// Pooled moments of two sets (Chan, Golub & LeVeque 1979):
+    /// M2 = M2_a + M2_b + δ²·n_a·n_b/n, δ = mean_b − mean_a.
+    fn merge(self, o: Moments) -> Moments {
+        let n = self.n + o.n;
+        if n == 0.0 {
+            return Moments::default();
+        }
+        let d = o.mean - self.mean;
+        Moments {
+            n,
+            mean: self.mean + d * o.n / n,
+            m2: self.m2 + o.m2 + d * d * self.n * o.n / n,
+        }
+    }
+}
 
 /// A detected step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -111,9 +146,12 @@ pub struct StepDetector {
     lp1: f64,
     lp2: f64,
     mean: f64,
-    /// Exponentially weighted mean and variance of |a| for the quiet test.
-    q_mean: f64,
-    q_var: f64,
+    /// Quiet test: moments of |a| in the current block (started at `q_block_t`) and in the
+    /// last full blocks (ring buffer).
+    q_cur: Moments,
+    q_block_t: f64,
+    q_blocks: [Moments; QUIET_BLOCKS],
+    q_next: usize,
     phase: Phase,
     /// Running extreme of the current phase (value, time).
     ext: f64,
@@ -164,8 +202,10 @@ impl StepDetector {
             lp1: 0.0,
             lp2: 0.0,
             mean: 0.0,
-            q_mean: 0.0,
-            q_var: 0.0,
+            q_cur: Moments::default(),
+            q_block_t: 0.0,
+            q_blocks: [Moments::default(); QUIET_BLOCKS],
+            q_next: 0,
             phase: Phase::Rising,
             ext: 0.0,
             ext_t: 0.0,
@@ -217,14 +257,24 @@ impl StepDetector {
         }
     }
 
+    /// Delay of the two low-pass stages at the current step frequency f, s: each stage
+    /// shifts a sinusoid of angular frequency ω = 2πf by atan(ωτ), a delay of atan(ωτ)/ω.
+    fn lowpass_delay_s(&self) -> f64 {
+        let w = std::f64::consts::TAU * self.freq_hz();
+        2.0 * libm::atan(w * self.cfg.lowpass_tau_s) / w
+    }
+
     /// Restarts the filters from magnitude `m` at time `t_s` (first sample, or after a gap).
     fn restart_filters(&mut self, t_s: f64, m: f64) {
         self.start_t = t_s;
         self.lp1 = m;
         self.lp2 = m;
         self.mean = m;
-        self.q_mean = m;
-        self.q_var = 0.0;
+        self.q_cur = Moments::default();
+        self.q_cur.add(m);
+        self.q_block_t = t_s;
+        self.q_blocks = [Moments::default(); QUIET_BLOCKS];
+        self.q_next = 0;
         self.phase = Phase::Rising;
         self.ext = 0.0;
         self.ext_t = t_s;
@@ -267,11 +317,14 @@ impl StepDetector {
         }
         let c = self.cfg;
 
-        // Quiet test: exponentially weighted variance of |a| (West 1979 incremental form).
-        let aq = alpha(dt, c.quiet_window_s);
-        let d = m - self.q_mean;
-        self.q_mean += aq * d;
-        self.q_var = (1.0 - aq) * (self.q_var + aq * d * d);
+        // Quiet test: |a| statistics in blocks of quiet_window_s / QUIET_BLOCKS.
+        if t_s - self.q_block_t >= c.quiet_window_s / QUIET_BLOCKS as f64 {
+            self.q_blocks[self.q_next] = self.q_cur;
+            self.q_next = (self.q_next + 1) % QUIET_BLOCKS;
+            self.q_cur = Moments::default();
+            self.q_block_t = t_s;
+        }
+        self.q_cur.add(m);
 
         // Walking signal s = lp(lp(m)) − mean(m).
         let a_lp = alpha(dt, c.lowpass_tau_s);
@@ -291,7 +344,7 @@ impl StepDetector {
                 } else if s < self.ext - h && self.ext - self.valley >= h {
                     // Peak confirmed.
                     let peak = self.ext;
-                    let step_t = self.ext_t - 2.0 * c.lowpass_tau_s;
+                    let step_t = self.ext_t - self.lowpass_delay_s();
                     self.phase = Phase::Falling;
                     self.ext = s;
                     self.ext_t = t_s;
@@ -351,15 +404,349 @@ impl StepDetector {
         })
     }
 
+    /// Standard deviation of |a| over the last `quiet_window_s` to `1.25·quiet_window_s`
+    /// (the full blocks plus the current one), m/s²; `None` before the window has filled
+    /// since the filters (re)started.
+    pub fn recent_std_m_s2(&self) -> Option<f64> {
+        let t = self.last_t?;
+        if t - self.start_t < self.cfg.quiet_window_s {
+            return None;
+        }
+        let all = self
+            .q_blocks
+            .iter()
+            .fold(self.q_cur, |acc, b| acc.merge(*b));
+        (all.n >= 2.0).then(|| (all.m2.max(0.0) / (all.n - 1.0)).sqrt())
+    }
+
     /// True when the accelerometer has been quiet (no walking motion) recently: the
     /// standard deviation of |a| over about the last `quiet_window_s` is below
-    /// `quiet_std_m_s2`, and at least that much time has passed since the filters started.
+    /// `quiet_std_m_s2` (false until that much time has passed since the filters started).
     pub fn is_quiet(&self) -> bool {
-        match self.last_t {
-            None => false,
-            Some(t) => {
-                t - self.start_t >= self.cfg.quiet_window_s
-                    && self.q_var.sqrt() < self.cfg.quiet_std_m_s2
+        self.recent_std_m_s2()
+            .is_some_and(|sd| sd < self.cfg.quiet_std_m_s2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Tiny seeded generator (SplitMix64) so the tests need no extra dependency.
+    struct Rng(u64);
+    impl Rng {
+        fn uniform(&mut self) -> f64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn normal(&mut self) -> f64 {
+            let u1 = self.uniform().max(1e-300);
+            let u2 = self.uniform();
+            (-2.0 * libm::log(u1)).sqrt() * libm::cos(std::f64::consts::TAU * u2)
+        }
+        /// Next sample time: 1/rate with ±20% jitter.
+        fn next_t(&mut self, t: f64, rate_hz: f64) -> f64 {
+            t + (1.0 + 0.2 * (2.0 * self.uniform() - 1.0)) / rate_hz
+        }
+    }
+
+    const G: f64 = 9.80665;
+
+    /// Unit vector of gravity in the device frame for some tilted orientation.
+    fn up(k: usize) -> [f64; 3] {
+        let v = [
+            [0.0, 0.0, 1.0],
+            [0.0, 1.0, 0.0],
+            [0.3, -0.8, 0.5],
+            [-0.6, 0.1, -0.79],
+        ][k % 4];
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) as f64;
+        let n = n.sqrt();
+        [v[0] / n, v[1] / n, v[2] / n]
+    }
+
+    /// A synthetic walk: vertical bounce at the step frequency (one sharp heel-strike peak per
+    /// step), lateral sway at half of it, with noise; `skip` lists step numbers left out.
+    fn walk(
+        rng: &mut Rng,
+        t0: f64,
+        duration_s: f64,
+        f_hz: f64,
+        rate_hz: f64,
+        k: usize,
+        skip: &[usize],
+    ) -> Vec<(f64, [f64; 3])> {
+        let u = up(k);
+        // A horizontal direction orthogonal to u.
+        let h = if u[2].abs() < 0.9 {
+            [u[1], -u[0], 0.0]
+        } else {
+            [0.0, u[2], -u[1]]
+        };
+        let hn = (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt();
+        let h = [h[0] / hn, h[1] / hn, h[2] / hn];
+        let mut out = Vec::new();
+        let mut t = t0;
+        while t < t0 + duration_s {
+            let ph = (t - t0) * f_hz;
+            let n_step = ph as usize;
+            let x = ph.fract();
+            // Vertical bounce: a cosine at the step frequency (±2 m/s²) plus a sharper heel
+            // strike (2 m/s²), peaking at 0.2 of the step; |a| then has a std of ~1.7 m/s²,
+            // below the 2.3–4.9 m/s² of the Oxford recordings.
+            let bump = if skip.contains(&n_step) {
+                0.0
+            } else {
+                2.0 * libm::cos(std::f64::consts::TAU * (x - 0.2))
+                    + 2.0 * libm::exp(-((x - 0.2) / 0.1).powi(2))
+            };
+            let sway = 0.8 * libm::sin(std::f64::consts::PI * ph);
+            let a = [0, 1, 2].map(|i| (G + bump) * u[i] + sway * h[i] + 0.1 * rng.normal());
+            out.push((t, a));
+            t = rng.next_t(t, rate_hz);
+        }
+        out
+    }
+
+    fn still(
+        rng: &mut Rng,
+        t0: f64,
+        duration_s: f64,
+        rate_hz: f64,
+        noise: f64,
+        offset: f64,
+        k: usize,
+    ) -> Vec<(f64, [f64; 3])> {
+        let u = up(k);
+        let mut out = Vec::new();
+        let mut t = t0;
+        while t < t0 + duration_s {
+            out.push((
+                t,
+                [0, 1, 2].map(|i| (G + offset) * u[i] + noise * rng.normal()),
+            ));
+            t = rng.next_t(t, rate_hz);
+        }
+        out
+    }
+
+    /// Runs the default detector; returns the steps with the time each was reported.
+    fn detect(samples: &[(f64, [f64; 3])]) -> (StepDetector, Vec<(f64, Step)>) {
+        let mut d = StepDetector::new(StepDetectorConfig::default());
+        let mut steps = Vec::new();
+        for &(t, a) in samples {
+            if let Some(s) = d.push(t, a) {
+                steps.push((t, s));
+            }
+        }
+        (d, steps)
+    }
+
+    #[test]
+    fn still_phone_gives_zero_steps_and_is_quiet() {
+        let mut rng = Rng(1);
+        for &rate in &[20.0, 60.0, 200.0] {
+            for (k, &(noise, offset)) in [(0.05, 0.0), (0.1, 0.0), (0.1, 0.3), (0.07, -0.2)]
+                .iter()
+                .enumerate()
+            {
+                let s = still(&mut rng, 0.0, 300.0, rate, noise, offset, k);
+                let (d, steps) = detect(&s);
+                assert_eq!(steps.len(), 0, "{rate} Hz noise {noise} offset {offset}");
+                assert!(d.is_quiet(), "{rate} Hz noise {noise}");
+            }
+        }
+    }
+
+    #[test]
+    fn counts_a_synthetic_walk_in_any_orientation_and_rate() {
+        let mut rng = Rng(2);
+        for &rate in &[20.0, 60.0, 200.0] {
+            for k in 0..4 {
+                let f = 1.6 + 0.2 * k as f64;
+                let s = walk(&mut rng, 5.0, 60.0, f, rate, k, &[]);
+                let (d, steps) = detect(&s);
+                let expected = (60.0 * f) as i64;
+                let n = steps.len() as i64;
+                assert!(
+                    (n - expected).abs() <= 2,
+                    "{rate} Hz orientation {k}: {n} steps, expected {expected}"
+                );
+                assert_eq!(d.steps(), n as u64);
+                for (t_rep, st) in &steps {
+                    assert!(
+                        t_rep - st.t <= MAX_REPORT_DELAY_S && st.t <= *t_rep,
+                        "latency"
+                    );
+                }
+                let last = steps.last().unwrap().1;
+                assert!(
+                    (last.freq_hz - f).abs() < 0.05 * f,
+                    "freq {} vs {f}",
+                    last.freq_hz
+                );
+                assert!(!d.is_quiet(), "walking is not quiet");
+            }
+        }
+    }
+
+    #[test]
+    fn step_time_is_when_the_heel_strike_happened() {
+        let mut rng = Rng(3);
+        let f = 2.0;
+        let s = walk(&mut rng, 0.0, 30.0, f, 100.0, 0, &[]);
+        let (_, steps) = detect(&s);
+        // The bump peaks at 0.2 of each step period: step times should sit near n/f + 0.1 s.
+        let mut off: Vec<f64> = steps.iter().map(|(_, st)| (st.t * f).fract() / f).collect();
+        off.sort_by(f64::total_cmp);
+        let med = off[off.len() / 2];
+        assert!(
+            (med - 0.1).abs() < 0.05,
+            "median step phase {med} s, expected ~0.1 s"
+        );
+    }
+
+    #[test]
+    fn freq_is_robust_to_a_missed_step() {
+        let mut rng = Rng(4);
+        let f = 1.8;
+        let s = walk(&mut rng, 0.0, 20.0, f, 60.0, 1, &[20]);
+        let (_, steps) = detect(&s);
+        for (_, st) in steps.iter().filter(|(_, st)| st.t > 5.0) {
+            assert!(
+                (st.freq_hz - f).abs() < 0.1 * f,
+                "freq {} at {}",
+                st.freq_hz,
+                st.t
+            );
+        }
+    }
+
+    #[test]
+    fn ignores_bad_samples_and_survives_long_gaps() {
+        let mut rng = Rng(5);
+        let f = 1.8;
+        let mut s = walk(&mut rng, 0.0, 30.0, f, 60.0, 2, &[]);
+        // Non-finite samples, repeated and backward timestamps sprinkled in.
+        let mut bad = Vec::new();
+        for (i, &(t, a)) in s.iter().enumerate() {
+            bad.push((t, a));
+            match i % 37 {
+                0 => bad.push((t + 0.001, [f64::NAN, 1.0, 2.0])),
+                1 => bad.push((t, [3.0, 0.0, 9.0])),
+                2 => bad.push((t - 0.5, [0.0, 30.0, 0.0])),
+                3 => bad.push((f64::INFINITY, a)),
+                4 => bad.push((t + 0.002, [f64::INFINITY, 0.0, 0.0])),
+                5 => bad.push((f64::NAN, a)),
+                _ => {}
+            }
+        }
+        let (_, clean) = detect(&s);
+        let (_, dirty) = detect(&bad);
+        assert!(
+            (clean.len() as i64 - dirty.len() as i64).abs() <= 1,
+            "{} vs {}",
+            clean.len(),
+            dirty.len()
+        );
+        // A gap of ten minutes, then a still phone, then walking again.
+        s.extend(still(&mut rng, 630.0, 20.0, 60.0, 0.1, 0.0, 2));
+        s.extend(walk(&mut rng, 650.0, 30.0, f, 60.0, 2, &[]));
+        let (_, steps) = detect(&s);
+        let in_still: Vec<_> = steps
+            .iter()
+            .filter(|(_, st)| st.t > 30.0 && st.t < 650.0)
+            .collect();
+        assert!(
+            in_still.is_empty(),
+            "no step across the gap or while still: {in_still:?}"
+        );
+        let after = steps.iter().filter(|(_, st)| st.t >= 650.0).count() as i64;
+        assert!((after - 54).abs() <= 2, "{after} steps after the gap");
+        assert!(steps
+            .iter()
+            .all(|(_, st)| st.freq_hz.is_finite() && st.freq_hz > 0.0));
+    }
+
+    #[test]
+    fn becomes_quiet_soon_after_walking_stops() {
+        let mut rng = Rng(6);
+        let mut s = walk(&mut rng, 0.0, 20.0, 1.8, 60.0, 0, &[]);
+        s.extend(still(&mut rng, 20.0, 5.0, 60.0, 0.05, 0.0, 0));
+        let mut d = StepDetector::new(StepDetectorConfig::default());
+        let mut quiet_since = None;
+        for &(t, a) in &s {
+            d.push(t, a);
+            if t < 19.9 {
+                assert!(!d.is_quiet() || t < 1.0, "quiet while walking at {t}");
+            }
+            if d.is_quiet() && quiet_since.is_none() && t > 20.0 {
+                quiet_since = Some(t);
+            }
+        }
+        let q = quiet_since.expect("quiet after the walk");
+        assert!(q < 23.0, "quiet only at {q}");
+    }
+
+    #[test]
+    fn reset_forgets_and_bad_config_falls_back() {
+        let mut rng = Rng(7);
+        let s = walk(&mut rng, 0.0, 10.0, 1.8, 60.0, 0, &[]);
+        let mut d = StepDetector::new(StepDetectorConfig {
+            lowpass_tau_s: f64::NAN,
+            min_step_interval_s: -1.0,
+            ..Default::default()
+        });
+        assert_eq!(*d.config(), StepDetectorConfig::default());
+        for &(t, a) in &s {
+            d.push(t, a);
+        }
+        assert!(d.steps() > 10);
+        d.reset();
+        assert_eq!(d.steps(), 0);
+        assert_eq!(d.freq_hz(), DEFAULT_FREQ_HZ);
+        assert!(!d.is_quiet());
+    }
+
+    fn any_f64() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            4 => -50.0..50.0f64,
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(f64::NEG_INFINITY),
+            1 => any::<f64>(),
+            1 => Just(0.0),
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn never_panics_never_nan(
+            samples in proptest::collection::vec((0u8..6, -1.0..3.0f64, any_f64(), any_f64(), any_f64()), 0..400)
+        ) {
+            let mut d = StepDetector::new(StepDetectorConfig::default());
+            let mut t = 0.0;
+            for (mode, dt, x, y, z) in samples {
+                t = match mode {
+                    0 => t + dt.abs() * 0.05,   // ordinary
+                    1 => t,                     // repeated
+                    2 => t - dt.abs(),          // backwards
+                    3 => t + dt.abs() * 200.0,  // long gap
+                    4 => f64::NAN,              // garbage time (t itself keeps its value below)
+                    _ => t + 0.01,
+                };
+                let t_in = t;
+                if !t.is_finite() { t = 0.0; }
+                if let Some(st) = d.push(t_in, [x, y, z]) {
+                    prop_assert!(st.freq_hz.is_finite() && st.freq_hz > 0.0);
+                    prop_assert!(st.t.is_finite());
+                }
+                prop_assert!(d.freq_hz().is_finite());
+                let _ = d.is_quiet();
             }
         }
     }
