@@ -59,6 +59,18 @@ fn main() {
         }
     );
 
+    println!("\nDefault config: step time minus the nearest foot-worn truth step");
+    for p in &files {
+        if let Some((med, p90)) =
+            timing_offsets_s(&detect_all(d, &p.samples), &p.truth_step_times_s)
+        {
+            println!(
+                "{:<12} median {:+.3} s, 90% of |offsets| <= {:.3} s",
+                p.name, med, p90
+            );
+        }
+    }
+
     println!("\nDefault config on resampled files (linear interpolation, ±20% timing jitter):");
     let sel: Vec<&Placement> = files
         .iter()

@@ -25,6 +25,8 @@ pub struct Placement {
     pub truth_steps: u64,
     /// Step count of the authors' own algorithm at the end (`algo_steps` column).
     pub algo_steps: u64,
+    /// Times at which the truth count went up, s.
+    pub truth_step_times_s: Vec<f64>,
 }
 
 /// The six placements in a fixed order.
@@ -58,10 +60,16 @@ pub fn load_placements(data_dir: &Path) -> Vec<Placement> {
             let events = tofu::import::oxford::events_from_rows(&rows).expect("import oxford file");
             let mut samples = Vec::with_capacity(events.len());
             let mut truth_steps = 0;
+            let mut truth_step_times_s = Vec::new();
             for e in &events {
                 match e.kind {
                     EventKind::Accel(a) => samples.push((e.t, a)),
-                    EventKind::TruthSteps(n) => truth_steps = n,
+                    EventKind::TruthSteps(n) => {
+                        if n > truth_steps {
+                            truth_step_times_s.push(e.t);
+                        }
+                        truth_steps = n;
+                    }
                     _ => {}
                 }
             }
@@ -71,6 +79,7 @@ pub fn load_placements(data_dir: &Path) -> Vec<Placement> {
                 samples,
                 truth_steps,
                 algo_steps,
+                truth_step_times_s,
             }
         })
         .collect()
@@ -103,6 +112,42 @@ pub fn run(cfg: StepDetectorConfig, samples: &[Sample]) -> RunResult {
         }
     }
     r
+}
+
+/// Every step `cfg` detects on `samples`, with the time of the sample that reported it.
+pub fn detect_all(cfg: StepDetectorConfig, samples: &[Sample]) -> Vec<(f64, Step)> {
+    let mut det = StepDetector::new(cfg);
+    samples
+        .iter()
+        .filter_map(|&(t, a)| det.push(t, a).map(|s| (t, s)))
+        .collect()
+}
+
+/// Median and 90th percentile of the signed time from each detected step to the nearest
+/// truth step (detected − truth), s. `None` without steps.
+pub fn timing_offsets_s(steps: &[(f64, Step)], truth_times_s: &[f64]) -> Option<(f64, f64)> {
+    if truth_times_s.is_empty() || steps.is_empty() {
+        return None;
+    }
+    let mut d: Vec<f64> = steps
+        .iter()
+        .map(|(_, s)| {
+            let i = truth_times_s.partition_point(|&t| t < s.t);
+            let mut best = f64::INFINITY;
+            for j in [i.saturating_sub(1), i.min(truth_times_s.len() - 1)] {
+                let x = s.t - truth_times_s[j];
+                if x.abs() < best.abs() {
+                    best = x;
+                }
+            }
+            best
+        })
+        .collect();
+    d.sort_by(f64::total_cmp);
+    let med = d[d.len() / 2];
+    let mut a: Vec<f64> = d.iter().map(|x| x.abs()).collect();
+    a.sort_by(f64::total_cmp);
+    Some((med, a[(a.len() * 9) / 10]))
 }
 
 /// Signed step error, % of the truth.

@@ -32,6 +32,10 @@ pub const DEFAULT_FREQ_HZ: f64 = 1.75;
 /// saturate at 8–16 g).
 const MAX_PLAUSIBLE_ACC_M_S2: f64 = 400.0;
 
+/// A timestamp more than this before the previous one may mean the clock was reset (taken
+/// once the next sample follows on from it), s; smaller steps back are ignored.
+const CLOCK_RESET_S: f64 = 60.0;
+
 /// Number of recent step intervals whose median gives the step frequency.
 const FREQ_WINDOW: usize = 5;
 
@@ -115,10 +119,10 @@ impl Default for StepDetectorConfig {
         Self {
             lowpass_tau_s: 0.10,
             mean_tau_s: 1.0,
-            min_amplitude_m_s2: 0.6,
+            min_amplitude_m_s2: 0.8,
             rel_amplitude: 0.3,
             amplitude_tau_s: 3.0,
-            min_step_interval_s: 0.35,
+            min_step_interval_s: 0.3,
             max_step_interval_s: 2.0,
             quiet_std_m_s2: 0.3,
             quiet_window_s: 1.0,
@@ -141,6 +145,8 @@ pub struct StepDetector {
     cfg: StepDetectorConfig,
     /// Time of the last accepted sample, s.
     last_t: Option<f64>,
+    /// A sample (time, |a|) that jumped in time, waiting for the next one to confirm it.
+    pending: Option<(f64, f64)>,
     /// Time the filters (re)started, s.
     start_t: f64,
     lp1: f64,
@@ -198,6 +204,7 @@ impl StepDetector {
         Self {
             cfg,
             last_t: None,
+            pending: None,
             start_t: 0.0,
             lp1: 0.0,
             lp2: 0.0,
@@ -275,10 +282,13 @@ impl StepDetector {
         self.q_block_t = t_s;
         self.q_blocks = [Moments::default(); QUIET_BLOCKS];
         self.q_next = 0;
-        self.phase = Phase::Rising;
+        // Look for a valley first, so that the first peak is measured from a real valley.
+        self.phase = Phase::Falling;
         self.ext = 0.0;
         self.ext_t = t_s;
         self.valley = 0.0;
+        // After a clock reset the amplitude's time stamp belongs to the old time base.
+        self.amp_t = self.amp_t.min(t_s);
     }
 
     /// Recent step amplitude at time `t_s`, decayed since its last update, m/s².
@@ -288,8 +298,10 @@ impl StepDetector {
     }
 
     /// Feeds one accelerometer sample (m/s², device frame, with gravity) taken at `t_s` (s).
-    /// Returns a step when one is confirmed. Non-finite samples and times that do not
-    /// advance are ignored.
+    /// Returns a step when one is confirmed. Non-finite or implausible (> 400 m/s²) samples
+    /// and times that do not advance are ignored; after a gap longer than `max_gap_s` the
+    /// filters restart, and a time more than 60 s back is taken as a clock reset; such a jump
+    /// is only taken when the next sample follows on from it, so one outlier is dropped.
     pub fn push(&mut self, t_s: f64, acc_m_s2: [f64; 3]) -> Option<Step> {
         if !t_s.is_finite() || acc_m_s2.iter().any(|v| !v.is_finite()) {
             return None;
@@ -299,22 +311,38 @@ impl StepDetector {
         if !m.is_finite() || m > MAX_PLAUSIBLE_ACC_M_S2 {
             return None;
         }
-        let dt = match self.last_t {
-            None => {
-                self.last_t = Some(t_s);
-                self.restart_filters(t_s, m);
-                return None;
-            }
-            Some(p) => t_s - p,
-        };
-        if !(dt > 0.0) {
-            return None; // repeated or backward timestamp
-        }
-        self.last_t = Some(t_s);
-        if !dt.is_finite() || dt > self.cfg.max_gap_s {
+        let Some(prev_t) = self.last_t else {
+            self.last_t = Some(t_s);
             self.restart_filters(t_s, m);
             return None;
+        };
+        let max_gap = self.cfg.max_gap_s;
+        let mut dt = t_s - prev_t;
+        if dt > 0.0 && dt <= max_gap {
+            self.pending = None;
+        } else if (-CLOCK_RESET_S..=0.0).contains(&dt) {
+            return None; // repeated or slightly backward timestamp
+        } else {
+            // A jump: a gap forward, or far back (clock reset), or a bogus time. It is taken
+            // only once the next sample follows on from it; a lone outlier is dropped.
+            match self.pending {
+                Some((pt, pm)) if t_s - pt > 0.0 && t_s - pt <= max_gap => {
+                    if pt < prev_t {
+                        // New time base: step times of the old one mean nothing now.
+                        self.last_step_t = None;
+                        self.n_intervals = 0;
+                    }
+                    self.restart_filters(pt, pm);
+                    self.pending = None;
+                    dt = t_s - pt;
+                }
+                _ => {
+                    self.pending = Some((t_s, m));
+                    return None;
+                }
+            }
         }
+        self.last_t = Some(t_s);
         let c = self.cfg;
 
         // Quiet test: |a| statistics in blocks of quiet_window_s / QUIET_BLOCKS.
@@ -458,14 +486,13 @@ mod tests {
 
     /// Unit vector of gravity in the device frame for some tilted orientation.
     fn up(k: usize) -> [f64; 3] {
-        let v = [
+        let v: [f64; 3] = [
             [0.0, 0.0, 1.0],
             [0.0, 1.0, 0.0],
             [0.3, -0.8, 0.5],
             [-0.6, 0.1, -0.79],
         ][k % 4];
-        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) as f64;
-        let n = n.sqrt();
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         [v[0] / n, v[1] / n, v[2] / n]
     }
 
@@ -670,6 +697,31 @@ mod tests {
         assert!(steps
             .iter()
             .all(|(_, st)| st.freq_hz.is_finite() && st.freq_hz > 0.0));
+    }
+
+    #[test]
+    fn a_lone_time_outlier_is_dropped_and_a_clock_reset_is_followed() {
+        let mut rng = Rng(8);
+        let f = 1.8;
+        let s = walk(&mut rng, 100.0, 40.0, f, 60.0, 3, &[]);
+        let (_, clean) = detect(&s);
+        // One sample far ahead, one far back: neither may freeze or restart the detector.
+        let mut glitchy = s.clone();
+        glitchy.insert(600, (1e9, s[600].1));
+        glitchy.insert(1200, (0.0, s[1200].1));
+        let (_, g) = detect(&glitchy);
+        assert_eq!(g.len(), clean.len());
+        // The clock restarts from 0 half-way: counting goes on in the new time base.
+        let mut reset = s[..1200].to_vec();
+        reset.extend(s[1200..].iter().map(|&(t, a)| (t - s[1200].0, a)));
+        let (_, r) = detect(&reset);
+        assert!(
+            (r.len() as i64 - clean.len() as i64).abs() <= 2,
+            "{} vs {}",
+            r.len(),
+            clean.len()
+        );
+        assert!(r.iter().all(|(_, st)| (st.freq_hz - f).abs() < 0.2));
     }
 
     #[test]
