@@ -24,3 +24,4 @@ pub fn data_dir() -> PathBuf {
     );
     dir
 }
+pub mod steps_lopo;
