@@ -5,9 +5,15 @@ use std::path::PathBuf;
 /// `../shared/data` relative to the repository root, or `$TOFU_DATA_DIR` when set.
 /// Panics with a clear message when the data is missing: tests that need it fail, never skip.
 pub fn data_dir() -> PathBuf {
-    let dir = std::env::var_os("TOFU_DATA_DIR").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("..").join("shared").join("data")
-    });
+    let dir = std::env::var_os("TOFU_DATA_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+                .join("..")
+                .join("..")
+                .join("shared")
+                .join("data")
+        });
     assert!(
         dir.join("README.md").exists(),
         "shared real data not found at {} (set TOFU_DATA_DIR): these tests need it",
@@ -15,3 +21,5 @@ pub fn data_dir() -> PathBuf {
     );
     dir
 }
+
+pub mod heading_eval;

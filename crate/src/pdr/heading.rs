@@ -16,12 +16,23 @@
 //!   innovation is implausible against the gyro's prediction (indoor magnetic disturbances).
 //!
 //! ## Which source the default uses, and why
-//! Measured on the six Microsoft ILC 2.0 walks (site 1, F1; `cargo run --release -p
-//! tofu-tests --example heading_eval`), error of each source against the truth direction of
-//! travel after removing one constant offset estimated leave-one-walk-out: see
-//! `tests/src/heading_eval.rs` and the table in its module doc. The default is the source
-//! with the lowest pooled LOWO error there; when that source has no data (no quaternion in
-//! the trace, no gyro), [`HeadingFilter::heading_rad`] falls back as documented on it.
+//! Measured on the six Microsoft ILC 2.0 walks (site 1, F1, Android OPPO PBCM10; data:
+//! github.com/location-competition/indoor-location-competition-20, MIT) against the truth
+//! direction of travel, middle half of straight segments ≥ 2 m, one constant offset per
+//! source removed leave-one-walk-out (LOWO), 1618 samples (`cargo run --release -p
+//! tofu-tests --example heading_eval`; method in `tests/src/heading_eval.rs`), degrees:
+//!
+//! | source      | raw offset | LOWO mean | LOWO p90 | white std |
+//! |-------------|-----------:|----------:|---------:|----------:|
+//! | Quaternion  |        5.2 |      10.4 |     30.3 |       6.3 |
+//! | TiltCompass |        5.9 |      12.9 |     30.6 |      11.0 |
+//! | GyroCompass |        5.6 |      10.6 |     30.0 |       6.1 |
+//!
+//! The default is `Quaternion`, the lowest LOWO mean, falling back to `GyroCompass`
+//! (0.2° behind, a tie within the noise of 21 waypoints) when the platform gives no
+//! absolute orientation; both clearly beat the raw tilt compass (half its white scatter).
+//! The fused filter is insensitive to its noise figures on these walks (LOWO mean
+//! 10.6–11.0° over a 30× range of each), so they stay at their a-priori values.
 
 use core::f64::consts::PI;
 
@@ -92,7 +103,7 @@ pub struct HeadingConfig {
 impl Default for HeadingConfig {
     fn default() -> Self {
         Self {
-            source: HeadingSource::GyroCompass,
+            source: HeadingSource::Quaternion,
             gravity_tau_s: 0.5,
             mag_tau_s: 0.5,
             fused_gravity_tau_s: 2.0,
@@ -107,7 +118,8 @@ impl Default for HeadingConfig {
             max_reject_s: 10.0,
             gyro_stale_s: 0.5,
             quat_stale_s: 1.0,
-            white_std_rad: [0.1, 0.1, 0.1],
+            // Measured within-segment scatter on the ILC walks: 6.3°, 11.0°, 6.1°.
+            white_std_rad: [0.11, 0.19, 0.106],
         }
     }
 }
@@ -490,7 +502,12 @@ impl HeadingFilter {
     /// `Quaternion` falls back to `GyroCompass` while the quaternion is missing or stale;
     /// `GyroCompass` follows the compass alone while the gyro is missing.
     pub fn heading_rad(&self) -> Option<f64> {
-        self.heading_of(self.cfg.source)
+        match self.cfg.source {
+            HeadingSource::Quaternion => self
+                .heading_of(HeadingSource::Quaternion)
+                .or_else(|| self.heading_of(HeadingSource::GyroCompass)),
+            s => self.heading_of(s),
+        }
     }
 
     /// The bearing (as [`Self::heading_rad`]) that a given source gives now, without
@@ -499,9 +516,6 @@ impl HeadingFilter {
         match source {
             HeadingSource::Quaternion => match (self.quat, self.t_latest) {
                 (Some((tq, b)), Some(tl)) if tl - tq <= self.cfg.quat_stale_s => Some(b),
-                _ if self.cfg.source == HeadingSource::Quaternion => {
-                    self.heading_of(HeadingSource::GyroCompass)
-                }
                 _ => None,
             },
             HeadingSource::TiltCompass => self.compass_rad,
@@ -777,7 +791,7 @@ mod tests {
             f.gyro(t, [0.0; 3]);
             f.mag(t, to_device(rows, field));
             if t > 5.0 {
-                max_dev = max_dev.max(f.heading_rad().unwrap().abs());
+                max_dev = max_dev.max(f.heading_of(HeadingSource::GyroCompass).unwrap().abs());
                 tilt_max = tilt_max.max(f.heading_of(HeadingSource::TiltCompass).unwrap().abs());
             }
         }
@@ -805,17 +819,42 @@ mod tests {
             f.gyro(tt, [0.0; 3]);
             f.mag(tt, to_device(rows, strong));
         }
-        assert!(crate::angle::abs_error(f.heading_rad().unwrap(), 90.0 * DEG) < 2.0 * DEG);
+        assert!(
+            crate::angle::abs_error(
+                f.heading_of(HeadingSource::GyroCompass).unwrap(),
+                90.0 * DEG
+            ) < 2.0 * DEG
+        );
         // A 100 s gap, then the phone is at 180°: the filter re-converges.
         let t2 = t + 102.0;
         feed_static(&mut f, attitude(180.0 * DEG, 0.0), t2, 5.0);
-        assert!(crate::angle::abs_error(f.heading_rad().unwrap(), 180.0 * DEG) < 2.0 * DEG);
+        assert!(
+            crate::angle::abs_error(
+                f.heading_of(HeadingSource::GyroCompass).unwrap(),
+                180.0 * DEG
+            ) < 2.0 * DEG
+        );
         // Non-advancing times and NaN samples change nothing.
         let before = f.heading_rad();
         f.mag(t2, [f64::NAN, 1.0, 2.0]);
         f.gyro(t2, [10.0, 0.0, 0.0]);
         f.accel(f64::NAN, [1.0, 0.0, 0.0]);
         assert_eq!(f.heading_rad(), before);
+    }
+
+    #[test]
+    fn default_quaternion_source_falls_back_to_the_fused_heading() {
+        let mut f = HeadingFilter::default();
+        assert_eq!(f.config().source, HeadingSource::Quaternion);
+        let t = feed_static(&mut f, attitude(60.0 * DEG, 10.0 * DEG), 0.0, 1.0);
+        assert_eq!(f.heading_rad(), f.heading_of(HeadingSource::GyroCompass));
+        assert_eq!(f.heading_of(HeadingSource::Quaternion), None);
+        f.orientation(t, [0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(f.heading_rad(), Some(0.0));
+        // No quaternion for more than quat_stale_s: back to the fused heading.
+        feed_static(&mut f, attitude(60.0 * DEG, 10.0 * DEG), t + 0.02, 1.5);
+        assert!(crate::angle::abs_error(f.heading_rad().unwrap(), 60.0 * DEG) < 1e-6);
+        assert!((f.heading_std_rad() - f.config().white_std_rad[2]).abs() < 1e-12);
     }
 
     #[test]

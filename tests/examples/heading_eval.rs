@@ -1,0 +1,45 @@
+//! Prints the heading accuracy of each source on the six Microsoft ILC 2.0 walks
+//! (site 1, F1; github.com/location-competition/indoor-location-competition-20, MIT).
+//!
+//! `cargo run --release -p tofu-tests --example heading_eval`
+
+use tofu_core::pdr::heading::HeadingConfig;
+use tofu_tests::heading_eval::{evaluate_ilc, format_table};
+
+fn main() {
+    let cfg = HeadingConfig::default();
+    let reports = evaluate_ilc(cfg);
+    println!("Heading error vs. truth direction of travel, ILC 2.0 site 1 F1, 6 walks");
+    println!("(middle half of straight segments >= 2 m; offset removed leave-one-walk-out)\n");
+    print!("{}", format_table(&reports));
+    let best = reports
+        .iter()
+        .min_by(|a, b| a.lowo_mean_rad.total_cmp(&b.lowo_mean_rad))
+        .map(|r| r.source);
+    println!(
+        "\nlowest LOWO mean: {best:?}; HeadingConfig::default().source = {:?}",
+        cfg.source
+    );
+
+    // Sensitivity of the fused filter to its two a-priori noise figures (for information
+    // only: the defaults were not chosen from this, which would be tuning on the test set).
+    println!("\nGyroCompass sensitivity (LOWO mean / p90, deg):");
+    println!("gyro_rw rad/sqrt(s)  compass_std 0.05   0.10   0.20   0.40");
+    for rw in [0.003, 0.01, 0.03, 0.1] {
+        let mut line = format!("{rw:>19}");
+        for cs in [0.05, 0.1, 0.2, 0.4] {
+            let c = HeadingConfig {
+                gyro_heading_rw_rad_per_sqrt_s: rw,
+                compass_std_rad: cs,
+                ..HeadingConfig::default()
+            };
+            let r = &evaluate_ilc(c)[2];
+            line.push_str(&format!(
+                "  {:>4.1}/{:<4.1}",
+                r.lowo_mean_rad.to_degrees(),
+                r.lowo_p90_rad.to_degrees()
+            ));
+        }
+        println!("{line}");
+    }
+}

@@ -1,0 +1,336 @@
+//! Heading accuracy of each [`HeadingSource`] on the Microsoft ILC 2.0 walks (site 1, F1;
+//! github.com/location-competition/indoor-location-competition-20, MIT).
+//!
+//! Truth: the walker goes straight between consecutive `TYPE_WAYPOINT`s, so the direction
+//! of travel on a segment is the bearing of the waypoint displacement in the floor frame
+//! (north-up, x right, y up: bearing = atan2(dx, dy)). Only segments of ≥ 2 m count, and
+//! only heading samples in the middle half of each segment's time span (away from turns).
+//! The phone's magnetic bearing differs from the floor bearing by a constant (declination,
+//! the floor plan's rotation, how the phone sits in the hand): per source, one offset is the
+//! circular mean of the errors on the other five walks (leave-one-walk-out, LOWO), removed
+//! before scoring the sixth. Errors are wrapped by `abs_error` (thesis eq. 4.2).
+//! Statistics pool every scored heading sample (one per accelerometer sample, ~50 Hz), so a
+//! walk weighs by its straight-walking time.
+
+use tofu_core::angle::{abs_error, wrap_pi};
+use tofu_core::pdr::heading::{HeadingConfig, HeadingFilter, HeadingSource};
+use tofu_core::{Event, EventKind};
+
+/// All sources, in report order.
+pub const SOURCES: [HeadingSource; 3] = [
+    HeadingSource::Quaternion,
+    HeadingSource::TiltCompass,
+    HeadingSource::GyroCompass,
+];
+
+/// Minimum straight segment length scored, m.
+pub const MIN_SEGMENT_M: f64 = 2.0;
+
+/// A straight piece of a walk between two waypoints.
+#[derive(Debug, Clone, Copy)]
+pub struct Segment {
+    /// Start and end time, s.
+    pub t0: f64,
+    /// End time, s.
+    pub t1: f64,
+    /// Floor-frame bearing of travel, rad.
+    pub bearing_rad: f64,
+    /// Length, m.
+    pub length_m: f64,
+}
+
+/// Signed errors (heading − truth bearing, wrapped) of one source on one walk, with the
+/// index of the segment each sample belongs to.
+#[derive(Debug, Clone, Default)]
+pub struct WalkErrors {
+    /// Walk name (file stem).
+    pub name: String,
+    /// Per source (index as [`SOURCES`]): (segment index, signed error rad).
+    pub errors: [Vec<(usize, f64)>; 3],
+    /// Scored segments.
+    pub segments: Vec<Segment>,
+}
+
+/// The straight segments (≥ [`MIN_SEGMENT_M`]) of a trace's truth positions.
+pub fn segments(events: &[Event]) -> Vec<Segment> {
+    let wps: Vec<(f64, f64, f64)> = events
+        .iter()
+        .filter_map(|e| match e.kind {
+            EventKind::TruthPosition { x, y } => Some((e.t, x, y)),
+            _ => None,
+        })
+        .collect();
+    wps.windows(2)
+        .filter_map(|w| {
+            let (dx, dy) = (w[1].1 - w[0].1, w[1].2 - w[0].2);
+            let length_m = (dx * dx + dy * dy).sqrt();
+            (length_m >= MIN_SEGMENT_M && w[1].0 > w[0].0).then(|| Segment {
+                t0: w[0].0,
+                t1: w[1].0,
+                bearing_rad: libm::atan2(dx, dy),
+                length_m,
+            })
+        })
+        .collect()
+}
+
+/// Runs one filter over a walk and collects each source's signed error in the middle half
+/// of every segment, sampled at each accelerometer sample.
+pub fn walk_errors(name: &str, events: &[Event], cfg: HeadingConfig) -> WalkErrors {
+    let segs = segments(events);
+    let mut f = HeadingFilter::new(cfg);
+    let mut out = WalkErrors {
+        name: name.to_string(),
+        segments: segs.clone(),
+        ..Default::default()
+    };
+    for e in events {
+        match e.kind {
+            EventKind::Accel(a) => f.accel(e.t, a),
+            EventKind::Gyro(w) => f.gyro(e.t, w),
+            EventKind::Mag(m) => f.mag(e.t, m),
+            EventKind::Orientation(q) => f.orientation(e.t, q),
+            _ => {}
+        }
+        if !matches!(e.kind, EventKind::Accel(_)) {
+            continue;
+        }
+        let Some(si) = segs.iter().position(|s| {
+            let q = 0.25 * (s.t1 - s.t0);
+            e.t >= s.t0 + q && e.t <= s.t1 - q
+        }) else {
+            continue;
+        };
+        for (k, src) in SOURCES.iter().enumerate() {
+            if let Some(h) = f.heading_of(*src) {
+                out.errors[k].push((si, wrap_pi(h - segs[si].bearing_rad)));
+            }
+        }
+    }
+    out
+}
+
+/// Circular mean of angles (rad): atan2(Σ sin, Σ cos); 0 for no angles.
+pub fn circular_mean(angles: impl Iterator<Item = f64>) -> f64 {
+    let (mut s, mut c) = (0.0, 0.0);
+    for a in angles {
+        s += libm::sin(a);
+        c += libm::cos(a);
+    }
+    if s == 0.0 && c == 0.0 {
+        0.0
+    } else {
+        libm::atan2(s, c)
+    }
+}
+
+/// Mean and 90th percentile (nearest rank) of non-negative errors; (NaN, NaN) when empty.
+pub fn mean_p90(errs: &[f64]) -> (f64, f64) {
+    if errs.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let mut v = errs.to_vec();
+    v.sort_by(f64::total_cmp);
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    let rank = ((0.9 * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    (mean, v[rank - 1])
+}
+
+/// One source's scores. Angles in rad.
+#[derive(Debug, Clone)]
+pub struct SourceReport {
+    /// The source.
+    pub source: HeadingSource,
+    /// Circular mean signed error over all six walks (the raw offset), rad.
+    pub raw_offset_rad: f64,
+    /// Mean and p90 |error| with no offset removed, rad.
+    pub raw_mean_rad: f64,
+    /// p90 of the raw |error|, rad.
+    pub raw_p90_rad: f64,
+    /// Pooled mean |error| after removing the LOWO offset, rad.
+    pub lowo_mean_rad: f64,
+    /// Pooled p90 |error| after removing the LOWO offset, rad.
+    pub lowo_p90_rad: f64,
+    /// Per walk: (name, LOWO offset used, LOWO mean |error|, samples).
+    pub per_walk: Vec<(String, f64, f64, usize)>,
+    /// RMS scatter of the error about each segment's own circular mean (the white part), rad.
+    pub white_std_rad: f64,
+    /// Scored samples.
+    pub samples: usize,
+}
+
+/// Scores every source over the walks (LOWO offset per source).
+pub fn evaluate(walks: &[WalkErrors]) -> Vec<SourceReport> {
+    SOURCES
+        .iter()
+        .enumerate()
+        .map(|(k, &source)| {
+            let all = || {
+                walks
+                    .iter()
+                    .flat_map(|w| w.errors[k].iter().map(|&(_, e)| e))
+            };
+            let raw_offset_rad = circular_mean(all());
+            let raw: Vec<f64> = all().map(|e| e.abs()).collect();
+            let (raw_mean_rad, raw_p90_rad) = mean_p90(&raw);
+            let mut pooled = Vec::new();
+            let mut per_walk = Vec::new();
+            for (i, w) in walks.iter().enumerate() {
+                let off = circular_mean(
+                    walks
+                        .iter()
+                        .enumerate()
+                        .filter(|(j, _)| *j != i)
+                        .flat_map(|(_, o)| o.errors[k].iter().map(|&(_, e)| e)),
+                );
+                let errs: Vec<f64> = w.errors[k]
+                    .iter()
+                    .map(|&(_, e)| abs_error(e, off))
+                    .collect();
+                per_walk.push((w.name.clone(), off, mean_p90(&errs).0, errs.len()));
+                pooled.extend(errs);
+            }
+            let (lowo_mean_rad, lowo_p90_rad) = mean_p90(&pooled);
+            // White part: scatter about each segment's own mean.
+            let (mut ss, mut n) = (0.0, 0usize);
+            for w in walks {
+                for si in 0..w.segments.len() {
+                    let e: Vec<f64> = w.errors[k]
+                        .iter()
+                        .filter(|(s, _)| *s == si)
+                        .map(|&(_, e)| e)
+                        .collect();
+                    let m = circular_mean(e.iter().copied());
+                    ss += e.iter().map(|&x| wrap_pi(x - m).powi(2)).sum::<f64>();
+                    n += e.len();
+                }
+            }
+            let white_std_rad = if n > 0 {
+                (ss / n as f64).sqrt()
+            } else {
+                f64::NAN
+            };
+            SourceReport {
+                source,
+                raw_offset_rad,
+                raw_mean_rad,
+                raw_p90_rad,
+                lowo_mean_rad,
+                lowo_p90_rad,
+                per_walk,
+                white_std_rad,
+                samples: pooled.len(),
+            }
+        })
+        .collect()
+}
+
+/// Imports the six ILC walks from the shared data (sorted by file name).
+pub fn load_ilc_walks() -> Vec<(String, Vec<Event>)> {
+    let dir = crate::data_dir()
+        .join("ilc20-site1-F1")
+        .join("path_data_files");
+    let mut paths: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "txt"))
+        .collect();
+    paths.sort();
+    assert_eq!(
+        paths.len(),
+        6,
+        "six ILC walks expected in {}",
+        dir.display()
+    );
+    paths
+        .iter()
+        .map(|p| {
+            let text =
+                std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            let evs =
+                tofu::import::ilc::import(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            (
+                p.file_stem()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+                    .into_owned(),
+                evs,
+            )
+        })
+        .collect()
+}
+
+/// Runs the whole evaluation with `cfg` on the ILC walks.
+pub fn evaluate_ilc(cfg: HeadingConfig) -> Vec<SourceReport> {
+    let walks: Vec<WalkErrors> = load_ilc_walks()
+        .iter()
+        .map(|(n, evs)| walk_errors(n, evs, cfg))
+        .collect();
+    evaluate(&walks)
+}
+
+/// The report as a plain-text table, degrees.
+pub fn format_table(reports: &[SourceReport]) -> String {
+    let d = |r: f64| r.to_degrees();
+    let mut s = String::new();
+    s.push_str("source        samples  raw_offset  raw_mean  raw_p90  LOWO_mean  LOWO_p90  white_std   (deg)\n");
+    for r in reports {
+        s.push_str(&format!(
+            "{:<12} {:>8} {:>11.1} {:>9.1} {:>8.1} {:>10.1} {:>9.1} {:>10.1}\n",
+            format!("{:?}", r.source),
+            r.samples,
+            d(r.raw_offset_rad),
+            d(r.raw_mean_rad),
+            d(r.raw_p90_rad),
+            d(r.lowo_mean_rad),
+            d(r.lowo_p90_rad),
+            d(r.white_std_rad)
+        ));
+    }
+    s.push_str("\nper walk: LOWO mean |error| (offset used), deg\n");
+    s.push_str(&format!("{:<26}", "walk"));
+    for r in reports {
+        s.push_str(&format!("{:>22}", format!("{:?}", r.source)));
+    }
+    s.push('\n');
+    if let Some(first) = reports.first() {
+        for (i, (name, _, _, n)) in first.per_walk.iter().enumerate() {
+            s.push_str(&format!("{:<20}{:>6}", name, n));
+            for r in reports {
+                let (_, off, m, _) = &r.per_walk[i];
+                s.push_str(&format!("{:>14.1} ({:>5.1})", d(*m), d(*off)));
+            }
+            s.push('\n');
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn circular_mean_wraps() {
+        let m = circular_mean([3.0, -3.0].into_iter());
+        assert!((m.abs() - core::f64::consts::PI).abs() < 1e-9);
+        assert_eq!(
+            mean_p90(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0]),
+            (5.5, 9.0)
+        );
+    }
+
+    #[test]
+    fn segments_skip_short_hops() {
+        let ev = |t, x, y| Event {
+            t,
+            kind: EventKind::TruthPosition { x, y },
+        };
+        let s = segments(&[ev(0.0, 0.0, 0.0), ev(1.0, 0.0, 1.0), ev(3.0, 3.0, 1.0)]);
+        assert_eq!(s.len(), 1);
+        assert!(
+            (s[0].bearing_rad - core::f64::consts::FRAC_PI_2).abs() < 1e-12,
+            "east"
+        );
+    }
+}
