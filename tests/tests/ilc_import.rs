@@ -6,7 +6,9 @@ use tofu_core::trace::{parse_trace, to_jsonl};
 use tofu_core::EventKind;
 
 fn walks() -> Vec<std::path::PathBuf> {
-    let dir = tofu_tests::data_dir().join("ilc20-site1-F1").join("path_data_files");
+    let dir = tofu_tests::data_dir()
+        .join("ilc20-site1-F1")
+        .join("path_data_files");
     let mut v: Vec<_> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .map(|e| e.unwrap().path())
@@ -25,12 +27,24 @@ fn imports_all_six_walks() {
         let text = std::fs::read_to_string(&path).unwrap();
         let evs = tofu::import::ilc::import(&text).unwrap();
         // Expected counts straight from the file, by line type.
-        let count = |ty: &str| text.lines().filter(|l| l.split('\t').nth(1) == Some(ty)).count();
+        let count = |ty: &str| {
+            text.lines()
+                .filter(|l| l.split('\t').nth(1) == Some(ty))
+                .count()
+        };
         let n = |f: fn(&EventKind) -> bool| evs.iter().filter(|e| f(&e.kind)).count();
         let n_acc = n(|k| matches!(k, EventKind::Accel(_)));
         assert_eq!(n_acc, count("TYPE_ACCELEROMETER"), "{name}");
-        assert_eq!(n(|k| matches!(k, EventKind::Gyro(_))), count("TYPE_GYROSCOPE"), "{name}");
-        assert_eq!(n(|k| matches!(k, EventKind::Mag(_))), count("TYPE_MAGNETIC_FIELD"), "{name}");
+        assert_eq!(
+            n(|k| matches!(k, EventKind::Gyro(_))),
+            count("TYPE_GYROSCOPE"),
+            "{name}"
+        );
+        assert_eq!(
+            n(|k| matches!(k, EventKind::Mag(_))),
+            count("TYPE_MAGNETIC_FIELD"),
+            "{name}"
+        );
         assert_eq!(
             n(|k| matches!(k, EventKind::Orientation(_))),
             count("TYPE_ROTATION_VECTOR"),
@@ -40,11 +54,18 @@ fn imports_all_six_walks() {
         assert_eq!(n_wp, count("TYPE_WAYPOINT"), "{name}");
         assert!(n_wp >= 2, "{name}: waypoints present");
         waypoints_total += n_wp;
-        assert_eq!(evs.len(), 4 * n_acc + n_wp, "{name}: nothing else (equal sensor counts)");
+        assert_eq!(
+            evs.len(),
+            4 * n_acc + n_wp,
+            "{name}: nothing else (equal sensor counts)"
+        );
 
         // Monotonic t from 0.
         assert_eq!(evs[0].t, 0.0, "{name}");
-        assert!(evs.windows(2).all(|w| w[0].t <= w[1].t), "{name}: t non-decreasing");
+        assert!(
+            evs.windows(2).all(|w| w[0].t <= w[1].t),
+            "{name}: t non-decreasing"
+        );
         // Unit quaternions.
         for e in &evs {
             if let EventKind::Orientation(q) = e.kind {
@@ -54,10 +75,16 @@ fn imports_all_six_walks() {
             }
         }
         // ~50 Hz accelerometer (Android SENSOR_DELAY_GAME, 20 ms).
-        let acc_t: Vec<f64> =
-            evs.iter().filter(|e| matches!(e.kind, EventKind::Accel(_))).map(|e| e.t).collect();
+        let acc_t: Vec<f64> = evs
+            .iter()
+            .filter(|e| matches!(e.kind, EventKind::Accel(_)))
+            .map(|e| e.t)
+            .collect();
         let rate_hz = (acc_t.len() - 1) as f64 / (acc_t[acc_t.len() - 1] - acc_t[0]);
-        assert!((45.0..=55.0).contains(&rate_hz), "{name}: accel rate {rate_hz} Hz");
+        assert!(
+            (45.0..=55.0).contains(&rate_hz),
+            "{name}: accel rate {rate_hz} Hz"
+        );
         // The result is a valid trace that round-trips through the stable format.
         // (Quaternions are re-normalised on reading, so compare them to 1e-12.)
         let back = parse_trace(&to_jsonl(&evs)).unwrap();

@@ -373,10 +373,8 @@ impl HeadingFilter {
             return;
         }
         // Propagate the fused gravity and field with the rotation.
-        for st in [&mut self.g_f, &mut self.m_f] {
-            if let Some((_, v)) = st {
-                *v = rotate_world_vector(*v, w, dt);
-            }
+        for (_, v) in [&mut self.g_f, &mut self.m_f].into_iter().flatten() {
+            *v = rotate_world_vector(*v, w, dt);
         }
         let Some(up) = self.g_f.and_then(|(_, g)| unit(g)) else {
             return;

@@ -29,8 +29,9 @@ fn num(fields: &[&str], idx: usize, line_no: usize, what: &str) -> anyhow::Resul
         .map(|s| s.trim())
         .filter(|s| !s.is_empty())
         .ok_or_else(|| anyhow!("line {line_no}: {what}: missing field {}", idx + 1))?;
-    let v: f64 =
-        s.parse().map_err(|_| anyhow!("line {line_no}: {what}: `{s}` is not a number"))?;
+    let v: f64 = s
+        .parse()
+        .map_err(|_| anyhow!("line {line_no}: {what}: `{s}` is not a number"))?;
     if !v.is_finite() {
         bail!("line {line_no}: {what}: `{s}` is not finite");
     }
@@ -38,7 +39,11 @@ fn num(fields: &[&str], idx: usize, line_no: usize, what: &str) -> anyhow::Resul
 }
 
 fn vec3(fields: &[&str], line_no: usize, what: &str) -> anyhow::Result<[f64; 3]> {
-    Ok([num(fields, 2, line_no, what)?, num(fields, 3, line_no, what)?, num(fields, 4, line_no, what)?])
+    Ok([
+        num(fields, 2, line_no, what)?,
+        num(fields, 3, line_no, what)?,
+        num(fields, 4, line_no, what)?,
+    ])
 }
 
 /// Android rotation vector (x, y, z) = sin(θ/2)·axis → unit quaternion `[x, y, z, w]` with
@@ -94,7 +99,13 @@ pub fn import(text: &str) -> anyhow::Result<Vec<tofu_core::Event>> {
     // Stable sort: lines with equal times keep their file order.
     raw.sort_by_key(|(ms, _)| *ms);
     let t0 = raw.first().map(|(ms, _)| *ms).unwrap_or(0);
-    Ok(raw.into_iter().map(|(ms, kind)| Event { t: (ms - t0) as f64 / 1000.0, kind }).collect())
+    Ok(raw
+        .into_iter()
+        .map(|(ms, kind)| Event {
+            t: (ms - t0) as f64 / 1000.0,
+            kind,
+        })
+        .collect())
 }
 
 /// The site of the floor a path file belongs to (`<floor>/path_data_files/<walk>.txt`):
@@ -106,11 +117,17 @@ pub fn import(text: &str) -> anyhow::Result<Vec<tofu_core::Event>> {
 /// (canonicalised): the caller who writes the site file elsewhere should make it relative
 /// to where it writes it.
 pub fn site_for(path_file: &std::path::Path) -> anyhow::Result<tofu_core::Site> {
-    let floor_dir: &Path = path_file
-        .parent()
-        .and_then(|p| p.parent())
-        .ok_or_else(|| anyhow!("{}: not inside <floor>/path_data_files/", path_file.display()))?;
-    let floor_dir = if floor_dir.as_os_str().is_empty() { Path::new(".") } else { floor_dir };
+    let floor_dir: &Path = path_file.parent().and_then(|p| p.parent()).ok_or_else(|| {
+        anyhow!(
+            "{}: not inside <floor>/path_data_files/",
+            path_file.display()
+        )
+    })?;
+    let floor_dir = if floor_dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        floor_dir
+    };
     let floor_dir = floor_dir
         .canonicalize()
         .with_context(|| format!("floor directory of {}", path_file.display()))?;
@@ -121,23 +138,38 @@ pub fn site_for(path_file: &std::path::Path) -> anyhow::Result<tofu_core::Site> 
         .with_context(|| format!("{}: not JSON", info_path.display()))?;
     let dim = |key: &str| -> anyhow::Result<f64> {
         let v = info["map_info"][key].as_f64().ok_or_else(|| {
-            anyhow!("{}: `map_info.{key}` missing or not a number", info_path.display())
+            anyhow!(
+                "{}: `map_info.{key}` missing or not a number",
+                info_path.display()
+            )
         })?;
         if !(v.is_finite() && v > 0.0) {
-            bail!("{}: `map_info.{key}` = {v} must be positive", info_path.display());
+            bail!(
+                "{}: `map_info.{key}` = {v} must be positive",
+                info_path.display()
+            );
         }
         Ok(v)
     };
     let (width_m, height_m) = (dim("width")?, dim("height")?);
-    let name = floor_dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = floor_dir
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let site = Site {
         name,
-        frame: Frame { rotation_deg: 0.0, declination_deg: 0.0 },
+        frame: Frame {
+            rotation_deg: 0.0,
+            declination_deg: 0.0,
+        },
         anchors: Vec::new(),
         tof: Default::default(),
         gait: Default::default(),
         floorplan: Some(Floorplan {
-            image: floor_dir.join("floor_image.png").to_string_lossy().into_owned(),
+            image: floor_dir
+                .join("floor_image.png")
+                .to_string_lossy()
+                .into_owned(),
             origin_x_m: 0.0,
             origin_y_m: 0.0,
             width_m,
@@ -187,7 +219,10 @@ mod tests {
             \n\
             #\tendTime:1004\n";
         let evs = import(text).unwrap();
-        assert_eq!(kinds(&evs), ["truth", "accel", "mag", "gyro", "orientation"]);
+        assert_eq!(
+            kinds(&evs),
+            ["truth", "accel", "mag", "gyro", "orientation"]
+        );
         assert_eq!(evs[0].t, 0.0);
         assert_eq!(evs[1].t, 0.002);
         assert_eq!(evs[1].kind, EventKind::Accel([-0.85, 1.82, 9.82]));
@@ -196,10 +231,13 @@ mod tests {
 
     #[test]
     fn rotation_vector_fourth_value_is_accuracy_not_w() {
-        let evs = import("5\tTYPE_ROTATION_VECTOR\t0\t0\t0.7071067811865476\t3\n").unwrap();
-        let EventKind::Orientation(q) = evs[0].kind else { panic!("{:?}", evs[0]) };
-        assert!((q[2] - 0.7071067811865476).abs() < 1e-12);
-        assert!((q[3] - 0.7071067811865476).abs() < 1e-9, "w from the unit norm: {q:?}");
+        let s = std::f64::consts::FRAC_1_SQRT_2;
+        let evs = import(&format!("5\tTYPE_ROTATION_VECTOR\t0\t0\t{s}\t3\n")).unwrap();
+        let EventKind::Orientation(q) = evs[0].kind else {
+            panic!("{:?}", evs[0])
+        };
+        assert!((q[2] - s).abs() < 1e-12);
+        assert!((q[3] - s).abs() < 1e-9, "w from the unit norm: {q:?}");
         // Slightly over-unit vectors (sensor rounding) give w = 0 and a unit quaternion.
         let q = quat_from_rotation_vector(0.6, 0.0, 0.8000001);
         assert_eq!(q[3], 0.0);
@@ -242,14 +280,24 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("tofu-ilc-site-{}", std::process::id()));
         let floor = dir.join("site9-F2");
         std::fs::create_dir_all(floor.join("path_data_files")).unwrap();
-        std::fs::write(floor.join("floor_info.json"), r#"{"map_info":{"height":17.5,"width":23.25}}"#)
-            .unwrap();
+        std::fs::write(
+            floor.join("floor_info.json"),
+            r#"{"map_info":{"height":17.5,"width":23.25}}"#,
+        )
+        .unwrap();
         let site = site_for(&floor.join("path_data_files").join("w.txt")).unwrap();
         assert_eq!(site.name, "site9-F2");
         let fp = site.floorplan.unwrap();
-        assert_eq!((fp.width_m, fp.height_m, fp.origin_x_m, fp.origin_y_m), (23.25, 17.5, 0.0, 0.0));
+        assert_eq!(
+            (fp.width_m, fp.height_m, fp.origin_x_m, fp.origin_y_m),
+            (23.25, 17.5, 0.0, 0.0)
+        );
         assert!(Path::new(&fp.image).is_absolute() && fp.image.ends_with("floor_image.png"));
-        std::fs::write(floor.join("floor_info.json"), r#"{"map_info":{"height":17.5}}"#).unwrap();
+        std::fs::write(
+            floor.join("floor_info.json"),
+            r#"{"map_info":{"height":17.5}}"#,
+        )
+        .unwrap();
         let e = site_for(&floor.join("path_data_files").join("w.txt")).unwrap_err();
         assert!(e.to_string().contains("map_info.width"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
