@@ -3,7 +3,9 @@
 
 use std::path::PathBuf;
 
+pub mod heading_eval;
 pub mod ilc_pdr;
+pub mod steps_lopo;
 
 /// `../shared/data` relative to the repository root, or `$TOFU_DATA_DIR` when set.
 /// Panics with a clear message when the data is missing: tests that need it fail, never skip.
@@ -24,4 +26,3 @@ pub fn data_dir() -> PathBuf {
     );
     dir
 }
-pub mod steps_lopo;
