@@ -16,7 +16,7 @@
 //!    previous step and is confirmed in time to be reported within [`MAX_REPORT_DELAY_S`].
 //!
 //! A first-order low-pass with time constant τ over an interval dt is
-//! `y ← y + α (x − y)`, `α = 1 − exp(−dt/τ)` (exact discretisation of `τ ẏ = x − y` for a
+//! `y ← y + α (x − y)`, `α = 1 − exp(−dt/τ)` (exact discretisation of `τ ẏ = x − y` for an
 //! input held over dt), so irregular sampling is handled exactly. At the step frequency f it
 //! delays the signal by atan(2πfτ)/(2πf); twice that is subtracted from the filtered peak's
 //! time to give when the step happened.
@@ -83,7 +83,8 @@ pub struct Step {
     pub freq_hz: f64,
 }
 
-/// Tunable parameters of the detector.
+/// Tunable parameters of the detector. See [`Default`](#impl-Default-for-StepDetectorConfig)
+/// for the values and where they come from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepDetectorConfig {
     /// Time constant of each of the two cascaded low-pass stages on |a|, s.
@@ -104,17 +105,21 @@ pub struct StepDetectorConfig {
     /// The accelerometer is quiet when the standard deviation of |a| over the last
     /// `quiet_window_s` is below this, m/s².
     pub quiet_std_m_s2: f64,
-    /// Time constant of the quiet test, s.
+    /// Length of the quiet test's window, s.
     pub quiet_window_s: f64,
     /// After a gap in the samples longer than this, the filters start afresh, s.
     pub max_gap_s: f64,
 }
 
 impl Default for StepDetectorConfig {
-    /// The filter and threshold parameters here are those chosen by the grid search of
-    /// `tofu-tests`' leave-one-placement-out evaluation when it is run on all six Oxford
-    /// files (`cargo run --release -p tofu-tests --example steps_lopo`); the rest are
-    /// physical choices (a walking step lasts 0.3–2 s; a still phone's noise is ≤ 0.1 m/s²).
+    /// `lowpass_tau_s` 0.10 s, `rel_amplitude` 0.3, `min_amplitude_m_s2` 0.8 m/s² and
+    /// `min_step_interval_s` 0.30 s are the parameters chosen on all six Oxford step-counter
+    /// files (user1, CC BY 4.0) by the grid search of the leave-one-placement-out evaluation
+    /// in `tofu-tests` (`cargo run --release -p tofu-tests --example steps_lopo`; the test
+    /// `oxford_steps` checks that they still are). The rest were not searched: `mean_tau_s`
+    /// 1 s (a few steps), `amplitude_tau_s` 3 s (about five steps), `max_step_interval_s`
+    /// 2 s (slower than any walk), `quiet_std_m_s2` 0.3 m/s² over `quiet_window_s` 1 s (a
+    /// still phone's noise is ≤ 0.1 m/s², walking gives 2–5 m/s²), `max_gap_s` 1 s.
     fn default() -> Self {
         Self {
             lowpass_tau_s: 0.10,
