@@ -46,8 +46,14 @@ impl Default for TrackerConfig {
         Self {
             pdr: PdrConfig::default(),
             noise: ProcessNoise::default(),
-            bias_std_rad: 10f64.to_radians(),
-            scale_std: 0.10,
+            // Measured on the shared ILC walks (tests/examples/heading_eval.rs): the best
+            // heading source is 10.4° off on average after a leave-one-walk-out offset,
+            // i.e. σ ≈ 10.4°/√(2/π) ≈ 13° for a Gaussian bias.
+            bias_std_rad: 13f64.to_radians(),
+            // Per-walk stride ratios scatter by ≈ 15 % around a calibrated profile
+            // (tests/examples/ilc_diag.rs); an uncalibrated profile is 20–30 % long
+            // (thesis §4.1), which calibration removes.
+            scale_std: 0.15,
             still_after_s: 2.0,
             tick_s: 0.1,
             gates: Gates::default(),

@@ -55,8 +55,8 @@ impl Default for ProcessNoise {
             // exponential smoothing because single strides scatter that much).
             stride_white_frac: 0.05,
             // Indoor magnetic disturbances and hand motion change the bias over tens of
-            // seconds: 0.5°/√s gives ~5° after 100 s.
-            bias_walk_rad_per_sqrt_s: 0.5_f64.to_radians(),
+            // seconds: 1°/√s gives ~10° after 100 s.
+            bias_walk_rad_per_sqrt_s: 1.0_f64.to_radians(),
             scale_walk_per_sqrt_s: 0.002,
             // A shuffling user (no steps) can drift ~0.3 m/s.
             pos_walk_moving_m_per_sqrt_s: 0.3,

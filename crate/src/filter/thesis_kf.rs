@@ -23,7 +23,10 @@ impl Default for ThesisKfParams {
     fn default() -> Self {
         // The thesis tuned q and r by hand; these give a walker's ~1 m/s of unmodelled
         // motion per second and a 2 m fix std (its testbed's ToF accuracy was a few metres).
-        Self { q_m2_per_s: 0.5, r_m2: 4.0 }
+        Self {
+            q_m2_per_s: 0.5,
+            r_m2: 4.0,
+        }
     }
 }
 
@@ -41,7 +44,11 @@ pub struct ThesisKf {
 impl ThesisKf {
     /// Starts at a fix.
     pub fn new(x: Vector2<f64>, params: ThesisKfParams) -> Self {
-        Self { x, p: Matrix2::identity() * params.r_m2, params }
+        Self {
+            x,
+            p: Matrix2::identity() * params.r_m2,
+            params,
+        }
     }
 
     /// x' = x + displacement, P' = P + q·dT·I.
@@ -60,7 +67,9 @@ impl ThesisKf {
             return;
         }
         let r = Matrix2::identity() * self.params.r_m2;
-        let Some(s_inv) = (self.p + r).try_inverse() else { return };
+        let Some(s_inv) = (self.p + r).try_inverse() else {
+            return;
+        };
         let k = self.p * s_inv;
         self.x += k * (d - self.x);
         self.p = (Matrix2::identity() - k) * self.p;
@@ -74,7 +83,10 @@ mod tests {
 
     #[test]
     fn table_5_1_equations() {
-        let params = ThesisKfParams { q_m2_per_s: 1.0, r_m2: 2.0 };
+        let params = ThesisKfParams {
+            q_m2_per_s: 1.0,
+            r_m2: 2.0,
+        };
         let mut kf = ThesisKf::new(Vector2::zeros(), params);
         kf.predict(Vector2::new(1.0, 0.0), 2.0);
         // P' = 2 + 1·2 = 4; K = 4/(4+2) = 2/3

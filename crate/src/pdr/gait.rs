@@ -36,11 +36,26 @@ pub struct GaitSegment {
     pub weight: f64,
 }
 
+/// Above this slope standard error the line is not trusted and a scale of the default
+/// profile is fitted instead, m/(step/s) (≈ 20 % of the thesis slope 0.5254).
+pub const MAX_SLOPE_SE: f64 = 0.1;
+
+/// Which model a gait fit used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GaitModel {
+    /// Slope and intercept both fitted.
+    Linear,
+    /// The default profile scaled (walks at too narrow a range of cadences for a line).
+    Scale,
+}
+
 /// Result of a gait fit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GaitFit {
     /// The fitted profile.
     pub params: GaitParams,
+    /// Which model was fitted.
+    pub model: GaitModel,
     /// Weighted RMS residual of segment distances, m.
     pub residual_rms_m: f64,
     /// Standard error of the slope, m/(step/s).
@@ -113,54 +128,78 @@ impl GaitCalibrator {
         self.segments
     }
 
-    /// Solves the normal equations. With one segment (or all at one cadence) only a
-    /// stride scale is identifiable: the default profile's shape is then kept and scaled.
+    /// Solves the normal equations. The two-parameter line needs walks at several
+    /// cadences: when the data leave the slope undetermined (fewer than 3 segments, a
+    /// singular system, or a slope standard error above [`MAX_SLOPE_SE`]) only a stride
+    /// scale is identifiable, and the default profile's shape is kept and scaled
+    /// ([`GaitModel::Scale`]).
     pub fn fit(&self) -> Result<GaitFit, CoreError> {
         if self.segments == 0 {
             return Err(CoreError::NotEnoughData(
                 "gait fit needs at least one walk segment with steps and a known distance".into(),
             ));
         }
-        // [sff sfn; sfn snn] [a b]^T = [sfd snd]^T
-        let det = self.sff * self.snn - self.sfn * self.sfn;
-        let cond_ok = det > 1e-9 * self.sff * self.snn && self.segments >= 3;
-        let (a, b, dof_params) = if cond_ok {
-            let a = (self.sfd * self.snn - self.sfn * self.snd) / det;
-            let b = (self.sff * self.snd - self.sfn * self.sfd) / det;
-            (a, b, 2.0)
-        } else {
-            // Scale k of the default profile: D ≈ k·(a0·F + b0·n).
-            let d0 = GaitParams::default();
-            let num = d0.slope * self.sfd + d0.intercept * self.snd;
-            let den = d0.slope * d0.slope * self.sff
-                + 2.0 * d0.slope * d0.intercept * self.sfn
-                + d0.intercept * d0.intercept * self.snn;
-            if den <= 0.0 {
-                return Err(CoreError::NotEnoughData(
-                    "gait segments carry no steps".into(),
-                ));
-            }
-            let k = num / den;
-            (k * d0.slope, k * d0.intercept, 1.0)
-        };
-        // Weighted residual sum of squares: Σw(D − aF − bn)² expanded on the sums.
-        let rss = (self.sdd - 2.0 * a * self.sfd - 2.0 * b * self.snd
+        if let Some(fit) = self.fit_linear().filter(|f| f.slope_se <= MAX_SLOPE_SE) {
+            return Ok(fit);
+        }
+        self.fit_scale()
+    }
+
+    /// Weighted residual sum of squares Σw(D − aF − bn)², expanded on the sums.
+    fn rss(&self, a: f64, b: f64) -> f64 {
+        (self.sdd - 2.0 * a * self.sfd - 2.0 * b * self.snd
             + a * a * self.sff
             + 2.0 * a * b * self.sfn
             + b * b * self.snn)
-            .max(0.0);
-        let dof = (self.segments as f64 - dof_params).max(1.0);
-        let sigma2 = rss / dof;
-        let (slope_se, intercept_se) = if cond_ok {
-            // Cov(a, b) = σ² (AᵀWA)⁻¹
-            (
-                (sigma2 * self.snn / det).sqrt(),
-                (sigma2 * self.sff / det).sqrt(),
-            )
-        } else {
-            (f64::NAN, f64::NAN)
-        };
-        let residual_rms_m = (rss / self.sw).sqrt();
+            .max(0.0)
+    }
+
+    /// Full line: [sff sfn; sfn snn]·[a b]ᵀ = [sfd snd]ᵀ; Cov(a, b) = σ²·(AᵀWA)⁻¹.
+    fn fit_linear(&self) -> Option<GaitFit> {
+        let det = self.sff * self.snn - self.sfn * self.sfn;
+        if !(det > 1e-9 * self.sff * self.snn) || self.segments < 3 {
+            return None;
+        }
+        let a = (self.sfd * self.snn - self.sfn * self.snd) / det;
+        let b = (self.sff * self.snd - self.sfn * self.sfd) / det;
+        let rss = self.rss(a, b);
+        let sigma2 = rss / (self.segments as f64 - 2.0).max(1.0);
+        let (slope_se, intercept_se) = (
+            (sigma2 * self.snn / det).sqrt(),
+            (sigma2 * self.sff / det).sqrt(),
+        );
+        (a.is_finite() && b.is_finite() && slope_se.is_finite()).then(|| GaitFit {
+            params: GaitParams {
+                slope: a,
+                intercept: b,
+            },
+            model: GaitModel::Linear,
+            residual_rms_m: (rss / self.sw).sqrt(),
+            slope_se,
+            intercept_se,
+            segments: self.segments,
+            steps: self.steps,
+        })
+    }
+
+    /// Scale k of the default profile: D ≈ k·(a₀·F + b₀·n), least squares in k.
+    fn fit_scale(&self) -> Result<GaitFit, CoreError> {
+        let d0 = GaitParams::default();
+        let num = d0.slope * self.sfd + d0.intercept * self.snd;
+        let den = d0.slope * d0.slope * self.sff
+            + 2.0 * d0.slope * d0.intercept * self.sfn
+            + d0.intercept * d0.intercept * self.snn;
+        if !(den > 0.0) {
+            return Err(CoreError::NotEnoughData(
+                "gait segments carry no steps".into(),
+            ));
+        }
+        let k = num / den;
+        let (a, b) = (k * d0.slope, k * d0.intercept);
+        let rss = self.rss(a, b);
+        let sigma2 = rss / (self.segments as f64 - 1.0).max(1.0);
+        // Var(k) = σ²/den; the slope and intercept inherit it through k.
+        let k_se = (sigma2 / den).sqrt();
         if !(a.is_finite() && b.is_finite()) {
             return Err(CoreError::NotEnoughData("gait fit is singular".into()));
         }
@@ -169,17 +208,10 @@ impl GaitCalibrator {
                 slope: a,
                 intercept: b,
             },
-            residual_rms_m,
-            slope_se: if slope_se.is_finite() {
-                slope_se
-            } else {
-                f64::INFINITY
-            },
-            intercept_se: if intercept_se.is_finite() {
-                intercept_se
-            } else {
-                f64::INFINITY
-            },
+            model: GaitModel::Scale,
+            residual_rms_m: (rss / self.sw).sqrt(),
+            slope_se: k_se * d0.slope,
+            intercept_se: k_se * d0.intercept.abs(),
             segments: self.segments,
             steps: self.steps,
         })

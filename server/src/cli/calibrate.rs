@@ -83,8 +83,9 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             }
             let fit = cal.fit()?;
             println!(
-                "gait: step size = {:.4}·f {:+.4} m  (slope SE {:.4}, intercept SE {:.4}; \
+                "gait ({:?} fit): step size = {:.4}·f {:+.4} m  (slope SE {:.4}, intercept SE {:.4}; \
                  residual RMS {:.3} m over {} segments, {} steps)",
+                fit.model,
                 fit.params.slope,
                 fit.params.intercept,
                 fit.slope_se,
