@@ -215,7 +215,7 @@ pub fn solve_fix(
         return Err(MultilatError::TooFewAnchors { usable: distinct.len(), needed: dim + 1 });
     }
     let spread_m = across_spread(&distinct, dim);
-    if !(spread_m >= cfg.min_anchor_spread_m.max(0.0)) {
+    if !at_least(spread_m, cfg.min_anchor_spread_m.max(0.0)) {
         return Err(MultilatError::CollinearAnchors {
             spread_m: if spread_m.is_finite() { spread_m } else { 0.0 },
         });
@@ -270,8 +270,10 @@ pub fn solve_fix(
         let mut trial = obs.clone();
         trial.remove(worst);
         if distinct_positions_obs(&trial) < dim + 1
-            || !(across_spread(&trial.iter().map(|o| o.a).collect::<Vec<_>>(), dim)
-                >= cfg.min_anchor_spread_m.max(0.0))
+            || !at_least(
+                across_spread(&trial.iter().map(|o| o.a).collect::<Vec<_>>(), dim),
+                cfg.min_anchor_spread_m.max(0.0),
+            )
         {
             break;
         }
@@ -288,11 +290,16 @@ pub fn solve_fix(
     finish(&obs, ranges, &p, &c, dim, iterations, cfg)
 }
 
+/// a ≥ b, false when either is NaN.
+fn at_least(a: f64, b: f64) -> bool {
+    a >= b
+}
+
 /// Distinct anchor positions among usable ranges.
 fn distinct_positions(raw: &[(Vector3<f64>, f64, f64, usize)]) -> Vec<Vector3<f64>> {
     let mut out: Vec<Vector3<f64>> = Vec::new();
     for r in raw {
-        if !out.iter().any(|p| *p == r.0) {
+        if !out.contains(&r.0) {
             out.push(r.0);
         }
     }
@@ -302,7 +309,7 @@ fn distinct_positions(raw: &[(Vector3<f64>, f64, f64, usize)]) -> Vec<Vector3<f6
 fn distinct_positions_obs(obs: &[Obs]) -> usize {
     let mut seen: Vec<Vector3<f64>> = Vec::new();
     for o in obs {
-        if !seen.iter().any(|p| *p == o.a) {
+        if !seen.contains(&o.a) {
             seen.push(o.a);
         }
     }
@@ -529,7 +536,7 @@ fn finish(
         }
     };
     let condition = cond(&jtj);
-    if !(condition <= cfg.max_condition) {
+    if !at_least(cfg.max_condition, condition) {
         return Err(MultilatError::IllConditioned { condition });
     }
     let ill = |condition: f64| MultilatError::IllConditioned { condition };
@@ -558,7 +565,8 @@ fn finish(
         .iter()
         .all(|v| v.is_finite())
         && residuals_m.iter().all(|r| r.is_finite());
-    if !all_finite || !(cov[0][0] > 0.0 && cov[1][1] > 0.0 && det > 0.0) || !(gdop_sq > 0.0) {
+    let spd = cov[0][0] > 0.0 && cov[1][1] > 0.0 && det > 0.0 && gdop_sq > 0.0;
+    if !(all_finite && spd) {
         return Err(ill(condition));
     }
     let mut anchors_used: Vec<String> = Vec::new();

@@ -313,7 +313,7 @@ mod tests {
         // M1: 1.0, 0.8, 1.1 → 1.0; M2: 1.2, 15.0 → 8.1.
         assert!((est.per_anchor_device["AP1"]["M1"].bias_m - 1.0).abs() < 1e-12);
         assert!((est.per_anchor_device["AP1"]["M2"].bias_m - 8.1).abs() < 1e-12);
-        assert!(estimate_biases(&samples, 3).per_anchor_device["AP1"].get("M2").is_none());
+        assert!(!estimate_biases(&samples, 3).per_anchor_device["AP1"].contains_key("M2"));
         let mut anchors = vec![anchor("AP1"), anchor("AP2")];
         est.apply_to(&mut anchors);
         assert!((anchors[0].bias_for(Some("M1")) - 1.0).abs() < 1e-12);

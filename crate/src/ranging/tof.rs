@@ -185,7 +185,8 @@ pub fn ranges_from_echoes_detailed(
     // Cache the ref0 lookups (they format a key string).
     let mut ref0_cache: Vec<(u64, Option<f64>)> = Vec::with_capacity(4);
     for e in echoes {
-        let w = windows.entry(e.anchor.as_str()).or_default();
+        // One cycle holds ~40 echoes per anchor (4 rates × 10).
+        let w = windows.entry(e.anchor.as_str()).or_insert_with(|| (Vec::with_capacity(48), 0));
         if !e.cycles.is_finite() || !e.rate_mbps.is_finite() || !mpc_ok {
             stats.non_finite += 1;
             w.1 += 1;
