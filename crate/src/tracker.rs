@@ -336,11 +336,17 @@ impl Tracker {
         {
             return false;
         }
-        if self.est.is_none() {
-            return true;
-        }
-        self.propagate_to(t);
-        self.semi_major_m() > self.cfg.threshold_m
+        let Some(e) = self.est.as_ref() else { return true };
+        // The uncertainty predicted to `t` without touching the filter: P_pos + q·dt·I.
+        let unseen_motion = self.not_walking(t) && !self.pdr.accel_quiet();
+        let pw = if unseen_motion {
+            self.cfg.noise.pos_walk_moving_m_per_sqrt_s
+        } else {
+            self.cfg.noise.pos_walk_still_m_per_sqrt_s
+        };
+        let dt = if t.is_finite() { (t - self.t_filter).max(0.0) } else { 0.0 };
+        let p = e.position_cov() + Matrix2::identity() * (pw * pw * dt);
+        crate::filter::ekf::semi_major_m(&p) > self.cfg.threshold_m
     }
 
     /// Records that a fix was requested at `t`.

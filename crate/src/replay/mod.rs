@@ -1,0 +1,429 @@
+//! The replay driver behind `tofu replay` and `window.tofu.replay` (DESIGN.md, "`tofu replay`").
+//!
+//! It feeds a parsed trace through a [`Tracker`] in time order and collects the rows the
+//! tracker would show. It lives in the core so that the CLI and the browser run the very
+//! same code; the CLI only reads files and prints.
+
+pub mod cycles;
+pub mod thesis;
+
+use crate::error::CoreError;
+use crate::site::Site;
+use crate::trace::{Event, EventKind};
+use crate::tracker::{Source, TrackRow, Tracker, TrackerConfig};
+use cycles::{range_obs, window_fix, window_ranges, windows, CycleWindow, RangingConfig};
+use thesis::ThesisDriver;
+
+/// What the replay uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Dead reckoning only, from the first truth position ((0, 0) without one).
+    Pdr,
+    /// Ranging fixes only, one per cycle.
+    Tof,
+    /// Kalman filter with a fix every cycle.
+    Fused,
+    /// Kalman filter, a fix only when the 1-sigma semi-major axis exceeds the threshold.
+    Ondemand,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = CoreError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "pdr" => Ok(Mode::Pdr),
+            "tof" => Ok(Mode::Tof),
+            "fused" => Ok(Mode::Fused),
+            "ondemand" => Ok(Mode::Ondemand),
+            _ => Err(CoreError::BadOption {
+                option: "mode".into(),
+                message: format!("unknown mode `{s}` (pdr, tof, fused, ondemand)"),
+            }),
+        }
+    }
+}
+
+/// Which fusion filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FilterKind {
+    /// The range-level EKF (default).
+    #[default]
+    Ekf,
+    /// The thesis's linear KF on position fixes (Table 5.1), as a reference.
+    ThesisKf,
+}
+
+impl std::str::FromStr for FilterKind {
+    type Err = CoreError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "ekf" => Ok(FilterKind::Ekf),
+            "thesis-kf" => Ok(FilterKind::ThesisKf),
+            _ => Err(CoreError::BadOption {
+                option: "filter".into(),
+                message: format!("unknown filter `{s}` (ekf, thesis-kf)"),
+            }),
+        }
+    }
+}
+
+/// Replay options (DESIGN.md defaults).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplayOptions {
+    /// Mode.
+    pub mode: Mode,
+    /// Filter.
+    pub filter: FilterKind,
+    /// On-demand threshold on the 1-sigma semi-major axis, m.
+    pub threshold_m: f64,
+    /// Ranging cycle length, s.
+    pub cycle_s: f64,
+    /// Network delay between the end of a cycle and the fix reaching the phone, s.
+    pub network_delay_s: f64,
+    /// Tracker parameters.
+    pub tracker: TrackerConfig,
+    /// Ranging pipeline parameters.
+    pub ranging: RangingConfig,
+}
+
+impl Default for ReplayOptions {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Pdr,
+            filter: FilterKind::Ekf,
+            threshold_m: 1.5,
+            cycle_s: 0.8,
+            network_delay_s: 0.2,
+            tracker: TrackerConfig::default(),
+            ranging: RangingConfig::default(),
+        }
+    }
+}
+
+impl ReplayOptions {
+    /// Checks the numeric options.
+    pub fn validate(&self) -> Result<(), CoreError> {
+        let bad = |o: &str, m: &str| {
+            Err(CoreError::BadOption {
+                option: o.into(),
+                message: m.into(),
+            })
+        };
+        if !(self.threshold_m.is_finite() && self.threshold_m > 0.0) {
+            return bad("threshold_m", "must be a positive number of metres");
+        }
+        if !(self.cycle_s.is_finite() && self.cycle_s > 0.0) {
+            return bad("cycle_s", "must be a positive number of seconds");
+        }
+        if !(self.network_delay_s.is_finite() && self.network_delay_s >= 0.0) {
+            return bad(
+                "network_delay_s",
+                "must be a non-negative number of seconds",
+            );
+        }
+        Ok(())
+    }
+}
+
+/// SUMMARY.json (DESIGN.md).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Summary {
+    /// Fix requests the tracker sent.
+    pub fixes_requested: u64,
+    /// Fixes (or range sets) applied.
+    pub fixes_applied: u64,
+    /// Ranging measurements (echoes or ranges) used.
+    pub ranging_measurements_used: u64,
+    /// Ranging measurements in the trace.
+    pub ranging_measurements_available: u64,
+    /// Ranging cycles used.
+    pub cycles_used: u64,
+    /// Cycles holding at least one ranging measurement.
+    pub cycles_available: u64,
+    /// Steps.
+    pub steps: u64,
+    /// Distance walked by the step model, m.
+    pub distance_walked_m: f64,
+}
+
+/// What a replay produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplayOutput {
+    /// One row per estimate the tracker would show.
+    pub rows: Vec<TrackRow>,
+    /// Counters.
+    pub summary: Summary,
+}
+
+/// Position std given to the start point of a `pdr` replay, m (a surveyed start mark).
+pub const START_POS_STD_M: f64 = 0.3;
+
+/// Feeds one sensor event to the tracker; returns the row it produced, if any.
+pub fn feed_sensor(tracker: &mut Tracker, ev: &Event) -> Option<TrackRow> {
+    match &ev.kind {
+        EventKind::Accel(a) => tracker.accel(ev.t, *a),
+        EventKind::Gyro(w) => {
+            tracker.gyro(ev.t, *w);
+            None
+        }
+        EventKind::Mag(m) => {
+            tracker.mag(ev.t, *m);
+            None
+        }
+        EventKind::Orientation(q) => {
+            tracker.orientation(ev.t, *q);
+            None
+        }
+        EventKind::Step => tracker.platform_step(ev.t),
+        _ => None,
+    }
+}
+
+/// The fusion a replay drives: the tracker's EKF or the thesis's KF.
+enum Fusion {
+    Ekf(Box<Tracker>),
+    Thesis(Box<ThesisDriver>),
+}
+
+impl Fusion {
+    fn feed(&mut self, ev: &Event) -> Option<TrackRow> {
+        match self {
+            Fusion::Ekf(t) => feed_sensor(t, ev),
+            Fusion::Thesis(d) => d.feed(ev),
+        }
+    }
+    fn wants_fix(&mut self, t: f64) -> bool {
+        match self {
+            Fusion::Ekf(tr) => tr.wants_fix(t),
+            Fusion::Thesis(d) => d.wants_fix(t),
+        }
+    }
+    fn fix_requested(&mut self, t: f64) {
+        match self {
+            Fusion::Ekf(tr) => tr.fix_requested(t),
+            Fusion::Thesis(d) => d.fix_requested(t),
+        }
+    }
+    fn fix_failed(&mut self) {
+        match self {
+            Fusion::Ekf(tr) => tr.fix_failed(),
+            Fusion::Thesis(d) => d.fix_failed(),
+        }
+    }
+    fn position(&self) -> Option<(f64, f64)> {
+        match self {
+            Fusion::Ekf(tr) => tr.estimate().map(|e| (e.x[0], e.x[1])),
+            Fusion::Thesis(_) => None,
+        }
+    }
+    /// Applies what a window measured: ranges directly (EKF, once it has a position) or a
+    /// multilateration fix.
+    fn deliver(&mut self, site: &Site, w: &CycleWindow, cfg: &RangingConfig) -> Option<TrackRow> {
+        let ranges = window_ranges(site, w, cfg);
+        let t_m = w.measured_at_s();
+        let guess = self.position();
+        match self {
+            Fusion::Ekf(tr) if tr.estimate().is_some() => {
+                let obs = range_obs(site, &ranges, cfg);
+                let row = tr.apply_ranges(t_m, &obs);
+                if row.is_none() {
+                    tr.fix_failed();
+                }
+                row
+            }
+            Fusion::Ekf(tr) => match window_fix(site, &ranges, guess, cfg) {
+                Ok(fix) => tr.apply_fix(t_m, fix.x, fix.y, fix.cov),
+                Err(_) => {
+                    tr.fix_failed();
+                    None
+                }
+            },
+            Fusion::Thesis(d) => match window_fix(site, &ranges, guess, cfg) {
+                Ok(fix) => d.apply_fix(fix.x, fix.y),
+                Err(_) => {
+                    d.fix_failed();
+                    None
+                }
+            },
+        }
+    }
+    fn counters(&self) -> (u64, u64, u64, f64) {
+        match self {
+            Fusion::Ekf(t) => (t.fixes_requested(), t.fixes_applied(), t.steps(), t.distance_walked_m()),
+            Fusion::Thesis(d) => (d.fixes_requested, d.fixes_applied, d.steps(), d.distance_walked_m()),
+        }
+    }
+}
+
+/// What is due to arrive at the phone: a window's measurements, or the news that the
+/// requested cycle measured nothing.
+#[derive(Debug, Clone, Copy)]
+struct Arrival {
+    t: f64,
+    window: Option<usize>,
+}
+
+/// Replays a trace in any mode (DESIGN.md, "`tofu replay`").
+pub fn replay(events: &[Event], site: &Site, opts: &ReplayOptions) -> Result<ReplayOutput, CoreError> {
+    opts.validate()?;
+    let mut cfg = opts.tracker;
+    cfg.threshold_m = opts.threshold_m;
+    if events.iter().any(|e| matches!(e.kind, EventKind::Step)) {
+        cfg.pdr.step_source = crate::pdr::dead_reckoning::StepSource::Platform;
+    }
+    let wins = windows(events, opts.cycle_s);
+    let mut summary = Summary {
+        ranging_measurements_available: wins.iter().map(|w| w.len() as u64).sum(),
+        cycles_available: wins.len() as u64,
+        ..Default::default()
+    };
+    let mut rows = Vec::new();
+    if opts.mode == Mode::Pdr {
+        let mut tracker = Tracker::new(site, cfg);
+        let t0 = events.first().map_or(0.0, |e| e.t);
+        let (x0, y0) = events
+            .iter()
+            .find_map(|e| match e.kind {
+                EventKind::TruthPosition { x, y } => Some((x, y)),
+                _ => None,
+            })
+            .unwrap_or((0.0, 0.0));
+        rows.extend(tracker.init(t0, x0, y0, START_POS_STD_M));
+        for ev in events {
+            rows.extend(feed_sensor(&mut tracker, ev));
+        }
+        summary.steps = tracker.steps();
+        summary.distance_walked_m = tracker.distance_walked_m();
+        return Ok(ReplayOutput { rows, summary });
+    }
+    let rcfg = opts.ranging;
+    let mut fusion = match opts.filter {
+        FilterKind::Ekf => Fusion::Ekf(Box::new(Tracker::new(site, cfg))),
+        FilterKind::ThesisKf => Fusion::Thesis(Box::new(ThesisDriver::new(site, cfg))),
+    };
+    // tof mode: a tracker only for the step count shown beside each fix.
+    let mut step_counter = Tracker::new(site, cfg);
+    let mut last_fix: Option<(f64, f64)> = None;
+    let mut arrivals: std::collections::VecDeque<Arrival> = match opts.mode {
+        Mode::Tof | Mode::Fused => wins
+            .iter()
+            .enumerate()
+            .map(|(i, w)| Arrival { t: w.end_s + opts.network_delay_s, window: Some(i) })
+            .collect(),
+        _ => Default::default(),
+    };
+    let mut pending = false;
+    let mut used = vec![false; wins.len()];
+    for ev in events {
+        while arrivals.front().is_some_and(|a| a.t <= ev.t) {
+            let a = arrivals.pop_front().expect("checked");
+            pending = false;
+            let Some(i) = a.window else {
+                fusion.fix_failed();
+                continue;
+            };
+            let w = &wins[i];
+            used[i] = true;
+            if opts.mode == Mode::Tof {
+                let ranges = window_ranges(site, w, &rcfg);
+                if let Ok(fix) = window_fix(site, &ranges, last_fix, &rcfg) {
+                    last_fix = Some((fix.x, fix.y));
+                    summary.fixes_applied += 1;
+                    rows.push(TrackRow {
+                        t: a.t,
+                        x: fix.x,
+                        y: fix.y,
+                        cov_xx: fix.cov[0][0],
+                        cov_xy: fix.cov[0][1],
+                        cov_yy: fix.cov[1][1],
+                        source: Source::Fix,
+                        steps: step_counter.steps(),
+                    });
+                }
+            } else {
+                rows.extend(fusion.deliver(site, w, &rcfg));
+            }
+        }
+        if opts.mode == Mode::Tof {
+            feed_sensor(&mut step_counter, ev);
+            continue;
+        }
+        rows.extend(fusion.feed(ev));
+        if opts.mode == Mode::Ondemand && !pending && ev.t.is_finite() && fusion.wants_fix(ev.t) {
+            // The request gets the first cycle window that starts at or after t.
+            let k = libm::ceil(ev.t / opts.cycle_s) as i64;
+            let end = (k + 1) as f64 * opts.cycle_s;
+            let window = wins.binary_search_by_key(&k, |w| w.k).ok();
+            fusion.fix_requested(ev.t);
+            arrivals.push_back(Arrival { t: end + opts.network_delay_s, window });
+            pending = true;
+        }
+    }
+    summary.cycles_used = used.iter().filter(|u| **u).count() as u64;
+    summary.ranging_measurements_used =
+        wins.iter().zip(&used).filter(|(_, u)| **u).map(|(w, _)| w.len() as u64).sum();
+    if opts.mode == Mode::Tof {
+        summary.fixes_requested = summary.cycles_used;
+        summary.steps = step_counter.steps();
+        summary.distance_walked_m = step_counter.distance_walked_m();
+    } else {
+        let (req, app, steps, dist) = fusion.counters();
+        summary.fixes_requested = if opts.mode == Mode::Fused { summary.cycles_used } else { req };
+        summary.fixes_applied = app;
+        summary.steps = steps;
+        summary.distance_walked_m = dist;
+    }
+    Ok(ReplayOutput { rows, summary })
+}
+
+/// Number of `cycle_s` windows, tiling the trace from t = 0, that hold at least one
+/// ranging measurement.
+pub fn count_cycles(events: &[Event], cycle_s: f64) -> u64 {
+    let mut n = 0;
+    let mut last: Option<i64> = None;
+    for e in events {
+        if matches!(e.kind, EventKind::Tof(_) | EventKind::Range(_)) {
+            let k = libm::floor(e.t / cycle_s) as i64;
+            if last != Some(k) {
+                n += 1;
+                last = Some(k);
+            }
+        }
+    }
+    n
+}
+
+/// TRACK.csv text: header `t,x,y,cov_xx,cov_xy,cov_yy,source,steps`, floats that round-trip.
+pub fn track_csv(rows: &[TrackRow]) -> String {
+    use crate::trace::fmt_f64 as f;
+    let mut s = String::from("t,x,y,cov_xx,cov_xy,cov_yy,source,steps\n");
+    for r in rows {
+        s.push_str(&format!(
+            "{},{},{},{},{},{},{},{}\n",
+            f(r.t),
+            f(r.x),
+            f(r.y),
+            f(r.cov_xx),
+            f(r.cov_xy),
+            f(r.cov_yy),
+            r.source.as_str(),
+            r.steps
+        ));
+    }
+    s
+}
+
+/// SUMMARY.json text.
+pub fn summary_json(s: &Summary) -> String {
+    let v = serde_json::json!({
+        "fixes_requested": s.fixes_requested,
+        "fixes_applied": s.fixes_applied,
+        "ranging_measurements_used": s.ranging_measurements_used,
+        "ranging_measurements_available": s.ranging_measurements_available,
+        "cycles_used": s.cycles_used,
+        "cycles_available": s.cycles_available,
+        "steps": s.steps,
+        "distance_walked_m": s.distance_walked_m,
+    });
+    serde_json::to_string_pretty(&v).unwrap_or_default()
+}
