@@ -17,6 +17,8 @@ pub mod pdr;
 pub mod ranging;
 pub mod site;
 pub mod trace;
+#[cfg(target_arch = "wasm32")]
+pub mod wasm;
 
 pub use error::{CoreError, TraceError};
 pub use site::Site;

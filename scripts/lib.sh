@@ -1,0 +1,192 @@
+# Shared helpers for scripts/test and scripts/build-web (source it, do not run it).
+#
+# Every ensure_* function is idempotent: it checks first and installs only what is
+# missing, so a second run on the same machine installs nothing. The recipes follow
+# shared/TOOLCHAIN.md (verified on Debian 12 with rustup stable):
+#   - wasm32: rustup's own wasm32 target when installed (a developer laptop), else
+#     Debian's rustc-web/cargo-web + rust-web-src building std itself (-Zbuild-std),
+#     linked with lld-22's wasm-ld, in its own target dir (target/wasm).
+#   - wasm-bindgen CLI at exactly the version of the `wasm-bindgen` crate in Cargo.lock.
+#   - chromium + chromium-driver from Debian for wasm-bindgen-test and Playwright.
+
+# Repository root, whatever the caller's cwd.
+REPO_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+export REPO_ROOT
+
+# rustup's cargo and `cargo install`ed tools (wasm-bindgen) come first on PATH.
+CARGO_BIN="${CARGO_HOME:-$HOME/.cargo}/bin"
+case ":$PATH:" in
+*":$CARGO_BIN:"*) ;;
+*) export PATH="$CARGO_BIN:$PATH" ;;
+esac
+
+WASM_TARGET=wasm32-unknown-unknown
+# Debian route: lld 14 is too old for rustc-web's LLVM 22, use lld-22's wasm-ld.
+DEBIAN_WASM_LD=/usr/lib/llvm-22/bin/wasm-ld
+DEBIAN_WASM_PKGS=(rustc-web cargo-web rust-web-src lld-22)
+BROWSER_PKGS=(chromium chromium-driver fonts-dejavu-core)
+CHROMIUM_BIN=/usr/bin/chromium
+CHROMEDRIVER_BIN=/usr/bin/chromedriver
+
+# ---------------------------------------------------------------- output and timing
+
+# Prints a section header and starts its clock.
+section() {
+    SECTION_NAME="$*"
+    SECTION_T0=$SECONDS
+    printf '\n==================== %s ====================\n' "$*"
+}
+
+# Prints how long the current section took.
+section_done() {
+    printf -- '---- %s: done in %ss\n' "$SECTION_NAME" "$((SECONDS - SECTION_T0))"
+}
+
+log() { printf -- '-- %s\n' "$*"; }
+die() {
+    printf 'error: %s\n' "$*" >&2
+    exit 1
+}
+
+# Runs a command as root (directly, or through sudo when not root).
+as_root() {
+    if [ "$(id -u)" -eq 0 ]; then
+        "$@"
+    elif command -v sudo >/dev/null 2>&1; then
+        sudo "$@"
+    else
+        die "need root to run: $*"
+    fi
+}
+
+# ---------------------------------------------------------------- apt packages
+
+# True when the Debian package is fully installed.
+pkg_installed() {
+    dpkg -s "$1" 2>/dev/null | grep -q '^Status: install ok installed'
+}
+
+# Installs the given Debian packages that are missing; `apt-get update` only if any is.
+ensure_apt() {
+    if ! command -v dpkg >/dev/null 2>&1; then
+        log "no dpkg here: not installing $*; the steps below need them installed"
+        return 0
+    fi
+    local missing=() p
+    for p in "$@"; do
+        pkg_installed "$p" || missing+=("$p")
+    done
+    if [ ${#missing[@]} -eq 0 ]; then
+        log "apt: already installed: $*"
+        return 0
+    fi
+    log "apt: installing ${missing[*]}"
+    as_root env DEBIAN_FRONTEND=noninteractive apt-get update -q
+    as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -q "${missing[@]}"
+}
+
+# ---------------------------------------------------------------- wasm toolchain
+
+# Which wasm32 toolchain to use: "rustup" when rustup has the target's std, else
+# "debian". TOFU_WASM_ROUTE=rustup|debian overrides the choice.
+wasm_route() {
+    if [ -n "${TOFU_WASM_ROUTE:-}" ]; then
+        echo "$TOFU_WASM_ROUTE"
+    elif command -v rustup >/dev/null 2>&1 &&
+        rustup target list --installed 2>/dev/null | grep -qx "$WASM_TARGET"; then
+        echo rustup
+    else
+        echo debian
+    fi
+}
+
+# Target dir of the chosen route (the two compilers never share artefacts).
+wasm_target_dir() {
+    if [ "$(wasm_route)" = rustup ]; then
+        echo "${CARGO_TARGET_DIR:-$REPO_ROOT/target}"
+    else
+        echo "$REPO_ROOT/target/wasm"
+    fi
+}
+
+# The `wasm-bindgen` crate version that Cargo.lock holds (the CLI must match it).
+locked_wasm_bindgen_version() {
+    awk '$0 == "name = \"wasm-bindgen\"" { getline; gsub(/version = |"/, ""); print; exit }' \
+        "$REPO_ROOT/Cargo.lock"
+}
+
+# Installs the wasm32 compiler of the chosen route if missing.
+ensure_wasm_toolchain() {
+    local route
+    route="$(wasm_route)"
+    export TOFU_WASM_ROUTE="$route" # decided once for the rest of the run
+    log "wasm32 route: $route"
+    case "$route" in
+    rustup) ;;
+    debian)
+        ensure_apt "${DEBIAN_WASM_PKGS[@]}"
+        [ -x /usr/bin/cargo ] && [ -x /usr/bin/rustc ] || die "Debian cargo/rustc missing in /usr/bin"
+        [ -x "$DEBIAN_WASM_LD" ] || die "$DEBIAN_WASM_LD missing (package lld-22)"
+        ;;
+    *) die "TOFU_WASM_ROUTE must be rustup or debian, not '$route'" ;;
+    esac
+}
+
+# Installs wasm-bindgen-cli (wasm-bindgen + wasm-bindgen-test-runner) at the locked
+# version, unless both binaries already report it. Never --locked: one of the CLI's
+# locked dependencies is no longer on the registry (TOOLCHAIN.md).
+ensure_wasm_bindgen_cli() {
+    local want have_bg have_runner
+    want="$(locked_wasm_bindgen_version)"
+    [ -n "$want" ] || die "no wasm-bindgen entry in Cargo.lock"
+    have_bg="$(wasm-bindgen --version 2>/dev/null | awk '{print $2}' || true)"
+    have_runner="$(wasm-bindgen-test-runner --version 2>/dev/null | awk '{print $2}' || true)"
+    if [ "$have_bg" = "$want" ] && [ "$have_runner" = "$want" ]; then
+        log "wasm-bindgen-cli $want already installed"
+        return 0
+    fi
+    log "wasm-bindgen-cli: have '${have_bg:-none}'/'${have_runner:-none}', need $want: installing"
+    cargo install wasm-bindgen-cli --version "$want" --force
+}
+
+# Runs cargo for wasm32 with the chosen route: `wasm_cargo build -p tofu-core ...`.
+# Extra environment (e.g. a test runner) passes through.
+wasm_cargo() {
+    local sub="$1"
+    shift
+    if [ "$(wasm_route)" = rustup ]; then
+        cargo "$sub" --target "$WASM_TARGET" "$@"
+    else
+        # Debian's cargo and rustc, not rustup's: /usr/bin first for this command only.
+        # RUSTC_BOOTSTRAP lets the stable rustc-web accept -Zbuild-std.
+        env PATH="/usr/bin:$PATH" \
+            RUSTC=/usr/bin/rustc RUSTDOC=/usr/bin/rustdoc RUSTC_BOOTSTRAP=1 \
+            CARGO_TARGET_DIR="$(wasm_target_dir)" \
+            CARGO_TARGET_WASM32_UNKNOWN_UNKNOWN_LINKER="$DEBIAN_WASM_LD" \
+            /usr/bin/cargo "$sub" --target "$WASM_TARGET" -Zbuild-std=std,panic_abort "$@"
+    fi
+}
+
+# ---------------------------------------------------------------- web build
+
+# Size-optimised profile for the browser module (root Cargo.toml).
+WASM_PROFILE=release-wasm
+
+# Prints "<bytes> B (<gzip -9 bytes> B gzipped)" for a file.
+size_line() {
+    printf '%s B (%s B gzipped)' "$(wc -c <"$1" | tr -d ' ')" "$(gzip -9 -c "$1" | wc -c | tr -d ' ')"
+}
+
+# Builds tofu-core for wasm32 and runs wasm-bindgen into web/pkg (ES module for
+# `<script type="module">`). Assumes ensure_wasm_toolchain and ensure_wasm_bindgen_cli.
+build_web() {
+    local wasm out="$REPO_ROOT/web/pkg"
+    (cd "$REPO_ROOT" && wasm_cargo build --profile "$WASM_PROFILE" -p tofu-core --lib)
+    wasm="$(wasm_target_dir)/$WASM_TARGET/$WASM_PROFILE/tofu_core.wasm"
+    [ -f "$wasm" ] || die "build produced no $wasm"
+    rm -rf "$out"
+    wasm-bindgen --target web --out-dir "$out" "$wasm"
+    log "cargo output   $wasm: $(size_line "$wasm")"
+    log "web/pkg module $out/tofu_core_bg.wasm: $(size_line "$out/tofu_core_bg.wasm")"
+    log "web/pkg glue   $out/tofu_core.js: $(size_line "$out/tofu_core.js")"
+}
