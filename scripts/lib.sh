@@ -1,3 +1,4 @@
+# shellcheck shell=bash disable=SC2034  # variables here are used by the sourcing scripts
 # Shared helpers for scripts/test and scripts/build-web (source it, do not run it).
 #
 # Every ensure_* function is idempotent: it checks first and installs only what is
@@ -125,7 +126,9 @@ ensure_wasm_toolchain() {
     rustup) ;;
     debian)
         ensure_apt "${DEBIAN_WASM_PKGS[@]}"
-        [ -x /usr/bin/cargo ] && [ -x /usr/bin/rustc ] || die "Debian cargo/rustc missing in /usr/bin"
+        if [ ! -x /usr/bin/cargo ] || [ ! -x /usr/bin/rustc ]; then
+            die "Debian cargo/rustc missing in /usr/bin (packages cargo-web, rustc-web)"
+        fi
         [ -x "$DEBIAN_WASM_LD" ] || die "$DEBIAN_WASM_LD missing (package lld-22)"
         ;;
     *) die "TOFU_WASM_ROUTE must be rustup or debian, not '$route'" ;;

@@ -93,11 +93,13 @@ fn site_parses_with_thesis_defaults() {
     assert_eq!(site.anchors.len(), 1);
     // 88 MHz clock (thesis §1.2.2): c / (2 · 88 MHz) = 1.70337 m per cycle.
     assert_eq!(site.tof.metres_per_cycle().to_bits(), 0x3ffb40fcf500dc03);
-    assert_eq!(site.frame.site_bearing_rad(2.5).to_bits(), 0x40001002703cffc4);
-
-    let dup = Site::from_json(
-        r#"{"anchors":[{"id":"a","x":0.0,"y":0.0},{"id":"a","x":1.0,"y":0.0}]}"#,
+    assert_eq!(
+        site.frame.site_bearing_rad(2.5).to_bits(),
+        0x40001002703cffc4
     );
+
+    let dup =
+        Site::from_json(r#"{"anchors":[{"id":"a","x":0.0,"y":0.0},{"id":"a","x":1.0,"y":0.0}]}"#);
     match dup {
         Err(CoreError::SiteField { field, .. }) => assert_eq!(field, "anchors[1].id"),
         other => panic!("expected a duplicate-id error, got {other:?}"),
