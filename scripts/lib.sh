@@ -15,6 +15,8 @@ REPO_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 export REPO_ROOT
 
 # rustup's cargo and `cargo install`ed tools (wasm-bindgen) come first on PATH.
+HOME="${HOME:-$(getent passwd "$(id -u)" | cut -d: -f6)}"
+export HOME
 CARGO_BIN="${CARGO_HOME:-$HOME/.cargo}/bin"
 case ":$PATH:" in
 *":$CARGO_BIN:"*) ;;
@@ -114,6 +116,13 @@ wasm_target_dir() {
 locked_wasm_bindgen_version() {
     awk '$0 == "name = \"wasm-bindgen\"" { getline; gsub(/version = |"/, ""); print; exit }' \
         "$REPO_ROOT/Cargo.lock"
+}
+
+# The Debian packages the chosen wasm32 route needs (none for rustup's target).
+wasm_toolchain_pkgs() {
+    if [ "$(wasm_route)" = debian ]; then
+        echo "${DEBIAN_WASM_PKGS[@]}"
+    fi
 }
 
 # Installs the wasm32 compiler of the chosen route if missing.
