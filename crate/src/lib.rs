@@ -22,6 +22,8 @@ pub mod replay;
 pub mod site;
 pub mod trace;
 pub mod tracker;
+#[cfg(target_arch = "wasm32")]
+pub mod wasm;
 
 pub use error::{CoreError, TraceError};
 pub use site::Site;

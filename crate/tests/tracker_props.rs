@@ -1,3 +1,4 @@
+#![cfg(not(target_arch = "wasm32"))]
 //! Property tests: no sample sequence panics the tracker or makes it output NaN, and the
 //! covariance stays symmetric positive definite (issue "Core: workspace, PDR ...", targets).
 
