@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 
+pub mod canteen;
 pub mod heading_eval;
 pub mod ilc_pdr;
 pub mod steps_lopo;

@@ -60,8 +60,10 @@ impl Default for ProcessNoise {
             scale_walk_per_sqrt_s: 0.002,
             // A shuffling user (no steps) can drift ~0.3 m/s.
             pos_walk_moving_m_per_sqrt_s: 0.3,
-            // A still user barely moves: 2 cm/√s (≈ 0.2 m after 100 s).
-            pos_walk_still_m_per_sqrt_s: 0.02,
+            // A user standing still shifts weight and moves the phone in hand, and "still"
+            // is judged from a quiet accelerometer, which a slow shuffle (the canteen
+            // walker, ~0.05 m/s) also gives: 0.1 m/√s ≈ 1 m after 100 s.
+            pos_walk_still_m_per_sqrt_s: 0.1,
         }
     }
 }

@@ -45,6 +45,32 @@ pub enum CalibrateCommand {
         #[arg(long, env = "TOFU_NO_HEADING")]
         no_heading: bool,
     },
+    /// Range bias per anchor (bias_m) and per anchor and device (bias_by_device_m):
+    /// median of measured − true distance.
+    RangeBias(RangingCalArgs),
+    /// ToF zero-distance offset ref0 per PHY rate: median of ToF − d/(metres per cycle)
+    /// (thesis §5.2.4, Table 5.2).
+    Tof(RangingCalArgs),
+}
+
+/// Arguments shared by the ranging calibrations.
+#[derive(Debug, clap::Args)]
+pub struct RangingCalArgs {
+    /// Site file to start from.
+    #[arg(long, env = "TOFU_SITE")]
+    pub site: PathBuf,
+    /// Traces (JSON Lines) with truth positions and ranging measurements.
+    #[arg(required = true)]
+    pub traces: Vec<PathBuf>,
+    /// Output site file.
+    #[arg(long, env = "TOFU_OUT")]
+    pub out: PathBuf,
+    /// Phone height above the floor, metres (used with anchors that have a height).
+    #[arg(long, env = "TOFU_DEVICE_HEIGHT_M", default_value_t = 1.2)]
+    pub device_height_m: f64,
+    /// Fewest samples for an estimate (per anchor, per anchor and device, per rate).
+    #[arg(long, env = "TOFU_MIN_SAMPLES", default_value_t = 20)]
+    pub min_samples: usize,
 }
 
 /// Runs a calibration.
@@ -108,6 +134,57 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 }
             }
             write_text(&out, &site.to_json())?;
+            Ok(())
+        }
+        CalibrateCommand::RangeBias(a) => {
+            let mut site = read_site(&a.site)?;
+            let mut samples = Vec::new();
+            for p in &a.traces {
+                let ev = read_trace(p)?;
+                let s = tofu_core::calibrate::range_bias::bias_samples(&ev, &site, a.device_height_m);
+                eprintln!("{}: {} range samples inside the truth", p.display(), s.len());
+                samples.extend(s);
+            }
+            if samples.is_empty() {
+                bail!("no range events with truth positions and known anchors in the traces");
+            }
+            let est = tofu_core::ranging::range::estimate_biases(&samples, a.min_samples.max(1));
+            println!("anchor  device  bias_m  spread_m  n");
+            for (anchor, st) in &est.per_anchor {
+                println!("{anchor:<7} {:<7} {:+.3}  {:.3}  {}", "(all)", st.bias_m, st.spread_m, st.n);
+                for (dev, st) in est.per_anchor_device.get(anchor).into_iter().flatten() {
+                    println!("{anchor:<7} {dev:<7} {:+.3}  {:.3}  {}", st.bias_m, st.spread_m, st.n);
+                }
+            }
+            est.apply_to(&mut site.anchors);
+            write_text(&a.out, &site.to_json())?;
+            Ok(())
+        }
+        CalibrateCommand::Tof(a) => {
+            let mut site = read_site(&a.site)?;
+            let mut all: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+            for p in &a.traces {
+                let ev = read_trace(p)?;
+                for (rate, v) in tofu_core::calibrate::range_bias::ref0_samples(&ev, &site, a.device_height_m) {
+                    all.entry(rate).or_default().extend(v);
+                }
+            }
+            if all.is_empty() {
+                bail!("no tof echoes with truth positions and known anchors in the traces");
+            }
+            println!("rate_mbps  ref0_before  ref0_after  n");
+            for (rate, mut v) in all {
+                if v.len() < a.min_samples.max(1) {
+                    eprintln!("rate {rate}: only {} echoes, kept as it was", v.len());
+                    continue;
+                }
+                let n = v.len();
+                let m = tofu_core::calibrate::range_bias::median(&mut v).expect("non-empty");
+                let before = site.tof.ref0_cycles.get(&rate).copied();
+                println!("{rate:<10} {:<12} {m:.1}  {n}", before.map_or("-".into(), |b| format!("{b:.1}")));
+                site.tof.ref0_cycles.insert(rate, m);
+            }
+            write_text(&a.out, &site.to_json())?;
             Ok(())
         }
     }

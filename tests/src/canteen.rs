@@ -1,0 +1,117 @@
+//! Range-level fusion on the shared Wi-Fi RTT walks (`../shared/data/rtt-haiyaoyu-canteen`,
+//! github.com/haiyaoyu/RTT-Indoor-localization-data-set, MIT): six files (walks 1–3, phones
+//! M1 and M2), each scored with range biases calibrated on the other five; errors pooled
+//! over all truth epochs.
+
+use std::path::Path;
+
+use tofu_core::calibrate::range_bias::bias_samples;
+use tofu_core::evaluate::evaluate;
+use tofu_core::ranging::range::estimate_biases;
+use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions, Summary};
+use tofu_core::{Event, Site};
+
+/// The six walk files: (name, events).
+pub fn load(data: &Path) -> (Site, Vec<(String, Vec<Event>)>) {
+    let dir = data.join("rtt-haiyaoyu-canteen");
+    let aps = std::fs::read_to_string(dir.join("AP_idx_Canteen.csv")).expect("AP file");
+    let site = tofu::import::rtt_haiyaoyu::site_from_aps(&aps, "rtt-haiyaoyu-canteen").unwrap();
+    let walks = ["1/113", "1/124", "2/213", "2/224", "3/313", "3/324"]
+        .iter()
+        .map(|f| {
+            let text = std::fs::read_to_string(dir.join(format!("{f}.csv"))).expect("walk file");
+            let (ev, dev) = tofu::import::rtt_haiyaoyu::import(&text).unwrap();
+            (format!("{f} ({dev})"), ev)
+        })
+        .collect();
+    (site, walks)
+}
+
+/// The site with biases estimated on every walk but `skip`.
+pub fn calibrated_site(base: &Site, walks: &[(String, Vec<Event>)], skip: usize) -> Site {
+    let mut samples = Vec::new();
+    for (j, (_, ev)) in walks.iter().enumerate() {
+        if j != skip {
+            samples.extend(bias_samples(ev, base, 1.2));
+        }
+    }
+    let mut site = base.clone();
+    estimate_biases(&samples, 20).apply_to(&mut site.anchors);
+    site
+}
+
+/// Pooled result of one mode.
+#[derive(Debug, Clone, Default)]
+pub struct ModeResult {
+    /// Mode name.
+    pub name: String,
+    /// Every scored error, m.
+    pub errors_m: Vec<f64>,
+    /// Per walk mean error, m.
+    pub per_walk_mean_m: Vec<f64>,
+    /// Cycles used / available, summed over walks.
+    pub cycles_used: u64,
+    /// Cycles available.
+    pub cycles_available: u64,
+}
+
+impl ModeResult {
+    /// Pooled mean error, m.
+    pub fn mean_m(&self) -> f64 {
+        self.errors_m.iter().sum::<f64>() / self.errors_m.len().max(1) as f64
+    }
+    /// Fraction of cycles used.
+    pub fn cycle_fraction(&self) -> f64 {
+        self.cycles_used as f64 / self.cycles_available.max(1) as f64
+    }
+}
+
+/// Runs `mode` on every walk, leave-one-walk-out biases.
+pub fn run_mode(data: &Path, name: &str, opts: &ReplayOptions) -> ModeResult {
+    let (base, walks) = load(data);
+    run_mode_on(&base, &walks, name, opts)
+}
+
+/// As [`run_mode`], on loaded walks.
+pub fn run_mode_on(base: &Site, walks: &[(String, Vec<Event>)], name: &str, opts: &ReplayOptions) -> ModeResult {
+    let mut r = ModeResult { name: name.to_string(), ..Default::default() };
+    for (i, (_, ev)) in walks.iter().enumerate() {
+        let site = calibrated_site(base, walks, i);
+        let out = replay(ev, &site, opts).expect("replay");
+        let e = evaluate(ev, &out.rows);
+        r.per_walk_mean_m.push(e.mean_m);
+        r.errors_m.extend(e.errors_m);
+        let s: Summary = out.summary;
+        r.cycles_used += s.cycles_used;
+        r.cycles_available += s.cycles_available;
+    }
+    r
+}
+
+/// The standard comparison: tof, fused, ondemand (EKF) and the thesis KF.
+pub fn standard(data: &Path, threshold_m: f64) -> Vec<ModeResult> {
+    let (base, walks) = load(data);
+    let o = |mode, filter| ReplayOptions { mode, filter, threshold_m, ..Default::default() };
+    vec![
+        run_mode_on(&base, &walks, "tof", &o(Mode::Tof, FilterKind::Ekf)),
+        run_mode_on(&base, &walks, "fused (ekf)", &o(Mode::Fused, FilterKind::Ekf)),
+        run_mode_on(&base, &walks, "ondemand (ekf)", &o(Mode::Ondemand, FilterKind::Ekf)),
+        run_mode_on(&base, &walks, "fused (thesis-kf)", &o(Mode::Fused, FilterKind::ThesisKf)),
+        run_mode_on(&base, &walks, "ondemand (thesis-kf)", &o(Mode::Ondemand, FilterKind::ThesisKf)),
+    ]
+}
+
+/// A table of results.
+pub fn table(rs: &[ModeResult]) -> String {
+    let mut s = String::from("mode                   mean_m  cycles_used  per-walk mean (m)\n");
+    for r in rs {
+        s.push_str(&format!(
+            "{:<22} {:>6.3}  {:>5.1} %      {}\n",
+            r.name,
+            r.mean_m(),
+            100.0 * r.cycle_fraction(),
+            r.per_walk_mean_m.iter().map(|m| format!("{m:.2}")).collect::<Vec<_>>().join(" ")
+        ));
+    }
+    s
+}
