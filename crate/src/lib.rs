@@ -19,6 +19,7 @@ pub mod filter;
 pub mod pdr;
 pub mod ranging;
 pub mod replay;
+pub mod sim;
 pub mod site;
 pub mod trace;
 pub mod tracker;

@@ -1,0 +1,344 @@
+//! Posterior Cramér–Rao bound of a simulated run (Tichavský, Muravchik & Nehorai, "Posterior
+//! Cramér–Rao bounds for discrete-time nonlinear filtering", IEEE TSP 46(5), 1998).
+//!
+//! State: the walker's horizontal position, one step per ranging cycle k, random walk
+//! (F = I): x_{k+1} = x_k + d_k + w_k, d_k the displacement that dead reckoning knows and
+//! w_k ~ N(0, Q_k) what it cannot know. The Fisher information recursion (eq. 21 of the
+//! paper for additive Gaussian process noise and F = I) is
+//!   J_{k+1} = (Q_k + J_k⁻¹)⁻¹ + Σ_i g_i·g_iᵀ / σ_i²,
+//! and √tr(J_k⁻¹) bounds the RMSE of any (unbiased) estimator at cycle k.
+//!
+//! Choices (all from what the simulator injected, none from a filter's tuning):
+//! - Q_k: Σ over the steps completed in cycle k of σ_s²·u·uᵀ + s²·σ_ψ²·n·nᵀ, u along the
+//!   step, n across it, σ_s the injected stride noise (fraction × stride), σ_ψ the injected
+//!   step-direction noise. The stride's mismatch with the default profile, the hand offset,
+//!   the gyro bias and the magnetic disturbance are *systematic* errors that a calibrated
+//!   filter could remove, so they are not in Q (the bound is for a calibrated system).
+//! - g_i = ∂d_i/∂(x, y): the horizontal projection of the 3D unit vector from anchor i to
+//!   the phone at the cycle's middle (norm d_h/d ≤ 1; it is exact for 3D ranges).
+//! - σ_i: the spread of the reference range estimator under the injected model at that
+//!   distance, by seeded Monte Carlo (bias about its own mean removed, as a filter knowing
+//!   the model would). ToF: per rate the median of its 10 echoes in cycles minus the true
+//!   ref0, in metres, then the mean of the 4 rates. FTM: the median of the cycle's n ranges,
+//!   the per-anchor bias taken as calibrated. Anchors that dropped out of a cycle give none.
+//! - Prior J_0 = I / (10 m)², a weak start.
+
+use std::collections::BTreeMap;
+
+use super::echoes::{distance_3d, ftm_range, tof_echo};
+use super::rng::{streams, SimRng};
+use super::scenario::{RangingTruth, TOF_RATES_MBPS};
+use super::Simulation;
+use crate::site::rate_key;
+use crate::trace::EventKind;
+
+/// The bound per cycle and its average.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PcrbResult {
+    /// Cycle length used, s.
+    pub cycle_s: f64,
+    /// Middle of each cycle, s.
+    pub t_s: Vec<f64>,
+    /// Bound on the position RMSE at the end of each cycle, √tr(J⁻¹), m.
+    pub rmse_bound_m: Vec<f64>,
+    /// Anchors that answered in each cycle.
+    pub anchors_used: Vec<usize>,
+    /// Mean of `rmse_bound_m` over the cycles, m.
+    pub mean_rmse_bound_m: f64,
+}
+
+/// Prior standard deviation of the start position per axis, m.
+const PRIOR_STD_M: f64 = 10.0;
+/// Monte Carlo trials per grid point of the range-std model.
+const MC_TRIALS: usize = 400;
+/// Distance grid step of the range-std model, m.
+const GRID_STEP_M: f64 = 2.0;
+/// Largest FTM range count per cycle modelled (more are treated as this many).
+const MAX_FTM_N: usize = 6;
+
+type M2 = [[f64; 2]; 2];
+
+fn inv2(m: M2) -> Option<M2> {
+    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+    if !(det.is_finite() && det > 0.0) {
+        return None;
+    }
+    Some([
+        [m[1][1] / det, -m[0][1] / det],
+        [-m[1][0] / det, m[0][0] / det],
+    ])
+}
+
+fn add2(a: M2, b: M2) -> M2 {
+    [
+        [a[0][0] + b[0][0], a[0][1] + b[0][1]],
+        [a[1][0] + b[1][0], a[1][1] + b[1][1]],
+    ]
+}
+
+fn outer(v: [f64; 2], w: f64) -> M2 {
+    [
+        [w * v[0] * v[0], w * v[0] * v[1]],
+        [w * v[1] * v[0], w * v[1] * v[1]],
+    ]
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        return 0.0;
+    }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn std_of(x: &[f64]) -> f64 {
+    let n = x.len().max(2) as f64;
+    let m = x.iter().sum::<f64>() / x.len().max(1) as f64;
+    (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+}
+
+/// σ of the reference estimator on a distance grid: ToF one row; FTM per anchor, one row
+/// per range count 1..=[`MAX_FTM_N`].
+struct RangeStdModel {
+    tof: Vec<f64>,
+    ftm: BTreeMap<String, Vec<Vec<f64>>>,
+}
+
+impl RangeStdModel {
+    fn build(sim: &Simulation, max_d_m: f64) -> Self {
+        let mut r = SimRng::new(sim.truth.seed, streams::PCRB_MC);
+        let n_grid = (max_d_m / GRID_STEP_M).ceil() as usize + 2;
+        let mut model = Self {
+            tof: Vec::new(),
+            ftm: BTreeMap::new(),
+        };
+        match &sim.truth.ranging {
+            RangingTruth::Tof(n) => {
+                let mpc = crate::site::SPEED_OF_LIGHT_MPS / (2.0 * n.clock_hz);
+                model.tof = (0..n_grid)
+                    .map(|g| {
+                        let d = g as f64 * GRID_STEP_M;
+                        let est: Vec<f64> = (0..MC_TRIALS)
+                            .map(|_| {
+                                let mut sum = 0.0;
+                                for rate in TOF_RATES_MBPS {
+                                    let ref0 = n
+                                        .ref0_cycles_true
+                                        .get(&rate_key(rate))
+                                        .copied()
+                                        .unwrap_or(0.0);
+                                    let mut c: Vec<f64> = (0..n.echoes_per_rate)
+                                        .map(|_| tof_echo(&mut r, n, ref0, d).0 - ref0)
+                                        .collect();
+                                    sum += median(&mut c) * mpc;
+                                }
+                                sum / TOF_RATES_MBPS.len() as f64
+                            })
+                            .collect();
+                        std_of(&est)
+                    })
+                    .collect();
+            }
+            RangingTruth::Ftm(n) => {
+                for a in &sim.site.anchors {
+                    let rows = (1..=MAX_FTM_N)
+                        .map(|k| {
+                            (0..n_grid)
+                                .map(|g| {
+                                    let d = g as f64 * GRID_STEP_M;
+                                    let est: Vec<f64> = (0..MC_TRIALS)
+                                        .map(|_| {
+                                            let mut v: Vec<f64> = (0..k)
+                                                .map(|_| ftm_range(&mut r, n, &a.id, d).0)
+                                                .collect();
+                                            median(&mut v)
+                                        })
+                                        .collect();
+                                    std_of(&est)
+                                })
+                                .collect()
+                        })
+                        .collect();
+                    model.ftm.insert(a.id.clone(), rows);
+                }
+            }
+        }
+        model
+    }
+
+    /// σ at distance `d_m` with `count` measurements, m (linear in distance between grid
+    /// points); None for an anchor without a model.
+    fn sigma(&self, id: &str, d_m: f64, count: usize) -> Option<f64> {
+        let row = if self.tof.is_empty() {
+            self.ftm.get(id)?.get(count.clamp(1, MAX_FTM_N) - 1)?
+        } else {
+            &self.tof
+        };
+        if row.len() < 2 {
+            return None;
+        }
+        let x = (d_m / GRID_STEP_M).max(0.0);
+        let i = (x.floor() as usize).min(row.len() - 2);
+        let f = (x - i as f64).clamp(0.0, 1.0);
+        Some((row[i] + f * (row[i + 1] - row[i])).max(1e-3))
+    }
+}
+
+/// The posterior CRB of a run with ranging cycles of `cycle_s` (see the module doc).
+/// Measurements of anchors the site does not list are ignored; a non-finite or
+/// non-positive `cycle_s` falls back to 0.8 s.
+pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
+    let cycle_s = if cycle_s.is_finite() && cycle_s > 0.0 {
+        cycle_s
+    } else {
+        0.8
+    };
+    let truth = &sim.truth;
+    let plan = &truth.plan;
+    let anchors = &sim.site.anchors;
+    let end = plan.end_s;
+    let n_cycles = ((end / cycle_s).ceil() as usize).max(1);
+
+    // Measurements per (cycle, anchor).
+    let mut counts = vec![vec![0usize; anchors.len()]; n_cycles];
+    for e in &sim.events {
+        let id = match &e.kind {
+            EventKind::Tof(t) => &t.anchor,
+            EventKind::Range(r) => &r.anchor,
+            _ => continue,
+        };
+        let k = ((e.t / cycle_s).floor().max(0.0) as usize).min(n_cycles - 1);
+        if let Some(i) = anchors.iter().position(|a| &a.id == id) {
+            counts[k][i] += 1;
+        }
+    }
+
+    let max_d = plan
+        .steps
+        .iter()
+        .map(|s| s.to)
+        .chain([plan.start])
+        .flat_map(|p| anchors.iter().map(move |a| distance_3d(p, a)))
+        .fold(0.0, f64::max);
+    let model = RangeStdModel::build(sim, max_d + GRID_STEP_M);
+
+    let w = &truth.walker;
+    let mut j: M2 = [
+        [1.0 / PRIOR_STD_M.powi(2), 0.0],
+        [0.0, 1.0 / PRIOR_STD_M.powi(2)],
+    ];
+    let mut next_step = 0usize;
+    let mut out = PcrbResult {
+        cycle_s,
+        t_s: Vec::with_capacity(n_cycles),
+        rmse_bound_m: Vec::with_capacity(n_cycles),
+        anchors_used: Vec::with_capacity(n_cycles),
+        mean_rmse_bound_m: 0.0,
+    };
+    for (k, row) in counts.iter().enumerate() {
+        let t_end = (k + 1) as f64 * cycle_s;
+        // Q_k from the steps completed in this cycle.
+        let mut q: M2 = [[1e-12, 0.0], [0.0, 1e-12]];
+        while let Some(s) = plan.steps.get(next_step).filter(|s| s.t_s < t_end) {
+            let u = [libm::sin(s.heading_rad), libm::cos(s.heading_rad)];
+            let nrm = [u[1], -u[0]];
+            q = add2(q, outer(u, (w.stride_noise_frac * s.stride_m).powi(2)));
+            q = add2(
+                q,
+                outer(nrm, (s.stride_m * w.step_direction_std_rad).powi(2)),
+            );
+            next_step += 1;
+        }
+        // Prediction: (Q + J⁻¹)⁻¹.
+        let Some(jinv) = inv2(j) else { break };
+        let Some(jp) = inv2(add2(q, jinv)) else { break };
+        j = jp;
+        // Measurement information at the cycle's middle.
+        let t_mid = ((k as f64 + 0.5) * cycle_s).min(end);
+        let p = plan.position_at(t_mid);
+        let mut used = 0;
+        for (a, &c) in anchors.iter().zip(row) {
+            if c == 0 {
+                continue;
+            }
+            let d = distance_3d(p, a).max(1e-3);
+            let g = [(p[0] - a.x) / d, (p[1] - a.y) / d];
+            let Some(s) = model.sigma(&a.id, d, c) else {
+                continue;
+            };
+            j = add2(j, outer(g, 1.0 / (s * s)));
+            used += 1;
+        }
+        let Some(cov) = inv2(j) else { break };
+        out.t_s.push(t_mid);
+        out.rmse_bound_m
+            .push((cov[0][0] + cov[1][1]).max(0.0).sqrt());
+        out.anchors_used.push(used);
+    }
+    let n = out.rmse_bound_m.len().max(1) as f64;
+    out.mean_rmse_bound_m = out.rmse_bound_m.iter().sum::<f64>() / n;
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{simulate, Scenario, SimOptions};
+
+    fn drop_anchors(sim: &Simulation, keep: usize) -> Simulation {
+        let mut s = sim.clone();
+        s.site.anchors.truncate(keep);
+        let ids: Vec<String> = s.site.anchors.iter().map(|a| a.id.clone()).collect();
+        s.events.retain(|e| match &e.kind {
+            EventKind::Tof(t) => ids.contains(&t.anchor),
+            EventKind::Range(r) => ids.contains(&r.anchor),
+            _ => true,
+        });
+        s
+    }
+
+    #[test]
+    fn bound_is_finite_and_falls_with_more_anchors() {
+        let opts = SimOptions {
+            duration_s: Some(60.0),
+            ..SimOptions::default()
+        };
+        for sc in [Scenario::ThesisTestbed, Scenario::RandomFloorFtm] {
+            let sim = simulate(4, sc, &opts);
+            let all = pcrb(&sim, 0.8);
+            assert_eq!(all.rmse_bound_m.len(), 75);
+            assert!(all.rmse_bound_m.iter().all(|v| v.is_finite() && *v > 0.0));
+            let few = pcrb(&drop_anchors(&sim, 3), 0.8);
+            let none = pcrb(&drop_anchors(&sim, 0), 0.8);
+            assert!(
+                all.mean_rmse_bound_m < few.mean_rmse_bound_m
+                    && few.mean_rmse_bound_m < none.mean_rmse_bound_m,
+                "{sc}: {} {} {}",
+                all.mean_rmse_bound_m,
+                few.mean_rmse_bound_m,
+                none.mean_rmse_bound_m
+            );
+            // Without anchors the bound only grows.
+            assert!(none.rmse_bound_m.windows(2).all(|w| w[1] >= w[0] - 1e-12));
+        }
+    }
+
+    #[test]
+    fn more_noise_gives_a_higher_bound() {
+        let opts = SimOptions {
+            duration_s: Some(30.0),
+            ..SimOptions::default()
+        };
+        let sim = simulate(4, Scenario::ThesisTestbed, &opts);
+        let mut noisy = sim.clone();
+        if let RangingTruth::Tof(n) = &mut noisy.truth.ranging {
+            n.jitter_std_cycles *= 3.0;
+        }
+        assert!(pcrb(&noisy, 0.8).mean_rmse_bound_m > pcrb(&sim, 0.8).mean_rmse_bound_m);
+    }
+}
