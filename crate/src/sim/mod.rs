@@ -45,8 +45,9 @@ use walk::{WalkPlan, WalkerGait};
 pub struct SimOptions {
     /// Also emit GPS fixes (1 Hz).
     pub gps: bool,
-    /// Laps of the route (ignored when `duration_s` is set).
-    pub laps: u32,
+    /// Laps of the route (ignored when `duration_s` is set); None: the scenario's default
+    /// (3 laps of the testbed, ≈ 3 min; laps of a random floor until ≥ 120 s).
+    pub laps: Option<u32>,
     /// Walk (repeating the route) for this long instead, s.
     pub duration_s: Option<f64>,
     /// Accelerometer, gyroscope and magnetometer rate, Hz.
@@ -61,7 +62,7 @@ impl Default for SimOptions {
     fn default() -> Self {
         Self {
             gps: false,
-            laps: 3,
+            laps: None,
             duration_s: None,
             sample_hz: 100.0,
             truth_hz: 10.0,
@@ -82,7 +83,7 @@ impl SimOptions {
         };
         Self {
             gps: self.gps,
-            laps: self.laps.clamp(1, 1000),
+            laps: self.laps.map(|l| l.clamp(1, 1000)),
             duration_s: self
                 .duration_s
                 .filter(|v| v.is_finite() && *v > 0.0)
@@ -270,13 +271,21 @@ impl Walker {
         let opts = opts.sanitized();
         let venue = scenario::venue(seed, scenario);
         let walker = WalkerGait::draw(&mut SimRng::new(seed, streams::GAIT));
-        let plan = WalkPlan::plan(
-            &venue.route,
-            &walker,
-            opts.laps,
-            opts.duration_s,
-            &mut SimRng::new(seed, streams::WALK),
-        );
+        let plan_laps = |laps: u32| {
+            WalkPlan::plan(
+                &venue.route,
+                &walker,
+                laps,
+                opts.duration_s,
+                &mut SimRng::new(seed, streams::WALK),
+            )
+        };
+        let mut plan = plan_laps(opts.laps.unwrap_or(venue.default_laps));
+        if opts.laps.is_none() && opts.duration_s.is_none() && plan.end_s < venue.default_min_s {
+            // Same stream from the start: the first laps are identical, more follow.
+            let laps = (venue.default_min_s / plan.end_s.max(1.0)).ceil() as u32;
+            plan = plan_laps(laps.clamp(1, 100) * venue.default_laps.max(1));
+        }
         let mut pr = SimRng::new(seed, streams::PHONE);
         let hold = PhoneHold::draw(&mut pr);
         let imu = ImuErrors::draw(&mut pr, opts.sample_hz);
@@ -570,13 +579,13 @@ mod tests {
             sample_hz: f64::NAN,
             cycle_s: -1.0,
             duration_s: Some(f64::INFINITY),
-            laps: 0,
+            laps: Some(0),
             ..SimOptions::default()
         }
         .sanitized();
         assert_eq!(o.sample_hz, 100.0);
         assert_eq!(o.cycle_s, 0.8);
         assert_eq!(o.duration_s, None);
-        assert_eq!(o.laps, 1);
+        assert_eq!(o.laps, Some(1));
     }
 }

@@ -22,6 +22,10 @@
 //!   ref0, in metres, then the mean of the 4 rates. FTM: the median of the cycle's n ranges,
 //!   the per-anchor bias taken as calibrated. Anchors that dropped out of a cycle give none.
 //! - Prior J_0 = I / (10 m)², a weak start.
+//! - A second bound, "no PDR", is for ranging with a motion model but no step information:
+//!   Q_k = (|Δp_k|²/2)·I, Δp_k the true displacement over the cycle (its energy spread over
+//!   both axes, direction unknown). It is the reference for `tofu replay --mode tof`-like
+//!   systems; the first bound is for fused PDR + ranging.
 
 use std::collections::BTreeMap;
 
@@ -45,6 +49,10 @@ pub struct PcrbResult {
     pub anchors_used: Vec<usize>,
     /// Mean of `rmse_bound_m` over the cycles, m.
     pub mean_rmse_bound_m: f64,
+    /// The bound without step information (see the module doc), per cycle, m.
+    pub rmse_bound_no_pdr_m: Vec<f64>,
+    /// Mean of `rmse_bound_no_pdr_m`, m.
+    pub mean_rmse_bound_no_pdr_m: f64,
 }
 
 /// Prior standard deviation of the start position per axis, m.
@@ -239,7 +247,10 @@ pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
         rmse_bound_m: Vec::with_capacity(n_cycles),
         anchors_used: Vec::with_capacity(n_cycles),
         mean_rmse_bound_m: 0.0,
+        rmse_bound_no_pdr_m: Vec::with_capacity(n_cycles),
+        mean_rmse_bound_no_pdr_m: 0.0,
     };
+    let mut j_np = j;
     for (k, row) in counts.iter().enumerate() {
         let t_end = (k + 1) as f64 * cycle_s;
         // Q_k from the steps completed in this cycle.
@@ -258,6 +269,16 @@ pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
         let Some(jinv) = inv2(j) else { break };
         let Some(jp) = inv2(add2(q, jinv)) else { break };
         j = jp;
+        let (pa, pb) = (
+            plan.position_at(k as f64 * cycle_s),
+            plan.position_at(t_end.min(end)),
+        );
+        let half_d2 = 0.5 * ((pb[0] - pa[0]).powi(2) + (pb[1] - pa[1]).powi(2)) + 1e-12;
+        let Some(jinv) = inv2(j_np) else { break };
+        let Some(jp) = inv2(add2([[half_d2, 0.0], [0.0, half_d2]], jinv)) else {
+            break;
+        };
+        j_np = jp;
         // Measurement information at the cycle's middle.
         let t_mid = ((k as f64 + 0.5) * cycle_s).min(end);
         let p = plan.position_at(t_mid);
@@ -272,9 +293,14 @@ pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
                 continue;
             };
             j = add2(j, outer(g, 1.0 / (s * s)));
+            j_np = add2(j_np, outer(g, 1.0 / (s * s)));
             used += 1;
         }
-        let Some(cov) = inv2(j) else { break };
+        let (Some(cov), Some(cov_np)) = (inv2(j), inv2(j_np)) else {
+            break;
+        };
+        out.rmse_bound_no_pdr_m
+            .push((cov_np[0][0] + cov_np[1][1]).max(0.0).sqrt());
         out.t_s.push(t_mid);
         out.rmse_bound_m
             .push((cov[0][0] + cov[1][1]).max(0.0).sqrt());
@@ -282,6 +308,7 @@ pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
     }
     let n = out.rmse_bound_m.len().max(1) as f64;
     out.mean_rmse_bound_m = out.rmse_bound_m.iter().sum::<f64>() / n;
+    out.mean_rmse_bound_no_pdr_m = out.rmse_bound_no_pdr_m.iter().sum::<f64>() / n;
     out
 }
 
@@ -323,6 +350,7 @@ mod tests {
                 few.mean_rmse_bound_m,
                 none.mean_rmse_bound_m
             );
+            assert!(all.mean_rmse_bound_m < all.mean_rmse_bound_no_pdr_m);
             // Without anchors the bound only grows.
             assert!(none.rmse_bound_m.windows(2).all(|w| w[1] >= w[0] - 1e-12));
         }

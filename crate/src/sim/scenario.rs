@@ -140,6 +140,10 @@ pub(crate) struct Venue {
     pub ranging: RangingTruth,
     /// Probability that an anchor misses a whole cycle.
     pub dropout_prob: f64,
+    /// Laps walked when the options do not say ...
+    pub default_laps: u32,
+    /// ... or more, until the walk lasts at least this long, s.
+    pub default_min_s: f64,
 }
 
 /// Thesis testbed 1 waypoints (Table 4.1, metres, East/North after rotation).
@@ -236,6 +240,8 @@ fn thesis_venue(miscal: bool) -> Venue {
         route: THESIS_ROUTE.chars().map(wp).collect(),
         ranging: RangingTruth::Tof(thesis_tof_noise(miscal)),
         dropout_prob: 0.05,
+        default_laps: 3,
+        default_min_s: 0.0,
     }
 }
 
@@ -308,6 +314,8 @@ fn random_floor_venue(seed: u64) -> Venue {
             period_s: 0.25,
         }),
         dropout_prob: 0.05,
+        default_laps: 1,
+        default_min_s: 120.0,
     }
 }
 

@@ -48,13 +48,14 @@ pub fn default_stride_m(f_hz: f64) -> f64 {
 }
 
 impl WalkerGait {
-    /// Draws a gait whose stride differs from the default profile by 10–25% over the whole
-    /// cadence range: the ratio true/default is drawn in 11–24% at both ends of
-    /// [`CADENCE_RANGE_HZ`] (same sign, shorter with probability 0.7, as the default is long
-    /// for an average walker, §4.1); the line through both points keeps the ratio between
-    /// them everywhere in between (a ratio of two positive linear functions is monotone).
+    /// Draws a gait whose stride is 10–25% shorter than the default profile's over the whole
+    /// cadence range: the shortfall is drawn in 11–24% at both ends of [`CADENCE_RANGE_HZ`];
+    /// the line through both points keeps the ratio between them everywhere in between (a
+    /// ratio of two positive linear functions is monotone). Always shorter: the default is
+    /// 20–30% long for an average walker (thesis §4.1), and a 10–25% *longer* stride at
+    /// 2 steps/s would be a 2.2 m/s jog rather than a walk.
     pub fn draw(r: &mut SimRng) -> Self {
-        let sign = if r.chance(0.7) { -1.0 } else { 1.0 };
+        let sign = -1.0;
         let (f_lo, f_hi) = CADENCE_RANGE_HZ;
         let s_lo = (1.0 + sign * r.range(0.11, 0.24)) * default_stride_m(f_lo);
         let s_hi = (1.0 + sign * r.range(0.11, 0.24)) * default_stride_m(f_hi);
@@ -98,6 +99,8 @@ pub struct TruthStep {
     pub cadence_hz: f64,
     /// Vertical bounce peak-to-peak at this heel strike, m/s².
     pub bounce_m_s2: f64,
+    /// Peak of the heel-strike impact transient, m/s².
+    pub impact_m_s2: f64,
     /// Index of the walking bout (a run of steps between stops).
     pub bout: usize,
 }
@@ -193,6 +196,7 @@ impl WalkPlan {
                 pos[1] + stride * libm::cos(dir),
             ];
             let bounce = r.range(2.0, 4.0);
+            let impact = r.range(3.0, 6.0);
             steps.push(TruthStep {
                 t_s: t + interval,
                 t_start_s: t,
@@ -202,6 +206,7 @@ impl WalkPlan {
                 heading_rad: psi,
                 cadence_hz: cadence,
                 bounce_m_s2: bounce,
+                impact_m_s2: impact,
                 bout,
             });
             keys.push((t + 0.5 * interval, psi));
@@ -309,7 +314,28 @@ impl WalkPlan {
     ///   up    = e·(A/2)·(cos 2πφ + 0.25·cos(4πφ + 0.8))
     ///   fwd   = e·0.3·A·sin(2πφ + 0.3)
     ///   right = e·0.25·A·sin(πφ)
+    /// plus a heel-strike impact after each heel strike t_h (Δ = t − t_h, τ = 30 ms):
+    ///   up += I·(Δ/τ)·exp(1 − Δ/τ)
+    /// (vertical only: a mean horizontal push would tilt every gravity estimate)
+    /// (peak I = 3–6 m/s² at Δ = τ). A handheld phone in the Oxford step data (user1, hand,
+    /// CC BY 4.0) shows a median |a| peak-to-peak of 7.4 m/s² per 0.6 s, 2.3 m/s² after the
+    /// step detector's low-pass; the bounce alone gives 3.2 and 1.0.
     pub fn step_accel_at(&self, t_s: f64) -> [f64; 3] {
+        let mut a = self.bounce_at(t_s);
+        let k = self.steps.partition_point(|s| s.t_s <= t_s);
+        if let Some(s) = k.checked_sub(1).and_then(|i| self.steps.get(i)) {
+            const TAU_S: f64 = 0.03;
+            let x = (t_s - s.t_s) / TAU_S;
+            if x < 12.0 {
+                let pulse = s.impact_m_s2 * x * libm::exp(1.0 - x);
+                a[0] += pulse;
+            }
+        }
+        a
+    }
+
+    /// The bounce, surge and sway of [`Self::step_accel_at`] without the impact.
+    fn bounce_at(&self, t_s: f64) -> [f64; 3] {
         let b = self
             .bouts
             .partition_point(|&(first, _)| self.steps[first].t_start_s <= t_s);

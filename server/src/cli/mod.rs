@@ -6,6 +6,7 @@ pub mod evaluate;
 pub mod files;
 pub mod import;
 pub mod replay;
+pub mod simulate;
 
 use clap::{Parser, Subcommand};
 
@@ -31,6 +32,9 @@ pub enum Command {
     /// Calibrate a site file from recordings with ground truth.
     #[command(subcommand)]
     Calibrate(calibrate::CalibrateCommand),
+    /// Generate a seeded site and trace (walker, phone sensors, ToF/FTM, GPS) and print
+    /// what was injected and the posterior Cramér–Rao bound.
+    Simulate(simulate::SimulateArgs),
 }
 
 /// Runs a parsed command line.
@@ -40,5 +44,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Evaluate(a) => evaluate::run(a),
         Command::Import(c) => import::run(c),
         Command::Calibrate(c) => calibrate::run(c),
+        Command::Simulate(a) => simulate::run(a),
     }
 }

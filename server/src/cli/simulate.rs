@@ -1,0 +1,206 @@
+//! `tofu simulate`: a seeded site and trace (DESIGN.md, "Other commands"), with a summary
+//! of what was injected and the posterior Cramér–Rao bound. The generator is the core's
+//! (`tofu_core::sim`), so the server's demo walkers and the browser run the same code.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use clap::Args;
+use tofu_core::sim::{pcrb, simulate, PcrbResult, RangingTruth, Scenario, SimOptions, Simulation};
+
+use super::files::write_text;
+
+/// `tofu simulate --seed N [--scenario NAME] [--gps] --site-out SITE.json --out TRACE.jsonl`
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// Seed of every random draw; the output is a pure function of seed, scenario and options.
+    #[arg(long, env = "TOFU_SEED", default_value_t = 0)]
+    pub seed: u64,
+    /// thesis-testbed (raw ToF echoes), thesis-testbed-miscal (true ref0 at 1 Mb/s 12 cycles
+    /// above the site file's), random-floor-ftm (RTT/FTM ranges with per-anchor bias).
+    #[arg(long, env = "TOFU_SCENARIO", default_value = "thesis-testbed")]
+    pub scenario: Scenario,
+    /// Also emit GPS fixes (1 Hz, accuracy 3–8 m, occasional fixes > 10 m off).
+    #[arg(long, env = "TOFU_GPS")]
+    pub gps: bool,
+    /// Laps of the route [default: 3 for the testbed, 1 for a random floor].
+    #[arg(long, env = "TOFU_LAPS")]
+    pub laps: Option<u32>,
+    /// Walk for this long instead of a number of laps, seconds.
+    #[arg(long, env = "TOFU_DURATION_S")]
+    pub duration_s: Option<f64>,
+    /// Accelerometer, gyroscope and magnetometer rate, Hz.
+    #[arg(long, env = "TOFU_SAMPLE_HZ", default_value_t = 100.0)]
+    pub sample_hz: f64,
+    /// Ranging cycle length (ToF cycles and the PCRB's time step), seconds.
+    #[arg(long, env = "TOFU_CYCLE_S", default_value_t = 0.8)]
+    pub cycle_s: f64,
+    /// Where to write the site file (JSON).
+    #[arg(long, env = "TOFU_SITE_OUT")]
+    pub site_out: PathBuf,
+    /// Where to write the trace (JSON Lines).
+    #[arg(long, env = "TOFU_OUT")]
+    pub out: PathBuf,
+    /// Print the summary as JSON instead of text.
+    #[arg(long, env = "TOFU_JSON")]
+    pub json: bool,
+}
+
+impl SimulateArgs {
+    /// The core's options for these flags.
+    pub fn options(&self) -> Result<SimOptions> {
+        if !(self.sample_hz.is_finite() && (1.0..=1000.0).contains(&self.sample_hz)) {
+            bail!(
+                "--sample-hz must be within 1..1000 Hz, got {}",
+                self.sample_hz
+            );
+        }
+        if !(self.cycle_s.is_finite() && (0.05..=10.0).contains(&self.cycle_s)) {
+            bail!("--cycle-s must be within 0.05..10 s, got {}", self.cycle_s);
+        }
+        if let Some(d) = self.duration_s {
+            if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
+                bail!("--duration-s must be within (0, 86400] s, got {d}");
+            }
+        }
+        if self.laps == Some(0) {
+            bail!("--laps must be at least 1");
+        }
+        Ok(SimOptions {
+            gps: self.gps,
+            laps: self.laps,
+            duration_s: self.duration_s,
+            sample_hz: self.sample_hz,
+            cycle_s: self.cycle_s,
+            ..SimOptions::default()
+        })
+    }
+}
+
+/// The summary of a run as JSON (what was injected, counts, PCRB).
+pub fn summary_json(sim: &Simulation, bound: &PcrbResult) -> serde_json::Value {
+    let t = &sim.truth;
+    let c = t.counts;
+    let ranging = match &t.ranging {
+        RangingTruth::Tof(n) => serde_json::json!({
+            "kind": "tof",
+            "ref0_cycles_true": n.ref0_cycles_true,
+            "ref0_cycles_site": sim.site.tof.ref0_cycles,
+            "jitter_std_cycles": n.jitter_std_cycles,
+            "multipath_prob": n.multipath_prob,
+            "outlier_prob": n.outlier_prob,
+        }),
+        RangingTruth::Ftm(n) => serde_json::json!({
+            "kind": "ftm",
+            "bias_m": n.bias_m,
+            "std0_m": n.std0_m,
+        }),
+    };
+    serde_json::json!({
+        "seed": t.seed,
+        "scenario": t.scenario.name(),
+        "duration_s": t.duration_s(),
+        "distance_m": t.distance_m(),
+        "steps": t.steps(),
+        "events": sim.events.len(),
+        "anchors": sim.site.anchors.len(),
+        "gait": { "slope": t.walker.gait.slope, "intercept": t.walker.gait.intercept },
+        "mean_cadence_hz": t.mean_cadence_hz(),
+        "stride_vs_default": t.stride_ratio_vs_default(),
+        "hand_heading_offset_deg": t.hold.hand_heading_offset_rad.to_degrees(),
+        "accel_offset_m_s2": t.imu.accel_offset_m_s2,
+        "gyro_bias_rad_s": t.imu.gyro_bias_rad_s,
+        "max_compass_bend_deg": t.max_bend_rad.to_degrees(),
+        "ranging": ranging,
+        "dropout_prob": t.dropout_prob,
+        "counts": {
+            "anchor_cycles": c.anchor_cycles, "dropouts": c.dropouts, "echoes": c.echoes,
+            "multipath": c.multipath, "outliers": c.outliers, "ranges": c.ranges,
+            "nlos": c.nlos, "range_outliers": c.range_outliers, "gps_fixes": c.gps_fixes,
+            "gps_bad": c.gps_bad,
+        },
+        "pcrb_mean_rmse_m": bound.mean_rmse_bound_m,
+        "pcrb_no_pdr_mean_rmse_m": bound.mean_rmse_bound_no_pdr_m,
+    })
+}
+
+/// Runs `tofu simulate`.
+pub fn run(a: SimulateArgs) -> Result<()> {
+    let opts = a.options()?;
+    let sim = simulate(a.seed, a.scenario, &opts);
+    write_text(&a.site_out, &(sim.site.to_json() + "\n"))?;
+    write_text(&a.out, &sim.trace_jsonl())?;
+    let bound = pcrb(&sim, opts.cycle_s);
+    let s = summary_json(&sim, &bound);
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+        return Ok(());
+    }
+    let t = &sim.truth;
+    println!(
+        "{} seed {}: {:.1} s, {:.1} m, {} steps, {} anchors, {} events",
+        t.scenario,
+        t.seed,
+        t.duration_s(),
+        t.distance_m(),
+        t.steps(),
+        sim.site.anchors.len(),
+        sim.events.len()
+    );
+    println!(
+        "gait: stride = {:.4}·f {:+.4} m ({:+.1}% vs default at {:.2} steps/s); hand offset {:+.1}°",
+        t.walker.gait.slope,
+        t.walker.gait.intercept,
+        100.0 * t.stride_ratio_vs_default(),
+        t.mean_cadence_hz(),
+        t.hold.hand_heading_offset_rad.to_degrees()
+    );
+    let o = t.imu.accel_offset_m_s2;
+    let b = t.imu.gyro_bias_rad_s;
+    println!(
+        "accel offset [{:+.3}, {:+.3}, {:+.3}] m/s², gyro bias [{:+.4}, {:+.4}, {:+.4}] rad/s, compass bend ≤ {:.1}°",
+        o[0], o[1], o[2], b[0], b[1], b[2], t.max_bend_rad.to_degrees()
+    );
+    let c = t.counts;
+    match &t.ranging {
+        RangingTruth::Tof(_) => println!(
+            "tof: {} echoes, {:.1}% multipath, {:.2}% outliers, {:.1}% anchor dropouts",
+            c.echoes,
+            pct(c.multipath, c.echoes),
+            pct(c.outliers, c.echoes),
+            pct(c.dropouts, c.anchor_cycles)
+        ),
+        RangingTruth::Ftm(n) => println!(
+            "ftm: {} ranges, biases {} m (not in the site file), {:.1}% anchor dropouts",
+            c.ranges,
+            n.bias_m
+                .iter()
+                .map(|(k, v)| format!("{k} {v:.2}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            pct(c.dropouts, c.anchor_cycles)
+        ),
+    }
+    if opts.gps {
+        println!(
+            "gps: {} fixes, {} more than 10 m off",
+            c.gps_fixes, c.gps_bad
+        );
+    }
+    println!(
+        "PCRB: mean RMSE bound {:.3} m fused with PDR, {:.3} m ranging without steps, over {} cycles of {} s",
+        bound.mean_rmse_bound_m,
+        bound.mean_rmse_bound_no_pdr_m,
+        bound.rmse_bound_m.len(),
+        bound.cycle_s
+    );
+    Ok(())
+}
+
+fn pct(a: u64, b: u64) -> f64 {
+    if b == 0 {
+        0.0
+    } else {
+        100.0 * a as f64 / b as f64
+    }
+}
