@@ -51,7 +51,11 @@ fn cycle() -> (Vec<Anchor>, Vec<TofEcho>) {
                 if rng.gen_bool(0.3) {
                     tof += excess.sample(&mut rng);
                 }
-                echoes.push(TofEcho { anchor: a.id.clone(), rate_mbps: rate, cycles: tof.round() });
+                echoes.push(TofEcho {
+                    anchor: a.id.clone(),
+                    rate_mbps: rate,
+                    cycles: tof.round(),
+                });
             }
         }
     }

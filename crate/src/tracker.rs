@@ -336,7 +336,9 @@ impl Tracker {
         {
             return false;
         }
-        let Some(e) = self.est.as_ref() else { return true };
+        let Some(e) = self.est.as_ref() else {
+            return true;
+        };
         // The uncertainty predicted to `t` without touching the filter: P_pos + q·dt·I.
         let unseen_motion = self.not_walking(t) && !self.pdr.accel_quiet();
         let pw = if unseen_motion {
@@ -344,7 +346,11 @@ impl Tracker {
         } else {
             self.cfg.noise.pos_walk_still_m_per_sqrt_s
         };
-        let dt = if t.is_finite() { (t - self.t_filter).max(0.0) } else { 0.0 };
+        let dt = if t.is_finite() {
+            (t - self.t_filter).max(0.0)
+        } else {
+            0.0
+        };
         let p = e.position_cov() + Matrix2::identity() * (pw * pw * dt);
         crate::filter::ekf::semi_major_m(&p) > self.cfg.threshold_m
     }

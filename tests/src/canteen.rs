@@ -73,8 +73,16 @@ pub fn run_mode(data: &Path, name: &str, opts: &ReplayOptions) -> ModeResult {
 }
 
 /// As [`run_mode`], on loaded walks.
-pub fn run_mode_on(base: &Site, walks: &[(String, Vec<Event>)], name: &str, opts: &ReplayOptions) -> ModeResult {
-    let mut r = ModeResult { name: name.to_string(), ..Default::default() };
+pub fn run_mode_on(
+    base: &Site,
+    walks: &[(String, Vec<Event>)],
+    name: &str,
+    opts: &ReplayOptions,
+) -> ModeResult {
+    let mut r = ModeResult {
+        name: name.to_string(),
+        ..Default::default()
+    };
     for (i, (_, ev)) in walks.iter().enumerate() {
         let site = calibrated_site(base, walks, i);
         let out = replay(ev, &site, opts).expect("replay");
@@ -91,13 +99,38 @@ pub fn run_mode_on(base: &Site, walks: &[(String, Vec<Event>)], name: &str, opts
 /// The standard comparison: tof, fused, ondemand (EKF) and the thesis KF.
 pub fn standard(data: &Path, threshold_m: f64) -> Vec<ModeResult> {
     let (base, walks) = load(data);
-    let o = |mode, filter| ReplayOptions { mode, filter, threshold_m, ..Default::default() };
+    let o = |mode, filter| ReplayOptions {
+        mode,
+        filter,
+        threshold_m,
+        ..Default::default()
+    };
     vec![
         run_mode_on(&base, &walks, "tof", &o(Mode::Tof, FilterKind::Ekf)),
-        run_mode_on(&base, &walks, "fused (ekf)", &o(Mode::Fused, FilterKind::Ekf)),
-        run_mode_on(&base, &walks, "ondemand (ekf)", &o(Mode::Ondemand, FilterKind::Ekf)),
-        run_mode_on(&base, &walks, "fused (thesis-kf)", &o(Mode::Fused, FilterKind::ThesisKf)),
-        run_mode_on(&base, &walks, "ondemand (thesis-kf)", &o(Mode::Ondemand, FilterKind::ThesisKf)),
+        run_mode_on(
+            &base,
+            &walks,
+            "fused (ekf)",
+            &o(Mode::Fused, FilterKind::Ekf),
+        ),
+        run_mode_on(
+            &base,
+            &walks,
+            "ondemand (ekf)",
+            &o(Mode::Ondemand, FilterKind::Ekf),
+        ),
+        run_mode_on(
+            &base,
+            &walks,
+            "fused (thesis-kf)",
+            &o(Mode::Fused, FilterKind::ThesisKf),
+        ),
+        run_mode_on(
+            &base,
+            &walks,
+            "ondemand (thesis-kf)",
+            &o(Mode::Ondemand, FilterKind::ThesisKf),
+        ),
     ]
 }
 
@@ -110,7 +143,11 @@ pub fn table(rs: &[ModeResult]) -> String {
             r.name,
             r.mean_m(),
             100.0 * r.cycle_fraction(),
-            r.per_walk_mean_m.iter().map(|m| format!("{m:.2}")).collect::<Vec<_>>().join(" ")
+            r.per_walk_mean_m
+                .iter()
+                .map(|m| format!("{m:.2}"))
+                .collect::<Vec<_>>()
+                .join(" ")
         ));
     }
     s

@@ -14,7 +14,11 @@ use crate::trace::{Event, EventKind};
 /// True distance from the device at (x, y) to an anchor, m.
 fn true_distance_m(site: &Site, anchor: &str, x: f64, y: f64, device_height_m: f64) -> Option<f64> {
     let a = site.anchor(anchor)?;
-    let dz = if a.z != 0.0 { a.z - device_height_m } else { 0.0 };
+    let dz = if a.z != 0.0 {
+        a.z - device_height_m
+    } else {
+        0.0
+    };
     Some(((a.x - x).powi(2) + (a.y - y).powi(2) + dz * dz).sqrt())
 }
 
@@ -40,16 +44,26 @@ pub fn bias_samples(events: &[Event], site: &Site, device_height_m: f64) -> Vec<
 }
 
 /// Per-rate samples of ToF − d/(metres per cycle), cycles (thesis §5.2.4: ref0 is their median).
-pub fn ref0_samples(events: &[Event], site: &Site, device_height_m: f64) -> BTreeMap<String, Vec<f64>> {
+pub fn ref0_samples(
+    events: &[Event],
+    site: &Site,
+    device_height_m: f64,
+) -> BTreeMap<String, Vec<f64>> {
     let truth = truth_positions(events);
     let mpc = site.tof.metres_per_cycle();
     let mut out: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     for e in events {
         if let EventKind::Tof(echo) = &e.kind {
-            let Some((x, y)) = interpolate_truth(&truth, e.t) else { continue };
-            let Some(d) = true_distance_m(site, &echo.anchor, x, y, device_height_m) else { continue };
+            let Some((x, y)) = interpolate_truth(&truth, e.t) else {
+                continue;
+            };
+            let Some(d) = true_distance_m(site, &echo.anchor, x, y, device_height_m) else {
+                continue;
+            };
             if echo.cycles.is_finite() {
-                out.entry(rate_key(echo.rate_mbps)).or_default().push(echo.cycles - d / mpc);
+                out.entry(rate_key(echo.rate_mbps))
+                    .or_default()
+                    .push(echo.cycles - d / mpc);
             }
         }
     }
@@ -63,7 +77,11 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
 }
 
 #[cfg(test)]
@@ -78,8 +96,14 @@ mod tests {
         )
         .unwrap();
         let mut ev = vec![
-            Event { t: 0.0, kind: EventKind::TruthPosition { x: 0.0, y: 5.0 } },
-            Event { t: 10.0, kind: EventKind::TruthPosition { x: 10.0, y: 5.0 } },
+            Event {
+                t: 0.0,
+                kind: EventKind::TruthPosition { x: 0.0, y: 5.0 },
+            },
+            Event {
+                t: 10.0,
+                kind: EventKind::TruthPosition { x: 10.0, y: 5.0 },
+            },
         ];
         // At t = 5 the device is at (5, 5): 2D distance to A √50; 3D to B √(50 + 1).
         ev.push(Event {
@@ -94,7 +118,11 @@ mod tests {
         let mpc = site.tof.metres_per_cycle();
         ev.push(Event {
             t: 5.0,
-            kind: EventKind::Tof(TofEcho { anchor: "B".into(), rate_mbps: 11.0, cycles: 19052.0 + 51f64.sqrt() / mpc }),
+            kind: EventKind::Tof(TofEcho {
+                anchor: "B".into(),
+                rate_mbps: 11.0,
+                cycles: 19052.0 + 51f64.sqrt() / mpc,
+            }),
         });
         ev.sort_by(|a, b| a.t.total_cmp(&b.t));
         let s = bias_samples(&ev, &site, 1.2);

@@ -42,6 +42,9 @@ pub struct ProcessNoise {
     pub bias_walk_rad_per_sqrt_s: f64,
     /// Stride-scale random walk, 1/√s.
     pub scale_walk_per_sqrt_s: f64,
+    /// Heading-bias random walk per distance walked, rad/√m: indoor magnetic disturbances
+    /// are fixed in space, so the compass bias changes as the user walks through them.
+    pub bias_walk_rad_per_sqrt_m: f64,
     /// Position random walk while moving without detected steps, m/√s.
     pub pos_walk_moving_m_per_sqrt_s: f64,
     /// Position random walk while standing still, m/√s.
@@ -58,6 +61,9 @@ impl Default for ProcessNoise {
             // seconds: 1°/√s gives ~10° after 100 s.
             bias_walk_rad_per_sqrt_s: 1.0_f64.to_radians(),
             scale_walk_per_sqrt_s: 0.002,
+            // Compass bends of 5–30° over corridors of ~10 m (thesis §2.3; the simulator
+            // injects the same): 3°/√m gives ≈ 10° after 10 m.
+            bias_walk_rad_per_sqrt_m: 3.0_f64.to_radians(),
             // A shuffling user (no steps) can drift ~0.3 m/s.
             pos_walk_moving_m_per_sqrt_s: 0.3,
             // A user standing still shifts weight and moves the phone in hand, and "still"
@@ -134,6 +140,8 @@ impl Estimate {
         let q2 = u * u.transpose() * (sig_s * sig_s) + n * n.transpose() * (sig_n * sig_n);
         let mut q = Matrix4::zeros();
         q.fixed_view_mut::<2, 2>(0, 0).copy_from(&q2);
+        // Bias random walk over the distance of this step.
+        q[(IDX_BIAS, IDX_BIAS)] = noise.bias_walk_rad_per_sqrt_m.powi(2) * s_true;
         // P' = F P Fᵀ + Q
         self.p = f * self.p * f.transpose() + q;
         self.symmetrize();

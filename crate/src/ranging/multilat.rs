@@ -172,13 +172,22 @@ pub fn solve_fix(
     prior: Option<&Prior>,
     cfg: &MultilatConfig,
 ) -> Result<Fix, MultilatError> {
-    let h = if cfg.device_height_m.is_finite() { cfg.device_height_m } else { 1.2 };
-    let min_std =
-        if cfg.min_std_m.is_finite() && cfg.min_std_m > 0.0 { cfg.min_std_m } else { 0.01 };
+    let h = if cfg.device_height_m.is_finite() {
+        cfg.device_height_m
+    } else {
+        1.2
+    };
+    let min_std = if cfg.min_std_m.is_finite() && cfg.min_std_m > 0.0 {
+        cfg.min_std_m
+    } else {
+        0.01
+    };
     // Usable ranges with absolute anchor positions.
     let mut raw: Vec<(Vector3<f64>, f64, f64, usize)> = Vec::with_capacity(ranges.len());
     for (idx, r) in ranges.iter().enumerate() {
-        let Some(a) = anchors.iter().find(|a| a.id == r.anchor) else { continue };
+        let Some(a) = anchors.iter().find(|a| a.id == r.anchor) else {
+            continue;
+        };
         let pos = Vector3::new(a.x, a.y, a.z);
         if !pos.iter().all(|v| v.is_finite() && v.abs() <= 1e6) {
             continue;
@@ -197,7 +206,9 @@ pub fn solve_fix(
     } else {
         let (lo, hi) = distinct
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, u), p| (l.min(p.z), u.max(p.z)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, u), p| {
+                (l.min(p.z), u.max(p.z))
+            });
         hi - lo
     };
     let dim = match cfg.dimension {
@@ -212,7 +223,10 @@ pub fn solve_fix(
         }
     };
     if distinct.len() < dim + 1 {
-        return Err(MultilatError::TooFewAnchors { usable: distinct.len(), needed: dim + 1 });
+        return Err(MultilatError::TooFewAnchors {
+            usable: distinct.len(),
+            needed: dim + 1,
+        });
     }
     let spread_m = across_spread(&distinct, dim);
     if !at_least(spread_m, cfg.min_anchor_spread_m.max(0.0)) {
@@ -222,7 +236,10 @@ pub fn solve_fix(
     }
     // Work relative to the weighted centroid (numerics, and the centroid start is 0).
     let wsum: f64 = raw.iter().map(|o| 1.0 / (o.2 * o.2)).sum();
-    let mut c = raw.iter().fold(Vector3::zeros(), |acc, o| acc + o.0 / (o.2 * o.2)) / wsum;
+    let mut c = raw
+        .iter()
+        .fold(Vector3::zeros(), |acc, o| acc + o.0 / (o.2 * o.2))
+        / wsum;
     if !c.iter().all(|v| v.is_finite()) {
         c = raw[0].0;
     }
@@ -257,13 +274,18 @@ pub fn solve_fix(
         if distinct_positions_obs(&obs) <= dim + 2 {
             break;
         }
-        let u: Vec<f64> =
-            obs.iter().map(|o| ((o.d - predicted(&o.a, &best.0, dim)) / o.sigma).abs()).collect();
+        let u: Vec<f64> = obs
+            .iter()
+            .map(|o| ((o.d - predicted(&o.a, &best.0, dim)) / o.sigma).abs())
+            .collect();
         let mut sorted = u.clone();
         sorted.sort_unstable_by(|a, b| a.total_cmp(b));
         let scale = (1.4826 * sorted[sorted.len() / 2]).max(1.0);
-        let (worst, &u_max) =
-            u.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap_or((0, &0.0));
+        let (worst, &u_max) = u
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .unwrap_or((0, &0.0));
         if u_max <= cfg.outlier_sigma * scale {
             break;
         }
@@ -341,7 +363,11 @@ fn across_spread(points: &[Vector3<f64>], dim: usize) -> f64 {
 
 /// Predicted range from state `p` to anchor offset `a` (2D: `a.z` is Δz, p.z unused).
 fn predicted(a: &Vector3<f64>, p: &Vector3<f64>, dim: usize) -> f64 {
-    let diff = if dim == 2 { Vector3::new(p.x - a.x, p.y - a.y, -a.z) } else { p - a };
+    let diff = if dim == 2 {
+        Vector3::new(p.x - a.x, p.y - a.y, -a.z)
+    } else {
+        p - a
+    };
     diff.norm()
 }
 
@@ -358,10 +384,24 @@ fn linearised_start(obs: &[Obs], dim: usize) -> Option<Vector3<f64>> {
             o.d * o.d
         }
     };
-    let pos = |o: &Obs| if dim == 2 { Vector3::new(o.a.x, o.a.y, 0.0) } else { o.a };
-    let abar = obs.iter().zip(&w).fold(Vector3::zeros(), |acc, (o, wi)| acc + pos(o) * *wi) / wsum;
-    let a2bar: f64 =
-        obs.iter().zip(&w).map(|(o, wi)| wi * pos(o).norm_squared()).sum::<f64>() / wsum;
+    let pos = |o: &Obs| {
+        if dim == 2 {
+            Vector3::new(o.a.x, o.a.y, 0.0)
+        } else {
+            o.a
+        }
+    };
+    let abar = obs
+        .iter()
+        .zip(&w)
+        .fold(Vector3::zeros(), |acc, (o, wi)| acc + pos(o) * *wi)
+        / wsum;
+    let a2bar: f64 = obs
+        .iter()
+        .zip(&w)
+        .map(|(o, wi)| wi * pos(o).norm_squared())
+        .sum::<f64>()
+        / wsum;
     let r2bar: f64 = obs.iter().zip(&w).map(|(o, wi)| wi * r2(o)).sum::<f64>() / wsum;
     let mut ata = Matrix3::zeros();
     let mut atb = Vector3::zeros();
@@ -400,7 +440,9 @@ fn huber_rho(u: f64, k: f64) -> f64 {
 }
 
 fn cost(obs: &[Obs], p: &Vector3<f64>, dim: usize, k: f64) -> f64 {
-    obs.iter().map(|o| huber_rho((o.d - predicted(&o.a, p, dim)) / o.sigma, k)).sum()
+    obs.iter()
+        .map(|o| huber_rho((o.d - predicted(&o.a, p, dim)) / o.sigma, k))
+        .sum()
 }
 
 /// H = JᵀWJ (geometry-weighted), g = JᵀW·r, and the unweighted JᵀJ at `p`.
@@ -415,11 +457,19 @@ fn normal_equations(
     let mut g = Vector3::zeros();
     let mut jtj = Matrix3::zeros();
     for o in obs {
-        let diff = if dim == 2 { Vector3::new(p.x - o.a.x, p.y - o.a.y, 0.0) } else { p - o.a };
+        let diff = if dim == 2 {
+            Vector3::new(p.x - o.a.x, p.y - o.a.y, 0.0)
+        } else {
+            p - o.a
+        };
         let dz2 = if dim == 2 { o.a.z * o.a.z } else { 0.0 };
         let pred = (diff.norm_squared() + dz2).sqrt();
         // ∂d̂/∂p = (p − a)/d̂; 0 at the anchor itself (any direction is as good).
-        let j = if pred > 1e-9 { diff / pred } else { Vector3::zeros() };
+        let j = if pred > 1e-9 {
+            diff / pred
+        } else {
+            Vector3::zeros()
+        };
         let r = o.d - pred;
         let u = r / o.sigma;
         let w = if robust { huber_w(u, k) } else { 1.0 } / (o.sigma * o.sigma);
@@ -443,9 +493,15 @@ fn fit_best(
     dim: usize,
     cfg: &MultilatConfig,
 ) -> Result<(Vector3<f64>, usize), MultilatError> {
-    let k = if cfg.huber_k.is_finite() && cfg.huber_k > 0.0 { cfg.huber_k } else { 1.345 };
+    let k = if cfg.huber_k.is_finite() && cfg.huber_k > 0.0 {
+        cfg.huber_k
+    } else {
+        1.345
+    };
     let mut best: Option<(f64, Vector3<f64>, usize)> = None;
-    let mut last_err = MultilatError::NotConverged { iterations: cfg.max_iterations };
+    let mut last_err = MultilatError::NotConverged {
+        iterations: cfg.max_iterations,
+    };
     for s in starts {
         match levenberg_marquardt(obs, *s, dim, k, cfg) {
             Ok((p, it)) => {
@@ -467,8 +523,11 @@ fn levenberg_marquardt(
     k: f64,
     cfg: &MultilatConfig,
 ) -> Result<(Vector3<f64>, usize), MultilatError> {
-    let tol =
-        if cfg.tolerance_m.is_finite() && cfg.tolerance_m > 0.0 { cfg.tolerance_m } else { 1e-6 };
+    let tol = if cfg.tolerance_m.is_finite() && cfg.tolerance_m > 0.0 {
+        cfg.tolerance_m
+    } else {
+        1e-6
+    };
     let mut p = start;
     let mut c = cost(obs, &p, dim, k);
     if !c.is_finite() {
@@ -507,7 +566,9 @@ fn levenberg_marquardt(
             return Ok((p, it));
         }
     }
-    Err(MultilatError::NotConverged { iterations: cfg.max_iterations })
+    Err(MultilatError::NotConverged {
+        iterations: cfg.max_iterations,
+    })
 }
 
 fn finish(
@@ -519,7 +580,11 @@ fn finish(
     iterations: usize,
     cfg: &MultilatConfig,
 ) -> Result<Fix, MultilatError> {
-    let k = if cfg.huber_k.is_finite() && cfg.huber_k > 0.0 { cfg.huber_k } else { 1.345 };
+    let k = if cfg.huber_k.is_finite() && cfg.huber_k > 0.0 {
+        cfg.huber_k
+    } else {
+        1.345
+    };
     let (h, _, jtj) = normal_equations(obs, p, dim, k, true);
     let cond = |m: &Matrix3<f64>| -> f64 {
         let ev: Vec<f64> = if dim == 2 {
@@ -528,7 +593,9 @@ fn finish(
         } else {
             m.symmetric_eigenvalues().iter().copied().collect()
         };
-        let (lo, hi) = ev.iter().fold((f64::INFINITY, 0.0f64), |(l, u), &e| (l.min(e), u.max(e)));
+        let (lo, hi) = ev
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(l, u), &e| (l.min(e), u.max(e)));
         if lo > 0.0 && hi.is_finite() {
             hi / lo
         } else {
@@ -553,17 +620,33 @@ fn finish(
         })
         .sum();
     let dof = obs.len() as f64 - dim as f64;
-    let scale = if dof > 0.0 { (chi2 / dof).max(1.0) } else { 1.0 };
+    let scale = if dof > 0.0 {
+        (chi2 / dof).max(1.0)
+    } else {
+        1.0
+    };
     let cxy = 0.5 * (h_inv[(0, 1)] + h_inv[(1, 0)]) * scale;
     let cov = [[h_inv[(0, 0)] * scale, cxy], [cxy, h_inv[(1, 1)] * scale]];
     let det = cov[0][0] * cov[1][1] - cov[0][1] * cov[0][1];
-    let gdop_sq = if dim == 2 { g_inv[(0, 0)] + g_inv[(1, 1)] } else { g_inv.trace() };
+    let gdop_sq = if dim == 2 {
+        g_inv[(0, 0)] + g_inv[(1, 1)]
+    } else {
+        g_inv.trace()
+    };
     let x = p.x + c.x;
     let y = p.y + c.y;
     let z = (dim == 3).then_some(p.z + c.z);
-    let all_finite = [x, y, z.unwrap_or(0.0), cov[0][0], cov[0][1], cov[1][1], gdop_sq]
-        .iter()
-        .all(|v| v.is_finite())
+    let all_finite = [
+        x,
+        y,
+        z.unwrap_or(0.0),
+        cov[0][0],
+        cov[0][1],
+        cov[1][1],
+        gdop_sq,
+    ]
+    .iter()
+    .all(|v| v.is_finite())
         && residuals_m.iter().all(|r| r.is_finite());
     let spd = cov[0][0] > 0.0 && cov[1][1] > 0.0 && det > 0.0 && gdop_sq > 0.0;
     if !(all_finite && spd) {
@@ -576,7 +659,16 @@ fn finish(
             anchors_used.push(id.clone());
         }
     }
-    Ok(Fix { x, y, z, cov, gdop: gdop_sq.sqrt(), anchors_used, residuals_m, iterations })
+    Ok(Fix {
+        x,
+        y,
+        z,
+        cov,
+        gdop: gdop_sq.sqrt(),
+        anchors_used,
+        residuals_m,
+        iterations,
+    })
 }
 
 #[cfg(test)]
@@ -634,7 +726,10 @@ mod tests {
             let r = ranges_to(&a, (x, y, 1.2), 0.3);
             let f = solve_fix(&a, &r, None, &cfg).unwrap();
             assert!(f.z.is_none());
-            assert!(((f.x - x).powi(2) + (f.y - y).powi(2)).sqrt() < 0.01, "{f:?}");
+            assert!(
+                ((f.x - x).powi(2) + (f.y - y).powi(2)).sqrt() < 0.01,
+                "{f:?}"
+            );
             assert!(f.residuals_m.iter().all(|r| r.abs() < 1e-6));
             assert_eq!(f.anchors_used.len(), 8);
             // Noise-free: covariance = (JᵀWJ)⁻¹ unscaled, of order σ²/n·GDOP².
@@ -651,17 +746,31 @@ mod tests {
             (10.0, 10.0, 0.5),
             (5.0, -2.0, 2.0),
         ]);
-        let f =
-            solve_fix(&a, &ranges_to(&a, (4.0, 6.0, 1.5), 0.3), None, &MultilatConfig::default())
-                .unwrap();
-        assert!((f.x - 4.0).abs() < 0.01 && (f.y - 6.0).abs() < 0.01, "{f:?}");
+        let f = solve_fix(
+            &a,
+            &ranges_to(&a, (4.0, 6.0, 1.5), 0.3),
+            None,
+            &MultilatConfig::default(),
+        )
+        .unwrap();
+        assert!(
+            (f.x - 4.0).abs() < 0.01 && (f.y - 6.0).abs() < 0.01,
+            "{f:?}"
+        );
         assert!((f.z.unwrap() - 1.5).abs() < 0.01);
         // Three anchors at z = 0 (height unknown): plain 2D.
         let a = anchors(&[(0.0, 0.0, 0.0), (10.0, 0.0, 0.0), (0.0, 10.0, 0.0)]);
-        let f =
-            solve_fix(&a, &ranges_to(&a, (3.0, 4.0, 0.0), 0.3), None, &MultilatConfig::default())
-                .unwrap();
-        assert!((f.x - 3.0).abs() < 0.01 && (f.y - 4.0).abs() < 0.01, "{f:?}");
+        let f = solve_fix(
+            &a,
+            &ranges_to(&a, (3.0, 4.0, 0.0), 0.3),
+            None,
+            &MultilatConfig::default(),
+        )
+        .unwrap();
+        assert!(
+            (f.x - 3.0).abs() < 0.01 && (f.y - 4.0).abs() < 0.01,
+            "{f:?}"
+        );
     }
 
     #[test]
@@ -696,7 +805,12 @@ mod tests {
     #[test]
     fn degenerate_inputs_are_errors_not_nan() {
         let cfg = MultilatConfig::default();
-        let line = anchors(&[(0.0, 0.0, 0.0), (5.0, 0.0, 0.0), (10.0, 0.0, 0.0), (15.0, 0.0, 0.0)]);
+        let line = anchors(&[
+            (0.0, 0.0, 0.0),
+            (5.0, 0.0, 0.0),
+            (10.0, 0.0, 0.0),
+            (15.0, 0.0, 0.0),
+        ]);
         let r = ranges_to(&line, (3.0, 4.0, 0.0), 0.3);
         assert!(matches!(
             solve_fix(&line, &r, None, &cfg),
@@ -705,7 +819,10 @@ mod tests {
         let two = anchors(&[(0.0, 0.0, 0.0), (5.0, 0.0, 0.0)]);
         assert_eq!(
             solve_fix(&two, &ranges_to(&two, (1.0, 1.0, 0.0), 0.3), None, &cfg),
-            Err(MultilatError::TooFewAnchors { usable: 2, needed: 3 })
+            Err(MultilatError::TooFewAnchors {
+                usable: 2,
+                needed: 3
+            })
         );
         // Same anchor three times is one anchor.
         let a = anchors(&[(0.0, 0.0, 0.0), (5.0, 0.0, 0.0), (0.0, 5.0, 0.0)]);
@@ -718,8 +835,16 @@ mod tests {
         ));
         // Device far outside a tiny triangle: ill-conditioned, not NaN.
         let tiny = anchors(&[(0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)]);
-        let res = solve_fix(&tiny, &ranges_to(&tiny, (600.0, 600.0, 0.0), 0.3), None, &cfg);
-        assert!(matches!(res, Err(MultilatError::IllConditioned { .. })), "{res:?}");
+        let res = solve_fix(
+            &tiny,
+            &ranges_to(&tiny, (600.0, 600.0, 0.0), 0.3),
+            None,
+            &cfg,
+        );
+        assert!(
+            matches!(res, Err(MultilatError::IllConditioned { .. })),
+            "{res:?}"
+        );
     }
 
     #[test]
@@ -735,7 +860,12 @@ mod tests {
         }
         let f0 = solve_fix(&a, &clean, None, &cfg).unwrap();
         let f1 = solve_fix(&a, &noisy, None, &cfg).unwrap();
-        assert!(f1.cov[0][0] > 2.0 * f0.cov[0][0], "{:?} vs {:?}", f1.cov, f0.cov);
+        assert!(
+            f1.cov[0][0] > 2.0 * f0.cov[0][0],
+            "{:?} vs {:?}",
+            f1.cov,
+            f0.cov
+        );
     }
 
     #[test]
@@ -743,9 +873,17 @@ mod tests {
         // Nearly collinear anchors (just above the spread limit): two mirror solutions.
         let a = anchors(&[(0.0, 0.0, 0.0), (10.0, 0.3, 0.0), (20.0, 0.0, 0.0)]);
         let r = ranges_to(&a, (8.0, -6.0, 0.0), 0.3);
-        let f = solve_fix(&a, &r, Some(&Prior { x: 8.0, y: -5.0 }), &MultilatConfig::default())
-            .unwrap();
-        assert!((f.x - 8.0).abs() < 0.05 && (f.y + 6.0).abs() < 0.05, "{f:?}");
+        let f = solve_fix(
+            &a,
+            &r,
+            Some(&Prior { x: 8.0, y: -5.0 }),
+            &MultilatConfig::default(),
+        )
+        .unwrap();
+        assert!(
+            (f.x - 8.0).abs() < 0.05 && (f.y + 6.0).abs() < 0.05,
+            "{f:?}"
+        );
     }
 
     proptest! {

@@ -28,7 +28,11 @@ pub struct RangeFilterConfig {
 
 impl Default for RangeFilterConfig {
     fn default() -> Self {
-        Self { std_floor_m: 0.3, min_distance_m: -3.0, max_distance_m: 200.0 }
+        Self {
+            std_floor_m: 0.3,
+            min_distance_m: -3.0,
+            max_distance_m: 200.0,
+        }
     }
 }
 
@@ -68,7 +72,11 @@ pub fn correct_range(
     }
     let bias = anchor.bias_for(m.device.as_deref());
     let bias = if bias.is_finite() { bias } else { 0.0 };
-    let floor = if cfg.std_floor_m.is_finite() { cfg.std_floor_m.max(1e-3) } else { 0.3 };
+    let floor = if cfg.std_floor_m.is_finite() {
+        cfg.std_floor_m.max(1e-3)
+    } else {
+        0.3
+    };
     Ok(CorrectedRange {
         anchor: m.anchor.clone(),
         distance_m: m.distance_m - bias,
@@ -91,14 +99,20 @@ pub fn ranges_from_measurements(
 ) -> Vec<AnchorRange> {
     let mut groups: BTreeMap<&str, (Vec<CorrectedRange>, usize)> = BTreeMap::new();
     for m in measurements {
-        let Some(anchor) = anchors.iter().find(|a| a.id == m.anchor) else { continue };
+        let Some(anchor) = anchors.iter().find(|a| a.id == m.anchor) else {
+            continue;
+        };
         let g = groups.entry(anchor.id.as_str()).or_default();
         match correct_range(m, anchor, cfg) {
             Ok(c) => g.0.push(c),
             Err(_) => g.1 += 1,
         }
     }
-    let floor = if cfg.std_floor_m.is_finite() { cfg.std_floor_m.max(1e-3) } else { 0.3 };
+    let floor = if cfg.std_floor_m.is_finite() {
+        cfg.std_floor_m.max(1e-3)
+    } else {
+        0.3
+    };
     let mut out = Vec::with_capacity(groups.len());
     for (anchor, (kept, n_rejected)) in groups {
         if kept.is_empty() {
@@ -202,7 +216,11 @@ pub fn estimate_biases(samples: &[BiasSample], min_samples: usize) -> BiasEstima
         stats::sort(&mut v);
         let med = stats::median_sorted(&v)?;
         let mad = stats::mad(&v, med)?;
-        Some(BiasStat { bias_m: med, spread_m: stats::MAD_TO_SIGMA * mad, n: v.len() })
+        Some(BiasStat {
+            bias_m: med,
+            spread_m: stats::MAD_TO_SIGMA * mad,
+            n: v.len(),
+        })
     };
     let mut out = BiasEstimate::default();
     for (a, v) in by_anchor {
@@ -212,7 +230,10 @@ pub fn estimate_biases(samples: &[BiasSample], min_samples: usize) -> BiasEstima
     }
     for ((a, d), v) in by_dev {
         if let Some(s) = stat(v) {
-            out.per_anchor_device.entry(a.to_string()).or_default().insert(d.to_string(), s);
+            out.per_anchor_device
+                .entry(a.to_string())
+                .or_default()
+                .insert(d.to_string(), s);
         }
     }
     out

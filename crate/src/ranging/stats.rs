@@ -12,7 +12,11 @@ pub(crate) fn quantile_sorted(sorted: &[f64], q: f64) -> Option<f64> {
     if n == 0 {
         return None;
     }
-    let q = if q.is_finite() { q.clamp(0.0, 1.0) } else { 0.5 };
+    let q = if q.is_finite() {
+        q.clamp(0.0, 1.0)
+    } else {
+        0.5
+    };
     // h = (n − 1)·q; x = x_⌊h⌋ + (h − ⌊h⌋)(x_⌊h⌋+1 − x_⌊h⌋)
     let h = (n - 1) as f64 * q;
     let lo = (h.floor() as usize).min(n - 1);
@@ -149,8 +153,14 @@ mod tests {
         assert!((normal_quantile(0.975) - 1.959_963_985).abs() < 1e-8);
         assert!((normal_quantile(0.01) + 2.326_347_874).abs() < 1e-8);
         // Student t two-sided 5% critical values (standard tables).
-        for (dof, t) in [(1, 12.706), (2, 4.303), (3, 3.182), (5, 2.571), (10, 2.228), (38, 2.024)]
-        {
+        for (dof, t) in [
+            (1, 12.706),
+            (2, 4.303),
+            (3, 3.182),
+            (5, 2.571),
+            (10, 2.228),
+            (38, 2.024),
+        ] {
             let got = t_quantile(0.975, dof);
             assert!((got - t).abs() < 0.004, "dof {dof}: {got} vs {t}");
         }

@@ -126,7 +126,10 @@ impl Default for TofFilterConfig {
     fn default() -> Self {
         Self {
             // Chosen by the simulation in the module doc.
-            estimator: TofEstimator::TrimmedMean { low: 0.10, high: 0.30 },
+            estimator: TofEstimator::TrimmedMean {
+                low: 0.10,
+                high: 0.30,
+            },
             rejection: OutlierRejection::Mad { k: 5.0 },
             // 8 cycles ≈ 13.6 m of 2-cycle jitter would be 4σ below zero at 0 m; -10 m keeps
             // genuine short-range echoes.
@@ -186,7 +189,9 @@ pub fn ranges_from_echoes_detailed(
     let mut ref0_cache: Vec<(u64, Option<f64>)> = Vec::with_capacity(4);
     for e in echoes {
         // One cycle holds ~40 echoes per anchor (4 rates × 10).
-        let w = windows.entry(e.anchor.as_str()).or_insert_with(|| (Vec::with_capacity(48), 0));
+        let w = windows
+            .entry(e.anchor.as_str())
+            .or_insert_with(|| (Vec::with_capacity(48), 0));
         if !e.cycles.is_finite() || !e.rate_mbps.is_finite() || !mpc_ok {
             stats.non_finite += 1;
             w.1 += 1;
@@ -267,7 +272,11 @@ pub fn estimate_window(
             let m = stats::median_sorted(xs)?;
             // Eq. 1.5 inverted: m = intercept + slope·p  ⇒  p = (m − intercept)/slope.
             let p = (m - model.intercept) / model.slope;
-            quantile(if p.is_finite() { p.clamp(0.0, 1.0) } else { 0.5 })
+            quantile(if p.is_finite() {
+                p.clamp(0.0, 1.0)
+            } else {
+                0.5
+            })
         }
         TofEstimator::Percentile { q } => quantile(if q.is_finite() { q } else { 0.5 }),
         TofEstimator::Mean => {
@@ -298,8 +307,16 @@ fn quantile_std(xs: &[f64], q: f64) -> f64 {
 /// variance, SE = s_w/((1 − low − high)·√n) (Tukey & McLaughlin 1963, two-sided form).
 fn trimmed_mean(xs: &[f64], low: f64, high: f64) -> (f64, f64) {
     let n = xs.len();
-    let low = if low.is_finite() { low.clamp(0.0, 0.45) } else { 0.0 };
-    let high = if high.is_finite() { high.clamp(0.0, 0.45) } else { 0.0 };
+    let low = if low.is_finite() {
+        low.clamp(0.0, 0.45)
+    } else {
+        0.0
+    };
+    let high = if high.is_finite() {
+        high.clamp(0.0, 0.45)
+    } else {
+        0.0
+    };
     let k_lo = ((low * n as f64).floor() as usize).min(n - 1);
     let k_hi = ((high * n as f64).floor() as usize).min(n - 1 - k_lo);
     let core = &xs[k_lo..n - k_hi];
@@ -320,7 +337,11 @@ fn reject_outliers(xs: &mut Vec<f64>, how: OutlierRejection) {
     match how {
         OutlierRejection::None => {}
         OutlierRejection::ThompsonTau { alpha } => {
-            let alpha = if alpha.is_finite() { alpha.clamp(1e-9, 0.5) } else { 0.05 };
+            let alpha = if alpha.is_finite() {
+                alpha.clamp(1e-9, 0.5)
+            } else {
+                0.05
+            };
             // Sorted data: the point farthest from the mean is the first or the last.
             let (mut lo, mut hi) = (0usize, xs.len());
             while hi - lo >= 3 {
@@ -368,7 +389,11 @@ mod tests {
     use super::*;
 
     fn echo(anchor: &str, rate: f64, cycles: f64) -> TofEcho {
-        TofEcho { anchor: anchor.into(), rate_mbps: rate, cycles }
+        TofEcho {
+            anchor: anchor.into(),
+            rate_mbps: rate,
+            cycles,
+        }
     }
 
     #[test]
@@ -389,7 +414,12 @@ mod tests {
     fn constant_window_gives_exact_range_and_floor_std() {
         let cal = TofCalibration::default();
         let mut ev = Vec::new();
-        for (rate, r0) in [(1.0, 27908.0), (2.0, 22994.0), (5.5, 19932.0), (11.0, 19040.0)] {
+        for (rate, r0) in [
+            (1.0, 27908.0),
+            (2.0, 22994.0),
+            (5.5, 19932.0),
+            (11.0, 19040.0),
+        ] {
             for _ in 0..10 {
                 ev.push(echo("A1", rate, r0 + 6.0));
             }
@@ -405,14 +435,19 @@ mod tests {
     #[test]
     fn gross_outliers_unknown_rates_and_nan_never_reach_the_estimate() {
         let cal = TofCalibration::default();
-        let mut ev: Vec<TofEcho> =
-            [5.0, 6.0, 5.0, 7.0, 6.0, 5.0].iter().map(|x| echo("B", 11.0, 19040.0 + x)).collect();
+        let mut ev: Vec<TofEcho> = [5.0, 6.0, 5.0, 7.0, 6.0, 5.0]
+            .iter()
+            .map(|x| echo("B", 11.0, 19040.0 + x))
+            .collect();
         ev.push(echo("B", 11.0, 19040.0 + 3600.0)); // ≈ 6 km, thesis §5.2
         ev.push(echo("B", 11.0, 19040.0 - 500.0)); // far negative
         ev.push(echo("B", 48.0, 19045.0)); // unknown rate
         ev.push(echo("B", 11.0, f64::INFINITY));
         ev.push(echo("C", 11.0, f64::NAN)); // anchor with nothing usable
-        let cfg = TofFilterConfig { estimator: TofEstimator::Median, ..Default::default() };
+        let cfg = TofFilterConfig {
+            estimator: TofEstimator::Median,
+            ..Default::default()
+        };
         let (r, st) = ranges_from_echoes_detailed(&ev, &cal, &cfg);
         assert_eq!(r.len(), 1);
         assert_eq!(r[0].anchor, "B");
@@ -437,7 +472,10 @@ mod tests {
         assert_eq!(xs.len(), 9);
         assert!((m - 91.0 / 9.0).abs() < 1e-12, "{m}");
         let mut xs: Vec<f64> = vec![10.0, 11.0, 9.0, 10.0, 11.0, 10.0, 11.0, 9.0, 10.0, 60.0];
-        let cfg = TofFilterConfig { rejection: OutlierRejection::Mad { k: 3.5 }, ..cfg };
+        let cfg = TofFilterConfig {
+            rejection: OutlierRejection::Mad { k: 3.5 },
+            ..cfg
+        };
         estimate_window(&mut xs, &PercentileModel::default(), &cfg).unwrap();
         assert_eq!(xs.len(), 9);
     }

@@ -35,7 +35,11 @@ fn window(rng: &mut StdRng, cal: &TofCalibration) -> (f64, Vec<TofEcho>) {
             if rng.gen_bool(0.003) {
                 tof = ref0 + rng.gen_range(-3000.0..3000.0);
             }
-            ev.push(TofEcho { anchor: "A".into(), rate_mbps: rate, cycles: tof.round() });
+            ev.push(TofEcho {
+                anchor: "A".into(),
+                rate_mbps: rate,
+                cycles: tof.round(),
+            });
         }
     }
     (d, ev)
@@ -100,11 +104,41 @@ fn candidates() -> Vec<(&'static str, TofEstimator)> {
         ("percentile 0.40", TofEstimator::Percentile { q: 0.40 }),
         ("percentile 0.45", TofEstimator::Percentile { q: 0.45 }),
         ("mean", TofEstimator::Mean),
-        ("trimmed mean 20%/20%", TofEstimator::TrimmedMean { low: 0.2, high: 0.2 }),
-        ("trimmed mean 10%/30%", TofEstimator::TrimmedMean { low: 0.1, high: 0.3 }),
-        ("trimmed mean 10%/40%", TofEstimator::TrimmedMean { low: 0.1, high: 0.4 }),
-        ("trimmed mean 5%/35%", TofEstimator::TrimmedMean { low: 0.05, high: 0.35 }),
-        ("trimmed mean 15%/35%", TofEstimator::TrimmedMean { low: 0.15, high: 0.35 }),
+        (
+            "trimmed mean 20%/20%",
+            TofEstimator::TrimmedMean {
+                low: 0.2,
+                high: 0.2,
+            },
+        ),
+        (
+            "trimmed mean 10%/30%",
+            TofEstimator::TrimmedMean {
+                low: 0.1,
+                high: 0.3,
+            },
+        ),
+        (
+            "trimmed mean 10%/40%",
+            TofEstimator::TrimmedMean {
+                low: 0.1,
+                high: 0.4,
+            },
+        ),
+        (
+            "trimmed mean 5%/35%",
+            TofEstimator::TrimmedMean {
+                low: 0.05,
+                high: 0.35,
+            },
+        ),
+        (
+            "trimmed mean 15%/35%",
+            TofEstimator::TrimmedMean {
+                low: 0.15,
+                high: 0.35,
+            },
+        ),
     ]
 }
 
@@ -125,8 +159,14 @@ fn print_row(name: &str, rej: &str, sc: &Score) {
 fn rejections() -> Vec<(&'static str, OutlierRejection)> {
     vec![
         ("none", OutlierRejection::None),
-        ("Thompson tau a=0.05", OutlierRejection::ThompsonTau { alpha: 0.05 }),
-        ("Thompson tau a=0.001", OutlierRejection::ThompsonTau { alpha: 0.001 }),
+        (
+            "Thompson tau a=0.05",
+            OutlierRejection::ThompsonTau { alpha: 0.05 },
+        ),
+        (
+            "Thompson tau a=0.001",
+            OutlierRejection::ThompsonTau { alpha: 0.001 },
+        ),
         ("MAD k=3.5", OutlierRejection::Mad { k: 3.5 }),
         ("MAD k=5", OutlierRejection::Mad { k: 5.0 }),
     ]
@@ -141,15 +181,24 @@ fn tof_sim_estimator_choice() {
     let mut best = (f64::INFINITY, "", "");
     for (rname, rej) in rejections() {
         for (name, est) in candidates() {
-            let sc =
-                score(&TofFilterConfig { estimator: est, rejection: rej, ..default }, TUNING_SEED);
+            let sc = score(
+                &TofFilterConfig {
+                    estimator: est,
+                    rejection: rej,
+                    ..default
+                },
+                TUNING_SEED,
+            );
             print_row(name, rname, &sc);
             if sc.rmse_m < best.0 {
                 best = (sc.rmse_m, name, rname);
             }
         }
     }
-    println!("best on tuning seed: {} + {} ({:.3} m)", best.1, best.2, best.0);
+    println!(
+        "best on tuning seed: {} + {} ({:.3} m)",
+        best.1, best.2, best.0
+    );
     let def = score(&default, TUNING_SEED);
     assert!(
         def.rmse_m <= best.0 * 1.02,
@@ -163,17 +212,32 @@ fn tof_sim_estimator_choice() {
     println!("\nhold-out seed {HOLDOUT_SEED}, default rejection\n{header}");
     let mut hold = Vec::new();
     for (name, est) in candidates() {
-        let sc = score(&TofFilterConfig { estimator: est, ..default }, HOLDOUT_SEED);
+        let sc = score(
+            &TofFilterConfig {
+                estimator: est,
+                ..default
+            },
+            HOLDOUT_SEED,
+        );
         print_row(name, "default", &sc);
         hold.push((est, default.rejection, sc));
     }
     println!("\nhold-out seed {HOLDOUT_SEED}, default estimator\n{header}");
     for (rname, rej) in rejections() {
-        let sc = score(&TofFilterConfig { rejection: rej, ..default }, HOLDOUT_SEED);
+        let sc = score(
+            &TofFilterConfig {
+                rejection: rej,
+                ..default
+            },
+            HOLDOUT_SEED,
+        );
         print_row("default", rname, &sc);
     }
     let get = |e: TofEstimator| {
-        hold.iter().find(|(x, r, _)| *x == e && *r == default.rejection).unwrap().2
+        hold.iter()
+            .find(|(x, r, _)| *x == e && *r == default.rejection)
+            .unwrap()
+            .2
     };
     let d = get(default.estimator);
     assert!(d.rmse_m < get(TofEstimator::Median).rmse_m);

@@ -106,7 +106,11 @@ pub fn window_ranges(site: &Site, w: &CycleWindow, cfg: &RangingConfig) -> Vec<A
         );
     }
     if !w.ranges.is_empty() {
-        out.extend(ranges_from_measurements(&w.ranges, &site.anchors, &cfg.range));
+        out.extend(ranges_from_measurements(
+            &w.ranges,
+            &site.anchors,
+            &cfg.range,
+        ));
     }
     out
 }
@@ -118,7 +122,11 @@ pub fn range_obs(site: &Site, ranges: &[AnchorRange], cfg: &RangingConfig) -> Ve
         .iter()
         .filter_map(|r| {
             let a = site.anchor(&r.anchor)?;
-            let dz = if a.z != 0.0 { a.z - cfg.multilat.device_height_m } else { 0.0 };
+            let dz = if a.z != 0.0 {
+                a.z - cfg.multilat.device_height_m
+            } else {
+                0.0
+            };
             Some(RangeObs {
                 anchor_x_m: a.x,
                 anchor_y_m: a.y,

@@ -84,6 +84,9 @@ pub struct ReplayOptions {
     pub tracker: TrackerConfig,
     /// Ranging pipeline parameters.
     pub ranging: RangingConfig,
+    /// In `fused` mode, use only every k-th available cycle (the thesis's Fig. 5.10 sweep);
+    /// 1 uses every cycle.
+    pub every_kth: u32,
 }
 
 impl Default for ReplayOptions {
@@ -96,6 +99,7 @@ impl Default for ReplayOptions {
             network_delay_s: 0.2,
             tracker: TrackerConfig::default(),
             ranging: RangingConfig::default(),
+            every_kth: 1,
         }
     }
 }
@@ -249,8 +253,18 @@ impl Fusion {
     }
     fn counters(&self) -> (u64, u64, u64, f64) {
         match self {
-            Fusion::Ekf(t) => (t.fixes_requested(), t.fixes_applied(), t.steps(), t.distance_walked_m()),
-            Fusion::Thesis(d) => (d.fixes_requested, d.fixes_applied, d.steps(), d.distance_walked_m()),
+            Fusion::Ekf(t) => (
+                t.fixes_requested(),
+                t.fixes_applied(),
+                t.steps(),
+                t.distance_walked_m(),
+            ),
+            Fusion::Thesis(d) => (
+                d.fixes_requested,
+                d.fixes_applied,
+                d.steps(),
+                d.distance_walked_m(),
+            ),
         }
     }
 }
@@ -264,7 +278,11 @@ struct Arrival {
 }
 
 /// Replays a trace in any mode (DESIGN.md, "`tofu replay`").
-pub fn replay(events: &[Event], site: &Site, opts: &ReplayOptions) -> Result<ReplayOutput, CoreError> {
+pub fn replay(
+    events: &[Event],
+    site: &Site,
+    opts: &ReplayOptions,
+) -> Result<ReplayOutput, CoreError> {
     opts.validate()?;
     let mut cfg = opts.tracker;
     cfg.threshold_m = opts.threshold_m;
@@ -308,7 +326,11 @@ pub fn replay(events: &[Event], site: &Site, opts: &ReplayOptions) -> Result<Rep
         Mode::Tof | Mode::Fused => wins
             .iter()
             .enumerate()
-            .map(|(i, w)| Arrival { t: w.end_s + opts.network_delay_s, window: Some(i) })
+            .filter(|(i, _)| opts.mode == Mode::Tof || *i as u32 % opts.every_kth.max(1) == 0)
+            .map(|(i, w)| Arrival {
+                t: w.end_s + opts.network_delay_s,
+                window: Some(i),
+            })
             .collect(),
         _ => Default::default(),
     };
@@ -355,20 +377,31 @@ pub fn replay(events: &[Event], site: &Site, opts: &ReplayOptions) -> Result<Rep
             let end = (k + 1) as f64 * opts.cycle_s;
             let window = wins.binary_search_by_key(&k, |w| w.k).ok();
             fusion.fix_requested(ev.t);
-            arrivals.push_back(Arrival { t: end + opts.network_delay_s, window });
+            arrivals.push_back(Arrival {
+                t: end + opts.network_delay_s,
+                window,
+            });
             pending = true;
         }
     }
     summary.cycles_used = used.iter().filter(|u| **u).count() as u64;
-    summary.ranging_measurements_used =
-        wins.iter().zip(&used).filter(|(_, u)| **u).map(|(w, _)| w.len() as u64).sum();
+    summary.ranging_measurements_used = wins
+        .iter()
+        .zip(&used)
+        .filter(|(_, u)| **u)
+        .map(|(w, _)| w.len() as u64)
+        .sum();
     if opts.mode == Mode::Tof {
         summary.fixes_requested = summary.cycles_used;
         summary.steps = step_counter.steps();
         summary.distance_walked_m = step_counter.distance_walked_m();
     } else {
         let (req, app, steps, dist) = fusion.counters();
-        summary.fixes_requested = if opts.mode == Mode::Fused { summary.cycles_used } else { req };
+        summary.fixes_requested = if opts.mode == Mode::Fused {
+            summary.cycles_used
+        } else {
+            req
+        };
         summary.fixes_applied = app;
         summary.steps = steps;
         summary.distance_walked_m = dist;

@@ -108,11 +108,15 @@ impl ThesisDriver {
             }
             self.pending_since = None;
         }
-        if self.last_request_t.is_some_and(|l| t - l < self.cfg.min_request_interval_s) {
+        if self
+            .last_request_t
+            .is_some_and(|l| t - l < self.cfg.min_request_interval_s)
+        {
             return false;
         }
         let Some(kf) = &self.kf else { return true };
-        let p = kf.p + nalgebra::Matrix2::identity() * (self.params.q_m2_per_s * (t - self.t_pred).max(0.0));
+        let p = kf.p
+            + nalgebra::Matrix2::identity() * (self.params.q_m2_per_s * (t - self.t_pred).max(0.0));
         semi_major_m(&p) > self.cfg.threshold_m
     }
 

@@ -141,8 +141,13 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             let mut samples = Vec::new();
             for p in &a.traces {
                 let ev = read_trace(p)?;
-                let s = tofu_core::calibrate::range_bias::bias_samples(&ev, &site, a.device_height_m);
-                eprintln!("{}: {} range samples inside the truth", p.display(), s.len());
+                let s =
+                    tofu_core::calibrate::range_bias::bias_samples(&ev, &site, a.device_height_m);
+                eprintln!(
+                    "{}: {} range samples inside the truth",
+                    p.display(),
+                    s.len()
+                );
                 samples.extend(s);
             }
             if samples.is_empty() {
@@ -151,9 +156,15 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             let est = tofu_core::ranging::range::estimate_biases(&samples, a.min_samples.max(1));
             println!("anchor  device  bias_m  spread_m  n");
             for (anchor, st) in &est.per_anchor {
-                println!("{anchor:<7} {:<7} {:+.3}  {:.3}  {}", "(all)", st.bias_m, st.spread_m, st.n);
+                println!(
+                    "{anchor:<7} {:<7} {:+.3}  {:.3}  {}",
+                    "(all)", st.bias_m, st.spread_m, st.n
+                );
                 for (dev, st) in est.per_anchor_device.get(anchor).into_iter().flatten() {
-                    println!("{anchor:<7} {dev:<7} {:+.3}  {:.3}  {}", st.bias_m, st.spread_m, st.n);
+                    println!(
+                        "{anchor:<7} {dev:<7} {:+.3}  {:.3}  {}",
+                        st.bias_m, st.spread_m, st.n
+                    );
                 }
             }
             est.apply_to(&mut site.anchors);
@@ -165,7 +176,9 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             let mut all: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
             for p in &a.traces {
                 let ev = read_trace(p)?;
-                for (rate, v) in tofu_core::calibrate::range_bias::ref0_samples(&ev, &site, a.device_height_m) {
+                for (rate, v) in
+                    tofu_core::calibrate::range_bias::ref0_samples(&ev, &site, a.device_height_m)
+                {
                     all.entry(rate).or_default().extend(v);
                 }
             }
@@ -181,7 +194,10 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 let n = v.len();
                 let m = tofu_core::calibrate::range_bias::median(&mut v).expect("non-empty");
                 let before = site.tof.ref0_cycles.get(&rate).copied();
-                println!("{rate:<10} {:<12} {m:.1}  {n}", before.map_or("-".into(), |b| format!("{b:.1}")));
+                println!(
+                    "{rate:<10} {:<12} {m:.1}  {n}",
+                    before.map_or("-".into(), |b| format!("{b:.1}"))
+                );
                 site.tof.ref0_cycles.insert(rate, m);
             }
             write_text(&a.out, &site.to_json())?;

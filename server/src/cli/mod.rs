@@ -5,6 +5,7 @@ pub mod calibrate;
 pub mod evaluate;
 pub mod files;
 pub mod import;
+pub mod monte_carlo;
 pub mod replay;
 pub mod simulate;
 

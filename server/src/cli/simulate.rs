@@ -35,12 +35,22 @@ pub struct SimulateArgs {
     /// Ranging cycle length (ToF cycles and the PCRB's time step), seconds.
     #[arg(long, env = "TOFU_CYCLE_S", default_value_t = 0.8)]
     pub cycle_s: f64,
-    /// Where to write the site file (JSON).
+    /// Where to write the site file (JSON); required without --runs.
     #[arg(long, env = "TOFU_SITE_OUT")]
-    pub site_out: PathBuf,
-    /// Where to write the trace (JSON Lines).
+    pub site_out: Option<PathBuf>,
+    /// Where to write the trace (JSON Lines); required without --runs.
     #[arg(long, env = "TOFU_OUT")]
-    pub out: PathBuf,
+    pub out: Option<PathBuf>,
+    /// Monte Carlo: simulate seeds SEED..SEED+RUNS, replay each in every mode, and print
+    /// error statistics per mode beside the posterior CRB (writes no trace).
+    #[arg(long, env = "TOFU_RUNS")]
+    pub runs: Option<u32>,
+    /// Monte Carlo: on-demand threshold on the 1-sigma semi-major axis, metres.
+    #[arg(long, env = "TOFU_THRESHOLD_M", default_value_t = 1.5)]
+    pub threshold_m: f64,
+    /// Monte Carlo: write the error ECDFs of the modes as a PNG plot.
+    #[arg(long, env = "TOFU_ECDF_PNG")]
+    pub ecdf_png: Option<PathBuf>,
     /// Print the summary as JSON instead of text.
     #[arg(long, env = "TOFU_JSON")]
     pub json: bool,
@@ -127,9 +137,31 @@ pub fn summary_json(sim: &Simulation, bound: &PcrbResult) -> serde_json::Value {
 /// Runs `tofu simulate`.
 pub fn run(a: SimulateArgs) -> Result<()> {
     let opts = a.options()?;
+    if let Some(runs) = a.runs {
+        if runs == 0 {
+            bail!("--runs must be at least 1");
+        }
+        if !(a.threshold_m.is_finite() && a.threshold_m > 0.0) {
+            bail!("--threshold-m must be a positive number of metres");
+        }
+        let modes = super::monte_carlo::standard_modes(a.threshold_m);
+        let rep = super::monte_carlo::run(a.seed, runs, a.scenario, &opts, &modes, !a.json)?;
+        if a.json {
+            println!("{}", serde_json::to_string_pretty(&rep.to_json())?);
+        } else {
+            print!("{}", rep.table());
+        }
+        if let Some(p) = &a.ecdf_png {
+            rep.ecdf_png(p)?;
+        }
+        return Ok(());
+    }
+    let (Some(site_out), Some(out)) = (&a.site_out, &a.out) else {
+        bail!("--site-out and --out are required (or --runs N for a Monte Carlo)");
+    };
     let sim = simulate(a.seed, a.scenario, &opts);
-    write_text(&a.site_out, &(sim.site.to_json() + "\n"))?;
-    write_text(&a.out, &sim.trace_jsonl())?;
+    write_text(site_out, &(sim.site.to_json() + "\n"))?;
+    write_text(out, &sim.trace_jsonl())?;
     let bound = pcrb(&sim, opts.cycle_s);
     let s = summary_json(&sim, &bound);
     if a.json {

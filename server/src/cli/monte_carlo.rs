@@ -1,0 +1,254 @@
+//! `tofu simulate --runs R`: Monte Carlo over seeds N..N+R of a scenario. Each run is
+//! replayed in every mode; errors are pooled over runs into per-mode statistics and ECDFs,
+//! beside the posterior Cramér–Rao bound of the injected noise, and the thesis's "use
+//! every k-th fix" sweep (Fig. 5.10).
+
+use std::path::Path;
+
+use anyhow::Result;
+use indicatif::{ProgressBar, ProgressStyle};
+use tofu_core::evaluate::{evaluate, percentile};
+use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
+use tofu_core::sim::{pcrb, simulate, Scenario, SimOptions};
+
+use crate::plot::{ecdf_points, line_plot, Series};
+
+/// One replay configuration of the Monte Carlo.
+#[derive(Debug, Clone)]
+pub struct McMode {
+    /// Label.
+    pub name: String,
+    /// Options.
+    pub opts: ReplayOptions,
+}
+
+/// Pooled result of one configuration.
+#[derive(Debug, Clone, Default)]
+pub struct McResult {
+    /// Label.
+    pub name: String,
+    /// All errors over all runs, m.
+    pub errors_m: Vec<f64>,
+    /// Cycles used over all runs.
+    pub cycles_used: u64,
+    /// Cycles available over all runs.
+    pub cycles_available: u64,
+}
+
+impl McResult {
+    /// Mean error, m.
+    pub fn mean_m(&self) -> f64 {
+        self.errors_m.iter().sum::<f64>() / self.errors_m.len().max(1) as f64
+    }
+    /// RMSE, m.
+    pub fn rmse_m(&self) -> f64 {
+        (self.errors_m.iter().map(|e| e * e).sum::<f64>() / self.errors_m.len().max(1) as f64)
+            .sqrt()
+    }
+    /// Fraction of cycles used.
+    pub fn cycle_fraction(&self) -> f64 {
+        self.cycles_used as f64 / self.cycles_available.max(1) as f64
+    }
+    fn pct(&self, p: f64) -> f64 {
+        let mut s = self.errors_m.clone();
+        s.sort_by(f64::total_cmp);
+        percentile(&s, p)
+    }
+}
+
+/// The standard set: tof, fused, ondemand (EKF and thesis KF), and fused with every k-th fix.
+pub fn standard_modes(threshold_m: f64) -> Vec<McMode> {
+    let o = |mode, filter| ReplayOptions {
+        mode,
+        filter,
+        threshold_m,
+        ..Default::default()
+    };
+    let mut v = vec![
+        McMode {
+            name: "tof".into(),
+            opts: o(Mode::Tof, FilterKind::Ekf),
+        },
+        McMode {
+            name: "fused".into(),
+            opts: o(Mode::Fused, FilterKind::Ekf),
+        },
+        McMode {
+            name: "ondemand".into(),
+            opts: o(Mode::Ondemand, FilterKind::Ekf),
+        },
+        McMode {
+            name: "fused thesis-kf".into(),
+            opts: o(Mode::Fused, FilterKind::ThesisKf),
+        },
+        McMode {
+            name: "ondemand thesis-kf".into(),
+            opts: o(Mode::Ondemand, FilterKind::ThesisKf),
+        },
+        McMode {
+            name: "pdr".into(),
+            opts: o(Mode::Pdr, FilterKind::Ekf),
+        },
+    ];
+    for k in [2u32, 3, 5, 10] {
+        v.push(McMode {
+            name: format!("fused every {k}th"),
+            opts: ReplayOptions {
+                every_kth: k,
+                ..o(Mode::Fused, FilterKind::Ekf)
+            },
+        });
+    }
+    v
+}
+
+/// Monte Carlo results.
+#[derive(Debug, Clone)]
+pub struct McReport {
+    /// Scenario.
+    pub scenario: Scenario,
+    /// Seeds used.
+    pub seeds: Vec<u64>,
+    /// Per configuration.
+    pub results: Vec<McResult>,
+    /// Mean PCRB RMSE bound over runs (with PDR), m.
+    pub pcrb_m: f64,
+    /// Mean PCRB RMSE bound without steps, m.
+    pub pcrb_no_pdr_m: f64,
+}
+
+/// Runs the Monte Carlo with a progress bar on standard error.
+pub fn run(
+    seed0: u64,
+    runs: u32,
+    scenario: Scenario,
+    sim_opts: &SimOptions,
+    modes: &[McMode],
+    progress: bool,
+) -> Result<McReport> {
+    let mut results: Vec<McResult> = modes
+        .iter()
+        .map(|m| McResult {
+            name: m.name.clone(),
+            ..Default::default()
+        })
+        .collect();
+    let bar = if progress {
+        ProgressBar::new(runs as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} runs, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_message(format!("simulate {}", scenario.name()));
+    let (mut pc, mut pc0) = (0.0, 0.0);
+    let mut seeds = Vec::new();
+    for i in 0..runs {
+        let seed = seed0 + i as u64;
+        seeds.push(seed);
+        let sim = simulate(seed, scenario, sim_opts);
+        let b = pcrb(&sim, sim_opts.cycle_s);
+        pc += b.mean_rmse_bound_m;
+        pc0 += b.mean_rmse_bound_no_pdr_m;
+        for (m, r) in modes.iter().zip(results.iter_mut()) {
+            let out = replay(&sim.events, &sim.site, &m.opts)?;
+            let e = evaluate(&sim.events, &out.rows);
+            r.errors_m.extend(e.errors_m);
+            r.cycles_used += out.summary.cycles_used;
+            r.cycles_available += out.summary.cycles_available;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(McReport {
+        scenario,
+        seeds,
+        results,
+        pcrb_m: pc / runs.max(1) as f64,
+        pcrb_no_pdr_m: pc0 / runs.max(1) as f64,
+    })
+}
+
+impl McReport {
+    /// The result named `name`.
+    pub fn get(&self, name: &str) -> Option<&McResult> {
+        self.results.iter().find(|r| r.name == name)
+    }
+
+    /// A text table, with ratios to `tof` and to the PCRB.
+    pub fn table(&self) -> String {
+        let tof = self.get("tof").map_or(f64::NAN, |r| r.mean_m());
+        let mut s = format!(
+            "{} Monte Carlo, {} runs (seeds {}..={}); PCRB RMSE bound {:.3} m (no steps: {:.3} m)\n\
+             mode                  mean_m  median  p90     rmse   ×tof   rmse×PCRB  cycles used\n",
+            self.scenario.name(),
+            self.seeds.len(),
+            self.seeds.first().unwrap_or(&0),
+            self.seeds.last().unwrap_or(&0),
+            self.pcrb_m,
+            self.pcrb_no_pdr_m
+        );
+        for r in &self.results {
+            s.push_str(&format!(
+                "{:<20} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>6.2} {:>9.2} {:>9.1} %\n",
+                r.name,
+                r.mean_m(),
+                r.pct(50.0),
+                r.pct(90.0),
+                r.rmse_m(),
+                r.mean_m() / tof,
+                r.rmse_m() / self.pcrb_m,
+                100.0 * r.cycle_fraction()
+            ));
+        }
+        s
+    }
+
+    /// JSON form.
+    pub fn to_json(&self) -> serde_json::Value {
+        let tof = self.get("tof").map_or(f64::NAN, |r| r.mean_m());
+        serde_json::json!({
+            "scenario": self.scenario.name(),
+            "seeds": self.seeds,
+            "pcrb_rmse_m": self.pcrb_m,
+            "pcrb_no_pdr_rmse_m": self.pcrb_no_pdr_m,
+            "modes": self.results.iter().map(|r| serde_json::json!({
+                "name": r.name,
+                "mean_m": r.mean_m(),
+                "median_m": r.pct(50.0),
+                "p90_m": r.pct(90.0),
+                "rmse_m": r.rmse_m(),
+                "ratio_to_tof": r.mean_m() / tof,
+                "rmse_over_pcrb": r.rmse_m() / self.pcrb_m,
+                "cycle_fraction": r.cycle_fraction(),
+                "scored": r.errors_m.len(),
+            })).collect::<Vec<_>>(),
+        })
+    }
+
+    /// ECDF plot of the main modes.
+    pub fn ecdf_png(&self, path: &Path) -> Result<()> {
+        let series: Vec<Series> = self
+            .results
+            .iter()
+            .filter(|r| !r.name.starts_with("fused every") && r.name != "pdr")
+            .map(|r| Series {
+                label: &r.name,
+                points: ecdf_points(&r.errors_m),
+            })
+            .collect();
+        line_plot(
+            path,
+            &format!(
+                "{}: error ECDF over {} runs (simulated)",
+                self.scenario.name(),
+                self.seeds.len()
+            ),
+            "error (m)",
+            "fraction of truth rows",
+            &series,
+        )
+    }
+}
