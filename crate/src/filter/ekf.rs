@@ -320,6 +320,7 @@ mod tests {
     fn bias_makes_uncertainty_grow_linearly_with_distance() {
         let noise = ProcessNoise {
             stride_white_frac: 0.0,
+            bias_walk_rad_per_sqrt_m: 0.0,
             ..Default::default()
         };
         let mut e = Estimate::new(Vector2::zeros(), 0.0, 0.1, 0.0);
