@@ -7,6 +7,7 @@ pub mod files;
 pub mod import;
 pub mod monte_carlo;
 pub mod replay;
+pub mod sweep;
 pub mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -30,6 +31,8 @@ pub enum Command {
     /// Convert a public recording into a Tofu trace (and site).
     #[command(subcommand)]
     Import(import::ImportCommand),
+    /// Accuracy against ranging traffic: sweep the on-demand threshold.
+    Sweep(sweep::SweepArgs),
     /// Calibrate a site file from recordings with ground truth.
     #[command(subcommand)]
     Calibrate(calibrate::CalibrateCommand),
@@ -45,6 +48,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Evaluate(a) => evaluate::run(a),
         Command::Import(c) => import::run(c),
         Command::Calibrate(c) => calibrate::run(c),
+        Command::Sweep(a) => sweep::run(a),
         Command::Simulate(a) => simulate::run(a),
     }
 }

@@ -1,0 +1,114 @@
+//! `tofu sweep`: accuracy against ranging traffic — the trade-off the thesis set out to
+//! measure. Replays a trace in `ondemand` mode at each threshold (and `fused` with every
+//! k-th cycle, the thesis's Fig. 5.10), and prints and plots the mean error against the
+//! fraction of ranging cycles used.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use clap::Args;
+use tofu_core::evaluate::evaluate;
+use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
+
+use super::files::{read_site, read_trace};
+use crate::plot::{line_plot, Series};
+
+/// `tofu sweep --site SITE.json --trace TRACE.jsonl [--thresholds 0.5,1,2,4] [--png PATH]`
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Site file (JSON).
+    #[arg(long, env = "TOFU_SITE")]
+    pub site: PathBuf,
+    /// Trace with ranging measurements and truth (JSON Lines).
+    #[arg(long, env = "TOFU_TRACE")]
+    pub trace: PathBuf,
+    /// On-demand thresholds on the 1-sigma semi-major axis, metres, comma-separated.
+    #[arg(long, env = "TOFU_THRESHOLDS", value_delimiter = ',', default_value = "0.25,0.5,0.75,1,1.5,2,3,4")]
+    pub thresholds: Vec<f64>,
+    /// Also sweep `fused` using every k-th cycle, comma-separated k.
+    #[arg(long, env = "TOFU_EVERY_KTH", value_delimiter = ',', default_value = "1,2,3,5,10")]
+    pub every_kth: Vec<u32>,
+    /// ekf or thesis-kf.
+    #[arg(long, env = "TOFU_FILTER", default_value = "ekf")]
+    pub filter: FilterKind,
+    /// Ranging cycle length, seconds.
+    #[arg(long, env = "TOFU_CYCLE_S", default_value_t = 0.8)]
+    pub cycle_s: f64,
+    /// Network delay, seconds.
+    #[arg(long, env = "TOFU_NETWORK_DELAY_S", default_value_t = 0.2)]
+    pub network_delay_s: f64,
+    /// Write the curve as a PNG plot.
+    #[arg(long, env = "TOFU_PNG")]
+    pub png: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long, env = "TOFU_JSON")]
+    pub json: bool,
+}
+
+/// Runs `tofu sweep`.
+pub fn run(a: SweepArgs) -> Result<()> {
+    let site = read_site(&a.site)?;
+    let events = read_trace(&a.trace)?;
+    if a.thresholds.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
+        bail!("--thresholds must be positive numbers of metres");
+    }
+    let base = ReplayOptions {
+        filter: a.filter,
+        cycle_s: a.cycle_s,
+        network_delay_s: a.network_delay_s,
+        ..Default::default()
+    };
+    let point = |opts: &ReplayOptions| -> Result<(f64, f64)> {
+        let out = replay(&events, &site, opts)?;
+        let e = evaluate(&events, &out.rows);
+        let frac = out.summary.cycles_used as f64 / out.summary.cycles_available.max(1) as f64;
+        Ok((frac, e.mean_m))
+    };
+    let tof = point(&ReplayOptions { mode: Mode::Tof, ..base })?;
+    let mut ondemand = Vec::new();
+    for &t in &a.thresholds {
+        ondemand.push((t, point(&ReplayOptions { mode: Mode::Ondemand, threshold_m: t, ..base })?));
+    }
+    let mut kth = Vec::new();
+    for &k in &a.every_kth {
+        kth.push((k, point(&ReplayOptions { mode: Mode::Fused, every_kth: k.max(1), ..base })?));
+    }
+    if a.json {
+        let v = serde_json::json!({
+            "tof": {"cycle_fraction": tof.0, "mean_m": tof.1},
+            "ondemand": ondemand.iter().map(|(t, (f, m))| serde_json::json!({"threshold_m": t, "cycle_fraction": f, "mean_m": m})).collect::<Vec<_>>(),
+            "fused_every_kth": kth.iter().map(|(k, (f, m))| serde_json::json!({"k": k, "cycle_fraction": f, "mean_m": m})).collect::<Vec<_>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!("mode        setting      cycles used  mean error (m)");
+        println!("tof         every cycle  {:>9.1} %  {:.3}", 100.0 * tof.0, tof.1);
+        for (t, (f, m)) in &ondemand {
+            println!("ondemand    {t:<5} m      {:>9.1} %  {m:.3}", 100.0 * f);
+        }
+        for (k, (f, m)) in &kth {
+            println!("fused       every {k:<3}    {:>9.1} %  {m:.3}", 100.0 * f);
+        }
+    }
+    if let Some(p) = &a.png {
+        let pct = |v: &[(f64, f64)]| v.iter().map(|(f, m)| (100.0 * f, *m)).collect::<Vec<_>>();
+        let od: Vec<(f64, f64)> = ondemand.iter().map(|(_, p)| *p).collect();
+        let kt: Vec<(f64, f64)> = kth.iter().map(|(_, p)| *p).collect();
+        let mut od_sorted = pct(&od);
+        od_sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut kt_sorted = pct(&kt);
+        kt_sorted.sort_by(|a, b| a.0.total_cmp(&b.0));
+        line_plot(
+            p,
+            &format!("Accuracy vs ranging traffic: {}", a.trace.display()),
+            "ranging cycles used (%)",
+            "mean error (m)",
+            &[
+                Series { label: "ondemand (thresholds)", points: od_sorted },
+                Series { label: "fused, every k-th cycle", points: kt_sorted },
+                Series { label: "tof only", points: vec![(0.0, tof.1), (100.0, tof.1)] },
+            ],
+        )?;
+    }
+    Ok(())
+}
