@@ -49,14 +49,24 @@ fn bench(c: &mut Criterion) {
                 tr.gyro(s[0], [s[4], s[5], s[6]]);
                 tr.mag(s[0], [s[7], s[8], s[9]]);
             }
-            assert!(tr.steps() > 5000, "the synthetic walk must produce steps: {}", tr.steps());
+            assert!(
+                tr.steps() > 5000,
+                "the synthetic walk must produce steps: {}",
+                tr.steps()
+            );
             tr.steps()
         })
     });
     g.finish();
     let noise = ProcessNoise::default();
     let e0 = Estimate::new(Vector2::new(3.0, 4.0), 1.0, 0.1, 0.1);
-    let obs = RangeObs { anchor_x_m: 0.0, anchor_y_m: 0.0, dz_m: 1.3, distance_m: 5.2, std_m: 0.5 };
+    let obs = RangeObs {
+        anchor_x_m: 0.0,
+        anchor_y_m: 0.0,
+        dz_m: 1.3,
+        distance_m: 5.2,
+        std_m: 0.5,
+    };
     c.bench_function("ekf_range_update", |b| {
         b.iter(|| {
             let mut e = e0;

@@ -10,18 +10,51 @@ use tofu_tests::canteen::{load, run_mode_on};
 #[test]
 fn canteen_targets() {
     let (base, walks) = load(&tofu_tests::data_dir());
-    let o = |mode, threshold_m| ReplayOptions { mode, filter: FilterKind::Ekf, threshold_m, ..Default::default() };
+    let o = |mode, threshold_m| ReplayOptions {
+        mode,
+        filter: FilterKind::Ekf,
+        threshold_m,
+        ..Default::default()
+    };
     let tof = run_mode_on(&base, &walks, "tof", &o(Mode::Tof, 1.5));
     let fused = run_mode_on(&base, &walks, "fused", &o(Mode::Fused, 1.5));
     // Threshold 0.4 m: the canteen walker shuffles at ~0.05 m/s without steps, so only the
     // slow random walk grows the uncertainty; see `tofu sweep` for the whole trade-off.
     let ondemand = run_mode_on(&base, &walks, "ondemand", &o(Mode::Ondemand, 0.4));
-    eprintln!("tof {:.3} m, fused {:.3} m, ondemand {:.3} m at {:.1} % of cycles",
-        tof.mean_m(), fused.mean_m(), ondemand.mean_m(), 100.0 * ondemand.cycle_fraction());
-    assert!(tof.errors_m.len() > 5000, "all epochs scored: {}", tof.errors_m.len());
-    assert!(tof.mean_m() <= 1.0, "tof mean {:.3} m > 1.0 m", tof.mean_m());
-    assert!(fused.mean_m() <= 0.8, "fused mean {:.3} m > 0.8 m", fused.mean_m());
-    assert!(fused.mean_m() < tof.mean_m(), "fusion must beat ranging alone");
-    assert!(ondemand.mean_m() <= 1.2, "ondemand mean {:.3} m > 1.2 m", ondemand.mean_m());
-    assert!(ondemand.cycle_fraction() <= 0.25, "ondemand used {:.1} % of cycles", 100.0 * ondemand.cycle_fraction());
+    eprintln!(
+        "tof {:.3} m, fused {:.3} m, ondemand {:.3} m at {:.1} % of cycles",
+        tof.mean_m(),
+        fused.mean_m(),
+        ondemand.mean_m(),
+        100.0 * ondemand.cycle_fraction()
+    );
+    assert!(
+        tof.errors_m.len() > 5000,
+        "all epochs scored: {}",
+        tof.errors_m.len()
+    );
+    assert!(
+        tof.mean_m() <= 1.0,
+        "tof mean {:.3} m > 1.0 m",
+        tof.mean_m()
+    );
+    assert!(
+        fused.mean_m() <= 0.8,
+        "fused mean {:.3} m > 0.8 m",
+        fused.mean_m()
+    );
+    assert!(
+        fused.mean_m() < tof.mean_m(),
+        "fusion must beat ranging alone"
+    );
+    assert!(
+        ondemand.mean_m() <= 1.2,
+        "ondemand mean {:.3} m > 1.2 m",
+        ondemand.mean_m()
+    );
+    assert!(
+        ondemand.cycle_fraction() <= 0.25,
+        "ondemand used {:.1} % of cycles",
+        100.0 * ondemand.cycle_fraction()
+    );
 }

@@ -9,9 +9,24 @@ fn ilc_pdr_calibration_helps() {
     let r = tofu_tests::ilc_pdr::run(&tofu_tests::data_dir());
     eprint!("{}", tofu_tests::ilc_pdr::table(&r));
     assert_eq!(r.walks.len(), 6);
-    assert!(r.pooled_end_pct_cal < r.pooled_end_pct_raw, "calibration must reduce the end error");
-    assert!(r.pooled_end_pct_cal <= 20.0, "pooled end error {:.1} %", r.pooled_end_pct_cal);
-    assert!(r.pooled_end_pct_raw <= 40.0, "uncalibrated {:.1} %", r.pooled_end_pct_raw);
+    assert!(
+        r.pooled_end_pct_cal < r.pooled_end_pct_raw,
+        "calibration must reduce the end error"
+    );
+    assert!(
+        r.pooled_end_pct_cal <= 20.0,
+        "pooled end error {:.1} %",
+        r.pooled_end_pct_cal
+    );
+    assert!(
+        r.pooled_end_pct_raw <= 40.0,
+        "uncalibrated {:.1} %",
+        r.pooled_end_pct_raw
+    );
     // The ellipse is not inflated: coverage below 95 %.
-    assert!(r.coverage_cal < 0.95, "2-sigma coverage {:.1} %", 100.0 * r.coverage_cal);
+    assert!(
+        r.coverage_cal < 0.95,
+        "2-sigma coverage {:.1} %",
+        100.0 * r.coverage_cal
+    );
 }

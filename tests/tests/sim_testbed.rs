@@ -8,17 +8,62 @@ use tofu_core::sim::{Scenario, SimOptions};
 
 #[test]
 fn thesis_testbed_monte_carlo_targets() {
-    let o = |mode, threshold_m| ReplayOptions { mode, filter: FilterKind::Ekf, threshold_m, ..Default::default() };
+    let o = |mode, threshold_m| ReplayOptions {
+        mode,
+        filter: FilterKind::Ekf,
+        threshold_m,
+        ..Default::default()
+    };
     let modes = vec![
-        McMode { name: "tof".into(), opts: o(Mode::Tof, 1.5) },
-        McMode { name: "fused".into(), opts: o(Mode::Fused, 1.5) },
-        McMode { name: "ondemand".into(), opts: o(Mode::Ondemand, 0.65) },
+        McMode {
+            name: "tof".into(),
+            opts: o(Mode::Tof, 1.5),
+        },
+        McMode {
+            name: "fused".into(),
+            opts: o(Mode::Fused, 1.5),
+        },
+        McMode {
+            name: "ondemand".into(),
+            opts: o(Mode::Ondemand, 0.65),
+        },
     ];
-    let rep = run(1, 20, Scenario::ThesisTestbed, &SimOptions::default(), &modes, false).unwrap();
+    let rep = run(
+        1,
+        20,
+        Scenario::ThesisTestbed,
+        &SimOptions::default(),
+        &modes,
+        false,
+    )
+    .unwrap();
     eprint!("{}", rep.table());
-    let (tof, fused, od) = (rep.get("tof").unwrap(), rep.get("fused").unwrap(), rep.get("ondemand").unwrap());
-    assert!(fused.mean_m() <= 0.6 * tof.mean_m(), "fused {:.3} vs tof {:.3}", fused.mean_m(), tof.mean_m());
-    assert!(od.mean_m() <= 0.85 * tof.mean_m(), "ondemand {:.3} vs tof {:.3}", od.mean_m(), tof.mean_m());
-    assert!(od.cycle_fraction() <= 0.20, "ondemand used {:.1} % of cycles", 100.0 * od.cycle_fraction());
-    assert!(fused.rmse_m() >= rep.pcrb_m, "the PCRB ({:.3} m) must bound the RMSE ({:.3} m)", rep.pcrb_m, fused.rmse_m());
+    let (tof, fused, od) = (
+        rep.get("tof").unwrap(),
+        rep.get("fused").unwrap(),
+        rep.get("ondemand").unwrap(),
+    );
+    assert!(
+        fused.mean_m() <= 0.6 * tof.mean_m(),
+        "fused {:.3} vs tof {:.3}",
+        fused.mean_m(),
+        tof.mean_m()
+    );
+    assert!(
+        od.mean_m() <= 0.85 * tof.mean_m(),
+        "ondemand {:.3} vs tof {:.3}",
+        od.mean_m(),
+        tof.mean_m()
+    );
+    assert!(
+        od.cycle_fraction() <= 0.20,
+        "ondemand used {:.1} % of cycles",
+        100.0 * od.cycle_fraction()
+    );
+    assert!(
+        fused.rmse_m() >= rep.pcrb_m,
+        "the PCRB ({:.3} m) must bound the RMSE ({:.3} m)",
+        rep.pcrb_m,
+        fused.rmse_m()
+    );
 }

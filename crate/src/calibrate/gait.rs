@@ -5,7 +5,8 @@
 //!   them and the steps detected in between give one segment each. The same segments give
 //!   the site heading offset: the circular mean of (measured site bearing − truth bearing)
 //!   over the steps of segments at least [`MIN_HEADING_SEGMENT_M`] long.
-//! - **GPS**: displacement between GPS fixes at least [`MIN_GPS_WINDOW_M`] apart, weighted by
+//! - **GPS**: displacement between GPS fixes over windows of at least [`MIN_GPS_WINDOW_M`]
+//!   walked (by the step model, so the window choice does not depend on GPS noise), weighted by
 //!   1/(σ₁² + σ₂²) from the fixes' `accuracy_m`, skipping fixes worse than
 //!   [`MAX_GPS_ACCURACY_M`]. Never instantaneous GPS speed: the thesis showed that fails
 //!   (§4.4). A window's distance is the straight-line displacement, so windows assume the
@@ -125,32 +126,32 @@ pub fn segments_from_gps(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSegm
             EARTH_RADIUS_M * (lat - lat0).to_radians(),
         )
     };
+    let pts: Vec<(f64, f64)> = fixes.iter().map(|f| en(f.1, f.2)).collect();
+    let dist = |a: (f64, f64), b: (f64, f64)| ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
+    // Windows are closed by the step model's distance (≥ 20 m walked by the profile), not by
+    // the GPS displacement: closing a window when a noisy displacement first crosses 20 m
+    // would select windows whose noise happened to lengthen them.
     let mut out = Vec::new();
     let mut i = 0;
     while i < fixes.len() {
-        let (ti, lati, loni, ai) = fixes[i];
-        let pi = en(lati, loni);
-        let mut j = i + 1;
+        let (ti, _, _, ai) = fixes[i];
         let mut found = None;
-        while j < fixes.len() {
-            let (tj, latj, lonj, aj) = fixes[j];
-            let pj = en(latj, lonj);
-            let d = ((pj.0 - pi.0).powi(2) + (pj.1 - pi.1).powi(2)).sqrt();
-            if d >= MIN_GPS_WINDOW_M {
-                found = Some((tj, d, aj));
+        for j in i + 1..fixes.len() {
+            let s = steps_between(steps, ti, fixes[j].0);
+            if s.iter().map(|m| m.stride_m).sum::<f64>() >= MIN_GPS_WINDOW_M {
+                found = Some((j, s));
                 break;
             }
-            j += 1;
         }
-        let Some((tj, d, aj)) = found else { break };
-        let s = steps_between(steps, ti, tj);
-        if !s.is_empty() {
-            out.push(GaitSegment {
-                distance_m: d,
-                step_freqs_hz: s.iter().map(|m| m.freq_hz).collect(),
-                weight: 1.0 / (ai * ai + aj * aj),
-            });
-        }
+        let Some((j, s)) = found else { break };
+        let aj = fixes[j].3;
+        // E|p_j − p_i|² = d² + σ_i² + σ_j² for independent fix errors: remove the noise term.
+        let d2 = dist(pts[i], pts[j]).powi(2) - (ai * ai + aj * aj) / 2.0;
+        out.push(GaitSegment {
+            distance_m: d2.max(0.0).sqrt(),
+            step_freqs_hz: s.iter().map(|m| m.freq_hz).collect(),
+            weight: 1.0 / (ai * ai + aj * aj),
+        });
         i = j;
     }
     out
@@ -227,7 +228,10 @@ mod tests {
         let steps = steps_of(&events, &site, &TrackerConfig::default());
         let segs = segments_from_gps(&events, &steps);
         assert!(segs.len() > 20, "{} segments", segs.len());
-        assert!(segs.iter().all(|s| s.distance_m >= MIN_GPS_WINDOW_M));
+        assert!(
+            segs.iter().all(|s| s.step_freqs_hz.len() >= 20),
+            "windows of ≥ 20 m walked"
+        );
         let mut cal = GaitCalibrator::new();
         for s in &segs {
             cal.add(s);

@@ -7,8 +7,8 @@ pub mod files;
 pub mod import;
 pub mod monte_carlo;
 pub mod replay;
-pub mod sweep;
 pub mod simulate;
+pub mod sweep;
 
 use clap::{Parser, Subcommand};
 

@@ -23,10 +23,20 @@ pub struct SweepArgs {
     #[arg(long, env = "TOFU_TRACE")]
     pub trace: PathBuf,
     /// On-demand thresholds on the 1-sigma semi-major axis, metres, comma-separated.
-    #[arg(long, env = "TOFU_THRESHOLDS", value_delimiter = ',', default_value = "0.25,0.5,0.75,1,1.5,2,3,4")]
+    #[arg(
+        long,
+        env = "TOFU_THRESHOLDS",
+        value_delimiter = ',',
+        default_value = "0.25,0.5,0.75,1,1.5,2,3,4"
+    )]
     pub thresholds: Vec<f64>,
     /// Also sweep `fused` using every k-th cycle, comma-separated k.
-    #[arg(long, env = "TOFU_EVERY_KTH", value_delimiter = ',', default_value = "1,2,3,5,10")]
+    #[arg(
+        long,
+        env = "TOFU_EVERY_KTH",
+        value_delimiter = ',',
+        default_value = "1,2,3,5,10"
+    )]
     pub every_kth: Vec<u32>,
     /// ekf or thesis-kf.
     #[arg(long, env = "TOFU_FILTER", default_value = "ekf")]
@@ -64,14 +74,31 @@ pub fn run(a: SweepArgs) -> Result<()> {
         let frac = out.summary.cycles_used as f64 / out.summary.cycles_available.max(1) as f64;
         Ok((frac, e.mean_m))
     };
-    let tof = point(&ReplayOptions { mode: Mode::Tof, ..base })?;
+    let tof = point(&ReplayOptions {
+        mode: Mode::Tof,
+        ..base
+    })?;
     let mut ondemand = Vec::new();
     for &t in &a.thresholds {
-        ondemand.push((t, point(&ReplayOptions { mode: Mode::Ondemand, threshold_m: t, ..base })?));
+        ondemand.push((
+            t,
+            point(&ReplayOptions {
+                mode: Mode::Ondemand,
+                threshold_m: t,
+                ..base
+            })?,
+        ));
     }
     let mut kth = Vec::new();
     for &k in &a.every_kth {
-        kth.push((k, point(&ReplayOptions { mode: Mode::Fused, every_kth: k.max(1), ..base })?));
+        kth.push((
+            k,
+            point(&ReplayOptions {
+                mode: Mode::Fused,
+                every_kth: k.max(1),
+                ..base
+            })?,
+        ));
     }
     if a.json {
         let v = serde_json::json!({
@@ -82,7 +109,11 @@ pub fn run(a: SweepArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("mode        setting      cycles used  mean error (m)");
-        println!("tof         every cycle  {:>9.1} %  {:.3}", 100.0 * tof.0, tof.1);
+        println!(
+            "tof         every cycle  {:>9.1} %  {:.3}",
+            100.0 * tof.0,
+            tof.1
+        );
         for (t, (f, m)) in &ondemand {
             println!("ondemand    {t:<5} m      {:>9.1} %  {m:.3}", 100.0 * f);
         }
@@ -104,9 +135,18 @@ pub fn run(a: SweepArgs) -> Result<()> {
             "ranging cycles used (%)",
             "mean error (m)",
             &[
-                Series { label: "ondemand (thresholds)", points: od_sorted },
-                Series { label: "fused, every k-th cycle", points: kt_sorted },
-                Series { label: "tof only", points: vec![(0.0, tof.1), (100.0, tof.1)] },
+                Series {
+                    label: "ondemand (thresholds)",
+                    points: od_sorted,
+                },
+                Series {
+                    label: "fused, every k-th cycle",
+                    points: kt_sorted,
+                },
+                Series {
+                    label: "tof only",
+                    points: vec![(0.0, tof.1), (100.0, tof.1)],
+                },
             ],
         )?;
     }
