@@ -70,18 +70,13 @@ pub fn ref0_samples(
     out
 }
 
-/// Median of a sample, or None when empty.
+/// Median of a sample (sorted in place), or None when empty.
 pub fn median(v: &mut [f64]) -> Option<f64> {
     if v.is_empty() {
         return None;
     }
     v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
+    Some(crate::evaluate::percentile(v, 50.0))
 }
 
 #[cfg(test)]
