@@ -70,3 +70,56 @@ proptest! {
         prop_assert!(out.summary.distance_walked_m.is_finite());
     }
 }
+
+/// Feeds a synthetic walk of samples k0..=k1 (50 Hz): accel, gyro, mag, a platform step
+/// every 0.5 s.
+fn feed(tr: &mut tofu_core::tracker::Tracker, k0: i64, k1: i64) {
+    for k in k0..=k1 {
+        let t = k as f64 / 50.0;
+        let yaw = 0.3 * libm::sin(0.1 * t);
+        tr.accel(t, [0.0, 0.0, 9.81]);
+        tr.gyro(t, [0.0, 0.0, 0.03 * libm::cos(0.1 * t)]);
+        tr.mag(t, [20.0 * libm::sin(yaw), 20.0 * libm::cos(yaw), -40.0]);
+        if k % 25 == 0 && k > 0 {
+            tr.platform_step(t);
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    /// A fix (or a range set) measured at t_m and applied late, after `delay` seconds of
+    /// further samples, gives the same state (1e-9) as the same measurement applied on time.
+    #[test]
+    fn delayed_and_on_time_measurements_agree(
+        km in 50i64..450, delay_k in 0i64..150, x in -20.0f64..20.0, y in -20.0f64..20.0,
+        sxx in 0.05f64..4.0, syy in 0.05f64..4.0, rho in -0.8f64..0.8, ranges in any::<bool>(),
+    ) {
+        use tofu_core::filter::ekf::RangeObs;
+        use tofu_core::tracker::{Tracker, TrackerConfig};
+        let site = Site::from_json("{}").unwrap();
+        let mk = || {
+            let mut tr = Tracker::new(&site, TrackerConfig::default());
+            tr.init(0.0, 0.0, 0.0, 0.5);
+            tr
+        };
+        let t_m = km as f64 / 50.0;
+        let sxy = rho * (sxx * syy).sqrt();
+        let cov = [[sxx, sxy], [sxy, syy]];
+        let obs: Vec<RangeObs> = [(0.0, 10.0), (10.0, 0.0)].iter().map(|&(ax, ay): &(f64, f64)| RangeObs {
+            anchor_x_m: ax, anchor_y_m: ay, dz_m: 1.3,
+            distance_m: ((ax - x).powi(2) + (ay - y).powi(2) + 1.69).sqrt(), std_m: 0.5,
+        }).collect();
+        let apply = |tr: &mut Tracker| if ranges { tr.apply_ranges(t_m, &obs); } else { tr.apply_fix(t_m, x, y, cov); };
+        let (mut a, mut b) = (mk(), mk());
+        feed(&mut a, 0, km);
+        apply(&mut a);
+        feed(&mut a, km + 1, 600);
+        feed(&mut b, 0, km + delay_k);
+        apply(&mut b);
+        feed(&mut b, km + delay_k + 1, 600);
+        let (ea, eb) = (a.estimate().unwrap(), b.estimate().unwrap());
+        prop_assert!((ea.x - eb.x).amax() < 1e-9, "{} vs {}", ea.x, eb.x);
+        prop_assert!((ea.p - eb.p).amax() < 1e-9, "{} vs {}", ea.p, eb.p);
+    }
+}
