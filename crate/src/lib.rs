@@ -10,6 +10,9 @@
 //!
 //! Units are SI everywhere: metres, seconds, radians, m/s², rad/s, µT.
 #![warn(missing_docs)]
+// `!(x > 0.0)` is written on purpose throughout: it is true for NaN, so bad input fails
+// the check instead of slipping through as `x <= 0.0` would.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod angle;
 pub mod calibrate;

@@ -410,8 +410,11 @@ fn cli_writes_both_files() {
         duration_s: Some(20.0),
         sample_hz: 100.0,
         cycle_s: 0.8,
-        site_out: site.clone(),
-        out: trace.clone(),
+        site_out: Some(site.clone()),
+        out: Some(trace.clone()),
+        runs: None,
+        threshold_m: 1.5,
+        ecdf_png: None,
         json: false,
     })
     .unwrap();

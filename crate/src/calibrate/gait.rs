@@ -136,8 +136,8 @@ pub fn segments_from_gps(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSegm
     while i < fixes.len() {
         let (ti, _, _, ai) = fixes[i];
         let mut found = None;
-        for j in i + 1..fixes.len() {
-            let s = steps_between(steps, ti, fixes[j].0);
+        for (j, fix) in fixes.iter().enumerate().skip(i + 1) {
+            let s = steps_between(steps, ti, fix.0);
             if s.iter().map(|m| m.stride_m).sum::<f64>() >= MIN_GPS_WINDOW_M {
                 found = Some((j, s));
                 break;

@@ -326,7 +326,7 @@ pub fn replay(
         Mode::Tof | Mode::Fused => wins
             .iter()
             .enumerate()
-            .filter(|(i, _)| opts.mode == Mode::Tof || *i as u32 % opts.every_kth.max(1) == 0)
+            .filter(|(i, _)| opts.mode == Mode::Tof || (*i as u32).is_multiple_of(opts.every_kth.max(1)))
             .map(|(i, w)| Arrival {
                 t: w.end_s + opts.network_delay_s,
                 window: Some(i),
