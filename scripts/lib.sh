@@ -197,7 +197,7 @@ build_web() {
     wasm="$(wasm_target_dir)/$WASM_TARGET/$WASM_PROFILE/tofu_core.wasm"
     [ -f "$wasm" ] || die "build produced no $wasm"
     rm -rf "$out"
-    wasm-bindgen --target web --out-dir "$out" "$wasm"
+    wasm-bindgen --target web --remove-name-section --remove-producers-section --out-dir "$out" "$wasm"
     log "cargo output   $wasm: $(size_line "$wasm")"
     log "web/pkg module $out/tofu_core_bg.wasm: $(size_line "$out/tofu_core_bg.wasm")"
     log "web/pkg glue   $out/tofu_core.js: $(size_line "$out/tofu_core.js")"

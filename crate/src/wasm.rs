@@ -4,12 +4,29 @@
 //! JavaScript input, calls the core, and converts the answer into plain JS values.
 //! Errors become JS `Error` objects whose message is the core error's text (which names
 //! the line or field at fault). Built by `scripts/build-web` into `web/pkg/tofu_core.js`
-//! (`wasm-bindgen --target web`); tested in headless Chromium by `crate/tests/wasm_smoke.rs`.
+//! (`wasm-bindgen --target web`); tested in headless Chromium by `crate/tests/wasm_*.rs`.
+//!
+//! JS API (see web/js/app.js for its use):
+//! - `new Tracker(siteJson, {threshold_m, mode})` — one opaque handle owning the core state;
+//! - per-sample `accel/gyro/mag(t, x, y, z)`, `orientation(t, x, y, z, w)`,
+//!   `platform_step(t)`, `gps(t, lat, lon, accuracy_m)`, all with their own time (s);
+//! - `push_batch(kind, Float64Array)` with rows `[t, x, y, z]` (`[t, x, y, z, w]` for
+//!   `orientation`), `push_jsonl(text)` for trace lines (demo stream);
+//! - `state()`, `wants_fix(t)`, `fix_requested(t)`, `fix_failed()`,
+//!   `apply_fix(fix, measured_at)`, `apply_ranges(ranges, measured_at)`, `take_rows()`;
+//! - gait calibration: `calibration_start(t)`, `calibration_stop(t, distance_m)`;
+//! - free functions `replay(trace, siteJson, opts)` and `replay_csv(...)`.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use wasm_bindgen::prelude::*;
 
-use crate::trace::{parse_trace, EventKind};
+use crate::pdr::gait::{GaitCalibrator, GaitModel, GaitSegment};
+use crate::ranging::AnchorRange;
+use crate::replay::cycles::{range_obs, RangingConfig};
+use crate::replay::{feed_sensor, replay as core_replay, track_csv, Mode, ReplayOptions};
+use crate::site::{GaitParams, Site};
+use crate::trace::{parse_line, parse_trace, EventKind};
+use crate::tracker::{TrackRow, Tracker, TrackerConfig};
 
 /// The version of the core crate (`Cargo.toml`), e.g. `"0.1.0"`.
 #[wasm_bindgen]
@@ -52,10 +69,644 @@ pub fn parse_trace_summary(text: &str) -> Result<JsValue, JsValue> {
         };
         *counter = counter.saturating_add(1);
     }
-    serde_wasm_bindgen::to_value(&s).map_err(|e| js_error(&e.to_string()))
+    to_js(&s)
 }
 
 /// A JS `Error` carrying `message`.
 fn js_error(message: &str) -> JsValue {
     js_sys::Error::new(message).into()
+}
+
+/// Plain JS objects, `None` (and non-finite numbers) as `null`. The value crosses as JSON
+/// text through the browser's `JSON.parse`: serde_json prints the shortest representation
+/// that round-trips, so every f64 arrives bit-exact, and the module stays small (the JSON
+/// code is in it anyway for site files and traces).
+fn to_js<T: Serialize>(v: &T) -> Result<JsValue, JsValue> {
+    let text = serde_json::to_string(v).map_err(|e| js_error(&e.to_string()))?;
+    js_sys::JSON::parse(&text)
+}
+
+/// Reads a JS value that is either a JSON string or a plain object.
+fn from_js<T: for<'de> Deserialize<'de>>(v: JsValue, what: &str) -> Result<T, JsValue> {
+    let text = match v.as_string() {
+        Some(s) => s,
+        None => js_sys::JSON::stringify(&v)
+            .map_err(|_| js_error(&format!("{what}: not JSON-serialisable")))?
+            .into(),
+    };
+    serde_json::from_str(&text).map_err(|e| js_error(&format!("{what}: {e}")))
+}
+
+// ---------------------------------------------------------------- replay
+
+/// `opts` of [`replay`]; every field optional (DESIGN.md defaults).
+#[derive(Debug, Default, Deserialize)]
+struct ReplayOpts {
+    mode: Option<String>,
+    threshold_m: Option<f64>,
+    cycle_s: Option<f64>,
+    network_delay_s: Option<f64>,
+    filter: Option<String>,
+}
+
+fn replay_options(opts: JsValue) -> Result<ReplayOptions, JsValue> {
+    let o: ReplayOpts = if opts.is_undefined() || opts.is_null() {
+        ReplayOpts::default()
+    } else {
+        from_js(opts, "replay options")?
+    };
+    let mut r = ReplayOptions::default();
+    if let Some(m) = o.mode {
+        r.mode = m
+            .parse()
+            .map_err(|e: crate::CoreError| js_error(&e.to_string()))?;
+    }
+    if let Some(f) = o.filter {
+        r.filter = f
+            .parse()
+            .map_err(|e: crate::CoreError| js_error(&e.to_string()))?;
+    }
+    r.threshold_m = o.threshold_m.unwrap_or(r.threshold_m);
+    r.cycle_s = o.cycle_s.unwrap_or(r.cycle_s);
+    r.network_delay_s = o.network_delay_s.unwrap_or(r.network_delay_s);
+    Ok(r)
+}
+
+fn run_replay(trace: &str, site_json: &str, opts: JsValue) -> Result<Vec<TrackRow>, JsValue> {
+    let site = Site::from_json(site_json).map_err(|e| js_error(&e.to_string()))?;
+    let events = parse_trace(trace).map_err(|e| js_error(&e.to_string()))?;
+    let opts = replay_options(opts)?;
+    core_replay(&events, &site, &opts)
+        .map(|o| o.rows)
+        .map_err(|e| js_error(&e.to_string()))
+}
+
+/// One TRACK.csv row as a JS object.
+#[derive(Serialize)]
+struct JsRow {
+    t: f64,
+    x: f64,
+    y: f64,
+    cov_xx: f64,
+    cov_xy: f64,
+    cov_yy: f64,
+    source: &'static str,
+    steps: f64,
+}
+
+impl From<&TrackRow> for JsRow {
+    fn from(r: &TrackRow) -> Self {
+        Self {
+            t: r.t,
+            x: r.x,
+            y: r.y,
+            cov_xx: r.cov_xx,
+            cov_xy: r.cov_xy,
+            cov_yy: r.cov_yy,
+            source: r.source.as_str(),
+            steps: r.steps as f64,
+        }
+    }
+}
+
+/// Replays a whole trace through the core's replay driver (the code behind `tofu replay`):
+/// `replay(traceText, siteJson, {mode, threshold_m, cycle_s, network_delay_s, filter})` →
+/// `[{t, x, y, cov_xx, cov_xy, cov_yy, source, steps}]`.
+///
+/// # Errors
+/// A JS `Error` naming the bad trace line, site field or option.
+#[wasm_bindgen]
+pub fn replay(trace: &str, site_json: &str, opts: JsValue) -> Result<JsValue, JsValue> {
+    let rows: Vec<JsRow> = run_replay(trace, site_json, opts)?
+        .iter()
+        .map(JsRow::from)
+        .collect();
+    to_js(&rows)
+}
+
+/// The same replay as [`replay`], as TRACK.csv text (byte-comparable with `tofu replay --out`).
+///
+/// # Errors
+/// As [`replay`].
+#[wasm_bindgen]
+pub fn replay_csv(trace: &str, site_json: &str, opts: JsValue) -> Result<String, JsValue> {
+    Ok(track_csv(&run_replay(trace, site_json, opts)?))
+}
+
+// ---------------------------------------------------------------- the live tracker
+
+/// `opts` of the [`WasmTracker`] constructor.
+#[derive(Debug, Default, Deserialize)]
+struct TrackerOpts {
+    threshold_m: Option<f64>,
+    /// `ondemand` (default), `pdr` (never ask for fixes) or `fused` (ask every cycle).
+    mode: Option<String>,
+}
+
+/// A fix as the server sends it (DESIGN.md, `POST /api/v1/devices/{id}/fixes`).
+#[derive(Debug, Deserialize)]
+struct FixIn {
+    x: f64,
+    y: f64,
+    cov: [[f64; 2]; 2],
+}
+
+/// Either the whole 200 body `{"fix": {...}}` or the fix object itself.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum FixBody {
+    Wrapped { fix: FixIn },
+    Bare(FixIn),
+}
+
+/// A range as the server sends it.
+#[derive(Debug, Deserialize)]
+struct RangeIn {
+    anchor: String,
+    distance_m: f64,
+    std_m: f64,
+}
+
+/// Either the 503 body `{"ranges": [...]}` or the array itself.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum RangesBody {
+    Wrapped { ranges: Vec<RangeIn> },
+    Bare(Vec<RangeIn>),
+}
+
+/// The state `window.tofu.state()` shows (DESIGN.md field names) plus a few readouts.
+#[derive(Serialize)]
+struct JsState {
+    t: Option<f64>,
+    x: Option<f64>,
+    y: Option<f64>,
+    cov_xx: Option<f64>,
+    cov_xy: Option<f64>,
+    cov_yy: Option<f64>,
+    heading_rad: Option<f64>,
+    steps: f64,
+    step_hz: f64,
+    speed_mps: f64,
+    mode: &'static str,
+    fixes_requested: f64,
+    fixes_applied: f64,
+    /// 1-sigma semi-major axis, m (null before the first position).
+    semi_major_m: Option<f64>,
+    /// |a| of the latest accelerometer sample, m/s².
+    accel_mps2: Option<f64>,
+    /// |g| of the low-passed accelerometer (gravity estimate), m/s².
+    gravity_mps2: Option<f64>,
+    heading_bias_rad: f64,
+    stride_scale: f64,
+    distance_walked_m: f64,
+    gait_slope: f64,
+    gait_intercept: f64,
+    /// True while a gait calibration walk is being recorded.
+    calibrating: bool,
+}
+
+/// Gravity low-pass time constant, s (a first-order filter separating the ~2 Hz step
+/// motion from the slowly turning gravity vector).
+const GRAVITY_TAU_S: f64 = 1.0;
+
+/// An ongoing known-distance calibration walk.
+#[derive(Debug, Clone)]
+struct CalWalk {
+    step_freqs_hz: Vec<f64>,
+    gps_first: Option<(f64, f64, f64)>,
+    gps_last: Option<(f64, f64, f64)>,
+}
+
+/// Mean Earth radius, m (IUGG), for the equirectangular GPS displacement.
+const EARTH_RADIUS_M: f64 = 6_371_008.8;
+
+/// Horizontal distance between two GPS fixes, m. Equirectangular approximation
+/// dx = R·Δλ·cos φ̄, dy = R·Δφ: under 1 mm error over a 100 m calibration walk.
+fn gps_distance_m(a: (f64, f64), b: (f64, f64)) -> f64 {
+    let (p1, p2) = (a.0.to_radians(), b.0.to_radians());
+    let dl = (b.1 - a.1).to_radians();
+    let dx = EARTH_RADIUS_M * dl * libm::cos(0.5 * (p1 + p2));
+    let dy = EARTH_RADIUS_M * (p2 - p1);
+    (dx * dx + dy * dy).sqrt()
+}
+
+/// The phone's tracker (JS class `Tracker`): owns the core [`Tracker`], the site, the
+/// gait calibration and the rows not yet taken by the page.
+#[wasm_bindgen(js_name = Tracker)]
+pub struct WasmTracker {
+    site: Site,
+    tracker: Tracker,
+    mode: Mode,
+    rows: Vec<TrackRow>,
+    last_accel: Option<[f64; 3]>,
+    gravity: Option<(f64, [f64; 3])>,
+    calibrator: GaitCalibrator,
+    walk: Option<CalWalk>,
+}
+
+/// Keep at most this many untaken rows (a page that never calls `take_rows`).
+const MAX_ROWS: usize = 10_000;
+
+#[wasm_bindgen(js_class = Tracker)]
+impl WasmTracker {
+    /// `new Tracker(siteJson, {threshold_m, mode})`.
+    ///
+    /// # Errors
+    /// A JS `Error` naming the bad site field or option.
+    #[wasm_bindgen(constructor)]
+    pub fn new(site_json: &str, opts: JsValue) -> Result<WasmTracker, JsValue> {
+        let site = Site::from_json(site_json).map_err(|e| js_error(&e.to_string()))?;
+        let o: TrackerOpts = if opts.is_undefined() || opts.is_null() {
+            TrackerOpts::default()
+        } else {
+            from_js(opts, "tracker options")?
+        };
+        let mode = match o.mode.as_deref().unwrap_or("ondemand") {
+            "tof" => {
+                return Err(js_error(
+                    "mode `tof` needs no tracker (pdr, ondemand, fused)",
+                ))
+            }
+            m => m
+                .parse()
+                .map_err(|e: crate::CoreError| js_error(&e.to_string()))?,
+        };
+        let mut cfg = TrackerConfig::default();
+        if let Some(th) = o.threshold_m {
+            if !(th.is_finite() && th > 0.0) {
+                return Err(js_error("threshold_m must be a positive number of metres"));
+            }
+            cfg.threshold_m = th;
+        }
+        Ok(WasmTracker {
+            tracker: Tracker::new(&site, cfg),
+            site,
+            mode,
+            rows: Vec::new(),
+            last_accel: None,
+            gravity: None,
+            calibrator: GaitCalibrator::new(),
+            walk: None,
+        })
+    }
+
+    fn keep(&mut self, row: Option<TrackRow>) -> bool {
+        let Some(r) = row else { return false };
+        if self.rows.len() >= MAX_ROWS {
+            self.rows.drain(..MAX_ROWS / 2);
+        }
+        self.rows.push(r);
+        if r.source == crate::tracker::Source::Step {
+            if let Some(w) = self.walk.as_mut() {
+                let f = self.tracker.state().step_hz;
+                w.step_freqs_hz.push(if f > 0.0 { f } else { 1.8 });
+            }
+        }
+        true
+    }
+
+    fn note_accel(&mut self, t: f64, a: [f64; 3]) {
+        if !(t.is_finite() && a.iter().all(|v| v.is_finite())) {
+            return;
+        }
+        self.last_accel = Some(a);
+        // First-order low-pass g += α(a − g), α = 1 − exp(−Δt/τ).
+        self.gravity = Some(match self.gravity {
+            Some((t0, g)) if t > t0 => {
+                let al = 1.0 - libm::exp(-(t - t0) / GRAVITY_TAU_S);
+                (t, [0, 1, 2].map(|i| g[i] + al * (a[i] - g[i])))
+            }
+            Some(prev) => prev,
+            None => (t, a),
+        });
+    }
+
+    /// Accelerometer sample at `t` (s), m/s² with gravity. True when a step was applied.
+    pub fn accel(&mut self, t: f64, x: f64, y: f64, z: f64) -> bool {
+        self.note_accel(t, [x, y, z]);
+        let r = self.tracker.accel(t, [x, y, z]);
+        self.keep(r)
+    }
+
+    /// Gyroscope sample at `t` (s), rad/s.
+    pub fn gyro(&mut self, t: f64, x: f64, y: f64, z: f64) {
+        self.tracker.gyro(t, [x, y, z]);
+    }
+
+    /// Magnetometer sample at `t` (s), µT.
+    pub fn mag(&mut self, t: f64, x: f64, y: f64, z: f64) {
+        self.tracker.mag(t, [x, y, z]);
+    }
+
+    /// Orientation quaternion `[x, y, z, w]` (device → East-North-Up) at `t` (s).
+    pub fn orientation(&mut self, t: f64, x: f64, y: f64, z: f64, w: f64) {
+        self.tracker.orientation(t, [x, y, z, w]);
+    }
+
+    /// A platform step event at `t` (s). True when the step was applied.
+    pub fn platform_step(&mut self, t: f64) -> bool {
+        let r = self.tracker.platform_step(t);
+        self.keep(r)
+    }
+
+    /// A GPS fix at `t` (s): used by an ongoing gait calibration walk (outdoors).
+    pub fn gps(&mut self, t: f64, lat: f64, lon: f64, accuracy_m: f64) {
+        let ok = [t, lat, lon, accuracy_m].iter().all(|v| v.is_finite())
+            && lat.abs() <= 90.0
+            && lon.abs() <= 180.0;
+        if let (true, Some(w)) = (ok, self.walk.as_mut()) {
+            w.gps_first.get_or_insert((lat, lon, accuracy_m.max(0.0)));
+            w.gps_last = Some((lat, lon, accuracy_m.max(0.0)));
+        }
+    }
+
+    /// A batch of samples of one `kind` (`accel`, `gyro`, `mag`: rows `[t, x, y, z]`;
+    /// `orientation`: rows `[t, x, y, z, w]`; `step`: rows `[t]`), flat. Returns the
+    /// number of steps applied.
+    ///
+    /// # Errors
+    /// An unknown kind, or a length that is not a whole number of rows.
+    pub fn push_batch(&mut self, kind: &str, flat: &[f64]) -> Result<u32, JsValue> {
+        let width = match kind {
+            "accel" | "gyro" | "mag" => 4,
+            "orientation" => 5,
+            "step" => 1,
+            _ => {
+                return Err(js_error(&format!(
+                    "unknown sample kind `{kind}` (accel, gyro, mag, orientation, step)"
+                )))
+            }
+        };
+        if flat.len() % width != 0 {
+            return Err(js_error(&format!(
+                "{kind} batch: {} values is not a multiple of {width}",
+                flat.len()
+            )));
+        }
+        let mut steps = 0u32;
+        for r in flat.chunks_exact(width) {
+            let stepped = match kind {
+                "accel" => self.accel(r[0], r[1], r[2], r[3]),
+                "gyro" => {
+                    self.gyro(r[0], r[1], r[2], r[3]);
+                    false
+                }
+                "mag" => {
+                    self.mag(r[0], r[1], r[2], r[3]);
+                    false
+                }
+                "orientation" => {
+                    self.orientation(r[0], r[1], r[2], r[3], r[4]);
+                    false
+                }
+                _ => self.platform_step(r[0]),
+            };
+            steps += u32::from(stepped);
+        }
+        Ok(steps)
+    }
+
+    /// Feeds trace JSON Lines (the demo walk stream) through the same code as `tofu replay`
+    /// (sensor lines only; truth, tof and range lines are left to the page). Bad lines are
+    /// skipped. `t_offset_s` is added to each line's `t`. Returns the steps applied.
+    pub fn push_jsonl(&mut self, text: &str, t_offset_s: f64) -> u32 {
+        let off = if t_offset_s.is_finite() {
+            t_offset_s
+        } else {
+            0.0
+        };
+        let mut steps = 0;
+        for (i, line) in text.lines().enumerate() {
+            let Ok(Some(mut ev)) = parse_line(i + 1, line) else {
+                continue;
+            };
+            ev.t += off;
+            if let EventKind::Accel(a) = ev.kind {
+                self.note_accel(ev.t, a);
+            }
+            let r = feed_sensor(&mut self.tracker, &ev);
+            steps += u32::from(self.keep(r));
+        }
+        steps
+    }
+
+    /// Sets the first position at `t` (s) with a 1-sigma `pos_std_m` (a known start point).
+    pub fn init(&mut self, t: f64, x: f64, y: f64, pos_std_m: f64) -> bool {
+        let r = self.tracker.init(t, x, y, pos_std_m);
+        self.keep(r)
+    }
+
+    /// On-demand policy at `t` (s): true when a fix should be requested now.
+    pub fn wants_fix(&mut self, t: f64) -> bool {
+        match self.mode {
+            Mode::Pdr | Mode::Tof => false,
+            Mode::Ondemand => self.tracker.wants_fix(t),
+            // Every cycle: the policy with a vanishing threshold (still one request at a time).
+            Mode::Fused => {
+                let th = self.tracker.config().threshold_m;
+                self.tracker.set_threshold_m(1e-9);
+                let w = self.tracker.wants_fix(t);
+                self.tracker.set_threshold_m(th);
+                w
+            }
+        }
+    }
+
+    /// Records that a fix was requested at `t` (s).
+    pub fn fix_requested(&mut self, t: f64) {
+        self.tracker.fix_requested(t);
+    }
+
+    /// Records that the pending request failed (timeout, offline, error).
+    pub fn fix_failed(&mut self) {
+        self.tracker.fix_failed();
+    }
+
+    /// Applies a fix (`{"fix": {x, y, cov}}` or `{x, y, cov}`, object or JSON text)
+    /// measured at phone time `measured_at` (s). True when the fix was used.
+    ///
+    /// # Errors
+    /// A fix that is not of that shape.
+    pub fn apply_fix(&mut self, fix: JsValue, measured_at: f64) -> Result<bool, JsValue> {
+        let f = match from_js::<FixBody>(fix, "fix") {
+            Ok(FixBody::Wrapped { fix } | FixBody::Bare(fix)) => fix,
+            Err(e) => {
+                self.tracker.fix_failed();
+                return Err(e);
+            }
+        };
+        let r = self.tracker.apply_fix(measured_at, f.x, f.y, f.cov);
+        Ok(self.keep(r))
+    }
+
+    /// Applies ranges (`[{anchor, distance_m, std_m}]` or a 503 body carrying them)
+    /// measured at phone time `measured_at` (s): range-level fusion with any number of
+    /// anchors. Unknown anchors are dropped. True when a range was used.
+    ///
+    /// # Errors
+    /// Ranges that are not of that shape.
+    pub fn apply_ranges(&mut self, ranges: JsValue, measured_at: f64) -> Result<bool, JsValue> {
+        let list = match from_js::<RangesBody>(ranges, "ranges") {
+            Ok(RangesBody::Wrapped { ranges } | RangesBody::Bare(ranges)) => ranges,
+            Err(e) => {
+                self.tracker.fix_failed();
+                return Err(e);
+            }
+        };
+        let ar: Vec<AnchorRange> = list
+            .into_iter()
+            .filter(|r| r.distance_m.is_finite() && r.std_m.is_finite() && r.std_m > 0.0)
+            .map(|r| AnchorRange {
+                anchor: r.anchor,
+                distance_m: r.distance_m,
+                std_m: r.std_m,
+                n_used: 1,
+                n_rejected: 0,
+            })
+            .collect();
+        let obs = range_obs(&self.site, &ar, &RangingConfig::default());
+        let r = self.tracker.apply_ranges(measured_at, &obs);
+        Ok(self.keep(r))
+    }
+
+    /// Sets the on-demand threshold on the 1-sigma semi-major axis, m (ignored unless > 0).
+    pub fn set_threshold_m(&mut self, threshold_m: f64) {
+        self.tracker.set_threshold_m(threshold_m);
+    }
+
+    /// Sets the gait profile: stride = slope·f + intercept (m, f in steps/s).
+    pub fn set_gait(&mut self, slope: f64, intercept: f64) {
+        if slope.is_finite() && intercept.is_finite() {
+            self.tracker.set_gait(GaitParams { slope, intercept });
+        }
+    }
+
+    /// The tracker state (DESIGN.md `window.tofu.state()` fields, plus readouts).
+    ///
+    /// # Errors
+    /// Only if the state cannot be converted (never in practice).
+    pub fn state(&self) -> Result<JsValue, JsValue> {
+        let s = self.tracker.state();
+        let has_pos = s.x.is_some();
+        let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        let g = self.tracker.pdr().gait();
+        to_js(&JsState {
+            t: s.t.is_finite().then_some(s.t),
+            x: s.x,
+            y: s.y,
+            cov_xx: has_pos.then_some(s.cov_xx),
+            cov_xy: has_pos.then_some(s.cov_xy),
+            cov_yy: has_pos.then_some(s.cov_yy),
+            heading_rad: s.heading_rad,
+            steps: s.steps as f64,
+            step_hz: s.step_hz,
+            speed_mps: s.speed_mps,
+            mode: match self.mode {
+                Mode::Pdr => "pdr",
+                Mode::Tof => "tof",
+                Mode::Fused => "fused",
+                Mode::Ondemand => "ondemand",
+            },
+            fixes_requested: s.fixes_requested as f64,
+            fixes_applied: s.fixes_applied as f64,
+            semi_major_m: has_pos.then(|| self.tracker.semi_major_m()),
+            accel_mps2: self.last_accel.map(norm),
+            gravity_mps2: self.gravity.map(|(_, g)| norm(g)),
+            heading_bias_rad: s.heading_bias_rad,
+            stride_scale: s.stride_scale,
+            distance_walked_m: self.tracker.distance_walked_m(),
+            gait_slope: g.slope,
+            gait_intercept: g.intercept,
+            calibrating: self.walk.is_some(),
+        })
+    }
+
+    /// The rows emitted since the last call (`[{t, x, y, cov_xx, cov_xy, cov_yy, source,
+    /// steps}]`), for the trail.
+    ///
+    /// # Errors
+    /// Only if the rows cannot be converted (never in practice).
+    pub fn take_rows(&mut self) -> Result<JsValue, JsValue> {
+        let rows: Vec<JsRow> = self.rows.drain(..).map(|r| JsRow::from(&r)).collect();
+        to_js(&rows)
+    }
+
+    /// Starts a gait calibration walk at `t` (s): the steps from now on are recorded.
+    pub fn calibration_start(&mut self, _t: f64) {
+        self.walk = Some(CalWalk {
+            step_freqs_hz: Vec::new(),
+            gps_first: None,
+            gps_last: None,
+        });
+    }
+
+    /// Ends the calibration walk: `distance_m` is the known distance walked (or NaN to
+    /// use the GPS displacement from the first to the last fix of the walk, outdoors, in a
+    /// straight line). Adds the walk as a segment to the cumulative fit (thesis eq. 3.3
+    /// by least squares, `pdr::gait`), applies the fitted profile and returns
+    /// `{slope, intercept, model, segments, steps, distance_m, residual_rms_m}`.
+    ///
+    /// # Errors
+    /// No walk in progress, no steps, no distance, or a fit that fails.
+    pub fn calibration_stop(&mut self, _t: f64, distance_m: f64) -> Result<JsValue, JsValue> {
+        let w = self
+            .walk
+            .take()
+            .ok_or_else(|| js_error("no calibration walk in progress"))?;
+        let (d, sigma_m) = if distance_m.is_finite() && distance_m > 0.0 {
+            // A measured distance: ~1 % tape/floor-plan error, at least 0.1 m.
+            (distance_m, (0.01 * distance_m).max(0.1))
+        } else {
+            match (w.gps_first, w.gps_last) {
+                (Some(a), Some(b)) if a != b => {
+                    let d = gps_distance_m((a.0, a.1), (b.0, b.1));
+                    (d, (a.2 * a.2 + b.2 * b.2).sqrt().max(0.5))
+                }
+                _ => {
+                    return Err(js_error(
+                        "calibration: give the distance walked (m), or walk outdoors with GPS",
+                    ))
+                }
+            }
+        };
+        if w.step_freqs_hz.is_empty() {
+            return Err(js_error(
+                "calibration: no steps were detected during the walk",
+            ));
+        }
+        let seg = GaitSegment {
+            distance_m: d,
+            step_freqs_hz: w.step_freqs_hz.clone(),
+            weight: 1.0 / (sigma_m * sigma_m),
+        };
+        self.calibrator.add(&seg);
+        let fit = self
+            .calibrator
+            .fit()
+            .map_err(|e| js_error(&e.to_string()))?;
+        self.tracker.set_gait(fit.params);
+        #[derive(Serialize)]
+        struct Out {
+            slope: f64,
+            intercept: f64,
+            model: &'static str,
+            segments: f64,
+            steps: f64,
+            distance_m: f64,
+            residual_rms_m: f64,
+        }
+        to_js(&Out {
+            slope: fit.params.slope,
+            intercept: fit.params.intercept,
+            model: match fit.model {
+                GaitModel::Linear => "linear",
+                GaitModel::Scale => "scale",
+            },
+            segments: fit.segments as f64,
+            steps: w.step_freqs_hz.len() as f64,
+            distance_m: d,
+            residual_rms_m: fit.residual_rms_m,
+        })
+    }
 }
