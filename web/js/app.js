@@ -1,0 +1,368 @@
+// The phone view: wasm Tracker fed by the sensors (or the demo walk), on-demand fixes,
+// the map, readouts, waypoint taps, gait calibration, trace export, and the test hook
+// `window.tofu` (DESIGN.md: start, stop, state, replay).
+import init, { Tracker, replay as coreReplay, core_version } from '../pkg/tofu_core.js';
+import { MapView } from './map.js';
+import { startSensors } from './sensors.js';
+import { Api } from './net.js';
+
+const $ = (id) => document.getElementById(id);
+const params = new URLSearchParams(location.search);
+const CYCLE_S = 0.8; // one ranging cycle (thesis §1.2.4): "traffic saved" counts cycles not used
+const FIX_TIMEOUT_MS = 5000;
+const POSITIONS_EVERY_MS = 2000;
+
+const settings = Object.assign({ threshold_m: 1.5, hz: 25, site: 'api/v1/site', cal_m: 20 },
+  JSON.parse(localStorage.getItem('tofu.settings') || '{}'));
+
+const app = {
+  site: null, siteText: '{}', tracker: null, map: new MapView($('map')), api: new Api(),
+  running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, geo: null,
+  log: [], trail: [], truth: null, errors: [], lastFix: null, fixStatus: 'no fix',
+  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [],
+  armed: false, fixLog: [],
+};
+
+function status(text) { $('status').textContent = text; }
+function message(text, offerDemo) {
+  $('message').hidden = !text;
+  $('message-text').textContent = text || '';
+  $('message-demo').hidden = !offerDemo;
+}
+
+/** Tracker time, s, of a performance.now()-based timestamp (ms). */
+const tOf = (ms) => (ms - app.t0_ms) / 1000;
+const now = () => tOf(performance.now());
+
+function logLine(obj) { app.log.push(JSON.stringify(obj)); }
+
+async function loadSite() {
+  for (const url of [settings.site, 'site-default.json']) {
+    try {
+      const r = await fetch(new URL(url, location.href), { cache: 'no-store' });
+      if (!r.ok) continue;
+      const text = await r.text();
+      const site = JSON.parse(text);
+      if (!Array.isArray(site.anchors)) continue;
+      return { site, text, base: r.url };
+    } catch { /* next */ }
+  }
+  return { site: { anchors: [] }, text: '{}', base: location.href };
+}
+
+function newTracker() {
+  app.tracker = new Tracker(app.siteText, { threshold_m: settings.threshold_m, mode: 'ondemand' });
+}
+
+// ------------------------------------------------------------------ samples
+
+function onSample(kind, t_ms, v) {
+  if (!app.running || !app.tracker) return;
+  const t = tOf(t_ms);
+  if (!(t >= 0)) return;
+  const tr = app.tracker;
+  if (kind === 'orientation') {
+    tr.orientation(t, v[0], v[1], v[2], v[3]);
+    logLine({ t, type: 'orientation', quat: [v[0], v[1], v[2], v[3]] });
+  } else {
+    tr[kind](t, v[0], v[1], v[2]);
+    logLine({ t, type: kind, x: v[0], y: v[1], z: v[2] });
+  }
+}
+
+// ------------------------------------------------------------------ fixes
+
+/** Policy loop: asks for a fix when the tracker wants one (uncertainty above the threshold). */
+async function policy() {
+  if (!app.running || app.pending || !app.api.device) return;
+  const t = now();
+  if (performance.now() < app.nextTry_ms || !app.tracker.wants_fix(t)) return;
+  const st = app.tracker.state();
+  app.fixLog.push({ t, semi_major_m: st.semi_major_m, threshold_m: settings.threshold_m });
+  app.tracker.fix_requested(t);
+  app.pending = true;
+  let res;
+  try { res = await app.api.fix(FIX_TIMEOUT_MS); } catch (e) { res = { kind: 'none', error: e }; }
+  app.pending = false;
+  if (!app.running) return;
+  if (res.kind === 'none') {
+    app.tracker.fix_failed();
+    app.fixStatus = res.error ? 'no fix (offline or timeout)' : `no fix (HTTP ${res.status})`;
+    app.backoff_ms = Math.min(30000, (app.backoff_ms || 1000) * 2);
+    app.nextTry_ms = performance.now() + app.backoff_ms;
+    return;
+  }
+  app.backoff_ms = 0;
+  // Place the measurement in phone time: it was taken measured_s_before_response before
+  // the answer arrived, and not before the request left.
+  const before = res.kind === 'fix' ? res.body.measured_s_before_response : res.body.measured_s_before_response;
+  const recv = tOf(res.received_ms), sent = tOf(res.sent_ms);
+  const t_m = Math.min(recv, Math.max(sent, recv - (Number.isFinite(before) ? before : 0)));
+  let used;
+  try {
+    used = res.kind === 'fix' ? app.tracker.apply_fix(res.body, t_m) : app.tracker.apply_ranges(res.body, t_m);
+  } catch (e) { app.fixStatus = `bad fix: ${e.message}`; return; }
+  const ranges = (res.kind === 'fix' ? res.body.fix.ranges : res.body.ranges) || [];
+  for (const r of ranges) logLine({ t: t_m, type: 'range', anchor: r.anchor, distance_m: r.distance_m, std_m: r.std_m });
+  app.lastFix = { t: recv, kind: res.kind, used };
+  app.fixStatus = used ? (res.kind === 'fix' ? 'fix' : `ranges (${ranges.length})`) : 'fix rejected';
+}
+
+function reportPositions() {
+  if (!app.api.device || !app.batch.length || !navigator.onLine) return;
+  const batch = app.batch.splice(0, app.batch.length);
+  app.api.positions(batch).catch(() => { /* best effort: the admin map misses these */ });
+}
+
+function collectRows() {
+  for (const r of app.tracker.take_rows()) {
+    app.trail.push([r.x, r.y]);
+    if (app.trail.length > 2000) app.trail.shift();
+    app.batch.push({ t: (performance.timeOrigin + app.t0_ms) / 1000 + r.t, x: r.x, y: r.y,
+      cov: [[r.cov_xx, r.cov_xy], [r.cov_xy, r.cov_yy]], source: r.source, steps: r.steps });
+  }
+}
+
+// ------------------------------------------------------------------ start / stop
+
+async function ensureDevice() {
+  if (app.api.device) return true;
+  try { await app.api.register(); return true; } catch (e) {
+    app.fixStatus = 'no fix (no server)';
+    return false;
+  }
+}
+
+async function start(opts = {}) {
+  if (app.running) return;
+  const demo = opts.demo ?? params.has('demo');
+  message('');
+  newTracker();
+  app.log = []; app.trail = []; app.errors = []; app.fixLog = []; app.truth = null;
+  app.t0_ms = performance.now();
+  app.running = true;
+  app.mode = demo ? 'demo' : 'sensors';
+  $('start').textContent = 'Stop';
+  try {
+    if (demo) await startDemo();
+    else {
+      app.sensors = await startSensors({ hz: settings.hz, onSample });
+      const missing = app.sensors.notes.filter((n) => !n.startsWith('Generic'));
+      status(`measuring (${app.sensors.api})`);
+      if (missing.length) message(`Some sensors are missing: ${missing.join('; ')}. Heading may be poorer.`, false);
+    }
+  } catch (e) {
+    app.running = false;
+    $('start').textContent = 'Start';
+    status(e.reason === 'denied' ? 'sensors denied' : 'no sensors');
+    message(e.message, e.reason === 'denied' || e.reason === 'missing');
+    document.body.dataset.sensorError = e.reason || 'error';
+    return { ok: false, reason: e.reason || 'error', message: e.message };
+  }
+  try { app.wakeLock = await navigator.wakeLock?.request('screen'); } catch { /* not granted: fine */ }
+  const online = await ensureDevice();
+  if (!online && app.tracker.state().x === null) {
+    // No server: dead reckoning from a guessed start (the anchors' centroid); tap the map to set it.
+    const a = app.site.anchors;
+    const cx = a.length ? a.reduce((s, p) => s + p.x, 0) / a.length : 0, cy = a.length ? a.reduce((s, p) => s + p.y, 0) / a.length : 0;
+    app.tracker.init(now(), cx, cy, 5.0);
+    message('No server: dead reckoning only, from a guessed start. Tap the map where you stand.', false);
+  }
+  app.timers.push(setInterval(policy, 100), setInterval(reportPositions, POSITIONS_EVERY_MS));
+  document.body.dataset.running = 'true';
+  return { ok: true, mode: app.mode };
+}
+
+async function stop() {
+  if (!app.running) return;
+  app.running = false;
+  app.timers.forEach(clearInterval); app.timers = [];
+  app.sensors?.stop(); app.sensors = null;
+  app.demoAbort?.abort(); app.demoAbort = null;
+  app.geo !== null && navigator.geolocation?.clearWatch(app.geo); app.geo = null;
+  try { await app.wakeLock?.release(); } catch { /* already released */ }
+  app.wakeLock = null;
+  reportPositions();
+  $('start').textContent = 'Start';
+  status('stopped');
+  document.body.dataset.running = 'false';
+}
+
+// ------------------------------------------------------------------ demo walk
+
+async function startDemo() {
+  status('demo: connecting…');
+  if (!(await ensureDevice())) throw Object.assign(new Error('The demo needs the Tofu server (tofu serve --demo), which is not reachable.'), { reason: 'no-server' });
+  app.demoAbort = new AbortController();
+  const res = await fetch(app.api.url(`api/v1/demo/walk?device=${encodeURIComponent(app.api.device.id)}&token=${encodeURIComponent(app.api.device.token)}`),
+    { headers: { authorization: `Bearer ${app.api.device.token}` }, signal: app.demoAbort.signal });
+  if (!res.ok || !res.body) throw Object.assign(new Error(`The demo walk is not available (HTTP ${res.status}).`), { reason: 'no-server' });
+  status('demo walk');
+  let offset = null, buf = '';
+  const reader = res.body.pipeThrough(new TextDecoderStream()).getReader();
+  (async () => {
+    try {
+      for (;;) {
+        const { value, done } = await reader.read();
+        if (done || !app.running) break;
+        buf += value;
+        const lines = buf.split('\n');
+        buf = lines.pop();
+        const feed = [];
+        for (let line of lines) {
+          line = line.trim();
+          if (line.startsWith('data:')) line = line.slice(5).trim();
+          if (!line.startsWith('{')) continue;
+          let ev; try { ev = JSON.parse(line); } catch { continue; }
+          if (!Number.isFinite(ev.t)) continue;
+          if (offset === null) offset = now() - ev.t;
+          const t = ev.t + offset;
+          if (ev.type === 'truth') {
+            if (Number.isFinite(ev.x)) { app.truth = { t, x: ev.x, y: ev.y }; scoreTruth(); }
+            logLine({ ...ev, t });
+          } else if (['accel', 'gyro', 'mag', 'orientation', 'step', 'gps'].includes(ev.type)) {
+            feed.push(line);
+            logLine({ ...ev, t });
+          }
+        }
+        if (feed.length) app.tracker.push_jsonl(feed.join('\n'), offset);
+      }
+    } catch { /* aborted */ }
+    if (app.running && app.mode === 'demo') status('demo walk ended');
+  })();
+}
+
+function scoreTruth() {
+  const s = app.tracker.state();
+  if (s.x !== null && app.truth) app.errors.push(Math.hypot(s.x - app.truth.x, s.y - app.truth.y));
+}
+
+// ------------------------------------------------------------------ UI
+
+function fmt(v, d, unit) { return Number.isFinite(v) ? `${v.toFixed(d)}${unit}` : '–'; }
+
+function render() {
+  const s = app.tracker ? app.tracker.state() : null;
+  if (s && app.tracker) collectRows();
+  app.map.draw(s && s.x !== null ? [{ ...s, trail: app.trail }] : [], app.truth);
+  if (s) {
+    $('r-steps').textContent = s.steps;
+    $('r-hz').textContent = fmt(s.step_hz, 2, ' /s');
+    $('r-speed').textContent = fmt(s.speed_mps, 2, ' m/s');
+    $('r-heading').textContent = s.heading_rad === null ? '–' : fmt(((s.heading_rad * 180 / Math.PI) + 360) % 360, 0, '°');
+    $('r-accel').textContent = fmt(s.accel_mps2, 2, ' m/s²');
+    $('r-gravity').textContent = fmt(s.gravity_mps2, 2, ' m/s²');
+    $('r-sigma').textContent = fmt(s.semi_major_m, 2, ' m');
+    $('r-fixes').textContent = `${s.fixes_applied} / ${s.fixes_requested}`;
+    const cycles = app.running || s.t ? Math.max(1, Math.floor((s.t || 0) / CYCLE_S)) : 0;
+    $('r-saved').textContent = cycles ? `${Math.max(0, 100 * (1 - s.fixes_requested / cycles)).toFixed(0)} %` : '–';
+    const age = app.lastFix ? now() - app.lastFix.t : Infinity;
+    $('r-fix').textContent = app.lastFix && age < 30 ? `${app.fixStatus}, ${age.toFixed(0)} s ago` : app.fixStatus;
+    const mean = app.errors.length ? app.errors.reduce((a, b) => a + b, 0) / app.errors.length : NaN;
+    $('r-err').textContent = fmt(mean, 2, ' m mean');
+  }
+  $('r-req').textContent = `${app.api.requests} (${(app.api.bytes / 1024).toFixed(1)} kB)`;
+  requestAnimationFrame(render);
+}
+
+function exportTrace() {
+  // The trace must be ordered by t: late range lines (placed at their measurement time) are sorted in.
+  const lines = app.log.map((l, i) => [JSON.parse(l).t, i, l]).sort((a, b) => a[0] - b[0] || a[1] - b[1]).map((x) => x[2]);
+  const blob = new Blob([lines.join('\n') + '\n'], { type: 'application/x-ndjson' });
+  const a = document.createElement('a');
+  a.href = URL.createObjectURL(blob);
+  a.download = `tofu-${new Date().toISOString().replace(/[:.]/g, '-')}.jsonl`;
+  a.click();
+  setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+  return lines.length;
+}
+
+async function calibrate() {
+  const b = $('calibrate');
+  if (!app.running) { message('Start measuring first, then walk the calibration distance.', false); return; }
+  const s = app.tracker.state();
+  if (!s.calibrating) {
+    app.tracker.calibration_start(now());
+    if (!(settings.cal_m > 0) && navigator.geolocation) {
+      app.geo = navigator.geolocation.watchPosition((p) => {
+        const t = tOf(p.timestamp - performance.timeOrigin);
+        app.tracker.gps(now(), p.coords.latitude, p.coords.longitude, p.coords.accuracy);
+        logLine({ t: Math.max(0, Math.min(now(), t)), type: 'gps', lat: p.coords.latitude, lon: p.coords.longitude, accuracy_m: p.coords.accuracy, speed_mps: p.coords.speed ?? undefined });
+      }, (e) => message(`GPS: ${e.message}`, false), { enableHighAccuracy: true });
+    }
+    b.textContent = settings.cal_m > 0 ? `Stop after ${settings.cal_m} m` : 'Stop (GPS)';
+    b.classList.add('armed');
+    return;
+  }
+  b.textContent = 'Calibrate gait'; b.classList.remove('armed');
+  if (app.geo !== null) { navigator.geolocation.clearWatch(app.geo); app.geo = null; }
+  try {
+    const r = app.tracker.calibration_stop(now(), settings.cal_m > 0 ? settings.cal_m : NaN);
+    message(`Gait calibrated (${r.model}, ${r.steps} steps over ${r.distance_m.toFixed(1)} m): stride = ${r.slope.toFixed(3)}·f ${r.intercept >= 0 ? '+' : '−'} ${Math.abs(r.intercept).toFixed(3)} m.`, false);
+    localStorage.setItem('tofu.gait', JSON.stringify({ slope: r.slope, intercept: r.intercept }));
+  } catch (e) { message(`Calibration failed: ${e.message}`, false); }
+}
+
+function bindUi() {
+  $('start').onclick = () => (app.running ? stop() : start());
+  $('message-demo').onclick = () => { stop(); start({ demo: true }); };
+  $('mark').onclick = () => { app.armed = !app.armed; $('mark').classList.toggle('armed', app.armed); status(app.armed ? 'tap your true position on the map' : status.textContent); };
+  $('map').addEventListener('click', (ev) => {
+    if (!app.running) return;
+    const p = app.map.toSite(ev);
+    if (app.tracker.state().x === null || app.mode === 'sensors' && !app.api.device) app.tracker.init(now(), p.x, p.y, 1.0);
+    if (!app.armed) return;
+    // A waypoint tap: ground truth for `tofu evaluate` (like the thesis's stopwatch).
+    logLine({ t: now(), type: 'truth', x: p.x, y: p.y });
+    app.truth = { t: now(), x: p.x, y: p.y }; scoreTruth();
+    app.armed = false; $('mark').classList.remove('armed');
+  });
+  $('calibrate').onclick = calibrate;
+  $('export').onclick = exportTrace;
+  $('s-threshold').value = settings.threshold_m; $('s-hz').value = settings.hz;
+  $('s-site').value = settings.site; $('s-caldist').value = settings.cal_m || '';
+  $('s-save').onclick = () => {
+    settings.threshold_m = Number($('s-threshold').value) || 1.5;
+    settings.hz = Math.min(100, Math.max(5, Number($('s-hz').value) || 25));
+    settings.site = $('s-site').value || 'api/v1/site';
+    settings.cal_m = Number($('s-caldist').value) || 0;
+    localStorage.setItem('tofu.settings', JSON.stringify(settings));
+    app.tracker?.set_threshold_m(settings.threshold_m);
+    status('settings saved (frequency and site apply at the next start / reload)');
+  };
+}
+
+// ------------------------------------------------------------------ boot
+
+window.tofu = {
+  start: () => start(),
+  stop: () => stop(),
+  state: () => (app.tracker ? app.tracker.state() : null),
+  replay: async (traceText, siteJson, opts = {}) => {
+    await ready;
+    return coreReplay(traceText, typeof siteJson === 'string' ? siteJson : JSON.stringify(siteJson), opts);
+  },
+  // Extras for tests and debugging (not part of the DESIGN.md contract).
+  demo: () => start({ demo: true }),
+  device: () => app.api.device,
+  fixLog: () => app.fixLog.slice(),
+  traceText: () => app.log.join('\n'),
+  Tracker: () => Tracker,
+};
+
+const ready = (async () => {
+  bindUi();
+  await init();
+  const { site, text, base } = await loadSite();
+  app.site = site; app.siteText = text;
+  app.map.setSite(site, base);
+  newTracker();
+  const gait = JSON.parse(localStorage.getItem('tofu.gait') || 'null');
+  if (gait) app.tracker.set_gait(gait.slope, gait.intercept);
+  requestAnimationFrame(render);
+  status(`ready (core ${core_version()}, ${site.anchors.length} anchors)`);
+  if ('serviceWorker' in navigator) navigator.serviceWorker.register('sw.js').catch(() => { /* no offline shell */ });
+  window.tofu.ready_ms = performance.now();
+  document.body.dataset.ready = 'true';
+  if (params.has('demo')) start({ demo: true });
+})().catch((e) => { status(`failed to start: ${e.message}`); message(`The app failed to load: ${e.message}`, false); });

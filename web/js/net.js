@@ -1,0 +1,62 @@
+// The REST client (DESIGN.md "REST API"): device registration, on-demand fixes, position
+// reports. Counts requests and bytes both ways.
+
+export class Api {
+  constructor(base) {
+    this.base = base || new URL('./', location.href).href;
+    this.device = null;
+    this.requests = 0;
+    this.bytes = 0;
+  }
+
+  url(path) { return new URL(path, this.base).href; }
+
+  /** fetch with a timeout, counting the request and both bodies (+ a rough header size). */
+  async call(path, { method = 'GET', body, timeout_ms = 5000, auth = true } = {}) {
+    const ctl = new AbortController();
+    const timer = setTimeout(() => ctl.abort(), timeout_ms);
+    const headers = { 'content-type': 'application/json' };
+    if (auth && this.device) headers.authorization = `Bearer ${this.device.token}`;
+    const text = body === undefined ? undefined : JSON.stringify(body);
+    this.requests++;
+    this.bytes += (text ? text.length : 0) + 200;
+    try {
+      const res = await fetch(this.url(path), { method, body: text, headers, signal: ctl.signal, cache: 'no-store' });
+      const reply = await res.text();
+      this.bytes += reply.length + 150;
+      let json = null;
+      try { json = reply ? JSON.parse(reply) : null; } catch { /* not JSON */ }
+      return { status: res.status, ok: res.ok, json };
+    } finally { clearTimeout(timer); }
+  }
+
+  /** Registers this phone once (kept in localStorage): {id, token}. */
+  async register() {
+    const saved = localStorage.getItem('tofu.device');
+    if (saved) { try { this.device = JSON.parse(saved); } catch { /* re-register */ } }
+    if (this.device && this.device.id) return this.device;
+    const r = await this.call('api/v1/devices', { method: 'POST', body: {}, auth: false });
+    if (r.status !== 201 && r.status !== 200) throw new Error(`registration failed (HTTP ${r.status})`);
+    if (!r.json || !r.json.id || !r.json.token) throw new Error('registration answer has no id/token');
+    this.device = { id: r.json.id, token: r.json.token };
+    localStorage.setItem('tofu.device', JSON.stringify(this.device));
+    return this.device;
+  }
+
+  /** Asks for a fix. Resolves to {kind: 'fix'|'ranges'|'none', body, sent_ms, received_ms}. */
+  async fix(timeout_ms) {
+    const sent_ms = performance.now();
+    const r = await this.call(`api/v1/devices/${encodeURIComponent(this.device.id)}/fixes`,
+      { method: 'POST', body: { t: Date.now() / 1000 }, timeout_ms });
+    const received_ms = performance.now();
+    if (r.status === 200 && r.json && r.json.fix) return { kind: 'fix', body: r.json, sent_ms, received_ms };
+    if (r.status === 503 && r.json && Array.isArray(r.json.ranges) && r.json.ranges.length) return { kind: 'ranges', body: r.json, sent_ms, received_ms };
+    if (r.status === 401 || r.status === 403 || r.status === 404) localStorage.removeItem('tofu.device');
+    return { kind: 'none', status: r.status, body: r.json, sent_ms, received_ms };
+  }
+
+  /** Reports fused positions (batched) for the admin map. */
+  positions(batch) {
+    return this.call(`api/v1/devices/${encodeURIComponent(this.device.id)}/positions`, { method: 'POST', body: { positions: batch } });
+  }
+}

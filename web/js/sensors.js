@@ -1,0 +1,103 @@
+// Phone sensors → samples {kind, t_ms, v}: the Generic Sensor API first (Accelerometer,
+// Gyroscope, Magnetometer, AbsoluteOrientationSensor), DeviceMotion/DeviceOrientation as the
+// fallback. Times are the sensors' own timestamps (ms, performance.now() time base).
+
+const DEG = Math.PI / 180;
+
+/** Quaternion [x, y, z, w] of the W3C device-orientation Euler angles (deg): R = Rz(α)·Rx(β)·Ry(γ),
+ *  device → East-North-Up (W3C DeviceOrientation spec, "worked example"). */
+export function eulerToQuat(alpha, beta, gamma) {
+  const [a, b, g] = [alpha * DEG / 2, beta * DEG / 2, gamma * DEG / 2];
+  const [ca, sa, cb, sb, cg, sg] = [Math.cos(a), Math.sin(a), Math.cos(b), Math.sin(b), Math.cos(g), Math.sin(g)];
+  // qz(α)·qx(β)·qy(γ), Hamilton product.
+  return [ca * sb * cg - sa * cb * sg, ca * cb * sg + sa * sb * cg, sa * cb * cg + ca * sb * sg, ca * cb * cg - sa * sb * sg];
+}
+
+/** The error name of a sensor failure, as a user message. */
+function why(name, err) {
+  const e = err && (err.error || err);
+  if (e && e.name === 'NotAllowedError') return `${name}: permission denied`;
+  if (e && e.name === 'NotReadableError') return `${name}: not readable on this device`;
+  if (e && e.name === 'SecurityError') return `${name}: blocked (needs HTTPS and a top-level page)`;
+  return `${name}: ${e && e.message ? e.message : 'unavailable'}`;
+}
+
+async function permissionState(name) {
+  try { return (await navigator.permissions.query({ name })).state; } catch { return 'unknown'; }
+}
+
+/** Waits until `probe()` is true or `ms` pass. */
+function until(probe, ms) {
+  return new Promise((resolve) => {
+    const t0 = performance.now();
+    const tick = () => (probe() || performance.now() - t0 > ms ? resolve(probe()) : setTimeout(tick, 50));
+    tick();
+  });
+}
+
+/** Starts the sensors at `hz`. Resolves to {stop(), api, notes} once accelerometer samples flow,
+ *  or rejects with an Error whose `.reason` is 'denied' or 'missing' and a user message. */
+export async function startSensors({ hz, onSample }) {
+  const notes = [];
+  // iOS: DeviceMotionEvent.requestPermission() must run inside the user's gesture.
+  if (typeof DeviceMotionEvent !== 'undefined' && typeof DeviceMotionEvent.requestPermission === 'function') {
+    try {
+      if ((await DeviceMotionEvent.requestPermission()) !== 'granted') throw fail('denied', 'Motion sensors: permission denied.');
+    } catch (e) { throw e.reason ? e : fail('denied', 'Motion sensors: permission was not granted (tap Start to be asked).'); }
+  }
+  if ((await permissionState('accelerometer')) === 'denied') throw fail('denied', 'Motion sensors: permission denied. Allow motion sensors for this site, or use the demo walk.');
+
+  const generic = await startGeneric(hz, onSample, notes);
+  if (generic) return generic;
+  const dm = await startDeviceMotion(onSample, notes);
+  if (dm) return dm;
+  const denied = notes.some((n) => n.includes('denied'));
+  throw fail(denied ? 'denied' : 'missing', (denied ? 'Motion sensors: permission denied. ' : 'No motion sensors found on this device. ') + notes.join('; ') + '.');
+}
+
+function fail(reason, message) { const e = new Error(message); e.reason = reason; return e; }
+
+async function startGeneric(hz, onSample, notes) {
+  if (!('Accelerometer' in window)) { notes.push('Generic Sensor API: not supported'); return null; }
+  const classes = [['accel', 'Accelerometer'], ['gyro', 'Gyroscope'], ['mag', 'Magnetometer'], ['orientation', 'AbsoluteOrientationSensor']];
+  const running = [];
+  const got = {};
+  for (const [kind, cls] of classes) {
+    const C = window[cls];
+    if (!C) { notes.push(`${cls}: not supported`); continue; }
+    try {
+      const s = kind === 'orientation' ? new C({ frequency: hz, referenceFrame: 'device' }) : new C({ frequency: hz, referenceFrame: 'device' });
+      s.onreading = () => {
+        got[kind] = true;
+        const v = kind === 'orientation' ? s.quaternion : [s.x, s.y, s.z];
+        if (v && v.every(Number.isFinite)) onSample(kind, s.timestamp, v);
+      };
+      s.onerror = (ev) => { got[kind] = false; notes.push(why(cls, ev)); };
+      s.start();
+      running.push(s);
+    } catch (e) { notes.push(why(cls, e)); }
+  }
+  await until(() => got.accel !== undefined, 2000);
+  if (got.accel !== true) { running.forEach((s) => s.stop()); return null; }
+  return { api: 'Generic Sensor API', notes, stop: () => running.forEach((s) => s.stop()) };
+}
+
+async function startDeviceMotion(onSample, notes) {
+  if (typeof DeviceMotionEvent === 'undefined') { notes.push('DeviceMotion: not supported'); return null; }
+  let seen = false;
+  const motion = (e) => {
+    const a = e.accelerationIncludingGravity, r = e.rotationRate;
+    if (a && [a.x, a.y, a.z].every(Number.isFinite)) { seen = true; onSample('accel', e.timeStamp, [a.x, a.y, a.z]); }
+    // rotationRate is °/s: alpha about z, beta about x, gamma about y.
+    if (r && [r.alpha, r.beta, r.gamma].every(Number.isFinite)) onSample('gyro', e.timeStamp, [r.beta * DEG, r.gamma * DEG, r.alpha * DEG]);
+  };
+  const orient = (e) => {
+    if ([e.alpha, e.beta, e.gamma].every(Number.isFinite)) onSample('orientation', e.timeStamp, eulerToQuat(e.alpha, e.beta, e.gamma));
+  };
+  window.addEventListener('devicemotion', motion);
+  window.addEventListener('deviceorientationabsolute', orient);
+  await until(() => seen, 2000);
+  const stop = () => { window.removeEventListener('devicemotion', motion); window.removeEventListener('deviceorientationabsolute', orient); };
+  if (!seen) { stop(); notes.push('DeviceMotion: no events'); return null; }
+  return { api: 'DeviceMotion/DeviceOrientation', notes, stop };
+}
