@@ -1,0 +1,79 @@
+// Shared helpers of the e2e specs: a static server for web/, Chromium launch (Debian's
+// /usr/bin/chromium through playwright-core, TOOLCHAIN.md), the native `tofu` binary.
+import http from 'node:http';
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import { execFileSync, spawnSync } from 'node:child_process';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+
+export const REPO = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../..');
+export const WEB = path.join(REPO, 'web');
+export const ARTIFACTS = path.join(REPO, 'artifacts');
+export const SENSORS = ['accelerometer', 'gyroscope', 'magnetometer', 'absolute-orientation'];
+
+const TYPES = { '.html': 'text/html', '.js': 'text/javascript', '.mjs': 'text/javascript', '.css': 'text/css',
+  '.wasm': 'application/wasm', '.json': 'application/json', '.webmanifest': 'application/manifest+json',
+  '.svg': 'image/svg+xml', '.png': 'image/png' };
+
+/** Serves web/ on 127.0.0.1:0; resolves to {url, close()}. API paths answer 404. */
+export async function staticServer(root = WEB) {
+  const server = http.createServer((req, res) => {
+    const u = new URL(req.url, 'http://x');
+    let p = path.normalize(decodeURIComponent(u.pathname)).replace(/^(\.\.[/\\])+/, '');
+    if (p.endsWith('/')) p += 'index.html';
+    const file = path.join(root, p);
+    if (!file.startsWith(root) || !fs.existsSync(file) || fs.statSync(file).isDirectory()) { res.writeHead(404); res.end('not found'); return; }
+    res.writeHead(200, { 'content-type': TYPES[path.extname(file)] || 'application/octet-stream', 'cache-control': 'no-cache' });
+    fs.createReadStream(file).pipe(res);
+  });
+  await new Promise((r) => server.listen(0, '127.0.0.1', r));
+  const sockets = new Set();
+  server.on('connection', (s) => { sockets.add(s); s.on('close', () => sockets.delete(s)); });
+  return {
+    url: `http://127.0.0.1:${server.address().port}/`,
+    close: () => new Promise((r) => { for (const s of sockets) s.destroy(); server.close(r); }),
+  };
+}
+
+/** A fresh persistent Chromium profile (TOOLCHAIN.md flags). */
+export async function launch() {
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), 'pw-tofu-'));
+  const context = await chromium.launchPersistentContext(dir, {
+    executablePath: process.env.CHROMIUM || '/usr/bin/chromium', headless: true,
+    viewport: { width: 420, height: 860 },
+    args: ['--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
+      '--disable-component-update', '--disable-sync',
+      '--enable-features=CDPScreenshotNewSurface,SkipListAccountsWithoutGaiaCookies,GenericSensorExtraClasses'],
+  });
+  const close = async () => { await context.close(); fs.rmSync(dir, { recursive: true, force: true }); };
+  return { context, close };
+}
+
+/** Path of the native release `tofu` binary, built once if missing. */
+export function tofuBin() {
+  const bin = path.join(REPO, 'target', 'release', 'tofu');
+  if (!fs.existsSync(bin)) execFileSync('cargo', ['build', '--release', '-p', 'tofu'], { cwd: REPO, stdio: 'inherit' });
+  return bin;
+}
+
+/** Runs `tofu ARGS`; returns stdout. */
+export function tofu(args) {
+  return execFileSync(tofuBin(), args, { cwd: REPO, encoding: 'utf8', maxBuffer: 1 << 28 });
+}
+
+/** True when this build's `tofu serve --help` lists --demo (the server is merged). */
+export function hasDemoServer() {
+  const r = spawnSync(tofuBin(), ['serve', '--help'], { encoding: 'utf8' });
+  return r.status === 0 && /--demo/.test(r.stdout);
+}
+
+/** TRACK.csv text → rows with numbers. */
+export function parseCsv(text) {
+  const [head, ...lines] = text.trim().split('\n');
+  const cols = head.split(',');
+  return lines.map((l) => Object.fromEntries(l.split(',').map((v, i) => [cols[i], cols[i] === 'source' ? v : Number(v)])));
+}
+
+export function tmpdir() { return fs.mkdtempSync(path.join(os.tmpdir(), 'tofu-e2e-')); }
