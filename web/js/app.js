@@ -344,6 +344,7 @@ window.tofu = {
   },
   // Extras for tests and debugging (not part of the DESIGN.md contract).
   demo: () => start({ demo: true }),
+  place: (x, y, std_m = 1.0) => app.tracker.init(now(), x, y, std_m),
   device: () => app.api.device,
   fixLog: () => app.fixLog.slice(),
   traceText: () => app.log.join('\n'),

@@ -58,6 +58,12 @@ export class MapView {
 
   /** Draws everything: `devices` = [{x, y, cov_xx, cov_xy, cov_yy, trail, label, color}], `truth` = {x, y}. */
   draw(devices, truth) {
+    // Grow the view to keep every device and trail point on it.
+    const b0 = this.box;
+    for (const d of devices) for (const [x, y] of [[d.x, d.y], ...(d.trail || []).slice(-1)]) {
+      if (!Number.isFinite(x) || !Number.isFinite(y)) continue;
+      b0.x0 = Math.min(b0.x0, x - 1); b0.x1 = Math.max(b0.x1, x + 1); b0.y0 = Math.min(b0.y0, y - 1); b0.y1 = Math.max(b0.y1, y + 1);
+    }
     this.layout();
     const g = this.ctx, s = this.scale, px = this.px;
     g.fillStyle = '#fff'; g.fillRect(0, 0, this.canvas.width, this.canvas.height);
