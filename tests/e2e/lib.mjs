@@ -77,3 +77,26 @@ export function parseCsv(text) {
 }
 
 export function tmpdir() { return fs.mkdtempSync(path.join(os.tmpdir(), 'tofu-e2e-')); }
+
+/** Feeds the trace's sensor lines through CDP in real time; returns the truth step count fed. */
+export async function feedTrace(cdp, lines, { maxS = Infinity } = {}) {
+  const t0 = Date.now();
+  let truthSteps = 0, first = null;
+  for (const line of lines) {
+    const e = JSON.parse(line);
+    if (first === null) first = e.t;
+    const t = e.t - first;
+    if (t > maxS) break;
+    if (e.type === 'truth' && Number.isFinite(e.steps)) truthSteps = e.steps;
+    const type = { accel: 'accelerometer', gyro: 'gyroscope', mag: 'magnetometer' }[e.type];
+    if (!type && e.type !== 'orientation') continue;
+    const wait = t * 1000 - (Date.now() - t0);
+    if (wait > 2) await new Promise((r) => setTimeout(r, wait));
+    const reading = e.type === 'orientation'
+      ? { quaternion: { x: e.quat[0], y: e.quat[1], z: e.quat[2], w: e.quat[3] } }
+      : { xyz: { x: e.x, y: e.y, z: e.z } };
+    await cdp.send('Emulation.setSensorOverrideReadings', { type: type || 'absolute-orientation', reading });
+  }
+  return truthSteps;
+}
+

@@ -8,7 +8,7 @@ import test from 'node:test';
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
 import path from 'node:path';
-import { staticServer, launch, SENSORS, ARTIFACTS, REPO } from '../lib.mjs';
+import { staticServer, launch, SENSORS, ARTIFACTS, REPO, feedTrace } from '../lib.mjs';
 
 const FIXTURE = path.join(REPO, 'tests/e2e/fixtures/walk.jsonl');
 
@@ -20,28 +20,6 @@ async function open(br, url, { overrides = true } = {}) {
   await page.goto(url);
   await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
   return { page, cdp, load_ms: Date.now() - t0 };
-}
-
-/** Feeds the trace's sensor lines through CDP in real time; returns the truth step count fed. */
-export async function feedTrace(cdp, lines, { maxS = Infinity } = {}) {
-  const t0 = Date.now();
-  let truthSteps = 0, first = null;
-  for (const line of lines) {
-    const e = JSON.parse(line);
-    if (first === null) first = e.t;
-    const t = e.t - first;
-    if (t > maxS) break;
-    if (e.type === 'truth' && Number.isFinite(e.steps)) truthSteps = e.steps;
-    const type = { accel: 'accelerometer', gyro: 'gyroscope', mag: 'magnetometer' }[e.type];
-    if (!type && e.type !== 'orientation') continue;
-    const wait = t * 1000 - (Date.now() - t0);
-    if (wait > 2) await new Promise((r) => setTimeout(r, wait));
-    const reading = e.type === 'orientation'
-      ? { quaternion: { x: e.quat[0], y: e.quat[1], z: e.quat[2], w: e.quat[3] } }
-      : { xyz: { x: e.x, y: e.y, z: e.z } };
-    await cdp.send('Emulation.setSensorOverrideReadings', { type: type || 'absolute-orientation', reading });
-  }
-  return truthSteps;
 }
 
 let srv, br;

@@ -1,0 +1,92 @@
+// Against `tofu serve --demo`: the test reads the page's own device's demo walk stream and
+// feeds its sensor lines through the CDP sensor overrides, so the server's fixes range the
+// same walk. Asserts steps within 5 % of truth, mean error ≤ 1.2× `tofu replay --mode
+// ondemand` on the recorded walk, and fix requests only above the threshold.
+// SKIPS (with a message) only while this build's `tofu serve --help` has no --demo.
+import test from 'node:test';
+import assert from 'node:assert/strict';
+import fs from 'node:fs';
+import path from 'node:path';
+import { spawn } from 'node:child_process';
+import { launch, SENSORS, tofuBin, hasDemoServer, tofu, tmpdir, parseCsv, feedTrace } from '../lib.mjs';
+
+const WALK_S = Number(process.env.TOFU_E2E_WALK_S || 60);
+const demo = hasDemoServer();
+
+test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', { skip: demo ? false : 'tofu serve --demo not in this build (server branch not merged): skipped' }, async () => {
+  const server = spawn(tofuBin(), ['serve', '--demo', '--addr', '127.0.0.1:0'], { stdio: ['ignore', 'pipe', 'inherit'], env: { ...process.env, TOFU_ADMIN_TOKEN: 'e2e-admin' } });
+  let br;
+  try {
+    const base = await new Promise((resolve, reject) => {
+      let out = '';
+      const timer = setTimeout(() => reject(new Error(`no "listening on" line: ${out}`)), 60000);
+      server.stdout.on('data', (d) => { out += d; const m = /listening on (http:\/\/[^\s]+)/.exec(out); if (m) { clearTimeout(timer); resolve(m[1].replace(/\/?$/, '/')); } });
+      server.on('exit', (c) => reject(new Error(`tofu serve exited ${c}: ${out}`)));
+    });
+    br = await launch();
+    const page = await br.context.newPage();
+    const cdp = await br.context.newCDPSession(page);
+    for (const type of SENSORS) await cdp.send('Emulation.setSensorOverrideEnabled', { enabled: true, type });
+    await page.goto(base);
+    await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+    await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
+    const started = await page.evaluate(() => window.tofu.start());
+    assert.equal(started.ok, true, JSON.stringify(started));
+    await page.waitForFunction(() => window.tofu.device() !== null, null, { timeout: 10000 });
+    const dev = await page.evaluate(() => window.tofu.device());
+    // The device's own demo walk, read by the test and fed to the page's sensors.
+    const res = await fetch(new URL(`api/v1/demo/walk?device=${dev.id}&token=${dev.token}`, base), { headers: { authorization: `Bearer ${dev.token}` } });
+    assert.equal(res.status, 200);
+    const lines = [];
+    const reader = res.body.pipeThrough(new TextDecoderStream()).getReader();
+    let buf = '', done = false, tLast = 0;
+    const collect = (async () => {
+      while (!done) {
+        const r = await reader.read();
+        if (r.done) break;
+        buf += r.value;
+        const parts = buf.split('\n'); buf = parts.pop();
+        for (let l of parts) { l = l.trim(); if (l.startsWith('data:')) l = l.slice(5).trim(); if (l.startsWith('{')) { lines.push(l); tLast = JSON.parse(l).t; } }
+        if (tLast > WALK_S) break;
+      }
+      done = true; reader.cancel().catch(() => {});
+    })();
+    // Feed lines as they arrive (the stream is itself real time).
+    const truth = []; let truthSteps = 0, i = 0;
+    while (!done || i < lines.length) {
+      if (i >= lines.length) { await new Promise((r) => setTimeout(r, 20)); continue; }
+      const chunk = lines.slice(i); i = lines.length;
+      for (const l of chunk) { const e = JSON.parse(l); if (e.type === 'truth') { if (Number.isFinite(e.steps)) truthSteps = e.steps; if (Number.isFinite(e.x)) truth.push(e); } }
+      await feedTrace(cdp, chunk.filter((l) => !l.includes('"truth"')));
+      const st = await page.evaluate(() => window.tofu.state());
+      if (st.x !== null && truth.length) { const tr = truth[truth.length - 1]; truth.errs = truth.errs || []; truth.errs.push(Math.hypot(st.x - tr.x, st.y - tr.y)); }
+    }
+    await collect;
+    const st = await page.evaluate(() => window.tofu.state());
+    const fixLog = await page.evaluate(() => window.tofu.fixLog());
+    await page.evaluate(() => window.tofu.stop());
+    // Steps within 5 % of the walk's truth.
+    console.log(`# demo walk ${WALK_S} s: ${st.steps} steps vs truth ${truthSteps}, ${st.fixes_applied}/${st.fixes_requested} fixes`);
+    assert.ok(truthSteps > 20 && Math.abs(st.steps - truthSteps) <= 0.05 * truthSteps + 1, `steps ${st.steps} vs ${truthSteps}`);
+    // Requests only when the displayed uncertainty exceeded the threshold (the first
+    // request, before any position, has none).
+    for (const f of fixLog.slice(1)) assert.ok(f.semi_major_m === null || f.semi_major_m > f.threshold_m * 0.999 || f.semi_major_m === undefined, JSON.stringify(f));
+    // Mean error vs `tofu replay --mode ondemand` on the recorded walk.
+    const dir = tmpdir();
+    fs.writeFileSync(path.join(dir, 'walk.jsonl'), lines.join('\n') + '\n');
+    fs.writeFileSync(path.join(dir, 'site.json'), await (await fetch(new URL('api/v1/site', base))).text());
+    tofu(['replay', '--site', path.join(dir, 'site.json'), '--trace', path.join(dir, 'walk.jsonl'), '--mode', 'ondemand', '--out', path.join(dir, 'track.csv')]);
+    const ev = JSON.parse(tofu(['evaluate', '--trace', path.join(dir, 'walk.jsonl'), '--track', path.join(dir, 'track.csv'), '--json']));
+    const mean = truth.errs.reduce((a, b) => a + b, 0) / truth.errs.length;
+    console.log(`# mean error: phone ${mean.toFixed(2)} m vs tofu replay --mode ondemand ${ev.mean_m.toFixed(2)} m`);
+    assert.ok(mean <= 1.2 * ev.mean_m, `phone ${mean} m vs replay ${ev.mean_m} m`);
+    // And through window.tofu.replay: steps within 3 %.
+    const rows = await page.evaluate(([t, s]) => window.tofu.replay(t, s, { mode: 'ondemand' }), [lines.join('\n'), fs.readFileSync(path.join(dir, 'site.json'), 'utf8')]);
+    const rs = rows[rows.length - 1].steps;
+    assert.ok(Math.abs(rs - truthSteps) <= 0.03 * truthSteps + 1, `replay steps ${rs} vs ${truthSteps}`);
+    assert.ok(parseCsv(fs.readFileSync(path.join(dir, 'track.csv'), 'utf8')).length === rows.length);
+  } finally {
+    await br?.close();
+    server.kill('SIGTERM');
+  }
+});
