@@ -104,7 +104,7 @@ test('wasm Tracker: one hour of 100 Hz accel+gyro+mag in ≤ 1 s (batch API); ra
   for (let i = 0; i < reps; i++) tofu(['replay', '--site', site, '--trace', trace, '--mode', 'pdr', '--out', path.join(dir, 'o.csv')]);
   const nativeMs = Number(process.hrtime.bigint() - t0) / 1e6;
   // Like for like: the whole replay driver including JSON parsing, wasm vs native.
-  const wasmReplayMs = await page.evaluate(([t, s]) => { const t0 = performance.now(); window.tofu.replay(t, s, { mode: 'pdr' }); return performance.now() - t0; },
+  const wasmReplayMs = await page.evaluate(async ([t, s]) => { const t0 = performance.now(); await window.tofu.replay(t, s, { mode: 'pdr' }); return performance.now() - t0; },
     [text, fs.readFileSync(site, 'utf8')]);
   console.log(`# replay --mode pdr of the 10-min trace incl. parsing: wasm ${wasmReplayMs.toFixed(0)} ms vs native ${(nativeMs / reps).toFixed(0)} ms per run (incl. process start) = ${(wasmReplayMs / (nativeMs / reps)).toFixed(2)}`);
   console.log(`# wasm: ${r.samples} samples (${(r.simulated_s / 3600).toFixed(2)} h of 100 Hz accel+gyro+mag) in ${r.ms.toFixed(0)} ms, ${r.steps} steps`);
