@@ -4,3 +4,4 @@
 pub mod cli;
 pub mod import;
 pub mod plot;
+pub mod serve;

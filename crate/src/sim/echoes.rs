@@ -91,7 +91,7 @@ pub fn ftm_range(r: &mut SimRng, n: &FtmNoise, id: &str, d_m: f64) -> (f64, f64,
 
 /// The ToF echoes of one cycle window [t0, t0 + cycle_s): per answering anchor, its slot.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn tof_cycle(
+pub fn tof_cycle(
     r: &mut SimRng,
     noise: &TofNoise,
     anchors: &[Anchor],

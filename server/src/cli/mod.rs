@@ -6,6 +6,7 @@ pub mod evaluate;
 pub mod files;
 pub mod import;
 pub mod replay;
+pub mod serve;
 pub mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -35,6 +36,9 @@ pub enum Command {
     /// Generate a seeded site and trace (walker, phone sensors, ToF/FTM, GPS) and print
     /// what was injected and the posterior Cramér–Rao bound.
     Simulate(simulate::SimulateArgs),
+    /// Run the REST server (SQLite store, ranging cycles, fixes, web app; `--demo`: the
+    /// virtual testbed).
+    Serve(serve::ServeArgs),
 }
 
 /// Runs a parsed command line.
@@ -45,5 +49,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Import(c) => import::run(c),
         Command::Calibrate(c) => calibrate::run(c),
         Command::Simulate(a) => simulate::run(a),
+        Command::Serve(a) => serve::run(a),
     }
 }

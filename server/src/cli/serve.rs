@@ -1,0 +1,58 @@
+//! `tofu serve`: the REST server (DESIGN.md, "REST API"). Flags are parsed here; the server
+//! itself lives in [`crate::serve`].
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+use tofu_core::sim::Scenario;
+
+/// `tofu serve [--demo] [--seed N] [--scenario NAME] [--addr 127.0.0.1:8080] [--db PATH] ...`
+#[derive(Debug, Clone, Args)]
+pub struct ServeArgs {
+    /// Run the virtual testbed: the built-in site, simulated walkers and in-process virtual
+    /// anchors that answer ranging cycles.
+    #[arg(long, env = "TOFU_DEMO")]
+    pub demo: bool,
+    /// Seed of the demo walkers (same walk as `tofu simulate --seed N`).
+    #[arg(long, env = "TOFU_SEED", default_value_t = 0)]
+    pub seed: u64,
+    /// Scenario of the demo walkers (same as `tofu simulate --scenario NAME`).
+    #[arg(long, env = "TOFU_SCENARIO", default_value = "thesis-testbed")]
+    pub scenario: Scenario,
+    /// Listen address; a port of 0 picks a free one (printed at start).
+    #[arg(long, env = "TOFU_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+    /// SQLite database file (WAL mode); `:memory:` keeps everything in memory.
+    #[arg(long, env = "TOFU_DB", default_value = "tofu.db")]
+    pub db: String,
+    /// Site file (JSON) [default: the scenario's built-in site, the thesis testbed].
+    #[arg(long, env = "TOFU_SITE")]
+    pub site: Option<PathBuf>,
+    /// Directory of the web app, served at `/`.
+    #[arg(long, env = "TOFU_WEB_DIR", default_value = "web")]
+    pub web_dir: PathBuf,
+    /// Ranging cycle length: how long a fix request waits for anchors at most, seconds.
+    #[arg(long, env = "TOFU_CYCLE_S", default_value_t = 0.8)]
+    pub cycle_s: f64,
+    /// Only the admin may register devices.
+    #[arg(long, env = "TOFU_CLOSED_REGISTRATION")]
+    pub closed_registration: bool,
+    /// Requests per second allowed per token (token bucket; burst twice this); 0 disables.
+    #[arg(long, env = "TOFU_RATE_LIMIT", default_value_t = 100.0)]
+    pub rate_limit: f64,
+    /// Allow this origin cross-origin (CORS is closed by default); may be repeated.
+    #[arg(long, env = "TOFU_CORS_ORIGIN")]
+    pub cors_origin: Vec<String>,
+}
+
+/// Runs the server until Ctrl-C / SIGTERM.
+pub fn run(args: ServeArgs) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    rt.block_on(crate::serve::run(crate::serve::config::Config::from_args(
+        &args,
+    )?))
+}

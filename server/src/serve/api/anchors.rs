@@ -1,0 +1,149 @@
+//! Anchors: registration (admin) and the long-poll for ranging requests.
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::IntoResponse;
+use axum::Json;
+use serde_json::{json, Value};
+
+use super::{authenticate, opt_num, ApiError, ApiResult, JsonBody};
+use crate::serve::app::{set_anchor, Shared};
+use crate::serve::auth::{hash_token, new_token, Principal};
+use crate::serve::store::{AnchorRow, WriteOp};
+
+/// Longest long-poll, s.
+pub const MAX_POLL_S: f64 = 60.0;
+
+/// True for ids of 1–64 characters from `[A-Za-z0-9_.-]`.
+pub fn valid_id(id: &str) -> bool {
+    (1..=64).contains(&id.len())
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_.-".contains(c))
+}
+
+/// Registers (or re-keys) an anchor: `{"id": "A1"}` for a site anchor, or with
+/// `"x", "y"[, "z"]` (site m) to add or move one; `201 {"id", "token"}`, the token shown once.
+#[utoipa::path(post, path = "/api/v1/anchors", responses((status = 201, description = "{\"id\", \"token\"}"), (status = 400), (status = 401), (status = 403)))]
+pub async fn register(
+    State(s): State<Shared>,
+    headers: HeaderMap,
+    JsonBody(v): JsonBody,
+) -> ApiResult<impl IntoResponse> {
+    if authenticate(&s, &headers, None)? != Principal::Admin {
+        return Err(ApiError::forbidden("register anchors (admin only)"));
+    }
+    let id = match v.get("id") {
+        Some(Value::String(id)) if valid_id(id) => id.clone(),
+        Some(_) => {
+            return Err(ApiError::field(
+                "id",
+                "`id` must be 1-64 characters of A-Z a-z 0-9 _ . -",
+            ))
+        }
+        None => return Err(ApiError::field("id", "missing `id`")),
+    };
+    let f = |name: &'static str| move |m: &str| ApiError::field(name.to_string(), m.to_string());
+    let x = opt_num(&v, "x", &f("x"))?;
+    let y = opt_num(&v, "y", &f("y"))?;
+    let z = opt_num(&v, "z", &f("z"))?.unwrap_or(0.0);
+    let xyz = match (x, y) {
+        (Some(x), Some(y)) => {
+            for (name, c) in [("x", x), ("y", y), ("z", z)] {
+                if c.abs() > 100_000.0 {
+                    return Err(ApiError::field(
+                        name,
+                        "coordinate beyond 100 km of the site origin",
+                    ));
+                }
+            }
+            Some((x, y, z))
+        }
+        (None, None) => None,
+        (None, _) => return Err(ApiError::field("x", "missing `x` (give both x and y)")),
+        (_, None) => return Err(ApiError::field("y", "missing `y` (give both x and y)")),
+    };
+    if xyz.is_none() && s.site().anchor(&id).is_none() {
+        return Err(ApiError::field(
+            "x",
+            format!("anchor `{id}` is not in the site: give its x and y"),
+        ));
+    }
+    let token = new_token("anchor");
+    let row = AnchorRow {
+        id: id.clone(),
+        token_hash: hash_token(&token),
+        xyz,
+        created_t: s.clock.now(),
+    };
+    s.store
+        .write(WriteOp::Anchor(row.clone()))
+        .await
+        .map_err(ApiError::store)?
+        .map_err(ApiError::store)?;
+    if let Some((x, y, z)) = xyz {
+        set_anchor(
+            &mut s.site.write().unwrap_or_else(|e| e.into_inner()),
+            &id,
+            x,
+            y,
+            z,
+        );
+    }
+    s.tokens
+        .insert(row.token_hash, Principal::Anchor(id.clone()));
+    s.anchors
+        .write()
+        .unwrap_or_else(|e| e.into_inner())
+        .insert(id.clone());
+    Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
+}
+
+/// Long-poll: `200 {"requests": [{"cycle", "device", "t_start", "t_end"}]}` as soon as a
+/// ranging request is queued for this anchor, or an empty list after `?timeout_s=` (default
+/// 20, at most 60). Polling marks the anchor active: fix requests then wait for it.
+#[utoipa::path(get, path = "/api/v1/anchors/{id}/ranging-requests", responses((status = 200), (status = 400), (status = 401), (status = 403)))]
+pub async fn ranging_requests(
+    State(s): State<Shared>,
+    Path(id): Path<String>,
+    Query(q): Query<HashMap<String, String>>,
+    headers: HeaderMap,
+) -> ApiResult<impl IntoResponse> {
+    let p = authenticate(&s, &headers, q.get("token").map(String::as_str))?;
+    if !p.may_act_as_anchor(&id) {
+        return Err(ApiError::forbidden("poll for another anchor"));
+    }
+    if s.site().anchor(&id).is_none() {
+        return Err(ApiError::not_found(format!(
+            "anchor `{id}` is not in the site"
+        )));
+    }
+    let timeout_s = match q.get("timeout_s") {
+        Some(t) => t
+            .parse::<f64>()
+            .ok()
+            .filter(|t| t.is_finite() && (0.0..=MAX_POLL_S).contains(t))
+            .ok_or_else(|| {
+                ApiError::field(
+                    "timeout_s",
+                    format!("`timeout_s` must be within 0..{MAX_POLL_S}"),
+                )
+            })?,
+        None => 20.0,
+    };
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(timeout_s);
+    loop {
+        let (reqs, notify) = s.cycles.poll(&id, s.clock.now());
+        if !reqs.is_empty() {
+            return Ok(Json(json!({"requests": reqs})));
+        }
+        let notified = notify.notified();
+        if tokio::time::timeout_at(deadline, notified).await.is_err() {
+            let (reqs, _) = s.cycles.poll(&id, s.clock.now());
+            return Ok(Json(json!({"requests": reqs})));
+        }
+    }
+}

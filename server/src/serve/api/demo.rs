@@ -1,0 +1,84 @@
+//! `GET /api/v1/demo/walk?device={id}`: starts that device's virtual walker and streams its
+//! trace lines (JSON Lines, truth included) in real time; `t` = seconds since the start.
+//! Chunked `application/x-ndjson`, or Server-Sent Events (one line per event) when the
+//! request accepts `text/event-stream`.
+
+use std::collections::HashMap;
+use std::convert::Infallible;
+
+use axum::body::{Body, Bytes};
+use axum::extract::{Query, State};
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::sse::{Event, Sse};
+use axum::response::{IntoResponse, Response};
+use futures_util::stream::{self, StreamExt};
+use tofu_core::trace::to_line;
+
+use super::devices::device_auth;
+use super::{ApiError, ApiResult};
+use crate::serve::app::Shared;
+
+/// Lines are sent every this many seconds.
+const TICK_S: f64 = 0.05;
+
+/// See the module doc. Needs the device's token (header or `?token=`).
+#[utoipa::path(get, path = "/api/v1/demo/walk", params(("device" = String, Query, description = "device id")), responses((status = 200, description = "trace JSON Lines"), (status = 400), (status = 401), (status = 403), (status = 404)))]
+pub async fn walk(
+    State(s): State<Shared>,
+    Query(q): Query<HashMap<String, String>>,
+    headers: HeaderMap,
+) -> ApiResult<Response> {
+    let Some(demo) = &s.demo else {
+        return Err(ApiError::not_found(
+            "the virtual testbed is off (start with --demo)",
+        ));
+    };
+    let device = q
+        .get("device")
+        .ok_or_else(|| ApiError::field("device", "missing `device`"))?;
+    device_auth(&s, &headers, q.get("token").map(String::as_str), device)?;
+    let dw = demo.start(device, s.clock.now());
+    let start = dw.start_unix;
+    let end_s = dw.walker.duration_s();
+    let state = (dw.walker.clone(), s.clone(), start, false);
+    let chunks = stream::unfold(state, move |(mut w, s, start, finished)| async move {
+        if finished {
+            return None;
+        }
+        let now = s.clock.now();
+        let next = start + ((now - start) / TICK_S).floor() * TICK_S + TICK_S;
+        s.clock.sleep_until(next).await;
+        let t = s.clock.now() - start;
+        let lines: Vec<String> = w.advance_to(t).iter().map(to_line).collect();
+        let done = t > end_s;
+        Some((lines, (w, s, start, done)))
+    });
+    let sse = headers
+        .get(header::ACCEPT)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|a| a.contains("text/event-stream"));
+    if sse {
+        let events = chunks.flat_map(|lines| {
+            stream::iter(
+                lines
+                    .into_iter()
+                    .map(|l| Ok::<_, Infallible>(Event::default().data(l))),
+            )
+        });
+        return Ok(Sse::new(events).into_response());
+    }
+    let body = chunks.map(|lines| {
+        let mut b = String::new();
+        for l in lines {
+            b.push_str(&l);
+            b.push('\n');
+        }
+        Ok::<_, Infallible>(Bytes::from(b))
+    });
+    Ok((
+        StatusCode::OK,
+        [(header::CONTENT_TYPE, "application/x-ndjson")],
+        Body::from_stream(body),
+    )
+        .into_response())
+}

@@ -1,0 +1,258 @@
+//! Devices: registration, reported positions and motion, stored track.
+
+use std::collections::HashMap;
+
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::IntoResponse;
+use axum::Json;
+use serde_json::{json, Value};
+
+use super::{authenticate, check_time, known_device, num, opt_num, ApiError, ApiResult, JsonBody};
+use crate::serve::app::Shared;
+use crate::serve::auth::{hash_token, new_id, new_token, Principal};
+use crate::serve::store::{DeviceRow, MotionRow, PositionRow, WriteOp};
+
+/// Largest batch of positions or motion reports.
+pub const MAX_REPORTS: usize = 10_000;
+
+/// Registers a device: `201 {"id", "token"}` (open unless `--closed-registration`).
+#[utoipa::path(post, path = "/api/v1/devices", responses((status = 201, description = "{\"id\", \"token\"}"), (status = 401), (status = 403)))]
+pub async fn register(State(s): State<Shared>, headers: HeaderMap) -> ApiResult<impl IntoResponse> {
+    if s.config.closed_registration && authenticate(&s, &headers, None)? != Principal::Admin {
+        return Err(ApiError::forbidden(
+            "register devices (closed registration: admin only)",
+        ));
+    }
+    let id = new_id("d");
+    let token = new_token("device");
+    let row = DeviceRow {
+        id: id.clone(),
+        token_hash: hash_token(&token),
+        created_t: s.clock.now(),
+    };
+    s.store
+        .write(WriteOp::Device(row.clone()))
+        .await
+        .map_err(ApiError::store)?
+        .map_err(ApiError::store)?;
+    s.tokens
+        .insert(row.token_hash, Principal::Device(id.clone()));
+    s.devices
+        .write()
+        .unwrap_or_else(|e| e.into_inner())
+        .insert(id.clone());
+    Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
+}
+
+/// Checks that the token may act as device `id`, which must exist.
+pub fn device_auth(s: &Shared, headers: &HeaderMap, q: Option<&str>, id: &str) -> ApiResult<()> {
+    let p = authenticate(s, headers, q)?;
+    if !p.may_act_as_device(id) {
+        return Err(ApiError::forbidden("act for another device"));
+    }
+    known_device(s, id)
+}
+
+fn list<'a>(v: &'a Value, key: &str) -> ApiResult<Vec<&'a Value>> {
+    match v.get(key) {
+        Some(Value::Array(a)) => {
+            if a.len() > MAX_REPORTS {
+                return Err(ApiError::field(
+                    key,
+                    format!("at most {MAX_REPORTS} per batch, got {}", a.len()),
+                ));
+            }
+            Ok(a.iter().collect())
+        }
+        Some(_) => Err(ApiError::field(key, format!("`{key}` must be an array"))),
+        // A single report without the wrapper.
+        None if v.get("t").is_some() => Ok(vec![v]),
+        None => Err(ApiError::field(key, format!("missing `{key}`"))),
+    }
+}
+
+/// The phone's fused positions (batched): `{"positions": [{"t", "x", "y", "cov": [[..],[..]]}]}`
+/// (or `cov_xx`, `cov_xy`, `cov_yy`); `200 {"stored": n}`.
+#[utoipa::path(post, path = "/api/v1/devices/{id}/positions", responses((status = 200), (status = 400), (status = 401), (status = 403), (status = 404)))]
+pub async fn positions(
+    State(s): State<Shared>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    JsonBody(v): JsonBody,
+) -> ApiResult<impl IntoResponse> {
+    device_auth(&s, &headers, None, &id)?;
+    let now = s.clock.now();
+    let items = list(&v, "positions")?;
+    let mut rows = Vec::with_capacity(items.len());
+    for (i, p) in items.iter().enumerate() {
+        let f =
+            |name: &'static str| move |m: &str| ApiError::at("positions", i, name, m.to_string());
+        let t = num(p, "t", &f("t"))?;
+        check_time(t, now).map_err(|m| ApiError::at("positions", i, "t", m))?;
+        let x = num(p, "x", &f("x"))?;
+        let y = num(p, "y", &f("y"))?;
+        let (cxx, cxy, cyy) = match p.get("cov") {
+            Some(c) => {
+                let g = |r: usize, k: usize| {
+                    c.get(r)
+                        .and_then(|row| row.get(k))
+                        .and_then(Value::as_f64)
+                        .filter(|x| x.is_finite())
+                };
+                match (g(0, 0), g(0, 1), g(1, 0), g(1, 1)) {
+                    (Some(a), Some(b), Some(_), Some(d)) => (a, b, d),
+                    _ => {
+                        return Err(ApiError::at(
+                            "positions",
+                            i,
+                            "cov",
+                            "`cov` must be [[xx, xy], [xy, yy]] of finite numbers",
+                        ))
+                    }
+                }
+            }
+            None => (
+                num(p, "cov_xx", &f("cov_xx"))?,
+                opt_num(p, "cov_xy", &f("cov_xy"))?.unwrap_or(0.0),
+                num(p, "cov_yy", &f("cov_yy"))?,
+            ),
+        };
+        if !(cxx >= 0.0 && cyy >= 0.0 && cxy * cxy <= cxx * cyy * (1.0 + 1e-9)) {
+            return Err(ApiError::at(
+                "positions",
+                i,
+                "cov",
+                "covariance must be positive semi-definite",
+            ));
+        }
+        rows.push(PositionRow {
+            t,
+            x,
+            y,
+            cov_xx: cxx,
+            cov_xy: cxy,
+            cov_yy: cyy,
+        });
+    }
+    let n = rows.len();
+    let last = rows.iter().copied().max_by(|a, b| a.t.total_cmp(&b.t));
+    s.store
+        .write(WriteOp::Positions(id.clone(), rows))
+        .await
+        .map_err(ApiError::store)?
+        .map_err(ApiError::store)?;
+    if let Some(p) = last {
+        publish(&s, &id, p, "phone");
+    }
+    Ok(Json(json!({"stored": n})))
+}
+
+/// Sends a position to the admin stream and remembers it as the device's latest.
+pub fn publish(s: &Shared, device: &str, p: PositionRow, source: &str) {
+    let msg = json!({"device": device, "t": p.t, "x": p.x, "y": p.y,
+        "cov": [[p.cov_xx, p.cov_xy], [p.cov_xy, p.cov_yy]], "source": source})
+    .to_string();
+    s.latest
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .insert(device.to_string(), msg.clone());
+    let _ = s.feed.send(msg);
+}
+
+/// Speed/heading reports: `{"reports": [{"t", "speed_mps", "heading_rad"}]}` or one report;
+/// `200 {"stored": n}`.
+#[utoipa::path(post, path = "/api/v1/devices/{id}/motion", responses((status = 200), (status = 400), (status = 401), (status = 403), (status = 404)))]
+pub async fn motion(
+    State(s): State<Shared>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    JsonBody(v): JsonBody,
+) -> ApiResult<impl IntoResponse> {
+    device_auth(&s, &headers, None, &id)?;
+    let now = s.clock.now();
+    let items = list(&v, "reports")?;
+    let mut rows = Vec::with_capacity(items.len());
+    for (i, p) in items.iter().enumerate() {
+        let f = |name: &'static str| move |m: &str| ApiError::at("reports", i, name, m.to_string());
+        let t = num(p, "t", &f("t"))?;
+        check_time(t, now).map_err(|m| ApiError::at("reports", i, "t", m))?;
+        let speed = opt_num(p, "speed_mps", &f("speed_mps"))?;
+        if speed.is_some_and(|v| !(0.0..=20.0).contains(&v)) {
+            return Err(ApiError::at(
+                "reports",
+                i,
+                "speed_mps",
+                "speed must be within 0..20 m/s",
+            ));
+        }
+        let heading = opt_num(p, "heading_rad", &f("heading_rad"))?;
+        if heading.is_some_and(|h| h.abs() > 100.0) {
+            return Err(ApiError::at(
+                "reports",
+                i,
+                "heading_rad",
+                "heading must be in radians",
+            ));
+        }
+        rows.push(MotionRow {
+            t,
+            speed_mps: speed,
+            heading_rad: heading,
+        });
+    }
+    let n = rows.len();
+    s.store
+        .write(WriteOp::Motion(id, rows))
+        .await
+        .map_err(ApiError::store)?
+        .map_err(ApiError::store)?;
+    Ok(Json(json!({"stored": n})))
+}
+
+/// The device's stored fixes and reported positions: `?since=<Unix s>&limit=<n>`.
+#[utoipa::path(get, path = "/api/v1/devices/{id}/track", responses((status = 200), (status = 401), (status = 403), (status = 404)))]
+pub async fn track(
+    State(s): State<Shared>,
+    Path(id): Path<String>,
+    Query(q): Query<HashMap<String, String>>,
+    headers: HeaderMap,
+) -> ApiResult<impl IntoResponse> {
+    device_auth(&s, &headers, q.get("token").map(String::as_str), &id)?;
+    let since = match q.get("since") {
+        Some(v) => v
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| ApiError::field("since", "`since` must be a Unix time in seconds"))?,
+        None => f64::NEG_INFINITY,
+    };
+    let limit = match q.get("limit") {
+        Some(v) => v
+            .parse::<usize>()
+            .map_err(|_| ApiError::field("limit", "`limit` must be a positive integer"))?,
+        None => 10_000,
+    };
+    let t = s.store.track(&id, since, limit).map_err(ApiError::store)?;
+    let fixes: Vec<Value> = t
+        .fixes
+        .iter()
+        .map(|f| {
+            let ranges: Value = serde_json::from_str(&f.ranges_json).unwrap_or(json!([]));
+            match f.fix {
+                Some((x, y, cov)) => json!({"t": f.t_response, "t_measured": f.t_measured, "cycle": f.cycle,
+                    "x": x, "y": y, "cov": cov, "anchors_used": f.anchors_used, "ranges": ranges, "echoes": f.echoes}),
+                None => json!({"t": f.t_response, "t_measured": f.t_measured, "cycle": f.cycle,
+                    "error": f.error, "ranges": ranges, "echoes": f.echoes}),
+            }
+        })
+        .collect();
+    let positions: Vec<Value> = t
+        .positions
+        .iter()
+        .map(|p| json!({"t": p.t, "x": p.x, "y": p.y, "cov": [[p.cov_xx, p.cov_xy], [p.cov_xy, p.cov_yy]]}))
+        .collect();
+    Ok(Json(
+        json!({"device": id, "fixes": fixes, "positions": positions, "echoes_requested": t.echoes_requested}),
+    ))
+}

@@ -1,0 +1,178 @@
+//! `POST /api/v1/measurements`: anchors upload raw ToF echoes in batches, validated field by
+//! field and stored in one transaction (all or nothing).
+
+use axum::extract::State;
+use axum::http::HeaderMap;
+use axum::response::IntoResponse;
+use axum::Json;
+use serde_json::{json, Value};
+use tofu_core::trace::TofEcho;
+
+use super::{authenticate, check_time, num, ApiError, ApiResult, JsonBody};
+use crate::serve::app::Shared;
+use crate::serve::store::{EchoRow, WriteOp};
+
+/// Largest batch.
+pub const MAX_BATCH: usize = 10_000;
+/// PHY rates of 802.11b, Mb/s (thesis Table 1.1).
+pub const RATES_MBPS: [f64; 4] = [1.0, 2.0, 5.5, 11.0];
+/// Plausible cycles: from this far below the smallest ref0 …
+pub const CYCLES_BELOW_REF0: f64 = 5_000.0;
+/// … to this far above the largest (≈ 10 km of range at 1.70 m per cycle).
+pub const CYCLES_ABOVE_REF0: f64 = 6_000.0;
+
+/// `{"anchor": "A1", "measurements": [{"device", "t", "rate_mbps", "cycles"}]}` →
+/// `200 {"stored": n}`; any bad element → 4xx `{error, field, index}` and nothing stored.
+#[utoipa::path(post, path = "/api/v1/measurements", responses((status = 200, description = "{\"stored\": n}"), (status = 400), (status = 401), (status = 403), (status = 413)))]
+pub async fn upload(
+    State(s): State<Shared>,
+    headers: HeaderMap,
+    JsonBody(v): JsonBody,
+) -> ApiResult<impl IntoResponse> {
+    let p = authenticate(&s, &headers, None)?;
+    let anchor = match v.get("anchor") {
+        Some(Value::String(a)) => a.clone(),
+        Some(_) => return Err(ApiError::field("anchor", "`anchor` must be a string")),
+        None => return Err(ApiError::field("anchor", "missing `anchor`")),
+    };
+    if !p.may_act_as_anchor(&anchor) {
+        return Err(ApiError::forbidden("upload as another anchor"));
+    }
+    let site = s.site();
+    if site.anchor(&anchor).is_none() {
+        return Err(ApiError::field(
+            "anchor",
+            format!("unknown anchor `{anchor}`"),
+        ));
+    }
+    let list = match v.get("measurements") {
+        Some(Value::Array(a)) => a,
+        Some(_) => {
+            return Err(ApiError::field(
+                "measurements",
+                "`measurements` must be an array",
+            ))
+        }
+        None => return Err(ApiError::field("measurements", "missing `measurements`")),
+    };
+    if list.len() > MAX_BATCH {
+        return Err(ApiError::field(
+            "measurements",
+            format!("at most {MAX_BATCH} echoes per batch, got {}", list.len()),
+        ));
+    }
+    let ref0s: Vec<f64> = site
+        .tof
+        .ref0_cycles
+        .values()
+        .copied()
+        .filter(|v| v.is_finite())
+        .collect();
+    let lo = ref0s.iter().copied().fold(f64::INFINITY, f64::min) - CYCLES_BELOW_REF0;
+    let hi = ref0s.iter().copied().fold(f64::NEG_INFINITY, f64::max) + CYCLES_ABOVE_REF0;
+    let now = s.clock.now();
+    let mut rows = Vec::with_capacity(list.len());
+    {
+        let devices = s.devices.read().unwrap_or_else(|e| e.into_inner());
+        for (i, m) in list.iter().enumerate() {
+            let f = |name: &'static str| {
+                move |msg: &str| ApiError::at("measurements", i, name, msg.to_string())
+            };
+            if !m.is_object() {
+                return Err(ApiError::at(
+                    "measurements",
+                    i,
+                    "",
+                    "each measurement must be an object",
+                ));
+            }
+            let device = match m.get("device") {
+                Some(Value::String(d)) if devices.contains(d) => d.clone(),
+                Some(Value::String(d)) => {
+                    return Err(ApiError::at(
+                        "measurements",
+                        i,
+                        "device",
+                        format!("unknown device `{d}`"),
+                    ))
+                }
+                Some(_) => {
+                    return Err(ApiError::at(
+                        "measurements",
+                        i,
+                        "device",
+                        "`device` must be a string",
+                    ))
+                }
+                None => {
+                    return Err(ApiError::at(
+                        "measurements",
+                        i,
+                        "device",
+                        "missing `device`",
+                    ))
+                }
+            };
+            let t = num(m, "t", &f("t"))?;
+            check_time(t, now).map_err(|e| ApiError::at("measurements", i, "t", e))?;
+            let rate = num(m, "rate_mbps", &f("rate_mbps"))?;
+            if !RATES_MBPS.contains(&rate) {
+                return Err(ApiError::at(
+                    "measurements",
+                    i,
+                    "rate_mbps",
+                    format!("rate {rate} Mb/s is not one of 1, 2, 5.5, 11"),
+                ));
+            }
+            let cycles = num(m, "cycles", &f("cycles"))?;
+            if !(lo..=hi).contains(&cycles) {
+                return Err(ApiError::at(
+                    "measurements",
+                    i,
+                    "cycles",
+                    format!("{cycles} cycles is outside the plausible {lo}..{hi}"),
+                ));
+            }
+            rows.push(EchoRow {
+                anchor: anchor.clone(),
+                device,
+                t,
+                rate_mbps: rate,
+                cycles,
+                source: "upload",
+                cycle: None,
+            });
+        }
+    }
+    // Join open ranging cycles (the cycle id is stored with each echo).
+    let joined = s.cycles.add_uploaded(
+        &anchor,
+        &rows
+            .iter()
+            .map(|r| {
+                (
+                    r.device.clone(),
+                    r.t,
+                    TofEcho {
+                        anchor: anchor.clone(),
+                        rate_mbps: r.rate_mbps,
+                        cycles: r.cycles,
+                    },
+                )
+            })
+            .collect::<Vec<_>>(),
+    );
+    for (r, c) in rows.iter_mut().zip(joined) {
+        r.cycle = c;
+    }
+    let n = rows.len();
+    s.store
+        .write(WriteOp::Echoes(rows))
+        .await
+        .map_err(ApiError::store)?
+        .map_err(ApiError::store)?;
+    s.metrics
+        .echoes_ingested
+        .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
+    Ok(Json(json!({"stored": n})))
+}

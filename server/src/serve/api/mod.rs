@@ -1,0 +1,209 @@
+//! Handlers of the REST API (DESIGN.md, "REST API"), the error body `{error, field, index}`,
+//! authentication and field validation helpers.
+
+pub mod anchors;
+pub mod demo;
+pub mod devices;
+pub mod fixes;
+pub mod measurements;
+pub mod site;
+pub mod stream;
+
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Request, State};
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde_json::{json, Value};
+
+use super::app::Shared;
+use super::auth::{bearer, hash_token, Principal};
+
+/// A 4xx/5xx answer: `{"error": "...", "field": "measurements[3].rate_mbps", "index": 3}`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ApiError {
+    /// HTTP status.
+    pub status: StatusCode,
+    /// What was wrong.
+    pub error: String,
+    /// The offending field (JSON path), if any.
+    pub field: Option<String>,
+    /// Index of the offending batch element, if any.
+    pub index: Option<usize>,
+}
+
+impl ApiError {
+    /// An error without a field.
+    pub fn new(status: StatusCode, error: impl Into<String>) -> Self {
+        Self {
+            status,
+            error: error.into(),
+            field: None,
+            index: None,
+        }
+    }
+    /// 400 naming a field.
+    pub fn field(field: impl Into<String>, error: impl Into<String>) -> Self {
+        Self {
+            status: StatusCode::BAD_REQUEST,
+            error: error.into(),
+            field: Some(field.into()),
+            index: None,
+        }
+    }
+    /// 400 naming an element of a batch: field `{list}[{i}].{name}`.
+    pub fn at(list: &str, i: usize, name: &str, error: impl Into<String>) -> Self {
+        let field = if name.is_empty() {
+            format!("{list}[{i}]")
+        } else {
+            format!("{list}[{i}].{name}")
+        };
+        Self {
+            status: StatusCode::BAD_REQUEST,
+            error: error.into(),
+            field: Some(field),
+            index: Some(i),
+        }
+    }
+    /// 401.
+    pub fn unauthorized() -> Self {
+        Self::new(StatusCode::UNAUTHORIZED, "missing or unknown bearer token")
+    }
+    /// 403.
+    pub fn forbidden(what: &str) -> Self {
+        Self::new(StatusCode::FORBIDDEN, format!("this token may not {what}"))
+    }
+    /// 404.
+    pub fn not_found(what: impl Into<String>) -> Self {
+        Self::new(StatusCode::NOT_FOUND, what)
+    }
+    /// 500 from a store failure.
+    pub fn store(e: impl std::fmt::Display) -> Self {
+        Self::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("storage failed: {e}"),
+        )
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        (
+            self.status,
+            Json(json!({"error": self.error, "field": self.field, "index": self.index})),
+        )
+            .into_response()
+    }
+}
+
+/// Result of a handler.
+pub type ApiResult<T> = Result<T, ApiError>;
+
+/// A JSON body as a `Value` (empty body = `{}`), with size and syntax errors as [`ApiError`].
+pub struct JsonBody(pub Value);
+
+impl<S: Send + Sync> FromRequest<S> for JsonBody {
+    type Rejection = ApiError;
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        let bytes = Bytes::from_request(req, state).await.map_err(|e| {
+            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body exceeds 1 MiB")
+            } else {
+                ApiError::new(StatusCode::BAD_REQUEST, format!("unreadable body: {e}"))
+            }
+        })?;
+        if bytes.iter().all(|b| b.is_ascii_whitespace()) {
+            return Ok(JsonBody(json!({})));
+        }
+        serde_json::from_slice(&bytes)
+            .map(JsonBody)
+            .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("invalid JSON: {e}")))
+    }
+}
+
+/// Resolves the bearer token (header, else `?token=`) and applies the rate limit.
+pub fn authenticate(
+    s: &Shared,
+    headers: &HeaderMap,
+    query_token: Option<&str>,
+) -> ApiResult<Principal> {
+    let token = bearer(headers, query_token).ok_or_else(ApiError::unauthorized)?;
+    let p = s.tokens.lookup(&token).ok_or_else(ApiError::unauthorized)?;
+    if p != Principal::Admin && !s.limiter.allow(&hash_token(&token), s.clock.now()) {
+        return Err(ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "rate limit exceeded for this token",
+        ));
+    }
+    Ok(p)
+}
+
+/// A required finite number.
+pub fn num(obj: &Value, name: &str, field: &dyn Fn(&str) -> ApiError) -> ApiResult<f64> {
+    match obj.get(name) {
+        None | Some(Value::Null) => Err(field(&format!("missing `{name}`"))),
+        Some(v) => v
+            .as_f64()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| field(&format!("`{name}` must be a finite number"))),
+    }
+}
+
+/// An optional finite number.
+pub fn opt_num(
+    obj: &Value,
+    name: &str,
+    field: &dyn Fn(&str) -> ApiError,
+) -> ApiResult<Option<f64>> {
+    match obj.get(name) {
+        None | Some(Value::Null) => Ok(None),
+        Some(_) => num(obj, name, field).map(Some),
+    }
+}
+
+/// Earliest plausible Unix time on the wire (2000-01-01), s.
+pub const T_MIN_UNIX: f64 = 946_684_800.0;
+/// How far in the future a timestamp may be, s (clock skew).
+pub const T_FUTURE_S: f64 = 300.0;
+
+/// Checks a Unix time: not before 2000, not more than [`T_FUTURE_S`] ahead of `now`.
+pub fn check_time(t: f64, now: f64) -> Result<(), String> {
+    if t < T_MIN_UNIX {
+        return Err(format!(
+            "`t` = {t} is not a Unix time in seconds (before 2000)"
+        ));
+    }
+    if t > now + T_FUTURE_S {
+        return Err(format!("`t` = {t} is {:.0} s in the future", t - now));
+    }
+    Ok(())
+}
+
+/// `GET /healthz`.
+pub async fn healthz() -> impl IntoResponse {
+    Json(json!({"status": "ok"}))
+}
+
+/// `GET /metrics` (Prometheus text).
+pub async fn metrics(State(s): State<Shared>) -> impl IntoResponse {
+    (
+        [(
+            axum::http::header::CONTENT_TYPE,
+            "text/plain; version=0.0.4",
+        )],
+        s.metrics.render(),
+    )
+}
+
+/// A device id in a path must be registered.
+pub fn known_device(s: &Shared, id: &str) -> ApiResult<()> {
+    if s.devices
+        .read()
+        .unwrap_or_else(|e| e.into_inner())
+        .contains(id)
+    {
+        Ok(())
+    } else {
+        Err(ApiError::not_found(format!("unknown device `{id}`")))
+    }
+}

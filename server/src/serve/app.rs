@@ -1,0 +1,206 @@
+//! The shared state and the router: `app(state)` serves everything without a socket, so
+//! tests drive it with `tower::ServiceExt::oneshot`.
+
+use std::collections::{HashMap, HashSet};
+use std::sync::{Arc, Mutex, RwLock};
+use std::time::Instant;
+
+use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
+use axum::middleware::{self, Next};
+use axum::response::Response;
+use axum::routing::{get, post};
+use axum::Router;
+use tofu_core::replay::cycles::RangingConfig;
+use tofu_core::site::{Anchor, Site};
+use tokio::sync::broadcast;
+
+use super::api;
+use super::auth::{hash_token, Principal, RateLimiter, TokenTable};
+use super::clock::{Clock, SystemClock};
+use super::config::Config;
+use super::demo::Demo;
+use super::metrics::Metrics;
+use super::ranging::Cycles;
+use super::store::{SqliteStore, Store};
+
+/// Largest request body, bytes (1 MiB).
+pub const BODY_LIMIT_BYTES: usize = 1 << 20;
+
+/// Everything the handlers share.
+pub struct AppState {
+    /// Configuration.
+    pub config: Config,
+    /// Site (anchors may be added by the admin).
+    pub site: RwLock<Site>,
+    /// Storage.
+    pub store: Arc<dyn Store>,
+    /// Token hashes.
+    pub tokens: TokenTable,
+    /// Registered devices.
+    pub devices: RwLock<HashSet<String>>,
+    /// Registered anchors.
+    pub anchors: RwLock<HashSet<String>>,
+    /// Per-token rate limit.
+    pub limiter: RateLimiter,
+    /// Ranging cycles.
+    pub cycles: Cycles,
+    /// Virtual testbed (with `--demo`).
+    pub demo: Option<Demo>,
+    /// Clock.
+    pub clock: Arc<dyn Clock>,
+    /// Metrics.
+    pub metrics: Metrics,
+    /// Ranging pipeline settings.
+    pub ranging: RangingConfig,
+    /// Last fix per device (the solver's initial guess).
+    pub last_fix: Mutex<HashMap<String, (f64, f64)>>,
+    /// Latest position per device (JSON), for new stream subscribers.
+    pub latest: Mutex<HashMap<String, String>>,
+    /// Position updates for the admin stream (JSON).
+    pub feed: broadcast::Sender<String>,
+}
+
+/// A shared state handle.
+pub type Shared = Arc<AppState>;
+
+impl AppState {
+    /// Opens the store named in the config and loads registrations.
+    pub fn new(config: Config) -> Result<Shared, String> {
+        let store: Arc<dyn Store> = Arc::new(SqliteStore::open(&config.db)?);
+        Self::with_store(config, store, Arc::new(SystemClock))
+    }
+
+    /// State on a given store and clock (tests use a manual clock).
+    pub fn with_store(
+        config: Config,
+        store: Arc<dyn Store>,
+        clock: Arc<dyn Clock>,
+    ) -> Result<Shared, String> {
+        let tokens = TokenTable::default();
+        tokens.insert(hash_token(&config.admin_token), Principal::Admin);
+        let mut site = config.site.clone();
+        let mut devices = HashSet::new();
+        for d in store.devices()? {
+            tokens.insert(d.token_hash, Principal::Device(d.id.clone()));
+            devices.insert(d.id);
+        }
+        let mut anchors = HashSet::new();
+        for a in store.anchors()? {
+            tokens.insert(a.token_hash, Principal::Anchor(a.id.clone()));
+            if let Some((x, y, z)) = a.xyz {
+                set_anchor(&mut site, &a.id, x, y, z);
+            }
+            anchors.insert(a.id);
+        }
+        let demo = config.demo.then(|| Demo::new(config.seed, config.scenario));
+        let (feed, _) = broadcast::channel(4096);
+        Ok(Arc::new(Self {
+            limiter: RateLimiter::new(config.rate_limit_per_s),
+            cycles: Cycles::new(store.max_cycle()?),
+            site: RwLock::new(site),
+            store,
+            tokens,
+            devices: RwLock::new(devices),
+            anchors: RwLock::new(anchors),
+            demo,
+            clock,
+            metrics: Metrics::default(),
+            ranging: RangingConfig::default(),
+            last_fix: Mutex::new(HashMap::new()),
+            latest: Mutex::new(HashMap::new()),
+            feed,
+            config,
+        }))
+    }
+
+    /// A snapshot of the site.
+    pub fn site(&self) -> Site {
+        self.site.read().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}
+
+/// Adds or moves an anchor of the site.
+pub fn set_anchor(site: &mut Site, id: &str, x: f64, y: f64, z: f64) {
+    match site.anchors.iter_mut().find(|a| a.id == id) {
+        Some(a) => {
+            a.x = x;
+            a.y = y;
+            a.z = z;
+        }
+        None => site.anchors.push(Anchor {
+            id: id.to_string(),
+            x,
+            y,
+            z,
+            bias_m: None,
+            bias_by_device_m: Default::default(),
+        }),
+    }
+}
+
+async fn track_metrics(State(s): State<Shared>, req: Request, next: Next) -> Response {
+    let t0 = Instant::now();
+    let method = req.method().to_string();
+    let route = req
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "static".to_string(), |m| m.as_str().to_string());
+    let resp = next.run(req).await;
+    s.metrics.request(
+        &method,
+        &route,
+        resp.status().as_u16(),
+        t0.elapsed().as_secs_f64(),
+    );
+    resp
+}
+
+/// The router of the whole server.
+pub fn app(state: Shared) -> Router {
+    let api = Router::new()
+        .route(
+            "/api/v1/site",
+            get(api::site::get_site).put(api::site::put_site),
+        )
+        .route("/api/v1/devices", post(api::devices::register))
+        .route("/api/v1/anchors", post(api::anchors::register))
+        .route(
+            "/api/v1/anchors/{id}/ranging-requests",
+            get(api::anchors::ranging_requests),
+        )
+        .route("/api/v1/measurements", post(api::measurements::upload))
+        .route("/api/v1/devices/{id}/fixes", post(api::fixes::request_fix))
+        .route(
+            "/api/v1/devices/{id}/positions",
+            post(api::devices::positions),
+        )
+        .route("/api/v1/devices/{id}/motion", post(api::devices::motion))
+        .route("/api/v1/devices/{id}/track", get(api::devices::track))
+        .route("/api/v1/stream", get(api::stream::stream))
+        .route("/api/v1/demo/walk", get(api::demo::walk))
+        .route("/healthz", get(api::healthz))
+        .route("/metrics", get(api::metrics))
+        .route("/openapi.json", get(super::openapi::openapi_json));
+    let static_files = tower_http::services::ServeDir::new(&state.config.web_dir);
+    let mut r = Router::new()
+        .merge(api)
+        .route_layer(middleware::from_fn_with_state(state.clone(), track_metrics))
+        .fallback_service(static_files)
+        .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES));
+    if !state.config.cors_origins.is_empty() {
+        use axum::http::{header, HeaderValue, Method};
+        let origins: Vec<HeaderValue> = state
+            .config
+            .cors_origins
+            .iter()
+            .filter_map(|o| HeaderValue::from_str(o).ok())
+            .collect();
+        r = r.layer(
+            tower_http::cors::CorsLayer::new()
+                .allow_origin(origins)
+                .allow_methods([Method::GET, Method::POST, Method::PUT])
+                .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE]),
+        );
+    }
+    r.with_state(state)
+}

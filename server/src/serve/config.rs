@@ -1,0 +1,107 @@
+//! Resolved server configuration (from `tofu serve` flags and `TOFU_*` environment).
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use tofu_core::sim::{Scenario, SimOptions, Walker};
+use tofu_core::site::Site;
+
+use crate::cli::serve::ServeArgs;
+
+/// Everything the server needs to start.
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// Listen address.
+    pub addr: SocketAddr,
+    /// SQLite path or `:memory:`.
+    pub db: String,
+    /// The site served and used for fixes.
+    pub site: Site,
+    /// Web app directory.
+    pub web_dir: PathBuf,
+    /// Ranging cycle length, s.
+    pub cycle_s: f64,
+    /// Virtual testbed on.
+    pub demo: bool,
+    /// Demo walker seed.
+    pub seed: u64,
+    /// Demo scenario.
+    pub scenario: Scenario,
+    /// Only the admin registers devices.
+    pub closed_registration: bool,
+    /// Admin bearer token (plain; only its hash is kept in memory after start).
+    pub admin_token: String,
+    /// True when the admin token was generated (then it is printed).
+    pub admin_token_generated: bool,
+    /// Requests/s per token (0: off).
+    pub rate_limit_per_s: f64,
+    /// Allowed CORS origins (empty: closed).
+    pub cors_origins: Vec<String>,
+}
+
+impl Config {
+    /// Resolves flags: reads the site file, takes or generates the admin token.
+    pub fn from_args(a: &ServeArgs) -> Result<Self> {
+        if !(a.cycle_s.is_finite() && (0.05..=10.0).contains(&a.cycle_s)) {
+            bail!("--cycle-s must be within 0.05..10 s, got {}", a.cycle_s);
+        }
+        if !(a.rate_limit.is_finite() && a.rate_limit >= 0.0) {
+            bail!("--rate-limit must be ≥ 0 requests/s, got {}", a.rate_limit);
+        }
+        let site = match &a.site {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading site file {}", p.display()))?;
+                Site::from_json(&text).with_context(|| format!("site file {}", p.display()))?
+            }
+            None => builtin_site(a.seed, a.scenario),
+        };
+        let (admin_token, generated) = match std::env::var("TOFU_ADMIN_TOKEN") {
+            Ok(t) if !t.trim().is_empty() => (t.trim().to_string(), false),
+            _ => (crate::serve::auth::new_token("admin"), true),
+        };
+        Ok(Self {
+            addr: a.addr,
+            db: a.db.clone(),
+            site,
+            web_dir: a.web_dir.clone(),
+            cycle_s: a.cycle_s,
+            demo: a.demo,
+            seed: a.seed,
+            scenario: a.scenario,
+            closed_registration: a.closed_registration,
+            admin_token,
+            admin_token_generated: generated,
+            rate_limit_per_s: a.rate_limit,
+            cors_origins: a.cors_origin.clone(),
+        })
+    }
+
+    /// A configuration for tests: in-memory store, given admin token, demo on or off.
+    pub fn for_tests(demo: bool, admin_token: &str) -> Self {
+        Self {
+            addr: SocketAddr::from(([127, 0, 0, 1], 0)),
+            db: ":memory:".into(),
+            site: builtin_site(0, Scenario::ThesisTestbed),
+            web_dir: PathBuf::from("web"),
+            cycle_s: 0.8,
+            demo,
+            seed: 0,
+            scenario: Scenario::ThesisTestbed,
+            closed_registration: false,
+            admin_token: admin_token.into(),
+            admin_token_generated: false,
+            rate_limit_per_s: 0.0,
+            cors_origins: Vec::new(),
+        }
+    }
+}
+
+/// The scenario's site (the thesis testbed for the testbed scenarios), exactly what
+/// `tofu simulate --site-out` writes for that seed.
+pub fn builtin_site(seed: u64, scenario: Scenario) -> Site {
+    Walker::new(seed, scenario, &SimOptions::default())
+        .site()
+        .clone()
+}

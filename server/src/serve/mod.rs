@@ -1,0 +1,80 @@
+//! `tofu serve`: the REST server (DESIGN.md, "REST API").
+//!
+//! - [`app::app`] builds the router on an [`app::AppState`]; tests call it without a socket.
+//! - [`store`]: the storage trait and the embedded SQLite store (WAL, migrations).
+//! - [`ranging`]: on-demand ranging cycles; [`demo`]: the virtual testbed.
+//! - [`auth`]: hashed bearer tokens and the per-token rate limit.
+
+pub mod api;
+pub mod app;
+pub mod auth;
+pub mod client;
+pub mod clock;
+pub mod config;
+pub mod demo;
+pub mod metrics;
+pub mod openapi;
+pub mod ranging;
+pub mod store;
+
+use std::io::Write;
+
+use anyhow::{Context, Result};
+
+/// Starts the server and runs until Ctrl-C or SIGTERM. Prints `listening on http://ADDR`
+/// (the resolved address) once it accepts connections.
+pub async fn run(config: config::Config) -> Result<()> {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .try_init();
+    if config.admin_token_generated {
+        println!(
+            "admin token (set TOFU_ADMIN_TOKEN to choose one): {}",
+            config.admin_token
+        );
+    }
+    let addr = config.addr;
+    let web_dir = config.web_dir.clone();
+    let state = app::AppState::new(config).map_err(|e| anyhow::anyhow!("database: {e}"))?;
+    if !web_dir.is_dir() {
+        eprintln!(
+            "warning: web directory {} not found: / serves nothing",
+            web_dir.display()
+        );
+    }
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .with_context(|| format!("binding {addr}"))?;
+    let local = listener.local_addr()?;
+    println!("listening on http://{local}");
+    let _ = std::io::stdout().flush();
+    axum::serve(listener, app::app(state))
+        .with_graceful_shutdown(shutdown())
+        .await?;
+    Ok(())
+}
+
+async fn shutdown() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {}
+        _ = term => {}
+    }
+}

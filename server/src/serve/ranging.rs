@@ -1,0 +1,248 @@
+//! On-demand ranging cycles (DESIGN.md, "POST /api/v1/devices/{id}/fixes").
+//!
+//! A fix request opens a cycle for its device and queues a ranging request for every anchor
+//! that is long-polling (`GET /api/v1/anchors/{id}/ranging-requests`). Echoes uploaded for
+//! that device while the cycle is open join it; an anchor counts as answered once it
+//! uploaded an echo for the device. The cycle closes when every requested anchor answered
+//! or `cycle_s` elapsed; then the core's pipeline turns it into a fix.
+
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::sync::{Arc, Mutex};
+
+use serde::Serialize;
+use tofu_core::replay::cycles::CycleWindow;
+use tofu_core::trace::{RangeMeasurement, TofEcho};
+use tokio::sync::Notify;
+
+/// An anchor that polled within this long is asked to range, s.
+pub const ANCHOR_ACTIVE_S: f64 = 30.0;
+
+/// What an anchor is asked to do.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct RangingRequest {
+    /// Cycle id.
+    pub cycle: u64,
+    /// Device to range.
+    pub device: String,
+    /// Cycle start, Unix s.
+    pub t_start: f64,
+    /// Range until, Unix s.
+    pub t_end: f64,
+}
+
+/// A cycle in progress.
+#[derive(Debug)]
+pub struct OpenCycle {
+    /// Cycle id.
+    pub id: u64,
+    /// Start, Unix s.
+    pub t_start: f64,
+    /// Deadline, Unix s.
+    pub t_end: f64,
+    /// Real anchors asked.
+    pub expected: HashSet<String>,
+    /// Real anchors that answered.
+    pub answered: HashSet<String>,
+    /// Echoes (Unix time).
+    pub echoes: Vec<(f64, TofEcho)>,
+    /// Converted ranges (Unix time).
+    pub ranges: Vec<(f64, RangeMeasurement)>,
+    /// Woken when every expected anchor answered.
+    pub done: Arc<Notify>,
+}
+
+impl OpenCycle {
+    /// The core's window for this cycle (times in Unix s).
+    pub fn window(&self) -> CycleWindow {
+        let mut times: Vec<f64> = self.echoes.iter().map(|e| e.0).collect();
+        times.extend(self.ranges.iter().map(|r| r.0));
+        CycleWindow {
+            k: 0,
+            start_s: self.t_start,
+            end_s: self.t_end,
+            echoes: self.echoes.iter().map(|e| e.1.clone()).collect(),
+            ranges: self.ranges.iter().map(|r| r.1.clone()).collect(),
+            times_s: times,
+        }
+    }
+}
+
+#[derive(Debug, Default)]
+struct AnchorSlot {
+    last_poll: f64,
+    queue: VecDeque<RangingRequest>,
+    notify: Arc<Notify>,
+}
+
+/// All open cycles and the anchors' request queues.
+#[derive(Debug, Default)]
+pub struct Cycles {
+    next_id: Mutex<u64>,
+    open: Mutex<HashMap<String, OpenCycle>>,
+    anchors: Mutex<HashMap<String, AnchorSlot>>,
+}
+
+/// A cycle for this device is already open.
+#[derive(Debug)]
+pub struct AlreadyOpen;
+
+impl Cycles {
+    /// Cycle ids continue after `last_id`.
+    pub fn new(last_id: u64) -> Self {
+        Self {
+            next_id: Mutex::new(last_id),
+            ..Default::default()
+        }
+    }
+
+    /// Opens a cycle for `device`; returns (id, deadline, done, anchors asked).
+    pub fn open(
+        &self,
+        device: &str,
+        now: f64,
+        cycle_s: f64,
+    ) -> Result<(u64, f64, Arc<Notify>, usize), AlreadyOpen> {
+        let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
+        if open.contains_key(device) {
+            return Err(AlreadyOpen);
+        }
+        let id = {
+            let mut n = self.next_id.lock().unwrap_or_else(|e| e.into_inner());
+            *n += 1;
+            *n
+        };
+        let t_end = now + cycle_s;
+        let mut expected = HashSet::new();
+        {
+            let mut anchors = self.anchors.lock().unwrap_or_else(|e| e.into_inner());
+            for (a, slot) in anchors.iter_mut() {
+                if now - slot.last_poll <= ANCHOR_ACTIVE_S {
+                    expected.insert(a.clone());
+                    slot.queue.push_back(RangingRequest {
+                        cycle: id,
+                        device: device.to_string(),
+                        t_start: now,
+                        t_end,
+                    });
+                    slot.notify.notify_one();
+                }
+            }
+        }
+        let done = Arc::new(Notify::new());
+        let n = expected.len();
+        open.insert(
+            device.to_string(),
+            OpenCycle {
+                id,
+                t_start: now,
+                t_end,
+                expected,
+                answered: HashSet::new(),
+                echoes: Vec::new(),
+                ranges: Vec::new(),
+                done: done.clone(),
+            },
+        );
+        Ok((id, t_end, done, n))
+    }
+
+    /// Adds virtual-testbed measurements to `device`'s open cycle.
+    pub fn add_virtual(
+        &self,
+        device: &str,
+        echoes: Vec<(f64, TofEcho)>,
+        ranges: Vec<(f64, RangeMeasurement)>,
+    ) {
+        let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(c) = open.get_mut(device) {
+            c.echoes.extend(echoes);
+            c.ranges.extend(ranges);
+        }
+    }
+
+    /// Adds uploaded echoes of `anchor` to the open cycles of their devices; returns the
+    /// cycle id each echo joined (None: no cycle open for its device).
+    pub fn add_uploaded(
+        &self,
+        anchor: &str,
+        echoes: &[(String, f64, TofEcho)],
+    ) -> Vec<Option<u64>> {
+        let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
+        let mut out = Vec::with_capacity(echoes.len());
+        for (dev, t, e) in echoes {
+            match open.get_mut(dev) {
+                Some(c) => {
+                    c.echoes.push((*t, e.clone()));
+                    out.push(Some(c.id));
+                    if c.expected.contains(anchor)
+                        && c.answered.insert(anchor.to_string())
+                        && c.answered.len() >= c.expected.len()
+                    {
+                        c.done.notify_one();
+                    }
+                }
+                None => out.push(None),
+            }
+        }
+        out
+    }
+
+    /// Closes `device`'s cycle and hands it over.
+    pub fn close(&self, device: &str) -> Option<OpenCycle> {
+        self.open
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .remove(device)
+    }
+
+    /// Drops `device`'s cycle if it is still cycle `id` (a request that went away).
+    pub fn abandon(&self, device: &str, id: u64) {
+        let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
+        if open.get(device).is_some_and(|c| c.id == id) {
+            open.remove(device);
+        }
+    }
+
+    /// An anchor polls: its queued requests (drained) and the notifier to wait on.
+    pub fn poll(&self, anchor: &str, now: f64) -> (Vec<RangingRequest>, Arc<Notify>) {
+        let mut anchors = self.anchors.lock().unwrap_or_else(|e| e.into_inner());
+        let slot = anchors.entry(anchor.to_string()).or_default();
+        slot.last_poll = now;
+        // Requests whose cycle is over are useless to the anchor.
+        let reqs: Vec<_> = slot.queue.drain(..).filter(|r| r.t_end >= now).collect();
+        (reqs, slot.notify.clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cycle_closes_when_every_polling_anchor_answered() {
+        let c = Cycles::new(0);
+        c.poll("A1", 100.0);
+        c.poll("A2", 100.0);
+        let (id, t_end, _done, n) = c.open("d", 100.5, 0.8).unwrap();
+        assert_eq!((id, n), (1, 2));
+        assert!((t_end - 101.3).abs() < 1e-9);
+        assert!(c.open("d", 100.6, 0.8).is_err());
+        let (reqs, _) = c.poll("A1", 100.6);
+        assert_eq!(reqs.len(), 1);
+        assert_eq!(reqs[0].device, "d");
+        let e = TofEcho {
+            anchor: "A1".into(),
+            rate_mbps: 11.0,
+            cycles: 19050.0,
+        };
+        let j = c.add_uploaded(
+            "A1",
+            &[("d".into(), 100.7, e.clone()), ("x".into(), 1.0, e)],
+        );
+        assert_eq!(j, vec![Some(1), None]);
+        let cy = c.close("d").unwrap();
+        assert_eq!(cy.answered.len(), 1);
+        assert_eq!(cy.window().len(), 1);
+        assert!(c.close("d").is_none());
+    }
+}

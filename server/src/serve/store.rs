@@ -1,0 +1,578 @@
+//! Storage behind a trait ([`Store`]), with the embedded SQLite implementation
+//! ([`SqliteStore`]: WAL, `synchronous=FULL`, schema migrations by `PRAGMA user_version`).
+//!
+//! Writes go through one writer thread that groups whatever is queued into one transaction
+//! (group commit) and acknowledges each write only after COMMIT returned: a 2xx that
+//! waited for its acknowledgement means the rows are on disk. Each write runs in its own
+//! SAVEPOINT, so one failing write never takes the others of the group with it, and a
+//! batch is stored whole or not at all.
+
+use std::sync::{Arc, Mutex};
+
+use rusqlite::{params, Connection, OptionalExtension};
+use tokio::sync::{mpsc, oneshot};
+
+/// One raw ToF echo as the thesis's MySQL table kept it (anchor, device, time, rate, cycles).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EchoRow {
+    /// Anchor id.
+    pub anchor: String,
+    /// Device id.
+    pub device: String,
+    /// Unix time, s.
+    pub t: f64,
+    /// PHY rate, Mb/s.
+    pub rate_mbps: f64,
+    /// Round trip in clock cycles.
+    pub cycles: f64,
+    /// `upload` (an anchor posted it) or `virtual` (the demo testbed made it).
+    pub source: &'static str,
+    /// Ranging cycle it answered, if any.
+    pub cycle: Option<u64>,
+}
+
+/// A device registration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeviceRow {
+    /// Device id.
+    pub id: String,
+    /// SHA-256 of its token.
+    pub token_hash: String,
+    /// Unix time of registration, s.
+    pub created_t: f64,
+}
+
+/// An anchor registration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnchorRow {
+    /// Anchor id.
+    pub id: String,
+    /// SHA-256 of its token.
+    pub token_hash: String,
+    /// Position, site m, when registered with one.
+    pub xyz: Option<(f64, f64, f64)>,
+    /// Unix time of registration, s.
+    pub created_t: f64,
+}
+
+/// The outcome of one ranging cycle (a fix, or the reason there was none).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FixRow {
+    /// Device id.
+    pub device: String,
+    /// Ranging cycle id.
+    pub cycle: u64,
+    /// Unix times: request, measurement (median of the echoes used), response, s.
+    pub t_request: f64,
+    /// See `t_request`.
+    pub t_measured: f64,
+    /// See `t_request`.
+    pub t_response: f64,
+    /// Position and covariance when a fix was computed.
+    pub fix: Option<(f64, f64, [[f64; 2]; 2])>,
+    /// Anchors the fix used.
+    pub anchors_used: Vec<String>,
+    /// Per-anchor ranges as JSON (the response's `ranges`).
+    pub ranges_json: String,
+    /// Echoes requested from the anchors in this cycle (ranging traffic).
+    pub echoes: u64,
+    /// Why no fix, when none.
+    pub error: Option<String>,
+}
+
+/// A fused position a phone reported.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionRow {
+    /// Unix time, s.
+    pub t: f64,
+    /// Site m.
+    pub x: f64,
+    /// Site m.
+    pub y: f64,
+    /// Covariance, m².
+    pub cov_xx: f64,
+    /// Covariance, m².
+    pub cov_xy: f64,
+    /// Covariance, m².
+    pub cov_yy: f64,
+}
+
+/// A speed/heading report.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotionRow {
+    /// Unix time, s.
+    pub t: f64,
+    /// Speed, m/s.
+    pub speed_mps: Option<f64>,
+    /// Site heading (bearing), rad.
+    pub heading_rad: Option<f64>,
+}
+
+/// A device's stored history.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Track {
+    /// Ranging cycles in time order (fixes and failures).
+    pub fixes: Vec<FixRow>,
+    /// Reported positions in time order.
+    pub positions: Vec<PositionRow>,
+    /// Echoes requested for this device over all cycles.
+    pub echoes_requested: u64,
+}
+
+/// A write, acknowledged once committed.
+#[derive(Debug, Clone)]
+pub enum WriteOp {
+    /// Register a device.
+    Device(DeviceRow),
+    /// Register (or re-key) an anchor.
+    Anchor(AnchorRow),
+    /// A batch of echoes: all or nothing.
+    Echoes(Vec<EchoRow>),
+    /// A cycle's outcome with the virtual echoes it ranged.
+    Fix(FixRow, Vec<EchoRow>),
+    /// Reported positions.
+    Positions(String, Vec<PositionRow>),
+    /// Motion reports.
+    Motion(String, Vec<MotionRow>),
+}
+
+/// Error text of a failed store call.
+pub type StoreError = String;
+
+/// The storage the handlers use; SQLite now, another database later.
+pub trait Store: Send + Sync {
+    /// Queues a write; the receiver resolves once it is committed (or failed).
+    fn write(&self, op: WriteOp) -> oneshot::Receiver<Result<(), StoreError>>;
+    /// All devices.
+    fn devices(&self) -> Result<Vec<DeviceRow>, StoreError>;
+    /// All registered anchors.
+    fn anchors(&self) -> Result<Vec<AnchorRow>, StoreError>;
+    /// A device's history since `since_t` (Unix s), at most `limit` rows of each kind (latest).
+    fn track(&self, device: &str, since_t: f64, limit: usize) -> Result<Track, StoreError>;
+    /// Stored echoes, optionally of one anchor, in insertion order.
+    fn echoes(&self, anchor: Option<&str>) -> Result<Vec<EchoRow>, StoreError>;
+    /// Largest cycle id stored (0 when none).
+    fn max_cycle(&self) -> Result<u64, StoreError>;
+}
+
+/// Schema migrations, applied in order; `PRAGMA user_version` is the number applied.
+const MIGRATIONS: &[&str] = &[r#"
+CREATE TABLE devices (
+    id TEXT PRIMARY KEY, token_hash TEXT NOT NULL UNIQUE, created_t REAL NOT NULL);
+CREATE TABLE anchors (
+    id TEXT PRIMARY KEY, token_hash TEXT NOT NULL UNIQUE, x REAL, y REAL, z REAL,
+    created_t REAL NOT NULL);
+CREATE TABLE tof_echoes (
+    id INTEGER PRIMARY KEY, anchor TEXT NOT NULL, device TEXT NOT NULL, t REAL NOT NULL,
+    rate_mbps REAL NOT NULL, cycles REAL NOT NULL, source TEXT NOT NULL, cycle INTEGER);
+CREATE INDEX tof_echoes_device_t ON tof_echoes (device, t);
+CREATE TABLE fixes (
+    id INTEGER PRIMARY KEY, device TEXT NOT NULL, cycle INTEGER NOT NULL,
+    t_request REAL NOT NULL, t_measured REAL NOT NULL, t_response REAL NOT NULL,
+    x REAL, y REAL, cov_xx REAL, cov_xy REAL, cov_yy REAL,
+    anchors_used TEXT NOT NULL, ranges TEXT NOT NULL, echoes INTEGER NOT NULL, error TEXT);
+CREATE INDEX fixes_device_t ON fixes (device, t_response);
+CREATE TABLE positions (
+    id INTEGER PRIMARY KEY, device TEXT NOT NULL, t REAL NOT NULL, x REAL NOT NULL,
+    y REAL NOT NULL, cov_xx REAL NOT NULL, cov_xy REAL NOT NULL, cov_yy REAL NOT NULL);
+CREATE INDEX positions_device_t ON positions (device, t);
+CREATE TABLE motion (
+    id INTEGER PRIMARY KEY, device TEXT NOT NULL, t REAL NOT NULL, speed_mps REAL,
+    heading_rad REAL);
+"#];
+
+struct Job {
+    op: WriteOp,
+    done: oneshot::Sender<Result<(), StoreError>>,
+}
+
+/// The embedded SQLite store.
+pub struct SqliteStore {
+    conn: Arc<Mutex<Connection>>,
+    tx: mpsc::UnboundedSender<Job>,
+}
+
+fn e2s(e: rusqlite::Error) -> StoreError {
+    e.to_string()
+}
+
+impl SqliteStore {
+    /// Opens (creating and migrating) the database at `path`; `:memory:` for a throwaway one.
+    pub fn open(path: &str) -> Result<Self, StoreError> {
+        let conn = Connection::open(path).map_err(e2s)?;
+        conn.busy_timeout(std::time::Duration::from_secs(10))
+            .map_err(e2s)?;
+        conn.pragma_update(None, "journal_mode", "WAL")
+            .map_err(e2s)?;
+        conn.pragma_update(None, "synchronous", "FULL")
+            .map_err(e2s)?;
+        conn.pragma_update(None, "foreign_keys", "ON")
+            .map_err(e2s)?;
+        migrate(&conn)?;
+        let conn = Arc::new(Mutex::new(conn));
+        let (tx, rx) = mpsc::unbounded_channel();
+        let c2 = conn.clone();
+        std::thread::Builder::new()
+            .name("tofu-db-writer".into())
+            .spawn(move || writer(c2, rx))
+            .map_err(|e| e.to_string())?;
+        Ok(Self { conn, tx })
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Connection> {
+        self.conn.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+fn migrate(conn: &Connection) -> Result<(), StoreError> {
+    let v: i64 = conn
+        .pragma_query_value(None, "user_version", |r| r.get(0))
+        .map_err(e2s)?;
+    for (i, sql) in MIGRATIONS.iter().enumerate().skip(v.max(0) as usize) {
+        conn.execute_batch(&format!(
+            "BEGIN; {sql}; PRAGMA user_version = {}; COMMIT;",
+            i + 1
+        ))
+        .map_err(|e| format!("migration {}: {e}", i + 1))?;
+    }
+    Ok(())
+}
+
+/// The writer thread: group commit of everything queued.
+fn writer(conn: Arc<Mutex<Connection>>, mut rx: mpsc::UnboundedReceiver<Job>) {
+    while let Some(first) = rx.blocking_recv() {
+        let mut jobs = vec![first];
+        while jobs.len() < 512 {
+            match rx.try_recv() {
+                Ok(j) => jobs.push(j),
+                Err(_) => break,
+            }
+        }
+        let mut c = conn.lock().unwrap_or_else(|e| e.into_inner());
+        let results: Vec<Result<(), StoreError>> = match c.transaction() {
+            Ok(mut tx) => {
+                let mut res = Vec::with_capacity(jobs.len());
+                for j in &jobs {
+                    let r = tx.savepoint_with_name("op").map_err(e2s).and_then(|sp| {
+                        apply(&sp, &j.op).map_err(e2s)?;
+                        sp.commit().map_err(e2s)
+                    });
+                    res.push(r);
+                }
+                match tx.commit() {
+                    Ok(()) => res,
+                    Err(e) => {
+                        let m = e.to_string();
+                        jobs.iter().map(|_| Err(m.clone())).collect()
+                    }
+                }
+            }
+            Err(e) => jobs.iter().map(|_| Err(e.to_string())).collect(),
+        };
+        drop(c);
+        for (j, r) in jobs.into_iter().zip(results) {
+            let _ = j.done.send(r);
+        }
+    }
+}
+
+fn insert_echoes(c: &Connection, rows: &[EchoRow]) -> rusqlite::Result<()> {
+    let mut st = c.prepare_cached(
+        "INSERT INTO tof_echoes (anchor, device, t, rate_mbps, cycles, source, cycle)
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+    )?;
+    for r in rows {
+        st.execute(params![
+            r.anchor,
+            r.device,
+            r.t,
+            r.rate_mbps,
+            r.cycles,
+            r.source,
+            r.cycle.map(|c| c as i64)
+        ])?;
+    }
+    Ok(())
+}
+
+fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<()> {
+    match op {
+        WriteOp::Device(d) => {
+            c.execute(
+                "INSERT INTO devices (id, token_hash, created_t) VALUES (?1, ?2, ?3)",
+                params![d.id, d.token_hash, d.created_t],
+            )?;
+        }
+        WriteOp::Anchor(a) => {
+            let (x, y, z) = match a.xyz {
+                Some((x, y, z)) => (Some(x), Some(y), Some(z)),
+                None => (None, None, None),
+            };
+            c.execute(
+                "INSERT INTO anchors (id, token_hash, x, y, z, created_t)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6)
+                 ON CONFLICT (id) DO UPDATE SET token_hash = excluded.token_hash,
+                   x = coalesce(excluded.x, x), y = coalesce(excluded.y, y),
+                   z = coalesce(excluded.z, z)",
+                params![a.id, a.token_hash, x, y, z, a.created_t],
+            )?;
+        }
+        WriteOp::Echoes(rows) => insert_echoes(c, rows)?,
+        WriteOp::Fix(f, echoes) => {
+            insert_echoes(c, echoes)?;
+            let (x, y, cov) = match f.fix {
+                Some((x, y, cov)) => (Some(x), Some(y), Some(cov)),
+                None => (None, None, None),
+            };
+            c.prepare_cached(
+                "INSERT INTO fixes (device, cycle, t_request, t_measured, t_response, x, y,
+                   cov_xx, cov_xy, cov_yy, anchors_used, ranges, echoes, error)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
+            )?
+            .execute(params![
+                f.device,
+                f.cycle as i64,
+                f.t_request,
+                f.t_measured,
+                f.t_response,
+                x,
+                y,
+                cov.map(|c| c[0][0]),
+                cov.map(|c| c[0][1]),
+                cov.map(|c| c[1][1]),
+                f.anchors_used.join(","),
+                f.ranges_json,
+                f.echoes as i64,
+                f.error
+            ])?;
+        }
+        WriteOp::Positions(dev, rows) => {
+            let mut st = c.prepare_cached(
+                "INSERT INTO positions (device, t, x, y, cov_xx, cov_xy, cov_yy)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+            )?;
+            for p in rows {
+                st.execute(params![dev, p.t, p.x, p.y, p.cov_xx, p.cov_xy, p.cov_yy])?;
+            }
+        }
+        WriteOp::Motion(dev, rows) => {
+            let mut st = c.prepare_cached(
+                "INSERT INTO motion (device, t, speed_mps, heading_rad) VALUES (?1, ?2, ?3, ?4)",
+            )?;
+            for m in rows {
+                st.execute(params![dev, m.t, m.speed_mps, m.heading_rad])?;
+            }
+        }
+    }
+    Ok(())
+}
+
+impl Store for SqliteStore {
+    fn write(&self, op: WriteOp) -> oneshot::Receiver<Result<(), StoreError>> {
+        let (done, rx) = oneshot::channel();
+        if let Err(e) = self.tx.send(Job { op, done }) {
+            let _ = e.0.done.send(Err("the database writer stopped".into()));
+        }
+        rx
+    }
+
+    fn devices(&self) -> Result<Vec<DeviceRow>, StoreError> {
+        let c = self.lock();
+        let mut st = c
+            .prepare("SELECT id, token_hash, created_t FROM devices")
+            .map_err(e2s)?;
+        let rows = st
+            .query_map([], |r| {
+                Ok(DeviceRow {
+                    id: r.get(0)?,
+                    token_hash: r.get(1)?,
+                    created_t: r.get(2)?,
+                })
+            })
+            .map_err(e2s)?;
+        rows.collect::<Result<_, _>>().map_err(e2s)
+    }
+
+    fn anchors(&self) -> Result<Vec<AnchorRow>, StoreError> {
+        let c = self.lock();
+        let mut st = c
+            .prepare("SELECT id, token_hash, x, y, z, created_t FROM anchors")
+            .map_err(e2s)?;
+        let rows = st
+            .query_map([], |r| {
+                let (x, y, z): (Option<f64>, Option<f64>, Option<f64>) =
+                    (r.get(2)?, r.get(3)?, r.get(4)?);
+                Ok(AnchorRow {
+                    id: r.get(0)?,
+                    token_hash: r.get(1)?,
+                    xyz: match (x, y) {
+                        (Some(x), Some(y)) => Some((x, y, z.unwrap_or(0.0))),
+                        _ => None,
+                    },
+                    created_t: r.get(5)?,
+                })
+            })
+            .map_err(e2s)?;
+        rows.collect::<Result<_, _>>().map_err(e2s)
+    }
+
+    fn track(&self, device: &str, since_t: f64, limit: usize) -> Result<Track, StoreError> {
+        let c = self.lock();
+        let lim = limit.min(100_000) as i64;
+        let mut st = c
+            .prepare(
+                "SELECT * FROM (SELECT cycle, t_request, t_measured, t_response, x, y, cov_xx,
+                   cov_xy, cov_yy, anchors_used, ranges, echoes, error FROM fixes
+                 WHERE device = ?1 AND t_response >= ?2 ORDER BY t_response DESC LIMIT ?3)
+                 ORDER BY t_response",
+            )
+            .map_err(e2s)?;
+        let fixes = st
+            .query_map(params![device, since_t, lim], |r| {
+                let x: Option<f64> = r.get(4)?;
+                let y: Option<f64> = r.get(5)?;
+                let cxx: Option<f64> = r.get(6)?;
+                let cxy: Option<f64> = r.get(7)?;
+                let cyy: Option<f64> = r.get(8)?;
+                let used: String = r.get(9)?;
+                let fix = match (x, y, cxx, cxy, cyy) {
+                    (Some(x), Some(y), Some(a), Some(b), Some(d)) => Some((x, y, [[a, b], [b, d]])),
+                    _ => None,
+                };
+                Ok(FixRow {
+                    device: device.to_string(),
+                    cycle: r.get::<_, i64>(0)? as u64,
+                    t_request: r.get(1)?,
+                    t_measured: r.get(2)?,
+                    t_response: r.get(3)?,
+                    fix,
+                    anchors_used: used
+                        .split(',')
+                        .filter(|s| !s.is_empty())
+                        .map(str::to_string)
+                        .collect(),
+                    ranges_json: r.get(10)?,
+                    echoes: r.get::<_, i64>(11)? as u64,
+                    error: r.get(12)?,
+                })
+            })
+            .map_err(e2s)?
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(e2s)?;
+        let mut st = c
+            .prepare(
+                "SELECT * FROM (SELECT t, x, y, cov_xx, cov_xy, cov_yy FROM positions
+                 WHERE device = ?1 AND t >= ?2 ORDER BY t DESC LIMIT ?3) ORDER BY t",
+            )
+            .map_err(e2s)?;
+        let positions = st
+            .query_map(params![device, since_t, lim], |r| {
+                Ok(PositionRow {
+                    t: r.get(0)?,
+                    x: r.get(1)?,
+                    y: r.get(2)?,
+                    cov_xx: r.get(3)?,
+                    cov_xy: r.get(4)?,
+                    cov_yy: r.get(5)?,
+                })
+            })
+            .map_err(e2s)?
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(e2s)?;
+        let echoes_requested: i64 = c
+            .query_row(
+                "SELECT coalesce(sum(echoes), 0) FROM fixes WHERE device = ?1",
+                params![device],
+                |r| r.get(0),
+            )
+            .map_err(e2s)?;
+        Ok(Track {
+            fixes,
+            positions,
+            echoes_requested: echoes_requested.max(0) as u64,
+        })
+    }
+
+    fn echoes(&self, anchor: Option<&str>) -> Result<Vec<EchoRow>, StoreError> {
+        let c = self.lock();
+        let mut st = c
+            .prepare(
+                "SELECT anchor, device, t, rate_mbps, cycles, source, cycle FROM tof_echoes
+                 WHERE ?1 IS NULL OR anchor = ?1 ORDER BY id",
+            )
+            .map_err(e2s)?;
+        let rows = st
+            .query_map(params![anchor], |r| {
+                let src: String = r.get(5)?;
+                Ok(EchoRow {
+                    anchor: r.get(0)?,
+                    device: r.get(1)?,
+                    t: r.get(2)?,
+                    rate_mbps: r.get(3)?,
+                    cycles: r.get(4)?,
+                    source: if src == "virtual" {
+                        "virtual"
+                    } else {
+                        "upload"
+                    },
+                    cycle: r.get::<_, Option<i64>>(6)?.map(|c| c as u64),
+                })
+            })
+            .map_err(e2s)?;
+        rows.collect::<Result<_, _>>().map_err(e2s)
+    }
+
+    fn max_cycle(&self) -> Result<u64, StoreError> {
+        let c = self.lock();
+        let v: Option<i64> = c
+            .query_row("SELECT max(cycle) FROM fixes", [], |r| r.get(0))
+            .optional()
+            .map_err(e2s)?
+            .flatten();
+        Ok(v.unwrap_or(0).max(0) as u64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn echo(i: usize) -> EchoRow {
+        EchoRow {
+            anchor: "A1".into(),
+            device: "d".into(),
+            t: 1.7e9 + i as f64,
+            rate_mbps: 11.0,
+            cycles: 19050.0,
+            source: "upload",
+            cycle: None,
+        }
+    }
+
+    #[tokio::test]
+    async fn batch_is_all_or_nothing_and_migrations_are_idempotent() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.db");
+        let s = SqliteStore::open(p.to_str().unwrap()).unwrap();
+        s.write(WriteOp::Echoes((0..5).map(echo).collect()))
+            .await
+            .unwrap()
+            .unwrap();
+        // Duplicate device id: the second registration fails, alone.
+        let d = DeviceRow {
+            id: "d".into(),
+            token_hash: "h".into(),
+            created_t: 0.0,
+        };
+        s.write(WriteOp::Device(d.clone())).await.unwrap().unwrap();
+        let r = s.write(WriteOp::Device(d));
+        let ok = s.write(WriteOp::Echoes(vec![echo(9)]));
+        assert!(r.await.unwrap().is_err());
+        ok.await.unwrap().unwrap();
+        assert_eq!(s.echoes(None).unwrap().len(), 6);
+        drop(s);
+        let s = SqliteStore::open(p.to_str().unwrap()).unwrap();
+        assert_eq!(s.echoes(Some("A1")).unwrap().len(), 6);
+        assert_eq!(s.devices().unwrap().len(), 1);
+    }
+}
