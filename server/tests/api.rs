@@ -1,0 +1,948 @@
+//! `oneshot` tests of every endpoint and its error paths (no socket).
+
+mod common;
+
+use axum::body::Body;
+use axum::http::StatusCode;
+use common::*;
+use serde_json::{json, Value};
+use tofu::serve::config::Config;
+
+fn echo(device: &str, t: f64, rate: f64, cycles: f64) -> Value {
+    json!({"device": device, "t": t, "rate_mbps": rate, "cycles": cycles})
+}
+
+#[tokio::test]
+async fn health_metrics_openapi_site() {
+    let s = server(false);
+    let r = call(&s.app, "GET", "/healthz", None, None).await;
+    assert_eq!(r.status, 200);
+    assert_eq!(r.body["status"], "ok");
+    let r = call(&s.app, "GET", "/api/v1/site", None, None).await;
+    assert_eq!(r.status, 200);
+    assert_eq!(r.body["anchors"].as_array().unwrap().len(), 8);
+    assert!(r.body["tof"]["ref0_cycles"]["11"].is_number());
+    let r = call(&s.app, "GET", "/openapi.json", None, None).await;
+    assert_eq!(r.status, 200);
+    for p in [
+        "/api/v1/devices/{id}/fixes",
+        "/api/v1/measurements",
+        "/api/v1/stream",
+        "/api/v1/demo/walk",
+    ] {
+        assert!(
+            r.body["paths"][p].is_object(),
+            "{p} missing in the OpenAPI document"
+        );
+    }
+    let r = call(&s.app, "GET", "/metrics", None, None).await;
+    assert_eq!(r.status, 200);
+    for m in [
+        "tofu_fixes_computed_total",
+        "tofu_echoes_ingested_total",
+        "tofu_ranging_cycles_total",
+        "tofu_http_requests_total{method=\"GET\",route=\"/healthz\",status=\"200\"} 1",
+        "tofu_http_request_duration_seconds_bucket",
+        "tofu_fix_compute_seconds_count",
+    ] {
+        assert!(r.text.contains(m), "{m} missing:\n{}", r.text);
+    }
+}
+
+#[tokio::test]
+async fn site_edits_need_the_admin() {
+    let s = server(false);
+    let site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    let (_, dt) = device(&s.app).await;
+    assert_error(
+        &call(&s.app, "PUT", "/api/v1/site", None, Some(site.clone())).await,
+        401,
+        None,
+        None,
+    );
+    assert_error(
+        &call(&s.app, "PUT", "/api/v1/site", Some(&dt), Some(site.clone())).await,
+        403,
+        None,
+        None,
+    );
+    let mut edited = site.clone();
+    edited["name"] = json!("renamed");
+    let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(edited)).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(
+        call(&s.app, "GET", "/api/v1/site", None, None).await.body["name"],
+        "renamed"
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "PUT",
+            "/api/v1/site",
+            Some(ADMIN),
+            Some(json!({"anchors": 3})),
+        )
+        .await,
+        400,
+        None,
+        None,
+    );
+}
+
+#[tokio::test]
+async fn device_registration_open_and_closed() {
+    let s = server(false);
+    let (a, ta) = device(&s.app).await;
+    let (b, tb) = device(&s.app).await;
+    assert_ne!(a, b);
+    assert_ne!(ta, tb);
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.closed_registration = true;
+    let c = server_with(cfg, false);
+    assert_error(
+        &call(&c.app, "POST", "/api/v1/devices", None, None).await,
+        401,
+        None,
+        None,
+    );
+    let (_, dt) = {
+        let r = call(&c.app, "POST", "/api/v1/devices", Some(ADMIN), None).await;
+        assert_eq!(r.status, StatusCode::CREATED);
+        (
+            r.body["id"].clone(),
+            r.body["token"].as_str().unwrap().to_string(),
+        )
+    };
+    assert_error(
+        &call(&c.app, "POST", "/api/v1/devices", Some(&dt), None).await,
+        403,
+        None,
+        None,
+    );
+}
+
+#[tokio::test]
+async fn anchor_registration() {
+    let s = server(false);
+    let (_, dt) = device(&s.app).await;
+    let body = Some(json!({"id": "A1"}));
+    assert_error(
+        &call(&s.app, "POST", "/api/v1/anchors", None, body.clone()).await,
+        401,
+        None,
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            "/api/v1/anchors",
+            Some("nope"),
+            body.clone(),
+        )
+        .await,
+        401,
+        None,
+        None,
+    );
+    assert_error(
+        &call(&s.app, "POST", "/api/v1/anchors", Some(&dt), body.clone()).await,
+        403,
+        None,
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            "/api/v1/anchors",
+            Some(ADMIN),
+            Some(json!({})),
+        )
+        .await,
+        400,
+        Some("id"),
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            "/api/v1/anchors",
+            Some(ADMIN),
+            Some(json!({"id": "a b"})),
+        )
+        .await,
+        400,
+        Some("id"),
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            "/api/v1/anchors",
+            Some(ADMIN),
+            Some(json!({"id": "Z9"})),
+        )
+        .await,
+        400,
+        Some("x"),
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            "/api/v1/anchors",
+            Some(ADMIN),
+            Some(json!({"id": "Z9", "x": 1.0})),
+        )
+        .await,
+        400,
+        Some("y"),
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            "/api/v1/anchors",
+            Some(ADMIN),
+            Some(json!({"id": "Z9", "x": "1", "y": 2})),
+        )
+        .await,
+        400,
+        Some("x"),
+        None,
+    );
+    let t1 = anchor(&s.app, "A1").await;
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(json!({"id": "Z9", "x": 1.5, "y": -2.0, "z": 2.5})),
+    )
+    .await;
+    assert_eq!(r.status, 201, "{}", r.text);
+    let site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    assert!(site["anchors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|a| a["id"] == "Z9" && a["x"] == 1.5));
+    // Re-registering rotates the token: the old one stops working.
+    let t1b = anchor(&s.app, "A1").await;
+    let poll = "/api/v1/anchors/A1/ranging-requests?timeout_s=0";
+    assert_error(
+        &call(&s.app, "GET", poll, Some(&t1), None).await,
+        401,
+        None,
+        None,
+    );
+    let r = call(&s.app, "GET", poll, Some(&t1b), None).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.body["requests"], json!([]));
+    assert_error(
+        &call(
+            &s.app,
+            "GET",
+            "/api/v1/anchors/A2/ranging-requests?timeout_s=0",
+            Some(&t1b),
+            None,
+        )
+        .await,
+        403,
+        None,
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "GET",
+            "/api/v1/anchors/A1/ranging-requests?timeout_s=999",
+            Some(&t1b),
+            None,
+        )
+        .await,
+        400,
+        Some("timeout_s"),
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "GET",
+            "/api/v1/anchors/NOPE/ranging-requests?timeout_s=0",
+            Some(ADMIN),
+            None,
+        )
+        .await,
+        404,
+        None,
+        None,
+    );
+}
+
+#[tokio::test]
+async fn measurements_are_validated_and_all_or_nothing() {
+    let s = server(false);
+    let (d, dt) = device(&s.app).await;
+    let a1 = anchor(&s.app, "A1").await;
+    let t = T0 - 1.0;
+    let good: Vec<Value> = (0..5)
+        .map(|i| echo(&d, t + 0.01 * i as f64, 11.0, 19050.0))
+        .collect();
+    let up = |anchor: &str, m: Vec<Value>| Some(json!({"anchor": anchor, "measurements": m}));
+    let post = |tok: Option<&str>, b: Option<Value>| {
+        let app = s.app.clone();
+        let tok = tok.map(str::to_string);
+        async move { call(&app, "POST", "/api/v1/measurements", tok.as_deref(), b).await }
+    };
+    assert_error(&post(None, up("A1", good.clone())).await, 401, None, None);
+    assert_error(
+        &post(Some(&dt), up("A1", good.clone())).await,
+        403,
+        None,
+        None,
+    );
+    assert_error(
+        &post(Some(&a1), up("A2", good.clone())).await,
+        403,
+        None,
+        None,
+    );
+    assert_error(
+        &post(Some(ADMIN), up("Q7", good.clone())).await,
+        400,
+        Some("anchor"),
+        None,
+    );
+    assert_error(
+        &post(Some(&a1), Some(json!({"anchor": "A1"}))).await,
+        400,
+        Some("measurements"),
+        None,
+    );
+    assert_error(
+        &post(Some(&a1), Some(json!({"anchor": "A1", "measurements": {}}))).await,
+        400,
+        Some("measurements"),
+        None,
+    );
+    let bad_cases: Vec<(Value, &str)> = vec![
+        (echo(&d, t, 3.0, 19050.0), "rate_mbps"),
+        (echo(&d, t, 11.0, 1.0), "cycles"),
+        (echo(&d, t, 11.0, 1e9), "cycles"),
+        (echo(&d, T0 + 3600.0, 11.0, 19050.0), "t"),
+        (echo(&d, 12.5, 11.0, 19050.0), "t"),
+        (
+            json!({"device": d, "t": "soon", "rate_mbps": 11, "cycles": 19050}),
+            "t",
+        ),
+        (json!({"device": d, "t": t, "rate_mbps": 11}), "cycles"),
+        (
+            json!({"device": d, "t": t, "rate_mbps": null, "cycles": 19050}),
+            "rate_mbps",
+        ),
+        (echo("d-unknown", t, 11.0, 19050.0), "device"),
+        (json!({"t": t, "rate_mbps": 11, "cycles": 19050}), "device"),
+    ];
+    for (bad, field) in bad_cases {
+        let mut m = good.clone();
+        m.insert(3, bad.clone());
+        let r = post(Some(&a1), up("A1", m)).await;
+        assert_error(&r, 400, Some(&format!("measurements[3].{field}")), Some(3));
+    }
+    let r = post(Some(&a1), up("A1", vec![json!(7)])).await;
+    assert_error(&r, 400, Some("measurements[0]"), Some(0));
+    assert_eq!(
+        s.state.store.echoes(None).unwrap().len(),
+        0,
+        "a bad batch stored something"
+    );
+    let big: Vec<Value> = (0..10_001).map(|_| echo(&d, t, 11.0, 19050.0)).collect();
+    assert_error(
+        &post(Some(&a1), up("A1", big)).await,
+        400,
+        Some("measurements"),
+        None,
+    );
+    let huge = format!(
+        "{{\"anchor\":\"A1\",\"measurements\":[],\"pad\":\"{}\"}}",
+        "x".repeat(1 << 20)
+    );
+    let r = call_raw(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        Body::from(huge),
+    )
+    .await;
+    assert_error(&r, 413, None, None);
+    let r = call_raw(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        Body::from("{not json"),
+    )
+    .await;
+    assert_error(&r, 400, None, None);
+    let r = post(Some(&a1), up("A1", good.clone())).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.body["stored"], 5);
+    let r = post(Some(ADMIN), up("A2", good.clone())).await;
+    assert_eq!(
+        r.status, 200,
+        "the admin may upload for any anchor: {}",
+        r.text
+    );
+    let rows = s.state.store.echoes(Some("A1")).unwrap();
+    assert_eq!(rows.len(), 5);
+    assert_eq!(
+        (rows[0].device.as_str(), rows[0].rate_mbps, rows[0].cycles),
+        (d.as_str(), 11.0, 19050.0)
+    );
+    let m = call(&s.app, "GET", "/metrics", None, None).await.text;
+    assert!(m.contains("tofu_echoes_ingested_total 10"), "{m}");
+}
+
+#[tokio::test]
+async fn demo_fix_has_the_stable_shape_and_devices_are_isolated() {
+    let s = server(true);
+    let (d, dt) = device(&s.app).await;
+    let (e, et) = device(&s.app).await;
+    let url = format!("/api/v1/devices/{d}/fixes");
+    assert_error(
+        &call(&s.app, "POST", &url, None, Some(json!({}))).await,
+        401,
+        None,
+        None,
+    );
+    assert_error(
+        &call(&s.app, "POST", &url, Some(&et), Some(json!({}))).await,
+        403,
+        None,
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            "/api/v1/devices/d-none/fixes",
+            Some(ADMIN),
+            Some(json!({})),
+        )
+        .await,
+        404,
+        None,
+        None,
+    );
+    assert_error(
+        &call(&s.app, "POST", &url, Some(&dt), Some(json!({"t": "now"}))).await,
+        400,
+        Some("t"),
+        None,
+    );
+    assert_error(
+        &call(&s.app, "POST", &url, Some(&dt), Some(json!([1]))).await,
+        400,
+        Some(""),
+        None,
+    );
+    let r = call(&s.app, "POST", &url, Some(&dt), Some(json!({"t": T0}))).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let fix = r.body["fix"].as_object().unwrap();
+    let mut keys: Vec<&str> = fix.keys().map(String::as_str).collect();
+    keys.sort();
+    assert_eq!(
+        keys,
+        [
+            "anchors_used",
+            "cov",
+            "measured_s_before_response",
+            "ranges",
+            "x",
+            "y"
+        ]
+    );
+    assert_eq!(r.body.as_object().unwrap().len(), 1);
+    assert!(fix["anchors_used"].as_array().unwrap().len() >= 3);
+    let cov = &fix["cov"];
+    assert!(cov[0][0].as_f64().unwrap() > 0.0 && cov[0][1] == cov[1][0]);
+    let rg = &fix["ranges"][0];
+    assert!(rg["anchor"].is_string() && rg["distance_m"].is_number() && rg["std_m"].is_number());
+    let mb = fix["measured_s_before_response"].as_f64().unwrap();
+    assert!((0.0..=0.8).contains(&mb), "{mb}");
+    assert!(r.headers.get("server-timing").is_some());
+    // The admin may ask for any device; the other device sees only its own track.
+    let r = call(&s.app, "POST", &url, Some(ADMIN), None).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let r = call(
+        &s.app,
+        "GET",
+        &format!("/api/v1/devices/{d}/track"),
+        Some(&dt),
+        None,
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.body["fixes"].as_array().unwrap().len(), 2);
+    assert!(r.body["echoes_requested"].as_u64().unwrap() > 100);
+    assert_error(
+        &call(
+            &s.app,
+            "GET",
+            &format!("/api/v1/devices/{d}/track"),
+            Some(&et),
+            None,
+        )
+        .await,
+        403,
+        None,
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "GET",
+            &format!("/api/v1/devices/{d}/track?since=x"),
+            Some(&dt),
+            None,
+        )
+        .await,
+        400,
+        Some("since"),
+        None,
+    );
+    let r = call(
+        &s.app,
+        "GET",
+        &format!("/api/v1/devices/{e}/track?since=0&limit=5"),
+        Some(&et),
+        None,
+    )
+    .await;
+    assert_eq!(r.body["fixes"], json!([]));
+    let rows = s.state.store.echoes(None).unwrap();
+    assert!(rows
+        .iter()
+        .all(|r| r.source == "virtual" && r.device == d && r.cycle.is_some()));
+    let m = call(&s.app, "GET", "/metrics", None, None).await.text;
+    assert!(
+        m.contains("tofu_fixes_computed_total 2") && m.contains("tofu_ranging_cycles_total 2"),
+        "{m}"
+    );
+}
+
+#[tokio::test]
+async fn no_anchors_answers_503_with_ranges() {
+    let s = server(false);
+    let (d, dt) = device(&s.app).await;
+    let r = call(
+        &s.app,
+        "POST",
+        &format!("/api/v1/devices/{d}/fixes"),
+        Some(&dt),
+        None,
+    )
+    .await;
+    assert_eq!(r.status, 503, "{}", r.text);
+    let mut keys: Vec<&str> = r
+        .body
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    keys.sort();
+    assert_eq!(keys, ["error", "measured_s_before_response", "ranges"]);
+    assert_eq!(r.body["ranges"], json!([]));
+}
+
+/// Two anchors long-poll, answer the cycle, and the fix fails with their two ranges
+/// (real clock: the cycle closes as soon as both answered).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_polling_anchors_give_503_with_two_ranges() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cycle_s = 5.0;
+    let s = server_with(cfg, true);
+    let (d, dt) = device(&s.app).await;
+    let mut polls = Vec::new();
+    for id in ["A1", "A2"] {
+        let tok = anchor(&s.app, id).await;
+        // Mark the anchor active, then long-poll for the request.
+        call(
+            &s.app,
+            "GET",
+            &format!("/api/v1/anchors/{id}/ranging-requests?timeout_s=0"),
+            Some(&tok),
+            None,
+        )
+        .await;
+        let app = s.app.clone();
+        let d = d.clone();
+        polls.push(tokio::spawn(async move {
+            let r = call(
+                &app,
+                "GET",
+                &format!("/api/v1/anchors/{id}/ranging-requests?timeout_s=30"),
+                Some(&tok),
+                None,
+            )
+            .await;
+            assert_eq!(r.status, 200, "{}", r.text);
+            let req = &r.body["requests"][0];
+            assert_eq!(req["device"].as_str(), Some(d.as_str()));
+            let t0 = req["t_start"].as_f64().unwrap();
+            let m: Vec<Value> = (0..40)
+                .map(|i| {
+                    echo(
+                        &d,
+                        t0 + 0.001 * i as f64,
+                        [1.0, 2.0, 5.5, 11.0][i % 4],
+                        [27915.0, 23001.0, 19939.0, 19047.0][i % 4],
+                    )
+                })
+                .collect();
+            let r = call(
+                &app,
+                "POST",
+                "/api/v1/measurements",
+                Some(&tok),
+                Some(json!({"anchor": id, "measurements": m})),
+            )
+            .await;
+            assert_eq!(r.status, 200, "{}", r.text);
+        }));
+    }
+    let t = std::time::Instant::now();
+    let r = call(
+        &s.app,
+        "POST",
+        &format!("/api/v1/devices/{d}/fixes"),
+        Some(&dt),
+        None,
+    )
+    .await;
+    assert_eq!(r.status, 503, "{}", r.text);
+    assert!(
+        t.elapsed().as_secs_f64() < 4.5,
+        "the cycle did not close when both anchors answered"
+    );
+    let ranges = r.body["ranges"].as_array().unwrap();
+    assert_eq!(ranges.len(), 2, "{}", r.text);
+    assert!(
+        r.body["error"]
+            .as_str()
+            .unwrap()
+            .contains("2 usable anchors"),
+        "{}",
+        r.text
+    );
+    for p in polls {
+        p.await.unwrap();
+    }
+    let rows = s.state.store.echoes(None).unwrap();
+    assert_eq!(rows.len(), 80);
+    assert!(rows.iter().all(|r| r.cycle == Some(1)));
+}
+
+#[tokio::test]
+async fn positions_motion_and_the_admin_stream() {
+    let s = server(false);
+    let (d, dt) = device(&s.app).await;
+    let (_, et) = device(&s.app).await;
+    let url = format!("/api/v1/devices/{d}/positions");
+    let p = |t: f64| json!({"t": t, "x": 1.0, "y": -2.0, "cov": [[0.5, 0.1], [0.1, 0.4]]});
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            &url,
+            Some(&et),
+            Some(json!({"positions": [p(T0)]})),
+        )
+        .await,
+        403,
+        None,
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            &url,
+            Some(&dt),
+            Some(json!({"positions": [p(T0), {"t": T0, "x": 1}]})),
+        )
+        .await,
+        400,
+        Some("positions[1].y"),
+        Some(1),
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            &url,
+            Some(&dt),
+            Some(
+                json!({"positions": [p(T0), {"t": T0, "x": 1, "y": 2, "cov": [[-1, 0], [0, 1]]}]}),
+            ),
+        )
+        .await,
+        400,
+        Some("positions[1].cov"),
+        Some(1),
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            &url,
+            Some(&dt),
+            Some(json!({"positions": [{"t": T0, "x": 1, "y": 2, "cov_xx": 1}]})),
+        )
+        .await,
+        400,
+        Some("positions[0].cov_yy"),
+        Some(0),
+    );
+    assert_error(
+        &call(&s.app, "POST", &url, Some(&dt), Some(json!({"nothing": 1}))).await,
+        400,
+        Some("positions"),
+        None,
+    );
+    let r = call(
+        &s.app,
+        "POST",
+        &url,
+        Some(&dt),
+        Some(json!({"positions": [p(T0 - 1.0), p(T0)]})),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.body["stored"], 2);
+    let r = call(
+        &s.app,
+        "POST",
+        &url,
+        Some(&dt),
+        Some(json!({"t": T0, "x": 3, "y": 4, "cov_xx": 1, "cov_yy": 1})),
+    )
+    .await;
+    assert_eq!(r.body["stored"], 1, "{}", r.text);
+    let r = call(
+        &s.app,
+        "GET",
+        &format!("/api/v1/devices/{d}/track"),
+        Some(&dt),
+        None,
+    )
+    .await;
+    assert_eq!(
+        r.body["positions"].as_array().unwrap().len(),
+        3,
+        "{}",
+        r.text
+    );
+
+    let murl = format!("/api/v1/devices/{d}/motion");
+    let r = call(
+        &s.app,
+        "POST",
+        &murl,
+        Some(&dt),
+        Some(json!({"reports": [{"t": T0, "speed_mps": 1.2, "heading_rad": 0.3}]})),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let r = call(
+        &s.app,
+        "POST",
+        &murl,
+        Some(&dt),
+        Some(json!({"t": T0, "speed_mps": 1.1})),
+    )
+    .await;
+    assert_eq!(r.body["stored"], 1, "{}", r.text);
+    assert_error(
+        &call(
+            &s.app,
+            "POST",
+            &murl,
+            Some(&dt),
+            Some(json!({"reports": [{"t": T0, "speed_mps": -1}]})),
+        )
+        .await,
+        400,
+        Some("reports[0].speed_mps"),
+        Some(0),
+    );
+    assert_error(
+        &call(&s.app, "POST", &murl, Some(&et), Some(json!({"t": T0}))).await,
+        403,
+        None,
+        None,
+    );
+
+    assert_error(
+        &call(&s.app, "GET", "/api/v1/stream", None, None).await,
+        401,
+        None,
+        None,
+    );
+    assert_error(
+        &call(&s.app, "GET", "/api/v1/stream", Some(&dt), None).await,
+        403,
+        None,
+        None,
+    );
+    let req = axum::http::Request::get(format!("/api/v1/stream?token={ADMIN}"))
+        .body(Body::empty())
+        .unwrap();
+    let resp = tower::ServiceExt::oneshot(s.app.clone(), req)
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 200);
+    assert!(resp.headers()["content-type"]
+        .to_str()
+        .unwrap()
+        .starts_with("text/event-stream"));
+    let mut body = resp.into_body().into_data_stream();
+    let first = futures_util::StreamExt::next(&mut body)
+        .await
+        .unwrap()
+        .unwrap();
+    let text = String::from_utf8_lossy(&first);
+    assert!(
+        text.contains("event: position") && text.contains(&d) && text.contains("\"x\":3"),
+        "{text}"
+    );
+}
+
+#[tokio::test]
+async fn demo_walk_streams_trace_lines() {
+    let off = server(false);
+    let (d0, t0) = device(&off.app).await;
+    assert_error(
+        &call(
+            &off.app,
+            "GET",
+            &format!("/api/v1/demo/walk?device={d0}"),
+            Some(&t0),
+            None,
+        )
+        .await,
+        404,
+        None,
+        None,
+    );
+    let s = server(true);
+    let (d, dt) = device(&s.app).await;
+    let (_, et) = device(&s.app).await;
+    assert_error(
+        &call(&s.app, "GET", "/api/v1/demo/walk", Some(&dt), None).await,
+        400,
+        Some("device"),
+        None,
+    );
+    assert_error(
+        &call(
+            &s.app,
+            "GET",
+            &format!("/api/v1/demo/walk?device={d}"),
+            Some(&et),
+            None,
+        )
+        .await,
+        403,
+        None,
+        None,
+    );
+    let req = axum::http::Request::get(format!("/api/v1/demo/walk?device={d}&token={dt}"))
+        .body(Body::empty())
+        .unwrap();
+    let resp = tower::ServiceExt::oneshot(s.app.clone(), req)
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 200);
+    let mut body = resp.into_body().into_data_stream();
+    let mut text = String::new();
+    // The manual clock moves 50 ms per chunk: 2 s of walk.
+    for _ in 0..40 {
+        let c = futures_util::StreamExt::next(&mut body)
+            .await
+            .unwrap()
+            .unwrap();
+        text.push_str(&String::from_utf8_lossy(&c));
+    }
+    let events = tofu_core::trace::parse_trace(&text).unwrap();
+    assert!(events
+        .iter()
+        .any(|e| matches!(e.kind, tofu_core::EventKind::TruthPosition { .. })));
+    assert!(events
+        .iter()
+        .any(|e| matches!(e.kind, tofu_core::EventKind::Accel(_))));
+    // Exactly the first 2 s of `tofu simulate` with the same seed and scenario.
+    let sim = tofu_core::sim::simulate(
+        0,
+        tofu_core::sim::Scenario::ThesisTestbed,
+        &Default::default(),
+    );
+    let last_t = events.last().unwrap().t;
+    let expect: Vec<_> = sim
+        .events
+        .iter()
+        .filter(|e| e.t <= last_t)
+        .cloned()
+        .collect();
+    assert_eq!(events, expect);
+}
+
+#[tokio::test]
+async fn rate_limit_cors_and_static_files() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("index.html"), "<h1>tofu</h1>").unwrap();
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.rate_limit_per_s = 2.0;
+    cfg.web_dir = dir.path().to_path_buf();
+    let s = server_with(cfg, false);
+    let (d, dt) = device(&s.app).await;
+    let url = format!("/api/v1/devices/{d}/track");
+    let codes: Vec<u16> = {
+        let mut v = Vec::new();
+        for _ in 0..6 {
+            v.push(
+                call(&s.app, "GET", &url, Some(&dt), None)
+                    .await
+                    .status
+                    .as_u16(),
+            );
+        }
+        v
+    };
+    assert_eq!(codes, [200, 200, 200, 200, 429, 429]);
+    s.clock.as_ref().unwrap().advance_to(T0 + 1.0);
+    assert_eq!(call(&s.app, "GET", &url, Some(&dt), None).await.status, 200);
+    let req = axum::http::Request::get("/healthz")
+        .header("origin", "https://evil.example")
+        .body(Body::empty())
+        .unwrap();
+    let resp = tower::ServiceExt::oneshot(s.app.clone(), req)
+        .await
+        .unwrap();
+    assert!(resp.headers().get("access-control-allow-origin").is_none());
+    let r = call(&s.app, "GET", "/", None, None).await;
+    assert_eq!(r.status, 200);
+    assert!(r.text.contains("<h1>tofu</h1>"));
+    assert_eq!(
+        call(&s.app, "GET", "/nope.js", None, None).await.status,
+        404
+    );
+}

@@ -1,0 +1,128 @@
+//! Helpers shared by the server tests (each test file includes this as a module).
+#![allow(dead_code)]
+
+use std::sync::Arc;
+
+use axum::body::Body;
+use axum::http::{HeaderMap, Request, StatusCode};
+use axum::Router;
+use serde_json::Value;
+use tofu::serve::app::{app, AppState, Shared};
+use tofu::serve::clock::{Clock, ManualClock, SystemClock};
+use tofu::serve::config::Config;
+use tofu::serve::store::SqliteStore;
+use tower::ServiceExt;
+
+pub const ADMIN: &str = "test-admin-token";
+/// Start of the manual clock, Unix s (2025-12-13).
+pub const T0: f64 = 1_765_621_234.0;
+
+pub struct TestServer {
+    pub state: Shared,
+    pub app: Router,
+    pub clock: Option<Arc<ManualClock>>,
+}
+
+/// A server on an in-memory store; a manual clock unless `real_clock`.
+pub fn server_with(cfg: Config, real_clock: bool) -> TestServer {
+    let store = Arc::new(SqliteStore::open(":memory:").unwrap());
+    let (clock, manual): (Arc<dyn Clock>, _) = if real_clock {
+        (Arc::new(SystemClock), None)
+    } else {
+        let c = Arc::new(ManualClock::new(T0));
+        (c.clone() as Arc<dyn Clock>, Some(c))
+    };
+    let state = AppState::with_store(cfg, store, clock).unwrap();
+    TestServer {
+        app: app(state.clone()),
+        state,
+        clock: manual,
+    }
+}
+
+pub fn server(demo: bool) -> TestServer {
+    server_with(Config::for_tests(demo, ADMIN), false)
+}
+
+pub struct Resp {
+    pub status: StatusCode,
+    pub headers: HeaderMap,
+    pub body: Value,
+    pub text: String,
+}
+
+pub async fn call_raw(
+    app: &Router,
+    method: &str,
+    uri: &str,
+    token: Option<&str>,
+    body: Body,
+) -> Resp {
+    let mut b = Request::builder()
+        .method(method)
+        .uri(uri)
+        .header("content-type", "application/json");
+    if let Some(t) = token {
+        b = b.header("authorization", format!("Bearer {t}"));
+    }
+    let resp = app.clone().oneshot(b.body(body).unwrap()).await.unwrap();
+    let status = resp.status();
+    let headers = resp.headers().clone();
+    let bytes = axum::body::to_bytes(resp.into_body(), 64 << 20)
+        .await
+        .unwrap();
+    let text = String::from_utf8_lossy(&bytes).into_owned();
+    Resp {
+        status,
+        headers,
+        body: serde_json::from_str(&text).unwrap_or(Value::Null),
+        text,
+    }
+}
+
+pub async fn call(
+    app: &Router,
+    method: &str,
+    uri: &str,
+    token: Option<&str>,
+    body: Option<Value>,
+) -> Resp {
+    let b = body.map_or_else(Body::empty, |v| Body::from(v.to_string()));
+    call_raw(app, method, uri, token, b).await
+}
+
+/// Registers a device: (id, token).
+pub async fn device(app: &Router) -> (String, String) {
+    let r = call(app, "POST", "/api/v1/devices", None, None).await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+    (
+        r.body["id"].as_str().unwrap().to_string(),
+        r.body["token"].as_str().unwrap().to_string(),
+    )
+}
+
+/// Registers a site anchor: its token.
+pub async fn anchor(app: &Router, id: &str) -> String {
+    let r = call(
+        app,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(serde_json::json!({"id": id})),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+    r.body["token"].as_str().unwrap().to_string()
+}
+
+/// Asserts a 4xx error body naming `field` and `index`.
+pub fn assert_error(r: &Resp, status: u16, field: Option<&str>, index: Option<u64>) {
+    assert_eq!(r.status.as_u16(), status, "{}", r.text);
+    assert!(
+        r.body["error"].as_str().is_some_and(|e| !e.is_empty()),
+        "{}",
+        r.text
+    );
+    assert_eq!(r.body["field"].as_str(), field, "{}", r.text);
+    assert_eq!(r.body["index"].as_u64(), index, "{}", r.text);
+}
