@@ -36,7 +36,11 @@ fn ranges_of(v: &Value) -> Vec<AnchorRange> {
 async fn run(seed: u64) -> (f64, f64, usize) {
     // `tofu replay --mode ondemand --threshold-m 1` (a tighter threshold than the 1.5 m
     // default, so that one default walk asks for more than 10 fixes).
-    let opts = ReplayOptions { mode: Mode::Ondemand, threshold_m: 1.0, ..Default::default() };
+    let opts = ReplayOptions {
+        mode: Mode::Ondemand,
+        threshold_m: 1.0,
+        ..Default::default()
+    };
     let sim = simulate(seed, Scenario::ThesisTestbed, &SimOptions::default());
     let reference = replay(&sim.events, &sim.site, &opts).unwrap();
     let ref_mean = evaluate(&sim.events, &reference.rows).mean_m;
@@ -61,9 +65,15 @@ async fn run(seed: u64) -> (f64, f64, usize) {
         if let Some((arrive, status, body, t_resp)) = pending.take() {
             if arrive <= ev.t {
                 let (ranges, before) = if status == 200 {
-                    (ranges_of(&body["fix"]["ranges"]), body["fix"]["measured_s_before_response"].as_f64().unwrap())
+                    (
+                        ranges_of(&body["fix"]["ranges"]),
+                        body["fix"]["measured_s_before_response"].as_f64().unwrap(),
+                    )
                 } else {
-                    (ranges_of(&body["ranges"]), body["measured_s_before_response"].as_f64().unwrap_or(0.0))
+                    (
+                        ranges_of(&body["ranges"]),
+                        body["measured_s_before_response"].as_f64().unwrap_or(0.0),
+                    )
                 };
                 let t_m = t_resp - before;
                 let row = if tracker.estimate().is_some() {
@@ -71,7 +81,12 @@ async fn run(seed: u64) -> (f64, f64, usize) {
                 } else if status == 200 {
                     let f = &body["fix"];
                     let c = |i: usize, j: usize| f["cov"][i][j].as_f64().unwrap();
-                    tracker.apply_fix(t_m, f["x"].as_f64().unwrap(), f["y"].as_f64().unwrap(), [[c(0, 0), c(0, 1)], [c(1, 0), c(1, 1)]])
+                    tracker.apply_fix(
+                        t_m,
+                        f["x"].as_f64().unwrap(),
+                        f["y"].as_f64().unwrap(),
+                        [[c(0, 0), c(0, 1)], [c(1, 0), c(1, 1)]],
+                    )
                 } else {
                     None
                 };
@@ -91,11 +106,19 @@ async fn run(seed: u64) -> (f64, f64, usize) {
             assert!(r.status == 200 || r.status == 503, "{}", r.text);
             fixes += (r.status == 200) as usize;
             let t_resp = clock.now_walk(T0);
-            pending = Some((t_resp + opts.network_delay_s, r.status.as_u16(), r.body, t_resp));
+            pending = Some((
+                t_resp + opts.network_delay_s,
+                r.status.as_u16(),
+                r.body,
+                t_resp,
+            ));
         }
     }
     let served = evaluate(&sim.events, &rows).mean_m;
-    eprintln!("seed {seed}: replay requested {} fixes, applied {}", reference.summary.fixes_requested, reference.summary.fixes_applied);
+    eprintln!(
+        "seed {seed}: replay requested {} fixes, applied {}",
+        reference.summary.fixes_requested, reference.summary.fixes_applied
+    );
     (served, ref_mean, fixes)
 }
 
@@ -115,6 +138,9 @@ async fn served_ondemand_fixes_are_as_good_as_the_core_replay() {
         let (served, reference, fixes) = run(seed).await;
         eprintln!("seed {seed}: served mean {served:.3} m over {fixes} fixes, replay ondemand mean {reference:.3} m");
         assert!(fixes >= 10, "only {fixes} fixes");
-        assert!(served.is_finite() && served <= 1.2 * reference, "seed {seed}: served {served:.3} m > 1.2 × replay {reference:.3} m");
+        assert!(
+            served.is_finite() && served <= 1.2 * reference,
+            "seed {seed}: served {served:.3} m > 1.2 × replay {reference:.3} m"
+        );
     }
 }

@@ -1,0 +1,291 @@
+//! Real-socket tests: the `tofu` binary as a child process on 127.0.0.1:0, anchors
+//! long-polling over TCP, and durability across SIGKILL.
+
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+use tofu::serve::client::HttpClient;
+
+const ADMIN: &str = "socket-test-admin";
+
+/// Starts `tofu serve` and waits (generously) for `listening on http://ADDR`.
+fn start(db: &str, extra: &[&str]) -> (Child, SocketAddr) {
+    let web = std::env::temp_dir();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tofu"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--web-dir"])
+        .arg(&web)
+        .args(extra)
+        .env("TOFU_ADMIN_TOKEN", ADMIN)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn tofu serve");
+    let out = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if let Some(a) = line.strip_prefix("listening on http://") {
+                let _ = tx.send(a.trim().to_string());
+            }
+        }
+    });
+    let addr = rx
+        .recv_timeout(Duration::from_secs(60))
+        .expect("server did not start");
+    (child, addr.parse().unwrap())
+}
+
+async fn req(
+    c: &mut HttpClient,
+    m: &str,
+    p: &str,
+    tok: Option<&str>,
+    body: Option<Value>,
+) -> (u16, Value) {
+    let b = body.map(|v| v.to_string());
+    let r = c.request(m, p, tok, b.as_deref()).await.expect("http");
+    (r.status, r.json())
+}
+
+/// Ideal echoes (no noise) for a device at `p`: `ref0 + d / (metres per cycle)`.
+fn echoes_for(
+    site: &tofu_core::site::Site,
+    anchor: &str,
+    device: &str,
+    p: (f64, f64),
+    t0: f64,
+) -> Vec<Value> {
+    let a = site.anchor(anchor).unwrap();
+    let dz = a.z - 1.2;
+    let d = ((p.0 - a.x).powi(2) + (p.1 - a.y).powi(2) + dz * dz).sqrt();
+    let mpc = site.tof.metres_per_cycle();
+    (0..40)
+        .map(|i| {
+            let rate = [1.0, 2.0, 5.5, 11.0][i % 4];
+            let ref0 = site.tof.ref0_for(rate).unwrap();
+            json!({"device": device, "t": t0 + 0.001 * i as f64, "rate_mbps": rate, "cycles": (ref0 + d / mpc).round()})
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn end_to_end_with_long_polling_anchors() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("e2e.db");
+    let (mut child, addr) = start(db.to_str().unwrap(), &["--cycle-s", "5"]);
+    let mut c = HttpClient::new(addr);
+    let (st, site_json) = req(&mut c, "GET", "/api/v1/site", None, None).await;
+    assert_eq!(st, 200);
+    let site: tofu_core::site::Site = serde_json::from_value(site_json).unwrap();
+    let (st, dev) = req(&mut c, "POST", "/api/v1/devices", None, None).await;
+    assert_eq!(st, 201);
+    let (id, dtok) = (
+        dev["id"].as_str().unwrap().to_string(),
+        dev["token"].as_str().unwrap().to_string(),
+    );
+    let truth = (4.0, -12.0);
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut anchors = Vec::new();
+    for a in &site.anchors {
+        let (st, r) = req(
+            &mut c,
+            "POST",
+            "/api/v1/anchors",
+            Some(ADMIN),
+            Some(json!({"id": a.id})),
+        )
+        .await;
+        assert_eq!(st, 201);
+        let tok = r["token"].as_str().unwrap().to_string();
+        let poll = format!("/api/v1/anchors/{}/ranging-requests", a.id);
+        let (st, _) = req(
+            &mut c,
+            "GET",
+            &format!("{poll}?timeout_s=0"),
+            Some(&tok),
+            None,
+        )
+        .await;
+        assert_eq!(st, 200);
+        let (site, aid, stop) = (site.clone(), a.id.clone(), stop.clone());
+        anchors.push(tokio::spawn(async move {
+            let mut c = HttpClient::new(addr);
+            let mut answered = 0;
+            while !stop.load(Ordering::Relaxed) {
+                let (st, r) = req(
+                    &mut c,
+                    "GET",
+                    &format!("{poll}?timeout_s=1"),
+                    Some(&tok),
+                    None,
+                )
+                .await;
+                assert_eq!(st, 200, "{r}");
+                for q in r["requests"].as_array().unwrap() {
+                    let dev = q["device"].as_str().unwrap();
+                    let m = echoes_for(&site, &aid, dev, truth, q["t_start"].as_f64().unwrap());
+                    let (st, r) = req(
+                        &mut c,
+                        "POST",
+                        "/api/v1/measurements",
+                        Some(&tok),
+                        Some(json!({"anchor": aid, "measurements": m})),
+                    )
+                    .await;
+                    assert_eq!(st, 200, "{r}");
+                    answered += 1;
+                }
+            }
+            answered
+        }));
+    }
+    for _ in 0..3 {
+        let t = Instant::now();
+        let (st, r) = req(
+            &mut c,
+            "POST",
+            &format!("/api/v1/devices/{id}/fixes"),
+            Some(&dtok),
+            Some(json!({})),
+        )
+        .await;
+        assert_eq!(st, 200, "{r}");
+        assert!(
+            t.elapsed() < Duration::from_millis(4500),
+            "the cycle waited for its deadline although every anchor answered"
+        );
+        let f = &r["fix"];
+        assert_eq!(f["anchors_used"].as_array().unwrap().len(), 8, "{r}");
+        let err = (f["x"].as_f64().unwrap() - truth.0).hypot(f["y"].as_f64().unwrap() - truth.1);
+        assert!(err < 1.0, "fix {err:.2} m off: {r}");
+    }
+    stop.store(true, Ordering::Relaxed);
+    for a in anchors {
+        assert_eq!(a.await.unwrap(), 3);
+    }
+    let (st, tr) = req(
+        &mut c,
+        "GET",
+        &format!("/api/v1/devices/{id}/track"),
+        Some(&dtok),
+        None,
+    )
+    .await;
+    assert_eq!(st, 200);
+    assert_eq!(tr["fixes"].as_array().unwrap().len(), 3);
+    assert_eq!(tr["echoes_requested"], 3 * 8 * 40);
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_acknowledged_echo_survives_sigkill() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("durable.db");
+    let dbs = db.to_str().unwrap().to_string();
+    // Rate limit off: four uploaders as fast as they can go.
+    let (mut child, addr) = start(&dbs, &["--rate-limit", "0"]);
+    let mut c = HttpClient::new(addr);
+    let (_, dev) = req(&mut c, "POST", "/api/v1/devices", None, None).await;
+    let device = dev["id"].as_str().unwrap().to_string();
+    let dtok = dev["token"].as_str().unwrap().to_string();
+    let (st, a) = req(
+        &mut c,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(json!({"id": "A1"})),
+    )
+    .await;
+    assert_eq!(st, 201);
+    let atok = a["token"].as_str().unwrap().to_string();
+    let t0 = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+        - 10_000.0;
+    // Four uploaders; each echo has a unique time. Killed while they are in flight.
+    let mut tasks = Vec::new();
+    for k in 0..4 {
+        let (atok, device) = (atok.clone(), device.clone());
+        tasks.push(tokio::spawn(async move {
+            let mut c = HttpClient::new(addr);
+            let mut acked = Vec::new();
+            for b in 0..100_000u64 {
+                let ts: Vec<f64> = (0..20)
+                    .map(|i| t0 + (k as f64) * 1000.0 + (b * 20 + i) as f64 * 1e-5)
+                    .collect();
+                let m: Vec<Value> = ts
+                    .iter()
+                    .map(|t| json!({"device": device, "t": t, "rate_mbps": 11, "cycles": 19050}))
+                    .collect();
+                let body = json!({"anchor": "A1", "measurements": m}).to_string();
+                match c
+                    .request("POST", "/api/v1/measurements", Some(&atok), Some(&body))
+                    .await
+                {
+                    Ok(r) if r.status == 200 => acked.extend(ts),
+                    Ok(r) => panic!("upload failed: {} {}", r.status, r.body),
+                    Err(_) => break, // the server is gone
+                }
+            }
+            acked
+        }));
+    }
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let mut acked = Vec::new();
+    for t in tasks {
+        acked.extend(t.await.unwrap());
+    }
+    assert!(
+        acked.len() >= 100,
+        "only {} echoes acknowledged before the kill",
+        acked.len()
+    );
+    // Restart on the same database: registrations are still there.
+    let (mut child, addr) = start(&dbs, &[]);
+    let mut c = HttpClient::new(addr);
+    let (st, _) = req(
+        &mut c,
+        "GET",
+        &format!("/api/v1/devices/{device}/track"),
+        Some(&dtok),
+        None,
+    )
+    .await;
+    assert_eq!(st, 200, "the device token did not survive the restart");
+    let (st, _) = req(
+        &mut c,
+        "GET",
+        "/api/v1/anchors/A1/ranging-requests?timeout_s=0",
+        Some(&atok),
+        None,
+    )
+    .await;
+    assert_eq!(st, 200, "the anchor token did not survive the restart");
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let store = tofu::serve::store::SqliteStore::open(&dbs).unwrap();
+    // Rows are keyed by their time in µs after t0 (JSON number parsing may move the last bit).
+    let key = |t: f64| ((t - t0) * 1e6).round() as i64;
+    let stored: std::collections::HashSet<i64> =
+        tofu::serve::store::Store::echoes(&store, Some("A1"))
+            .unwrap()
+            .iter()
+            .map(|r| key(r.t))
+            .collect();
+    let missing = acked.iter().filter(|t| !stored.contains(&key(**t))).count();
+    eprintln!(
+        "{} echoes acknowledged, {} stored, {missing} acknowledged but missing",
+        acked.len(),
+        stored.len()
+    );
+    assert_eq!(missing, 0);
+}
