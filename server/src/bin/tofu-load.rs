@@ -31,6 +31,7 @@ struct Args {
     fix_every_s: f64,
     duration_s: f64,
     startup: Option<String>,
+    sync: tofu::serve::store::Durability,
 }
 
 fn parse_args() -> Result<Args> {
@@ -43,6 +44,7 @@ fn parse_args() -> Result<Args> {
         fix_every_s: 2.0,
         duration_s: 20.0,
         startup: None,
+        sync: Default::default(),
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -56,8 +58,9 @@ fn parse_args() -> Result<Args> {
             "--fix-every-s" => a.fix_every_s = v()?.parse()?,
             "--duration-s" => a.duration_s = v()?.parse()?,
             "--startup" => a.startup = Some(v()?),
+            "--sync" => a.sync = v()?.parse().map_err(anyhow::Error::msg)?,
             "-h" | "--help" => {
-                println!("tofu-load [--addr HOST:PORT --admin-token T] [--anchors 8] [--echoes-per-s 400] [--devices 200] [--fix-every-s 2] [--duration-s 20] | --startup PATH/TO/tofu");
+                println!("tofu-load [--addr HOST:PORT --admin-token T] [--anchors 8] [--echoes-per-s 400] [--devices 200] [--fix-every-s 2] [--duration-s 20] [--sync full|normal] | --startup PATH/TO/tofu");
                 std::process::exit(0);
             }
             _ => bail!("unknown argument {k}"),
@@ -106,7 +109,14 @@ async fn startup(tofu: &str) -> Result<()> {
     for _ in 0..5 {
         let t0 = Instant::now();
         let mut child = tokio::process::Command::new(tofu)
-            .args(["serve", "--demo", "--addr", "127.0.0.1:0", "--db", ":memory:"])
+            .args([
+                "serve",
+                "--demo",
+                "--addr",
+                "127.0.0.1:0",
+                "--db",
+                ":memory:",
+            ])
             .env("TOFU_ADMIN_TOKEN", "startup")
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::null())
@@ -121,7 +131,10 @@ async fn startup(tofu: &str) -> Result<()> {
                 bail!("server exited: {text}");
             }
             text.push_str(&String::from_utf8_lossy(&buf[..n]));
-            if let Some(l) = text.lines().find_map(|l| l.strip_prefix("listening on http://")) {
+            if let Some(l) = text
+                .lines()
+                .find_map(|l| l.strip_prefix("listening on http://"))
+            {
                 break l.trim().parse()?;
             }
         };
@@ -133,16 +146,32 @@ async fn startup(tofu: &str) -> Result<()> {
             bail!("healthz {}", r.status);
         }
         // A first fix from the virtual testbed.
-        let d = c.request("POST", "/api/v1/devices", None, None).await?.json();
-        let (id, tok) = (d["id"].as_str().unwrap_or(""), d["token"].as_str().unwrap_or(""));
-        let f = c.request("POST", &format!("/api/v1/devices/{id}/fixes"), Some(tok), Some("{}")).await?;
+        let d = c
+            .request("POST", "/api/v1/devices", None, None)
+            .await?
+            .json();
+        let (id, tok) = (
+            d["id"].as_str().unwrap_or(""),
+            d["token"].as_str().unwrap_or(""),
+        );
+        let f = c
+            .request(
+                "POST",
+                &format!("/api/v1/devices/{id}/fixes"),
+                Some(tok),
+                Some("{}"),
+            )
+            .await?;
         let first_fix = t0.elapsed().as_secs_f64();
         child.kill().await?;
         println!("startup: listening after {listening:.3} s, /healthz 200 after {ready:.3} s, first fix ({}) after {first_fix:.3} s", f.status);
         times.push(ready);
     }
     let worst = times.iter().copied().fold(0.0, f64::max);
-    println!("startup: worst time to ready over {} runs: {worst:.3} s", times.len());
+    println!(
+        "startup: worst time to ready over {} runs: {worst:.3} s",
+        times.len()
+    );
     Ok(())
 }
 
@@ -161,11 +190,15 @@ async fn main() -> Result<()> {
             let mut cfg = tofu::serve::config::Config::for_tests(true, &a.admin_token);
             cfg.db = db.to_string_lossy().into_owned();
             cfg.rate_limit_per_s = 100.0;
+            cfg.sync = a.sync;
             let state = tofu::serve::app::AppState::new(cfg).map_err(anyhow::Error::msg)?;
             let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
             let addr = listener.local_addr()?;
             tokio::spawn(async move { axum::serve(listener, tofu::serve::app::app(state)).await });
-            println!("in-process server on http://{addr}, database {}", db.display());
+            println!(
+                "in-process server on http://{addr}, database {}",
+                db.display()
+            );
             addr
         }
     };
@@ -184,7 +217,10 @@ async fn main() -> Result<()> {
             bail!("device registration: {} {}", r.status, r.body);
         }
         let v = r.json();
-        let (id, tok) = (v["id"].as_str().unwrap_or("").to_string(), v["token"].as_str().unwrap_or("").to_string());
+        let (id, tok) = (
+            v["id"].as_str().unwrap_or("").to_string(),
+            v["token"].as_str().unwrap_or("").to_string(),
+        );
         start_walk(addr, &id, &tok).await?;
         devices.push((id, tok));
     }
@@ -198,7 +234,14 @@ async fn main() -> Result<()> {
     let mut anchors = Vec::new();
     for i in 0..a.anchors {
         let id = anchor_ids[i % anchor_ids.len()].clone();
-        let r = c.request("POST", "/api/v1/anchors", Some(&a.admin_token), Some(&json!({"id": id}).to_string())).await?;
+        let r = c
+            .request(
+                "POST",
+                "/api/v1/anchors",
+                Some(&a.admin_token),
+                Some(&json!({"id": id}).to_string()),
+            )
+            .await?;
         if r.status != 201 {
             bail!("anchor registration: {} {}", r.status, r.body);
         }
@@ -214,13 +257,19 @@ async fn main() -> Result<()> {
     let upload_lat = Arc::new(Mutex::new(Vec::<f64>::new()));
     let fix_compute = Arc::new(Mutex::new(Vec::<f64>::new()));
     let fix_total = Arc::new(Mutex::new(Vec::<f64>::new()));
+    let fix_store = Arc::new(Mutex::new(Vec::<f64>::new()));
     let t_start = Instant::now();
     let deadline = t_start + Duration::from_secs_f64(a.duration_s);
     let mut tasks = Vec::new();
     let device_ids: Arc<Vec<String>> = Arc::new(recorded);
     for (k, (id, tok)) in anchors.into_iter().enumerate() {
-        let (errors, first_error, echoes_ok, upload_lat, device_ids) =
-            (errors.clone(), first_error.clone(), echoes_ok.clone(), upload_lat.clone(), device_ids.clone());
+        let (errors, first_error, echoes_ok, upload_lat, device_ids) = (
+            errors.clone(),
+            first_error.clone(),
+            echoes_ok.clone(),
+            upload_lat.clone(),
+            device_ids.clone(),
+        );
         let per_batch = (a.echoes_per_s / 10).max(1);
         tasks.push(tokio::spawn(async move {
             let mut c = HttpClient::new(addr);
@@ -253,8 +302,13 @@ async fn main() -> Result<()> {
         }));
     }
     for (j, (id, tok)) in devices.into_iter().enumerate() {
-        let (errors, first_error, fix_compute, fix_total) =
-            (errors.clone(), first_error.clone(), fix_compute.clone(), fix_total.clone());
+        let (errors, first_error, fix_compute, fix_total, fix_store) = (
+            errors.clone(),
+            first_error.clone(),
+            fix_compute.clone(),
+            fix_total.clone(),
+            fix_store.clone(),
+        );
         let every = a.fix_every_s;
         let phase = every * j as f64 / a.devices.max(1) as f64;
         tasks.push(tokio::spawn(async move {
@@ -271,10 +325,17 @@ async fn main() -> Result<()> {
                 match c.request("POST", &url, Some(&tok), Some("{}")).await {
                     Ok(r) if r.status == 200 => {
                         fix_total.lock().unwrap().push(t0.elapsed().as_secs_f64());
-                        let compute = r
-                            .header("server-timing")
-                            .and_then(|h| h.split(',').find_map(|p| p.trim().strip_prefix("compute;dur=")))
-                            .and_then(|v| v.parse::<f64>().ok());
+                        let timing = |name: &str| {
+                            r.header("server-timing")
+                                .and_then(|h| {
+                                    h.split(',').find_map(|p| p.trim().strip_prefix(name))
+                                })
+                                .and_then(|v| v.parse::<f64>().ok())
+                        };
+                        let compute = timing("compute;dur=");
+                        if let Some(ms) = timing("store;dur=") {
+                            fix_store.lock().unwrap().push(ms / 1e3);
+                        }
                         match compute {
                             Some(ms) => fix_compute.lock().unwrap().push(ms / 1e3),
                             None => {
@@ -284,7 +345,10 @@ async fn main() -> Result<()> {
                     }
                     other => {
                         errors.fetch_add(1, Ordering::Relaxed);
-                        first_error.lock().unwrap().get_or_insert(format!("fix: {other:?}"));
+                        first_error
+                            .lock()
+                            .unwrap()
+                            .get_or_insert(format!("fix: {other:?}"));
                     }
                 }
             }
@@ -298,6 +362,7 @@ async fn main() -> Result<()> {
     let mut ul = upload_lat.lock().unwrap().clone();
     let mut fc = fix_compute.lock().unwrap().clone();
     let mut ft = fix_total.lock().unwrap().clone();
+    let mut fs = fix_store.lock().unwrap().clone();
     let e = errors.load(Ordering::Relaxed);
     println!("elapsed {elapsed:.1} s, errors {e}");
     if let Some(m) = first_error.lock().unwrap().as_ref() {
@@ -321,8 +386,15 @@ async fn main() -> Result<()> {
         1e3 * pct(&mut ft, 50.0),
         1e3 * pct(&mut ft, 99.0)
     );
+    println!(
+        "fixes: of which waiting for the commit of the fix and its echoes p50 {:.2} ms p99 {:.2} ms",
+        1e3 * pct(&mut fs, 50.0),
+        1e3 * pct(&mut fs, 99.0)
+    );
     for l in metrics.lines().filter(|l| {
-        l.starts_with("tofu_fixes_computed_total") || l.starts_with("tofu_echoes_") || l.starts_with("tofu_ranging_cycles_total")
+        l.starts_with("tofu_fixes_computed_total")
+            || l.starts_with("tofu_echoes_")
+            || l.starts_with("tofu_ranging_cycles_total")
     }) {
         println!("server metric: {l}");
     }

@@ -42,6 +42,10 @@ pub struct ServeArgs {
     /// Requests per second allowed per token (token bucket; burst twice this); 0 disables.
     #[arg(long, env = "TOFU_RATE_LIMIT", default_value_t = 100.0)]
     pub rate_limit: f64,
+    /// Durability of a 2xx: `full` (WAL fsynced at every group commit: survives power loss)
+    /// or `normal` (WAL written: survives a crash or SIGKILL of the server, not power loss).
+    #[arg(long, env = "TOFU_SYNC", default_value = "full")]
+    pub sync: crate::serve::store::Durability,
     /// Allow this origin cross-origin (CORS is closed by default); may be repeated.
     #[arg(long, env = "TOFU_CORS_ORIGIN")]
     pub cors_origin: Vec<String>,

@@ -66,7 +66,7 @@ pub type Shared = Arc<AppState>;
 impl AppState {
     /// Opens the store named in the config and loads registrations.
     pub fn new(config: Config) -> Result<Shared, String> {
-        let store: Arc<dyn Store> = Arc::new(SqliteStore::open(&config.db)?);
+        let store: Arc<dyn Store> = Arc::new(SqliteStore::open_with(&config.db, config.sync)?);
         Self::with_store(config, store, Arc::new(SystemClock))
     }
 

@@ -26,6 +26,8 @@ pub struct Config {
     pub demo: bool,
     /// Demo walker seed.
     pub seed: u64,
+    /// SQLite durability.
+    pub sync: crate::serve::store::Durability,
     /// Demo scenario.
     pub scenario: Scenario,
     /// Only the admin registers devices.
@@ -70,6 +72,7 @@ impl Config {
             demo: a.demo,
             seed: a.seed,
             scenario: a.scenario,
+            sync: a.sync,
             closed_registration: a.closed_registration,
             admin_token,
             admin_token_generated: generated,
@@ -89,6 +92,7 @@ impl Config {
             demo,
             seed: 0,
             scenario: Scenario::ThesisTestbed,
+            sync: Default::default(),
             closed_registration: false,
             admin_token: admin_token.into(),
             admin_token_generated: false,

@@ -151,3 +151,51 @@ impl Demo {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tofu_core::sim::echoes::distance_3d;
+
+    #[test]
+    fn virtual_echoes_follow_the_walker_in_the_cycle_window() {
+        let demo = Demo::new(3, Scenario::ThesisTestbed);
+        let t_start = 1.7e9;
+        let dw = demo.start("d", t_start);
+        let site = dw.walker.site().clone();
+        let mpc = site.tof.metres_per_cycle();
+        let t0 = t_start + 30.0;
+        let vc = demo.cycle("d", t0, 0.8);
+        assert!(vc.ranges.is_empty());
+        assert!(
+            vc.echoes.len() >= 5 * 40 && vc.echoes.len() <= 8 * 40,
+            "{}",
+            vc.echoes.len()
+        );
+        assert!(vc
+            .echoes
+            .iter()
+            .all(|(t, _)| (t0..t0 + 0.8 + 1e-9).contains(t)));
+        // Per anchor, the median echo at 11 Mb/s sits near the true 3D distance.
+        let truth = dw.walker.truth();
+        for a in &site.anchors {
+            let mut c: Vec<f64> = vc
+                .echoes
+                .iter()
+                .filter(|(_, e)| e.anchor == a.id && e.rate_mbps == 11.0)
+                .map(|(_, e)| e.cycles)
+                .collect();
+            if c.is_empty() {
+                continue; // dropout
+            }
+            c.sort_by(f64::total_cmp);
+            let d_true = distance_3d(truth.position_at(30.4), a);
+            let ref0 = site.tof.ref0_for(11.0).unwrap();
+            let d = (c[c.len() / 2] - ref0) * mpc;
+            assert!((d - d_true).abs() < 4.0, "{}: {d:.2} vs {d_true:.2}", a.id);
+        }
+        // A second device has its own walker and echo stream.
+        let other = demo.cycle("e", t0, 0.8);
+        assert_ne!(other.echoes, vc.echoes);
+    }
+}

@@ -181,6 +181,28 @@ CREATE TABLE motion (
     heading_rad REAL);
 "#];
 
+/// When a COMMIT returns (SQLite `synchronous` in WAL mode).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Durability {
+    /// After the WAL is fsynced: a 2xx survives a power loss (one fsync per group commit).
+    #[default]
+    Full,
+    /// After the WAL is written (fsync at checkpoints only): a 2xx survives the server being
+    /// killed (SIGKILL, crash), not a power loss or kernel crash.
+    Normal,
+}
+
+impl std::str::FromStr for Durability {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "full" => Ok(Durability::Full),
+            "normal" => Ok(Durability::Normal),
+            _ => Err(format!("unknown sync `{s}` (full, normal)")),
+        }
+    }
+}
+
 struct Job {
     op: WriteOp,
     done: oneshot::Sender<Result<(), StoreError>>,
@@ -197,14 +219,24 @@ fn e2s(e: rusqlite::Error) -> StoreError {
 }
 
 impl SqliteStore {
-    /// Opens (creating and migrating) the database at `path`; `:memory:` for a throwaway one.
+    /// Opens (creating and migrating) the database at `path` with `synchronous=FULL`;
+    /// `:memory:` for a throwaway one.
     pub fn open(path: &str) -> Result<Self, StoreError> {
+        Self::open_with(path, Durability::Full)
+    }
+
+    /// Opens with a chosen durability (see [`Durability`]).
+    pub fn open_with(path: &str, sync: Durability) -> Result<Self, StoreError> {
         let conn = Connection::open(path).map_err(e2s)?;
         conn.busy_timeout(std::time::Duration::from_secs(10))
             .map_err(e2s)?;
         conn.pragma_update(None, "journal_mode", "WAL")
             .map_err(e2s)?;
-        conn.pragma_update(None, "synchronous", "FULL")
+        let level = match sync {
+            Durability::Full => "FULL",
+            Durability::Normal => "NORMAL",
+        };
+        conn.pragma_update(None, "synchronous", level)
             .map_err(e2s)?;
         conn.pragma_update(None, "foreign_keys", "ON")
             .map_err(e2s)?;
@@ -276,21 +308,36 @@ fn writer(conn: Arc<Mutex<Connection>>, mut rx: mpsc::UnboundedReceiver<Job>) {
     }
 }
 
+/// Rows per multi-row INSERT (7 parameters each, far below SQLite's limit).
+const ECHO_CHUNK: usize = 64;
+
 fn insert_echoes(c: &Connection, rows: &[EchoRow]) -> rusqlite::Result<()> {
-    let mut st = c.prepare_cached(
-        "INSERT INTO tof_echoes (anchor, device, t, rate_mbps, cycles, source, cycle)
-         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
-    )?;
-    for r in rows {
-        st.execute(params![
-            r.anchor,
-            r.device,
-            r.t,
-            r.rate_mbps,
-            r.cycles,
-            r.source,
-            r.cycle.map(|c| c as i64)
-        ])?;
+    let sql = |n: usize| {
+        let mut q = String::from(
+            "INSERT INTO tof_echoes (anchor, device, t, rate_mbps, cycles, source, cycle) VALUES ",
+        );
+        for i in 0..n {
+            if i > 0 {
+                q.push(',');
+            }
+            q.push_str("(?,?,?,?,?,?,?)");
+        }
+        q
+    };
+    for chunk in rows.chunks(ECHO_CHUNK) {
+        let mut st = c.prepare_cached(&sql(chunk.len()))?;
+        let mut k = 1;
+        for r in chunk {
+            st.raw_bind_parameter(k, &r.anchor)?;
+            st.raw_bind_parameter(k + 1, &r.device)?;
+            st.raw_bind_parameter(k + 2, r.t)?;
+            st.raw_bind_parameter(k + 3, r.rate_mbps)?;
+            st.raw_bind_parameter(k + 4, r.cycles)?;
+            st.raw_bind_parameter(k + 5, r.source)?;
+            st.raw_bind_parameter(k + 6, r.cycle.map(|c| c as i64))?;
+            k += 7;
+        }
+        st.raw_execute()?;
     }
     Ok(())
 }

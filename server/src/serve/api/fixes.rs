@@ -93,7 +93,12 @@ pub async fn request_fix(
         .unwrap_or_else(|e| e.into_inner())
         .get(&id)
         .copied();
-    let fix = window_fix(&site, &ranges, guess, &s.ranging);
+    let mut fix = window_fix(&site, &ranges, guess, &s.ranging);
+    if fix.is_err() && guess.is_some() {
+        // The last fix may be far from here (a long pause between requests): try the
+        // solver's own start.
+        fix = window_fix(&site, &ranges, None, &s.ranging);
+    }
     let ranges_json: Vec<Value> = ranges
         .iter()
         .map(|r| json!({"anchor": r.anchor, "distance_m": r.distance_m, "std_m": r.std_m}))
@@ -125,11 +130,13 @@ pub async fn request_fix(
         Err(e) => row.error = Some(e.to_string()),
     }
     row.t_response = s.clock.now();
+    let store0 = Instant::now();
     s.store
         .write(WriteOp::Fix(row, virtual_rows))
         .await
         .map_err(ApiError::store)?
         .map_err(ApiError::store)?;
+    let stored = store0.elapsed();
     let measured_before = (s.clock.now() - t_m).max(0.0);
     let (status, body) = match fix {
         Ok(f) => {
@@ -174,9 +181,10 @@ pub async fn request_fix(
         .observe(compute.as_secs_f64());
     let mut resp = (status, Json(body)).into_response();
     let timing = format!(
-        "compute;dur={:.3}, cycle;dur={:.3}",
+        "compute;dur={:.3}, cycle;dur={:.3}, store;dur={:.3}",
         compute.as_secs_f64() * 1e3,
-        waited.as_secs_f64() * 1e3
+        waited.as_secs_f64() * 1e3,
+        stored.as_secs_f64() * 1e3
     );
     if let Ok(h) = HeaderValue::from_str(&timing) {
         resp.headers_mut().insert("server-timing", h);
