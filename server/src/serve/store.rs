@@ -241,12 +241,32 @@ impl SqliteStore {
         conn.pragma_update(None, "foreign_keys", "ON")
             .map_err(e2s)?;
         migrate(&conn)?;
+        let alive = Arc::new(std::sync::atomic::AtomicBool::new(true));
+        if path != ":memory:" && !path.is_empty() {
+            // Checkpoints run beside the writer (PASSIVE never blocks it), not inside a
+            // commit, where they stalled whole groups of requests.
+            conn.pragma_update(None, "wal_autocheckpoint", 0)
+                .map_err(e2s)?;
+            let ck = Connection::open(path).map_err(e2s)?;
+            ck.busy_timeout(std::time::Duration::from_secs(10))
+                .map_err(e2s)?;
+            std::thread::Builder::new()
+                .name("tofu-db-checkpoint".into())
+                .spawn({
+                    let alive = alive.clone();
+                    move || checkpointer(ck, alive)
+                })
+                .map_err(|e| e.to_string())?;
+        }
         let conn = Arc::new(Mutex::new(conn));
         let (tx, rx) = mpsc::unbounded_channel();
         let c2 = conn.clone();
         std::thread::Builder::new()
             .name("tofu-db-writer".into())
-            .spawn(move || writer(c2, rx))
+            .spawn(move || {
+                writer(c2, rx);
+                alive.store(false, std::sync::atomic::Ordering::Relaxed);
+            })
             .map_err(|e| e.to_string())?;
         Ok(Self { conn, tx })
     }
@@ -268,6 +288,16 @@ fn migrate(conn: &Connection) -> Result<(), StoreError> {
         .map_err(|e| format!("migration {}: {e}", i + 1))?;
     }
     Ok(())
+}
+
+/// Checkpoints the WAL into the database every 0.5 s, until the writer has stopped.
+fn checkpointer(c: Connection, alive: Arc<std::sync::atomic::AtomicBool>) {
+    while alive.load(std::sync::atomic::Ordering::Relaxed) {
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        if let Err(e) = c.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(())) {
+            tracing::warn!("WAL checkpoint failed: {e}");
+        }
+    }
 }
 
 /// The writer thread: group commit of everything queued.

@@ -99,6 +99,25 @@ pub async fn request_fix(
         // solver's own start.
         fix = window_fix(&site, &ranges, None, &s.ranging);
     }
+    if fix.is_err() && ranges.len() > 3 {
+        // One inconsistent range (multipath the filter let through) can stop the solver:
+        // leave each anchor out in turn and keep the fit with the smallest residuals.
+        let best = (0..ranges.len())
+            .filter_map(|i| {
+                let mut sub = ranges.clone();
+                sub.remove(i);
+                window_fix(&site, &sub, guess, &s.ranging).ok()
+            })
+            .min_by(|a, b| {
+                let rss = |f: &tofu_core::ranging::multilat::Fix| {
+                    f.residuals_m.iter().map(|r| r * r).sum::<f64>()
+                };
+                rss(a).total_cmp(&rss(b))
+            });
+        if let Some(f) = best {
+            fix = Ok(f);
+        }
+    }
     let ranges_json: Vec<Value> = ranges
         .iter()
         .map(|r| json!({"anchor": r.anchor, "distance_m": r.distance_m, "std_m": r.std_m}))
