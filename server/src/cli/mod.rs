@@ -7,6 +7,7 @@ pub mod files;
 pub mod import;
 pub mod monte_carlo;
 pub mod replay;
+pub mod serve;
 pub mod simulate;
 pub mod sweep;
 
@@ -39,6 +40,9 @@ pub enum Command {
     /// Generate a seeded site and trace (walker, phone sensors, ToF/FTM, GPS) and print
     /// what was injected and the posterior Cramér–Rao bound.
     Simulate(simulate::SimulateArgs),
+    /// Run the REST server (SQLite store, ranging cycles, fixes, web app; `--demo`: the
+    /// virtual testbed).
+    Serve(serve::ServeArgs),
 }
 
 /// Runs a parsed command line.
@@ -50,5 +54,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Calibrate(c) => calibrate::run(c),
         Command::Sweep(a) => sweep::run(a),
         Command::Simulate(a) => simulate::run(a),
+        Command::Serve(a) => serve::run(a),
     }
 }
