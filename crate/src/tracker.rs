@@ -50,10 +50,11 @@ impl Default for TrackerConfig {
             // heading source is 10.4° off on average after a leave-one-walk-out offset,
             // i.e. σ ≈ 10.4°/√(2/π) ≈ 13° for a Gaussian bias.
             bias_std_rad: 13f64.to_radians(),
-            // Per-walk stride ratios scatter by ≈ 15 % around a calibrated profile
+            // Per-walk stride ratios (walked ÷ truth distance) scatter with a sample std of
+            // 19 % of their mean on the six ILC walks
             // (tests/examples/ilc_diag.rs); an uncalibrated profile is 20–30 % long
             // (thesis §4.1), which calibration removes.
-            scale_std: 0.15,
+            scale_std: 0.19,
             still_after_s: 2.0,
             tick_s: 0.1,
             gates: Gates::default(),
