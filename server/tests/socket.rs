@@ -185,11 +185,18 @@ async fn end_to_end_with_long_polling_anchors() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_acknowledged_echo_survives_sigkill() {
+    // Both durability levels promise this (`normal` only loses data on power loss).
+    for sync in ["full", "normal"] {
+        sigkill_run(sync).await;
+    }
+}
+
+async fn sigkill_run(sync: &str) {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("durable.db");
     let dbs = db.to_str().unwrap().to_string();
     // Rate limit off: four uploaders as fast as they can go.
-    let (mut child, addr) = start(&dbs, &["--rate-limit", "0"]);
+    let (mut child, addr) = start(&dbs, &["--rate-limit", "0", "--sync", sync]);
     let mut c = HttpClient::new(addr);
     let (_, dev) = req(&mut c, "POST", "/api/v1/devices", None, None).await;
     let device = dev["id"].as_str().unwrap().to_string();

@@ -369,17 +369,18 @@ async fn main() -> Result<()> {
         println!("first error: {m}");
     }
     println!(
-        "ingest: {} echoes acknowledged ({:.0} echoes/s), {} batches, upload latency p50 {:.2} ms p99 {:.2} ms",
+        "ingest: {} echoes acknowledged ({:.0} echoes/s over the {} s load), {} batches, upload latency p50 {:.2} ms p99 {:.2} ms",
         echoes_ok.load(Ordering::Relaxed),
-        echoes_ok.load(Ordering::Relaxed) as f64 / elapsed,
+        echoes_ok.load(Ordering::Relaxed) as f64 / a.duration_s,
+        a.duration_s,
         ul.len(),
         1e3 * pct(&mut ul, 50.0),
         1e3 * pct(&mut ul, 99.0)
     );
     println!(
-        "fixes: {} ({:.1} fixes/s); server-side without the cycle wait p50 {:.2} ms p99 {:.2} ms max {:.2} ms; round trip p50 {:.1} ms p99 {:.1} ms",
+        "fixes: {} ({:.1} fixes/s over the load); server-side without the cycle wait p50 {:.2} ms p99 {:.2} ms max {:.2} ms; round trip p50 {:.1} ms p99 {:.1} ms",
         fc.len(),
-        fc.len() as f64 / elapsed,
+        fc.len() as f64 / a.duration_s,
         1e3 * pct(&mut fc, 50.0),
         1e3 * pct(&mut fc, 99.0),
         1e3 * pct(&mut fc, 100.0),
