@@ -51,10 +51,15 @@ export async function launch() {
   return { context, close };
 }
 
-/** Path of the native release `tofu` binary, built once if missing. */
+let built = false;
+/** Path of the native release `tofu` binary, (re)built once per test process so that it
+ * is never older than the core the page's wasm was built from. */
 export function tofuBin() {
   const bin = path.join(REPO, 'target', 'release', 'tofu');
-  if (!fs.existsSync(bin)) execFileSync('cargo', ['build', '--release', '-p', 'tofu'], { cwd: REPO, stdio: 'inherit' });
+  if (!built) {
+    execFileSync('cargo', ['build', '--release', '-p', 'tofu', '--bin', 'tofu'], { cwd: REPO, stdio: 'inherit' });
+    built = true;
+  }
   return bin;
 }
 

@@ -6,15 +6,13 @@
 import test from 'node:test';
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
-import path from 'node:path';
 import { spawn } from 'node:child_process';
-import { launch, SENSORS, tofuBin, hasDemoServer, tofu, tmpdir, parseCsv, feedTrace } from '../lib.mjs';
+import path from 'node:path';
+import { launch, SENSORS, tofuBin, tofu, tmpdir, parseCsv, feedTrace, REPO } from '../lib.mjs';
 
 const WALK_S = Number(process.env.TOFU_E2E_WALK_S || 60);
-const demo = hasDemoServer();
-
-test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', { skip: demo ? false : 'tofu serve --demo not in this build (server branch not merged): skipped' }, async () => {
-  const server = spawn(tofuBin(), ['serve', '--demo', '--addr', '127.0.0.1:0'], { stdio: ['ignore', 'pipe', 'inherit'], env: { ...process.env, TOFU_ADMIN_TOKEN: 'e2e-admin' } });
+test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', async () => {
+  const server = spawn(tofuBin(), ['serve', '--demo', '--addr', '127.0.0.1:0', '--db', ':memory:', '--web-dir', path.join(REPO, 'web')], { stdio: ['ignore', 'pipe', 'inherit'], env: { ...process.env, TOFU_ADMIN_TOKEN: 'e2e-admin' } });
   let br;
   try {
     const base = await new Promise((resolve, reject) => {
