@@ -12,6 +12,7 @@ pub mod steps_lopo;
 /// Panics with a clear message when the data is missing: tests that need it fail, never skip.
 pub fn data_dir() -> PathBuf {
     let dir = std::env::var_os("TOFU_DATA_DIR")
+        .filter(|v| !v.is_empty())
         .map(PathBuf::from)
         .unwrap_or_else(|| {
             PathBuf::from(env!("CARGO_MANIFEST_DIR"))
