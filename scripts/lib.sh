@@ -193,7 +193,14 @@ size_line() {
 # `<script type="module">`). Assumes ensure_wasm_toolchain and ensure_wasm_bindgen_cli.
 build_web() {
     local wasm out="$REPO_ROOT/web/pkg"
-    (cd "$REPO_ROOT" && wasm_cargo build --profile "$WASM_PROFILE" -p tofu-core --lib)
+    local flags="${RUSTFLAGS:-}"
+    if [ "$(wasm_route)" != rustup ]; then
+        # std is built from source on this route, so it can drop the panic-message
+        # machinery: a panic aborts (as panic = "abort" already does) without formatting a
+        # message. The core never panics by design; this saves ~27 KB (300 → 273 KB).
+        flags="$flags -Zunstable-options -Cpanic=immediate-abort"
+    fi
+    (cd "$REPO_ROOT" && RUSTFLAGS="$flags" wasm_cargo build --profile "$WASM_PROFILE" -p tofu-core --lib)
     wasm="$(wasm_target_dir)/$WASM_TARGET/$WASM_PROFILE/tofu_core.wasm"
     [ -f "$wasm" ] || die "build produced no $wasm"
     rm -rf "$out"
