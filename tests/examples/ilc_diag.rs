@@ -1,4 +1,7 @@
-//! Diagnostics of PDR on the ILC walks: per walk, steps, cadence, walked vs truth distance.
+//! Diagnostics of PDR on the ILC walks (Microsoft ILC 2.0 sample data, MIT): per walk and
+//! per waypoint segment, steps, cadence, walked vs truth distance and bearings.
+//! `AMP=0.5 TAU=0.1 cargo run --release -p tofu-tests --example ilc_diag` overrides the step
+//! detector's minimum amplitude (m/s²) and low-pass time constant (s).
 use tofu_core::calibrate::gait::{circular_mean, heading_offsets_from_truth, steps_of};
 use tofu_core::tracker::TrackerConfig;
 use tofu_core::Site;
@@ -51,6 +54,3 @@ fn main() {
         }
     }
 }
-
-#[allow(dead_code)]
-fn unused() {}
