@@ -20,6 +20,7 @@ pub mod error;
 pub mod evaluate;
 pub mod filter;
 pub mod pdr;
+pub mod policy;
 pub mod ranging;
 pub mod replay;
 pub mod sim;

@@ -8,6 +8,7 @@ use nalgebra::Matrix2;
 use crate::filter::delayed::{Gates, History, Input, MeasureReport, Measurement};
 use crate::filter::ekf::{Estimate, ProcessNoise, RangeObs, IDX_BIAS, IDX_SCALE};
 use crate::pdr::dead_reckoning::{PdrConfig, PdrFrontEnd, StepMotion};
+use crate::policy::FixRequests;
 use crate::site::{Frame, GaitParams, Site};
 
 /// Tracker parameters.
@@ -158,10 +159,8 @@ pub struct Tracker {
     freq_hz: f64,
     distance_walked_m: f64,
     history: History,
-    pending_since: Option<f64>,
-    last_request_t: Option<f64>,
+    requests: FixRequests,
     gated_in_row: u32,
-    fixes_requested: u64,
     fixes_applied: u64,
 }
 
@@ -184,10 +183,8 @@ impl Tracker {
             freq_hz: 0.0,
             distance_walked_m: 0.0,
             history: History::new(cfg.history_s),
-            pending_since: None,
-            last_request_t: None,
+            requests: FixRequests::default(),
             gated_in_row: 0,
-            fixes_requested: 0,
             fixes_applied: 0,
         }
     }
@@ -325,16 +322,11 @@ impl Tracker {
     /// `threshold_m`. Never while a request is pending, nor sooner than
     /// `min_request_interval_s` after the last one.
     pub fn wants_fix(&mut self, t: f64) -> bool {
-        if let Some(p) = self.pending_since {
-            if t - p < self.cfg.request_timeout_s {
-                return false;
-            }
-            self.pending_since = None; // timed out: dead reckoning goes on, ask again
-        }
-        if self
-            .last_request_t
-            .is_some_and(|l| t - l < self.cfg.min_request_interval_s)
-        {
+        if !self.requests.may_request(
+            t,
+            self.cfg.min_request_interval_s,
+            self.cfg.request_timeout_s,
+        ) {
             return false;
         }
         let Some(e) = self.est.as_ref() else {
@@ -342,11 +334,7 @@ impl Tracker {
         };
         // The uncertainty predicted to `t` without touching the filter: P_pos + q·dt·I.
         let unseen_motion = self.not_walking(t) && !self.pdr.accel_quiet();
-        let pw = if unseen_motion {
-            self.cfg.noise.pos_walk_moving_m_per_sqrt_s
-        } else {
-            self.cfg.noise.pos_walk_still_m_per_sqrt_s
-        };
+        let pw = self.cfg.noise.pos_walk_m_per_sqrt_s(unseen_motion);
         let dt = if t.is_finite() {
             (t - self.t_filter).max(0.0)
         } else {
@@ -358,19 +346,17 @@ impl Tracker {
 
     /// Records that a fix was requested at `t`.
     pub fn fix_requested(&mut self, t: f64) {
-        self.pending_since = Some(t);
-        self.last_request_t = Some(t);
-        self.fixes_requested += 1;
+        self.requests.requested(t);
     }
 
     /// Records that the pending request failed (timeout, offline, no anchors).
     pub fn fix_failed(&mut self) {
-        self.pending_since = None;
+        self.requests.settled();
     }
 
     /// Fix requests so far.
     pub fn fixes_requested(&self) -> u64 {
-        self.fixes_requested
+        self.requests.count()
     }
 
     /// Fixes (or range sets) applied so far.
@@ -405,7 +391,7 @@ impl Tracker {
     /// `cov` (m²). Initialises the tracker when it has no position. Returns a `fix` row
     /// when the fix was used.
     pub fn apply_fix(&mut self, t_m: f64, x: f64, y: f64, cov: [[f64; 2]; 2]) -> Option<TrackRow> {
-        self.pending_since = None;
+        self.requests.settled();
         let vals = [t_m, x, y, cov[0][0], cov[0][1], cov[1][0], cov[1][1]];
         if !vals.iter().all(|v| v.is_finite()) || cov[0][0] <= 0.0 || cov[1][1] <= 0.0 {
             return None;
@@ -420,7 +406,7 @@ impl Tracker {
             return None;
         }
         if self.est.is_none() {
-            self.init(t_m.max(self.t_last.min(t_m)), x, y, 1.0)?;
+            self.init(t_m, x, y, 1.0)?;
             if let Some(e) = self.est.as_mut() {
                 e.p.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
             }
@@ -461,7 +447,7 @@ impl Tracker {
     /// Needs a position (ranges alone cannot initialise with fewer than 3 anchors: use a
     /// fix first). Returns a `fix` row when at least one range was used.
     pub fn apply_ranges(&mut self, t_m: f64, ranges: &[RangeObs]) -> Option<TrackRow> {
-        self.pending_since = None;
+        self.requests.settled();
         if !t_m.is_finite() || ranges.is_empty() {
             return None;
         }
@@ -538,7 +524,7 @@ impl Tracker {
             speed_mps: v,
             heading_bias_rad: bias,
             stride_scale: scale,
-            fixes_requested: self.fixes_requested,
+            fixes_requested: self.requests.count(),
             fixes_applied: self.fixes_applied,
         }
     }

@@ -53,7 +53,10 @@ async fn run(seed: u64) -> (f64, f64, usize) {
     // Start the device's walker at T0 (walk t = 0), as `GET /api/v1/demo/walk` does (that
     // endpoint's stream is checked in api.rs; reading it here would move the manual clock).
     s.state.demo.as_ref().unwrap().start(&d, T0);
-    let tcfg = TrackerConfig { threshold_m: opts.threshold_m, ..TrackerConfig::default() };
+    let tcfg = TrackerConfig {
+        threshold_m: opts.threshold_m,
+        ..TrackerConfig::default()
+    };
     let mut tracker = Tracker::new(&sim.site, tcfg);
     let rcfg = RangingConfig::default();
     let mut rows = Vec::new();

@@ -13,7 +13,7 @@
 //!   walk between the two fixes is roughly straight; curved windows make the fit short.
 
 use crate::angle::wrap_pi;
-use crate::pdr::dead_reckoning::{PdrFrontEnd, StepMotion, StepSource};
+use crate::pdr::dead_reckoning::{PdrFrontEnd, StepMotion};
 use crate::pdr::gait::GaitSegment;
 use crate::site::Site;
 use crate::trace::{Event, EventKind};
@@ -30,23 +30,8 @@ const EARTH_RADIUS_M: f64 = 6_371_008.8;
 
 /// Runs the PDR front end over a trace and returns every step it would apply.
 pub fn steps_of(events: &[Event], site: &Site, cfg: &TrackerConfig) -> Vec<StepMotion> {
-    let mut pcfg = cfg.pdr;
-    if events.iter().any(|e| matches!(e.kind, EventKind::Step)) {
-        pcfg.step_source = StepSource::Platform;
-    }
-    let mut fe = PdrFrontEnd::new(pcfg, site.frame, site.gait);
-    let mut out = Vec::new();
-    for e in events {
-        match &e.kind {
-            EventKind::Accel(a) => out.extend(fe.accel(e.t, *a)),
-            EventKind::Gyro(w) => fe.gyro(e.t, *w),
-            EventKind::Mag(m) => fe.mag(e.t, *m),
-            EventKind::Orientation(q) => fe.orientation(e.t, *q),
-            EventKind::Step => out.extend(fe.platform_step(e.t)),
-            _ => {}
-        }
-    }
-    out
+    let mut fe = PdrFrontEnd::new(cfg.pdr.for_trace(events), site.frame, site.gait);
+    events.iter().filter_map(|e| fe.feed(e)).collect()
 }
 
 /// Steps whose time lies in (t0, t1].

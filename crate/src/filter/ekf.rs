@@ -74,6 +74,18 @@ impl Default for ProcessNoise {
     }
 }
 
+impl ProcessNoise {
+    /// The position random walk that applies, m/√s: the faster one while the accelerometer
+    /// shows motion without detected steps, else the slow one.
+    pub fn pos_walk_m_per_sqrt_s(&self, unseen_motion: bool) -> f64 {
+        if unseen_motion {
+            self.pos_walk_moving_m_per_sqrt_s
+        } else {
+            self.pos_walk_still_m_per_sqrt_s
+        }
+    }
+}
+
 impl Estimate {
     /// An estimate at `pos` with position std `pos_std_m`, heading-bias std `bias_std_rad`
     /// and stride-scale std `scale_std`.
@@ -156,11 +168,7 @@ impl Estimate {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return;
         }
-        let pw = if unseen_motion {
-            noise.pos_walk_moving_m_per_sqrt_s
-        } else {
-            noise.pos_walk_still_m_per_sqrt_s
-        };
+        let pw = noise.pos_walk_m_per_sqrt_s(unseen_motion);
         let qp = pw * pw * dt_s;
         self.p[(0, 0)] += qp;
         self.p[(1, 1)] += qp;

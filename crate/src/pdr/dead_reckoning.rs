@@ -9,6 +9,7 @@ use crate::pdr::cadence::Cadence;
 use crate::pdr::heading::{HeadingConfig, HeadingFilter};
 use crate::pdr::step::{StepDetector, StepDetectorConfig};
 use crate::site::{Frame, GaitParams};
+use crate::trace::{Event, EventKind};
 
 /// Where steps come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -32,6 +33,18 @@ pub struct PdrConfig {
     pub heading: HeadingConfig,
     /// Where steps come from.
     pub step_source: StepSource,
+}
+
+impl PdrConfig {
+    /// The config for replaying `events`: a recording that carries platform `step` events
+    /// uses them alone from the start (the detector would count the walk's first steps
+    /// before the first platform event arrives).
+    pub fn for_trace(mut self, events: &[Event]) -> Self {
+        if events.iter().any(|e| matches!(e.kind, EventKind::Step)) {
+            self.step_source = StepSource::Platform;
+        }
+        self
+    }
 }
 
 /// One step, ready for the filter.
@@ -137,6 +150,27 @@ impl PdrFrontEnd {
         self.platform_seen = true;
         let f = self.cadence.step(t);
         Some(self.motion(t, f))
+    }
+
+    /// Feeds any sensor event (other kinds are ignored); returns a step when one is applied.
+    pub fn feed(&mut self, ev: &Event) -> Option<StepMotion> {
+        match &ev.kind {
+            EventKind::Accel(a) => self.accel(ev.t, *a),
+            EventKind::Gyro(w) => {
+                self.gyro(ev.t, *w);
+                None
+            }
+            EventKind::Mag(m) => {
+                self.mag(ev.t, *m);
+                None
+            }
+            EventKind::Orientation(q) => {
+                self.orientation(ev.t, *q);
+                None
+            }
+            EventKind::Step => self.platform_step(ev.t),
+            _ => None,
+        }
     }
 
     fn motion(&self, t: f64, freq_hz: Option<f64>) -> StepMotion {

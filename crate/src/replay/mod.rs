@@ -260,7 +260,7 @@ impl Fusion {
                 t.distance_walked_m(),
             ),
             Fusion::Thesis(d) => (
-                d.fixes_requested,
+                d.fixes_requested(),
                 d.fixes_applied,
                 d.steps(),
                 d.distance_walked_m(),
@@ -286,9 +286,7 @@ pub fn replay(
     opts.validate()?;
     let mut cfg = opts.tracker;
     cfg.threshold_m = opts.threshold_m;
-    if events.iter().any(|e| matches!(e.kind, EventKind::Step)) {
-        cfg.pdr.step_source = crate::pdr::dead_reckoning::StepSource::Platform;
-    }
+    cfg.pdr = cfg.pdr.for_trace(events);
     let wins = windows(events, opts.cycle_s);
     let mut summary = Summary {
         ranging_measurements_available: wins.iter().map(|w| w.len() as u64).sum(),
@@ -326,7 +324,9 @@ pub fn replay(
         Mode::Tof | Mode::Fused => wins
             .iter()
             .enumerate()
-            .filter(|(i, _)| opts.mode == Mode::Tof || (*i as u32).is_multiple_of(opts.every_kth.max(1)))
+            .filter(|(i, _)| {
+                opts.mode == Mode::Tof || (*i as u32).is_multiple_of(opts.every_kth.max(1))
+            })
             .map(|(i, w)| Arrival {
                 t: w.end_s + opts.network_delay_s,
                 window: Some(i),
@@ -407,23 +407,6 @@ pub fn replay(
         summary.distance_walked_m = dist;
     }
     Ok(ReplayOutput { rows, summary })
-}
-
-/// Number of `cycle_s` windows, tiling the trace from t = 0, that hold at least one
-/// ranging measurement.
-pub fn count_cycles(events: &[Event], cycle_s: f64) -> u64 {
-    let mut n = 0;
-    let mut last: Option<i64> = None;
-    for e in events {
-        if matches!(e.kind, EventKind::Tof(_) | EventKind::Range(_)) {
-            let k = libm::floor(e.t / cycle_s) as i64;
-            if last != Some(k) {
-                n += 1;
-                last = Some(k);
-            }
-        }
-    }
-    n
 }
 
 /// TRACK.csv text: header `t,x,y,cov_xx,cov_xy,cov_yy,source,steps`, floats that round-trip.

@@ -6,8 +6,9 @@ use nalgebra::Vector2;
 use crate::filter::ekf::semi_major_m;
 use crate::filter::thesis_kf::{ThesisKf, ThesisKfParams};
 use crate::pdr::dead_reckoning::{PdrFrontEnd, StepMotion};
+use crate::policy::FixRequests;
 use crate::site::Site;
-use crate::trace::{Event, EventKind};
+use crate::trace::Event;
 use crate::tracker::{Source, TrackRow, TrackerConfig};
 
 /// PDR front end + Table 5.1 filter.
@@ -21,10 +22,7 @@ pub struct ThesisDriver {
     steps: u64,
     distance_m: f64,
     cfg: TrackerConfig,
-    pending_since: Option<f64>,
-    last_request_t: Option<f64>,
-    /// Fix requests so far.
-    pub fixes_requested: u64,
+    requests: FixRequests,
     /// Fixes applied so far.
     pub fixes_applied: u64,
 }
@@ -41,9 +39,7 @@ impl ThesisDriver {
             steps: 0,
             distance_m: 0.0,
             cfg,
-            pending_since: None,
-            last_request_t: None,
-            fixes_requested: 0,
+            requests: FixRequests::default(),
             fixes_applied: 0,
         }
     }
@@ -67,24 +63,7 @@ impl ThesisDriver {
         if ev.t.is_finite() && ev.t > self.t_last {
             self.t_last = ev.t;
         }
-        let step = match &ev.kind {
-            EventKind::Accel(a) => self.fe.accel(ev.t, *a),
-            EventKind::Gyro(w) => {
-                self.fe.gyro(ev.t, *w);
-                None
-            }
-            EventKind::Mag(m) => {
-                self.fe.mag(ev.t, *m);
-                None
-            }
-            EventKind::Orientation(q) => {
-                self.fe.orientation(ev.t, *q);
-                None
-            }
-            EventKind::Step => self.fe.platform_step(ev.t),
-            _ => None,
-        };
-        step.and_then(|s| self.step(s))
+        self.fe.feed(ev).and_then(|s| self.step(s))
     }
 
     fn step(&mut self, s: StepMotion) -> Option<TrackRow> {
@@ -102,16 +81,11 @@ impl ThesisDriver {
 
     /// The on-demand policy on the filter's own covariance.
     pub fn wants_fix(&mut self, t: f64) -> bool {
-        if let Some(p) = self.pending_since {
-            if t - p < self.cfg.request_timeout_s {
-                return false;
-            }
-            self.pending_since = None;
-        }
-        if self
-            .last_request_t
-            .is_some_and(|l| t - l < self.cfg.min_request_interval_s)
-        {
+        if !self.requests.may_request(
+            t,
+            self.cfg.min_request_interval_s,
+            self.cfg.request_timeout_s,
+        ) {
             return false;
         }
         let Some(kf) = &self.kf else { return true };
@@ -122,14 +96,12 @@ impl ThesisDriver {
 
     /// Records a request.
     pub fn fix_requested(&mut self, t: f64) {
-        self.pending_since = Some(t);
-        self.last_request_t = Some(t);
-        self.fixes_requested += 1;
+        self.requests.requested(t);
     }
 
     /// Applies a fix when it arrives (the thesis did not compensate the delay).
     pub fn apply_fix(&mut self, x: f64, y: f64) -> Option<TrackRow> {
-        self.pending_since = None;
+        self.requests.settled();
         if !(x.is_finite() && y.is_finite()) {
             return None;
         }
@@ -150,7 +122,12 @@ impl ThesisDriver {
 
     /// The pending request failed.
     pub fn fix_failed(&mut self) {
-        self.pending_since = None;
+        self.requests.settled();
+    }
+
+    /// Fix requests so far.
+    pub fn fixes_requested(&self) -> u64 {
+        self.requests.count()
     }
 
     /// Steps so far.
