@@ -257,7 +257,6 @@ async fn main() -> Result<()> {
     let upload_lat = Arc::new(Mutex::new(Vec::<f64>::new()));
     let fix_compute = Arc::new(Mutex::new(Vec::<f64>::new()));
     let fix_total = Arc::new(Mutex::new(Vec::<f64>::new()));
-    let fix_store = Arc::new(Mutex::new(Vec::<f64>::new()));
     let t_start = Instant::now();
     let deadline = t_start + Duration::from_secs_f64(a.duration_s);
     let mut tasks = Vec::new();
@@ -302,12 +301,11 @@ async fn main() -> Result<()> {
         }));
     }
     for (j, (id, tok)) in devices.into_iter().enumerate() {
-        let (errors, first_error, fix_compute, fix_total, fix_store) = (
+        let (errors, first_error, fix_compute, fix_total) = (
             errors.clone(),
             first_error.clone(),
             fix_compute.clone(),
             fix_total.clone(),
-            fix_store.clone(),
         );
         let every = a.fix_every_s;
         let phase = every * j as f64 / a.devices.max(1) as f64;
@@ -333,9 +331,6 @@ async fn main() -> Result<()> {
                                 .and_then(|v| v.parse::<f64>().ok())
                         };
                         let compute = timing("compute;dur=");
-                        if let Some(ms) = timing("store;dur=") {
-                            fix_store.lock().unwrap().push(ms / 1e3);
-                        }
                         match compute {
                             Some(ms) => fix_compute.lock().unwrap().push(ms / 1e3),
                             None => {
@@ -362,7 +357,6 @@ async fn main() -> Result<()> {
     let mut ul = upload_lat.lock().unwrap().clone();
     let mut fc = fix_compute.lock().unwrap().clone();
     let mut ft = fix_total.lock().unwrap().clone();
-    let mut fs = fix_store.lock().unwrap().clone();
     let e = errors.load(Ordering::Relaxed);
     println!("elapsed {elapsed:.1} s, errors {e}");
     if let Some(m) = first_error.lock().unwrap().as_ref() {
@@ -387,15 +381,11 @@ async fn main() -> Result<()> {
         1e3 * pct(&mut ft, 50.0),
         1e3 * pct(&mut ft, 99.0)
     );
-    println!(
-        "fixes: of which waiting for the commit of the fix and its echoes p50 {:.2} ms p99 {:.2} ms",
-        1e3 * pct(&mut fs, 50.0),
-        1e3 * pct(&mut fs, 99.0)
-    );
     for l in metrics.lines().filter(|l| {
         l.starts_with("tofu_fixes_computed_total")
             || l.starts_with("tofu_echoes_")
             || l.starts_with("tofu_ranging_cycles_total")
+            || l.starts_with("tofu_store_errors_total")
     }) {
         println!("server metric: {l}");
     }

@@ -71,6 +71,8 @@ pub struct Metrics {
     pub cycles_run: AtomicU64,
     /// Echoes requested from anchors for devices (ranging traffic).
     pub echoes_requested: AtomicU64,
+    /// Writes that failed after their request was answered (the fix log).
+    pub store_errors: AtomicU64,
     /// (method, route, status) → count; route → latency.
     requests: Mutex<BTreeMap<(String, String, u16), u64>>,
     latency: Mutex<BTreeMap<String, Histogram>>,
@@ -130,6 +132,12 @@ impl Metrics {
             "tofu_echoes_requested_total",
             "Echoes requested from anchors in ranging cycles.",
             &self.echoes_requested,
+        );
+        c(
+            &mut o,
+            "tofu_store_errors_total",
+            "Background writes (the fix log) that failed to commit.",
+            &self.store_errors,
         );
         let _ = writeln!(o, "# HELP tofu_http_requests_total HTTP requests.\n# TYPE tofu_http_requests_total counter");
         for ((m, r, s), n) in self

@@ -134,6 +134,9 @@ pub enum WriteOp {
     Positions(String, Vec<PositionRow>),
     /// Motion reports.
     Motion(String, Vec<MotionRow>),
+    /// Nothing: acknowledged once every write queued before it is committed, so a read that
+    /// follows it sees them (read-your-writes for writes that were not awaited).
+    Barrier,
 }
 
 /// Error text of a failed store call.
@@ -395,6 +398,7 @@ fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<()> {
             )?;
         }
         WriteOp::Echoes(rows) => insert_echoes(c, rows)?,
+        WriteOp::Barrier => {}
         WriteOp::Fix(f, echoes) => {
             insert_echoes(c, echoes)?;
             let (x, y, cov) = match f.fix {
@@ -651,5 +655,17 @@ mod tests {
         let s = SqliteStore::open(p.to_str().unwrap()).unwrap();
         assert_eq!(s.echoes(Some("A1")).unwrap().len(), 6);
         assert_eq!(s.devices().unwrap().len(), 1);
+    }
+
+    #[tokio::test]
+    async fn a_barrier_waits_for_every_write_queued_before_it() {
+        let s = SqliteStore::open(":memory:").unwrap();
+        // Queue many batches without awaiting them (as the fix log is written), then a
+        // barrier: once it resolves, a read sees all of them.
+        for i in 0..200 {
+            drop(s.write(WriteOp::Echoes(vec![echo(i), echo(i + 1000)])));
+        }
+        s.write(WriteOp::Barrier).await.unwrap().unwrap();
+        assert_eq!(s.echoes(None).unwrap().len(), 400);
     }
 }

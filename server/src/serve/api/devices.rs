@@ -233,6 +233,12 @@ pub async fn track(
             .map_err(|_| ApiError::field("limit", "`limit` must be a positive integer"))?,
         None => 10_000,
     };
+    // Fix rows are written without waiting (fixes.rs): let every queued write land first.
+    s.store
+        .write(WriteOp::Barrier)
+        .await
+        .map_err(ApiError::store)?
+        .map_err(ApiError::store)?;
     let t = s.store.track(&id, since, limit).map_err(ApiError::store)?;
     let fixes: Vec<Value> = t
         .fixes

@@ -149,13 +149,21 @@ pub async fn request_fix(
         Err(e) => row.error = Some(e.to_string()),
     }
     row.t_response = s.clock.now();
-    let store0 = Instant::now();
-    s.store
-        .write(WriteOp::Fix(row, virtual_rows))
-        .await
-        .map_err(ApiError::store)?
-        .map_err(ApiError::store)?;
-    let stored = store0.elapsed();
+    // The fix log is the server's own record, not data a client uploaded, so the answer does
+    // not wait for its commit (an fsync: most of a fix's server time at `--sync full`). The
+    // writer commits it with the next group, in queue order; `GET .../track` queues a barrier
+    // first, so a device always reads its own fixes back. A failed write is logged and counted.
+    let pending = s.store.write(WriteOp::Fix(row, virtual_rows));
+    let bg = s.clone();
+    tokio::spawn(async move {
+        let err = match pending.await {
+            Ok(Ok(())) => return,
+            Ok(Err(e)) => e,
+            Err(_) => "the database writer stopped".to_string(),
+        };
+        bg.metrics.store_errors.fetch_add(1, Ordering::Relaxed);
+        tracing::error!("storing a fix failed: {err}");
+    });
     let measured_before = (s.clock.now() - t_m).max(0.0);
     let (status, body) = match fix {
         Ok(f) => {
@@ -200,10 +208,9 @@ pub async fn request_fix(
         .observe(compute.as_secs_f64());
     let mut resp = (status, Json(body)).into_response();
     let timing = format!(
-        "compute;dur={:.3}, cycle;dur={:.3}, store;dur={:.3}",
+        "compute;dur={:.3}, cycle;dur={:.3}",
         compute.as_secs_f64() * 1e3,
-        waited.as_secs_f64() * 1e3,
-        stored.as_secs_f64() * 1e3
+        waited.as_secs_f64() * 1e3
     );
     if let Ok(h) = HeaderValue::from_str(&timing) {
         resp.headers_mut().insert("server-timing", h);
