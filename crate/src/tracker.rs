@@ -460,6 +460,30 @@ impl Tracker {
         }
     }
 
+    /// Applies ranges each measured at its own time (s; may be in the past), bias already
+    /// removed: the anchors of one cycle range one after another, so each range is fused
+    /// where the walker was when it was measured (and the later inputs re-propagated, as for
+    /// any late measurement). Counts as one applied fix; returns a `fix` row when at least
+    /// one range was used.
+    pub fn apply_timed_ranges(&mut self, ranges: &[(f64, RangeObs)]) -> Option<TrackRow> {
+        self.requests.settled();
+        let mut timed: Vec<&(f64, RangeObs)> =
+            ranges.iter().filter(|(t, _)| t.is_finite()).collect();
+        timed.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut applied = 0;
+        for (t, o) in timed {
+            if let Some(rep) = self.measure(*t, Measurement::Ranges(vec![*o])) {
+                applied += rep.applied;
+            }
+        }
+        if applied > 0 {
+            self.fixes_applied += 1;
+            self.row(Source::Fix)
+        } else {
+            None
+        }
+    }
+
     /// The current estimate as a track row, if initialised.
     pub fn row(&self, source: Source) -> Option<TrackRow> {
         let e = self.est.as_ref()?;
@@ -604,5 +628,55 @@ mod tests {
         feed(&mut tr, 0.0, 60.0);
         assert!(tr.semi_major_m() > 1.0);
         assert!(tr.wants_fix(60.0));
+    }
+
+    #[test]
+    fn timed_ranges_apply_each_range_at_its_own_time() {
+        let site = Site::from_json("{}").unwrap();
+        let mk = || {
+            let mut tr = Tracker::new(&site, TrackerConfig::default());
+            tr.init(0.0, 0.0, 0.0, 0.3);
+            tr
+        };
+        let obs = |ax: f64, ay: f64, d: f64| RangeObs {
+            anchor_x_m: ax,
+            anchor_y_m: ay,
+            dz_m: 1.0,
+            distance_m: d,
+            std_m: 0.4,
+        };
+        // Ranges 0.3 m longer than the estimate predicts when they are measured.
+        let near = |tr: &Tracker, ax: f64, ay: f64| {
+            let p = tr.estimate().unwrap().position();
+            obs(
+                ax,
+                ay,
+                ((p.x - ax).powi(2) + (p.y - ay).powi(2) + 1.0).sqrt() + 0.3,
+            )
+        };
+        // A: each range applied on time.
+        let (mut a, mut b) = (mk(), mk());
+        feed(&mut a, 0.0, 4.2);
+        let r1 = near(&a, 10.0, 0.0);
+        a.apply_ranges(4.2, &[r1]).unwrap();
+        feed(&mut a, 4.22, 4.7);
+        let r2 = near(&a, 0.0, 10.0);
+        a.apply_ranges(4.7, &[r2]).unwrap();
+        feed(&mut a, 4.72, 8.0);
+        // B: both arrive together 1 s after the cycle, out of order; one fix counted.
+        feed(&mut b, 0.0, 5.7);
+        b.apply_timed_ranges(&[(4.7, r2), (4.2, r1), (f64::NAN, r1)])
+            .unwrap();
+        feed(&mut b, 5.72, 8.0);
+        let (ea, eb) = (a.estimate().unwrap(), b.estimate().unwrap());
+        assert!((ea.x - eb.x).amax() < 1e-9, "{} vs {}", ea.x, eb.x);
+        assert!((ea.p - eb.p).amax() < 1e-9, "{} vs {}", ea.p, eb.p);
+        assert_eq!(b.fixes_applied(), 1);
+        // Applying both at one time instead gives another estimate.
+        let mut c = mk();
+        feed(&mut c, 0.0, 5.7);
+        c.apply_ranges(4.45, &[r1, r2]).unwrap();
+        feed(&mut c, 5.72, 8.0);
+        assert!((c.estimate().unwrap().x - eb.x).amax() > 1e-3);
     }
 }

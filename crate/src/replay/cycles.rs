@@ -3,6 +3,7 @@
 //! could measure in that cycle. A window's measurements become one range per anchor
 //! (echo pipeline, or converted-range pipeline), and a fix when ≥ 3 anchors answer.
 
+use crate::calibrate::range_bias::median;
 use crate::filter::ekf::RangeObs;
 use crate::ranging::multilat::{solve_fix, Fix, MultilatConfig, MultilatError, Prior};
 use crate::ranging::range::{ranges_from_measurements, RangeFilterConfig};
@@ -35,7 +36,8 @@ pub struct CycleWindow {
     pub echoes: Vec<TofEcho>,
     /// Converted ranges.
     pub ranges: Vec<RangeMeasurement>,
-    /// Time of every measurement, s.
+    /// Time of every measurement, s: the echoes' times in the order of `echoes`, then the
+    /// ranges' times in the order of `ranges`.
     pub times_s: Vec<f64>,
 }
 
@@ -52,13 +54,33 @@ impl CycleWindow {
 
     /// Measurement time t_m: the median time of the window's measurements (DESIGN.md).
     pub fn measured_at_s(&self) -> f64 {
-        let mut t = self.times_s.clone();
-        t.sort_by(f64::total_cmp);
-        match t.len() {
-            0 => 0.5 * (self.start_s + self.end_s),
-            n if n % 2 == 1 => t[n / 2],
-            n => 0.5 * (t[n / 2 - 1] + t[n / 2]),
+        median(&mut self.times_s.clone()).unwrap_or(0.5 * (self.start_s + self.end_s))
+    }
+
+    /// When each anchor was measured: the median time of its echoes and ranges in the
+    /// window, s. Anchors range one after another through a cycle (thesis §1.2.4), so a
+    /// walker moves ~1 m between the first anchor's range and the last's; a filter applies
+    /// each range at its own time. Falls back to [`CycleWindow::measured_at_s`] when
+    /// `times_s` does not match the measurements.
+    pub fn anchor_times_s(&self) -> std::collections::BTreeMap<String, f64> {
+        let mut by: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+        let aligned = self.times_s.len() == self.echoes.len() + self.ranges.len();
+        let anchors = self
+            .echoes
+            .iter()
+            .map(|e| &e.anchor)
+            .chain(self.ranges.iter().map(|r| &r.anchor));
+        for (i, a) in anchors.enumerate() {
+            let t = if aligned { self.times_s[i] } else { f64::NAN };
+            by.entry(a.clone()).or_default().push(t);
         }
+        let t_m = self.measured_at_s();
+        by.into_iter()
+            .map(|(a, mut ts)| {
+                ts.retain(|t| t.is_finite());
+                (a, median(&mut ts).unwrap_or(t_m))
+            })
+            .collect()
     }
 }
 
@@ -84,11 +106,13 @@ pub fn windows(events: &[Event], cycle_s: f64) -> Vec<CycleWindow> {
             });
         }
         let w = out.last_mut().expect("pushed above");
-        w.times_s.push(e.t);
         if let Some(x) = echo {
+            // Echo times come before the range times (see `times_s`).
+            w.times_s.insert(w.echoes.len(), e.t);
             w.echoes.push(x.clone());
         }
         if let Some(r) = range {
+            w.times_s.push(e.t);
             w.ranges.push(r.clone());
         }
     }
@@ -147,4 +171,37 @@ pub fn window_fix(
 ) -> Result<Fix, MultilatError> {
     let prior = guess.map(|(x, y)| Prior { x, y });
     solve_fix(&site.anchors, ranges, prior.as_ref(), &cfg.multilat)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::parse_trace;
+
+    #[test]
+    fn each_anchor_gets_the_median_time_of_its_own_measurements() {
+        // Anchor A ranges early in the cycle, B late; a range of C between them.
+        let text = r#"{"t":0.05,"type":"tof","anchor":"A","rate_mbps":11,"cycles":19060}
+{"t":0.10,"type":"tof","anchor":"A","rate_mbps":11,"cycles":19061}
+{"t":0.12,"type":"range","anchor":"C","distance_m":4.0,"std_m":0.2}
+{"t":0.15,"type":"tof","anchor":"A","rate_mbps":1,"cycles":19062}
+{"t":0.70,"type":"tof","anchor":"B","rate_mbps":11,"cycles":19063}
+{"t":0.74,"type":"tof","anchor":"B","rate_mbps":11,"cycles":19064}"#;
+        let events = parse_trace(text).unwrap();
+        let w = &windows(&events, 0.8)[0];
+        assert_eq!(w.echoes.len(), 5);
+        assert_eq!(w.ranges.len(), 1);
+        let t = w.anchor_times_s();
+        assert!((t["A"] - 0.10).abs() < 1e-12, "{t:?}");
+        assert!((t["B"] - 0.72).abs() < 1e-12, "{t:?}");
+        assert!((t["C"] - 0.12).abs() < 1e-12, "{t:?}");
+        assert!((w.measured_at_s() - 0.135).abs() < 1e-12);
+        // Without per-measurement times every anchor falls back to the window's time.
+        let mut bare = w.clone();
+        bare.times_s.clear();
+        assert!(bare
+            .anchor_times_s()
+            .values()
+            .all(|v| (*v - 0.4).abs() < 1e-12));
+    }
 }

@@ -8,6 +8,7 @@ pub mod cycles;
 pub mod thesis;
 
 use crate::error::CoreError;
+use crate::filter::ekf::RangeObs;
 use crate::site::Site;
 use crate::trace::{Event, EventKind};
 use crate::tracker::{Source, TrackRow, Tracker, TrackerConfig};
@@ -228,8 +229,15 @@ impl Fusion {
         let guess = self.position();
         match self {
             Fusion::Ekf(tr) if tr.estimate().is_some() => {
-                let obs = range_obs(site, &ranges, cfg);
-                let row = tr.apply_ranges(t_m, &obs);
+                let times = w.anchor_times_s();
+                let timed: Vec<(f64, RangeObs)> = ranges
+                    .iter()
+                    .filter_map(|r| {
+                        let o = range_obs(site, std::slice::from_ref(r), cfg).pop()?;
+                        Some((times.get(&r.anchor).copied().unwrap_or(t_m), o))
+                    })
+                    .collect();
+                let row = tr.apply_timed_ranges(&timed);
                 if row.is_none() {
                     tr.fix_failed();
                 }

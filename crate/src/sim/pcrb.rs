@@ -92,16 +92,7 @@ fn outer(v: [f64; 2], w: f64) -> M2 {
 }
 
 fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        return 0.0;
-    }
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+    crate::calibrate::range_bias::median(v).unwrap_or(0.0)
 }
 
 fn std_of(x: &[f64]) -> f64 {
