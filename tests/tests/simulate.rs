@@ -410,6 +410,7 @@ fn cli_writes_both_files() {
         duration_s: Some(20.0),
         sample_hz: 100.0,
         cycle_s: 0.8,
+        ablate: Default::default(),
         site_out: Some(site.clone()),
         out: Some(trace.clone()),
         runs: None,
@@ -431,4 +432,22 @@ fn cli_writes_both_files() {
     let s = tofu_core::Site::from_json(&std::fs::read_to_string(&site).unwrap()).unwrap();
     assert_eq!(s, want.site);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn cli_ablate_switches_sources_off_and_names_unknown_ones() {
+    use clap::Parser;
+    let parse = |v: &str| {
+        tofu::cli::Cli::try_parse_from(["tofu", "simulate", "--seed", "3", "--ablate", v])
+    };
+    let err = parse("mag-disturbance,wind").unwrap_err().to_string();
+    assert!(err.contains("wind") && err.contains("gyro-bias"), "{err}");
+    let cli = parse("mag-disturbance").unwrap();
+    let tofu::cli::Command::Simulate(a) = cli.command else {
+        panic!("not simulate");
+    };
+    let o = a.options().unwrap();
+    assert!(o.ablate.mag_disturbance && !o.ablate.gyro_bias);
+    let sim = simulate(3, Scenario::ThesisTestbed, &o);
+    assert_eq!(sim.truth.max_bend_rad, 0.0);
 }

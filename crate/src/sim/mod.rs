@@ -56,6 +56,39 @@ pub struct SimOptions {
     pub truth_hz: f64,
     /// Ranging cycle, s (0.8 s, thesis §1.2.4).
     pub cycle_s: f64,
+    /// Error sources switched off (none by default).
+    pub ablate: Ablation,
+}
+
+/// Error sources a run can switch off, to measure what each one costs the filters (an
+/// ablation study, `tofu simulate --ablate`). Everything is still drawn from the seed as
+/// usual and only then removed, so the other errors of a seed stay the same.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Ablation {
+    /// No indoor magnetic disturbances: the magnetometer sees the Earth's field only.
+    pub mag_disturbance: bool,
+    /// No gyroscope bias (the gyro noise stays).
+    pub gyro_bias: bool,
+}
+
+impl std::str::FromStr for Ablation {
+    type Err = String;
+    /// A comma-separated list of `mag-disturbance`, `gyro-bias` (empty: nothing).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let mut a = Ablation::default();
+        for name in s.split(',').map(str::trim).filter(|n| !n.is_empty()) {
+            match name {
+                "mag-disturbance" => a.mag_disturbance = true,
+                "gyro-bias" => a.gyro_bias = true,
+                _ => {
+                    return Err(format!(
+                        "unknown error source `{name}` (mag-disturbance, gyro-bias)"
+                    ))
+                }
+            }
+        }
+        Ok(a)
+    }
 }
 
 impl Default for SimOptions {
@@ -67,6 +100,7 @@ impl Default for SimOptions {
             sample_hz: 100.0,
             truth_hz: 10.0,
             cycle_s: 0.8,
+            ablate: Ablation::default(),
         }
     }
 }
@@ -91,6 +125,7 @@ impl SimOptions {
             sample_hz: pick(self.sample_hz, 1.0, 1000.0, d.sample_hz),
             truth_hz: pick(self.truth_hz, 0.1, 100.0, d.truth_hz),
             cycle_s: pick(self.cycle_s, 0.05, 10.0, d.cycle_s),
+            ablate: self.ablate,
         }
     }
 }
@@ -288,10 +323,13 @@ impl Walker {
         }
         let mut pr = SimRng::new(seed, streams::PHONE);
         let hold = PhoneHold::draw(&mut pr);
-        let imu = ImuErrors::draw(&mut pr, opts.sample_hz);
+        let mut imu = ImuErrors::draw(&mut pr, opts.sample_hz);
+        if opts.ablate.gyro_bias {
+            imu.gyro_bias_rad_s = [0.0; 3];
+        }
         let mut fr = SimRng::new(seed, streams::MAG_FIELD);
         let max_bend_rad = fr.range(20.0, 30.0).to_radians();
-        let field = MagField::draw(
+        let mut field = MagField::draw(
             &mut fr,
             &plan,
             EARTH_FIELD_UT,
@@ -300,6 +338,12 @@ impl Walker {
             venue.site.frame.rotation_deg.to_radians(),
             max_bend_rad,
         );
+        let max_bend_rad = if opts.ablate.mag_disturbance {
+            field.bumps.clear();
+            0.0
+        } else {
+            max_bend_rad
+        };
         let mut range = SimRng::new(seed, streams::RANGE);
         let ftm = match &venue.ranging {
             RangingTruth::Ftm(f) => Some(FtmGen::new(
@@ -587,5 +631,44 @@ mod tests {
         assert_eq!(o.cycle_s, 0.8);
         assert_eq!(o.duration_s, None);
         assert_eq!(o.laps, Some(1));
+    }
+
+    #[test]
+    fn ablation_removes_only_what_it_names() {
+        let base = simulate(5, Scenario::ThesisTestbed, &short());
+        let opts = SimOptions {
+            ablate: "mag-disturbance, gyro-bias".parse().unwrap(),
+            ..short()
+        };
+        let abl = simulate(5, Scenario::ThesisTestbed, &opts);
+        // Gone: every compass bend and the gyro bias.
+        let ts: Vec<f64> = (0..300).map(|i| i as f64 * 0.1).collect();
+        assert!(ts
+            .iter()
+            .any(|t| base.truth.compass_bend_at(*t).abs() > 1e-3));
+        assert!(ts.iter().all(|t| abl.truth.compass_bend_at(*t) == 0.0));
+        assert_eq!(abl.truth.imu.gyro_bias_rad_s, [0.0; 3]);
+        assert_ne!(base.truth.imu.gyro_bias_rad_s, [0.0; 3]);
+        assert_eq!(abl.truth.max_bend_rad, 0.0);
+        // Kept: the walk, the hand, the other IMU errors and the ranging.
+        assert_eq!(abl.truth.plan.steps.len(), base.truth.plan.steps.len());
+        assert_eq!(abl.truth.hold, base.truth.hold);
+        assert_eq!(
+            abl.truth.imu.accel_offset_m_s2,
+            base.truth.imu.accel_offset_m_s2
+        );
+        let tof = |s: &Simulation| -> Vec<Event> {
+            s.events
+                .iter()
+                .filter(|e| matches!(e.kind, EventKind::Tof(_)))
+                .cloned()
+                .collect()
+        };
+        assert_eq!(tof(&abl), tof(&base));
+        assert!("gyro-bias,wind"
+            .parse::<Ablation>()
+            .unwrap_err()
+            .contains("wind"));
+        assert_eq!("".parse::<Ablation>().unwrap(), Ablation::default());
     }
 }

@@ -6,7 +6,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::Args;
-use tofu_core::sim::{pcrb, simulate, PcrbResult, RangingTruth, Scenario, SimOptions, Simulation};
+use tofu_core::sim::{
+    pcrb, simulate, Ablation, PcrbResult, RangingTruth, Scenario, SimOptions, Simulation,
+};
 
 use super::files::write_text;
 
@@ -35,6 +37,10 @@ pub struct SimulateArgs {
     /// Ranging cycle length (ToF cycles and the PCRB's time step), seconds.
     #[arg(long, env = "TOFU_CYCLE_S", default_value_t = 0.8)]
     pub cycle_s: f64,
+    /// Switch error sources off, comma-separated: mag-disturbance, gyro-bias (an ablation
+    /// study: everything else a seed draws stays the same).
+    #[arg(long, env = "TOFU_ABLATE", default_value = "")]
+    pub ablate: Ablation,
     /// Where to write the site file (JSON); required without --runs.
     #[arg(long, env = "TOFU_SITE_OUT")]
     pub site_out: Option<PathBuf>,
@@ -82,6 +88,7 @@ impl SimulateArgs {
             duration_s: self.duration_s,
             sample_hz: self.sample_hz,
             cycle_s: self.cycle_s,
+            ablate: self.ablate,
             ..SimOptions::default()
         })
     }
@@ -112,6 +119,10 @@ pub fn summary_json(sim: &Simulation, bound: &PcrbResult) -> serde_json::Value {
         "duration_s": t.duration_s(),
         "distance_m": t.distance_m(),
         "steps": t.steps(),
+        "ablated": {
+            "mag_disturbance": t.options.ablate.mag_disturbance,
+            "gyro_bias": t.options.ablate.gyro_bias,
+        },
         "events": sim.events.len(),
         "anchors": sim.site.anchors.len(),
         "gait": { "slope": t.walker.gait.slope, "intercept": t.walker.gait.intercept },

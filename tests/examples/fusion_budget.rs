@@ -1,0 +1,155 @@
+//! Where the fused filter loses against the posterior CRB on the simulated thesis testbed: an
+//! ablation study. Each stage removes one more error source the bound does not carry (the
+//! bound assumes a calibrated phone: known stride, heading and step times), and prints the
+//! fused error beside the bound:
+//!
+//! 1. the scenario as `tofu simulate --scenario thesis-testbed` makes it;
+//! 2. without the indoor magnetic disturbances (`--ablate mag-disturbance`);
+//! 3. and without gyro bias (`--ablate mag-disturbance,gyro-bias`);
+//! 4. and with platform step events at the true heel strikes (no step detector);
+//! 5. and with the walker's own gait profile in the site file (no stride mismatch);
+//! 6. and with Gaussian ranges of the same spread as the echo pipeline's (no multipath or
+//!    quantisation structure, no outliers), one per anchor at its own ranging time.
+//!
+//! `cargo run --release -p tofu-tests --example fusion_budget [RUNS]` (default 20 seeds).
+
+use tofu_core::evaluate::evaluate;
+use tofu_core::replay::cycles::{window_ranges, windows, RangingConfig};
+use tofu_core::replay::{replay, Mode, ReplayOptions};
+use tofu_core::sim::echoes::distance_3d;
+use tofu_core::sim::rng::SimRng;
+use tofu_core::sim::{pcrb, simulate, Ablation, Scenario, SimOptions, Simulation};
+use tofu_core::trace::RangeMeasurement;
+use tofu_core::{Event, EventKind};
+
+/// Stream id of the Gaussian ranges of stage 6 (apart from the simulator's own streams).
+const GAUSS_STREAM: u64 = 0x6a55;
+
+/// Steps as platform events at the true heel strikes.
+fn true_steps(sim: &mut Simulation) {
+    for s in &sim.truth.plan.steps {
+        sim.events.push(Event {
+            t: s.t_s,
+            kind: EventKind::Step,
+        });
+    }
+    sim.events.sort_by(|a, b| a.t.total_cmp(&b.t));
+}
+
+/// Residuals (pipeline range − true distance at the anchor's ranging time) of every window.
+fn range_residuals(sim: &Simulation, cfg: &RangingConfig) -> Vec<f64> {
+    let mut out = Vec::new();
+    for w in windows(&sim.events, 0.8) {
+        let times = w.anchor_times_s();
+        for r in window_ranges(&sim.site, &w, cfg) {
+            let (Some(a), Some(t)) = (sim.site.anchor(&r.anchor), times.get(&r.anchor)) else {
+                continue;
+            };
+            out.push(r.distance_m - distance_3d(sim.truth.position_at(*t), a));
+        }
+    }
+    out
+}
+
+/// Replaces the echoes with one Gaussian range (σ = `std_m`) per anchor and window.
+fn gaussian_ranges(sim: &mut Simulation, std_m: f64) {
+    let mut r = SimRng::new(sim.truth.seed, GAUSS_STREAM);
+    let wins = windows(&sim.events, 0.8);
+    sim.events.retain(|e| !matches!(e.kind, EventKind::Tof(_)));
+    for w in &wins {
+        for (anchor, t) in w.anchor_times_s() {
+            let Some(a) = sim.site.anchor(&anchor) else {
+                continue;
+            };
+            let d = distance_3d(sim.truth.position_at(t), a);
+            sim.events.push(Event {
+                t,
+                kind: EventKind::Range(RangeMeasurement {
+                    anchor,
+                    distance_m: (d + std_m * r.normal()).max(0.0),
+                    std_m,
+                    device: None,
+                }),
+            });
+        }
+    }
+    sim.events.sort_by(|a, b| a.t.total_cmp(&b.t));
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    (
+        m,
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt(),
+    )
+}
+
+fn main() {
+    let runs: u64 = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20);
+    let opts = ReplayOptions {
+        mode: Mode::Fused,
+        ..ReplayOptions::default()
+    };
+    // The spread the Gaussian ranges of stage 6 get: the echo pipeline's own, measured.
+    let mut res = Vec::new();
+    for seed in 1..=runs {
+        let sim = simulate(seed, Scenario::ThesisTestbed, &SimOptions::default());
+        res.extend(range_residuals(&sim, &opts.ranging));
+    }
+    let (bias_m, std_m) = mean_std(&res);
+    println!(
+        "thesis-testbed, seeds 1..={runs}; echo pipeline ranges: bias {bias_m:+.3} m, std {std_m:.3} m ({} ranges)",
+        res.len()
+    );
+    let stages = [
+        "as simulated",
+        "no magnetic disturbance",
+        "+ no gyro bias",
+        "+ true step times",
+        "+ the walker's own gait",
+        "+ Gaussian ranges (same std)",
+    ];
+    println!(
+        "{:<32} {:>8} {:>8} {:>8} {:>9}",
+        "stage", "mean_m", "rmse_m", "pcrb_m", "rmse/pcrb"
+    );
+    for (i, name) in stages.iter().enumerate() {
+        let ablate = Ablation {
+            mag_disturbance: i >= 1,
+            gyro_bias: i >= 2,
+        };
+        let sim_opts = SimOptions {
+            ablate,
+            ..SimOptions::default()
+        };
+        let (mut errs, mut bound) = (Vec::new(), 0.0);
+        for seed in 1..=runs {
+            let mut sim = simulate(seed, Scenario::ThesisTestbed, &sim_opts);
+            bound += pcrb(&sim, 0.8).mean_rmse_bound_m;
+            if i >= 3 {
+                true_steps(&mut sim);
+            }
+            if i >= 4 {
+                sim.site.gait = sim.truth.walker.gait;
+            }
+            if i >= 5 {
+                gaussian_ranges(&mut sim, std_m);
+            }
+            let out = replay(&sim.events, &sim.site, &opts).expect("valid options");
+            let e = evaluate(&sim.events, &out.rows);
+            errs.extend(e.errors_m);
+        }
+        let n = errs.len().max(1) as f64;
+        let mean = errs.iter().sum::<f64>() / n;
+        let rmse = (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+        let bound = bound / runs as f64;
+        println!(
+            "{name:<32} {mean:>8.3} {rmse:>8.3} {bound:>8.3} {:>9.2}",
+            rmse / bound
+        );
+    }
+}
