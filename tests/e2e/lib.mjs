@@ -83,8 +83,11 @@ export function parseCsv(text) {
 
 export function tmpdir() { return fs.mkdtempSync(path.join(os.tmpdir(), 'tofu-e2e-')); }
 
-/** Feeds the trace's sensor lines through CDP in real time; returns the truth step count fed. */
-export async function feedTrace(cdp, lines, { maxS = Infinity } = {}) {
+/** Feeds the trace's sensor lines through CDP in real time; returns the truth step count fed.
+ * `onEvent(e, t)`, if given, is awaited for every line (truth lines included) at its time
+ * `t` (s from the first line), before its reading is sent: a hook for other real-time
+ * inputs such as geolocation. */
+export async function feedTrace(cdp, lines, { maxS = Infinity, onEvent } = {}) {
   const t0 = Date.now();
   let truthSteps = 0, first = null;
   for (const line of lines) {
@@ -94,9 +97,11 @@ export async function feedTrace(cdp, lines, { maxS = Infinity } = {}) {
     if (t > maxS) break;
     if (e.type === 'truth' && Number.isFinite(e.steps)) truthSteps = e.steps;
     const type = { accel: 'accelerometer', gyro: 'gyroscope', mag: 'magnetometer' }[e.type];
-    if (!type && e.type !== 'orientation') continue;
+    if (!type && e.type !== 'orientation' && !onEvent) continue;
     const wait = t * 1000 - (Date.now() - t0);
     if (wait > 2) await new Promise((r) => setTimeout(r, wait));
+    if (onEvent) await onEvent(e, t);
+    if (!type && e.type !== 'orientation') continue;
     const reading = e.type === 'orientation'
       ? { quaternion: { x: e.quat[0], y: e.quat[1], z: e.quat[2], w: e.quat[3] } }
       : { xyz: { x: e.x, y: e.y, z: e.z } };
@@ -105,3 +110,28 @@ export async function feedTrace(cdp, lines, { maxS = Infinity } = {}) {
   return truthSteps;
 }
 
+
+/** Init script (page.addInitScript) that removes the Generic Sensor API from `window`, as on
+ * browsers without it (iOS Safari, Firefox): the app must fall back to DeviceMotion. */
+export function removeGenericSensors() {
+  for (const name of ['Sensor', 'Accelerometer', 'LinearAccelerationSensor', 'GravitySensor', 'Gyroscope',
+    'Magnetometer', 'UncalibratedMagnetometer', 'OrientationSensor', 'AbsoluteOrientationSensor',
+    'RelativeOrientationSensor', 'AmbientLightSensor']) delete window[name];
+}
+
+/** Opens the phone view: a new page with `initScripts` ([fn, arg] or fn) and the given CDP
+ * sensor overrides enabled before the page's listeners attach; waits until it is ready. */
+export async function openPhone(br, url, { overrides = SENSORS, initScripts = [] } = {}) {
+  const page = await br.context.newPage();
+  for (const s of initScripts) await (Array.isArray(s) ? page.addInitScript(s[0], s[1]) : page.addInitScript(s));
+  const cdp = await br.context.newCDPSession(page);
+  for (const type of overrides) await cdp.send('Emulation.setSensorOverrideEnabled', { enabled: true, type });
+  await page.goto(url);
+  await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+  return { page, cdp };
+}
+
+/** Lines of the e2e walk fixture (tests/e2e/fixtures/walk.jsonl). */
+export function walkLines() {
+  return fs.readFileSync(path.join(REPO, 'tests/e2e/fixtures/walk.jsonl'), 'utf8').trim().split('\n');
+}

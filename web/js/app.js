@@ -142,6 +142,7 @@ async function start(opts = {}) {
   app.t0_ms = performance.now();
   app.running = true;
   app.mode = demo ? 'demo' : 'sensors';
+  $('r-sensors').textContent = demo ? 'demo walk' : 'starting…';
   $('start').textContent = 'Stop';
   try {
     if (demo) await startDemo();
@@ -149,12 +150,14 @@ async function start(opts = {}) {
       app.sensors = await startSensors({ hz: settings.hz, onSample });
       const missing = app.sensors.notes.filter((n) => !n.startsWith('Generic'));
       status(`measuring (${app.sensors.api})`);
+      $('r-sensors').textContent = app.sensors.api;
       if (missing.length) message(`Some sensors are missing: ${missing.join('; ')}. Heading may be poorer.`, false);
     }
   } catch (e) {
     app.running = false;
     $('start').textContent = 'Start';
     status(e.reason === 'denied' ? 'sensors denied' : 'no sensors');
+    $('r-sensors').textContent = e.reason === 'denied' ? 'denied' : 'none';
     message(e.message, e.reason === 'denied' || e.reason === 'missing');
     document.body.dataset.sensorError = e.reason || 'error';
     return { ok: false, reason: e.reason || 'error', message: e.message };

@@ -88,8 +88,11 @@ async function startDeviceMotion(onSample, notes) {
   const motion = (e) => {
     const a = e.accelerationIncludingGravity, r = e.rotationRate;
     if (a && [a.x, a.y, a.z].every(Number.isFinite)) { seen = true; onSample('accel', e.timeStamp, [a.x, a.y, a.z]); }
-    // rotationRate is °/s: alpha about z, beta about x, gamma about y.
-    if (r && [r.alpha, r.beta, r.gamma].every(Number.isFinite)) onSample('gyro', e.timeStamp, [r.beta * DEG, r.gamma * DEG, r.alpha * DEG]);
+    // rotationRate is °/s with alpha about the device's x axis, beta about y, gamma about z:
+    // what Chrome, Firefox and Safari deliver, and what the spec was changed to say
+    // (w3c/deviceorientation issue #44, PR #43) — not the z-x-y order of the orientation
+    // angles. Chromium's own events (driven by the CDP gyroscope override) confirm it.
+    if (r && [r.alpha, r.beta, r.gamma].every(Number.isFinite)) onSample('gyro', e.timeStamp, [r.alpha * DEG, r.beta * DEG, r.gamma * DEG]);
   };
   const orient = (e) => {
     if ([e.alpha, e.beta, e.gamma].every(Number.isFinite)) onSample('orientation', e.timeStamp, eulerToQuat(e.alpha, e.beta, e.gamma));
