@@ -135,3 +135,35 @@ export async function openPhone(br, url, { overrides = SENSORS, initScripts = []
 export function walkLines() {
   return fs.readFileSync(path.join(REPO, 'tests/e2e/fixtures/walk.jsonl'), 'utf8').trim().split('\n');
 }
+
+/** Init script that observes, without changing them, the sensors the page starts:
+ * `window.__sensors.generic` holds every Generic Sensor object started (its `activated`
+ * is the browser's own state), `window.__sensors.listeners[type]` the number of window
+ * listeners of that type currently added (devicemotion, deviceorientationabsolute, …). */
+export function watchSensors() {
+  const w = { generic: [], listeners: {} };
+  window.__sensors = w;
+  if (window.Sensor) {
+    const start = Sensor.prototype.start;
+    Sensor.prototype.start = function () { if (!w.generic.includes(this)) w.generic.push(this); return start.call(this); };
+  }
+  const add = EventTarget.prototype.addEventListener, remove = EventTarget.prototype.removeEventListener;
+  EventTarget.prototype.addEventListener = function (type, ...rest) {
+    if (this === window) w.listeners[type] = (w.listeners[type] || 0) + 1;
+    return add.call(this, type, ...rest);
+  };
+  EventTarget.prototype.removeEventListener = function (type, ...rest) {
+    if (this === window) w.listeners[type] = (w.listeners[type] || 0) - 1;
+    return remove.call(this, type, ...rest);
+  };
+}
+
+/** What watchSensors saw: {active: names of Generic sensors now activated, started: how
+ * many were started, listeners: {type: count}}. */
+export function sensorsSeen(page) {
+  return page.evaluate(() => ({
+    active: window.__sensors.generic.filter((s) => s.activated).map((s) => s.constructor.name),
+    started: window.__sensors.generic.length,
+    listeners: { ...window.__sensors.listeners },
+  }));
+}

@@ -39,11 +39,20 @@ function until(probe, ms) {
  *  or rejects with an Error whose `.reason` is 'denied' or 'missing' and a user message. */
 export async function startSensors({ hz, onSample }) {
   const notes = [];
-  // iOS: DeviceMotionEvent.requestPermission() must run inside the user's gesture.
-  if (typeof DeviceMotionEvent !== 'undefined' && typeof DeviceMotionEvent.requestPermission === 'function') {
-    try {
-      if ((await DeviceMotionEvent.requestPermission()) !== 'granted') throw fail('denied', 'Motion sensors: permission denied.');
-    } catch (e) { throw e.reason ? e : fail('denied', 'Motion sensors: permission was not granted (tap Start to be asked).'); }
+  // iOS: DeviceMotionEvent.requestPermission() and DeviceOrientationEvent.requestPermission()
+  // only prompt inside the user's gesture, so both are called before the first await
+  // (synchronously in the Start click), then awaited together.
+  const asks = [['motion', globalThis.DeviceMotionEvent], ['orientation', globalThis.DeviceOrientationEvent]]
+    .filter(([, C]) => C && typeof C.requestPermission === 'function')
+    .map(([name, C]) => C.requestPermission().then((answer) => [name, answer], () => [name, 'error']));
+  if (asks.length) {
+    const answers = Object.fromEntries(await Promise.all(asks));
+    if (answers.motion && answers.motion !== 'granted') {
+      throw fail('denied', answers.motion === 'denied'
+        ? 'Motion sensors: permission denied. To be asked again, close the browser, reopen this page and tap Start; or use the demo walk.'
+        : 'Motion sensors: permission was not granted (tap Start to be asked), or use the demo walk.');
+    }
+    if (answers.orientation && answers.orientation !== 'granted') notes.push('Orientation: permission denied');
   }
   if ((await permissionState('accelerometer')) === 'denied') throw fail('denied', 'Motion sensors: permission denied. Allow motion sensors for this site, or use the demo walk.');
 
