@@ -162,7 +162,7 @@ async function start(opts = {}) {
     document.body.dataset.sensorError = e.reason || 'error';
     return { ok: false, reason: e.reason || 'error', message: e.message };
   }
-  try { app.wakeLock = await navigator.wakeLock?.request('screen'); } catch { /* not granted: fine */ }
+  await holdScreen();
   const online = await ensureDevice();
   if (!online && app.tracker.state().x === null) {
     // No server: dead reckoning from a guessed start (the anchors' centroid); tap the map to set it.
@@ -176,6 +176,22 @@ async function start(opts = {}) {
   return { ok: true, mode: app.mode };
 }
 
+/** Keeps the screen on while measuring (a sleeping phone stops its sensors). A refused or
+ * missing wake lock is only a note in the Screen readout: measuring goes on. */
+async function holdScreen() {
+  const note = (text) => { $('r-screen').textContent = text; };
+  if (!navigator.wakeLock) { note('may turn off (no Wake Lock API)'); return; }
+  try {
+    const lock = await navigator.wakeLock.request('screen');
+    app.wakeLock = lock;
+    note('kept on');
+    lock.addEventListener('release', () => { if (app.running && app.wakeLock === lock) note('may turn off (wake lock released)'); });
+  } catch (e) {
+    app.wakeLock = null;
+    note(`may turn off (wake lock: ${e.name || 'refused'})`);
+  }
+}
+
 async function stop() {
   if (!app.running) return;
   app.running = false;
@@ -183,8 +199,10 @@ async function stop() {
   app.sensors?.stop(); app.sensors = null;
   app.demoAbort?.abort(); app.demoAbort = null;
   app.geo !== null && navigator.geolocation?.clearWatch(app.geo); app.geo = null;
-  try { await app.wakeLock?.release(); } catch { /* already released */ }
+  const lock = app.wakeLock;
   app.wakeLock = null;
+  try { await lock?.release(); } catch { /* already released */ }
+  $('r-screen').textContent = '–';
   reportPositions();
   $('start').textContent = 'Start';
   status('stopped');
