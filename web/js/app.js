@@ -17,7 +17,7 @@ const settings = Object.assign({ threshold_m: 1.5, hz: 25, site: 'api/v1/site', 
 
 const app = {
   site: null, siteText: '{}', tracker: null, map: new MapView($('map')), api: new Api(),
-  running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, geo: null,
+  running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, geo: null, cal: null,
   log: [], trail: [], truth: null, errors: [], lastFix: null, fixStatus: 'no fix',
   pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [],
   armed: false, fixLog: [],
@@ -50,8 +50,11 @@ async function loadSite() {
   return { site: { anchors: [] }, text: '{}', base: location.href };
 }
 
+/** A fresh tracker for a session, with the gait profile last calibrated on this phone. */
 function newTracker() {
   app.tracker = new Tracker(app.siteText, { threshold_m: settings.threshold_m, mode: 'ondemand' });
+  const gait = JSON.parse(localStorage.getItem('tofu.gait') || 'null');
+  if (gait) app.tracker.set_gait(gait.slope, gait.intercept);
 }
 
 // ------------------------------------------------------------------ samples
@@ -198,7 +201,8 @@ async function stop() {
   app.timers.forEach(clearInterval); app.timers = [];
   app.sensors?.stop(); app.sensors = null;
   app.demoAbort?.abort(); app.demoAbort = null;
-  app.geo !== null && navigator.geolocation?.clearWatch(app.geo); app.geo = null;
+  endGps();
+  if (app.cal) { app.cal = null; calibrateButton('Calibrate gait', false); }
   const lock = app.wakeLock;
   app.wakeLock = null;
   try { await lock?.release(); } catch { /* already released */ }
@@ -298,27 +302,105 @@ function exportTrace() {
   return lines.length;
 }
 
-async function calibrate() {
-  const b = $('calibrate');
+// ------------------------------------------------------------------ gait calibration
+
+/** GPS fixes reporting a worse accuracy (m) are not used: the core's rule for GPS gait
+ *  calibration (MAX_GPS_ACCURACY_M, crate/src/calibrate/gait.rs). A phone's first fixes
+ *  are often coarse network positions tens of metres off. */
+const GPS_MAX_ACCURACY_M = 10;
+/** Shortest GPS calibration walk advised, m: the core's shortest GPS window
+ *  (MIN_GPS_WINDOW_M, same file); below it a few metres of GPS error dominate. */
+const GPS_MIN_WALK_M = 20;
+
+function calibrateButton(text, armed) {
+  $('calibrate').textContent = text;
+  $('calibrate').classList.toggle('armed', armed);
+}
+
+function endGps() {
+  if (app.geo !== null) navigator.geolocation?.clearWatch(app.geo);
+  app.geo = null;
+}
+
+/** Starts or ends a calibration walk. A known-distance walk (Settings) starts at the tap; a
+ *  GPS walk starts at its first fix of good accuracy, so that the steps counted and the GPS
+ *  displacement (first to last good fix) cover the same stretch of the walk. */
+function calibrate() {
   if (!app.running) { message('Start measuring first, then walk the calibration distance.', false); return; }
-  const s = app.tracker.state();
-  if (!s.calibrating) {
+  if (app.cal) calibrationStop(); else calibrationStart();
+}
+
+function calibrationStart() {
+  const gps = !(settings.cal_m > 0);
+  if (gps && !navigator.geolocation) { message('No GPS in this browser: enter the calibration distance in Settings and walk it.', false); return; }
+  app.cal = { gps, fixes: 0, walked0_m: 0, last_acc_m: null };
+  if (!gps) {
     app.tracker.calibration_start(now());
-    if (!(settings.cal_m > 0) && navigator.geolocation) {
-      app.geo = navigator.geolocation.watchPosition((p) => {
-        const t = tOf(p.timestamp - performance.timeOrigin);
-        app.tracker.gps(now(), p.coords.latitude, p.coords.longitude, p.coords.accuracy);
-        logLine({ t: Math.max(0, Math.min(now(), t)), type: 'gps', lat: p.coords.latitude, lon: p.coords.longitude, accuracy_m: p.coords.accuracy, speed_mps: p.coords.speed ?? undefined });
-      }, (e) => message(`GPS: ${e.message}`, false), { enableHighAccuracy: true });
-    }
-    b.textContent = settings.cal_m > 0 ? `Stop after ${settings.cal_m} m` : 'Stop (GPS)';
-    b.classList.add('armed');
+    calibrateButton(`Stop after ${settings.cal_m} m`, true);
     return;
   }
-  b.textContent = 'Calibrate gait'; b.classList.remove('armed');
-  if (app.geo !== null) { navigator.geolocation.clearWatch(app.geo); app.geo = null; }
+  calibrateButton('Stop (GPS)', true);
+  gpsProgress();
+  app.geo = navigator.geolocation.watchPosition(onGps, onGpsError, { enableHighAccuracy: true, maximumAge: 0 });
+}
+
+function onGps(p) {
+  const cal = app.cal;
+  if (!cal || !cal.gps || !app.running) return;
+  const c = p.coords;
+  logLine({ t: Math.max(0, Math.min(now(), tOf(p.timestamp - performance.timeOrigin))), type: 'gps', lat: c.latitude, lon: c.longitude, accuracy_m: c.accuracy, speed_mps: c.speed ?? undefined });
+  cal.last_acc_m = c.accuracy;
+  if (c.accuracy <= GPS_MAX_ACCURACY_M) {
+    if (cal.fixes === 0) {
+      app.tracker.calibration_start(now());
+      cal.walked0_m = app.tracker.state().distance_walked_m;
+    }
+    app.tracker.gps(now(), c.latitude, c.longitude, c.accuracy);
+    cal.fixes++;
+  }
+  gpsProgress();
+}
+
+function onGpsError(e) {
+  const cal = app.cal;
+  if (!cal || !cal.gps) return;
+  if (e.code === e.PERMISSION_DENIED) {
+    endGps();
+    if (cal.fixes === 0) {
+      app.cal = null;
+      calibrateButton('Calibrate gait', false);
+      message('GPS calibration: location permission denied. Allow location for this site, or enter the calibration distance in Settings and walk a known distance.', false);
+    } else {
+      message(`GPS calibration: location permission withdrawn after ${cal.fixes} fixes. Tap Stop (GPS) to calibrate on the walk so far.`, false);
+    }
+    return;
+  }
+  // POSITION_UNAVAILABLE or TIMEOUT: transient, keep listening (the progress stays shown).
+  if (cal.fixes === 0) gpsProgress(e.code === e.TIMEOUT ? 'no fix yet' : 'no position right now');
+}
+
+function gpsProgress(note) {
+  const cal = app.cal;
+  const acc = cal.last_acc_m === null ? '' : ` (last ±${cal.last_acc_m.toFixed(0)} m)`;
+  if (cal.fixes) {
+    const walked = app.tracker.state().distance_walked_m - cal.walked0_m;
+    message(`Calibrating with GPS: ${cal.fixes} GPS fixes used${acc}, ${walked.toFixed(0)} m walked. Walk straight on for at least ${GPS_MIN_WALK_M} m, then tap Stop (GPS).`, false);
+  } else {
+    message(`Calibrating with GPS: waiting for a fix better than ±${GPS_MAX_ACCURACY_M} m${acc}${note ? `, ${note}` : ''}. Stand outdoors with a clear view of the sky.`, false);
+  }
+}
+
+function calibrationStop() {
+  const cal = app.cal;
+  app.cal = null;
+  endGps();
+  calibrateButton('Calibrate gait', false);
+  if (cal.gps && cal.fixes === 0) {
+    message(`Calibration cancelled: no GPS fix better than ±${GPS_MAX_ACCURACY_M} m arrived. Try outdoors with a clear view of the sky, or enter the calibration distance in Settings.`, false);
+    return;
+  }
   try {
-    const r = app.tracker.calibration_stop(now(), settings.cal_m > 0 ? settings.cal_m : NaN);
+    const r = app.tracker.calibration_stop(now(), cal.gps ? NaN : settings.cal_m);
     message(`Gait calibrated (${r.model}, ${r.steps} steps over ${r.distance_m.toFixed(1)} m): stride = ${r.slope.toFixed(3)}·f ${r.intercept >= 0 ? '+' : '−'} ${Math.abs(r.intercept).toFixed(3)} m.`, false);
     localStorage.setItem('tofu.gait', JSON.stringify({ slope: r.slope, intercept: r.intercept }));
   } catch (e) { message(`Calibration failed: ${e.message}`, false); }
@@ -379,8 +461,6 @@ const ready = (async () => {
   app.site = site; app.siteText = text;
   app.map.setSite(site, base);
   newTracker();
-  const gait = JSON.parse(localStorage.getItem('tofu.gait') || 'null');
-  if (gait) app.tracker.set_gait(gait.slope, gait.intercept);
   requestAnimationFrame(render);
   status(`ready (core ${core_version()}, ${site.anchors.length} anchors)`);
   if ('serviceWorker' in navigator) navigator.serviceWorker.register('sw.js').catch(() => { /* no offline shell */ });
