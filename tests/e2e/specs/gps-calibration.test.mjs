@@ -81,7 +81,10 @@ test('GPS gait calibration: a straight walk with fixes gives a plausible stride 
     assert.ok(Date.now() / 1000 - t0 > 14, 'the pass was fed in real time');
   }
   await sendFix(walked); // a last fix where the walk ended
-  await page.waitForTimeout(1500);
+  // Wait until the page has had it (its session log records every fix it receives).
+  await page.waitForFunction((lat) => window.tofu.traceText().split('\n').some((l) => l.includes('"gps"') && Math.abs(JSON.parse(l).lat - lat) < 1e-9),
+    northOf(lastGood), { timeout: 15000 });
+  await page.waitForTimeout(300);
   const progress = await page.locator('#message-text').textContent();
   console.log(`# during the walk: "${progress}"`);
   const used = Number((/(\d+) GPS fixes/.exec(progress) || [])[1]);
