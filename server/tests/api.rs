@@ -125,97 +125,27 @@ async fn device_registration_open_and_closed() {
 async fn anchor_registration() {
     let s = server(false);
     let (_, dt) = device(&s.app).await;
-    let body = Some(json!({"id": "A1"}));
-    assert_error(
-        &call(&s.app, "POST", "/api/v1/anchors", None, body.clone()).await,
-        401,
-        None,
-        None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            "/api/v1/anchors",
-            Some("nope"),
-            body.clone(),
-        )
-        .await,
-        401,
-        None,
-        None,
-    );
-    assert_error(
-        &call(&s.app, "POST", "/api/v1/anchors", Some(&dt), body.clone()).await,
-        403,
-        None,
-        None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            "/api/v1/anchors",
+    let a1 = json!({"id": "A1"});
+    // (token, body, status, field named by the error)
+    let cases: [(Option<&str>, Value, u16, Option<&str>); 8] = [
+        (None, a1.clone(), 401, None),
+        (Some("nope"), a1.clone(), 401, None),
+        (Some(&dt), a1, 403, None),
+        (Some(ADMIN), json!({}), 400, Some("id")),
+        (Some(ADMIN), json!({"id": "a b"}), 400, Some("id")),
+        (Some(ADMIN), json!({"id": "Z9"}), 400, Some("x")),
+        (Some(ADMIN), json!({"id": "Z9", "x": 1.0}), 400, Some("y")),
+        (
             Some(ADMIN),
-            Some(json!({})),
-        )
-        .await,
-        400,
-        Some("id"),
-        None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            "/api/v1/anchors",
-            Some(ADMIN),
-            Some(json!({"id": "a b"})),
-        )
-        .await,
-        400,
-        Some("id"),
-        None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            "/api/v1/anchors",
-            Some(ADMIN),
-            Some(json!({"id": "Z9"})),
-        )
-        .await,
-        400,
-        Some("x"),
-        None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            "/api/v1/anchors",
-            Some(ADMIN),
-            Some(json!({"id": "Z9", "x": 1.0})),
-        )
-        .await,
-        400,
-        Some("y"),
-        None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            "/api/v1/anchors",
-            Some(ADMIN),
-            Some(json!({"id": "Z9", "x": "1", "y": 2})),
-        )
-        .await,
-        400,
-        Some("x"),
-        None,
-    );
+            json!({"id": "Z9", "x": "1", "y": 2}),
+            400,
+            Some("x"),
+        ),
+    ];
+    for (token, body, status, field) in cases {
+        let r = call(&s.app, "POST", "/api/v1/anchors", token, Some(body)).await;
+        assert_error(&r, status, field, None);
+    }
     let t1 = anchor(&s.app, "A1").await;
     let r = call(
         &s.app,

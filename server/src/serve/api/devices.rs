@@ -8,7 +8,7 @@ use axum::response::IntoResponse;
 use axum::Json;
 use serde_json::{json, Value};
 
-use super::{authenticate, check_time, known_device, num, opt_num, ApiError, ApiResult, JsonBody};
+use super::{authenticate, known_device, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
 use crate::serve::auth::{hash_token, new_id, new_token, Principal};
 use crate::serve::store::{DeviceRow, MotionRow, PositionRow, WriteOp};
@@ -86,12 +86,14 @@ pub async fn positions(
     let items = list(&v, "positions")?;
     let mut rows = Vec::with_capacity(items.len());
     for (i, p) in items.iter().enumerate() {
-        let f =
-            |name: &'static str| move |m: &str| ApiError::at("positions", i, name, m.to_string());
-        let t = num(p, "t", &f("t"))?;
-        check_time(t, now).map_err(|m| ApiError::at("positions", i, "t", m))?;
-        let x = num(p, "x", &f("x"))?;
-        let y = num(p, "y", &f("y"))?;
+        let it = Item {
+            list: "positions",
+            i,
+            v: p,
+        };
+        let t = it.time(now)?;
+        let x = it.num("x")?;
+        let y = it.num("y")?;
         let (cxx, cxy, cyy) = match p.get("cov") {
             Some(c) => {
                 let g = |r: usize, k: usize| {
@@ -103,9 +105,7 @@ pub async fn positions(
                 match (g(0, 0), g(0, 1), g(1, 0), g(1, 1)) {
                     (Some(a), Some(b), Some(_), Some(d)) => (a, b, d),
                     _ => {
-                        return Err(ApiError::at(
-                            "positions",
-                            i,
+                        return Err(it.err(
                             "cov",
                             "`cov` must be [[xx, xy], [xy, yy]] of finite numbers",
                         ))
@@ -113,18 +113,13 @@ pub async fn positions(
                 }
             }
             None => (
-                num(p, "cov_xx", &f("cov_xx"))?,
-                opt_num(p, "cov_xy", &f("cov_xy"))?.unwrap_or(0.0),
-                num(p, "cov_yy", &f("cov_yy"))?,
+                it.num("cov_xx")?,
+                it.opt_num("cov_xy")?.unwrap_or(0.0),
+                it.num("cov_yy")?,
             ),
         };
         if !(cxx >= 0.0 && cyy >= 0.0 && cxy * cxy <= cxx * cyy * (1.0 + 1e-9)) {
-            return Err(ApiError::at(
-                "positions",
-                i,
-                "cov",
-                "covariance must be positive semi-definite",
-            ));
+            return Err(it.err("cov", "covariance must be positive semi-definite"));
         }
         rows.push(PositionRow {
             t,
@@ -174,26 +169,19 @@ pub async fn motion(
     let items = list(&v, "reports")?;
     let mut rows = Vec::with_capacity(items.len());
     for (i, p) in items.iter().enumerate() {
-        let f = |name: &'static str| move |m: &str| ApiError::at("reports", i, name, m.to_string());
-        let t = num(p, "t", &f("t"))?;
-        check_time(t, now).map_err(|m| ApiError::at("reports", i, "t", m))?;
-        let speed = opt_num(p, "speed_mps", &f("speed_mps"))?;
+        let it = Item {
+            list: "reports",
+            i,
+            v: p,
+        };
+        let t = it.time(now)?;
+        let speed = it.opt_num("speed_mps")?;
         if speed.is_some_and(|v| !(0.0..=20.0).contains(&v)) {
-            return Err(ApiError::at(
-                "reports",
-                i,
-                "speed_mps",
-                "speed must be within 0..20 m/s",
-            ));
+            return Err(it.err("speed_mps", "speed must be within 0..20 m/s"));
         }
-        let heading = opt_num(p, "heading_rad", &f("heading_rad"))?;
+        let heading = it.opt_num("heading_rad")?;
         if heading.is_some_and(|h| h.abs() > 100.0) {
-            return Err(ApiError::at(
-                "reports",
-                i,
-                "heading_rad",
-                "heading must be in radians",
-            ));
+            return Err(it.err("heading_rad", "heading must be in radians"));
         }
         rows.push(MotionRow {
             t,

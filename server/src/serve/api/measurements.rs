@@ -8,7 +8,7 @@ use axum::Json;
 use serde_json::{json, Value};
 use tofu_core::trace::TofEcho;
 
-use super::{authenticate, check_time, num, ApiError, ApiResult, JsonBody};
+use super::{authenticate, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
 use crate::serve::store::{EchoRow, WriteOp};
 
@@ -75,60 +75,33 @@ pub async fn upload(
     {
         let devices = s.devices.read().unwrap_or_else(|e| e.into_inner());
         for (i, m) in list.iter().enumerate() {
-            let f = |name: &'static str| {
-                move |msg: &str| ApiError::at("measurements", i, name, msg.to_string())
+            let it = Item {
+                list: "measurements",
+                i,
+                v: m,
             };
             if !m.is_object() {
-                return Err(ApiError::at(
-                    "measurements",
-                    i,
-                    "",
-                    "each measurement must be an object",
-                ));
+                return Err(it.err("", "each measurement must be an object"));
             }
             let device = match m.get("device") {
                 Some(Value::String(d)) if devices.contains(d) => d.clone(),
                 Some(Value::String(d)) => {
-                    return Err(ApiError::at(
-                        "measurements",
-                        i,
-                        "device",
-                        format!("unknown device `{d}`"),
-                    ))
+                    return Err(it.err("device", format!("unknown device `{d}`")))
                 }
-                Some(_) => {
-                    return Err(ApiError::at(
-                        "measurements",
-                        i,
-                        "device",
-                        "`device` must be a string",
-                    ))
-                }
-                None => {
-                    return Err(ApiError::at(
-                        "measurements",
-                        i,
-                        "device",
-                        "missing `device`",
-                    ))
-                }
+                Some(_) => return Err(it.err("device", "`device` must be a string")),
+                None => return Err(it.err("device", "missing `device`")),
             };
-            let t = num(m, "t", &f("t"))?;
-            check_time(t, now).map_err(|e| ApiError::at("measurements", i, "t", e))?;
-            let rate = num(m, "rate_mbps", &f("rate_mbps"))?;
+            let t = it.time(now)?;
+            let rate = it.num("rate_mbps")?;
             if !RATES_MBPS.contains(&rate) {
-                return Err(ApiError::at(
-                    "measurements",
-                    i,
+                return Err(it.err(
                     "rate_mbps",
                     format!("rate {rate} Mb/s is not one of 1, 2, 5.5, 11"),
                 ));
             }
-            let cycles = num(m, "cycles", &f("cycles"))?;
+            let cycles = it.num("cycles")?;
             if !(lo..=hi).contains(&cycles) {
-                return Err(ApiError::at(
-                    "measurements",
-                    i,
+                return Err(it.err(
                     "cycles",
                     format!("{cycles} cycles is outside the plausible {lo}..{hi}"),
                 ));

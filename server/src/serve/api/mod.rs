@@ -166,6 +166,41 @@ pub const T_MIN_UNIX: f64 = 946_684_800.0;
 /// How far in the future a timestamp may be, s (clock skew).
 pub const T_FUTURE_S: f64 = 300.0;
 
+/// Element `i` of the batch `list` (a JSON object): its fields are read with errors that
+/// name `list[i].field` (`{error, field, index}` on the wire).
+pub struct Item<'a> {
+    /// Name of the batch array, e.g. `measurements`.
+    pub list: &'static str,
+    /// Index in the batch.
+    pub i: usize,
+    /// The element.
+    pub v: &'a Value,
+}
+
+impl Item<'_> {
+    /// An error about field `name` of this element (`""`: the element itself).
+    pub fn err(&self, name: &str, message: impl Into<String>) -> ApiError {
+        ApiError::at(self.list, self.i, name, message)
+    }
+
+    /// A required finite number.
+    pub fn num(&self, name: &str) -> ApiResult<f64> {
+        num(self.v, name, &|m| self.err(name, m))
+    }
+
+    /// An optional finite number.
+    pub fn opt_num(&self, name: &str) -> ApiResult<Option<f64>> {
+        opt_num(self.v, name, &|m| self.err(name, m))
+    }
+
+    /// The element's `t`: a Unix time not in the far future of `now` (see [`check_time`]).
+    pub fn time(&self, now: f64) -> ApiResult<f64> {
+        let t = self.num("t")?;
+        check_time(t, now).map_err(|m| self.err("t", m))?;
+        Ok(t)
+    }
+}
+
 /// Checks a Unix time: not before 2000, not more than [`T_FUTURE_S`] ahead of `now`.
 pub fn check_time(t: f64, now: f64) -> Result<(), String> {
     if t < T_MIN_UNIX {
