@@ -53,4 +53,13 @@ pub enum CoreError {
     /// Not enough data to do what was asked (e.g. fit a gait profile from no steps).
     #[error("not enough data: {0}")]
     NotEnoughData(String),
+    /// A measurement handed to the core has an impossible value (a latitude beyond ±90°,
+    /// a non-finite time); it was not used.
+    #[error("{field}: {message}")]
+    BadMeasurement {
+        /// The measurement and field, e.g. `gps.lat`.
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
 }

@@ -156,6 +156,7 @@ pub struct Tracker {
     t_last: f64,
     steps: u64,
     last_step_t: Option<f64>,
+    last_step: Option<StepMotion>,
     freq_hz: f64,
     distance_walked_m: f64,
     history: History,
@@ -180,6 +181,7 @@ impl Tracker {
             t_last: f64::NEG_INFINITY,
             steps: 0,
             last_step_t: None,
+            last_step: None,
             freq_hz: 0.0,
             distance_walked_m: 0.0,
             history: History::new(cfg.history_s),
@@ -298,6 +300,7 @@ impl Tracker {
 
     fn apply_step(&mut self, s: StepMotion) -> Option<TrackRow> {
         self.steps += 1;
+        self.last_step = Some(s);
         self.last_step_t = Some(s.t.max(self.last_step_t.unwrap_or(f64::NEG_INFINITY)));
         self.freq_hz = s.freq_hz;
         // The step happened at s.t, but the detector confirms it later; the filter is
@@ -516,6 +519,12 @@ impl Tracker {
         self.steps
     }
 
+    /// The latest step applied (its time, frequency and profile stride), whether or not the
+    /// tracker had a position to move: a gait calibration walk records these.
+    pub fn last_step(&self) -> Option<StepMotion> {
+        self.last_step
+    }
+
     /// The displayed state.
     pub fn state(&self) -> TrackerState {
         let walking = !self.not_walking(self.t_last);
@@ -606,6 +615,28 @@ mod tests {
         let mut c = mk();
         feed(&mut c, 0.0, 12.0);
         assert!((c.estimate().unwrap().x - ea.x).amax() > 0.1);
+    }
+
+    #[test]
+    fn last_step_is_reported_with_or_without_a_position() {
+        let site = Site::from_json("{}").unwrap();
+        let mut tr = Tracker::new(&site, TrackerConfig::default());
+        assert_eq!(tr.last_step(), None);
+        // No position yet (outdoors, no fix): the steps still count and are reported.
+        for k in 1..=4 {
+            assert!(
+                tr.platform_step(0.5 * k as f64).is_none(),
+                "no row without a position"
+            );
+        }
+        let s = tr.last_step().expect("a step");
+        assert_eq!(tr.steps(), 4);
+        assert_eq!(s.t, 2.0);
+        assert!((s.freq_hz - 2.0).abs() < 1e-9, "{s:?}");
+        assert_eq!(s.stride_m, site.gait.stride_m(s.freq_hz));
+        tr.init(2.0, 0.0, 0.0, 0.3);
+        assert!(tr.platform_step(2.5).is_some());
+        assert_eq!(tr.last_step().map(|s| s.t), Some(2.5));
     }
 
     #[test]

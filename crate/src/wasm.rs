@@ -14,12 +14,15 @@
 //!   `orientation`), `push_jsonl(text)` for trace lines (demo stream);
 //! - `state()`, `wants_fix(t)`, `fix_requested(t)`, `fix_failed()`,
 //!   `apply_fix(fix, measured_at)`, `apply_ranges(ranges, measured_at)`, `take_rows()`;
-//! - gait calibration: `calibration_start(t)`, `calibration_stop(t, distance_m)`;
+//! - gait calibration: `calibration_start(t)`, `gps(t, lat, lon, accuracy_m)` during the
+//!   walk, `calibration_progress()`, `calibration_stop(t, distance_m)` (NaN: GPS windows),
+//!   `calibration_cancel()`;
 //! - free functions `replay(trace, siteJson, opts)` and `replay_csv(...)`.
 
 use serde::{Deserialize, Serialize};
 use wasm_bindgen::prelude::*;
 
+use crate::calibrate::gait::{CalibrationWalk, MAX_GPS_ACCURACY_M, MIN_GPS_WINDOW_M};
 use crate::pdr::gait::{GaitCalibrator, GaitModel, GaitSegment};
 use crate::ranging::AnchorRange;
 use crate::replay::cycles::{range_obs, RangingConfig};
@@ -270,27 +273,6 @@ struct JsState {
 /// motion from the slowly turning gravity vector).
 const GRAVITY_TAU_S: f64 = 1.0;
 
-/// An ongoing known-distance calibration walk.
-#[derive(Debug, Clone)]
-struct CalWalk {
-    step_freqs_hz: Vec<f64>,
-    gps_first: Option<(f64, f64, f64)>,
-    gps_last: Option<(f64, f64, f64)>,
-}
-
-/// Mean Earth radius, m (IUGG), for the equirectangular GPS displacement.
-const EARTH_RADIUS_M: f64 = 6_371_008.8;
-
-/// Horizontal distance between two GPS fixes, m. Equirectangular approximation
-/// dx = R·Δλ·cos φ̄, dy = R·Δφ: under 1 mm error over a 100 m calibration walk.
-fn gps_distance_m(a: (f64, f64), b: (f64, f64)) -> f64 {
-    let (p1, p2) = (a.0.to_radians(), b.0.to_radians());
-    let dl = (b.1 - a.1).to_radians();
-    let dx = EARTH_RADIUS_M * dl * libm::cos(0.5 * (p1 + p2));
-    let dy = EARTH_RADIUS_M * (p2 - p1);
-    (dx * dx + dy * dy).sqrt()
-}
-
 /// The phone's tracker (JS class `Tracker`): owns the core [`Tracker`], the site, the
 /// gait calibration and the rows not yet taken by the page.
 #[wasm_bindgen(js_name = Tracker)]
@@ -302,7 +284,7 @@ pub struct WasmTracker {
     last_accel: Option<[f64; 3]>,
     gravity: Option<(f64, [f64; 3])>,
     calibrator: GaitCalibrator,
-    walk: Option<CalWalk>,
+    walk: Option<CalibrationWalk>,
 }
 
 /// Keep at most this many untaken rows (a page that never calls `take_rows`).
@@ -357,13 +339,17 @@ impl WasmTracker {
             self.rows.drain(..MAX_ROWS / 2);
         }
         self.rows.push(r);
-        if r.source == crate::tracker::Source::Step {
-            if let Some(w) = self.walk.as_mut() {
-                let f = self.tracker.state().step_hz;
-                w.step_freqs_hz.push(if f > 0.0 { f } else { 1.8 });
+        true
+    }
+
+    /// Hands the step the tracker applied since it had `steps_before` steps (with or
+    /// without a position to move) to an ongoing calibration walk.
+    fn record_step(&mut self, steps_before: u64) {
+        if self.tracker.steps() > steps_before {
+            if let (Some(w), Some(s)) = (self.walk.as_mut(), self.tracker.last_step()) {
+                w.step(s);
             }
         }
-        true
     }
 
     fn note_accel(&mut self, t: f64, a: [f64; 3]) {
@@ -385,7 +371,9 @@ impl WasmTracker {
     /// Accelerometer sample at `t` (s), m/s² with gravity. True when a step was applied.
     pub fn accel(&mut self, t: f64, x: f64, y: f64, z: f64) -> bool {
         self.note_accel(t, [x, y, z]);
+        let before = self.tracker.steps();
         let r = self.tracker.accel(t, [x, y, z]);
+        self.record_step(before);
         self.keep(r)
     }
 
@@ -406,19 +394,28 @@ impl WasmTracker {
 
     /// A platform step event at `t` (s). True when the step was applied.
     pub fn platform_step(&mut self, t: f64) -> bool {
+        let before = self.tracker.steps();
         let r = self.tracker.platform_step(t);
+        self.record_step(before);
         self.keep(r)
     }
 
-    /// A GPS fix at `t` (s): used by an ongoing gait calibration walk (outdoors).
-    pub fn gps(&mut self, t: f64, lat: f64, lon: f64, accuracy_m: f64) {
-        let ok = [t, lat, lon, accuracy_m].iter().all(|v| v.is_finite())
-            && lat.abs() <= 90.0
-            && lon.abs() <= 180.0;
-        if let (true, Some(w)) = (ok, self.walk.as_mut()) {
-            w.gps_first.get_or_insert((lat, lon, accuracy_m.max(0.0)));
-            w.gps_last = Some((lat, lon, accuracy_m.max(0.0)));
-        }
+    /// A GPS fix at `t` (s; the position's own time), latitude and longitude in degrees,
+    /// `accuracy_m` its horizontal 1-sigma radius (m), every fix as the browser reports it:
+    /// an ongoing gait calibration walk records it (the core skips fixes worse than 10 m
+    /// when it builds its windows). True when a walk recorded it, false when no walk is
+    /// in progress.
+    ///
+    /// # Errors
+    /// A non-finite value, a latitude beyond ±90°, a longitude beyond ±180° or a negative
+    /// accuracy (the message names the field); nothing is recorded.
+    pub fn gps(&mut self, t: f64, lat: f64, lon: f64, accuracy_m: f64) -> Result<bool, JsValue> {
+        // Validated even without a walk, so that bad input shows up at once.
+        let mut probe = CalibrationWalk::new();
+        let w = self.walk.as_mut().unwrap_or(&mut probe);
+        w.gps(t, lat, lon, accuracy_m)
+            .map_err(|e| js_error(&e.to_string()))?;
+        Ok(self.walk.is_some())
     }
 
     /// A batch of samples of one `kind` (`accel`, `gyro`, `mag`: rows `[t, x, y, z]`;
@@ -485,7 +482,9 @@ impl WasmTracker {
             if let EventKind::Accel(a) = ev.kind {
                 self.note_accel(ev.t, a);
             }
+            let before = self.tracker.steps();
             let r = feed_sensor(&mut self.tracker, &ev);
+            self.record_step(before);
             steps += u32::from(self.keep(r));
         }
         steps
@@ -632,60 +631,105 @@ impl WasmTracker {
         to_js(&rows)
     }
 
-    /// Starts a gait calibration walk at `t` (s): the steps from now on are recorded.
+    /// Starts a gait calibration walk at `t` (s): the steps the tracker applies from now on,
+    /// and the GPS fixes given to [`Self::gps`], are recorded (a walk in progress restarts).
     pub fn calibration_start(&mut self, _t: f64) {
-        self.walk = Some(CalWalk {
-            step_freqs_hz: Vec::new(),
-            gps_first: None,
-            gps_last: None,
-        });
+        self.walk = Some(CalibrationWalk::new());
     }
 
-    /// Ends the calibration walk: `distance_m` is the known distance walked (or NaN to
-    /// use the GPS displacement from the first to the last fix of the walk, outdoors, in a
-    /// straight line). Adds the walk as a segment to the cumulative fit (thesis eq. 3.3
-    /// by least squares, `pdr::gait`), applies the fitted profile and returns
-    /// `{slope, intercept, model, segments, steps, distance_m, residual_rms_m}`.
+    /// Ends a calibration walk without fitting anything. True when one was in progress.
+    pub fn calibration_cancel(&mut self) -> bool {
+        self.walk.take().is_some()
+    }
+
+    /// How far the calibration walk has come, or null when none is in progress:
+    /// `{steps, fixes, good_fixes, walked_m, covered_m, windows, windows_m, max_accuracy_m,
+    /// min_window_m}` — fixes received and those better than `max_accuracy_m` (m), the
+    /// distance walked by the step model since the first good fix and between the first
+    /// and last good fix (m), and the complete GPS windows of ≥ `min_window_m` walked so
+    /// far with their GPS distance (m) (`crate::calibrate::gait`).
     ///
     /// # Errors
-    /// No walk in progress, no steps, no distance, or a fit that fails.
+    /// Only if the object cannot be converted (never in practice).
+    pub fn calibration_progress(&self) -> Result<JsValue, JsValue> {
+        let Some(w) = self.walk.as_ref() else {
+            return Ok(JsValue::NULL);
+        };
+        let p = w.progress();
+        #[derive(Serialize)]
+        struct Progress {
+            steps: f64,
+            fixes: f64,
+            good_fixes: f64,
+            walked_m: f64,
+            covered_m: f64,
+            windows: f64,
+            windows_m: f64,
+            max_accuracy_m: f64,
+            min_window_m: f64,
+        }
+        to_js(&Progress {
+            steps: p.steps as f64,
+            fixes: p.fixes as f64,
+            good_fixes: p.good_fixes as f64,
+            walked_m: p.walked_m,
+            covered_m: p.covered_m,
+            windows: p.windows as f64,
+            windows_m: p.windows_m,
+            max_accuracy_m: MAX_GPS_ACCURACY_M,
+            min_window_m: MIN_GPS_WINDOW_M,
+        })
+    }
+
+    /// Ends the calibration walk and fits the gait profile. `distance_m` is the known
+    /// distance walked; NaN (or no positive number) calibrates on GPS instead: the walk's
+    /// fixes and steps become windows of at least 20 m walked between fixes better than
+    /// 10 m, each window's GPS displacement a segment weighted by its fixes' accuracy
+    /// (`calibrate::gait::segments_from_gps`, the code of `tofu calibrate gait`). The
+    /// segments are added to the cumulative fit (thesis eq. 3.3 by weighted least squares,
+    /// `pdr::gait`), the fitted profile is applied, and the answer is
+    /// `{slope, intercept, model, segments, steps, distance_m, residual_rms_m, slope_se,
+    /// intercept_se, source, windows, walk_steps, fit_steps, fixes, good_fixes}`:
+    /// `segments` and `fit_steps` count everything the cumulative fit holds, `steps` and
+    /// `distance_m` this walk's segments (for GPS: the steps inside its windows and the sum
+    /// of their GPS distances), `windows` its number of segments, `walk_steps` every step of
+    /// the walk, `source` `"distance"` or `"gps"`, the standard errors in m/(step/s) and m.
+    ///
+    /// # Errors
+    /// No walk in progress, no steps, a GPS walk without a full window (the message says how
+    /// far it got and to walk further outdoors), or a fit that fails. The walk ends either way.
     pub fn calibration_stop(&mut self, _t: f64, distance_m: f64) -> Result<JsValue, JsValue> {
         let w = self
             .walk
             .take()
             .ok_or_else(|| js_error("no calibration walk in progress"))?;
-        let (d, sigma_m) = if distance_m.is_finite() && distance_m > 0.0 {
-            // A measured distance: ~1 % tape/floor-plan error, at least 0.1 m.
-            (distance_m, (0.01 * distance_m).max(0.1))
-        } else {
-            match (w.gps_first, w.gps_last) {
-                (Some(a), Some(b)) if a != b => {
-                    let d = gps_distance_m((a.0, a.1), (b.0, b.1));
-                    (d, (a.2 * a.2 + b.2 * b.2).sqrt().max(0.5))
-                }
-                _ => {
-                    return Err(js_error(
-                        "calibration: give the distance walked (m), or walk outdoors with GPS",
-                    ))
-                }
-            }
-        };
-        if w.step_freqs_hz.is_empty() {
+        if w.steps().is_empty() {
             return Err(js_error(
                 "calibration: no steps were detected during the walk",
             ));
         }
-        let seg = GaitSegment {
-            distance_m: d,
-            step_freqs_hz: w.step_freqs_hz.clone(),
-            weight: 1.0 / (sigma_m * sigma_m),
+        let gps = !(distance_m.is_finite() && distance_m > 0.0);
+        let segs = if gps {
+            w.gps_segments_for_fit()
+                .map_err(|e| js_error(&e.to_string()))?
+        } else {
+            // A measured distance: ~1 % tape/floor-plan error, at least 0.1 m.
+            let sigma_m = (0.01 * distance_m).max(0.1);
+            vec![GaitSegment {
+                distance_m,
+                step_freqs_hz: w.steps().iter().map(|s| s.freq_hz).collect(),
+                weight: 1.0 / (sigma_m * sigma_m),
+            }]
         };
-        self.calibrator.add(&seg);
+        for s in &segs {
+            self.calibrator.add(s);
+        }
         let fit = self
             .calibrator
             .fit()
             .map_err(|e| js_error(&e.to_string()))?;
         self.tracker.set_gait(fit.params);
+        let progress = w.progress();
         #[derive(Serialize)]
         struct Out {
             slope: f64,
@@ -695,6 +739,14 @@ impl WasmTracker {
             steps: f64,
             distance_m: f64,
             residual_rms_m: f64,
+            slope_se: f64,
+            intercept_se: f64,
+            source: &'static str,
+            windows: f64,
+            walk_steps: f64,
+            fit_steps: f64,
+            fixes: f64,
+            good_fixes: f64,
         }
         to_js(&Out {
             slope: fit.params.slope,
@@ -704,9 +756,17 @@ impl WasmTracker {
                 GaitModel::Scale => "scale",
             },
             segments: fit.segments as f64,
-            steps: w.step_freqs_hz.len() as f64,
-            distance_m: d,
+            steps: segs.iter().map(|s| s.step_freqs_hz.len()).sum::<usize>() as f64,
+            distance_m: segs.iter().map(|s| s.distance_m).sum(),
             residual_rms_m: fit.residual_rms_m,
+            slope_se: fit.slope_se,
+            intercept_se: fit.intercept_se,
+            source: if gps { "gps" } else { "distance" },
+            windows: segs.len() as f64,
+            walk_steps: w.steps().len() as f64,
+            fit_steps: fit.steps as f64,
+            fixes: progress.fixes as f64,
+            good_fixes: progress.good_fixes as f64,
         })
     }
 }

@@ -2,13 +2,16 @@
 //! The bit-exact native-vs-wasm comparison of whole tracks is in tests/e2e (Playwright).
 #![cfg(target_arch = "wasm32")]
 
-use wasm_bindgen::JsValue;
+use wasm_bindgen::{JsCast, JsValue};
 use wasm_bindgen_test::*;
 
+use tofu_core::calibrate::gait::{segments_from_gps, steps_of};
+use tofu_core::pdr::gait::GaitCalibrator;
 use tofu_core::replay::{replay as core_replay, Mode, ReplayOptions};
-use tofu_core::trace::parse_trace;
+use tofu_core::trace::{parse_trace, Gps};
+use tofu_core::tracker::TrackerConfig;
 use tofu_core::wasm::{replay, WasmTracker};
-use tofu_core::Site;
+use tofu_core::{Event, EventKind, Site};
 
 wasm_bindgen_test_configure!(run_in_browser);
 
@@ -141,4 +144,184 @@ fn replay_binding_returns_the_core_rows() {
     }
     let bad = js_sys::JSON::parse("{\"mode\":\"warp\"}").unwrap();
     assert!(replay(&lines, SITE, bad).is_err());
+}
+
+/// The message of a JS `Error` returned by the binding.
+fn message(e: JsValue) -> String {
+    e.dyn_into::<js_sys::Error>()
+        .map(|e| String::from(e.message()))
+        .unwrap_or_else(|v| format!("not an Error: {v:?}"))
+}
+
+/// Degrees of latitude for `m` metres north (IUGG mean Earth radius, as the core uses).
+fn north_deg(m: f64) -> f64 {
+    (m / 6_371_008.8f64).to_degrees()
+}
+
+/// One second of a GPS calibration walk through the binding and into `events` (the same
+/// samples as a trace): 50 Hz accelerometer at 2 steps/s, then a GPS fix at the end of the
+/// second, `north_m` north of (46.75, 7.63) with `accuracy_m`.
+fn walk_second(
+    tr: &mut WasmTracker,
+    events: &mut Vec<Event>,
+    sec: usize,
+    north_m: f64,
+    accuracy_m: f64,
+) {
+    let (a, _, _) = walk_rows(sec as f64, 1.0);
+    tr.push_batch("accel", &a).unwrap();
+    for r in a.chunks(4) {
+        events.push(Event {
+            t: r[0],
+            kind: EventKind::Accel([r[1], r[2], r[3]]),
+        });
+    }
+    let t = sec as f64 + 0.99;
+    let (lat, lon) = (46.75 + north_deg(north_m), 7.63);
+    assert!(
+        tr.gps(t, lat, lon, accuracy_m).unwrap(),
+        "recorded by the walk"
+    );
+    events.push(Event {
+        t,
+        kind: EventKind::Gps(Gps {
+            lat,
+            lon,
+            accuracy_m,
+            speed_mps: None,
+        }),
+    });
+}
+
+/// A straight GPS walk at 1.4 m/s (2 steps/s, true stride 0.70 m) with good 2 m fixes and
+/// a coarse 25 m fix 30 m off every 10th second: the binding's fit is the core's windowed
+/// fit (`segments_from_gps` over the steps `tofu calibrate gait` finds in the same
+/// samples, into a `GaitCalibrator`), bit for bit, and close to the true stride.
+#[wasm_bindgen_test]
+fn gps_calibration_is_the_core_windowed_fit() {
+    let mut tr = WasmTracker::new(SITE, JsValue::UNDEFINED).unwrap();
+    assert!(
+        !tr.gps(0.5, 46.75, 7.63, 3.0).unwrap(),
+        "no walk: not recorded"
+    );
+    assert!(tr.calibration_progress().unwrap().is_null());
+    // No position: outdoors, the phone may have no fix; its steps count all the same.
+    tr.calibration_start(0.0);
+    let mut events = Vec::new();
+    for sec in 0..90 {
+        let north = 1.4 * (sec as f64 + 0.99);
+        let (north, acc) = if sec % 10 == 9 {
+            (north + 30.0, 25.0)
+        } else {
+            (north, 2.0)
+        };
+        walk_second(&mut tr, &mut events, sec, north, acc);
+    }
+    let p = tr.calibration_progress().unwrap();
+    assert_eq!((num(&p, "fixes"), num(&p, "good_fixes")), (90.0, 81.0));
+    assert_eq!(num(&p, "max_accuracy_m"), 10.0);
+    assert_eq!(num(&p, "min_window_m"), 20.0);
+    let r = tr.calibration_stop(90.0, f64::NAN).unwrap();
+    assert!(
+        tr.calibration_progress().unwrap().is_null(),
+        "the walk ended"
+    );
+
+    let site = Site::from_json(SITE).unwrap();
+    let steps = steps_of(&events, &site, &TrackerConfig::default());
+    let segs = segments_from_gps(&events, &steps);
+    let mut cal = GaitCalibrator::new();
+    for s in &segs {
+        cal.add(s);
+    }
+    let fit = cal.fit().unwrap();
+    assert!(segs.len() >= 4, "{} windows", segs.len());
+    assert_eq!(get(&r, "source").as_string().as_deref(), Some("gps"));
+    assert_eq!(num(&r, "windows"), segs.len() as f64);
+    assert_eq!(num(&r, "segments"), segs.len() as f64);
+    assert_eq!(num(&r, "walk_steps"), steps.len() as f64);
+    assert_eq!(
+        num(&r, "steps"),
+        segs.iter().map(|s| s.step_freqs_hz.len()).sum::<usize>() as f64
+    );
+    assert_eq!(
+        num(&r, "distance_m").to_bits(),
+        segs.iter().map(|s| s.distance_m).sum::<f64>().to_bits()
+    );
+    for (k, v) in [
+        ("slope", fit.params.slope),
+        ("intercept", fit.params.intercept),
+        ("residual_rms_m", fit.residual_rms_m),
+        ("slope_se", fit.slope_se),
+        ("intercept_se", fit.intercept_se),
+    ] {
+        assert_eq!(
+            num(&r, k).to_bits(),
+            v.to_bits(),
+            "{k}: {} vs {v}",
+            num(&r, k)
+        );
+    }
+    let stride = num(&r, "slope") * 2.0 + num(&r, "intercept");
+    assert!(
+        (stride / 0.70 - 1.0).abs() < 0.03,
+        "stride {stride} m at 2 steps/s"
+    );
+    assert!(num(&r, "slope_se").is_finite() && num(&r, "residual_rms_m").is_finite());
+    let st = tr.state().unwrap();
+    assert_eq!(num(&st, "gait_slope"), num(&r, "slope"), "profile applied");
+
+    // Cumulative: a second walk adds its windows to the same fit.
+    tr.calibration_start(90.0);
+    for sec in 90..150 {
+        walk_second(&mut tr, &mut events, sec, 1.4 * (sec as f64 + 0.99), 2.0);
+    }
+    let r2 = tr.calibration_stop(150.0, f64::NAN).unwrap();
+    assert!(num(&r2, "windows") >= 2.0);
+    assert_eq!(
+        num(&r2, "segments"),
+        num(&r, "windows") + num(&r2, "windows")
+    );
+}
+
+#[wasm_bindgen_test]
+fn gps_calibration_shorter_than_a_window_is_a_clear_error() {
+    let mut tr = WasmTracker::new(SITE, JsValue::UNDEFINED).unwrap();
+    let before = num(&tr.state().unwrap(), "gait_slope");
+    tr.calibration_start(0.0);
+    let mut events = Vec::new();
+    // 9 s at 2 steps/s: ~18 steps, ~17 m by the default profile (< 20 m).
+    for sec in 0..9 {
+        walk_second(&mut tr, &mut events, sec, 1.4 * (sec as f64 + 0.99), 3.0);
+    }
+    let p = tr.calibration_progress().unwrap();
+    assert!(num(&p, "covered_m") > 5.0 && num(&p, "covered_m") < 20.0);
+    assert_eq!(num(&p, "windows"), 0.0);
+    let msg = message(tr.calibration_stop(9.0, f64::NAN).unwrap_err());
+    assert!(
+        msg.contains("at least 20 m walked between GPS fixes better than ±10 m"),
+        "{msg}"
+    );
+    assert!(msg.contains("walk further outdoors"), "{msg}");
+    let st = tr.state().unwrap();
+    assert_eq!(num(&st, "gait_slope"), before, "profile unchanged");
+    assert_eq!(
+        get(&st, "calibrating").as_bool(),
+        Some(false),
+        "the walk ended"
+    );
+    // Impossible fixes are JS errors naming the field, with or without a walk.
+    for (lat, lon, acc, field) in [
+        (f64::NAN, 7.0, 3.0, "gps.lat"),
+        (95.0, 7.0, 3.0, "gps.lat"),
+        (46.0, 181.0, 3.0, "gps.lon"),
+        (46.0, 7.0, -2.0, "gps.accuracy_m"),
+    ] {
+        let e = tr.gps(1.0, lat, lon, acc).unwrap_err();
+        assert!(message(e).starts_with(field), "{field}");
+    }
+    tr.calibration_start(9.0);
+    assert!(message(tr.gps(f64::NAN, 46.0, 7.0, 3.0).unwrap_err()).starts_with("gps.t"));
+    assert!(tr.calibration_cancel());
+    assert!(!tr.calibration_cancel());
 }

@@ -13,10 +13,11 @@
 //!   walk between the two fixes is roughly straight; curved windows make the fit short.
 
 use crate::angle::wrap_pi;
+use crate::error::CoreError;
 use crate::pdr::dead_reckoning::{PdrFrontEnd, StepMotion};
 use crate::pdr::gait::GaitSegment;
 use crate::site::Site;
-use crate::trace::{Event, EventKind};
+use crate::trace::{Event, EventKind, Gps};
 use crate::tracker::TrackerConfig;
 
 /// Shortest GPS window, m (issue: "windows of at least 20 m").
@@ -89,14 +90,17 @@ pub fn circular_mean(angles: &[f64]) -> Option<f64> {
     Some(libm::atan2(s, c))
 }
 
+/// True for a GPS fix good enough for calibration (accuracy ≤ [`MAX_GPS_ACCURACY_M`]).
+fn usable(g: &Gps) -> bool {
+    g.accuracy_m <= MAX_GPS_ACCURACY_M
+}
+
 /// Gait segments from GPS displacement windows.
 pub fn segments_from_gps(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSegment> {
     let fixes: Vec<(f64, f64, f64, f64)> = events
         .iter()
         .filter_map(|e| match &e.kind {
-            EventKind::Gps(g) if g.accuracy_m <= MAX_GPS_ACCURACY_M => {
-                Some((e.t, g.lat, g.lon, g.accuracy_m.max(0.5)))
-            }
+            EventKind::Gps(g) if usable(g) => Some((e.t, g.lat, g.lon, g.accuracy_m.max(0.5))),
             _ => None,
         })
         .collect();
@@ -140,6 +144,167 @@ pub fn segments_from_gps(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSegm
         i = j;
     }
     out
+}
+
+/// One gait calibration walk recorded as it happens (the phone's tracker, `crate::wasm`):
+/// the steps the tracker applied and the GPS fixes it received. Its GPS segments are
+/// [`segments_from_gps`] of exactly these, the code `tofu calibrate gait` runs on a trace,
+/// so a walk calibrated live and the same walk's trace calibrated offline fit alike.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CalibrationWalk {
+    /// Steps applied during the walk, ordered by time.
+    steps: Vec<StepMotion>,
+    /// Every GPS fix received (coarse ones too: the segments skip them), as trace events
+    /// ordered by time.
+    fixes: Vec<Event>,
+}
+
+/// How far a GPS calibration walk has come ([`CalibrationWalk::progress`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpsWalkProgress {
+    /// Steps recorded.
+    pub steps: usize,
+    /// GPS fixes received.
+    pub fixes: usize,
+    /// Fixes with an accuracy of at most [`MAX_GPS_ACCURACY_M`].
+    pub good_fixes: usize,
+    /// Distance walked by the step model since the first good fix, m.
+    pub walked_m: f64,
+    /// Distance walked by the step model between the first and the last good fix, m: a
+    /// window closes when [`MIN_GPS_WINDOW_M`] of it lies between two good fixes.
+    pub covered_m: f64,
+    /// Complete windows so far (the segments [`CalibrationWalk::gps_segments`] would give).
+    pub windows: usize,
+    /// GPS distance of those windows, m.
+    pub windows_m: f64,
+}
+
+impl CalibrationWalk {
+    /// An empty walk.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Records a step the tracker applied (kept in time order; a non-finite time is dropped).
+    pub fn step(&mut self, s: StepMotion) {
+        if s.t.is_finite() {
+            let i = self.steps.partition_point(|x| x.t <= s.t);
+            self.steps.insert(i, s);
+        }
+    }
+
+    /// Records a GPS fix at `t` (s): latitude and longitude in degrees, `accuracy_m` its
+    /// horizontal 1-sigma radius (m). Fixes of any accuracy are kept (the segments skip
+    /// those worse than [`MAX_GPS_ACCURACY_M`]), in time order.
+    ///
+    /// # Errors
+    /// [`CoreError::BadMeasurement`] for a non-finite value, a latitude beyond ±90°, a
+    /// longitude beyond ±180° or a negative accuracy; the fix is not recorded.
+    pub fn gps(&mut self, t: f64, lat: f64, lon: f64, accuracy_m: f64) -> Result<(), CoreError> {
+        let bad = |field: &str, message: &str| {
+            Err(CoreError::BadMeasurement {
+                field: format!("gps.{field}"),
+                message: message.into(),
+            })
+        };
+        if !t.is_finite() {
+            return bad("t", "must be a finite time in seconds");
+        }
+        if !(lat.abs() <= 90.0) {
+            return bad("lat", "must be a latitude in degrees, −90 to 90");
+        }
+        if !(lon.abs() <= 180.0) {
+            return bad("lon", "must be a longitude in degrees, −180 to 180");
+        }
+        if !(accuracy_m.is_finite() && accuracy_m >= 0.0) {
+            return bad("accuracy_m", "must be a finite radius in metres, ≥ 0");
+        }
+        let i = self.fixes.partition_point(|e| e.t <= t);
+        self.fixes.insert(
+            i,
+            Event {
+                t,
+                kind: EventKind::Gps(Gps {
+                    lat,
+                    lon,
+                    accuracy_m,
+                    speed_mps: None,
+                }),
+            },
+        );
+        Ok(())
+    }
+
+    /// The steps recorded, in time order.
+    pub fn steps(&self) -> &[StepMotion] {
+        &self.steps
+    }
+
+    /// The walk's GPS windows as gait segments: [`segments_from_gps`] of its fixes and steps.
+    pub fn gps_segments(&self) -> Vec<GaitSegment> {
+        segments_from_gps(&self.fixes, &self.steps)
+    }
+
+    /// How far the walk has come.
+    pub fn progress(&self) -> GpsWalkProgress {
+        let good: Vec<f64> = self
+            .fixes
+            .iter()
+            .filter_map(|e| match &e.kind {
+                EventKind::Gps(g) if usable(g) => Some(e.t),
+                _ => None,
+            })
+            .collect();
+        let walked = |t0: f64, t1: f64| -> f64 {
+            steps_between(&self.steps, t0, t1)
+                .iter()
+                .map(|s| s.stride_m)
+                .sum()
+        };
+        let (walked_m, covered_m) = match (good.first(), good.last()) {
+            (Some(&t0), Some(&t1)) => (walked(t0, f64::INFINITY), walked(t0, t1)),
+            _ => (0.0, 0.0),
+        };
+        let segs = self.gps_segments();
+        GpsWalkProgress {
+            steps: self.steps.len(),
+            fixes: self.fixes.len(),
+            good_fixes: good.len(),
+            walked_m,
+            covered_m,
+            windows: segs.len(),
+            windows_m: segs.iter().map(|s| s.distance_m).sum(),
+        }
+    }
+
+    /// The walk's GPS segments for a fit, or why there are none.
+    ///
+    /// # Errors
+    /// [`CoreError::NotEnoughData`] when the walk holds no window of [`MIN_GPS_WINDOW_M`]
+    /// walked between two fixes better than [`MAX_GPS_ACCURACY_M`]; the message says how
+    /// far it got and what to do.
+    pub fn gps_segments_for_fit(&self) -> Result<Vec<GaitSegment>, CoreError> {
+        let segs = self.gps_segments();
+        if !segs.is_empty() {
+            return Ok(segs);
+        }
+        let p = self.progress();
+        Err(CoreError::NotEnoughData(if p.good_fixes == 0 {
+            format!(
+                "GPS calibration: none of the {} GPS fixes was better than ±{MAX_GPS_ACCURACY_M} m: \
+                 walk outdoors with a clear view of the sky, or give the distance walked",
+                p.fixes
+            )
+        } else {
+            format!(
+                "GPS calibration needs at least {MIN_GPS_WINDOW_M} m walked between GPS fixes \
+                 better than ±{MAX_GPS_ACCURACY_M} m, this walk has {:.1} m between its first \
+                 and last such fix ({} of {} fixes that good): walk further outdoors, straight \
+                 on, and stop after {MIN_GPS_WINDOW_M} m or more",
+                p.covered_m, p.good_fixes, p.fixes
+            )
+        }))
+    }
 }
 
 #[cfg(test)]
@@ -228,6 +393,131 @@ mod tests {
             assert!(rel.abs() < 0.03, "f={f}: {rel:+.3} {fit:?}");
         }
         assert!(fit.slope_se.is_finite() && fit.slope_se < 0.1, "{fit:?}");
+    }
+
+    const WALK_TRUTH: GaitParams = GaitParams {
+        slope: 0.40,
+        intercept: 0.02,
+    };
+
+    fn is_gps(e: &Event) -> Option<&Gps> {
+        match &e.kind {
+            EventKind::Gps(g) => Some(g),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn a_recorded_walk_gives_the_segments_of_its_trace() {
+        let events = gps_walk(WALK_TRUTH);
+        let site = Site::from_json("{}").unwrap();
+        // The steps as the phone's tracker applies them, one event at a time.
+        let mut tracker = crate::tracker::Tracker::new(&site, TrackerConfig::default());
+        let mut walk = CalibrationWalk::new();
+        for e in &events {
+            let before = tracker.steps();
+            crate::replay::feed_sensor(&mut tracker, e);
+            if tracker.steps() > before {
+                walk.step(tracker.last_step().unwrap());
+            }
+        }
+        // Fixes delivered out of order are sorted in.
+        for e in events.iter().rev() {
+            if let Some(g) = is_gps(e) {
+                walk.gps(e.t, g.lat, g.lon, g.accuracy_m).unwrap();
+            }
+        }
+        let steps = steps_of(&events, &site, &TrackerConfig::default());
+        assert_eq!(
+            walk.steps(),
+            &steps[..],
+            "the tracker applies the front end's steps"
+        );
+        let want = segments_from_gps(&events, &steps);
+        assert!(want.len() > 20, "{} windows", want.len());
+        assert_eq!(walk.gps_segments(), want);
+        assert_eq!(walk.gps_segments_for_fit().unwrap(), want);
+        let p = walk.progress();
+        let fixes: Vec<&Gps> = events.iter().filter_map(is_gps).collect();
+        let good = fixes
+            .iter()
+            .filter(|g| g.accuracy_m <= MAX_GPS_ACCURACY_M)
+            .count();
+        assert!(good < fixes.len(), "the walk has coarse fixes");
+        assert_eq!(
+            (p.steps, p.fixes, p.good_fixes, p.windows),
+            (steps.len(), fixes.len(), good, want.len())
+        );
+        let d: f64 = want.iter().map(|s| s.distance_m).sum();
+        assert_eq!(p.windows_m, d);
+        assert!(p.covered_m <= p.walked_m && p.covered_m > d, "{p:?}");
+    }
+
+    #[test]
+    fn a_walk_without_a_full_window_says_how_far_it_got() {
+        let site = Site::from_json("{}").unwrap();
+        let record = |events: &[Event]| {
+            let mut walk = CalibrationWalk::new();
+            for s in steps_of(events, &site, &TrackerConfig::default()) {
+                walk.step(s);
+            }
+            for e in events {
+                if let Some(g) = is_gps(e) {
+                    walk.gps(e.t, g.lat, g.lon, g.accuracy_m).unwrap();
+                }
+            }
+            walk
+        };
+        // 12 s at 1.5 steps/s: 18 steps, 12.4 m by the default profile (< 20 m).
+        let short: Vec<Event> = gps_walk(WALK_TRUTH)
+            .into_iter()
+            .filter(|e| e.t < 12.0)
+            .collect();
+        let walk = record(&short);
+        assert!(walk.gps_segments().is_empty());
+        let p = walk.progress();
+        assert!(
+            p.good_fixes >= 10 && p.covered_m > 5.0 && p.covered_m < 20.0,
+            "{p:?}"
+        );
+        let msg = walk.gps_segments_for_fit().unwrap_err().to_string();
+        assert!(
+            msg.contains("at least 20 m walked between GPS fixes better than ±10 m"),
+            "{msg}"
+        );
+        assert!(msg.contains(&format!("{:.1} m", p.covered_m)), "{msg}");
+        assert!(msg.contains("walk further outdoors"), "{msg}");
+        // Only coarse fixes: nothing usable at all.
+        let coarse: Vec<Event> = gps_walk(WALK_TRUTH)
+            .into_iter()
+            .filter(|e| is_gps(e).is_none_or(|g| g.accuracy_m > MAX_GPS_ACCURACY_M))
+            .collect();
+        let msg = record(&coarse)
+            .gps_segments_for_fit()
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("GPS fixes was better than ±10 m"), "{msg}");
+    }
+
+    #[test]
+    fn impossible_fixes_are_refused_and_not_recorded() {
+        let mut walk = CalibrationWalk::new();
+        for (t, lat, lon, acc, field) in [
+            (f64::NAN, 46.0, 7.0, 4.0, "gps.t"),
+            (1.0, 91.0, 7.0, 4.0, "gps.lat"),
+            (1.0, f64::NAN, 7.0, 4.0, "gps.lat"),
+            (1.0, 46.0, -180.5, 4.0, "gps.lon"),
+            (1.0, 46.0, 7.0, -1.0, "gps.accuracy_m"),
+            (1.0, 46.0, 7.0, f64::INFINITY, "gps.accuracy_m"),
+        ] {
+            match walk.gps(t, lat, lon, acc) {
+                Err(CoreError::BadMeasurement { field: f, .. }) => assert_eq!(f, field),
+                other => panic!("{other:?} for {field}"),
+            }
+        }
+        assert_eq!(walk.progress().fixes, 0);
+        assert!(walk.gps(1.0, -90.0, 180.0, 0.0).is_ok());
+        assert_eq!(walk.progress().fixes, 1);
     }
 
     #[test]
