@@ -202,7 +202,7 @@ async function stop() {
   app.sensors?.stop(); app.sensors = null;
   app.demoAbort?.abort(); app.demoAbort = null;
   endGps();
-  if (app.cal) { app.cal = null; calibrateButton('Calibrate gait', false); }
+  if (app.cal) { app.cal = null; app.tracker.calibration_cancel(); calibrateButton('Calibrate gait', false); }
   const lock = app.wakeLock;
   app.wakeLock = null;
   try { await lock?.release(); } catch { /* already released */ }
@@ -303,14 +303,10 @@ function exportTrace() {
 }
 
 // ------------------------------------------------------------------ gait calibration
-
-/** GPS fixes reporting a worse accuracy (m) are not used: the core's rule for GPS gait
- *  calibration (MAX_GPS_ACCURACY_M, crate/src/calibrate/gait.rs). A phone's first fixes
- *  are often coarse network positions tens of metres off. */
-const GPS_MAX_ACCURACY_M = 10;
-/** Shortest GPS calibration walk advised, m: the core's shortest GPS window
- *  (MIN_GPS_WINDOW_M, same file); below it a few metres of GPS error dominate. */
-const GPS_MIN_WALK_M = 20;
+// The core does the calibration: the tracker records the walk's steps and every GPS fix,
+// and at Stop fits the gait profile from GPS windows (≥ 20 m walked between fixes better
+// than ±10 m, crate/src/calibrate/gait.rs) or from the known distance. The page only feeds
+// it and shows what it answers.
 
 function calibrateButton(text, armed) {
   $('calibrate').textContent = text;
@@ -322,9 +318,8 @@ function endGps() {
   app.geo = null;
 }
 
-/** Starts or ends a calibration walk. A known-distance walk (Settings) starts at the tap; a
- *  GPS walk starts at its first fix of good accuracy, so that the steps counted and the GPS
- *  displacement (first to last good fix) cover the same stretch of the walk. */
+/** Starts or ends a calibration walk: over the known distance in Settings, or, when that
+ *  is empty, outdoors with GPS. */
 function calibrate() {
   if (!app.running) { message('Start measuring first, then walk the calibration distance.', false); return; }
   if (app.cal) calibrationStop(); else calibrationStart();
@@ -333,12 +328,9 @@ function calibrate() {
 function calibrationStart() {
   const gps = !(settings.cal_m > 0);
   if (gps && !navigator.geolocation) { message('No GPS in this browser: enter the calibration distance in Settings and walk it.', false); return; }
-  app.cal = { gps, fixes: 0, walked0_m: 0, last_acc_m: null };
-  if (!gps) {
-    app.tracker.calibration_start(now());
-    calibrateButton(`Stop after ${settings.cal_m} m`, true);
-    return;
-  }
+  app.cal = { gps, last_acc_m: null };
+  app.tracker.calibration_start(now());
+  if (!gps) { calibrateButton(`Stop after ${settings.cal_m} m`, true); return; }
   calibrateButton('Stop (GPS)', true);
   gpsProgress();
   app.geo = navigator.geolocation.watchPosition(onGps, onGpsError, { enableHighAccuracy: true, maximumAge: 0 });
@@ -348,45 +340,44 @@ function onGps(p) {
   const cal = app.cal;
   if (!cal || !cal.gps || !app.running) return;
   const c = p.coords;
-  logLine({ t: Math.max(0, Math.min(now(), tOf(p.timestamp - performance.timeOrigin))), type: 'gps', lat: c.latitude, lon: c.longitude, accuracy_m: c.accuracy, speed_mps: c.speed ?? undefined });
+  // The position's own time (epoch ms) on the tracker's clock, never in the future.
+  const t = Math.max(0, Math.min(now(), tOf(p.timestamp - performance.timeOrigin)));
+  logLine({ t, type: 'gps', lat: c.latitude, lon: c.longitude, accuracy_m: c.accuracy, speed_mps: c.speed ?? undefined });
   cal.last_acc_m = c.accuracy;
-  if (c.accuracy <= GPS_MAX_ACCURACY_M) {
-    if (cal.fixes === 0) {
-      app.tracker.calibration_start(now());
-      cal.walked0_m = app.tracker.state().distance_walked_m;
-    }
-    app.tracker.gps(now(), c.latitude, c.longitude, c.accuracy);
-    cal.fixes++;
-  }
+  try { app.tracker.gps(t, c.latitude, c.longitude, c.accuracy); } catch (e) { gpsProgress(`fix not used (${e.message})`); return; }
   gpsProgress();
 }
 
 function onGpsError(e) {
   const cal = app.cal;
   if (!cal || !cal.gps) return;
+  const p = app.tracker.calibration_progress();
   if (e.code === e.PERMISSION_DENIED) {
     endGps();
-    if (cal.fixes === 0) {
+    if (!p || p.good_fixes === 0) {
       app.cal = null;
+      app.tracker.calibration_cancel();
       calibrateButton('Calibrate gait', false);
       message('GPS calibration: location permission denied. Allow location for this site, or enter the calibration distance in Settings and walk a known distance.', false);
     } else {
-      message(`GPS calibration: location permission withdrawn after ${cal.fixes} fixes. Tap Stop (GPS) to calibrate on the walk so far.`, false);
+      message(`GPS calibration: location permission withdrawn after ${p.good_fixes} usable fixes. Tap Stop (GPS) to calibrate on the walk so far.`, false);
     }
     return;
   }
   // POSITION_UNAVAILABLE or TIMEOUT: transient, keep listening (the progress stays shown).
-  if (cal.fixes === 0) gpsProgress(e.code === e.TIMEOUT ? 'no fix yet' : 'no position right now');
+  if (!p || p.fixes === 0) gpsProgress(e.code === e.TIMEOUT ? 'no fix yet' : 'no position right now');
 }
 
+/** The walk's progress as the core counts it. */
 function gpsProgress(note) {
-  const cal = app.cal;
+  const cal = app.cal, p = app.tracker.calibration_progress();
+  if (!cal || !p) return;
   const acc = cal.last_acc_m === null ? '' : ` (last ±${cal.last_acc_m.toFixed(0)} m)`;
-  if (cal.fixes) {
-    const walked = app.tracker.state().distance_walked_m - cal.walked0_m;
-    message(`Calibrating with GPS: ${cal.fixes} GPS fixes used${acc}, ${walked.toFixed(0)} m walked. Walk straight on for at least ${GPS_MIN_WALK_M} m, then tap Stop (GPS).`, false);
+  const more = note ? `, ${note}` : '';
+  if (p.good_fixes) {
+    message(`Calibrating with GPS: ${p.good_fixes} of ${p.fixes} GPS fixes usable${acc}, ${p.walked_m.toFixed(0)} m walked, ${p.windows} ${p.windows === 1 ? 'window' : 'windows'} of ${p.min_window_m} m${more}. Walk straight on for at least ${p.min_window_m} m, then tap Stop (GPS).`, false);
   } else {
-    message(`Calibrating with GPS: waiting for a fix better than ±${GPS_MAX_ACCURACY_M} m${acc}${note ? `, ${note}` : ''}. Stand outdoors with a clear view of the sky.`, false);
+    message(`Calibrating with GPS: waiting for a fix better than ±${p.max_accuracy_m} m${acc}${more}. Stand outdoors with a clear view of the sky.`, false);
   }
 }
 
@@ -395,13 +386,18 @@ function calibrationStop() {
   app.cal = null;
   endGps();
   calibrateButton('Calibrate gait', false);
-  if (cal.gps && cal.fixes === 0) {
-    message(`Calibration cancelled: no GPS fix better than ±${GPS_MAX_ACCURACY_M} m arrived. Try outdoors with a clear view of the sky, or enter the calibration distance in Settings.`, false);
-    return;
-  }
   try {
     const r = app.tracker.calibration_stop(now(), cal.gps ? NaN : settings.cal_m);
-    message(`Gait calibrated (${r.model}, ${r.steps} steps over ${r.distance_m.toFixed(1)} m): stride = ${r.slope.toFixed(3)}·f ${r.intercept >= 0 ? '+' : '−'} ${Math.abs(r.intercept).toFixed(3)} m.`, false);
+    const sign = (v) => (v >= 0 ? '+' : '−');
+    const how = r.source === 'gps'
+      ? ` ${r.windows} GPS ${r.windows === 1 ? 'window' : 'windows'}, ${r.good_fixes} of ${r.fixes} fixes used.`
+      : '';
+    // The fit is cumulative over the calibration walks since Start; one segment fits
+    // exactly and has no standard error yet.
+    const quality = r.segments >= 2
+      ? ` Residual ${r.residual_rms_m.toFixed(2)} m, slope ± ${r.slope_se.toFixed(3)}, intercept ± ${r.intercept_se.toFixed(3)} m over ${r.segments} segments.`
+      : ' One segment so far: calibrate again for a standard error.';
+    message(`Gait calibrated (${r.model}, ${r.steps} steps over ${r.distance_m.toFixed(1)} m): stride = ${r.slope.toFixed(3)}·f ${sign(r.intercept)} ${Math.abs(r.intercept).toFixed(3)} m.${how}${quality}`, false);
     localStorage.setItem('tofu.gait', JSON.stringify({ slope: r.slope, intercept: r.intercept }));
   } catch (e) { message(`Calibration failed: ${e.message}`, false); }
 }

@@ -1,21 +1,26 @@
 // Outdoor gait calibration with GPS (Settings: calibration distance empty = GPS). The
-// geolocation permission is granted on the browser context and positions are driven with
-// context.setGeolocation while the fixture walk (tests/e2e/fixtures/walk.jsonl, twice: 42
-// truth steps) is fed through the CDP sensor overrides. The GPS positions are the walk
-// itself straightened into a line due north: the fix at time t lies s(t) metres north of
-// the start, s(t) being the truth path length walked by t, so a straight-line GPS distance
-// equals the distance really walked (≥ 20 m, the core's shortest GPS window). Before the
-// walk the phone reports a coarse first fix (35 m accuracy, 40 m off), as phones do; the
-// core skips fixes worse than 10 m (crate/src/calibrate/gait.rs), and so must the page.
+// geolocation permission is granted to the page's origin and positions are driven with
+// context.setGeolocation while the fixture walk (tests/e2e/fixtures/walk.jsonl: 21 truth
+// steps, 15.3 m, 15 s) is fed through the CDP sensor overrides, several passes in a row.
+// The GPS positions are the walk itself straightened into a line due north: the fix at
+// time t lies s(t) metres north of the start, s(t) being the truth path length walked by
+// t, so every GPS displacement equals the distance really walked. Before the walk the
+// phone reports a coarse first fix (35 m accuracy, 40 m off), as phones do. The page feeds
+// every fix to the core, which builds windows of ≥ 20 m walked between fixes better than
+// 10 m (crate/src/calibrate/gait.rs, the code of `tofu calibrate gait`) and fits on them.
 import test from 'node:test';
 import assert from 'node:assert/strict';
-import { staticServer, launch, feedTrace, openPhone, walkLines } from '../lib.mjs';
+import fs from 'node:fs';
+import path from 'node:path';
+import { staticServer, launch, feedTrace, openPhone, walkLines, tofu, tmpdir, WEB } from '../lib.mjs';
 
 const LAT0 = 46.75, LON0 = 7.63;
 const EARTH_RADIUS_M = 6_371_008.8; // IUGG mean radius, as the core uses
 const northOf = (m) => LAT0 + (m / EARTH_RADIUS_M) * 180 / Math.PI;
 const eastOf = (m) => LON0 + (m / (EARTH_RADIUS_M * Math.cos(LAT0 * Math.PI / 180))) * 180 / Math.PI;
 const RESULT = /Gait calibrated \((\w+), (\d+) steps over ([\d.]+) m\): stride = ([\d.]+)·f ([+−]) ([\d.]+) m\./;
+const GPS_RESULT = / (\d+) GPS windows?, (\d+) of (\d+) fixes used\. Residual ([\d.]+) m, slope ± ([\d.]+), intercept ± ([\d.]+) m over (\d+) segments\./;
+const PROGRESS = /Calibrating with GPS: (\d+) of (\d+) GPS fixes usable \(last ±(\d+) m\), (\d+) m walked, (\d+) windows? of 20 m/;
 
 let srv, br;
 test.before(async () => { srv = await staticServer(); br = await launch(); });
@@ -51,23 +56,16 @@ function truthOf(lines) {
   return { length, steps: steps.at(-1).steps, cadence_hz: (steps.length - 1) / (steps.at(-1).t - steps[0].t) };
 }
 
-test('GPS gait calibration: a straight walk with fixes gives a plausible stride from the distance walked', async () => {
-  const { page, cdp } = await openForGps();
-  await grantGeolocation(cdp);
-  await br.context.setGeolocation({ latitude: LAT0, longitude: eastOf(40), accuracy: 35 }); // coarse first fix
-  const lines = walkLines();
-  const truth = truthOf(lines);
-  await page.click('#calibrate');
-  assert.equal(await page.locator('#calibrate').textContent(), 'Stop (GPS)');
-  await page.waitForTimeout(1500); // the coarse fix arrives first
-  // Feed the walk twice; GPS once a second along the straightened path.
-  let walked = 0, prev = null, nextFix = 0, sent = 0, firstGood = null, lastGood = null;
+/** Feeds `passes` passes of the fixture walk with a GPS fix (accuracy 4 m) about once a
+ * second along the straightened path, and a last one where the walk ends; waits until the
+ * page has received that one. Returns {sent, firstGood, lastGood, walked, truthSteps}. */
+async function gpsWalk(page, cdp, lines, passes) {
+  let walked = 0, prev = null, nextFix = 0, sent = 0, firstGood = null, lastGood = null, truthSteps = 0;
   const sendFix = async (s) => {
     await br.context.setGeolocation({ latitude: northOf(s), longitude: LON0, accuracy: 4 });
     sent++; firstGood ??= s; lastGood = s;
   };
-  let truthSteps = 0;
-  for (let pass = 0; pass < 2; pass++) {
+  for (let pass = 0; pass < passes; pass++) {
     prev = null;
     const t0 = Date.now() / 1000;
     truthSteps += await feedTrace(cdp, lines, {
@@ -85,34 +83,78 @@ test('GPS gait calibration: a straight walk with fixes gives a plausible stride 
   await page.waitForFunction((lat) => window.tofu.traceText().split('\n').some((l) => l.includes('"gps"') && Math.abs(JSON.parse(l).lat - lat) < 1e-9),
     northOf(lastGood), { timeout: 15000 });
   await page.waitForTimeout(300);
+  return { sent, firstGood, lastGood, walked, truthSteps };
+}
+
+test('GPS gait calibration: the core\'s 20 m windows over a straight walk give the walk\'s stride, as tofu calibrate gait does on the same session', async () => {
+  const { page, cdp } = await openForGps();
+  await grantGeolocation(cdp);
+  await br.context.setGeolocation({ latitude: LAT0, longitude: eastOf(40), accuracy: 35 }); // coarse first fix
+  const lines = walkLines();
+  const truth = truthOf(lines);
+  const gait0 = await page.evaluate(() => { const s = window.tofu.state(); return { slope: s.gait_slope, intercept: s.gait_intercept }; });
+  await page.click('#calibrate');
+  assert.equal(await page.locator('#calibrate').textContent(), 'Stop (GPS)');
+  await page.waitForTimeout(1500); // the coarse fix arrives first
+  assert.match(await page.locator('#message-text').textContent(), /waiting for a fix better than ±10 m \(last ±35 m\)/);
+  const PASSES = 4;
+  const fed = await gpsWalk(page, cdp, lines, PASSES);
   const progress = await page.locator('#message-text').textContent();
   console.log(`# during the walk: "${progress}"`);
-  const used = Number((/(\d+) GPS fixes/.exec(progress) || [])[1]);
-  assert.ok(used >= 0.8 * sent && used <= sent, `${used} of ${sent} good fixes used (the coarse one skipped): "${progress}"`);
+  const pm = PROGRESS.exec(progress);
+  assert.ok(pm, `progress shown: "${progress}"`);
+  const [good, fixes, , walkedProfile, windowsSoFar] = pm.slice(1).map(Number);
+  assert.ok(good >= 0.8 * fed.sent && good <= fed.sent, `${good} of ${fed.sent} good fixes received`);
+  assert.ok(fixes >= good + 1, `the coarse fix counted but not usable: ${good} of ${fixes}`);
   await page.click('#calibrate'); // Stop (GPS)
   const msg = await page.locator('#message-text').textContent();
   console.log(`# ${msg}`);
-  const m = RESULT.exec(msg);
-  assert.ok(m, `calibration result shown: "${msg}"`);
-  const [steps, distance, slope] = [Number(m[2]), Number(m[3]), Number(m[4])];
-  const intercept = (m[5] === '−' ? -1 : 1) * Number(m[6]);
-  // The distance is the straight-line GPS distance from the first to the last good fix.
-  const want = lastGood - firstGood;
-  console.log(`# GPS distance ${distance} m (fed ${want.toFixed(2)} m, path ${walked.toFixed(2)} m), ${steps} steps (truth ${truthSteps})`);
-  assert.ok(want >= 20, `a walk of ≥ 20 m (${want} m)`);
-  assert.ok(Math.abs(distance - want) <= 0.15, `distance ${distance} m vs ${want} m fed`);
-  assert.ok(Math.abs(steps - truthSteps) <= Math.max(2, 0.15 * truthSteps), `steps ${steps} vs truth ${truthSteps}`);
-  // Finite, applied, and plausible: at the walk's cadence the fitted stride is the distance
-  // per step of this walk (within the step-count tolerance) and a human stride.
-  assert.ok(Number.isFinite(slope) && Number.isFinite(intercept));
+  const m = RESULT.exec(msg), g = GPS_RESULT.exec(msg);
+  assert.ok(m && g, `calibration result shown: "${msg}"`);
+  const [steps, distance] = [Number(m[2]), Number(m[3])];
+  const windows = Number(g[1]);
   const st = await page.evaluate(() => window.tofu.state());
-  assert.ok(Math.abs(st.gait_slope - slope) < 1e-3 && Math.abs(st.gait_intercept - intercept) < 1e-3, `profile applied: ${JSON.stringify(st)}`);
+  const { gait_slope: slope, gait_intercept: intercept } = st;
+  assert.ok(Math.abs(slope - Number(m[4])) < 1e-3 && Math.abs(intercept - (m[5] === '−' ? -1 : 1) * Number(m[6])) < 1e-3, `profile applied: ${JSON.stringify(st)}`);
   assert.equal(st.calibrating, false);
+  // Windows of ≥ 20 m walked by the step model (the profile before the fit) between good fixes:
+  // as many as fit into the distance walked, at least two over four passes of 15.3 m.
+  console.log(`# ${windows} windows (${windowsSoFar} before Stop), ${steps} steps over ${distance} m of GPS; walked ${walkedProfile} m by the profile, path ${fed.walked.toFixed(2)} m, ${fed.truthSteps} truth steps`);
+  assert.equal(windows, windowsSoFar, 'the windows shown during the walk are those fitted');
+  assert.ok(windows >= 2 && windows <= Math.floor((walkedProfile + 1) / 20), `${windows} windows in ${walkedProfile} m walked`);
+  assert.equal(Number(g[7]), windows, 'a fresh calibrator: this walk\'s windows are all its segments');
+  // The windows' GPS distance lies within the stretch fed between good fixes, and is the
+  // distance really walked in them: steps in windows × the walk's true stride.
+  const truthStride = truth.length / truth.steps;
+  assert.ok(distance <= fed.lastGood - fed.firstGood + 0.1, `window distance ${distance} m ≤ ${fed.lastGood - fed.firstGood} m fed`);
+  assert.ok(steps <= fed.truthSteps * 1.15, `${steps} steps in windows of ${fed.truthSteps}`);
+  assert.ok(Math.abs(distance / (steps * truthStride) - 1) <= 0.15, `window distance ${distance} m vs ${steps} steps × ${truthStride.toFixed(3)} m`);
+  // The fitted stride at the walk's cadence is the fixture's true stride.
   const stride = slope * truth.cadence_hz + intercept;
-  const truthStride = (2 * truth.length) / truthSteps;
-  console.log(`# stride at ${truth.cadence_hz.toFixed(2)} steps/s: ${stride.toFixed(3)} m (walk's truth ${truthStride.toFixed(3)} m)`);
-  assert.ok(Math.abs(stride / truthStride - 1) <= 0.2, `stride ${stride} m vs truth ${truthStride} m`);
-  assert.ok(stride > 0.3 && stride < 1.3, `stride ${stride} m`);
+  console.log(`# stride at ${truth.cadence_hz.toFixed(2)} steps/s: ${stride.toFixed(3)} m (truth ${truthStride.toFixed(3)} m); default profile ${(gait0.slope * truth.cadence_hz + gait0.intercept).toFixed(3)} m`);
+  assert.ok(Math.abs(stride / truthStride - 1) <= 0.1, `stride ${stride} m vs truth ${truthStride} m`);
+  assert.ok(Math.abs(stride / truthStride - 1) < Math.abs((gait0.slope * truth.cadence_hz + gait0.intercept) / truthStride - 1), 'closer to the truth than the profile before');
+  // The same session's trace through the native `tofu calibrate gait --source gps` (same
+  // windows, same fit): the page ran the core's code, not its own.
+  const dir = tmpdir();
+  const trace = (await page.evaluate(() => window.tofu.traceText())).split('\n').filter(Boolean)
+    .map((l, i) => [JSON.parse(l).t, i, l]).sort((a, b) => a[0] - b[0] || a[1] - b[1]).map((x) => x[2]);
+  fs.writeFileSync(path.join(dir, 'session.jsonl'), trace.join('\n') + '\n');
+  const site = JSON.parse(fs.readFileSync(path.join(WEB, 'site-default.json'), 'utf8'));
+  site.gait = gait0;
+  fs.writeFileSync(path.join(dir, 'site.json'), JSON.stringify(site));
+  const out = tofu(['calibrate', 'gait', '--source', 'gps', '--no-heading', '--site', path.join(dir, 'site.json'), '--out', path.join(dir, 'out.json'), path.join(dir, 'session.jsonl')]);
+  console.log(`# tofu calibrate gait: ${out.trim()}`);
+  const native = JSON.parse(fs.readFileSync(path.join(dir, 'out.json'), 'utf8')).gait;
+  assert.equal(Number(/over (\d+) segments/.exec(out)[1]), windows, 'same windows');
+  assert.ok(Math.abs(native.slope - slope) < 1e-9 && Math.abs(native.intercept - intercept) < 1e-9,
+    `native fit ${JSON.stringify(native)} vs page ${slope}, ${intercept}`);
+  // The residual and standard errors shown are the fit's (page: 3 and 2 decimals, CLI: 4 and 3).
+  const q = /slope SE ([\d.]+), intercept SE ([\d.]+); residual RMS ([\d.]+) m/.exec(out).slice(1).map(Number);
+  const shown = [Number(g[5]), Number(g[6]), Number(g[4])];
+  assert.ok(Math.abs(q[0] - shown[0]) <= 6e-4 && Math.abs(q[1] - shown[1]) <= 6e-4 && Math.abs(q[2] - shown[2]) <= 6e-3,
+    `shown slope ± ${shown[0]}, intercept ± ${shown[1]}, residual ${shown[2]} vs ${q}`);
+  fs.rmSync(dir, { recursive: true, force: true });
   assert.equal(await page.locator('#calibrate').textContent(), 'Calibrate gait');
   // The calibrated profile outlives this session: Stop, Start again, and it is in use.
   await page.click('#start'); // Stop
@@ -120,7 +162,33 @@ test('GPS gait calibration: a straight walk with fixes gives a plausible stride 
   await page.click('#start');
   await page.waitForFunction(() => document.body.dataset.running === 'true', null, { timeout: 15000 });
   const again = await page.evaluate(() => window.tofu.state());
-  assert.ok(Math.abs(again.gait_slope - slope) < 1e-3 && Math.abs(again.gait_intercept - intercept) < 1e-3, `profile after a restart: ${again.gait_slope}, ${again.gait_intercept}`);
+  assert.equal(again.gait_slope, slope, 'profile after a restart');
+  assert.equal(again.gait_intercept, intercept, 'profile after a restart');
+  await page.click('#start');
+  await page.close();
+});
+
+test('GPS gait calibration over less than 20 m: no window, a message to walk further, the profile unchanged', async () => {
+  const { page, cdp } = await openForGps();
+  await grantGeolocation(cdp);
+  await br.context.setGeolocation({ latitude: LAT0, longitude: eastOf(40), accuracy: 35 }); // coarse, as before
+  const before = await page.evaluate(() => window.tofu.state());
+  await page.click('#calibrate');
+  await page.waitForTimeout(1500);
+  const fed = await gpsWalk(page, cdp, walkLines(), 1); // 15.3 m
+  const progress = await page.locator('#message-text').textContent();
+  assert.match(progress, / 0 windows of 20 m/, progress);
+  await page.click('#calibrate');
+  const msg = await page.locator('#message-text').textContent();
+  console.log(`# ${fed.lastGood.toFixed(1)} m fed: "${msg}"`);
+  assert.match(msg, /^Calibration failed: .*at least 20 m walked between GPS fixes better than ±10 m, this walk has [\d.]+ m between its first and last such fix/);
+  assert.match(msg, /walk further outdoors/);
+  const st = await page.evaluate(() => window.tofu.state());
+  assert.equal(st.gait_slope, before.gait_slope, 'profile unchanged');
+  assert.equal(st.gait_intercept, before.gait_intercept, 'profile unchanged');
+  assert.equal(st.calibrating, false);
+  assert.equal(await page.locator('#calibrate').textContent(), 'Calibrate gait');
+  assert.equal(await page.evaluate(() => document.body.dataset.running), 'true', 'still measuring');
   await page.click('#start');
   await page.close();
 });
