@@ -153,7 +153,7 @@ async function start(opts = {}) {
       app.sensors = await startSensors({ hz: settings.hz, onSample });
       const missing = app.sensors.notes.filter((n) => !n.startsWith('Generic'));
       status(`measuring (${app.sensors.api})`);
-      $('r-sensors').textContent = app.sensors.api;
+      $('r-sensors').textContent = app.sensors.readout();
       if (missing.length) message(`Some sensors are missing: ${missing.join('; ')}. Heading may be poorer.`, false);
     }
   } catch (e) {
@@ -286,6 +286,8 @@ function render() {
     const mean = app.errors.length ? app.errors.reduce((a, b) => a + b, 0) / app.errors.length : NaN;
     $('r-err').textContent = fmt(mean, 2, ' m mean');
   }
+  // The heading source of the DeviceMotion path may appear (or change) after Start.
+  if (app.running && app.sensors) $('r-sensors').textContent = app.sensors.readout();
   $('r-req').textContent = `${app.api.requests} (${(app.api.bytes / 1024).toFixed(1)} kB)`;
   requestAnimationFrame(render);
 }

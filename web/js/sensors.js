@@ -88,12 +88,18 @@ async function startGeneric(hz, onSample, notes) {
   }
   await until(() => got.accel !== undefined, 2000);
   if (got.accel !== true) { running.forEach((s) => s.stop()); return null; }
-  return { api: 'Generic Sensor API', notes, stop: () => running.forEach((s) => s.stop()) };
+  return { api: 'Generic Sensor API', notes, readout: () => 'Generic Sensor API', stop: () => running.forEach((s) => s.stop()) };
 }
+
+/** Compass heading sources of the DeviceMotion fallback, in the order they are preferred. */
+const HEADING_SOURCES = {
+  compass: 'webkitCompassHeading',
+  absolute: 'deviceorientationabsolute',
+};
 
 async function startDeviceMotion(onSample, notes) {
   if (typeof DeviceMotionEvent === 'undefined') { notes.push('DeviceMotion: not supported'); return null; }
-  let seen = false;
+  let seen = false, heading = null; // heading: which of HEADING_SOURCES gave the last orientation
   const motion = (e) => {
     const a = e.accelerationIncludingGravity, r = e.rotationRate;
     if (a && [a.x, a.y, a.z].every(Number.isFinite)) { seen = true; onSample('accel', e.timeStamp, [a.x, a.y, a.z]); }
@@ -103,13 +109,48 @@ async function startDeviceMotion(onSample, notes) {
     // angles. Chromium's own events (driven by the CDP gyroscope override) confirm it.
     if (r && [r.alpha, r.beta, r.gamma].every(Number.isFinite)) onSample('gyro', e.timeStamp, [r.alpha * DEG, r.beta * DEG, r.gamma * DEG]);
   };
+  // iOS Safari fires no deviceorientationabsolute: its deviceorientation alpha turns from
+  // an arbitrary start, and the compass is webkitCompassHeading, degrees clockwise from
+  // magnetic north of the top of the device (portrait, whatever the screen orientation;
+  // CLHeading.magneticHeading), with webkitCompassAccuracy ± degrees (negative: invalid).
+  // beta and gamma are relative to gravity as everywhere. The W3C alpha is the
+  // counter-clockwise rotation about Up, and for R = Rz(α)·Rx(β)·Ry(γ) the device's +y
+  // points at bearing −α whatever β and γ (|β| < 90°): alpha = 360° − compass heading makes
+  // the quaternion the tracker takes on the other paths, with the compass as its heading
+  // (psi_magnetic; the tracker applies declination and the site rotation).
+  const compass = (e) => {
+    const h = e.webkitCompassHeading, acc = e.webkitCompassAccuracy;
+    if (!Number.isFinite(h) || (Number.isFinite(acc) && acc < 0) || ![e.beta, e.gamma].every(Number.isFinite)) return;
+    heading = 'compass';
+    onSample('orientation', e.timeStamp, eulerToQuat(360 - h, e.beta, e.gamma));
+  };
+  const absolute = 'ondeviceorientationabsolute' in window;
   const orient = (e) => {
-    if ([e.alpha, e.beta, e.gamma].every(Number.isFinite)) onSample('orientation', e.timeStamp, eulerToQuat(e.alpha, e.beta, e.gamma));
+    if (heading === 'compass') return; // one heading source: the compass won
+    if ([e.alpha, e.beta, e.gamma].every(Number.isFinite)) {
+      heading = 'absolute';
+      onSample('orientation', e.timeStamp, eulerToQuat(e.alpha, e.beta, e.gamma));
+    }
   };
   window.addEventListener('devicemotion', motion);
-  window.addEventListener('deviceorientationabsolute', orient);
+  window.addEventListener('deviceorientation', compass);
+  if (absolute) window.addEventListener('deviceorientationabsolute', orient);
+  const stop = () => {
+    window.removeEventListener('devicemotion', motion);
+    window.removeEventListener('deviceorientation', compass);
+    if (absolute) window.removeEventListener('deviceorientationabsolute', orient);
+  };
   await until(() => seen, 2000);
-  const stop = () => { window.removeEventListener('devicemotion', motion); window.removeEventListener('deviceorientationabsolute', orient); };
   if (!seen) { stop(); notes.push('DeviceMotion: no events'); return null; }
-  return { api: 'DeviceMotion/DeviceOrientation', notes, stop };
+  // Orientation events start with the motion events; give them a moment before telling.
+  await until(() => heading !== null, 1000);
+  if (heading === null) {
+    notes.push(`Compass: no heading (no webkitCompassHeading${absolute ? ', no deviceorientationabsolute events' : ' and no deviceorientationabsolute'})`);
+  }
+  const api = 'DeviceMotion/DeviceOrientation';
+  return {
+    api, notes, stop,
+    /** The Sensors readout: the path, and where the heading comes from (or that none does). */
+    readout: () => `${api}, ${heading ? `heading from ${HEADING_SOURCES[heading]}` : 'no compass heading'}`,
+  };
 }

@@ -85,6 +85,7 @@ test('DeviceMotion path: Stop removes its listeners and nothing is consumed afte
   const seen = await sensorsSeen(page);
   assert.equal(seen.listeners.devicemotion, 0, JSON.stringify(seen));
   assert.equal(seen.listeners.deviceorientationabsolute, 0, JSON.stringify(seen));
+  assert.equal(seen.listeners.deviceorientation, 0, JSON.stringify(seen));
   assert.deepEqual((await wakeSeen(page)).map((r) => r.released), [true]);
   await page.close();
 });
