@@ -17,7 +17,7 @@ const settings = Object.assign({ threshold_m: 1.5, hz: 25, site: 'api/v1/site', 
 
 const app = {
   site: null, siteText: '{}', tracker: null, map: new MapView($('map')), api: new Api(),
-  running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, geo: null, cal: null,
+  running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, wakeLockPending: false, geo: null, cal: null,
   log: [], trail: [], truth: null, errors: [], lastFix: null, fixStatus: 'no fix',
   pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [],
   armed: false, fixLog: [],
@@ -180,20 +180,33 @@ async function start(opts = {}) {
 }
 
 /** Keeps the screen on while measuring (a sleeping phone stops its sensors). A refused or
- * missing wake lock is only a note in the Screen readout: measuring goes on. */
+ * missing wake lock is only a note in the Screen readout: measuring goes on. The browser
+ * releases the lock whenever the page is hidden (W3C Screen Wake Lock, "handle a
+ * visibility change"); `visibilitychange` to visible asks for it again while measuring. */
 async function holdScreen() {
   const note = (text) => { $('r-screen').textContent = text; };
   if (!navigator.wakeLock) { note('may turn off (no Wake Lock API)'); return; }
+  if (app.wakeLockPending) return;
+  app.wakeLockPending = true;
   try {
     const lock = await navigator.wakeLock.request('screen');
+    if (!app.running) { lock.release().catch(() => { /* already released */ }); return; } // stopped meanwhile
     app.wakeLock = lock;
     note('kept on');
-    lock.addEventListener('release', () => { if (app.running && app.wakeLock === lock) note('may turn off (wake lock released)'); });
+    lock.addEventListener('release', () => {
+      if (app.running && app.wakeLock === lock) note(document.hidden ? 'released while hidden (asked again when shown)' : 'may turn off (wake lock released)');
+    });
   } catch (e) {
     app.wakeLock = null;
     note(`may turn off (wake lock: ${e.name || 'refused'})`);
+  } finally {
+    app.wakeLockPending = false;
   }
 }
+
+document.addEventListener('visibilitychange', () => {
+  if (document.visibilityState === 'visible' && app.running && !(app.wakeLock && !app.wakeLock.released)) holdScreen();
+});
 
 async function stop() {
   if (!app.running) return;

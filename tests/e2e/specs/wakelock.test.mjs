@@ -3,6 +3,14 @@
 // the sentinels it returns; another observes the sensors the page starts (Generic Sensor
 // objects' own `activated`, window devicemotion listeners). Readings keep coming through
 // the CDP overrides after Stop: the tracker must not consume them.
+//
+// Hiding the page: headless Chromium 156 keeps every page `visible` whatever is done to it
+// (tried: another tab opened and brought to front, Target.activateTarget of another tab,
+// Emulation.setFocusEmulationEnabled false, Page.setWebLifecycleState frozen → active,
+// Browser.setWindowBounds minimized — focus goes, visibility stays and the lock is kept).
+// So the hidden page is emulated: document.visibilityState/hidden answer from the test, the
+// wrapper releases the held sentinels as the browser does when a page is hidden, and
+// `visibilitychange` is dispatched on document.
 import test from 'node:test';
 import assert from 'node:assert/strict';
 import { staticServer, launch, feedTrace, openPhone, removeGenericSensors, watchSensors, sensorsSeen, walkLines } from '../lib.mjs';
@@ -17,6 +25,20 @@ function watchWakeLock() {
     const rec = { type, sentinel: null, error: null };
     window.__wake.push(rec);
     try { rec.sentinel = await request(type); return rec.sentinel; } catch (e) { rec.error = e.name; throw e; }
+  };
+}
+/** Init script (after watchWakeLock): `window.__setVisibility('hidden' | 'visible')` makes
+ * document.visibilityState and document.hidden say so, on 'hidden' releases every held
+ * wake lock sentinel (the browser's "handle a visibility change"), and fires
+ * `visibilitychange` on document. */
+function emulateVisibility() {
+  let state = 'visible';
+  Object.defineProperty(Document.prototype, 'visibilityState', { configurable: true, get: () => state });
+  Object.defineProperty(Document.prototype, 'hidden', { configurable: true, get: () => state === 'hidden' });
+  window.__setVisibility = async (s) => {
+    state = s;
+    if (s === 'hidden') await Promise.all(window.__wake.filter((r) => r.sentinel && !r.sentinel.released).map((r) => r.sentinel.release()));
+    document.dispatchEvent(new Event('visibilitychange'));
   };
 }
 const wakeSeen = (page) => page.evaluate(() => window.__wake.map((r) => ({ type: r.type, error: r.error, released: r.sentinel ? r.sentinel.released : null })));
@@ -101,5 +123,41 @@ test('a refused wake lock is a note, not a failure: measuring goes on', async ()
   await clickStart(page, 'false');
   const st = await measureThenStop(page, cdp, lines);
   assert.ok(st.steps >= 3, 'steps counted without a wake lock');
+  await page.close();
+});
+
+test('a wake lock the browser released while the page was hidden is asked for again when it is shown, only while measuring', async () => {
+  const { page, cdp } = await open([emulateVisibility]);
+  const lines = walkLines();
+  await clickStart(page, 'true');
+  assert.deepEqual(await wakeSeen(page), [{ type: 'screen', error: null, released: false }]);
+  // Hidden: the browser releases the lock; nothing is asked for while hidden.
+  await page.evaluate(() => window.__setVisibility('hidden'));
+  assert.equal(await page.evaluate(() => document.hidden), true);
+  await page.waitForTimeout(300);
+  assert.deepEqual(await wakeSeen(page), [{ type: 'screen', error: null, released: true }], 'released, no request while hidden');
+  assert.match(await page.locator('#r-screen').textContent(), /released while hidden/);
+  // Shown again: a new 'screen' request, granted by the browser, and the screen kept on.
+  await page.evaluate(() => window.__setVisibility('visible'));
+  await page.waitForFunction(() => window.__wake.length === 2 && window.__wake[1].sentinel, null, { timeout: 5000 });
+  assert.deepEqual(await wakeSeen(page), [{ type: 'screen', error: null, released: true }, { type: 'screen', error: null, released: false }]);
+  assert.match(await page.locator('#r-screen').textContent(), /kept on/);
+  // A visibilitychange while the lock is held asks for nothing.
+  await page.evaluate(() => document.dispatchEvent(new Event('visibilitychange')));
+  await page.waitForTimeout(300);
+  assert.equal((await wakeSeen(page)).length, 2, 'no second lock while one is held');
+  // Measuring went on through it all.
+  const t0 = (await page.evaluate(() => window.tofu.state())).t ?? 0;
+  await feedTrace(cdp, lines, { maxS: 6 });
+  const st = await page.evaluate(() => window.tofu.state());
+  assert.ok(st.t > t0 + 4 && st.steps >= 3, `measuring: ${JSON.stringify(st)}`);
+  // After Stop: hidden and shown again, no request.
+  await clickStart(page, 'false');
+  assert.deepEqual((await wakeSeen(page)).map((r) => r.released), [true, true], 'Stop released the second lock');
+  await page.evaluate(() => window.__setVisibility('hidden'));
+  await page.evaluate(() => window.__setVisibility('visible'));
+  await page.waitForTimeout(500);
+  assert.equal((await wakeSeen(page)).length, 2, 'no request after Stop');
+  assert.doesNotMatch(await page.locator('#r-screen').textContent(), /kept on/);
   await page.close();
 });
