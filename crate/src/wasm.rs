@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use wasm_bindgen::prelude::*;
 
 use crate::calibrate::gait::{CalibrationWalk, MAX_GPS_ACCURACY_M, MIN_GPS_WINDOW_M};
+use crate::filter::ekf::RangeObs;
 use crate::pdr::gait::{GaitCalibrator, GaitModel, GaitSegment};
 use crate::ranging::AnchorRange;
 use crate::replay::cycles::{range_obs, RangingConfig};
@@ -228,13 +229,20 @@ struct RangeIn {
     anchor: String,
     distance_m: f64,
     std_m: f64,
+    /// When this anchor ranged, s before the response (the server's extension).
+    #[serde(default)]
+    measured_s_before_response: Option<f64>,
 }
 
-/// Either the 503 body `{"ranges": [...]}` or the array itself.
+/// Either the 503 body `{"ranges": [...], "measured_s_before_response"}` or the array itself.
 #[derive(Debug, Deserialize)]
 #[serde(untagged)]
 enum RangesBody {
-    Wrapped { ranges: Vec<RangeIn> },
+    Wrapped {
+        ranges: Vec<RangeIn>,
+        #[serde(default)]
+        measured_s_before_response: Option<f64>,
+    },
     Bare(Vec<RangeIn>),
 }
 
@@ -541,31 +549,51 @@ impl WasmTracker {
 
     /// Applies ranges (`[{anchor, distance_m, std_m}]` or a 503 body carrying them)
     /// measured at phone time `measured_at` (s): range-level fusion with any number of
-    /// anchors. Unknown anchors are dropped. True when a range was used.
+    /// anchors. When the body and its ranges carry `measured_s_before_response`, each range
+    /// is applied at the time its anchor ranged. Unknown anchors are dropped. True when a
+    /// range was used.
     ///
     /// # Errors
     /// Ranges that are not of that shape.
     pub fn apply_ranges(&mut self, ranges: JsValue, measured_at: f64) -> Result<bool, JsValue> {
-        let list = match from_js::<RangesBody>(ranges, "ranges") {
-            Ok(RangesBody::Wrapped { ranges } | RangesBody::Bare(ranges)) => ranges,
+        let (list, body_ago) = match from_js::<RangesBody>(ranges, "ranges") {
+            Ok(RangesBody::Wrapped {
+                ranges,
+                measured_s_before_response,
+            }) => (ranges, measured_s_before_response),
+            Ok(RangesBody::Bare(ranges)) => (ranges, None),
             Err(e) => {
                 self.tracker.fix_failed();
                 return Err(e);
             }
         };
-        let ar: Vec<AnchorRange> = list
+        let cfg = RangingConfig::default();
+        let timed: Vec<(f64, RangeObs)> = list
             .into_iter()
             .filter(|r| r.distance_m.is_finite() && r.std_m.is_finite() && r.std_m > 0.0)
-            .map(|r| AnchorRange {
-                anchor: r.anchor,
-                distance_m: r.distance_m,
-                std_m: r.std_m,
-                n_used: 1,
-                n_rejected: 0,
+            .filter_map(|r| {
+                // Each range at the time its anchor ranged, when the body says so: the
+                // body's measured_at is `measured_s_before_response` before the answer.
+                let t = match (body_ago, r.measured_s_before_response) {
+                    (Some(b), Some(a)) if (b - a).is_finite() => measured_at + (b - a),
+                    _ => measured_at,
+                };
+                let ar = AnchorRange {
+                    anchor: r.anchor,
+                    distance_m: r.distance_m,
+                    std_m: r.std_m,
+                    n_used: 1,
+                    n_rejected: 0,
+                };
+                let obs = range_obs(&self.site, std::slice::from_ref(&ar), &cfg).pop()?;
+                Some((t, obs))
             })
             .collect();
-        let obs = range_obs(&self.site, &ar, &RangingConfig::default());
-        let r = self.tracker.apply_ranges(measured_at, &obs);
+        if !measured_at.is_finite() || timed.is_empty() {
+            self.tracker.fix_failed();
+            return Ok(false);
+        }
+        let r = self.tracker.apply_timed_ranges(&timed);
         Ok(self.keep(r))
     }
 

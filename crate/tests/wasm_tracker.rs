@@ -68,6 +68,10 @@ fn fix_initialises_and_ranges_update() {
     let body = r#"{"error":"2 anchors","ranges":[{"anchor":"A1","distance_m":5.0,"std_m":0.3},{"anchor":"A2","distance_m":8.062,"std_m":0.3},{"anchor":"nope","distance_m":1.0,"std_m":0.3}],"measured_s_before_response":0.3}"#;
     assert!(tr.apply_ranges(JsValue::from_str(body), 1.5).unwrap());
     assert_eq!(num(&tr.state().unwrap(), "fixes_applied"), 2.0);
+    // The same with the time each anchor ranged (the server's extension): still one fix.
+    let timed = r#"{"error":"2 anchors","ranges":[{"anchor":"A1","distance_m":5.0,"std_m":0.3,"measured_s_before_response":0.7},{"anchor":"A2","distance_m":8.062,"std_m":0.3,"measured_s_before_response":0.2}],"measured_s_before_response":0.4}"#;
+    assert!(tr.apply_ranges(JsValue::from_str(timed), 1.8).unwrap());
+    assert_eq!(num(&tr.state().unwrap(), "fixes_applied"), 3.0);
     assert!(tr.apply_fix(JsValue::from_str("{\"x\":1}"), 2.0).is_err());
     assert!(tr.apply_ranges(JsValue::from_str("[1,2]"), 2.0).is_err());
 }

@@ -405,6 +405,11 @@ async fn demo_fix_has_the_stable_shape_and_devices_are_isolated() {
     assert!(cov[0][0].as_f64().unwrap() > 0.0 && cov[0][1] == cov[1][0]);
     let rg = &fix["ranges"][0];
     assert!(rg["anchor"].is_string() && rg["distance_m"].is_number() && rg["std_m"].is_number());
+    // Extension: when each anchor ranged, within the cycle before the response.
+    for rg in fix["ranges"].as_array().unwrap() {
+        let ago = rg["measured_s_before_response"].as_f64().unwrap();
+        assert!((0.0..=0.8 + 1e-9).contains(&ago), "{ago}");
+    }
     let mb = fix["measured_s_before_response"].as_f64().unwrap();
     assert!((0.0..=0.8).contains(&mb), "{mb}");
     assert!(r.headers.get("server-timing").is_some());

@@ -14,18 +14,20 @@ use tofu_core::replay::{feed_sensor, replay, Mode, ReplayOptions};
 use tofu_core::sim::{simulate, Scenario, SimOptions};
 use tofu_core::tracker::{Tracker, TrackerConfig};
 
-fn ranges_of(v: &Value) -> Vec<AnchorRange> {
+/// The answer's ranges with how long before the response each was measured, s.
+fn ranges_of(v: &Value) -> Vec<(AnchorRange, f64)> {
     v.as_array()
         .map(|a| {
             a.iter()
                 .filter_map(|r| {
-                    Some(AnchorRange {
+                    let range = AnchorRange {
                         anchor: r["anchor"].as_str()?.to_string(),
                         distance_m: r["distance_m"].as_f64()?,
                         std_m: r["std_m"].as_f64()?,
                         n_used: 1,
                         n_rejected: 0,
-                    })
+                    };
+                    Some((range, r["measured_s_before_response"].as_f64()?))
                 })
                 .collect()
         })
@@ -79,7 +81,15 @@ async fn run(seed: u64) -> (f64, f64, usize) {
                 };
                 let t_m = t_resp - before;
                 let row = if tracker.estimate().is_some() {
-                    tracker.apply_ranges(t_m, &range_obs(&sim.site, &ranges, &rcfg))
+                    // Each range at its own time, as the core's replay fuses them.
+                    let timed: Vec<_> = ranges
+                        .iter()
+                        .filter_map(|(r, ago)| {
+                            let o = range_obs(&sim.site, std::slice::from_ref(r), &rcfg).pop()?;
+                            Some((t_resp - ago, o))
+                        })
+                        .collect();
+                    tracker.apply_timed_ranges(&timed)
                 } else if status == 200 {
                     let f = &body["fix"];
                     let c = |i: usize, j: usize| f["cov"][i][j].as_f64().unwrap();

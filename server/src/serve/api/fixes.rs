@@ -164,7 +164,21 @@ pub async fn request_fix(
         bg.metrics.store_errors.fetch_add(1, Ordering::Relaxed);
         tracing::error!("storing a fix failed: {err}");
     });
-    let measured_before = (s.clock.now() - t_m).max(0.0);
+    let now = s.clock.now();
+    let measured_before = (now - t_m).max(0.0);
+    // Each range also says when its anchor ranged (anchors take turns through the cycle),
+    // so a phone fusing ranges applies each where the walker was (an extension of the
+    // DESIGN.md body: the stable fields are unchanged).
+    let anchor_t = window.anchor_times_s();
+    let ranges_json: Vec<Value> = ranges
+        .iter()
+        .zip(ranges_json)
+        .map(|(r, mut v)| {
+            let t = anchor_t.get(&r.anchor).copied().unwrap_or(t_m);
+            v["measured_s_before_response"] = json!((now - t).max(0.0));
+            v
+        })
+        .collect();
     let (status, body) = match fix {
         Ok(f) => {
             s.metrics.fixes_computed.fetch_add(1, Ordering::Relaxed);
