@@ -450,17 +450,8 @@ impl Tracker {
     /// Needs a position (ranges alone cannot initialise with fewer than 3 anchors: use a
     /// fix first). Returns a `fix` row when at least one range was used.
     pub fn apply_ranges(&mut self, t_m: f64, ranges: &[RangeObs]) -> Option<TrackRow> {
-        self.requests.settled();
-        if !t_m.is_finite() || ranges.is_empty() {
-            return None;
-        }
-        let rep = self.measure(t_m, Measurement::Ranges(ranges.to_vec()))?;
-        if rep.applied > 0 {
-            self.fixes_applied += 1;
-            self.row(Source::Fix)
-        } else {
-            None
-        }
+        let timed: Vec<(f64, RangeObs)> = ranges.iter().map(|o| (t_m, *o)).collect();
+        self.apply_timed_ranges(&timed)
     }
 
     /// Applies ranges each measured at its own time (s; may be in the past), bias already

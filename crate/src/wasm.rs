@@ -26,7 +26,7 @@ use crate::calibrate::gait::{CalibrationWalk, MAX_GPS_ACCURACY_M, MIN_GPS_WINDOW
 use crate::filter::ekf::RangeObs;
 use crate::pdr::gait::{GaitCalibrator, GaitModel, GaitSegment};
 use crate::ranging::AnchorRange;
-use crate::replay::cycles::{range_obs, RangingConfig};
+use crate::replay::cycles::{anchor_obs, RangingConfig};
 use crate::replay::{feed_sensor, replay as core_replay, track_csv, Mode, ReplayOptions};
 use crate::site::{GaitParams, Site};
 use crate::trace::{parse_line, parse_trace, EventKind};
@@ -585,14 +585,10 @@ impl WasmTracker {
                     n_used: 1,
                     n_rejected: 0,
                 };
-                let obs = range_obs(&self.site, std::slice::from_ref(&ar), &cfg).pop()?;
-                Some((t, obs))
+                anchor_obs(&self.site, &ar, &cfg).map(|o| (t, o))
             })
             .collect();
-        if !measured_at.is_finite() || timed.is_empty() {
-            self.tracker.fix_failed();
-            return Ok(false);
-        }
+        // Settles the request whatever happens; no finite time or no range: nothing used.
         let r = self.tracker.apply_timed_ranges(&timed);
         Ok(self.keep(r))
     }

@@ -9,7 +9,7 @@ use serde_json::{json, Value};
 use tofu::serve::config::Config;
 use tofu_core::evaluate::evaluate;
 use tofu_core::ranging::AnchorRange;
-use tofu_core::replay::cycles::{range_obs, RangingConfig};
+use tofu_core::replay::cycles::{anchor_obs, RangingConfig};
 use tofu_core::replay::{feed_sensor, replay, Mode, ReplayOptions};
 use tofu_core::sim::{simulate, Scenario, SimOptions};
 use tofu_core::tracker::{Tracker, TrackerConfig};
@@ -85,8 +85,7 @@ async fn run(seed: u64) -> (f64, f64, usize) {
                     let timed: Vec<_> = ranges
                         .iter()
                         .filter_map(|(r, ago)| {
-                            let o = range_obs(&sim.site, std::slice::from_ref(r), &rcfg).pop()?;
-                            Some((t_resp - ago, o))
+                            anchor_obs(&sim.site, r, &rcfg).map(|o| (t_resp - ago, o))
                         })
                         .collect();
                     tracker.apply_timed_ranges(&timed)

@@ -71,15 +71,14 @@ impl CycleWindow {
             .map(|e| &e.anchor)
             .chain(self.ranges.iter().map(|r| &r.anchor));
         for (i, a) in anchors.enumerate() {
-            let t = if aligned { self.times_s[i] } else { f64::NAN };
-            by.entry(a.clone()).or_default().push(t);
+            let ts = by.entry(a.clone()).or_default();
+            if aligned && self.times_s[i].is_finite() {
+                ts.push(self.times_s[i]);
+            }
         }
         let t_m = self.measured_at_s();
         by.into_iter()
-            .map(|(a, mut ts)| {
-                ts.retain(|t| t.is_finite());
-                (a, median(&mut ts).unwrap_or(t_m))
-            })
+            .map(|(a, mut ts)| (a, median(&mut ts).unwrap_or(t_m)))
             .collect()
     }
 }
@@ -139,27 +138,22 @@ pub fn window_ranges(site: &Site, w: &CycleWindow, cfg: &RangingConfig) -> Vec<A
     out
 }
 
-/// Ranges as filter observations: anchor position and height difference to the device
-/// (2D ranges, Δz = 0, where the anchor has no height).
-pub fn range_obs(site: &Site, ranges: &[AnchorRange], cfg: &RangingConfig) -> Vec<RangeObs> {
-    ranges
-        .iter()
-        .filter_map(|r| {
-            let a = site.anchor(&r.anchor)?;
-            let dz = if a.z != 0.0 {
-                a.z - cfg.multilat.device_height_m
-            } else {
-                0.0
-            };
-            Some(RangeObs {
-                anchor_x_m: a.x,
-                anchor_y_m: a.y,
-                dz_m: dz,
-                distance_m: r.distance_m,
-                std_m: r.std_m,
-            })
-        })
-        .collect()
+/// One range as a filter observation: anchor position and height difference to the device
+/// (2D ranges, Δz = 0, where the anchor has no height); None for an anchor the site lacks.
+pub fn anchor_obs(site: &Site, r: &AnchorRange, cfg: &RangingConfig) -> Option<RangeObs> {
+    let a = site.anchor(&r.anchor)?;
+    let dz = if a.z != 0.0 {
+        a.z - cfg.multilat.device_height_m
+    } else {
+        0.0
+    };
+    Some(RangeObs {
+        anchor_x_m: a.x,
+        anchor_y_m: a.y,
+        dz_m: dz,
+        distance_m: r.distance_m,
+        std_m: r.std_m,
+    })
 }
 
 /// A fix from a window's ranges, with an optional initial guess.

@@ -12,7 +12,7 @@ use crate::filter::ekf::RangeObs;
 use crate::site::Site;
 use crate::trace::{Event, EventKind};
 use crate::tracker::{Source, TrackRow, Tracker, TrackerConfig};
-use cycles::{range_obs, window_fix, window_ranges, windows, CycleWindow, RangingConfig};
+use cycles::{anchor_obs, window_fix, window_ranges, windows, CycleWindow, RangingConfig};
 use thesis::ThesisDriver;
 
 /// What the replay uses.
@@ -233,8 +233,8 @@ impl Fusion {
                 let timed: Vec<(f64, RangeObs)> = ranges
                     .iter()
                     .filter_map(|r| {
-                        let o = range_obs(site, std::slice::from_ref(r), cfg).pop()?;
-                        Some((times.get(&r.anchor).copied().unwrap_or(t_m), o))
+                        let t = times.get(&r.anchor).copied().unwrap_or(t_m);
+                        anchor_obs(site, r, cfg).map(|o| (t, o))
                     })
                     .collect();
                 let row = tr.apply_timed_ranges(&timed);
