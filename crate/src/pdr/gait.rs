@@ -40,6 +40,14 @@ pub struct GaitSegment {
 /// profile is fitted instead, m/(step/s) (≈ 20 % of the thesis slope 0.5254).
 pub const MAX_SLOPE_SE: f64 = 0.1;
 
+/// Below this spread of cadence between segments the line is not fitted either, steps/s
+/// (weighted standard deviation of the segments' mean step frequencies). With every
+/// segment at one cadence the slope is only the noise's: on a noiseless walk its standard
+/// error can still look small, yet a slope of 4 m/(step/s) came out of three GPS windows at
+/// 1.8 steps/s. A scale of the default profile is fitted instead, which is what such walks
+/// determine: the stride at that cadence.
+pub const MIN_CADENCE_SPREAD_HZ: f64 = 0.1;
+
 /// Which model a gait fit used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GaitModel {
@@ -75,7 +83,8 @@ pub struct GaitFit {
 /// (a, b); weighted least squares minimises Σ w_j (D_j − a·F_j − b·n_j)².
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct GaitCalibrator {
-    // Normal-equation sums: Σw F², Σw F n, Σw n², Σw F D, Σw n D, Σw D², Σw, count.
+    // Normal-equation sums: Σw F², Σw F n, Σw n², Σw F D, Σw n D, Σw D², Σw, count;
+    // and Σw m, Σw m² of each segment's mean cadence m = F/n, for its spread.
     sff: f64,
     sfn: f64,
     snn: f64,
@@ -83,6 +92,8 @@ pub struct GaitCalibrator {
     snd: f64,
     sdd: f64,
     sw: f64,
+    sm: f64,
+    smm: f64,
     segments: usize,
     steps: usize,
 }
@@ -118,6 +129,8 @@ impl GaitCalibrator {
         self.snd += w * n * d;
         self.sdd += w * d * d;
         self.sw += w;
+        self.sm += w * f / n;
+        self.smm += w * (f / n) * (f / n);
         self.segments += 1;
         self.steps += seg.step_freqs_hz.len();
         true
@@ -128,19 +141,30 @@ impl GaitCalibrator {
         self.segments
     }
 
+    /// Weighted standard deviation of the segments' mean cadences, steps/s.
+    pub fn cadence_spread_hz(&self) -> f64 {
+        if self.sw <= 0.0 {
+            return 0.0;
+        }
+        let mean = self.sm / self.sw;
+        (self.smm / self.sw - mean * mean).max(0.0).sqrt()
+    }
+
     /// Solves the normal equations. The two-parameter line needs walks at several
     /// cadences: when the data leave the slope undetermined (fewer than 3 segments, a
-    /// singular system, or a slope standard error above [`MAX_SLOPE_SE`]) only a stride
-    /// scale is identifiable, and the default profile's shape is kept and scaled
-    /// ([`GaitModel::Scale`]).
+    /// cadence spread below [`MIN_CADENCE_SPREAD_HZ`], a singular system, or a slope
+    /// standard error above [`MAX_SLOPE_SE`]) only a stride scale is identifiable, and the
+    /// default profile's shape is kept and scaled ([`GaitModel::Scale`]).
     pub fn fit(&self) -> Result<GaitFit, CoreError> {
         if self.segments == 0 {
             return Err(CoreError::NotEnoughData(
                 "gait fit needs at least one walk segment with steps and a known distance".into(),
             ));
         }
-        if let Some(fit) = self.fit_linear().filter(|f| f.slope_se <= MAX_SLOPE_SE) {
-            return Ok(fit);
+        if self.cadence_spread_hz() >= MIN_CADENCE_SPREAD_HZ {
+            if let Some(fit) = self.fit_linear().filter(|f| f.slope_se <= MAX_SLOPE_SE) {
+                return Ok(fit);
+            }
         }
         self.fit_scale()
     }
@@ -272,5 +296,36 @@ mod tests {
             (fit.params.stride_m(1.8) - 0.8 * GaitParams::default().stride_m(1.8)).abs() < 1e-9
         );
         assert!(GaitCalibrator::new().fit().is_err());
+    }
+
+    /// Segments at two cadences 0.01 steps/s apart whose strides differ by 2 cm (0.5 m of
+    /// GPS noise over a 20 m window) lie exactly on a line of slope 2 m/(step/s): zero
+    /// residual, zero slope standard error, and a profile that is nonsense at any other
+    /// cadence. The fit must scale the default profile instead and get the stride at the
+    /// walked cadence.
+    #[test]
+    fn one_cadence_scales_the_default_however_small_the_residual() {
+        let mut cal = GaitCalibrator::new();
+        for j in 0..4 {
+            let (f, stride_m) = (1.80 + 0.01 * (j % 2) as f64, 0.74 + 0.02 * (j % 2) as f64);
+            assert!(cal.add(&GaitSegment {
+                distance_m: 25.0 * stride_m,
+                step_freqs_hz: vec![f; 25],
+                weight: 1.0
+            }));
+        }
+        assert!(cal.cadence_spread_hz() < MIN_CADENCE_SPREAD_HZ);
+        let line = cal.fit_linear().unwrap();
+        assert!(
+            (line.params.slope - 2.0).abs() < 1e-6 && line.slope_se < 1e-6,
+            "{line:?}"
+        );
+        let fit = cal.fit().unwrap();
+        assert_eq!(fit.model, GaitModel::Scale, "{fit:?}");
+        let rel = fit.params.stride_m(1.805) / 0.75 - 1.0;
+        assert!(rel.abs() < 0.01, "{rel} {fit:?}");
+        // The slope keeps the default profile's shape, scaled.
+        let d0 = GaitParams::default();
+        assert!((fit.params.slope / fit.params.intercept - d0.slope / d0.intercept).abs() < 1e-9);
     }
 }
