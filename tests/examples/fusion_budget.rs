@@ -9,7 +9,18 @@
 //! 4. and with platform step events at the true heel strikes (no step detector);
 //! 5. and with the walker's own gait profile in the site file (no stride mismatch);
 //! 6. and with Gaussian ranges of the same spread as the echo pipeline's (no multipath or
-//!    quantisation structure, no outliers), one per anchor at its own ranging time.
+//!    quantisation structure, no outliers), one per anchor at its own ranging time;
+//! 7. and no hand heading offset (`--ablate …,hand-offset`);
+//! 8. and no accelerometer offset (tilt, hence compass, errors; `accel-offset`);
+//! 9. and the phone at a steady pitch (`pitch-wander`);
+//! 10. and the filter's random walks nearly off (no heading-bias walk, a position walk of
+//!     0.02 m/√s instead of 0.1), as the ideal inputs of stage 9 allow: what is left is the
+//!     filter's motion model, a position that jumps a stride at each heel strike while the
+//!     walker (and the bound's displacement) moves continuously between them.
+//!
+//! Beside the error of the track as scored (every truth row against the latest estimate),
+//! it prints the error of the estimates at the rows that follow a fix (`fix_rmse_m`): the
+//! instants the bound speaks of, the end of a ranging cycle.
 //!
 //! `cargo run --release -p tofu-tests --example fusion_budget [RUNS]` (default 20 seeds).
 
@@ -20,6 +31,7 @@ use tofu_core::sim::echoes::distance_3d;
 use tofu_core::sim::rng::SimRng;
 use tofu_core::sim::{pcrb, simulate, Ablation, Scenario, SimOptions, Simulation};
 use tofu_core::trace::RangeMeasurement;
+use tofu_core::tracker::Source;
 use tofu_core::{Event, EventKind};
 
 /// Stream id of the Gaussian ranges of stage 6 (apart from the simulator's own streams).
@@ -112,21 +124,34 @@ fn main() {
         "+ true step times",
         "+ the walker's own gait",
         "+ Gaussian ranges (same std)",
+        "+ no hand offset",
+        "+ no accelerometer offset",
+        "+ steady pitch",
+        "+ filter random walks ~off",
     ];
     println!(
-        "{:<32} {:>8} {:>8} {:>8} {:>9}",
-        "stage", "mean_m", "rmse_m", "pcrb_m", "rmse/pcrb"
+        "{:<32} {:>8} {:>8} {:>10} {:>8} {:>9} {:>9}",
+        "stage", "mean_m", "rmse_m", "fix_rmse_m", "pcrb_m", "rmse/pcrb", "fix/pcrb"
     );
     for (i, name) in stages.iter().enumerate() {
+        let mut opts = opts.clone();
+        if i >= 9 {
+            opts.tracker.noise.pos_walk_still_m_per_sqrt_s = 0.02;
+            opts.tracker.noise.bias_walk_rad_per_sqrt_m = 0.0;
+            opts.tracker.noise.bias_walk_rad_per_sqrt_s = 0.0;
+        }
         let ablate = Ablation {
             mag_disturbance: i >= 1,
             gyro_bias: i >= 2,
+            hand_offset: i >= 6,
+            accel_offset: i >= 7,
+            pitch_wander: i >= 8,
         };
         let sim_opts = SimOptions {
             ablate,
             ..SimOptions::default()
         };
-        let (mut errs, mut bound) = (Vec::new(), 0.0);
+        let (mut errs, mut fix_sq, mut bound) = (Vec::new(), Vec::new(), 0.0);
         for seed in 1..=runs {
             let mut sim = simulate(seed, Scenario::ThesisTestbed, &sim_opts);
             bound += pcrb(&sim, 0.8).mean_rmse_bound_m;
@@ -142,14 +167,20 @@ fn main() {
             let out = replay(&sim.events, &sim.site, &opts).expect("valid options");
             let e = evaluate(&sim.events, &out.rows);
             errs.extend(e.errors_m);
+            for r in out.rows.iter().filter(|r| r.source == Source::Fix) {
+                let p = sim.truth.position_at(r.t);
+                fix_sq.push((r.x - p[0]).powi(2) + (r.y - p[1]).powi(2));
+            }
         }
         let n = errs.len().max(1) as f64;
         let mean = errs.iter().sum::<f64>() / n;
         let rmse = (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+        let fix_rmse = (fix_sq.iter().sum::<f64>() / fix_sq.len().max(1) as f64).sqrt();
         let bound = bound / runs as f64;
         println!(
-            "{name:<32} {mean:>8.3} {rmse:>8.3} {bound:>8.3} {:>9.2}",
-            rmse / bound
+            "{name:<32} {mean:>8.3} {rmse:>8.3} {fix_rmse:>10.3} {bound:>8.3} {:>9.2} {:>9.2}",
+            rmse / bound,
+            fix_rmse / bound
         );
     }
 }

@@ -69,22 +69,31 @@ pub struct Ablation {
     pub mag_disturbance: bool,
     /// No gyroscope bias (the gyro noise stays).
     pub gyro_bias: bool,
+    /// No hand heading offset: the phone points where the body walks.
+    pub hand_offset: bool,
+    /// No accelerometer offset (the accelerometer noise stays).
+    pub accel_offset: bool,
+    /// No pitch wander: the phone stays at its mean pitch.
+    pub pitch_wander: bool,
 }
+
+/// The names [`Ablation`] parses, in its field order.
+pub const ABLATION_NAMES: &str =
+    "mag-disturbance, gyro-bias, hand-offset, accel-offset, pitch-wander";
 
 impl std::str::FromStr for Ablation {
     type Err = String;
-    /// A comma-separated list of `mag-disturbance`, `gyro-bias` (empty: nothing).
+    /// A comma-separated list of [`ABLATION_NAMES`] (empty: nothing).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let mut a = Ablation::default();
         for name in s.split(',').map(str::trim).filter(|n| !n.is_empty()) {
             match name {
                 "mag-disturbance" => a.mag_disturbance = true,
                 "gyro-bias" => a.gyro_bias = true,
-                _ => {
-                    return Err(format!(
-                        "unknown error source `{name}` (mag-disturbance, gyro-bias)"
-                    ))
-                }
+                "hand-offset" => a.hand_offset = true,
+                "accel-offset" => a.accel_offset = true,
+                "pitch-wander" => a.pitch_wander = true,
+                _ => return Err(format!("unknown error source `{name}` ({ABLATION_NAMES})")),
             }
         }
         Ok(a)
@@ -322,10 +331,21 @@ impl Walker {
             plan = plan_laps(laps.clamp(1, 100) * venue.default_laps.max(1));
         }
         let mut pr = SimRng::new(seed, streams::PHONE);
-        let hold = PhoneHold::draw(&mut pr);
+        let mut hold = PhoneHold::draw(&mut pr);
         let mut imu = ImuErrors::draw(&mut pr, opts.sample_hz);
         if opts.ablate.gyro_bias {
             imu.gyro_bias_rad_s = [0.0; 3];
+        }
+        if opts.ablate.hand_offset {
+            hold.hand_heading_offset_rad = 0.0;
+        }
+        if opts.ablate.accel_offset {
+            imu.accel_offset_m_s2 = [0.0; 3];
+        }
+        if opts.ablate.pitch_wander {
+            for w in &mut hold.pitch_wander {
+                w.0 = 0.0;
+            }
         }
         let mut fr = SimRng::new(seed, streams::MAG_FIELD);
         let max_bend_rad = fr.range(20.0, 30.0).to_radians();
@@ -669,6 +689,27 @@ mod tests {
             .parse::<Ablation>()
             .unwrap_err()
             .contains("wind"));
+        // The phone's own errors, one by one.
+        let opts = SimOptions {
+            ablate: "hand-offset,accel-offset,pitch-wander".parse().unwrap(),
+            ..short()
+        };
+        let abl = simulate(5, Scenario::ThesisTestbed, &opts);
+        assert_eq!(abl.truth.hold.hand_heading_offset_rad, 0.0);
+        assert_ne!(base.truth.hold.hand_heading_offset_rad, 0.0);
+        assert_eq!(abl.truth.imu.accel_offset_m_s2, [0.0; 3]);
+        assert_ne!(base.truth.imu.accel_offset_m_s2, [0.0; 3]);
+        assert!(ts
+            .iter()
+            .all(|t| abl.truth.hold.pitch_at(*t).0 == abl.truth.hold.pitch_mean_rad));
+        assert!(ts
+            .iter()
+            .any(|t| base.truth.hold.pitch_at(*t).0 != base.truth.hold.pitch_mean_rad));
+        assert_eq!(
+            abl.truth.imu.gyro_bias_rad_s,
+            base.truth.imu.gyro_bias_rad_s
+        );
+        assert_eq!(tof(&abl), tof(&base));
         assert_eq!("".parse::<Ablation>().unwrap(), Ablation::default());
     }
 }

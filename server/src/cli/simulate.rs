@@ -37,7 +37,8 @@ pub struct SimulateArgs {
     /// Ranging cycle length (ToF cycles and the PCRB's time step), seconds.
     #[arg(long, env = "TOFU_CYCLE_S", default_value_t = 0.8)]
     pub cycle_s: f64,
-    /// Switch error sources off, comma-separated: mag-disturbance, gyro-bias (an ablation
+    /// Switch error sources off, comma-separated: mag-disturbance, gyro-bias, hand-offset,
+    /// accel-offset, pitch-wander (an ablation
     /// study: everything else a seed draws stays the same).
     #[arg(long, env = "TOFU_ABLATE", default_value = "")]
     pub ablate: Ablation,
@@ -122,6 +123,9 @@ pub fn summary_json(sim: &Simulation, bound: &PcrbResult) -> serde_json::Value {
         "ablated": {
             "mag_disturbance": t.options.ablate.mag_disturbance,
             "gyro_bias": t.options.ablate.gyro_bias,
+            "hand_offset": t.options.ablate.hand_offset,
+            "accel_offset": t.options.ablate.accel_offset,
+            "pitch_wander": t.options.ablate.pitch_wander,
         },
         "events": sim.events.len(),
         "anchors": sim.site.anchors.len(),
