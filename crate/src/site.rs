@@ -30,6 +30,24 @@ pub struct Site {
     /// Floor plan image placement, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub floorplan: Option<Floorplan>,
+    /// How far the calibrated dead reckoning is still off on a walk, as `tofu calibrate
+    /// gait` measured it (absent: the tracker's defaults).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dead_reckoning: Option<DeadReckoningSpread>,
+}
+
+/// The walk-to-walk spread of the dead reckoning left after a gait calibration: what the
+/// tracker's stride-scale and heading-bias states start from (their prior 1-sigma).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DeadReckoningSpread {
+    /// 1-sigma of a walk's stride scale against the profile (1): the distance-weighted RMS
+    /// of (known distance ÷ profile distance − 1) over the calibration walks.
+    pub stride_scale_std: f64,
+    /// 1-sigma of a walk's mean heading offset after the site offset is removed, degrees:
+    /// the step-weighted RMS over the calibration walks.
+    pub heading_bias_std_deg: f64,
+    /// Calibration walks the spread was measured on.
+    pub walks: usize,
 }
 
 /// Site frame: metres, x to the right and y up on the floor plan.
@@ -249,6 +267,20 @@ impl Site {
         if self.tof.clock_hz <= 0.0 {
             return bad("tof.clock_hz".into(), "must be positive");
         }
+        if let Some(d) = &self.dead_reckoning {
+            if !(d.stride_scale_std > 0.0 && d.stride_scale_std <= 1.0) {
+                return bad(
+                    "dead_reckoning.stride_scale_std".into(),
+                    "must be in (0, 1]",
+                );
+            }
+            if !(d.heading_bias_std_deg > 0.0 && d.heading_bias_std_deg <= 90.0) {
+                return bad(
+                    "dead_reckoning.heading_bias_std_deg".into(),
+                    "must be in (0, 90] degrees",
+                );
+            }
+        }
         for (i, a) in self.anchors.iter().enumerate() {
             if a.id.is_empty() {
                 return bad(format!("anchors[{i}].id"), "empty");
@@ -303,5 +335,40 @@ mod tests {
         assert!(e.to_string().contains("anchors[1].id"), "{e}");
         let e = Site::from_json(r#"{"anchors":[{"id":"A","x":0}]}"#).unwrap_err();
         assert!(e.to_string().contains("`y`"), "{e}");
+    }
+
+    #[test]
+    fn dead_reckoning_spread_round_trips_and_is_checked() {
+        let text =
+            r#"{"dead_reckoning":{"stride_scale_std":0.2,"heading_bias_std_deg":9.5,"walks":5}}"#;
+        let s = Site::from_json(text).unwrap();
+        let d = s.dead_reckoning.unwrap();
+        assert_eq!(
+            (d.stride_scale_std, d.heading_bias_std_deg, d.walks),
+            (0.2, 9.5, 5)
+        );
+        assert_eq!(Site::from_json(&s.to_json()).unwrap(), s);
+        // Absent by default, and not written when absent.
+        assert!(!Site::from_json("{}")
+            .unwrap()
+            .to_json()
+            .contains("dead_reckoning"));
+        for (bad, field) in [
+            (
+                r#"{"stride_scale_std":0,"heading_bias_std_deg":9,"walks":5}"#,
+                "stride_scale_std",
+            ),
+            (
+                r#"{"stride_scale_std":0.2,"heading_bias_std_deg":-1,"walks":5}"#,
+                "heading_bias_std_deg",
+            ),
+            (
+                r#"{"stride_scale_std":0.2,"heading_bias_std_deg":400,"walks":5}"#,
+                "heading_bias_std_deg",
+            ),
+        ] {
+            let e = Site::from_json(&format!(r#"{{"dead_reckoning":{bad}}}"#)).unwrap_err();
+            assert!(e.to_string().contains(field), "{e}");
+        }
     }
 }

@@ -166,8 +166,14 @@ pub struct Tracker {
 }
 
 impl Tracker {
-    /// A tracker for a site (frame and gait profile come from the site file).
-    pub fn new(site: &Site, cfg: TrackerConfig) -> Self {
+    /// A tracker for a site: frame and gait profile come from the site file, and so do the
+    /// stride-scale and heading-bias priors when `tofu calibrate gait` measured them
+    /// (`dead_reckoning`), instead of `cfg.scale_std` and `cfg.bias_std_rad`.
+    pub fn new(site: &Site, mut cfg: TrackerConfig) -> Self {
+        if let Some(d) = site.dead_reckoning {
+            cfg.scale_std = d.stride_scale_std;
+            cfg.bias_std_rad = d.heading_bias_std_deg.to_radians();
+        }
         Self::with_frame(site.frame, site.gait, cfg)
     }
 
@@ -578,6 +584,31 @@ mod tests {
             }
             k += 1;
         }
+    }
+
+    #[test]
+    fn calibrated_spread_in_the_site_sets_the_priors() {
+        let cfg = TrackerConfig::default();
+        let mut site = Site::from_json("{}").unwrap();
+        let prior = |site: &Site| {
+            let mut tr = Tracker::new(site, cfg);
+            tr.init(0.0, 0.0, 0.0, 0.3);
+            let p = tr.estimate().unwrap().p;
+            (
+                p[(IDX_SCALE, IDX_SCALE)].sqrt(),
+                p[(IDX_BIAS, IDX_BIAS)].sqrt(),
+            )
+        };
+        let (s, b) = prior(&site);
+        assert!((s - cfg.scale_std).abs() < 1e-12 && (b - cfg.bias_std_rad).abs() < 1e-12);
+        site.dead_reckoning = Some(crate::site::DeadReckoningSpread {
+            stride_scale_std: 0.07,
+            heading_bias_std_deg: 4.0,
+            walks: 5,
+        });
+        let (s, b) = prior(&site);
+        assert!((s - 0.07).abs() < 1e-12, "{s}");
+        assert!((b - 4f64.to_radians()).abs() < 1e-12, "{b}");
     }
 
     #[test]

@@ -134,7 +134,7 @@ fn main() {
         "stage", "mean_m", "rmse_m", "fix_rmse_m", "pcrb_m", "rmse/pcrb", "fix/pcrb"
     );
     for (i, name) in stages.iter().enumerate() {
-        let mut opts = opts.clone();
+        let mut opts = opts;
         if i >= 9 {
             opts.tracker.noise.pos_walk_still_m_per_sqrt_s = 0.02;
             opts.tracker.noise.bias_walk_rad_per_sqrt_m = 0.0;

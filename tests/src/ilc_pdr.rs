@@ -7,11 +7,8 @@
 
 use std::path::Path;
 
-use tofu_core::calibrate::gait::{
-    circular_mean, heading_offsets_from_truth, segments_from_truth, steps_of,
-};
+use tofu_core::calibrate::gait::{calibrate_walks, DistanceSources};
 use tofu_core::evaluate::{evaluate, Evaluation};
-use tofu_core::pdr::gait::GaitCalibrator;
 use tofu_core::replay::{replay, ReplayOptions};
 use tofu_core::tracker::TrackerConfig;
 use tofu_core::{Event, Site};
@@ -64,25 +61,16 @@ pub fn load_walks(data: &Path) -> Vec<(String, Vec<Event>)> {
         .collect()
 }
 
-/// Calibrates gait and heading offset on `train` walks, starting from `base`.
+/// Calibrates gait, heading offset and the dead reckoning's spread on `train` walks,
+/// starting from `base`, as `tofu calibrate gait` does.
 pub fn calibrate(base: &Site, train: &[&[Event]], cfg: &TrackerConfig) -> Site {
-    let mut site = base.clone();
-    let mut cal = GaitCalibrator::new();
-    let mut offsets = Vec::new();
-    for ev in train {
-        let steps = steps_of(ev, base, cfg);
-        for s in segments_from_truth(ev, &steps) {
-            cal.add(&s);
-        }
-        offsets.extend(heading_offsets_from_truth(ev, &steps));
-    }
-    if let Ok(fit) = cal.fit() {
-        site.gait = fit.params;
-    }
-    if let Some(off) = circular_mean(&offsets) {
-        site.frame.declination_deg -= off.to_degrees();
-    }
-    site
+    let sources = DistanceSources {
+        truth: true,
+        gps: false,
+    };
+    calibrate_walks(base, train, cfg, sources, true)
+        .expect("the ILC walks have truth segments")
+        .site
 }
 
 /// Runs the whole evaluation.
@@ -133,14 +121,14 @@ pub fn run(data: &Path) -> Report {
 /// The report as a table.
 pub fn table(r: &Report) -> String {
     let mut s = String::from(
-        "walk                        dist_m  steps  raw_end_m raw_%   cal_end_m cal_%   cov2σ  gait(slope,int)  decl°\n",
+        "walk                        dist_m   rows  raw_end_m raw_%   cal_end_m cal_%   cov2σ  gait(slope,int)  decl°  scale_σ  bias_σ°\n",
     );
     for w in &r.walks {
         s.push_str(&format!(
-            "{:<26} {:>7.1} {:>6} {:>9.2} {:>6.1} {:>9.2} {:>6.1} {:>6.1}%  {:.3},{:+.3}  {:+.1}\n",
+            "{:<26} {:>7.1} {:>6} {:>9.2} {:>6.1} {:>9.2} {:>6.1} {:>6.1}%  {:.3},{:+.3}  {:+.1}  {:>7}  {:>7}\n",
             w.name,
             w.cal.distance_m,
-            w.cal.steps.unwrap_or(0),
+            w.cal.coverage_rows,
             w.raw.end_m,
             w.raw.end_pct_of_distance,
             w.cal.end_m,
@@ -148,7 +136,13 @@ pub fn table(r: &Report) -> String {
             100.0 * w.cal.coverage_2sigma.unwrap_or(f64::NAN),
             w.site.gait.slope,
             w.site.gait.intercept,
-            w.site.frame.declination_deg
+            w.site.frame.declination_deg,
+            w.site
+                .dead_reckoning
+                .map_or("-".into(), |d| format!("{:.3}", d.stride_scale_std)),
+            w.site
+                .dead_reckoning
+                .map_or("-".into(), |d| format!("{:.1}", d.heading_bias_std_deg)),
         ));
     }
     s.push_str(&format!(

@@ -1,5 +1,6 @@
 //! PDR on the real ILC 2.0 walks (Microsoft Indoor Location Competition 2.0 sample data,
-//! MIT): calibration (gait + site heading offset, leave-one-walk-out) must help, and the
+//! MIT): calibration (gait, site heading offset and the spread of both, leave-one-walk-out)
+//! must help, the 2-sigma ellipse must hold the truth 80–95 % of the time, and the
 //! pooled end-of-walk error must not regress past the figure measured when this test was
 //! written (15.6 %, tolerance 20 %). `cargo run --release -p tofu-tests --example ilc_pdr`
 //! prints the table.
@@ -23,10 +24,20 @@ fn ilc_pdr_calibration_helps() {
         "uncalibrated {:.1} %",
         r.pooled_end_pct_raw
     );
-    // The ellipse is not inflated: coverage below 95 %.
+    // Issue 2's 80–95 %: the ellipse is neither inflated nor too small. The priors of the
+    // stride-scale and heading-bias states come from the training walks' spread
+    // (site.dead_reckoning), never from the scored walk. Measured 80.4 % (82 of 102 step
+    // rows): the replay is deterministic, so this cannot flicker, but the margin is 2 rows.
     assert!(
-        r.coverage_cal < 0.95,
+        (0.80..=0.95).contains(&r.coverage_cal),
         "2-sigma coverage {:.1} %",
         100.0 * r.coverage_cal
     );
+    for w in &r.walks {
+        let d = w
+            .site
+            .dead_reckoning
+            .expect("five training walks measure the spread");
+        assert_eq!(d.walks, 5, "{}", w.name);
+    }
 }

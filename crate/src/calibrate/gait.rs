@@ -15,8 +15,8 @@
 use crate::angle::wrap_pi;
 use crate::error::CoreError;
 use crate::pdr::dead_reckoning::{PdrFrontEnd, StepMotion};
-use crate::pdr::gait::GaitSegment;
-use crate::site::Site;
+use crate::pdr::gait::{GaitCalibrator, GaitFit, GaitSegment};
+use crate::site::{DeadReckoningSpread, GaitParams, Site};
 use crate::trace::{Event, EventKind, Gps};
 use crate::tracker::TrackerConfig;
 
@@ -88,6 +88,151 @@ pub fn circular_mean(angles: &[f64]) -> Option<f64> {
         (s + libm::sin(*a), c + libm::cos(*a))
     });
     Some(libm::atan2(s, c))
+}
+
+/// Which known distances a gait calibration uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DistanceSources {
+    /// Truth positions (waypoints); they also give the heading offset votes.
+    pub truth: bool,
+    /// GPS displacement windows.
+    pub gps: bool,
+}
+
+/// The outcome of [`calibrate_walks`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct WalkCalibration {
+    /// The site with the fitted gait profile, heading offset and spread.
+    pub site: Site,
+    /// The gait fit.
+    pub fit: GaitFit,
+    /// Site heading offset removed from the bearings (folded into frame.declination_deg),
+    /// rad, and the steps that voted for it; None when not fitted.
+    pub heading_offset: Option<(f64, usize)>,
+    /// The walk-to-walk spread measured (also in `site.dead_reckoning`); None with too
+    /// few walks, and the base site's is kept.
+    pub spread: Option<DeadReckoningSpread>,
+    /// Per walk: steps detected and segments used.
+    pub per_walk: Vec<(usize, usize)>,
+}
+
+/// `tofu calibrate gait`: fits the gait profile over all `walks`, the site heading offset
+/// (when `fit_heading` and truth gives votes) and the dead reckoning's walk-to-walk spread
+/// ([`dead_reckoning_spread`]; left unchanged when too few walks measure it).
+pub fn calibrate_walks(
+    base: &Site,
+    walks: &[&[Event]],
+    cfg: &TrackerConfig,
+    sources: DistanceSources,
+    fit_heading: bool,
+) -> Result<WalkCalibration, CoreError> {
+    let mut cal = GaitCalibrator::new();
+    let mut samples = Vec::with_capacity(walks.len());
+    let mut per_walk = Vec::with_capacity(walks.len());
+    for ev in walks {
+        let steps = steps_of(ev, base, cfg);
+        let mut sample = CalibrationSample::default();
+        if sources.truth {
+            sample.segments.extend(segments_from_truth(ev, &steps));
+            sample.heading_offsets_rad = heading_offsets_from_truth(ev, &steps);
+        }
+        if sources.gps {
+            sample.segments.extend(segments_from_gps(ev, &steps));
+        }
+        sample.segments.retain(|s| cal.add(s));
+        per_walk.push((steps.len(), sample.segments.len()));
+        samples.push(sample);
+    }
+    let fit = cal.fit()?;
+    let mut site = base.clone();
+    site.gait = fit.params;
+    let votes: Vec<f64> = samples
+        .iter()
+        .flat_map(|s| s.heading_offsets_rad.iter().copied())
+        .collect();
+    let heading_offset = circular_mean(&votes)
+        .filter(|_| fit_heading)
+        .map(|off| (off, votes.len()));
+    let off = heading_offset.map_or(0.0, |(o, _)| o);
+    site.frame.declination_deg -= off.to_degrees();
+    let spread = dead_reckoning_spread(&samples, fit.params, off);
+    if spread.is_some() {
+        site.dead_reckoning = spread;
+    }
+    Ok(WalkCalibration {
+        site,
+        fit,
+        heading_offset,
+        spread,
+        per_walk,
+    })
+}
+
+/// Fewest calibration walks for a walk-to-walk spread ([`dead_reckoning_spread`]).
+pub const MIN_SPREAD_WALKS: usize = 3;
+
+/// What one calibration walk contributed: its segments of known distance and its heading
+/// offset votes (rad), kept per walk so that the walk-to-walk spread can be measured.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CalibrationSample {
+    /// Segments of known distance (truth or GPS).
+    pub segments: Vec<GaitSegment>,
+    /// (measured − truth) bearing per step, rad ([`heading_offsets_from_truth`]).
+    pub heading_offsets_rad: Vec<f64>,
+}
+
+/// The walk-to-walk spread the dead reckoning keeps after calibration with `gait` and the
+/// site heading offset `heading_offset_rad` (already removed from the bearings by the new
+/// site frame): the prior 1-sigma of the tracker's stride-scale and heading-bias states.
+///
+/// A walk's stride scale is k_w = Σ known distance ÷ Σ profile stride − 1 over its segments
+/// (the filter's scale state: displacement = (1 + k)·profile stride); the spread is the RMS
+/// of k_w weighted by the walk's known distance, so that a 2 m walk's step quantisation
+/// counts less than a 30 m walk. A walk's heading bias is the circular mean of its offset
+/// votes less the site offset; the spread is their RMS weighted by the votes. Both are RMS
+/// about zero, not about their mean: they are the errors a new walk should expect. None
+/// with fewer than [`MIN_SPREAD_WALKS`] walks of known distance (or with offset votes for
+/// the heading).
+pub fn dead_reckoning_spread(
+    walks: &[CalibrationSample],
+    gait: GaitParams,
+    heading_offset_rad: f64,
+) -> Option<DeadReckoningSpread> {
+    let (mut k2, mut kw, mut nk) = (0.0, 0.0, 0usize);
+    let (mut h2, mut hw, mut nh) = (0.0, 0.0, 0usize);
+    for w in walks {
+        let known: f64 = w.segments.iter().map(|s| s.distance_m).sum();
+        let profile: f64 = w
+            .segments
+            .iter()
+            .flat_map(|s| s.step_freqs_hz.iter())
+            .map(|f| gait.stride_m(*f))
+            .sum();
+        if known > 0.0 && profile > 0.0 && known.is_finite() && profile.is_finite() {
+            let k = known / profile - 1.0;
+            k2 += known * k * k;
+            kw += known;
+            nk += 1;
+        }
+        if let Some(m) = circular_mean(&w.heading_offsets_rad) {
+            let b = wrap_pi(m - heading_offset_rad);
+            let n = w.heading_offsets_rad.len() as f64;
+            h2 += n * b * b;
+            hw += n;
+            nh += 1;
+        }
+    }
+    if nk < MIN_SPREAD_WALKS || nh < MIN_SPREAD_WALKS {
+        return None;
+    }
+    let scale = (k2 / kw).sqrt();
+    let heading_deg = (h2 / hw).sqrt().to_degrees();
+    // A spread of exactly zero (identical walks) would make the states certain: floor it.
+    Some(DeadReckoningSpread {
+        stride_scale_std: scale.clamp(0.01, 1.0),
+        heading_bias_std_deg: heading_deg.clamp(0.5, 90.0),
+        walks: nk.min(nh),
+    })
 }
 
 /// True for a GPS fix good enough for calibration (accuracy ≤ [`MAX_GPS_ACCURACY_M`]).
@@ -518,6 +663,54 @@ mod tests {
         assert_eq!(walk.progress().fixes, 0);
         assert!(walk.gps(1.0, -90.0, 180.0, 0.0).is_ok());
         assert_eq!(walk.progress().fixes, 1);
+    }
+
+    /// A walk of one segment: `steps` steps at 2 steps/s over `known_m`, heading votes all
+    /// `offset_deg`.
+    fn sample(known_m: f64, steps: usize, offset_deg: f64) -> CalibrationSample {
+        CalibrationSample {
+            segments: vec![GaitSegment {
+                distance_m: known_m,
+                step_freqs_hz: vec![2.0; steps],
+                weight: 1.0,
+            }],
+            heading_offsets_rad: vec![offset_deg.to_radians(); steps],
+        }
+    }
+
+    #[test]
+    fn spread_is_the_weighted_rms_of_what_each_walk_is_off() {
+        // Profile stride at 2 steps/s: 0.5·2 − 0.3 = 0.7 m; 10 steps → 7 m.
+        let gait = GaitParams {
+            slope: 0.5,
+            intercept: -0.3,
+        };
+        // Known distances 7.7, 6.3, 14 m: k = +0.1, −0.1, 0 (weights 7.7, 6.3, 14).
+        let walks = [
+            sample(7.7, 10, 12.0),
+            sample(6.3, 10, 2.0),
+            sample(14.0, 20, 7.0),
+        ];
+        let d = dead_reckoning_spread(&walks, gait, 7f64.to_radians()).unwrap();
+        let k = ((7.7 * 0.01 + 6.3 * 0.01) / 28.0f64).sqrt();
+        assert!((d.stride_scale_std - k).abs() < 1e-12, "{d:?} vs {k}");
+        // Heading, site offset 7° removed: +5°, −5°, 0° with 10, 10, 20 votes.
+        let h = ((10.0 * 25.0 + 10.0 * 25.0) / 40.0f64).sqrt();
+        assert!((d.heading_bias_std_deg - h).abs() < 1e-9, "{d:?} vs {h}");
+        assert_eq!(d.walks, 3);
+        // Without the site offset removed, the walks' own offsets are the bias.
+        let raw = dead_reckoning_spread(&walks, gait, 0.0).unwrap();
+        assert!(raw.heading_bias_std_deg > 7.0);
+        // Two walks are not a spread.
+        assert_eq!(dead_reckoning_spread(&walks[..2], gait, 0.0), None);
+        // Identical walks are floored, never a certain state.
+        let same = [
+            sample(7.0, 10, 0.0),
+            sample(7.0, 10, 0.0),
+            sample(7.0, 10, 0.0),
+        ];
+        let d = dead_reckoning_spread(&same, gait, 0.0).unwrap();
+        assert!(d.stride_scale_std > 0.0 && d.heading_bias_std_deg > 0.0);
     }
 
     #[test]

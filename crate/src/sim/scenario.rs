@@ -234,6 +234,7 @@ fn thesis_venue(miscal: bool) -> Venue {
         tof: TofCalibration::default(),
         gait: GaitParams::default(),
         floorplan: None,
+        dead_reckoning: None,
     };
     Venue {
         site,
@@ -299,6 +300,7 @@ fn random_floor_venue(seed: u64) -> Venue {
         tof: TofCalibration::default(),
         gait: GaitParams::default(),
         floorplan: None,
+        dead_reckoning: None,
     };
     Venue {
         site,

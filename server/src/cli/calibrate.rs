@@ -4,11 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::{Subcommand, ValueEnum};
-use tofu_core::calibrate::gait::{
-    circular_mean, heading_offsets_from_truth, segments_from_gps, segments_from_truth, steps_of,
-};
-use tofu_core::pdr::gait::GaitCalibrator;
+use tofu_core::calibrate::gait::{calibrate_walks, DistanceSources, MIN_SPREAD_WALKS};
 use tofu_core::tracker::TrackerConfig;
+use tofu_core::CoreError;
 
 use super::files::{read_site, read_trace, write_text};
 
@@ -83,31 +81,28 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             source,
             no_heading,
         } => {
-            let mut site = read_site(&site)?;
+            let site = read_site(&site)?;
             let cfg = TrackerConfig::default();
-            let mut cal = GaitCalibrator::new();
-            let mut offsets = Vec::new();
+            let mut walks = Vec::with_capacity(traces.len());
             for path in &traces {
-                let events = read_trace(path)?;
-                let steps = steps_of(&events, &site, &cfg);
-                let mut n = 0;
-                if matches!(source, GaitSource::Truth | GaitSource::Auto) {
-                    for s in segments_from_truth(&events, &steps) {
-                        n += cal.add(&s) as usize;
-                    }
-                    offsets.extend(heading_offsets_from_truth(&events, &steps));
-                }
-                if matches!(source, GaitSource::Gps | GaitSource::Auto) {
-                    for s in segments_from_gps(&events, &steps) {
-                        n += cal.add(&s) as usize;
-                    }
-                }
-                eprintln!("{}: {} steps, {} segments", path.display(), steps.len(), n);
+                walks.push(read_trace(path)?);
             }
-            if cal.segments() == 0 {
-                bail!("no usable segments: the traces need steps and truth positions or GPS fixes ≤ 10 m accuracy");
+            let refs: Vec<&[tofu_core::Event]> = walks.iter().map(|w| w.as_slice()).collect();
+            let sources = DistanceSources {
+                truth: matches!(source, GaitSource::Truth | GaitSource::Auto),
+                gps: matches!(source, GaitSource::Gps | GaitSource::Auto),
+            };
+            let c = match calibrate_walks(&site, &refs, &cfg, sources, !no_heading) {
+                Ok(c) => c,
+                Err(CoreError::NotEnoughData(_)) => bail!(
+                    "no usable segments: the traces need steps and truth positions or GPS fixes ≤ 10 m accuracy"
+                ),
+                Err(e) => return Err(e.into()),
+            };
+            for (path, (steps, segments)) in traces.iter().zip(&c.per_walk) {
+                eprintln!("{}: {steps} steps, {segments} segments", path.display());
             }
-            let fit = cal.fit()?;
+            let fit = &c.fit;
             println!(
                 "gait ({:?} fit): step size = {:.4}·f {:+.4} m  (slope SE {:.4}, intercept SE {:.4}; \
                  residual RMS {:.3} m over {} segments, {} steps)",
@@ -120,19 +115,26 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 fit.segments,
                 fit.steps
             );
-            site.gait = fit.params;
-            if !no_heading {
-                if let Some(off) = circular_mean(&offsets) {
-                    let off_deg = off.to_degrees();
-                    site.frame.declination_deg -= off_deg;
-                    println!(
-                        "heading: measured bearings are {off_deg:+.2}° off truth over {} steps; \
-                         frame.declination_deg is now {:.2}",
-                        offsets.len(),
-                        site.frame.declination_deg
-                    );
-                }
+            if let Some((off, votes)) = c.heading_offset {
+                println!(
+                    "heading: measured bearings are {:+.2}° off truth over {votes} steps; \
+                     frame.declination_deg is now {:.2}",
+                    off.to_degrees(),
+                    c.site.frame.declination_deg
+                );
             }
+            match c.spread {
+                Some(d) => println!(
+                    "spread over {} walks: stride scale {:.3}, heading bias {:.1}° (1-sigma; \
+                     the tracker's priors, in dead_reckoning)",
+                    d.walks, d.stride_scale_std, d.heading_bias_std_deg
+                ),
+                None => println!(
+                    "spread: needs at least {MIN_SPREAD_WALKS} walks with truth segments and \
+                     heading votes; dead_reckoning left as it was"
+                ),
+            }
+            let site = c.site;
             write_text(&out, &site.to_json())?;
             Ok(())
         }

@@ -175,6 +175,7 @@ pub fn site_for(path_file: &std::path::Path) -> anyhow::Result<tofu_core::Site> 
             width_m,
             height_m,
         }),
+        dead_reckoning: None,
     };
     site.validate()?;
     Ok(site)
