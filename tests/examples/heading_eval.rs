@@ -42,4 +42,25 @@ fn main() {
         }
         println!("{line}");
     }
+
+    // When in a step to read its bearing (the simulator says mid-step, see fusion_oracle).
+    println!(
+        "\nStep bearing vs the truth direction over each step, RMS about each walk's offset (deg):"
+    );
+    println!(
+        "{:<26} {:>5} {:>8} {:>9} {:>10}",
+        "walk", "steps", "at step", "mid-step", "mean over"
+    );
+    for r in
+        tofu_tests::heading_eval::step_bearing_timing(&tofu_tests::heading_eval::load_ilc_walks())
+    {
+        println!(
+            "{:<26} {:>5} {:>8.1} {:>9.1} {:>10.1}",
+            r.name,
+            r.steps,
+            r.at_step_rad.to_degrees(),
+            r.mid_step_rad.to_degrees(),
+            r.mean_over_step_rad.to_degrees()
+        );
+    }
 }

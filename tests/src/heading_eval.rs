@@ -334,3 +334,118 @@ mod tests {
         );
     }
 }
+
+/// When in a step its bearing is read, scored against the direction the truth moved over
+/// that step ([`step_bearing_timing`]).
+#[derive(Debug, Clone, Default)]
+pub struct StepBearingTiming {
+    /// Walk name (file stem).
+    pub name: String,
+    /// Steps scored.
+    pub steps: usize,
+    /// RMS error of the heading when the step is applied (the tracker's choice), rad.
+    pub at_step_rad: f64,
+    /// RMS error of the heading half-way between the previous step and this one, rad.
+    pub mid_step_rad: f64,
+    /// RMS error of the circular mean of the heading over the step, rad.
+    pub mean_over_step_rad: f64,
+}
+
+/// For every step the PDR front end applies (default configuration, the tracker's heading
+/// source), the truth displacement from the previous step's time to this one's (waypoints
+/// interpolated linearly) gives the direction the walker moved; the step's bearing read at
+/// the step, half a step earlier, and averaged over the step is compared with it. Steps whose
+/// truth moved < 0.2 m are skipped. Each walk's own mean offset is removed per reading (the
+/// site offset is not what is measured here), and errors are RMS weighted by the truth step
+/// length. The last row pools all walks.
+///
+/// On the simulator the body turns with keyframes at mid-step, so there the mid-step reading
+/// is right (`tests/examples/fusion_oracle.rs`); this measures which one real walks favour.
+pub fn step_bearing_timing(walks: &[(String, Vec<Event>)]) -> Vec<StepBearingTiming> {
+    use tofu_core::evaluate::{interpolate_truth, truth_positions};
+    use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
+    use tofu_core::tracker::TrackerConfig;
+    let cfg = TrackerConfig::default();
+    let site = tofu_core::Site::from_json("{}").expect("empty site");
+    // (truth step length, error at step, mid-step, mean) of every walk
+    let mut per_walk: Vec<(String, Vec<[f64; 4]>)> = Vec::new();
+    for (name, ev) in walks {
+        let truth = truth_positions(ev);
+        let (Some(first), Some(last)) = (truth.first(), truth.last()) else {
+            continue;
+        };
+        let (t_first, t_last) = (first.0, last.0);
+        let mut fe = PdrFrontEnd::new(cfg.pdr.for_trace(ev), site.frame, site.gait);
+        let mut headings: Vec<(f64, f64)> = Vec::new();
+        let mut prev_step_t: Option<f64> = None;
+        let mut rows = Vec::new();
+        for e in ev {
+            let step = fe.feed(e);
+            if let Some(b) = fe.bearing_site_rad() {
+                headings.push((e.t, b));
+            }
+            let Some(m) = step else { continue };
+            let period_s = 1.0 / m.freq_hz.max(0.1);
+            let t0 = prev_step_t
+                .unwrap_or(m.t - period_s)
+                .max(m.t - 2.0 * period_s);
+            prev_step_t = Some(m.t);
+            let (Some(b_at), true) = (m.bearing_rad, t0 >= t_first && m.t <= t_last) else {
+                continue;
+            };
+            let (Some(a), Some(b)) = (
+                interpolate_truth(&truth, t0),
+                interpolate_truth(&truth, m.t),
+            ) else {
+                continue;
+            };
+            let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+            let len = (dx * dx + dy * dy).sqrt();
+            if len < 0.2 {
+                continue;
+            }
+            let moved = libm::atan2(dx, dy);
+            let t_mid = 0.5 * (t0 + m.t);
+            let k = headings.partition_point(|h| h.0 <= t_mid);
+            let b_mid = headings.get(k.saturating_sub(1)).map_or(b_at, |h| h.1);
+            let b_mean = circular_mean(
+                headings
+                    .iter()
+                    .filter(|h| h.0 >= t0 && h.0 <= m.t)
+                    .map(|h| h.1),
+            );
+            rows.push([
+                len,
+                wrap_pi(b_at - moved),
+                wrap_pi(b_mid - moved),
+                wrap_pi(b_mean - moved),
+            ]);
+        }
+        // Each reading about the walk's own mean offset.
+        for i in 1..4 {
+            let off = circular_mean(rows.iter().map(|r| r[i]));
+            for r in rows.iter_mut() {
+                r[i] = wrap_pi(r[i] - off);
+            }
+        }
+        per_walk.push((name.clone(), rows));
+    }
+    let summarise = |name: &str, rows: &[[f64; 4]]| {
+        let w: f64 = rows.iter().map(|r| r[0]).sum::<f64>().max(1e-12);
+        let rms = |i: usize| (rows.iter().map(|r| r[0] * r[i] * r[i]).sum::<f64>() / w).sqrt();
+        StepBearingTiming {
+            name: name.to_string(),
+            steps: rows.len(),
+            at_step_rad: rms(1),
+            mid_step_rad: rms(2),
+            mean_over_step_rad: rms(3),
+        }
+    };
+    let mut out: Vec<StepBearingTiming> = per_walk.iter().map(|(n, r)| summarise(n, r)).collect();
+    let all: Vec<[f64; 4]> = per_walk
+        .iter()
+        .flat_map(|(_, r)| r.iter().copied())
+        .collect();
+    out.push(summarise("all walks", &all));
+    out
+}

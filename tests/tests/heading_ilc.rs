@@ -59,3 +59,24 @@ fn default_source_is_accurate_and_measured_best() {
         assert!((r.raw_offset_rad - chosen.raw_offset_rad).abs() < 2f64.to_radians());
     }
 }
+
+/// The tracker reads a step's bearing when it applies the step. On the real walks that
+/// matches the direction the truth moved over the step better than the heading half a step
+/// earlier or the mean over the step (measured 12.3° against 22.5° and 22.0° RMS, pooled),
+/// although the simulator favours the mid-step reading: this guards the choice on real data.
+#[test]
+fn step_bearing_read_at_the_step_fits_real_walks_best() {
+    let walks = tofu_tests::heading_eval::load_ilc_walks();
+    let r = tofu_tests::heading_eval::step_bearing_timing(&walks);
+    let all = r.last().expect("a pooled row");
+    assert_eq!(all.name, "all walks");
+    assert!(all.steps >= 80, "{} steps scored", all.steps);
+    let deg = f64::to_degrees;
+    assert!(
+        all.at_step_rad < 0.8 * all.mid_step_rad.min(all.mean_over_step_rad),
+        "at step {:.1}°, mid-step {:.1}°, mean {:.1}°",
+        deg(all.at_step_rad),
+        deg(all.mid_step_rad),
+        deg(all.mean_over_step_rad)
+    );
+}
