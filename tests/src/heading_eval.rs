@@ -227,7 +227,12 @@ pub fn evaluate(walks: &[WalkErrors]) -> Vec<SourceReport> {
 
 /// Imports the six ILC walks from the shared data (sorted by file name).
 pub fn load_ilc_walks() -> Vec<(String, Vec<Event>)> {
-    let dir = crate::data_dir()
+    load_ilc_walks_from(&crate::data_dir())
+}
+
+/// Imports the six ILC walks under the data directory `data` (sorted by file name).
+pub fn load_ilc_walks_from(data: &std::path::Path) -> Vec<(String, Vec<Event>)> {
+    let dir = data
         .join("ilc20-site1-F1")
         .join("path_data_files");
     let mut paths: Vec<_> = std::fs::read_dir(&dir)

@@ -41,24 +41,9 @@ pub struct Report {
     pub coverage_raw: f64,
 }
 
-/// Loads the six walks as (name, events), sorted by name.
+/// Loads the six walks as (name, events), sorted by name, from `data`.
 pub fn load_walks(data: &Path) -> Vec<(String, Vec<Event>)> {
-    let dir = data.join("ilc20-site1-F1").join("path_data_files");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "txt"))
-        .collect();
-    files.sort();
-    files
-        .iter()
-        .map(|p| {
-            let text = std::fs::read_to_string(p).unwrap();
-            let ev = tofu::import::ilc::import(&text)
-                .unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
-            (p.file_stem().unwrap().to_string_lossy().into_owned(), ev)
-        })
-        .collect()
+    crate::heading_eval::load_ilc_walks_from(data)
 }
 
 /// Calibrates gait, heading offset and the dead reckoning's spread on `train` walks,
