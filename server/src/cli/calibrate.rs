@@ -24,8 +24,10 @@ pub enum GaitSource {
 /// Calibrations.
 #[derive(Debug, Subcommand)]
 pub enum CalibrateCommand {
-    /// Gait profile (step size = slope·f + intercept) by weighted least squares, and a site
-    /// heading offset folded into frame.declination_deg.
+    /// Gait profile (step size = slope·f + intercept) by weighted least squares, a site
+    /// heading offset folded into frame.declination_deg, and, from three walks with truth
+    /// on, the walk-to-walk spread left after both (`dead_reckoning`: the tracker's
+    /// stride-scale and heading-bias priors).
     Gait {
         /// Site file to start from.
         #[arg(long, env = "TOFU_SITE")]
