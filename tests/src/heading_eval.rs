@@ -232,9 +232,7 @@ pub fn load_ilc_walks() -> Vec<(String, Vec<Event>)> {
 
 /// Imports the six ILC walks under the data directory `data` (sorted by file name).
 pub fn load_ilc_walks_from(data: &std::path::Path) -> Vec<(String, Vec<Event>)> {
-    let dir = data
-        .join("ilc20-site1-F1")
-        .join("path_data_files");
+    let dir = data.join("ilc20-site1-F1").join("path_data_files");
     let mut paths: Vec<_> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .filter_map(|e| e.ok().map(|e| e.path()))

@@ -130,13 +130,16 @@ pub fn table(r: &Report) -> String {
                 .map_or("-".into(), |d| format!("{:.1}", d.heading_bias_std_deg)),
         ));
     }
+    let rows: usize = r.walks.iter().map(|w| w.cal.coverage_rows).sum();
     s.push_str(&format!(
         "pooled end error / distance: uncalibrated {:.1} %, calibrated (leave-one-walk-out) {:.1} %\n\
-         2-sigma coverage over all step rows: uncalibrated {:.1} %, calibrated {:.1} %\n",
+         2-sigma coverage over all step rows: uncalibrated {:.1} %, calibrated {:.1} % ({:.0} of {} rows)\n",
         r.pooled_end_pct_raw,
         r.pooled_end_pct_cal,
         100.0 * r.coverage_raw,
-        100.0 * r.coverage_cal
+        100.0 * r.coverage_cal,
+        r.coverage_cal * rows as f64,
+        rows
     ));
     s
 }
