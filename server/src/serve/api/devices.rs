@@ -72,6 +72,25 @@ fn list<'a>(v: &'a Value, key: &str) -> ApiResult<Vec<&'a Value>> {
     }
 }
 
+/// Parses a batch body (`list`) item by item: `row` gets each item and its checked time
+/// (Unix s); the first bad item fails the whole batch, so nothing of it is stored.
+fn parse_batch<R>(
+    v: &Value,
+    key: &'static str,
+    now: f64,
+    row: impl Fn(&Item, f64) -> ApiResult<R>,
+) -> ApiResult<Vec<R>> {
+    list(v, key)?
+        .into_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let it = Item { list: key, i, v: p };
+            let t = it.time(now)?;
+            row(&it, t)
+        })
+        .collect()
+}
+
 /// The phone's fused positions (batched): `{"positions": [{"t", "x", "y", "cov": [[..],[..]]}]}`
 /// (or `cov_xx`, `cov_xy`, `cov_yy`); `200 {"stored": n}`.
 #[utoipa::path(post, path = "/api/v1/devices/{id}/positions", responses((status = 200), (status = 400), (status = 401), (status = 403), (status = 404)))]
@@ -82,16 +101,8 @@ pub async fn positions(
     JsonBody(v): JsonBody,
 ) -> ApiResult<impl IntoResponse> {
     device_auth(&s, &headers, None, &id)?;
-    let now = s.clock.now();
-    let items = list(&v, "positions")?;
-    let mut rows = Vec::with_capacity(items.len());
-    for (i, p) in items.iter().enumerate() {
-        let it = Item {
-            list: "positions",
-            i,
-            v: p,
-        };
-        let t = it.time(now)?;
+    let rows = parse_batch(&v, "positions", s.clock.now(), |it, t| {
+        let p = it.v;
         let x = it.num("x")?;
         let y = it.num("y")?;
         let (cxx, cxy, cyy) = match p.get("cov") {
@@ -121,15 +132,15 @@ pub async fn positions(
         if !(cxx >= 0.0 && cyy >= 0.0 && cxy * cxy <= cxx * cyy * (1.0 + 1e-9)) {
             return Err(it.err("cov", "covariance must be positive semi-definite"));
         }
-        rows.push(PositionRow {
+        Ok(PositionRow {
             t,
             x,
             y,
             cov_xx: cxx,
             cov_xy: cxy,
             cov_yy: cyy,
-        });
-    }
+        })
+    })?;
     let n = rows.len();
     let last = rows.iter().copied().max_by(|a, b| a.t.total_cmp(&b.t));
     s.store
@@ -165,16 +176,7 @@ pub async fn motion(
     JsonBody(v): JsonBody,
 ) -> ApiResult<impl IntoResponse> {
     device_auth(&s, &headers, None, &id)?;
-    let now = s.clock.now();
-    let items = list(&v, "reports")?;
-    let mut rows = Vec::with_capacity(items.len());
-    for (i, p) in items.iter().enumerate() {
-        let it = Item {
-            list: "reports",
-            i,
-            v: p,
-        };
-        let t = it.time(now)?;
+    let rows = parse_batch(&v, "reports", s.clock.now(), |it, t| {
         let speed = it.opt_num("speed_mps")?;
         if speed.is_some_and(|v| !(0.0..=20.0).contains(&v)) {
             return Err(it.err("speed_mps", "speed must be within 0..20 m/s"));
@@ -183,12 +185,12 @@ pub async fn motion(
         if heading.is_some_and(|h| h.abs() > 100.0) {
             return Err(it.err("heading_rad", "heading must be in radians"));
         }
-        rows.push(MotionRow {
+        Ok(MotionRow {
             t,
             speed_mps: speed,
             heading_rad: heading,
-        });
-    }
+        })
+    })?;
     let n = rows.len();
     s.store
         .write(WriteOp::Motion(id, rows))
