@@ -1,331 +1,24 @@
 //! Is the posterior CRB of the simulated testbed attainable, and what keeps the tracker from
-//! it? The core's EKF (`filter::ekf::Estimate` through `filter::delayed::History`, as the
-//! tracker runs it) is fed what each stage *knows*, on the testbed with every phone error
-//! switched off (`--ablate mag-disturbance,gyro-bias,hand-offset,accel-offset,pitch-wander`),
-//! the steps at the true heel strikes, Gaussian ranges of the echo pipeline's spread (0.655 m,
-//! `fusion_budget`) at each anchor's ranging time, and the filter's noise set to what the
-//! simulator injected (4 % stride, 2° step direction, no random walks, no gates).
-//!
-//! Three things are switched:
-//! - **bearing** of each step: the walker's true body heading during the step (`truth`); the
-//!   front end's heading when the step is applied, at the heel strike, as the tracker does
-//!   (`strike`); the front end's heading half a step period earlier (`mid-step`). The
-//!   simulated body turns between steps with keyframes at mid-step (`sim/walk.rs`), so in
-//!   turns the heading at the strike is already half-way to the next step's direction.
-//! - **stride**: the walker's own profile at its true cadence (`truth`), or the front end's
-//!   (profile at the cadence it measured from step intervals, `front end`).
-//! - **in-step motion**: the filter's position is the last landed foot; the walker and the
-//!   ranges are part-way into the next stride. `none`: ranges are fused as if from the last
-//!   foot and the track shows that foot (the tracker today). `exact`: the true part of the
-//!   stride is known. `causal`: ranges use the fraction between the two strikes of the next
-//!   step's stride and bearing (known once that step is, i.e. re-applied then); the track
-//!   shows the last step's stride carried on for the time since its strike (capped at one
-//!   stride, dropped 1.5 periods after the strike, when the walker has stopped).
-//!
-//! The error is scored at every 10 Hz truth row against the filter's estimate at that time
-//! (position plus the in-step part where the stage has one).
+//! it? Method: `tests/src/fusion_oracle.rs`.
 //!
 //! `cargo run --release -p tofu-tests --example fusion_oracle [RUNS]` (default 20 seeds).
 
-use nalgebra::Vector2;
-use tofu_core::calibrate::gait::steps_of;
-use tofu_core::filter::delayed::{Gates, History, Input, Measurement};
-use tofu_core::filter::ekf::{Estimate, ProcessNoise, RangeObs};
-use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
-use tofu_core::replay::cycles::windows;
-use tofu_core::sim::echoes::{distance_3d, PHONE_HEIGHT_M};
-use tofu_core::sim::rng::SimRng;
-use tofu_core::sim::walk::WalkPlan;
-use tofu_core::sim::{pcrb, simulate, Ablation, Scenario, SimOptions, Simulation};
-use tofu_core::tracker::TrackerConfig;
-use tofu_core::{Event, EventKind};
-
-/// Spread of the Gaussian ranges, m (the echo pipeline's, measured by `fusion_budget`).
-const RANGE_STD_M: f64 = 0.655;
-/// Stream id of the Gaussian ranges (the same as `fusion_budget`'s).
-const GAUSS_STREAM: u64 = 0x6a55;
-/// Truth rows, s.
-const TRUTH_DT_S: f64 = 0.1;
-
-#[derive(Clone, Copy, PartialEq, Debug)]
-enum Bearing {
-    Truth,
-    Strike,
-    MidStep,
-}
-
-#[derive(Clone, Copy, PartialEq, Debug)]
-enum Stride {
-    Truth,
-    FrontEnd,
-}
-
-#[derive(Clone, Copy, PartialEq, Debug)]
-enum InStep {
-    None,
-    Exact,
-    Causal,
-}
-
-/// What the front end made of one true step.
-#[derive(Clone, Copy)]
-struct FrontEndStep {
-    stride_m: f64,
-    strike_rad: f64,
-    mid_step_rad: f64,
-    freq_hz: f64,
-}
-
-/// One seed's inputs.
-struct Run {
-    sim: Simulation,
-    ranges: Vec<(f64, RangeObs)>,
-    fe: Vec<FrontEndStep>,
-    bound_m: f64,
-}
-
-fn prepare(seed: u64) -> Run {
-    let ablate = Ablation {
-        mag_disturbance: true,
-        gyro_bias: true,
-        hand_offset: true,
-        accel_offset: true,
-        pitch_wander: true,
-    };
-    let sim = simulate(
-        seed,
-        Scenario::ThesisTestbed,
-        &SimOptions {
-            ablate,
-            ..SimOptions::default()
-        },
-    );
-    let bound_m = pcrb(&sim, 0.8).mean_rmse_bound_m;
-    let mut r = SimRng::new(seed, GAUSS_STREAM);
-    let mut ranges = Vec::new();
-    for w in windows(&sim.events, 0.8) {
-        for (anchor, t) in w.anchor_times_s() {
-            let a = sim.site.anchor(&anchor).expect("simulated anchor");
-            let d = distance_3d(sim.truth.position_at(t), a);
-            ranges.push((
-                t,
-                RangeObs {
-                    anchor_x_m: a.x,
-                    anchor_y_m: a.y,
-                    dz_m: a.z - PHONE_HEIGHT_M,
-                    distance_m: d + RANGE_STD_M * r.normal(),
-                    std_m: RANGE_STD_M,
-                },
-            ));
-        }
-    }
-    ranges.sort_by(|a, b| a.0.total_cmp(&b.0));
-    // The front end on the phone's sensors, platform steps at the true heel strikes, the
-    // walker's own gait profile in the site.
-    let plan = &sim.truth.plan;
-    let mut ev = sim.events.clone();
-    ev.extend(plan.steps.iter().map(|s| Event {
-        t: s.t_s,
-        kind: EventKind::Step,
-    }));
-    ev.sort_by(|a, b| a.t.total_cmp(&b.t));
-    let mut site = sim.site.clone();
-    site.gait = sim.truth.walker.gait;
-    let cfg = TrackerConfig::default();
-    debug_assert_eq!(steps_of(&ev, &site, &cfg).len(), plan.steps.len());
-    let mut front = PdrFrontEnd::new(cfg.pdr.for_trace(&ev), site.frame, site.gait);
-    let mut headings: Vec<(f64, f64)> = Vec::new();
-    let mut fe = Vec::new();
-    for e in &ev {
-        let step = front.feed(e);
-        if let Some(b) = front.bearing_site_rad() {
-            headings.push((e.t, b));
-        }
-        if let Some(m) = step {
-            let t_mid = m.t - 0.5 / m.freq_hz.max(0.1);
-            let k = headings.partition_point(|h| h.0 <= t_mid);
-            let strike = m.bearing_rad.unwrap_or(0.0);
-            fe.push(FrontEndStep {
-                stride_m: m.stride_m,
-                strike_rad: strike,
-                mid_step_rad: headings.get(k.saturating_sub(1)).map_or(strike, |h| h.1),
-                freq_hz: m.freq_hz,
-            });
-        }
-    }
-    assert_eq!(
-        fe.len(),
-        plan.steps.len(),
-        "one front-end step per true step"
-    );
-    Run {
-        sim,
-        ranges,
-        fe,
-        bound_m,
-    }
-}
-
-fn along(len_m: f64, bearing_rad: f64) -> [f64; 2] {
-    [
-        len_m * libm::sin(bearing_rad),
-        len_m * libm::cos(bearing_rad),
-    ]
-}
-
-/// Σ squared error and count over the truth rows of one run.
-fn score(run: &Run, bearing: Bearing, stride: Stride, in_step: InStep) -> (f64, usize) {
-    let plan: &WalkPlan = &run.sim.truth.plan;
-    let walker = &run.sim.truth.walker;
-    let step_known = |k: usize| -> (f64, f64) {
-        let s = &plan.steps[k];
-        let len = match stride {
-            Stride::Truth => walker.gait.stride_m(s.cadence_hz),
-            Stride::FrontEnd => run.fe[k].stride_m,
-        };
-        let b = match bearing {
-            Bearing::Truth => s.heading_rad,
-            Bearing::Strike => run.fe[k].strike_rad,
-            Bearing::MidStep => run.fe[k].mid_step_rad,
-        };
-        (len, b)
-    };
-    let last_foot = |t: f64| -> [f64; 2] {
-        let k = plan.steps.partition_point(|s| s.t_s <= t);
-        if k == 0 {
-            plan.start
-        } else {
-            plan.steps[k - 1].to
-        }
-    };
-    let exact = |t: f64| {
-        let (p, q) = (run.sim.truth.position_at(t), last_foot(t));
-        [p[0] - q[0], p[1] - q[1]]
-    };
-    // Ranges: the next step's stride and bearing over the fraction between the two strikes.
-    let seen_in_step = |t: f64| -> [f64; 2] {
-        let k = plan.steps.partition_point(|s| s.t_s <= t);
-        if k == 0 || k >= plan.steps.len() {
-            return [0.0; 2];
-        }
-        let (t0, t1) = (plan.steps[k - 1].t_s, plan.steps[k].t_s);
-        if t1 - t0 > 2.0 / run.fe[k].freq_hz.max(0.1) {
-            return [0.0; 2]; // a stop in between
-        }
-        let (len, b) = step_known(k);
-        along(len * (t - t0) / (t1 - t0), b)
-    };
-    // The track: the last step carried on.
-    let shown_in_step = |t: f64| -> [f64; 2] {
-        let k = plan.steps.partition_point(|s| s.t_s <= t);
-        if k == 0 {
-            return [0.0; 2];
-        }
-        let frac = (t - plan.steps[k - 1].t_s) * run.fe[k - 1].freq_hz;
-        if frac > 1.5 {
-            return [0.0; 2];
-        }
-        let (len, b) = step_known(k - 1);
-        along(len * frac.min(1.0), b)
-    };
-    let noise = ProcessNoise {
-        stride_white_frac: walker.stride_noise_frac,
-        bias_walk_rad_per_sqrt_s: 0.0,
-        scale_walk_per_sqrt_s: 0.0,
-        bias_walk_rad_per_sqrt_m: 0.0,
-        pos_walk_moving_m_per_sqrt_s: 0.0,
-        pos_walk_still_m_per_sqrt_s: 0.0,
-    };
-    let gates = Gates {
-        fix_nis: f64::INFINITY,
-        range_nis: f64::INFINITY,
-    };
-    let start = Vector2::new(plan.start[0], plan.start[1]);
-    let mut est = Estimate::new(start, 10.0, 1e-6, 1e-6);
-    let mut history = History::new(30.0);
-    let (mut si, mut ri, mut t_filter) = (0usize, 0usize, 0.0f64);
-    let (mut sum_sq, mut n) = (0.0, 0usize);
-    let mut tt = TRUTH_DT_S;
-    while tt <= plan.end_s {
-        loop {
-            let ts = plan.steps.get(si).map_or(f64::INFINITY, |s| s.t_s);
-            let tr = run.ranges.get(ri).map_or(f64::INFINITY, |r| r.0);
-            let t = ts.min(tr);
-            if t > tt {
-                break;
-            }
-            if t > t_filter {
-                let time = Input::Time {
-                    from_s: t_filter,
-                    to_s: t,
-                    unseen_motion: false,
-                };
-                history.push(&mut est, t, time, &noise, &gates);
-                t_filter = t;
-            }
-            if ts <= tr {
-                let (stride_m, b) = step_known(si);
-                let step = Input::Step {
-                    stride_m,
-                    bearing_rad: Some(b),
-                    heading_std_rad: walker.step_direction_std_rad,
-                };
-                history.push(&mut est, t, step, &noise, &gates);
-                si += 1;
-            } else {
-                let mut o = run.ranges[ri].1;
-                let d = match in_step {
-                    InStep::None => [0.0; 2],
-                    InStep::Exact => exact(t),
-                    InStep::Causal => seen_in_step(t),
-                };
-                o.anchor_x_m -= d[0];
-                o.anchor_y_m -= d[1];
-                let m = Input::Measure(Measurement::Ranges(vec![o]));
-                history.push(&mut est, t, m, &noise, &gates);
-                ri += 1;
-            }
-        }
-        let d = match in_step {
-            InStep::None => [0.0; 2],
-            InStep::Exact => exact(tt),
-            InStep::Causal => shown_in_step(tt),
-        };
-        let p = run.sim.truth.position_at(tt);
-        sum_sq += (est.x[0] + d[0] - p[0]).powi(2) + (est.x[1] + d[1] - p[1]).powi(2);
-        n += 1;
-        tt += TRUTH_DT_S;
-    }
-    (sum_sq, n)
-}
+use tofu_tests::fusion_oracle::{bearing_rms_rad, prepare, stage, Bearing, InStep, Stride};
 
 fn main() {
     let runs: u64 = std::env::args()
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(20);
-    let data: Vec<Run> = (1..=runs).map(prepare).collect();
+    let data: Vec<_> = (1..=runs).map(prepare).collect();
     let bound = data.iter().map(|r| r.bound_m).sum::<f64>() / runs as f64;
-    let mut bearing_err = Vec::new();
-    for r in &data {
-        for (s, f) in r.sim.truth.plan.steps.iter().zip(&r.fe) {
-            bearing_err.push((
-                tofu_core::angle::wrap_pi(f.strike_rad - s.heading_rad),
-                tofu_core::angle::wrap_pi(f.mid_step_rad - s.heading_rad),
-            ));
-        }
-    }
-    let rms = |f: &dyn Fn(&(f64, f64)) -> f64| {
-        (bearing_err.iter().map(|e| f(e).powi(2)).sum::<f64>() / bearing_err.len() as f64)
-            .sqrt()
-            .to_degrees()
-    };
+    let (at, mid) = bearing_rms_rad(&data);
     println!(
         "thesis-testbed, seeds 1..={runs}, phone errors off, true heel strikes; PCRB {bound:.3} m\n\
          front-end bearing vs the body heading during the step, RMS: at the strike {:.1}°, \
          half a period before it {:.1}°\n",
-        rms(&|e| e.0),
-        rms(&|e| e.1)
+        at.to_degrees(),
+        mid.to_degrees()
     );
     println!(
         "{:<10} {:<10} {:<8} {:>8} {:>10}",
@@ -345,29 +38,21 @@ fn main() {
         (B::Strike, S::FrontEnd, I::Causal),
         (B::MidStep, S::FrontEnd, I::Causal),
     ] {
-        let (sq, n) = data
-            .iter()
-            .map(|r| score(r, b, s, i))
-            .fold((0.0, 0), |a, x| (a.0 + x.0, a.1 + x.1));
-        let rmse = (sq / n.max(1) as f64).sqrt();
-        let name = |x: &str| x.to_lowercase();
-        println!(
-            "{:<10} {:<10} {:<8} {rmse:>8.3} {:>10.2}",
-            name(match b {
-                B::Truth => "truth",
-                B::Strike => "strike",
-                B::MidStep => "mid-step",
-            }),
-            name(match s {
-                S::Truth => "truth",
-                S::FrontEnd => "front end",
-            }),
-            name(match i {
-                I::None => "none",
-                I::Exact => "exact",
-                I::Causal => "causal",
-            }),
-            rmse / bound
-        );
+        let (rmse, ratio) = stage(&data, b, s, i);
+        let bearing = match b {
+            B::Truth => "truth",
+            B::Strike => "strike",
+            B::MidStep => "mid-step",
+        };
+        let stride = match s {
+            S::Truth => "truth",
+            S::FrontEnd => "front end",
+        };
+        let in_step = match i {
+            I::None => "none",
+            I::Exact => "exact",
+            I::Causal => "causal",
+        };
+        println!("{bearing:<10} {stride:<10} {in_step:<8} {rmse:>8.3} {ratio:>10.2}");
     }
 }

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 pub mod canteen;
+pub mod fusion_oracle;
 pub mod heading_eval;
 pub mod ilc_pdr;
 pub mod steps_lopo;

@@ -67,3 +67,23 @@ fn thesis_testbed_monte_carlo_targets() {
         fused.rmse_m()
     );
 }
+
+/// The posterior CRB is a valid and attainable bound for the core's EKF: fed what the bound
+/// assumes is known (true step bearings and strides, the true part of the stride in
+/// progress, noise = injected noise; `tests/src/fusion_oracle.rs`), the filter's RMSE lands
+/// on it (measured 1.01× over 20 seeds, 1.02× over seeds 1–5). Below 0.9× the bound would
+/// be wrong (no estimator beats it on average); above 1.2× it would not be the limit it is
+/// reported as. Without the in-step part the same filter is far off (2.2×), so the check
+/// can tell.
+#[test]
+fn pcrb_is_valid_and_attained_by_the_ekf_with_ideal_inputs() {
+    use tofu_tests::fusion_oracle::{prepare, stage, Bearing, InStep, Stride};
+    let runs: Vec<_> = (1..=5).map(prepare).collect();
+    let (_, ideal) = stage(&runs, Bearing::Truth, Stride::Truth, InStep::Exact);
+    assert!(
+        (0.9..=1.2).contains(&ideal),
+        "ideal EKF at {ideal:.3}× the PCRB"
+    );
+    let (_, held) = stage(&runs, Bearing::Truth, Stride::Truth, InStep::None);
+    assert!(held > 1.8, "without the stride in progress: {held:.3}×");
+}
