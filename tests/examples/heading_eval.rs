@@ -48,17 +48,18 @@ fn main() {
         "\nStep bearing vs the truth direction over each step, RMS about each walk's offset (deg):"
     );
     println!(
-        "{:<26} {:>5} {:>8} {:>9} {:>10}",
-        "walk", "steps", "at step", "mid-step", "mean over"
+        "{:<26} {:>5} {:>8} {:>10} {:>9} {:>10}",
+        "walk", "steps", "at step", "at strike", "mid-step", "mean over"
     );
     for r in
         tofu_tests::heading_eval::step_bearing_timing(&tofu_tests::heading_eval::load_ilc_walks())
     {
         println!(
-            "{:<26} {:>5} {:>8.1} {:>9.1} {:>10.1}",
+            "{:<26} {:>5} {:>8.1} {:>10.1} {:>9.1} {:>10.1}",
             r.name,
             r.steps,
             r.at_step_rad.to_degrees(),
+            r.at_strike_rad.to_degrees(),
             r.mid_step_rad.to_degrees(),
             r.mean_over_step_rad.to_degrees()
         );

@@ -348,6 +348,9 @@ pub struct StepBearingTiming {
     pub steps: usize,
     /// RMS error of the heading when the step is applied (the tracker's choice), rad.
     pub at_step_rad: f64,
+    /// RMS error of the heading at the detected heel strike (the detector confirms a step
+    /// ≈ 0.3 s after it), rad.
+    pub at_strike_rad: f64,
     /// RMS error of the heading half-way between the previous step and this one, rad.
     pub mid_step_rad: f64,
     /// RMS error of the circular mean of the heading over the step, rad.
@@ -370,8 +373,8 @@ pub fn step_bearing_timing(walks: &[(String, Vec<Event>)]) -> Vec<StepBearingTim
     use tofu_core::tracker::TrackerConfig;
     let cfg = TrackerConfig::default();
     let site = tofu_core::Site::from_json("{}").expect("empty site");
-    // (truth step length, error at step, mid-step, mean) of every walk
-    let mut per_walk: Vec<(String, Vec<[f64; 4]>)> = Vec::new();
+    // (truth step length, error at step, mid-step, mean, at strike) of every walk
+    let mut per_walk: Vec<(String, Vec<[f64; 5]>)> = Vec::new();
     for (name, ev) in walks {
         let truth = truth_positions(ev);
         let (Some(first), Some(last)) = (truth.first(), truth.last()) else {
@@ -417,15 +420,18 @@ pub fn step_bearing_timing(walks: &[(String, Vec<Event>)]) -> Vec<StepBearingTim
                     .filter(|h| h.0 >= t0 && h.0 <= m.t)
                     .map(|h| h.1),
             );
+            let k = headings.partition_point(|h| h.0 <= m.t);
+            let b_strike = headings.get(k.saturating_sub(1)).map_or(b_at, |h| h.1);
             rows.push([
                 len,
                 wrap_pi(b_at - moved),
                 wrap_pi(b_mid - moved),
                 wrap_pi(b_mean - moved),
+                wrap_pi(b_strike - moved),
             ]);
         }
         // Each reading about the walk's own mean offset.
-        for i in 1..4 {
+        for i in 1..5 {
             let off = circular_mean(rows.iter().map(|r| r[i]));
             for r in rows.iter_mut() {
                 r[i] = wrap_pi(r[i] - off);
@@ -433,7 +439,7 @@ pub fn step_bearing_timing(walks: &[(String, Vec<Event>)]) -> Vec<StepBearingTim
         }
         per_walk.push((name.clone(), rows));
     }
-    let summarise = |name: &str, rows: &[[f64; 4]]| {
+    let summarise = |name: &str, rows: &[[f64; 5]]| {
         let w: f64 = rows.iter().map(|r| r[0]).sum::<f64>().max(1e-12);
         let rms = |i: usize| (rows.iter().map(|r| r[0] * r[i] * r[i]).sum::<f64>() / w).sqrt();
         StepBearingTiming {
@@ -442,10 +448,11 @@ pub fn step_bearing_timing(walks: &[(String, Vec<Event>)]) -> Vec<StepBearingTim
             at_step_rad: rms(1),
             mid_step_rad: rms(2),
             mean_over_step_rad: rms(3),
+            at_strike_rad: rms(4),
         }
     };
     let mut out: Vec<StepBearingTiming> = per_walk.iter().map(|(n, r)| summarise(n, r)).collect();
-    let all: Vec<[f64; 4]> = per_walk
+    let all: Vec<[f64; 5]> = per_walk
         .iter()
         .flat_map(|(_, r)| r.iter().copied())
         .collect();
