@@ -7,7 +7,7 @@ use tofu_core::tracker::TrackerConfig;
 use tofu_core::Site;
 
 fn main() {
-    let walks = tofu_tests::ilc_pdr::load_walks(&tofu_tests::data_dir());
+    let walks = tofu_tests::heading_eval::load_ilc_walks();
     let site = Site::from_json("{}").unwrap();
     let amp: f64 = std::env::var("AMP")
         .ok()

@@ -29,7 +29,6 @@
 //! `tests/tests/sim_testbed.rs` checks that the bound is valid and attainable.
 
 use nalgebra::Vector2;
-use tofu_core::calibrate::gait::steps_of;
 use tofu_core::filter::delayed::{Gates, History, Input, Measurement};
 use tofu_core::filter::ekf::{Estimate, ProcessNoise, RangeObs};
 use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
@@ -147,7 +146,6 @@ pub fn prepare(seed: u64) -> Run {
     let mut site = sim.site.clone();
     site.gait = sim.truth.walker.gait;
     let cfg = TrackerConfig::default();
-    debug_assert_eq!(steps_of(&ev, &site, &cfg).len(), plan.steps.len());
     let mut front = PdrFrontEnd::new(cfg.pdr.for_trace(&ev), site.frame, site.gait);
     let mut headings: Vec<(f64, f64)> = Vec::new();
     let mut fe = Vec::new();

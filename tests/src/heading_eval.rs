@@ -230,8 +230,8 @@ pub fn load_ilc_walks() -> Vec<(String, Vec<Event>)> {
     load_ilc_walks_from(&crate::data_dir())
 }
 
-/// Imports the six ILC walks under the data directory `data` (sorted by file name).
-pub fn load_ilc_walks_from(data: &std::path::Path) -> Vec<(String, Vec<Event>)> {
+/// The six ILC path files under the data directory `data`, sorted by file name.
+pub fn ilc_walk_paths(data: &std::path::Path) -> Vec<std::path::PathBuf> {
     let dir = data.join("ilc20-site1-F1").join("path_data_files");
     let mut paths: Vec<_> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
@@ -246,6 +246,11 @@ pub fn load_ilc_walks_from(data: &std::path::Path) -> Vec<(String, Vec<Event>)> 
         dir.display()
     );
     paths
+}
+
+/// Imports the six ILC walks under the data directory `data` (sorted by file name).
+pub fn load_ilc_walks_from(data: &std::path::Path) -> Vec<(String, Vec<Event>)> {
+    ilc_walk_paths(data)
         .iter()
         .map(|p| {
             let text =

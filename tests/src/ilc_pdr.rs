@@ -41,11 +41,6 @@ pub struct Report {
     pub coverage_raw: f64,
 }
 
-/// Loads the six walks as (name, events), sorted by name, from `data`.
-pub fn load_walks(data: &Path) -> Vec<(String, Vec<Event>)> {
-    crate::heading_eval::load_ilc_walks_from(data)
-}
-
 /// Calibrates gait, heading offset and the dead reckoning's spread on `train` walks,
 /// starting from `base`, as `tofu calibrate gait` does.
 pub fn calibrate(base: &Site, train: &[&[Event]], cfg: &TrackerConfig) -> Site {
@@ -60,7 +55,7 @@ pub fn calibrate(base: &Site, train: &[&[Event]], cfg: &TrackerConfig) -> Site {
 
 /// Runs the whole evaluation.
 pub fn run(data: &Path) -> Report {
-    let walks = load_walks(data);
+    let walks = crate::heading_eval::load_ilc_walks_from(data);
     let base = Site::from_json(r#"{"name":"ilc20-site1-F1"}"#).unwrap();
     let opts = ReplayOptions::default();
     let mut out = Vec::new();

@@ -136,8 +136,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                      heading votes; dead_reckoning left as it was"
                 ),
             }
-            let site = c.site;
-            write_text(&out, &site.to_json())?;
+            write_text(&out, &c.site.to_json())?;
             Ok(())
         }
         CalibrateCommand::RangeBias(a) => {
