@@ -54,18 +54,12 @@ async fn site_edits_need_the_admin() {
     let s = server(false);
     let site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
     let (_, dt) = device(&s.app).await;
-    assert_error(
-        &call(&s.app, "PUT", "/api/v1/site", None, Some(site.clone())).await,
-        401,
-        None,
-        None,
-    );
-    assert_error(
-        &call(&s.app, "PUT", "/api/v1/site", Some(&dt), Some(site.clone())).await,
-        403,
-        None,
-        None,
-    );
+    call(&s.app, "PUT", "/api/v1/site", None, Some(site.clone()))
+        .await
+        .assert_error(401, None, None);
+    call(&s.app, "PUT", "/api/v1/site", Some(&dt), Some(site.clone()))
+        .await
+        .assert_error(403, None, None);
     let mut edited = site.clone();
     edited["name"] = json!("renamed");
     let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(edited)).await;
@@ -74,19 +68,15 @@ async fn site_edits_need_the_admin() {
         call(&s.app, "GET", "/api/v1/site", None, None).await.body["name"],
         "renamed"
     );
-    assert_error(
-        &call(
-            &s.app,
-            "PUT",
-            "/api/v1/site",
-            Some(ADMIN),
-            Some(json!({"anchors": 3})),
-        )
-        .await,
-        400,
-        None,
-        None,
-    );
+    call(
+        &s.app,
+        "PUT",
+        "/api/v1/site",
+        Some(ADMIN),
+        Some(json!({"anchors": 3})),
+    )
+    .await
+    .assert_error(400, None, None);
 }
 
 #[tokio::test]
@@ -99,12 +89,9 @@ async fn device_registration_open_and_closed() {
     let mut cfg = Config::for_tests(false, ADMIN);
     cfg.closed_registration = true;
     let c = server_with(cfg, false);
-    assert_error(
-        &call(&c.app, "POST", "/api/v1/devices", None, None).await,
-        401,
-        None,
-        None,
-    );
+    call(&c.app, "POST", "/api/v1/devices", None, None)
+        .await
+        .assert_error(401, None, None);
     let (_, dt) = {
         let r = call(&c.app, "POST", "/api/v1/devices", Some(ADMIN), None).await;
         assert_eq!(r.status, StatusCode::CREATED);
@@ -113,12 +100,9 @@ async fn device_registration_open_and_closed() {
             r.body["token"].as_str().unwrap().to_string(),
         )
     };
-    assert_error(
-        &call(&c.app, "POST", "/api/v1/devices", Some(&dt), None).await,
-        403,
-        None,
-        None,
-    );
+    call(&c.app, "POST", "/api/v1/devices", Some(&dt), None)
+        .await
+        .assert_error(403, None, None);
 }
 
 #[tokio::test]
@@ -144,7 +128,7 @@ async fn anchor_registration() {
     ];
     for (token, body, status, field) in cases {
         let r = call(&s.app, "POST", "/api/v1/anchors", token, Some(body)).await;
-        assert_error(&r, status, field, None);
+        r.assert_error(status, field, None);
     }
     let t1 = anchor(&s.app, "A1").await;
     let r = call(
@@ -165,54 +149,39 @@ async fn anchor_registration() {
     // Re-registering rotates the token: the old one stops working.
     let t1b = anchor(&s.app, "A1").await;
     let poll = "/api/v1/anchors/A1/ranging-requests?timeout_s=0";
-    assert_error(
-        &call(&s.app, "GET", poll, Some(&t1), None).await,
-        401,
-        None,
-        None,
-    );
+    call(&s.app, "GET", poll, Some(&t1), None)
+        .await
+        .assert_error(401, None, None);
     let r = call(&s.app, "GET", poll, Some(&t1b), None).await;
     assert_eq!(r.status, 200, "{}", r.text);
     assert_eq!(r.body["requests"], json!([]));
-    assert_error(
-        &call(
-            &s.app,
-            "GET",
-            "/api/v1/anchors/A2/ranging-requests?timeout_s=0",
-            Some(&t1b),
-            None,
-        )
-        .await,
-        403,
+    call(
+        &s.app,
+        "GET",
+        "/api/v1/anchors/A2/ranging-requests?timeout_s=0",
+        Some(&t1b),
         None,
+    )
+    .await
+    .assert_error(403, None, None);
+    call(
+        &s.app,
+        "GET",
+        "/api/v1/anchors/A1/ranging-requests?timeout_s=999",
+        Some(&t1b),
         None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "GET",
-            "/api/v1/anchors/A1/ranging-requests?timeout_s=999",
-            Some(&t1b),
-            None,
-        )
-        .await,
-        400,
-        Some("timeout_s"),
+    )
+    .await
+    .assert_error(400, Some("timeout_s"), None);
+    call(
+        &s.app,
+        "GET",
+        "/api/v1/anchors/NOPE/ranging-requests?timeout_s=0",
+        Some(ADMIN),
         None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "GET",
-            "/api/v1/anchors/NOPE/ranging-requests?timeout_s=0",
-            Some(ADMIN),
-            None,
-        )
-        .await,
-        404,
-        None,
-        None,
-    );
+    )
+    .await
+    .assert_error(404, None, None);
 }
 
 #[tokio::test]
@@ -230,37 +199,24 @@ async fn measurements_are_validated_and_all_or_nothing() {
         let tok = tok.map(str::to_string);
         async move { call(&app, "POST", "/api/v1/measurements", tok.as_deref(), b).await }
     };
-    assert_error(&post(None, up("A1", good.clone())).await, 401, None, None);
-    assert_error(
-        &post(Some(&dt), up("A1", good.clone())).await,
-        403,
-        None,
-        None,
-    );
-    assert_error(
-        &post(Some(&a1), up("A2", good.clone())).await,
-        403,
-        None,
-        None,
-    );
-    assert_error(
-        &post(Some(ADMIN), up("Q7", good.clone())).await,
-        400,
-        Some("anchor"),
-        None,
-    );
-    assert_error(
-        &post(Some(&a1), Some(json!({"anchor": "A1"}))).await,
-        400,
-        Some("measurements"),
-        None,
-    );
-    assert_error(
-        &post(Some(&a1), Some(json!({"anchor": "A1", "measurements": {}}))).await,
-        400,
-        Some("measurements"),
-        None,
-    );
+    post(None, up("A1", good.clone()))
+        .await
+        .assert_error(401, None, None);
+    post(Some(&dt), up("A1", good.clone()))
+        .await
+        .assert_error(403, None, None);
+    post(Some(&a1), up("A2", good.clone()))
+        .await
+        .assert_error(403, None, None);
+    post(Some(ADMIN), up("Q7", good.clone()))
+        .await
+        .assert_error(400, Some("anchor"), None);
+    post(Some(&a1), Some(json!({"anchor": "A1"})))
+        .await
+        .assert_error(400, Some("measurements"), None);
+    post(Some(&a1), Some(json!({"anchor": "A1", "measurements": {}})))
+        .await
+        .assert_error(400, Some("measurements"), None);
     let bad_cases: Vec<(Value, &str)> = vec![
         (echo(&d, t, 3.0, 19050.0), "rate_mbps"),
         (echo(&d, t, 11.0, 1.0), "cycles"),
@@ -283,22 +239,19 @@ async fn measurements_are_validated_and_all_or_nothing() {
         let mut m = good.clone();
         m.insert(3, bad.clone());
         let r = post(Some(&a1), up("A1", m)).await;
-        assert_error(&r, 400, Some(&format!("measurements[3].{field}")), Some(3));
+        r.assert_error(400, Some(&format!("measurements[3].{field}")), Some(3));
     }
     let r = post(Some(&a1), up("A1", vec![json!(7)])).await;
-    assert_error(&r, 400, Some("measurements[0]"), Some(0));
+    r.assert_error(400, Some("measurements[0]"), Some(0));
     assert_eq!(
         s.state.store.echoes(None).unwrap().len(),
         0,
         "a bad batch stored something"
     );
     let big: Vec<Value> = (0..10_001).map(|_| echo(&d, t, 11.0, 19050.0)).collect();
-    assert_error(
-        &post(Some(&a1), up("A1", big)).await,
-        400,
-        Some("measurements"),
-        None,
-    );
+    post(Some(&a1), up("A1", big))
+        .await
+        .assert_error(400, Some("measurements"), None);
     let huge = format!(
         "{{\"anchor\":\"A1\",\"measurements\":[],\"pad\":\"{}\"}}",
         "x".repeat(1 << 20)
@@ -311,7 +264,7 @@ async fn measurements_are_validated_and_all_or_nothing() {
         Body::from(huge),
     )
     .await;
-    assert_error(&r, 413, None, None);
+    r.assert_error(413, None, None);
     let r = call_raw(
         &s.app,
         "POST",
@@ -320,7 +273,7 @@ async fn measurements_are_validated_and_all_or_nothing() {
         Body::from("{not json"),
     )
     .await;
-    assert_error(&r, 400, None, None);
+    r.assert_error(400, None, None);
     let r = post(Some(&a1), up("A1", good.clone())).await;
     assert_eq!(r.status, 200, "{}", r.text);
     assert_eq!(r.body["stored"], 5);
@@ -346,43 +299,27 @@ async fn demo_fix_has_the_stable_shape_and_devices_are_isolated() {
     let (d, dt) = device(&s.app).await;
     let (e, et) = device(&s.app).await;
     let url = format!("/api/v1/devices/{d}/fixes");
-    assert_error(
-        &call(&s.app, "POST", &url, None, Some(json!({}))).await,
-        401,
-        None,
-        None,
-    );
-    assert_error(
-        &call(&s.app, "POST", &url, Some(&et), Some(json!({}))).await,
-        403,
-        None,
-        None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            "/api/v1/devices/d-none/fixes",
-            Some(ADMIN),
-            Some(json!({})),
-        )
-        .await,
-        404,
-        None,
-        None,
-    );
-    assert_error(
-        &call(&s.app, "POST", &url, Some(&dt), Some(json!({"t": "now"}))).await,
-        400,
-        Some("t"),
-        None,
-    );
-    assert_error(
-        &call(&s.app, "POST", &url, Some(&dt), Some(json!([1]))).await,
-        400,
-        Some(""),
-        None,
-    );
+    call(&s.app, "POST", &url, None, Some(json!({})))
+        .await
+        .assert_error(401, None, None);
+    call(&s.app, "POST", &url, Some(&et), Some(json!({})))
+        .await
+        .assert_error(403, None, None);
+    call(
+        &s.app,
+        "POST",
+        "/api/v1/devices/d-none/fixes",
+        Some(ADMIN),
+        Some(json!({})),
+    )
+    .await
+    .assert_error(404, None, None);
+    call(&s.app, "POST", &url, Some(&dt), Some(json!({"t": "now"})))
+        .await
+        .assert_error(400, Some("t"), None);
+    call(&s.app, "POST", &url, Some(&dt), Some(json!([1])))
+        .await
+        .assert_error(400, Some(""), None);
     let r = call(&s.app, "POST", &url, Some(&dt), Some(json!({"t": T0}))).await;
     assert_eq!(r.status, 200, "{}", r.text);
     let fix = r.body["fix"].as_object().unwrap();
@@ -427,32 +364,24 @@ async fn demo_fix_has_the_stable_shape_and_devices_are_isolated() {
     assert_eq!(r.status, 200, "{}", r.text);
     assert_eq!(r.body["fixes"].as_array().unwrap().len(), 2);
     assert!(r.body["echoes_requested"].as_u64().unwrap() > 100);
-    assert_error(
-        &call(
-            &s.app,
-            "GET",
-            &format!("/api/v1/devices/{d}/track"),
-            Some(&et),
-            None,
-        )
-        .await,
-        403,
+    call(
+        &s.app,
+        "GET",
+        &format!("/api/v1/devices/{d}/track"),
+        Some(&et),
         None,
+    )
+    .await
+    .assert_error(403, None, None);
+    call(
+        &s.app,
+        "GET",
+        &format!("/api/v1/devices/{d}/track?since=x"),
+        Some(&dt),
         None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "GET",
-            &format!("/api/v1/devices/{d}/track?since=x"),
-            Some(&dt),
-            None,
-        )
-        .await,
-        400,
-        Some("since"),
-        None,
-    );
+    )
+    .await
+    .assert_error(400, Some("since"), None);
     let r = call(
         &s.app,
         "GET",
@@ -593,66 +522,45 @@ async fn positions_motion_and_the_admin_stream() {
     let (_, et) = device(&s.app).await;
     let url = format!("/api/v1/devices/{d}/positions");
     let p = |t: f64| json!({"t": t, "x": 1.0, "y": -2.0, "cov": [[0.5, 0.1], [0.1, 0.4]]});
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            &url,
-            Some(&et),
-            Some(json!({"positions": [p(T0)]})),
-        )
-        .await,
-        403,
-        None,
-        None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            &url,
-            Some(&dt),
-            Some(json!({"positions": [p(T0), {"t": T0, "x": 1}]})),
-        )
-        .await,
-        400,
-        Some("positions[1].y"),
-        Some(1),
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            &url,
-            Some(&dt),
-            Some(
-                json!({"positions": [p(T0), {"t": T0, "x": 1, "y": 2, "cov": [[-1, 0], [0, 1]]}]}),
-            ),
-        )
-        .await,
-        400,
-        Some("positions[1].cov"),
-        Some(1),
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            &url,
-            Some(&dt),
-            Some(json!({"positions": [{"t": T0, "x": 1, "y": 2, "cov_xx": 1}]})),
-        )
-        .await,
-        400,
-        Some("positions[0].cov_yy"),
-        Some(0),
-    );
-    assert_error(
-        &call(&s.app, "POST", &url, Some(&dt), Some(json!({"nothing": 1}))).await,
-        400,
-        Some("positions"),
-        None,
-    );
+    call(
+        &s.app,
+        "POST",
+        &url,
+        Some(&et),
+        Some(json!({"positions": [p(T0)]})),
+    )
+    .await
+    .assert_error(403, None, None);
+    call(
+        &s.app,
+        "POST",
+        &url,
+        Some(&dt),
+        Some(json!({"positions": [p(T0), {"t": T0, "x": 1}]})),
+    )
+    .await
+    .assert_error(400, Some("positions[1].y"), Some(1));
+    call(
+        &s.app,
+        "POST",
+        &url,
+        Some(&dt),
+        Some(json!({"positions": [p(T0), {"t": T0, "x": 1, "y": 2, "cov": [[-1, 0], [0, 1]]}]})),
+    )
+    .await
+    .assert_error(400, Some("positions[1].cov"), Some(1));
+    call(
+        &s.app,
+        "POST",
+        &url,
+        Some(&dt),
+        Some(json!({"positions": [{"t": T0, "x": 1, "y": 2, "cov_xx": 1}]})),
+    )
+    .await
+    .assert_error(400, Some("positions[0].cov_yy"), Some(0));
+    call(&s.app, "POST", &url, Some(&dt), Some(json!({"nothing": 1})))
+        .await
+        .assert_error(400, Some("positions"), None);
     let r = call(
         &s.app,
         "POST",
@@ -706,38 +614,25 @@ async fn positions_motion_and_the_admin_stream() {
     )
     .await;
     assert_eq!(r.body["stored"], 1, "{}", r.text);
-    assert_error(
-        &call(
-            &s.app,
-            "POST",
-            &murl,
-            Some(&dt),
-            Some(json!({"reports": [{"t": T0, "speed_mps": -1}]})),
-        )
-        .await,
-        400,
-        Some("reports[0].speed_mps"),
-        Some(0),
-    );
-    assert_error(
-        &call(&s.app, "POST", &murl, Some(&et), Some(json!({"t": T0}))).await,
-        403,
-        None,
-        None,
-    );
+    call(
+        &s.app,
+        "POST",
+        &murl,
+        Some(&dt),
+        Some(json!({"reports": [{"t": T0, "speed_mps": -1}]})),
+    )
+    .await
+    .assert_error(400, Some("reports[0].speed_mps"), Some(0));
+    call(&s.app, "POST", &murl, Some(&et), Some(json!({"t": T0})))
+        .await
+        .assert_error(403, None, None);
 
-    assert_error(
-        &call(&s.app, "GET", "/api/v1/stream", None, None).await,
-        401,
-        None,
-        None,
-    );
-    assert_error(
-        &call(&s.app, "GET", "/api/v1/stream", Some(&dt), None).await,
-        403,
-        None,
-        None,
-    );
+    call(&s.app, "GET", "/api/v1/stream", None, None)
+        .await
+        .assert_error(401, None, None);
+    call(&s.app, "GET", "/api/v1/stream", Some(&dt), None)
+        .await
+        .assert_error(403, None, None);
     let req = axum::http::Request::get(format!("/api/v1/stream?token={ADMIN}"))
         .body(Body::empty())
         .unwrap();
@@ -765,41 +660,30 @@ async fn positions_motion_and_the_admin_stream() {
 async fn demo_walk_streams_trace_lines() {
     let off = server(false);
     let (d0, t0) = device(&off.app).await;
-    assert_error(
-        &call(
-            &off.app,
-            "GET",
-            &format!("/api/v1/demo/walk?device={d0}"),
-            Some(&t0),
-            None,
-        )
-        .await,
-        404,
+    call(
+        &off.app,
+        "GET",
+        &format!("/api/v1/demo/walk?device={d0}"),
+        Some(&t0),
         None,
-        None,
-    );
+    )
+    .await
+    .assert_error(404, None, None);
     let s = server(true);
     let (d, dt) = device(&s.app).await;
     let (_, et) = device(&s.app).await;
-    assert_error(
-        &call(&s.app, "GET", "/api/v1/demo/walk", Some(&dt), None).await,
-        400,
-        Some("device"),
+    call(&s.app, "GET", "/api/v1/demo/walk", Some(&dt), None)
+        .await
+        .assert_error(400, Some("device"), None);
+    call(
+        &s.app,
+        "GET",
+        &format!("/api/v1/demo/walk?device={d}"),
+        Some(&et),
         None,
-    );
-    assert_error(
-        &call(
-            &s.app,
-            "GET",
-            &format!("/api/v1/demo/walk?device={d}"),
-            Some(&et),
-            None,
-        )
-        .await,
-        403,
-        None,
-        None,
-    );
+    )
+    .await
+    .assert_error(403, None, None);
     let req = axum::http::Request::get(format!("/api/v1/demo/walk?device={d}&token={dt}"))
         .body(Body::empty())
         .unwrap();

@@ -115,14 +115,16 @@ pub async fn anchor(app: &Router, id: &str) -> String {
     r.body["token"].as_str().unwrap().to_string()
 }
 
-/// Asserts a 4xx error body naming `field` and `index`.
-pub fn assert_error(r: &Resp, status: u16, field: Option<&str>, index: Option<u64>) {
-    assert_eq!(r.status.as_u16(), status, "{}", r.text);
-    assert!(
-        r.body["error"].as_str().is_some_and(|e| !e.is_empty()),
-        "{}",
-        r.text
-    );
-    assert_eq!(r.body["field"].as_str(), field, "{}", r.text);
-    assert_eq!(r.body["index"].as_u64(), index, "{}", r.text);
+impl Resp {
+    /// Asserts a 4xx error body naming `field` and `index`.
+    pub fn assert_error(&self, status: u16, field: Option<&str>, index: Option<u64>) {
+        assert_eq!(self.status.as_u16(), status, "{}", self.text);
+        assert!(
+            self.body["error"].as_str().is_some_and(|e| !e.is_empty()),
+            "{}",
+            self.text
+        );
+        assert_eq!(self.body["field"].as_str(), field, "{}", self.text);
+        assert_eq!(self.body["index"].as_u64(), index, "{}", self.text);
+    }
 }
