@@ -6,7 +6,7 @@ use nalgebra::Vector2;
 use nalgebra::Matrix2;
 
 use crate::filter::delayed::{Gates, History, Input, MeasureReport, Measurement};
-use crate::filter::ekf::{Estimate, ProcessNoise, RangeObs, IDX_BIAS, IDX_SCALE};
+use crate::filter::ekf::{Estimate, Motion, ProcessNoise, RangeObs, IDX_BIAS, IDX_SCALE};
 use crate::pdr::dead_reckoning::{PdrConfig, PdrFrontEnd, StepMotion};
 use crate::policy::FixRequests;
 use crate::site::{Frame, GaitParams, Site};
@@ -247,17 +247,29 @@ impl Tracker {
             .is_none_or(|ts| t - ts >= self.cfg.still_after_s)
     }
 
+    /// What the user is doing at `t`: walking while steps come, else still or shuffling by
+    /// the accelerometer.
+    fn motion(&self, t: f64) -> Motion {
+        if !self.not_walking(t) {
+            Motion::Walking
+        } else if self.pdr.accel_quiet() {
+            Motion::Still
+        } else {
+            Motion::Unseen
+        }
+    }
+
     /// Propagates the time noise up to `t` (random walks). Times that go back are ignored.
     fn propagate_to(&mut self, t: f64) {
         if !t.is_finite() || t <= self.t_filter {
             return;
         }
-        let unseen_motion = self.not_walking(t) && !self.pdr.accel_quiet();
+        let motion = self.motion(t);
         if let Some(e) = self.est.as_mut() {
             let input = Input::Time {
                 from_s: self.t_filter,
                 to_s: t,
-                unseen_motion,
+                motion,
             };
             self.history
                 .push(e, t, input, &self.cfg.noise, &self.cfg.gates);
@@ -342,8 +354,7 @@ impl Tracker {
             return true;
         };
         // The uncertainty predicted to `t` without touching the filter: P_pos + q·dt·I.
-        let unseen_motion = self.not_walking(t) && !self.pdr.accel_quiet();
-        let pw = self.cfg.noise.pos_walk_m_per_sqrt_s(unseen_motion);
+        let pw = self.cfg.noise.pos_walk_m_per_sqrt_s(self.motion(t));
         let dt = if t.is_finite() {
             (t - self.t_filter).max(0.0)
         } else {

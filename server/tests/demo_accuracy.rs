@@ -143,15 +143,28 @@ impl WalkTime for tofu::serve::clock::ManualClock {
     }
 }
 
+/// The served walk is a different draw of the same scenario (its fixes come from the
+/// server's own ranging cycles, at other times than the replay's), so one walk's error
+/// scatters about the replay's by ±25 %: the claim is checked on the pooled mean of six
+/// walks, and each walk only against gross breakage.
 #[tokio::test]
 async fn served_ondemand_fixes_are_as_good_as_the_core_replay() {
-    for seed in [1, 2] {
+    let (mut served_sum, mut reference_sum) = (0.0, 0.0);
+    for seed in 1..=6 {
         let (served, reference, fixes) = run(seed).await;
         eprintln!("seed {seed}: served mean {served:.3} m over {fixes} fixes, replay ondemand mean {reference:.3} m");
         assert!(fixes >= 10, "only {fixes} fixes");
         assert!(
-            served.is_finite() && served <= 1.2 * reference,
-            "seed {seed}: served {served:.3} m > 1.2 × replay {reference:.3} m"
+            served.is_finite() && served <= 1.5 * reference,
+            "seed {seed}: served {served:.3} m > 1.5 × replay {reference:.3} m"
         );
+        served_sum += served;
+        reference_sum += reference;
     }
+    assert!(
+        served_sum <= 1.15 * reference_sum,
+        "pooled: served {:.3} m > 1.15 × replay {:.3} m",
+        served_sum / 6.0,
+        reference_sum / 6.0
+    );
 }

@@ -1,11 +1,12 @@
 //! Prints range-level fusion accuracy on the shared canteen RTT walks (haiyaoyu data set,
-//! MIT): `cargo run --release -p tofu-tests --example canteen [THRESHOLD_M]`.
+//! MIT): `cargo run --release -p tofu-tests --example canteen [THRESHOLD_M]` (default 0.4 m,
+//! the threshold of the README's figures).
 
 fn main() {
     let t: f64 = std::env::args()
         .nth(1)
         .and_then(|s| s.parse().ok())
-        .unwrap_or(1.0);
+        .unwrap_or(0.4);
     println!("on-demand threshold {t} m; biases calibrated leave-one-walk-out");
     let r = tofu_tests::canteen::standard(&tofu_tests::data_dir(), t);
     print!("{}", tofu_tests::canteen::table(&r));

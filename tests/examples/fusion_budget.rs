@@ -137,6 +137,7 @@ fn main() {
         let mut opts = opts;
         if i >= 9 {
             opts.tracker.noise.pos_walk_still_m_per_sqrt_s = 0.02;
+            opts.tracker.noise.pos_walk_walking_m_per_sqrt_s = 0.02;
             opts.tracker.noise.bias_walk_rad_per_sqrt_m = 0.0;
             opts.tracker.noise.bias_walk_rad_per_sqrt_s = 0.0;
         }

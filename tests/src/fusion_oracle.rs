@@ -30,7 +30,7 @@
 
 use nalgebra::Vector2;
 use tofu_core::filter::delayed::{Gates, History, Input, Measurement};
-use tofu_core::filter::ekf::{Estimate, ProcessNoise, RangeObs};
+use tofu_core::filter::ekf::{Estimate, Motion, ProcessNoise, RangeObs};
 use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
 use tofu_core::replay::cycles::windows;
 use tofu_core::sim::echoes::{distance_3d, PHONE_HEIGHT_M};
@@ -248,6 +248,7 @@ pub fn score(run: &Run, bearing: Bearing, stride: Stride, in_step: InStep) -> (f
         bias_walk_rad_per_sqrt_m: 0.0,
         pos_walk_moving_m_per_sqrt_s: 0.0,
         pos_walk_still_m_per_sqrt_s: 0.0,
+        pos_walk_walking_m_per_sqrt_s: 0.0,
     };
     let gates = Gates {
         fix_nis: f64::INFINITY,
@@ -271,7 +272,7 @@ pub fn score(run: &Run, bearing: Bearing, stride: Stride, in_step: InStep) -> (f
                 let time = Input::Time {
                     from_s: t_filter,
                     to_s: t,
-                    unseen_motion: false,
+                    motion: Motion::Walking,
                 };
                 history.push(&mut est, t, time, &noise, &gates);
                 t_filter = t;

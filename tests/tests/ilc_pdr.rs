@@ -26,8 +26,9 @@ fn ilc_pdr_calibration_helps() {
     );
     // Issue 2's 80–95 %: the ellipse is neither inflated nor too small. The priors of the
     // stride-scale and heading-bias states come from the training walks' spread
-    // (site.dead_reckoning), never from the scored walk. Measured 80.4 % (78 of 97 step
-    // rows): the replay is deterministic, so this cannot flicker, but the margin is one row.
+    // (site.dead_reckoning), never from the scored walk; the position walk while walking
+    // stands for the step in progress. Measured 89.7 % (87 of 97 step rows; 80.4 % without
+    // that walk); the replay is deterministic, so this cannot flicker.
     assert!(
         (0.80..=0.95).contains(&r.coverage_cal),
         "2-sigma coverage {:.1} %",

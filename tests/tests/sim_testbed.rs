@@ -1,5 +1,5 @@
 //! Fusion on the simulated thesis testbed at the noise floor, over 20 seeds
-//! (`tofu simulate --scenario thesis-testbed --runs 20 --threshold-m 0.65` prints the same
+//! (`tofu simulate --scenario thesis-testbed --runs 20 --threshold-m 0.85` prints the same
 //! and more). The posterior CRB must bound the fused RMSE from below.
 
 use tofu::cli::monte_carlo::{run, McMode};
@@ -25,7 +25,7 @@ fn thesis_testbed_monte_carlo_targets() {
         },
         McMode {
             name: "ondemand".into(),
-            opts: o(Mode::Ondemand, 0.65),
+            opts: o(Mode::Ondemand, 0.85),
         },
     ];
     let rep = run(
@@ -59,6 +59,13 @@ fn thesis_testbed_monte_carlo_targets() {
         od.cycle_fraction() <= 0.20,
         "ondemand used {:.1} % of cycles",
         100.0 * od.cycle_fraction()
+    );
+    // Honest uncertainty: a consistent filter has 86.5 % of its errors inside the 2-sigma
+    // ellipse. Without the position walk while walking (ProcessNoise) it was 57.7 %.
+    assert!(
+        (0.75..=0.95).contains(&fused.coverage_2sigma()),
+        "fused 2-sigma coverage {:.1} %",
+        100.0 * fused.coverage_2sigma()
     );
     assert!(
         fused.rmse_m() >= rep.pcrb_m,

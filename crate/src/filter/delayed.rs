@@ -8,7 +8,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{Matrix2, Vector2};
 
-use crate::filter::ekf::{Estimate, ProcessNoise, RangeObs, UpdateOutcome};
+use crate::filter::ekf::{Estimate, Motion, ProcessNoise, RangeObs, UpdateOutcome};
 
 /// A measurement the filter can fuse.
 #[derive(Debug, Clone, PartialEq)]
@@ -51,8 +51,8 @@ pub enum Input {
         from_s: f64,
         /// End, s.
         to_s: f64,
-        /// Motion without steps (faster position random walk).
-        unseen_motion: bool,
+        /// What the user was doing (which position random walk applies).
+        motion: Motion,
     },
     /// One step.
     Step {
@@ -88,8 +88,8 @@ pub fn apply(
         Input::Time {
             from_s,
             to_s,
-            unseen_motion,
-        } => est.predict_time(to_s - from_s, *unseen_motion, noise),
+            motion,
+        } => est.predict_time(to_s - from_s, *motion, noise),
         Input::Step {
             stride_m,
             bearing_rad,
@@ -210,14 +210,14 @@ impl History {
                 Input::Time {
                     from_s,
                     to_s,
-                    unseen_motion,
+                    motion,
                 } if from_s < t_m => {
                     new_inputs.push((
                         t_m,
                         Input::Time {
                             from_s,
                             to_s: t_m,
-                            unseen_motion,
+                            motion,
                         },
                     ));
                     new_inputs.push((t_m, Input::Measure(m)));
@@ -226,7 +226,7 @@ impl History {
                         Input::Time {
                             from_s: t_m,
                             to_s,
-                            unseen_motion,
+                            motion,
                         },
                     ));
                 }

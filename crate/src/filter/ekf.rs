@@ -47,6 +47,10 @@ pub struct ProcessNoise {
     pub bias_walk_rad_per_sqrt_m: f64,
     /// Position random walk while moving without detected steps, m/√s.
     pub pos_walk_moving_m_per_sqrt_s: f64,
+    /// Position random walk while walking (steps coming), m/√s, on top of the per-step
+    /// terms: between two heel strikes the walker moves continuously while the step model
+    /// moves the position a stride at once, so the position is off by up to a stride.
+    pub pos_walk_walking_m_per_sqrt_s: f64,
     /// Position random walk while standing still, m/√s.
     pub pos_walk_still_m_per_sqrt_s: f64,
 }
@@ -66,6 +70,12 @@ impl Default for ProcessNoise {
             bias_walk_rad_per_sqrt_m: 3.0_f64.to_radians(),
             // A shuffling user (no steps) can drift ~0.3 m/s.
             pos_walk_moving_m_per_sqrt_s: 0.3,
+            // The walker is anywhere within the step in progress, uniformly: a variance of
+            // s²/12 per step period, i.e. s·√(f/12) m/√s; the default profile at 1.8 steps/s
+            // (s = 0.85 m) gives 0.33. Without it the fused filter is over-confident (NEES
+            // 5.0 for 2 on the simulated testbed, 20 seeds; 2.6 with it) and the ILC 2-sigma
+            // coverage is 80 % (90 % with it).
+            pos_walk_walking_m_per_sqrt_s: 0.3,
             // A user standing still shifts weight and moves the phone in hand, and "still"
             // is judged from a quiet accelerometer, which a slow shuffle (the canteen
             // walker, ~0.05 m/s) also gives: 0.1 m/√s ≈ 1 m after 100 s.
@@ -74,14 +84,24 @@ impl Default for ProcessNoise {
     }
 }
 
+/// What the user is doing, for the position random walk between inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Motion {
+    /// No step for a while and a quiet accelerometer.
+    Still,
+    /// Steps are coming.
+    Walking,
+    /// No step for a while, but the accelerometer shows motion (a shuffling user).
+    Unseen,
+}
+
 impl ProcessNoise {
-    /// The position random walk that applies, m/√s: the faster one while the accelerometer
-    /// shows motion without detected steps, else the slow one.
-    pub fn pos_walk_m_per_sqrt_s(&self, unseen_motion: bool) -> f64 {
-        if unseen_motion {
-            self.pos_walk_moving_m_per_sqrt_s
-        } else {
-            self.pos_walk_still_m_per_sqrt_s
+    /// The position random walk that applies, m/√s.
+    pub fn pos_walk_m_per_sqrt_s(&self, motion: Motion) -> f64 {
+        match motion {
+            Motion::Still => self.pos_walk_still_m_per_sqrt_s,
+            Motion::Walking => self.pos_walk_walking_m_per_sqrt_s,
+            Motion::Unseen => self.pos_walk_moving_m_per_sqrt_s,
         }
     }
 }
@@ -160,15 +180,13 @@ impl Estimate {
     }
 
     /// Predicts `dt_s` seconds of time: random walks of position, heading bias and stride
-    /// scale, Q = diag(q_pos·dt, q_pos·dt, q_b·dt, q_k·dt). `unseen_motion` is true while the
-    /// accelerometer shows motion but no step has been detected for a while (a shuffling
-    /// user): the faster position walk applies. Otherwise (standing still, or walking, where
-    /// the per-step terms carry the motion) only the slow walk does.
-    pub fn predict_time(&mut self, dt_s: f64, unseen_motion: bool, noise: &ProcessNoise) {
+    /// scale, Q = diag(q_pos·dt, q_pos·dt, q_b·dt, q_k·dt), q_pos by what the user is doing
+    /// (see [`ProcessNoise`]).
+    pub fn predict_time(&mut self, dt_s: f64, motion: Motion, noise: &ProcessNoise) {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return;
         }
-        let pw = noise.pos_walk_m_per_sqrt_s(unseen_motion);
+        let pw = noise.pos_walk_m_per_sqrt_s(motion);
         let qp = pw * pw * dt_s;
         self.p[(0, 0)] += qp;
         self.p[(1, 1)] += qp;

@@ -33,6 +33,10 @@ pub struct McResult {
     pub cycles_used: u64,
     /// Cycles available over all runs.
     pub cycles_available: u64,
+    /// Track rows whose true error lies inside their 2-sigma ellipse, over all runs.
+    pub inside_2sigma: u64,
+    /// Track rows the coverage was computed on, over all runs.
+    pub coverage_rows: u64,
 }
 
 impl McResult {
@@ -44,6 +48,14 @@ impl McResult {
     pub fn rmse_m(&self) -> f64 {
         (self.errors_m.iter().map(|e| e * e).sum::<f64>() / self.errors_m.len().max(1) as f64)
             .sqrt()
+    }
+    /// Fraction of track rows whose true error lies inside their 2-sigma ellipse (a
+    /// consistent filter: 86.5 %); NaN without rows.
+    pub fn coverage_2sigma(&self) -> f64 {
+        if self.coverage_rows == 0 {
+            return f64::NAN;
+        }
+        self.inside_2sigma as f64 / self.coverage_rows as f64
     }
     /// Fraction of cycles used.
     pub fn cycle_fraction(&self) -> f64 {
@@ -156,6 +168,10 @@ pub fn run(
             let out = replay(&sim.events, &sim.site, &m.opts)?;
             let e = evaluate(&sim.events, &out.rows);
             r.errors_m.extend(e.errors_m);
+            if let Some(c) = e.coverage_2sigma {
+                r.inside_2sigma += (c * e.coverage_rows as f64).round() as u64;
+                r.coverage_rows += e.coverage_rows as u64;
+            }
             r.cycles_used += out.summary.cycles_used;
             r.cycles_available += out.summary.cycles_available;
         }
@@ -182,7 +198,7 @@ impl McReport {
         let tof = self.get("tof").map_or(f64::NAN, |r| r.mean_m());
         let mut s = format!(
             "{} Monte Carlo, {} runs (seeds {}..={}); PCRB RMSE bound {:.3} m (no steps: {:.3} m)\n\
-             mode                  mean_m  median  p90     rmse   ×tof   rmse×PCRB  cycles used\n",
+             mode                  mean_m  median  p90     rmse   ×tof   rmse×PCRB  cycles used  2σ cover\n",
             self.scenario.name(),
             self.seeds.len(),
             self.seeds.first().unwrap_or(&0),
@@ -192,7 +208,7 @@ impl McReport {
         );
         for r in &self.results {
             s.push_str(&format!(
-                "{:<20} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>6.2} {:>9.2} {:>9.1} %\n",
+                "{:<20} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>6.2} {:>9.2} {:>9.1} % {:>7.1} %\n",
                 r.name,
                 r.mean_m(),
                 r.pct(50.0),
@@ -200,7 +216,8 @@ impl McReport {
                 r.rmse_m(),
                 r.mean_m() / tof,
                 r.rmse_m() / self.pcrb_m,
-                100.0 * r.cycle_fraction()
+                100.0 * r.cycle_fraction(),
+                100.0 * r.coverage_2sigma()
             ));
         }
         s
@@ -223,6 +240,7 @@ impl McReport {
                 "ratio_to_tof": r.mean_m() / tof,
                 "rmse_over_pcrb": r.rmse_m() / self.pcrb_m,
                 "cycle_fraction": r.cycle_fraction(),
+                "coverage_2sigma": Some(r.coverage_2sigma()).filter(|c| c.is_finite()),
                 "scored": r.errors_m.len(),
             })).collect::<Vec<_>>(),
         })
