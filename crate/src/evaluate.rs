@@ -8,6 +8,7 @@
 //! 1 − e^(−2) = 86.5 % of a 2D Gaussian).
 
 use crate::error::CoreError;
+use crate::replay::Summary;
 use crate::trace::{Event, EventKind};
 use crate::tracker::{Source, TrackRow};
 
@@ -48,6 +49,80 @@ pub struct Evaluation {
     pub coverage_rows: usize,
     /// Every scored error, m, in truth order (for the ECDF).
     pub errors_m: Vec<f64>,
+}
+
+/// One configuration's scores pooled over several runs or walks: every error, the 2-sigma
+/// coverage over every row, and the ranging cycles used.
+#[derive(Debug, Clone, Default)]
+pub struct Pooled {
+    /// Label.
+    pub name: String,
+    /// Every scored error of every run, m.
+    pub errors_m: Vec<f64>,
+    /// Each run's mean error, m.
+    pub per_run_mean_m: Vec<f64>,
+    /// Track rows whose true error lies inside their 2-sigma ellipse.
+    pub inside_2sigma: u64,
+    /// Track rows the coverage was computed on.
+    pub coverage_rows: u64,
+    /// Ranging cycles used.
+    pub cycles_used: u64,
+    /// Cycles holding at least one ranging measurement.
+    pub cycles_available: u64,
+}
+
+impl Pooled {
+    /// Nothing pooled yet.
+    pub fn new(name: &str) -> Self {
+        Self {
+            name: name.to_string(),
+            ..Self::default()
+        }
+    }
+
+    /// Adds one run: its evaluation and its replay summary.
+    pub fn add(&mut self, e: Evaluation, s: &Summary) {
+        self.per_run_mean_m.push(e.mean_m);
+        if let Some(c) = e.coverage_2sigma {
+            self.inside_2sigma += (c * e.coverage_rows as f64).round() as u64;
+            self.coverage_rows += e.coverage_rows as u64;
+        }
+        self.errors_m.extend(e.errors_m);
+        self.cycles_used += s.cycles_used;
+        self.cycles_available += s.cycles_available;
+    }
+
+    /// Pooled mean error, m.
+    pub fn mean_m(&self) -> f64 {
+        self.errors_m.iter().sum::<f64>() / self.errors_m.len().max(1) as f64
+    }
+
+    /// Pooled RMSE, m.
+    pub fn rmse_m(&self) -> f64 {
+        (self.errors_m.iter().map(|e| e * e).sum::<f64>() / self.errors_m.len().max(1) as f64)
+            .sqrt()
+    }
+
+    /// Pooled percentile (0–100) of the errors, m.
+    pub fn percentile_m(&self, pct: f64) -> f64 {
+        let mut s = self.errors_m.clone();
+        s.sort_by(f64::total_cmp);
+        percentile(&s, pct)
+    }
+
+    /// Fraction of rows inside their 2-sigma ellipse (86.5 % for a consistent filter); NaN
+    /// without rows.
+    pub fn coverage_2sigma(&self) -> f64 {
+        if self.coverage_rows == 0 {
+            return f64::NAN;
+        }
+        self.inside_2sigma as f64 / self.coverage_rows as f64
+    }
+
+    /// Fraction of the available ranging cycles used.
+    pub fn cycle_fraction(&self) -> f64 {
+        self.cycles_used as f64 / self.cycles_available.max(1) as f64
+    }
 }
 
 /// Linear percentile (0–100) of sorted values.

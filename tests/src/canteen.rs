@@ -6,9 +6,9 @@
 use std::path::Path;
 
 use tofu_core::calibrate::range_bias::bias_samples;
-use tofu_core::evaluate::evaluate;
+use tofu_core::evaluate::{evaluate, Pooled};
 use tofu_core::ranging::range::estimate_biases;
-use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions, Summary};
+use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
 use tofu_core::{Event, Site};
 
 /// The six walk files: (name, events).
@@ -40,31 +40,8 @@ pub fn calibrated_site(base: &Site, walks: &[(String, Vec<Event>)], skip: usize)
     site
 }
 
-/// Pooled result of one mode.
-#[derive(Debug, Clone, Default)]
-pub struct ModeResult {
-    /// Mode name.
-    pub name: String,
-    /// Every scored error, m.
-    pub errors_m: Vec<f64>,
-    /// Per walk mean error, m.
-    pub per_walk_mean_m: Vec<f64>,
-    /// Cycles used / available, summed over walks.
-    pub cycles_used: u64,
-    /// Cycles available.
-    pub cycles_available: u64,
-}
-
-impl ModeResult {
-    /// Pooled mean error, m.
-    pub fn mean_m(&self) -> f64 {
-        self.errors_m.iter().sum::<f64>() / self.errors_m.len().max(1) as f64
-    }
-    /// Fraction of cycles used.
-    pub fn cycle_fraction(&self) -> f64 {
-        self.cycles_used as f64 / self.cycles_available.max(1) as f64
-    }
-}
+/// Pooled result of one mode (`per_run_mean_m`: per walk).
+pub type ModeResult = Pooled;
 
 /// Runs `mode` on every walk, leave-one-walk-out biases.
 pub fn run_mode(data: &Path, name: &str, opts: &ReplayOptions) -> ModeResult {
@@ -79,19 +56,11 @@ pub fn run_mode_on(
     name: &str,
     opts: &ReplayOptions,
 ) -> ModeResult {
-    let mut r = ModeResult {
-        name: name.to_string(),
-        ..Default::default()
-    };
+    let mut r = ModeResult::new(name);
     for (i, (_, ev)) in walks.iter().enumerate() {
         let site = calibrated_site(base, walks, i);
         let out = replay(ev, &site, opts).expect("replay");
-        let e = evaluate(ev, &out.rows);
-        r.per_walk_mean_m.push(e.mean_m);
-        r.errors_m.extend(e.errors_m);
-        let s: Summary = out.summary;
-        r.cycles_used += s.cycles_used;
-        r.cycles_available += s.cycles_available;
+        r.add(evaluate(ev, &out.rows), &out.summary);
     }
     r
 }
@@ -136,14 +105,16 @@ pub fn standard(data: &Path, threshold_m: f64) -> Vec<ModeResult> {
 
 /// A table of results.
 pub fn table(rs: &[ModeResult]) -> String {
-    let mut s = String::from("mode                   mean_m  cycles_used  per-walk mean (m)\n");
+    let mut s =
+        String::from("mode                   mean_m  cycles_used  2σ cover  per-walk mean (m)\n");
     for r in rs {
         s.push_str(&format!(
-            "{:<22} {:>6.3}  {:>5.1} %      {}\n",
+            "{:<22} {:>6.3}  {:>5.1} %    {:>5.1} %   {}\n",
             r.name,
             r.mean_m(),
             100.0 * r.cycle_fraction(),
-            r.per_walk_mean_m
+            100.0 * r.coverage_2sigma(),
+            r.per_run_mean_m
                 .iter()
                 .map(|m| format!("{m:.2}"))
                 .collect::<Vec<_>>()

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
-use tofu_core::evaluate::{evaluate, percentile};
+use tofu_core::evaluate::evaluate;
 use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
 use tofu_core::sim::{pcrb, simulate, Scenario, SimOptions};
 
@@ -23,50 +23,7 @@ pub struct McMode {
 }
 
 /// Pooled result of one configuration.
-#[derive(Debug, Clone, Default)]
-pub struct McResult {
-    /// Label.
-    pub name: String,
-    /// All errors over all runs, m.
-    pub errors_m: Vec<f64>,
-    /// Cycles used over all runs.
-    pub cycles_used: u64,
-    /// Cycles available over all runs.
-    pub cycles_available: u64,
-    /// Track rows whose true error lies inside their 2-sigma ellipse, over all runs.
-    pub inside_2sigma: u64,
-    /// Track rows the coverage was computed on, over all runs.
-    pub coverage_rows: u64,
-}
-
-impl McResult {
-    /// Mean error, m.
-    pub fn mean_m(&self) -> f64 {
-        self.errors_m.iter().sum::<f64>() / self.errors_m.len().max(1) as f64
-    }
-    /// RMSE, m.
-    pub fn rmse_m(&self) -> f64 {
-        (self.errors_m.iter().map(|e| e * e).sum::<f64>() / self.errors_m.len().max(1) as f64)
-            .sqrt()
-    }
-    /// Fraction of track rows whose true error lies inside their 2-sigma ellipse (a
-    /// consistent filter: 86.5 %); NaN without rows.
-    pub fn coverage_2sigma(&self) -> f64 {
-        if self.coverage_rows == 0 {
-            return f64::NAN;
-        }
-        self.inside_2sigma as f64 / self.coverage_rows as f64
-    }
-    /// Fraction of cycles used.
-    pub fn cycle_fraction(&self) -> f64 {
-        self.cycles_used as f64 / self.cycles_available.max(1) as f64
-    }
-    fn pct(&self, p: f64) -> f64 {
-        let mut s = self.errors_m.clone();
-        s.sort_by(f64::total_cmp);
-        percentile(&s, p)
-    }
-}
+pub use tofu_core::evaluate::Pooled as McResult;
 
 /// The standard set: tof, fused, ondemand (EKF and thesis KF), and fused with every k-th fix.
 pub fn standard_modes(threshold_m: f64) -> Vec<McMode> {
@@ -138,13 +95,7 @@ pub fn run(
     modes: &[McMode],
     progress: bool,
 ) -> Result<McReport> {
-    let mut results: Vec<McResult> = modes
-        .iter()
-        .map(|m| McResult {
-            name: m.name.clone(),
-            ..Default::default()
-        })
-        .collect();
+    let mut results: Vec<McResult> = modes.iter().map(|m| McResult::new(&m.name)).collect();
     let bar = if progress {
         ProgressBar::new(runs as u64)
     } else {
@@ -166,14 +117,7 @@ pub fn run(
         pc0 += b.mean_rmse_bound_no_pdr_m;
         for (m, r) in modes.iter().zip(results.iter_mut()) {
             let out = replay(&sim.events, &sim.site, &m.opts)?;
-            let e = evaluate(&sim.events, &out.rows);
-            r.errors_m.extend(e.errors_m);
-            if let Some(c) = e.coverage_2sigma {
-                r.inside_2sigma += (c * e.coverage_rows as f64).round() as u64;
-                r.coverage_rows += e.coverage_rows as u64;
-            }
-            r.cycles_used += out.summary.cycles_used;
-            r.cycles_available += out.summary.cycles_available;
+            r.add(evaluate(&sim.events, &out.rows), &out.summary);
         }
         bar.inc(1);
     }
@@ -211,8 +155,8 @@ impl McReport {
                 "{:<20} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>6.2} {:>9.2} {:>9.1} % {:>7.1} %\n",
                 r.name,
                 r.mean_m(),
-                r.pct(50.0),
-                r.pct(90.0),
+                r.percentile_m(50.0),
+                r.percentile_m(90.0),
                 r.rmse_m(),
                 r.mean_m() / tof,
                 r.rmse_m() / self.pcrb_m,
@@ -234,8 +178,8 @@ impl McReport {
             "modes": self.results.iter().map(|r| serde_json::json!({
                 "name": r.name,
                 "mean_m": r.mean_m(),
-                "median_m": r.pct(50.0),
-                "p90_m": r.pct(90.0),
+                "median_m": r.percentile_m(50.0),
+                "p90_m": r.percentile_m(90.0),
                 "rmse_m": r.rmse_m(),
                 "ratio_to_tof": r.mean_m() / tof,
                 "rmse_over_pcrb": r.rmse_m() / self.pcrb_m,
