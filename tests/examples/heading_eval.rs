@@ -51,9 +51,7 @@ fn main() {
         "{:<26} {:>5} {:>8} {:>10} {:>9} {:>10}",
         "walk", "steps", "at step", "at strike", "mid-step", "mean over"
     );
-    for r in
-        tofu_tests::heading_eval::step_bearing_timing(&tofu_tests::heading_eval::load_ilc_walks())
-    {
+    for r in tofu_tests::heading_eval::step_bearing_timing(&tofu_tests::ilc::load_walks()) {
         println!(
             "{:<26} {:>5} {:>8.1} {:>10.1} {:>9.1} {:>10.1}",
             r.name,

@@ -7,7 +7,7 @@ use tofu_core::tracker::TrackerConfig;
 use tofu_core::Site;
 
 fn main() {
-    let walks = tofu_tests::heading_eval::load_ilc_walks();
+    let walks = tofu_tests::ilc::load_walks();
     let site = Site::from_json("{}").unwrap();
     let amp: f64 = std::env::var("AMP")
         .ok()
@@ -29,7 +29,7 @@ fn main() {
             .sum();
         let walked: f64 = steps.iter().map(|s| s.stride_m).sum();
         let f: f64 = steps.iter().map(|s| s.freq_hz).sum::<f64>() / steps.len().max(1) as f64;
-        let off = circular_mean(&heading_offsets_from_truth(ev, &steps))
+        let off = circular_mean(heading_offsets_from_truth(ev, &steps))
             .unwrap_or(f64::NAN)
             .to_degrees();
         let dur = ev.last().unwrap().t;

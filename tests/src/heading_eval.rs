@@ -13,6 +13,7 @@
 //! walk weighs by its straight-walking time.
 
 use tofu_core::angle::{abs_error, wrap_pi};
+use tofu_core::calibrate::gait::circular_mean;
 use tofu_core::pdr::heading::{HeadingConfig, HeadingFilter, HeadingSource};
 use tofu_core::{Event, EventKind};
 
@@ -110,20 +111,6 @@ pub fn walk_errors(name: &str, events: &[Event], cfg: HeadingConfig) -> WalkErro
     out
 }
 
-/// Circular mean of angles (rad): atan2(Σ sin, Σ cos); 0 for no angles.
-pub fn circular_mean(angles: impl Iterator<Item = f64>) -> f64 {
-    let (mut s, mut c) = (0.0, 0.0);
-    for a in angles {
-        s += libm::sin(a);
-        c += libm::cos(a);
-    }
-    if s == 0.0 && c == 0.0 {
-        0.0
-    } else {
-        libm::atan2(s, c)
-    }
-}
-
 /// Mean and 90th percentile (nearest rank) of non-negative errors; (NaN, NaN) when empty.
 pub fn mean_p90(errs: &[f64]) -> (f64, f64) {
     if errs.is_empty() {
@@ -170,7 +157,7 @@ pub fn evaluate(walks: &[WalkErrors]) -> Vec<SourceReport> {
                     .iter()
                     .flat_map(|w| w.errors[k].iter().map(|&(_, e)| e))
             };
-            let raw_offset_rad = circular_mean(all());
+            let raw_offset_rad = circular_mean(all()).unwrap_or(0.0);
             let raw: Vec<f64> = all().map(|e| e.abs()).collect();
             let (raw_mean_rad, raw_p90_rad) = mean_p90(&raw);
             let mut pooled = Vec::new();
@@ -182,7 +169,8 @@ pub fn evaluate(walks: &[WalkErrors]) -> Vec<SourceReport> {
                         .enumerate()
                         .filter(|(j, _)| *j != i)
                         .flat_map(|(_, o)| o.errors[k].iter().map(|&(_, e)| e)),
-                );
+                )
+                .unwrap_or(0.0);
                 let errs: Vec<f64> = w.errors[k]
                     .iter()
                     .map(|&(_, e)| abs_error(e, off))
@@ -200,7 +188,7 @@ pub fn evaluate(walks: &[WalkErrors]) -> Vec<SourceReport> {
                         .filter(|(s, _)| *s == si)
                         .map(|&(_, e)| e)
                         .collect();
-                    let m = circular_mean(e.iter().copied());
+                    let m = circular_mean(e.iter().copied()).unwrap_or(0.0);
                     ss += e.iter().map(|&x| wrap_pi(x - m).powi(2)).sum::<f64>();
                     n += e.len();
                 }
@@ -225,52 +213,9 @@ pub fn evaluate(walks: &[WalkErrors]) -> Vec<SourceReport> {
         .collect()
 }
 
-/// Imports the six ILC walks from the shared data (sorted by file name).
-pub fn load_ilc_walks() -> Vec<(String, Vec<Event>)> {
-    load_ilc_walks_from(&crate::data_dir())
-}
-
-/// The six ILC path files under the data directory `data`, sorted by file name.
-pub fn ilc_walk_paths(data: &std::path::Path) -> Vec<std::path::PathBuf> {
-    let dir = data.join("ilc20-site1-F1").join("path_data_files");
-    let mut paths: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "txt"))
-        .collect();
-    paths.sort();
-    assert_eq!(
-        paths.len(),
-        6,
-        "six ILC walks expected in {}",
-        dir.display()
-    );
-    paths
-}
-
-/// Imports the six ILC walks under the data directory `data` (sorted by file name).
-pub fn load_ilc_walks_from(data: &std::path::Path) -> Vec<(String, Vec<Event>)> {
-    ilc_walk_paths(data)
-        .iter()
-        .map(|p| {
-            let text =
-                std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-            let evs =
-                tofu::import::ilc::import(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-            (
-                p.file_stem()
-                    .unwrap_or_default()
-                    .to_string_lossy()
-                    .into_owned(),
-                evs,
-            )
-        })
-        .collect()
-}
-
 /// Runs the whole evaluation with `cfg` on the ILC walks.
 pub fn evaluate_ilc(cfg: HeadingConfig) -> Vec<SourceReport> {
-    let walks: Vec<WalkErrors> = load_ilc_walks()
+    let walks: Vec<WalkErrors> = crate::ilc::load_walks()
         .iter()
         .map(|(n, evs)| walk_errors(n, evs, cfg))
         .collect();
@@ -319,9 +264,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn circular_mean_wraps() {
-        let m = circular_mean([3.0, -3.0].into_iter());
-        assert!((m.abs() - core::f64::consts::PI).abs() < 1e-9);
+    fn p90_is_the_nearest_rank() {
         assert_eq!(
             mean_p90(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0]),
             (5.5, 9.0)
@@ -424,7 +367,8 @@ pub fn step_bearing_timing(walks: &[(String, Vec<Event>)]) -> Vec<StepBearingTim
                     .iter()
                     .filter(|h| h.0 >= t0 && h.0 <= m.t)
                     .map(|h| h.1),
-            );
+            )
+            .unwrap_or(0.0);
             let k = headings.partition_point(|h| h.0 <= m.t);
             let b_strike = headings.get(k.saturating_sub(1)).map_or(b_at, |h| h.1);
             rows.push([
@@ -437,7 +381,7 @@ pub fn step_bearing_timing(walks: &[(String, Vec<Event>)]) -> Vec<StepBearingTim
         }
         // Each reading about the walk's own mean offset.
         for i in 1..5 {
-            let off = circular_mean(rows.iter().map(|r| r[i]));
+            let off = circular_mean(rows.iter().map(|r| r[i])).unwrap_or(0.0);
             for r in rows.iter_mut() {
                 r[i] = wrap_pi(r[i] - off);
             }

@@ -55,7 +55,7 @@ pub fn calibrate(base: &Site, train: &[&[Event]], cfg: &TrackerConfig) -> Site {
 
 /// Runs the whole evaluation.
 pub fn run(data: &Path) -> Report {
-    let walks = crate::heading_eval::load_ilc_walks_from(data);
+    let walks = crate::ilc::load_walks_from(data);
     let base = Site::from_json(r#"{"name":"ilc20-site1-F1"}"#).unwrap();
     let opts = ReplayOptions::default();
     let mut out = Vec::new();

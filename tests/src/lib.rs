@@ -6,6 +6,7 @@ use std::path::PathBuf;
 pub mod canteen;
 pub mod fusion_oracle;
 pub mod heading_eval;
+pub mod ilc;
 pub mod ilc_pdr;
 pub mod steps_lopo;
 

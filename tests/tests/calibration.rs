@@ -74,7 +74,7 @@ fn calibrate_gait_writes_the_walks_spread() {
     };
     let dir = std::env::temp_dir().join(format!("tofu-calgait-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let names = tofu_tests::heading_eval::ilc_walk_paths(&tofu_tests::data_dir());
+    let names = tofu_tests::ilc::walk_paths(&tofu_tests::data_dir());
     let mut traces = Vec::new();
     for (i, p) in names.iter().take(3).enumerate() {
         let out = dir.join(format!("walk{i}.jsonl"));

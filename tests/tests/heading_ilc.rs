@@ -66,7 +66,7 @@ fn default_source_is_accurate_and_measured_best() {
 /// although the simulator favours the mid-step reading: this guards the choice on real data.
 #[test]
 fn step_bearing_read_at_the_step_fits_real_walks_best() {
-    let walks = tofu_tests::heading_eval::load_ilc_walks();
+    let walks = tofu_tests::ilc::load_walks();
     let r = tofu_tests::heading_eval::step_bearing_timing(&walks);
     let all = r.last().expect("a pooled row");
     assert_eq!(all.name, "all walks");

@@ -80,14 +80,11 @@ pub fn heading_offsets_from_truth(events: &[Event], steps: &[StepMotion]) -> Vec
 }
 
 /// Circular mean of angles, rad (None for no angles).
-pub fn circular_mean(angles: &[f64]) -> Option<f64> {
-    if angles.is_empty() {
-        return None;
-    }
-    let (s, c) = angles.iter().fold((0.0, 0.0), |(s, c), a| {
-        (s + libm::sin(*a), c + libm::cos(*a))
+pub fn circular_mean(angles: impl IntoIterator<Item = f64>) -> Option<f64> {
+    let (s, c, n) = angles.into_iter().fold((0.0, 0.0, 0usize), |(s, c, n), a| {
+        (s + libm::sin(a), c + libm::cos(a), n + 1)
     });
-    Some(libm::atan2(s, c))
+    (n > 0).then(|| libm::atan2(s, c))
 }
 
 /// Which known distances a gait calibration uses.
@@ -150,7 +147,7 @@ pub fn calibrate_walks(
         .iter()
         .flat_map(|s| s.heading_offsets_rad.iter().copied())
         .collect();
-    let heading_offset = circular_mean(&votes)
+    let heading_offset = circular_mean(votes.iter().copied())
         .filter(|_| fit_heading)
         .map(|off| (off, votes.len()));
     let off = heading_offset.map_or(0.0, |(o, _)| o);
@@ -214,7 +211,7 @@ pub fn dead_reckoning_spread(
             kw += known;
             nk += 1;
         }
-        if let Some(m) = circular_mean(&w.heading_offsets_rad) {
+        if let Some(m) = circular_mean(w.heading_offsets_rad.iter().copied()) {
             let b = wrap_pi(m - heading_offset_rad);
             let n = w.heading_offsets_rad.len() as f64;
             h2 += n * b * b;
@@ -715,8 +712,8 @@ mod tests {
 
     #[test]
     fn circular_mean_wraps() {
-        let m = circular_mean(&[3.1, -3.1]).unwrap();
+        let m = circular_mean([3.1, -3.1]).unwrap();
         assert!((m.abs() - core::f64::consts::PI).abs() < 1e-9);
-        assert_eq!(circular_mean(&[]), None);
+        assert_eq!(circular_mean([]), None);
     }
 }
