@@ -8,9 +8,10 @@
 use std::path::Path;
 
 use tofu_core::calibrate::gait::{calibrate_walks, DistanceSources};
-use tofu_core::evaluate::{evaluate, Evaluation};
+use tofu_core::evaluate::{evaluate, truth_positions, Evaluation};
 use tofu_core::replay::{replay, ReplayOptions};
-use tofu_core::tracker::TrackerConfig;
+use tofu_core::site::GaitParams;
+use tofu_core::tracker::{TrackRow, TrackerConfig};
 use tofu_core::{Event, Site};
 
 /// One walk's result.
@@ -39,6 +40,93 @@ pub struct Report {
     pub coverage_cal: f64,
     /// 2-sigma coverage over all uncalibrated track rows.
     pub coverage_raw: f64,
+    /// The best any calibration of the issue's form could do (see [`Hindsight`]).
+    pub hindsight: Hindsight,
+}
+
+/// The pooled end error of the best single gait profile and site heading offset, chosen
+/// with hindsight on all six walks, the scored ones included: the best one calibration of
+/// the floor can do on this data. (Each leave-one-walk-out calibration differs from the
+/// others by one walk, so it is no way to fit each walk on its own.)
+///
+/// With a profile (a, b) and an offset θ, walk w ends at start + R(θ)·(a·F_w + b·U_w),
+/// where U_w = Σ u_i and F_w = Σ f_i·u_i over its steps (u_i the step's unit direction, f_i
+/// its cadence), both read off the uncalibrated replay: there the stride-scale and
+/// heading-bias states stay at zero, so each step's length is the default profile's
+/// exactly and gives f_i back. Grid search, θ in ±30° by 1°, a in −0.2…1 by 0.02, b in
+/// −0.8…0.8 by 0.02.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hindsight {
+    /// Σ end error / Σ distance, %.
+    pub pooled_end_pct: f64,
+    /// Profile slope, m/(step/s).
+    pub slope: f64,
+    /// Profile intercept, m.
+    pub intercept: f64,
+    /// Site heading offset, degrees.
+    pub offset_deg: f64,
+}
+
+/// [`Hindsight`] of the walks' uncalibrated evaluations and replays.
+pub fn hindsight(walks: &[(Vec<Event>, Vec<TrackRow>)], default: GaitParams) -> Hindsight {
+    // Per walk: F, U (site m), truth displacement T (m), truth distance (m).
+    let sums: Vec<([f64; 2], [f64; 2], [f64; 2], f64)> = walks
+        .iter()
+        .filter_map(|(ev, rows)| {
+            let truth = truth_positions(ev);
+            let (first, last) = (truth.first()?, truth.last()?);
+            let scored: Vec<&TrackRow> = rows.iter().filter(|r| r.t <= last.0).collect();
+            let (mut f, mut u) = ([0.0; 2], [0.0; 2]);
+            for w in scored.windows(2) {
+                let (dx, dy) = (w[1].x - w[0].x, w[1].y - w[0].y);
+                let len = (dx * dx + dy * dy).sqrt();
+                if len < 1e-9 {
+                    continue;
+                }
+                let cadence = (len - default.intercept) / default.slope;
+                f = [f[0] + cadence * dx / len, f[1] + cadence * dy / len];
+                u = [u[0] + dx / len, u[1] + dy / len];
+            }
+            let dist: f64 = truth
+                .windows(2)
+                .map(|p| ((p[1].1 - p[0].1).powi(2) + (p[1].2 - p[0].2).powi(2)).sqrt())
+                .sum();
+            Some((f, u, [last.1 - first.1, last.2 - first.2], dist))
+        })
+        .collect();
+    let total_m: f64 = sums.iter().map(|w| w.3).sum();
+    let end_sum = |a: f64, b: f64, theta: f64| -> f64 {
+        let (sn, cs) = (libm::sin(theta), libm::cos(theta));
+        sums.iter()
+            .map(|(f, u, t, _)| {
+                let d = [a * f[0] + b * u[0], a * f[1] + b * u[1]];
+                // Bearings are clockwise from +y: rotating by θ maps (x, y) to
+                // (x·cos θ + y·sin θ, −x·sin θ + y·cos θ).
+                let p = [cs * d[0] + sn * d[1], -sn * d[0] + cs * d[1]];
+                ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2)).sqrt()
+            })
+            .sum()
+    };
+    let mut best = (f64::INFINITY, 0.0, 0.0, 0.0);
+    for th in -30..=30 {
+        let theta = f64::from(th).to_radians();
+        for ia in -10..=50 {
+            let a = 0.02 * f64::from(ia);
+            for ib in -40..=40 {
+                let b = 0.02 * f64::from(ib);
+                let e = end_sum(a, b, theta);
+                if e < best.0 {
+                    best = (e, a, b, f64::from(th));
+                }
+            }
+        }
+    }
+    Hindsight {
+        pooled_end_pct: 100.0 * best.0 / total_m.max(1e-9),
+        slope: best.1,
+        intercept: best.2,
+        offset_deg: best.3,
+    }
 }
 
 /// Calibrates gait, heading offset and the dead reckoning's spread on `train` walks,
@@ -59,8 +147,11 @@ pub fn run(data: &Path) -> Report {
     let base = Site::from_json(r#"{"name":"ilc20-site1-F1"}"#).unwrap();
     let opts = ReplayOptions::default();
     let mut out = Vec::new();
+    let mut raw_tracks = Vec::new();
     for (i, (name, ev)) in walks.iter().enumerate() {
-        let raw = evaluate(ev, &replay(ev, &base, &opts).unwrap().rows);
+        let rows = replay(ev, &base, &opts).unwrap().rows;
+        let raw = evaluate(ev, &rows);
+        raw_tracks.push((ev.clone(), rows));
         let train: Vec<&[Event]> = walks
             .iter()
             .enumerate()
@@ -94,6 +185,7 @@ pub fn run(data: &Path) -> Report {
         pooled_end_pct_cal: pooled(&|w| &w.cal),
         coverage_cal: coverage(&|w| &w.cal),
         coverage_raw: coverage(&|w| &w.raw),
+        hindsight: hindsight(&raw_tracks, base.gait),
         walks: out,
     }
 }
@@ -136,5 +228,50 @@ pub fn table(r: &Report) -> String {
         r.coverage_cal * rows as f64,
         rows
     ));
+    let h = r.hindsight;
+    s.push_str(&format!(
+        "best single profile and heading offset for the floor, chosen with hindsight on all six \
+         walks (scored ones included): pooled end error {:.1} % (slope {:.2}, intercept {:+.2}, \
+         offset {:+.0}°)\n",
+        h.pooled_end_pct, h.slope, h.intercept, h.offset_deg
+    ));
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tofu_core::tracker::Source;
+    use tofu_core::EventKind;
+
+    /// Ten steps north at 2 steps/s under the default profile (0.9541 m each); the truth
+    /// walked 8 m at 20° east of north, i.e. a profile with 2a + b = 0.8 and a 20° offset.
+    #[test]
+    fn hindsight_finds_the_profile_and_offset_of_a_consistent_walk() {
+        let g = GaitParams::default();
+        let stride = g.slope * 2.0 + g.intercept;
+        let row = |i: usize| TrackRow {
+            t: 0.5 * i as f64,
+            x: 0.0,
+            y: stride * i as f64,
+            cov_xx: 1.0,
+            cov_xy: 0.0,
+            cov_yy: 1.0,
+            source: if i == 0 { Source::Init } else { Source::Step },
+            steps: i as u64,
+        };
+        let rows: Vec<TrackRow> = (0..=10).map(row).collect();
+        let truth = |t: f64, d: f64| Event {
+            t,
+            kind: EventKind::TruthPosition {
+                x: d * 20f64.to_radians().sin(),
+                y: d * 20f64.to_radians().cos(),
+            },
+        };
+        let ev = vec![truth(0.0, 0.0), truth(5.0, 8.0)];
+        let h = hindsight(&[(ev, rows)], g);
+        assert!(h.pooled_end_pct < 0.5, "{h:?}");
+        assert!((2.0 * h.slope + h.intercept - 0.8).abs() < 0.02, "{h:?}");
+        assert!((h.offset_deg.abs() - 20.0).abs() < 1e-9, "{h:?}");
+    }
 }
