@@ -7,6 +7,7 @@
 
 use std::path::Path;
 
+use tofu_core::angle::wrap_pi;
 use tofu_core::calibrate::gait::{calibrate_walks, DistanceSources};
 use tofu_core::evaluate::{evaluate, truth_positions, Evaluation};
 use tofu_core::replay::{replay, ReplayOptions};
@@ -55,7 +56,7 @@ pub struct Report {
 /// heading-bias states stay at zero, so each step's length is the default profile's
 /// exactly and gives f_i back. Grid search, θ in ±30° by 1°, a in −0.2…1 by 0.02, b in
 /// −0.8…0.8 by 0.02.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Hindsight {
     /// Σ end error / Σ distance, %.
     pub pooled_end_pct: f64,
@@ -65,6 +66,9 @@ pub struct Hindsight {
     pub intercept: f64,
     /// Site heading offset, degrees.
     pub offset_deg: f64,
+    /// Per walk, what it alone would need: the scale of the default profile's end
+    /// displacement, |T|/|D|, and the offset between their bearings, degrees.
+    pub per_walk: Vec<(f64, f64)>,
 }
 
 /// [`Hindsight`] of the walks' uncalibrated evaluations and replays.
@@ -121,11 +125,24 @@ pub fn hindsight(walks: &[(Vec<Event>, Vec<TrackRow>)], default: GaitParams) -> 
             }
         }
     }
+    let per_walk = sums
+        .iter()
+        .map(|(f, u, t, _)| {
+            let d = [
+                default.slope * f[0] + default.intercept * u[0],
+                default.slope * f[1] + default.intercept * u[1],
+            ];
+            let scale = t[0].hypot(t[1]) / d[0].hypot(d[1]).max(1e-9);
+            let off = wrap_pi(libm::atan2(d[0], d[1]) - libm::atan2(t[0], t[1]));
+            (scale, off.to_degrees())
+        })
+        .collect();
     Hindsight {
         pooled_end_pct: 100.0 * best.0 / total_m.max(1e-9),
         slope: best.1,
         intercept: best.2,
         offset_deg: best.3,
+        per_walk,
     }
 }
 
@@ -228,12 +245,21 @@ pub fn table(r: &Report) -> String {
         r.coverage_cal * rows as f64,
         rows
     ));
-    let h = r.hindsight;
+    let h = &r.hindsight;
     s.push_str(&format!(
         "best single profile and heading offset for the floor, chosen with hindsight on all six \
          walks (scored ones included): pooled end error {:.1} % (slope {:.2}, intercept {:+.2}, \
          offset {:+.0}°)\n",
         h.pooled_end_pct, h.slope, h.intercept, h.offset_deg
+    ));
+    s.push_str(&format!(
+        "what each walk alone would need (scale of the default profile's end displacement, \
+         offset): {}\n",
+        h.per_walk
+            .iter()
+            .map(|(k, o)| format!("{k:.2} {o:+.0}°"))
+            .collect::<Vec<_>>()
+            .join(", ")
     ));
     s
 }
