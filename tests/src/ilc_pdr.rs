@@ -74,7 +74,8 @@ pub struct Hindsight {
 /// [`Hindsight`] of the walks' uncalibrated evaluations and replays.
 pub fn hindsight(walks: &[(Vec<Event>, Vec<TrackRow>)], default: GaitParams) -> Hindsight {
     // Per walk: F, U (site m), truth displacement T (m), truth distance (m).
-    let sums: Vec<([f64; 2], [f64; 2], [f64; 2], f64)> = walks
+    type Sums = ([f64; 2], [f64; 2], [f64; 2], f64);
+    let sums: Vec<Sums> = walks
         .iter()
         .filter_map(|(ev, rows)| {
             let truth = truth_positions(ev);
