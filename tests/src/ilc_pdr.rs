@@ -60,6 +60,8 @@ pub struct Report {
 pub struct Hindsight {
     /// Σ end error / Σ distance, %.
     pub pooled_end_pct: f64,
+    /// The same for the best profile alone, had every step its true heading, %.
+    pub pooled_end_pct_true_heading: f64,
     /// Profile slope, m/(step/s).
     pub slope: f64,
     /// Profile intercept, m.
@@ -71,55 +73,83 @@ pub struct Hindsight {
     pub per_walk: Vec<(f64, f64)>,
 }
 
+/// What [`hindsight`] needs of one walk: F = Σ f_i·u_i and U = Σ u_i (site m), Σ f_i, the
+/// step count, the truth displacement T (m) and the truth path length (m).
+struct WalkSums {
+    f: [f64; 2],
+    u: [f64; 2],
+    sum_f: f64,
+    steps: f64,
+    t: [f64; 2],
+    dist_m: f64,
+}
+
 /// [`Hindsight`] of the walks' uncalibrated evaluations and replays.
 pub fn hindsight(walks: &[(Vec<Event>, Vec<TrackRow>)], default: GaitParams) -> Hindsight {
-    // Per walk: F, U (site m), truth displacement T (m), truth distance (m).
-    type Sums = ([f64; 2], [f64; 2], [f64; 2], f64);
-    let sums: Vec<Sums> = walks
+    let sums: Vec<WalkSums> = walks
         .iter()
         .filter_map(|(ev, rows)| {
             let truth = truth_positions(ev);
             let (first, last) = (truth.first()?, truth.last()?);
             let scored: Vec<&TrackRow> = rows.iter().filter(|r| r.t <= last.0).collect();
-            let (mut f, mut u) = ([0.0; 2], [0.0; 2]);
-            for w in scored.windows(2) {
-                let (dx, dy) = (w[1].x - w[0].x, w[1].y - w[0].y);
+            let mut w = WalkSums {
+                f: [0.0; 2],
+                u: [0.0; 2],
+                sum_f: 0.0,
+                steps: 0.0,
+                t: [last.1 - first.1, last.2 - first.2],
+                dist_m: truth
+                    .windows(2)
+                    .map(|p| ((p[1].1 - p[0].1).powi(2) + (p[1].2 - p[0].2).powi(2)).sqrt())
+                    .sum(),
+            };
+            for r in scored.windows(2) {
+                let (dx, dy) = (r[1].x - r[0].x, r[1].y - r[0].y);
                 let len = (dx * dx + dy * dy).sqrt();
                 if len < 1e-9 {
                     continue;
                 }
                 let cadence = (len - default.intercept) / default.slope;
-                f = [f[0] + cadence * dx / len, f[1] + cadence * dy / len];
-                u = [u[0] + dx / len, u[1] + dy / len];
+                w.f = [w.f[0] + cadence * dx / len, w.f[1] + cadence * dy / len];
+                w.u = [w.u[0] + dx / len, w.u[1] + dy / len];
+                w.sum_f += cadence;
+                w.steps += 1.0;
             }
-            let dist: f64 = truth
-                .windows(2)
-                .map(|p| ((p[1].1 - p[0].1).powi(2) + (p[1].2 - p[0].2).powi(2)).sqrt())
-                .sum();
-            Some((f, u, [last.1 - first.1, last.2 - first.2], dist))
+            Some(w)
         })
         .collect();
-    let total_m: f64 = sums.iter().map(|w| w.3).sum();
+    let total_m: f64 = sums.iter().map(|w| w.dist_m).sum();
     let end_sum = |a: f64, b: f64, theta: f64| -> f64 {
         let (sn, cs) = (libm::sin(theta), libm::cos(theta));
         sums.iter()
-            .map(|(f, u, t, _)| {
-                let d = [a * f[0] + b * u[0], a * f[1] + b * u[1]];
+            .map(|w| {
+                let d = [a * w.f[0] + b * w.u[0], a * w.f[1] + b * w.u[1]];
                 // Bearings are clockwise from +y: rotating by θ maps (x, y) to
                 // (x·cos θ + y·sin θ, −x·sin θ + y·cos θ).
                 let p = [cs * d[0] + sn * d[1], -sn * d[0] + cs * d[1]];
-                ((p[0] - t[0]).powi(2) + (p[1] - t[1]).powi(2)).sqrt()
+                ((p[0] - w.t[0]).powi(2) + (p[1] - w.t[1]).powi(2)).sqrt()
+            })
+            .sum()
+    };
+    // With every step's heading perfect, the walk is the truth path scaled by walked ÷
+    // truth length, so it ends |walked/dist − 1|·|T| off.
+    let end_sum_true_heading = |a: f64, b: f64| -> f64 {
+        sums.iter()
+            .map(|w| {
+                ((a * w.sum_f + b * w.steps) / w.dist_m.max(1e-9) - 1.0).abs()
+                    * w.t[0].hypot(w.t[1])
             })
             .sum()
     };
     let mut best = (f64::INFINITY, 0.0, 0.0, 0.0);
-    for th in -30..=30 {
-        let theta = f64::from(th).to_radians();
-        for ia in -10..=50 {
-            let a = 0.02 * f64::from(ia);
-            for ib in -40..=40 {
-                let b = 0.02 * f64::from(ib);
-                let e = end_sum(a, b, theta);
+    let mut best_true_heading = f64::INFINITY;
+    for ia in -10..=50 {
+        let a = 0.02 * f64::from(ia);
+        for ib in -40..=40 {
+            let b = 0.02 * f64::from(ib);
+            best_true_heading = best_true_heading.min(end_sum_true_heading(a, b));
+            for th in -30..=30 {
+                let e = end_sum(a, b, f64::from(th).to_radians());
                 if e < best.0 {
                     best = (e, a, b, f64::from(th));
                 }
@@ -128,18 +158,19 @@ pub fn hindsight(walks: &[(Vec<Event>, Vec<TrackRow>)], default: GaitParams) -> 
     }
     let per_walk = sums
         .iter()
-        .map(|(f, u, t, _)| {
+        .map(|w| {
             let d = [
-                default.slope * f[0] + default.intercept * u[0],
-                default.slope * f[1] + default.intercept * u[1],
+                default.slope * w.f[0] + default.intercept * w.u[0],
+                default.slope * w.f[1] + default.intercept * w.u[1],
             ];
-            let scale = t[0].hypot(t[1]) / d[0].hypot(d[1]).max(1e-9);
-            let off = wrap_pi(libm::atan2(d[0], d[1]) - libm::atan2(t[0], t[1]));
+            let scale = w.t[0].hypot(w.t[1]) / d[0].hypot(d[1]).max(1e-9);
+            let off = wrap_pi(libm::atan2(d[0], d[1]) - libm::atan2(w.t[0], w.t[1]));
             (scale, off.to_degrees())
         })
         .collect();
     Hindsight {
         pooled_end_pct: 100.0 * best.0 / total_m.max(1e-9),
+        pooled_end_pct_true_heading: 100.0 * best_true_heading / total_m.max(1e-9),
         slope: best.1,
         intercept: best.2,
         offset_deg: best.3,
@@ -252,6 +283,10 @@ pub fn table(r: &Report) -> String {
          walks (scored ones included): pooled end error {:.1} % (slope {:.2}, intercept {:+.2}, \
          offset {:+.0}°)\n",
         h.pooled_end_pct, h.slope, h.intercept, h.offset_deg
+    ));
+    s.push_str(&format!(
+        "the same with every step's heading true (the profile alone): {:.1} %\n",
+        h.pooled_end_pct_true_heading
     ));
     s.push_str(&format!(
         "what each walk alone would need (scale of the default profile's end displacement, \
