@@ -72,11 +72,18 @@ export class MapView {
       const [x, y] = this.toCanvas(fp.origin_x_m, fp.origin_y_m + fp.height_m);
       g.drawImage(this.image, x, y, fp.width_m * s, fp.height_m * s);
     }
-    // 1 m grid.
+    // 1 m grid over the whole canvas (the site box is centred, the canvas may be wider).
     g.strokeStyle = '#eef'; g.lineWidth = px;
-    const b = this.box;
-    for (let x = Math.ceil(b.x0); x <= b.x1; x++) { const [cx] = this.toCanvas(x, 0); g.beginPath(); g.moveTo(cx, 0); g.lineTo(cx, this.canvas.height); g.stroke(); }
-    for (let y = Math.ceil(b.y0); y <= b.y1; y++) { const [, cy] = this.toCanvas(0, y); g.beginPath(); g.moveTo(0, cy); g.lineTo(this.canvas.width, cy); g.stroke(); }
+    const W = this.canvas.width, H = this.canvas.height;
+    const vx0 = -this.ox / s, vx1 = (W - this.ox) / s, vy0 = (this.oy - H) / s, vy1 = this.oy / s;
+    for (let x = Math.ceil(vx0); x <= vx1; x++) { const [cx] = this.toCanvas(x, 0); g.beginPath(); g.moveTo(cx, 0); g.lineTo(cx, H); g.stroke(); }
+    for (let y = Math.ceil(vy0); y <= vy1; y++) { const [, cy] = this.toCanvas(0, y); g.beginPath(); g.moveTo(0, cy); g.lineTo(W, cy); g.stroke(); }
+    // Scale bar, bottom left: the largest of 1, 2, 5, 10, 20, 50 m that fits in a fifth of the width.
+    const bar = [50, 20, 10, 5, 2, 1].find((m) => m * s <= W / 5) || 1;
+    const bx = 10 * px, by = H - 10 * px;
+    g.strokeStyle = '#334'; g.lineWidth = 2 * px; g.beginPath();
+    g.moveTo(bx, by - 4 * px); g.lineTo(bx, by); g.lineTo(bx + bar * s, by); g.lineTo(bx + bar * s, by - 4 * px); g.stroke();
+    g.fillStyle = '#334'; g.font = `${11 * px}px system-ui, sans-serif`; g.fillText(`${bar} m`, bx + 4 * px, by - 5 * px);
     // Anchors: triangles with their id.
     g.font = `${11 * px}px system-ui, sans-serif`;
     for (const a of this.site.anchors || []) {
