@@ -650,6 +650,51 @@ mod tests {
         assert!((c.estimate().unwrap().x - ea.x).amax() > 0.1);
     }
 
+    /// Between inputs the position walk follows what the user does: the walking one while
+    /// steps come (the step in progress), the slow one once they stop and the accelerometer
+    /// is quiet, the shuffling one when it is not.
+    #[test]
+    fn position_walk_follows_walking_still_and_shuffling() {
+        let site = Site::from_json("{}").unwrap();
+        let cfg = TrackerConfig::default();
+        let noise = cfg.noise;
+        let mut tr = Tracker::new(&site, cfg);
+        tr.init(0.0, 0.0, 0.0, 0.3);
+        let pos_var = |tr: &Tracker| tr.estimate().unwrap().p[(0, 0)];
+        // Walking: steps every 0.5 s (no heading yet, so each step adds stride² too).
+        for k in 1..=4 {
+            tr.platform_step(0.5 * f64::from(k));
+        }
+        let (v0, t0) = (pos_var(&tr), tr.t_filter);
+        tr.gyro(2.4, [0.0; 3]);
+        let walking = pos_var(&tr) - v0;
+        let q_walk = noise.pos_walk_walking_m_per_sqrt_s.powi(2) * (2.4 - t0);
+        assert!((walking - q_walk).abs() < 1e-12, "{walking} vs {q_walk}");
+        // Standing still, quiet accelerometer, 3 s after the last step.
+        for k in 0..=100 {
+            tr.accel(5.0 + 0.01 * f64::from(k), [0.0, 0.0, 9.81]);
+        }
+        let (v1, t1) = (pos_var(&tr), tr.t_filter);
+        tr.accel(6.5, [0.0, 0.0, 9.81]);
+        let still = pos_var(&tr) - v1;
+        let q_still = noise.pos_walk_still_m_per_sqrt_s.powi(2) * (6.5 - t1);
+        assert!((still - q_still).abs() < 1e-12, "{still} vs {q_still}");
+        assert!(noise.pos_walk_walking_m_per_sqrt_s > noise.pos_walk_still_m_per_sqrt_s);
+        // Shuffling: a moving accelerometer without steps.
+        for k in 0..=200 {
+            let t = 7.0 + 0.01 * f64::from(k);
+            tr.accel(t, [0.0, 0.0, 9.81 + libm::sin(60.0 * t)]);
+        }
+        let (v2, t2) = (pos_var(&tr), tr.t_filter);
+        tr.accel(9.5, [0.0, 0.0, 9.81 + libm::sin(60.0 * 9.5)]);
+        let shuffling = pos_var(&tr) - v2;
+        let q_move = noise.pos_walk_moving_m_per_sqrt_s.powi(2) * (9.5 - t2);
+        assert!(
+            (shuffling - q_move).abs() < 1e-12,
+            "{shuffling} vs {q_move}"
+        );
+    }
+
     #[test]
     fn last_step_is_reported_with_or_without_a_position() {
         let site = Site::from_json("{}").unwrap();
