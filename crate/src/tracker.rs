@@ -247,8 +247,8 @@ impl Tracker {
             .is_none_or(|ts| t - ts >= self.cfg.still_after_s)
     }
 
-    /// What the user is doing at `t`: walking while steps come, else still or shuffling by
-    /// the accelerometer.
+    /// What the user is doing at `t`: walking while steps come (until `still_after_s` after
+    /// the last one), else still or shuffling by the accelerometer.
     fn motion(&self, t: f64) -> Motion {
         if !self.not_walking(t) {
             Motion::Walking
@@ -656,7 +656,11 @@ mod tests {
     #[test]
     fn position_walk_follows_walking_still_and_shuffling() {
         let site = Site::from_json("{}").unwrap();
-        let cfg = TrackerConfig::default();
+        let mut cfg = TrackerConfig::default();
+        // Three different walks, so that each check can tell which one applied.
+        cfg.noise.pos_walk_still_m_per_sqrt_s = 0.1;
+        cfg.noise.pos_walk_walking_m_per_sqrt_s = 0.3;
+        cfg.noise.pos_walk_moving_m_per_sqrt_s = 0.5;
         let noise = cfg.noise;
         let mut tr = Tracker::new(&site, cfg);
         tr.init(0.0, 0.0, 0.0, 0.3);
@@ -679,7 +683,6 @@ mod tests {
         let still = pos_var(&tr) - v1;
         let q_still = noise.pos_walk_still_m_per_sqrt_s.powi(2) * (6.5 - t1);
         assert!((still - q_still).abs() < 1e-12, "{still} vs {q_still}");
-        assert!(noise.pos_walk_walking_m_per_sqrt_s > noise.pos_walk_still_m_per_sqrt_s);
         // Shuffling: a moving accelerometer without steps.
         for k in 0..=200 {
             let t = 7.0 + 0.01 * f64::from(k);

@@ -60,16 +60,20 @@ pub struct Report {
 pub struct Hindsight {
     /// Σ end error / Σ distance, %.
     pub pooled_end_pct: f64,
-    /// The same for the best profile alone, had every step its true heading, %.
+    /// The same for the best profile alone, had every step its true heading, %: a model,
+    /// which takes each walk for its truth path scaled by walked ÷ truth length (one stride
+    /// error along the whole walk), so it ends |walked/dist − 1|·|T| off.
     pub pooled_end_pct_true_heading: f64,
     /// Profile slope, m/(step/s).
     pub slope: f64,
     /// Profile intercept, m.
     pub intercept: f64,
-    /// Site heading offset, degrees.
+    /// Heading offset, degrees: the rotation (clockwise) taking the dead-reckoned end
+    /// displacements onto the truth's.
     pub offset_deg: f64,
     /// Per walk, what it alone would need: the scale of the default profile's end
-    /// displacement, |T|/|D|, and the offset between their bearings, degrees.
+    /// displacement D, |T|/|D|, and the rotation taking D onto T, degrees. Both mix stride
+    /// and heading errors along the walk's turns.
     pub per_walk: Vec<(f64, f64)>,
 }
 
@@ -164,7 +168,8 @@ pub fn hindsight(walks: &[(Vec<Event>, Vec<TrackRow>)], default: GaitParams) -> 
                 default.slope * w.f[1] + default.intercept * w.u[1],
             ];
             let scale = w.t[0].hypot(w.t[1]) / d[0].hypot(d[1]).max(1e-9);
-            let off = wrap_pi(libm::atan2(d[0], d[1]) - libm::atan2(w.t[0], w.t[1]));
+            // The same convention as `offset_deg`: the rotation taking D onto T.
+            let off = wrap_pi(libm::atan2(w.t[0], w.t[1]) - libm::atan2(d[0], d[1]));
             (scale, off.to_degrees())
         })
         .collect();
@@ -334,6 +339,8 @@ mod tests {
         let h = hindsight(&[(ev, rows)], g);
         assert!(h.pooled_end_pct < 0.5, "{h:?}");
         assert!((2.0 * h.slope + h.intercept - 0.8).abs() < 0.02, "{h:?}");
-        assert!((h.offset_deg.abs() - 20.0).abs() < 1e-9, "{h:?}");
+        // Truth at bearing +20° (clockwise from north), the track due north: +20°.
+        assert!((h.offset_deg - 20.0).abs() < 1e-9, "{h:?}");
+        assert!((h.per_walk[0].1 - 20.0).abs() < 1e-6, "{h:?}");
     }
 }

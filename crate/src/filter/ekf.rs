@@ -89,7 +89,7 @@ impl Default for ProcessNoise {
 pub enum Motion {
     /// No step for a while and a quiet accelerometer.
     Still,
-    /// Steps are coming.
+    /// Steps are coming (until `TrackerConfig::still_after_s` after the last one).
     Walking,
     /// No step for a while, but the accelerometer shows motion (a shuffling user).
     Unseen,
