@@ -151,6 +151,14 @@ pub fn truth_positions(events: &[Event]) -> Vec<(f64, f64, f64)> {
         .collect()
 }
 
+/// Length of the polyline through truth positions `(t, x, y)`, m.
+pub fn path_length_m(truth: &[(f64, f64, f64)]) -> f64 {
+    truth
+        .windows(2)
+        .map(|w| ((w[1].1 - w[0].1).powi(2) + (w[1].2 - w[0].2).powi(2)).sqrt())
+        .sum()
+}
+
 /// Truth position at `t` by linear interpolation, inside the truth's time span only.
 pub fn interpolate_truth(truth: &[(f64, f64, f64)], t: f64) -> Option<(f64, f64)> {
     let first = truth.first()?;
@@ -204,10 +212,7 @@ pub fn evaluate(events: &[Event], rows: &[TrackRow]) -> Evaluation {
         ev.max_m = s[s.len() - 1];
         ev.end_m = ev.errors_m[ev.errors_m.len() - 1];
     }
-    ev.distance_m = truth
-        .windows(2)
-        .map(|w| ((w[1].1 - w[0].1).powi(2) + (w[1].2 - w[0].2).powi(2)).sqrt())
-        .sum();
+    ev.distance_m = path_length_m(&truth);
     ev.end_pct_of_distance = if ev.distance_m > 0.0 {
         100.0 * ev.end_m / ev.distance_m
     } else {

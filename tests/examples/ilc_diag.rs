@@ -23,10 +23,7 @@ fn main() {
     for (name, ev) in &walks {
         let steps = steps_of(ev, &site, &cfg);
         let truth = tofu_core::evaluate::truth_positions(ev);
-        let d: f64 = truth
-            .windows(2)
-            .map(|w| ((w[1].1 - w[0].1).powi(2) + (w[1].2 - w[0].2).powi(2)).sqrt())
-            .sum();
+        let d = tofu_core::evaluate::path_length_m(&truth);
         let walked: f64 = steps.iter().map(|s| s.stride_m).sum();
         let f: f64 = steps.iter().map(|s| s.freq_hz).sum::<f64>() / steps.len().max(1) as f64;
         let off = circular_mean(heading_offsets_from_truth(ev, &steps))

@@ -9,7 +9,7 @@ use std::path::Path;
 
 use tofu_core::angle::wrap_pi;
 use tofu_core::calibrate::gait::{calibrate_walks, DistanceSources};
-use tofu_core::evaluate::{evaluate, truth_positions, Evaluation};
+use tofu_core::evaluate::{evaluate, path_length_m, truth_positions, Evaluation};
 use tofu_core::replay::{replay, ReplayOptions};
 use tofu_core::site::GaitParams;
 use tofu_core::tracker::{TrackRow, TrackerConfig};
@@ -89,7 +89,7 @@ struct WalkSums {
 }
 
 /// [`Hindsight`] of the walks' uncalibrated evaluations and replays.
-pub fn hindsight(walks: &[(Vec<Event>, Vec<TrackRow>)], default: GaitParams) -> Hindsight {
+pub fn hindsight(walks: &[(&[Event], Vec<TrackRow>)], default: GaitParams) -> Hindsight {
     let sums: Vec<WalkSums> = walks
         .iter()
         .filter_map(|(ev, rows)| {
@@ -102,10 +102,7 @@ pub fn hindsight(walks: &[(Vec<Event>, Vec<TrackRow>)], default: GaitParams) -> 
                 sum_f: 0.0,
                 steps: 0.0,
                 t: [last.1 - first.1, last.2 - first.2],
-                dist_m: truth
-                    .windows(2)
-                    .map(|p| ((p[1].1 - p[0].1).powi(2) + (p[1].2 - p[0].2).powi(2)).sqrt())
-                    .sum(),
+                dist_m: path_length_m(&truth),
             };
             for r in scored.windows(2) {
                 let (dx, dy) = (r[1].x - r[0].x, r[1].y - r[0].y);
@@ -205,7 +202,7 @@ pub fn run(data: &Path) -> Report {
     for (i, (name, ev)) in walks.iter().enumerate() {
         let rows = replay(ev, &base, &opts).unwrap().rows;
         let raw = evaluate(ev, &rows);
-        raw_tracks.push((ev.clone(), rows));
+        raw_tracks.push((ev.as_slice(), rows));
         let train: Vec<&[Event]> = walks
             .iter()
             .enumerate()
@@ -336,7 +333,7 @@ mod tests {
             },
         };
         let ev = vec![truth(0.0, 0.0), truth(5.0, 8.0)];
-        let h = hindsight(&[(ev, rows)], g);
+        let h = hindsight(&[(ev.as_slice(), rows)], g);
         assert!(h.pooled_end_pct < 0.5, "{h:?}");
         assert!((2.0 * h.slope + h.intercept - 0.8).abs() < 0.02, "{h:?}");
         // Truth at bearing +20° (clockwise from north), the track due north: +20°.
