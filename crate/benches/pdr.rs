@@ -59,13 +59,14 @@ fn bench(c: &mut Criterion) {
     });
     g.finish();
     let noise = ProcessNoise::default();
-    let e0 = Estimate::new(Vector2::new(3.0, 4.0), 1.0, 0.1, 0.1);
+    let e0 = Estimate::new(Vector2::new(3.0, 4.0), 1.0, 0.1, 0.1).with_range_bias_std(0.3);
     let obs = RangeObs {
         anchor_x_m: 0.0,
         anchor_y_m: 0.0,
         dz_m: 1.3,
         distance_m: 5.2,
         std_m: 0.5,
+        bias_slot: Some(0),
     };
     c.bench_function("ekf_range_update", |b| {
         b.iter(|| {

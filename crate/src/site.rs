@@ -109,6 +109,13 @@ impl Anchor {
             .or(self.bias_m)
             .unwrap_or(0.0)
     }
+
+    /// Whether the site file has a range bias for `device` (per device or per anchor): a
+    /// calibrated bias. Without one, the filter estimates the bias as a state
+    /// (`filter::ekf`, range biases).
+    pub fn has_bias_for(&self, device: Option<&str>) -> bool {
+        self.bias_m.is_some() || device.is_some_and(|d| self.bias_by_device_m.contains_key(d))
+    }
 }
 
 /// Raw ToF calibration.

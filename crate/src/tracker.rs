@@ -223,12 +223,15 @@ impl Tracker {
             return None;
         }
         let pos_std_m = pos_std_m.max(1e-3);
-        self.est = Some(Estimate::new(
-            Vector2::new(x, y),
-            pos_std_m,
-            self.cfg.bias_std_rad,
-            self.cfg.scale_std,
-        ));
+        self.est = Some(
+            Estimate::new(
+                Vector2::new(x, y),
+                pos_std_m,
+                self.cfg.bias_std_rad,
+                self.cfg.scale_std,
+            )
+            .with_range_bias_std(self.cfg.noise.range_bias_std_m),
+        );
         self.t_filter = t;
         self.history.clear();
         self.touch(t);
@@ -449,7 +452,7 @@ impl Tracker {
                 e.x[0] = x;
                 e.x[1] = y;
                 for i in 0..2 {
-                    for j in 0..4 {
+                    for j in 0..crate::filter::ekf::N {
                         e.p[(i, j)] = 0.0;
                         e.p[(j, i)] = 0.0;
                     }
@@ -756,6 +759,7 @@ mod tests {
             dz_m: 1.0,
             distance_m: d,
             std_m: 0.4,
+            bias_slot: None,
         };
         // Ranges 0.3 m longer than the estimate predicts when they are measured.
         let near = |tr: &Tracker, ax: f64, ay: f64| {

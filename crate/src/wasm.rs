@@ -232,6 +232,9 @@ struct RangeIn {
     /// When this anchor ranged, s before the response (the server's extension).
     #[serde(default)]
     measured_s_before_response: Option<f64>,
+    /// The anchor's bias is not calibrated (the server's extension; absent: calibrated).
+    #[serde(default)]
+    bias_unknown: bool,
 }
 
 /// Either the 503 body `{"ranges": [...], "measured_s_before_response"}` or the array itself.
@@ -584,6 +587,7 @@ impl WasmTracker {
                     std_m: r.std_m,
                     n_used: 1,
                     n_rejected: 0,
+                    bias_unknown: r.bias_unknown,
                 };
                 anchor_obs(&self.site, &ar, &cfg).map(|o| (t, o))
             })

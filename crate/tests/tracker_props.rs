@@ -106,9 +106,10 @@ proptest! {
         let t_m = km as f64 / 50.0;
         let sxy = rho * (sxx * syy).sqrt();
         let cov = [[sxx, sxy], [sxy, syy]];
-        let obs: Vec<RangeObs> = [(0.0, 10.0), (10.0, 0.0)].iter().map(|&(ax, ay): &(f64, f64)| RangeObs {
+        let obs: Vec<RangeObs> = [(0.0, 10.0), (10.0, 0.0)].iter().enumerate().map(|(j, &(ax, ay)): (usize, &(f64, f64))| RangeObs {
             anchor_x_m: ax, anchor_y_m: ay, dz_m: 1.3,
             distance_m: ((ax - x).powi(2) + (ay - y).powi(2) + 1.69).sqrt(), std_m: 0.5,
+            bias_slot: Some(j),
         }).collect();
         let apply = |tr: &mut Tracker| if ranges { tr.apply_ranges(t_m, &obs); } else { tr.apply_fix(t_m, x, y, cov); };
         let (mut a, mut b) = (mk(), mk());

@@ -26,6 +26,7 @@ fn ranges_of(v: &Value) -> Vec<(AnchorRange, f64)> {
                         std_m: r["std_m"].as_f64()?,
                         n_used: 1,
                         n_rejected: 0,
+                        bias_unknown: r["bias_unknown"].as_bool().unwrap_or(false),
                     };
                     Some((range, r["measured_s_before_response"].as_f64()?))
                 })

@@ -56,13 +56,52 @@ pub fn run_mode_on(
     name: &str,
     opts: &ReplayOptions,
 ) -> ModeResult {
+    run_with_sites(walks, |i| calibrated_site(base, walks, i), name, opts)
+}
+
+/// Runs `mode` on every walk with the site as imported: no range biases calibrated, so the
+/// EKF estimates them as states (`filter::ekf`, range biases). What a user gets before
+/// `tofu calibrate range-bias`.
+pub fn run_mode_uncalibrated(
+    base: &Site,
+    walks: &[(String, Vec<Event>)],
+    name: &str,
+    opts: &ReplayOptions,
+) -> ModeResult {
+    run_with_sites(walks, |_| base.clone(), name, opts)
+}
+
+fn run_with_sites(
+    walks: &[(String, Vec<Event>)],
+    site_for: impl Fn(usize) -> Site,
+    name: &str,
+    opts: &ReplayOptions,
+) -> ModeResult {
     let mut r = ModeResult::new(name);
     for (i, (_, ev)) in walks.iter().enumerate() {
-        let site = calibrated_site(base, walks, i);
-        let out = replay(ev, &site, opts).expect("replay");
+        let out = replay(ev, &site_for(i), opts).expect("replay");
         r.add(evaluate(ev, &out.rows), &out.summary);
     }
     r
+}
+
+/// Without calibrated biases: tof, fused and ondemand with the EKF's range-bias states, and
+/// fused without them (`range_bias_std_m` = 0).
+pub fn uncalibrated(data: &Path, threshold_m: f64) -> Vec<ModeResult> {
+    let (base, walks) = load(data);
+    let o = |mode| ReplayOptions {
+        mode,
+        threshold_m,
+        ..Default::default()
+    };
+    let mut off = o(Mode::Fused);
+    off.tracker.noise.range_bias_std_m = 0.0;
+    vec![
+        run_mode_uncalibrated(&base, &walks, "tof", &o(Mode::Tof)),
+        run_mode_uncalibrated(&base, &walks, "fused (ekf)", &o(Mode::Fused)),
+        run_mode_uncalibrated(&base, &walks, "ondemand (ekf)", &o(Mode::Ondemand)),
+        run_mode_uncalibrated(&base, &walks, "fused, no bias states", &off),
+    ]
 }
 
 /// The standard comparison: tof, fused, ondemand (EKF) and the thesis KF.

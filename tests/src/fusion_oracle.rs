@@ -129,6 +129,7 @@ pub fn prepare(seed: u64) -> Run {
                     dz_m: a.z - PHONE_HEIGHT_M,
                     distance_m: d + RANGE_STD_M * r.normal(),
                     std_m: RANGE_STD_M,
+                    bias_slot: None,
                 },
             ));
         }
@@ -249,6 +250,8 @@ pub fn score(run: &Run, bearing: Bearing, stride: Stride, in_step: InStep) -> (f
         pos_walk_moving_m_per_sqrt_s: 0.0,
         pos_walk_still_m_per_sqrt_s: 0.0,
         pos_walk_walking_m_per_sqrt_s: 0.0,
+        range_bias_std_m: 0.0,
+        range_bias_time_s: 1.0,
     };
     let gates = Gates {
         fix_nis: f64::INFINITY,

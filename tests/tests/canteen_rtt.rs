@@ -5,7 +5,7 @@
 //! The same figures print with `cargo run --release -p tofu-tests --example canteen 0.4`.
 
 use tofu_core::replay::{FilterKind, Mode, ReplayOptions};
-use tofu_tests::canteen::{load, run_mode_on};
+use tofu_tests::canteen::{load, run_mode_on, run_mode_uncalibrated};
 
 #[test]
 fn canteen_targets() {
@@ -56,5 +56,40 @@ fn canteen_targets() {
         ondemand.cycle_fraction() <= 0.25,
         "ondemand used {:.1} % of cycles",
         100.0 * ondemand.cycle_fraction()
+    );
+}
+
+/// Without any calibrated bias (the site as imported; the ranges run +0.9 to +4.4 m long per
+/// access point), the EKF estimates each anchor's bias as a state. It must still beat ranging
+/// alone, and do far better than the same filter taking the biased ranges as they come.
+#[test]
+fn uncalibrated_biases_are_estimated_as_states() {
+    let (base, walks) = load(&tofu_tests::data_dir());
+    let o = |mode| ReplayOptions {
+        mode,
+        threshold_m: 0.4,
+        ..Default::default()
+    };
+    let tof = run_mode_uncalibrated(&base, &walks, "tof", &o(Mode::Tof));
+    let fused = run_mode_uncalibrated(&base, &walks, "fused", &o(Mode::Fused));
+    let mut off = o(Mode::Fused);
+    off.tracker.noise.range_bias_std_m = 0.0;
+    let plain = run_mode_uncalibrated(&base, &walks, "fused, no bias states", &off);
+    eprintln!(
+        "uncalibrated: tof {:.3} m, fused {:.3} m (2σ cover {:.1} %), without bias states {:.3} m",
+        tof.mean_m(),
+        fused.mean_m(),
+        100.0 * fused.coverage_2sigma(),
+        plain.mean_m()
+    );
+    assert!(
+        fused.mean_m() < tof.mean_m(),
+        "fusion must beat ranging alone"
+    );
+    assert!(
+        fused.mean_m() < 0.6 * plain.mean_m(),
+        "the bias states must earn their keep: {:.3} vs {:.3} m",
+        fused.mean_m(),
+        plain.mean_m()
     );
 }

@@ -75,6 +75,70 @@ fn thesis_testbed_monte_carlo_targets() {
     );
 }
 
+/// A random floor of FTM anchors whose biases (0.5–2.5 m) the site file does not have: the
+/// EKF estimates them as states while the walker moves. Measured over seeds 1–20
+/// (`tofu simulate --scenario random-floor-ftm --runs 20`): fused 0.62 m against tof 2.71 m,
+/// 2σ coverage 85 %; without the states (`--range-bias-std-m 0`) fused was 3.62 m, worse
+/// than ranging alone, at 1 % coverage.
+#[test]
+fn uncalibrated_ftm_biases_are_estimated_as_states() {
+    let o = |mode, std_m| {
+        let mut o = ReplayOptions {
+            mode,
+            threshold_m: 1.5,
+            ..Default::default()
+        };
+        o.tracker.noise.range_bias_std_m = std_m;
+        o
+    };
+    let modes = vec![
+        McMode {
+            name: "tof".into(),
+            opts: o(Mode::Tof, 1.5),
+        },
+        McMode {
+            name: "fused".into(),
+            opts: o(Mode::Fused, 1.5),
+        },
+        McMode {
+            name: "fused, no bias states".into(),
+            opts: o(Mode::Fused, 0.0),
+        },
+    ];
+    let rep = run(
+        1,
+        6,
+        Scenario::RandomFloorFtm,
+        &SimOptions::default(),
+        &modes,
+        false,
+    )
+    .unwrap();
+    eprint!("{}", rep.table());
+    let (tof, fused, plain) = (
+        rep.get("tof").unwrap(),
+        rep.get("fused").unwrap(),
+        rep.get("fused, no bias states").unwrap(),
+    );
+    assert!(
+        fused.mean_m() <= 0.4 * tof.mean_m(),
+        "fused {:.3} vs tof {:.3}",
+        fused.mean_m(),
+        tof.mean_m()
+    );
+    assert!(
+        fused.mean_m() <= 0.4 * plain.mean_m(),
+        "fused {:.3} vs without the states {:.3}",
+        fused.mean_m(),
+        plain.mean_m()
+    );
+    assert!(
+        (0.7..=0.97).contains(&fused.coverage_2sigma()),
+        "fused 2-sigma coverage {:.1} %",
+        100.0 * fused.coverage_2sigma()
+    );
+}
+
 /// The posterior CRB is a valid and attainable bound for the core's EKF: fed what the bound
 /// assumes is known (true step bearings and strides, the true part of the stride in
 /// progress, noise = injected noise; `tests/src/fusion_oracle.rs`), the filter's RMSE lands

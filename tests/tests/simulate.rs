@@ -415,6 +415,7 @@ fn cli_writes_both_files() {
         out: Some(trace.clone()),
         runs: None,
         threshold_m: 1.5,
+        range_bias_std_m: 1.5,
         ecdf_png: None,
         json: false,
     })

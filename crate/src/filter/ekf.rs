@@ -1,7 +1,10 @@
-//! The tracker's extended Kalman filter: position, heading bias and stride scale.
+//! The tracker's extended Kalman filter: position, heading bias, stride scale and a range
+//! bias per anchor.
 //!
-//! State `x = [p_x, p_y, b, k]ᵀ`: position in the site frame (m), heading bias b (rad,
-//! measured − true bearing) and stride scale error k (true stride = (1 + k)·profile stride).
+//! State `x = [p_x, p_y, b, k, β_1 … β_M]ᵀ`: position in the site frame (m), heading bias b
+//! (rad, measured − true bearing), stride scale error k (true stride = (1 + k)·profile
+//! stride) and the range error β_j of the anchor in bias slot j (m, measured − true range,
+//! what is left after the calibrated `bias_m`; M = [`MAX_RANGE_BIASES`]).
 //! Heading error is mostly a bias (magnetic disturbances, the phone held at an angle), and
 //! stride error mostly a scale (an uncalibrated gait profile is 20–30 % long, thesis §4.1),
 //! so both are states: their uncertainty makes the position covariance grow with distance,
@@ -14,23 +17,55 @@
 //! (u along the step, n across it; DESIGN.md, "Kalman filter"), plus slow random walks of
 //! b and k. Between steps, a position random walk of spectral density q (m²/s) stands for
 //! motion the step detector does not see.
+//!
+//! Range biases (state augmentation for coloured measurement noise, Bryson & Henrikson,
+//! "Estimation using sampled data containing sequentially correlated noise", J. Spacecraft
+//! 5(6), 1968): on the real RTT walks the range error of an anchor persists for seconds
+//! (multipath changes slowly while the user moves slowly), so ranges are not independent and
+//! a filter that treats them so averages the error down and claims too small a covariance.
+//! Each β_j is a first-order Gauss–Markov process, β' = φ·β + w, φ = e^{−Δt/τ},
+//! Var w = σ_β²·(1 − φ²) (stationary variance σ_β², correlation time τ), and a range of the
+//! anchor in slot j measures h(x) = |p − a| + β_j. With σ_β = 0 the slots stay at zero with
+//! zero covariance and the filter is the plain 4-state one.
 
-use nalgebra::{Matrix2, Matrix4, Vector2, Vector4};
+use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 
+/// Anchors with a range-bias state (the first ones of the site; later anchors' ranges are
+/// fused with white noise only).
+pub const MAX_RANGE_BIASES: usize = 8;
 /// Number of states.
-pub const N: usize = 4;
+pub const N: usize = 4 + MAX_RANGE_BIASES;
 /// Index of the heading bias state.
 pub const IDX_BIAS: usize = 2;
 /// Index of the stride scale state.
 pub const IDX_SCALE: usize = 3;
+/// Index of the first range-bias state.
+pub const IDX_RANGE_BIAS: usize = 4;
+
+/// State vector.
+pub type StateVec = SVector<f64, N>;
+/// State covariance.
+pub type StateCov = SMatrix<f64, N, N>;
+
+/// Default stationary 1-sigma of the range-bias states, m. The states are used only for
+/// anchors whose bias the site file does not have (`bias_m`, `bias_by_device_m`): Android
+/// RTT / 802.11mc ranges run +0.5 to +2.5 m long per access point and phone (the shared
+/// canteen walks: +0.9 to +2.5 m for one phone, more for the other; the simulator draws
+/// U(0.5, 2.5) m), so a zero-mean prior of 1.5 m covers them.
+pub const RANGE_BIAS_STD_M: f64 = 1.5;
+/// Default correlation time of the range-bias states, s: an access point's offset comes
+/// from its chipset and antenna path, so it is nearly constant; 1000 s lets it drift by
+/// ≈ 0.07 m/√s (σ·√(2/τ)).
+pub const RANGE_BIAS_TIME_S: f64 = 1000.0;
 
 /// Filter state and covariance, as a value (adskalman's `StateAndCovariance`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
-    /// `[p_x (m), p_y (m), b (rad), k (1)]`.
-    pub x: Vector4<f64>,
-    /// Covariance of `x`, 4×4, symmetric positive definite.
-    pub p: Matrix4<f64>,
+    /// `[p_x (m), p_y (m), b (rad), k (1), β_1 (m) … β_M (m)]`.
+    pub x: StateVec,
+    /// Covariance of `x`, N×N, symmetric positive semi-definite (positive definite on the
+    /// states in use).
+    pub p: StateCov,
 }
 
 /// Process-noise parameters. Every standard deviation is a 1-sigma, named by unit.
@@ -53,6 +88,10 @@ pub struct ProcessNoise {
     pub pos_walk_walking_m_per_sqrt_s: f64,
     /// Position random walk while standing still, m/√s.
     pub pos_walk_still_m_per_sqrt_s: f64,
+    /// Stationary 1-sigma of each anchor's range bias state, m (0: no range-bias states).
+    pub range_bias_std_m: f64,
+    /// Correlation time of the range bias states, s.
+    pub range_bias_time_s: f64,
 }
 
 impl Default for ProcessNoise {
@@ -80,6 +119,8 @@ impl Default for ProcessNoise {
             // is judged from a quiet accelerometer, which a slow shuffle (the canteen
             // walker, ~0.05 m/s) also gives: 0.1 m/√s ≈ 1 m after 100 s.
             pos_walk_still_m_per_sqrt_s: 0.1,
+            range_bias_std_m: RANGE_BIAS_STD_M,
+            range_bias_time_s: RANGE_BIAS_TIME_S,
         }
     }
 }
@@ -108,17 +149,49 @@ impl ProcessNoise {
 
 impl Estimate {
     /// An estimate at `pos` with position std `pos_std_m`, heading-bias std `bias_std_rad`
-    /// and stride-scale std `scale_std`.
+    /// and stride-scale std `scale_std`; the range-bias states are off (zero, with zero
+    /// covariance) until [`with_range_bias_std`](Self::with_range_bias_std).
     pub fn new(pos: Vector2<f64>, pos_std_m: f64, bias_std_rad: f64, scale_std: f64) -> Self {
-        let p = Matrix4::from_diagonal(&Vector4::new(
-            pos_std_m * pos_std_m,
-            pos_std_m * pos_std_m,
-            bias_std_rad * bias_std_rad,
-            scale_std * scale_std,
-        ));
-        Self {
-            x: Vector4::new(pos.x, pos.y, 0.0, 0.0),
-            p,
+        let mut p = StateCov::zeros();
+        p.fixed_view_mut::<4, 4>(0, 0)
+            .copy_from(&Matrix4::from_diagonal(&Vector4::new(
+                pos_std_m * pos_std_m,
+                pos_std_m * pos_std_m,
+                bias_std_rad * bias_std_rad,
+                scale_std * scale_std,
+            )));
+        let mut x = StateVec::zeros();
+        x[0] = pos.x;
+        x[1] = pos.y;
+        Self { x, p }
+    }
+
+    /// Starts every range-bias state at zero with its stationary variance `std_m`² (the
+    /// anchors' calibrated biases are already removed; what is left is unknown).
+    pub fn with_range_bias_std(mut self, std_m: f64) -> Self {
+        let var = if std_m.is_finite() {
+            std_m * std_m
+        } else {
+            0.0
+        };
+        for j in 0..MAX_RANGE_BIASES {
+            let i = IDX_RANGE_BIAS + j;
+            self.x[i] = 0.0;
+            for c in 0..N {
+                self.p[(i, c)] = 0.0;
+                self.p[(c, i)] = 0.0;
+            }
+            self.p[(i, i)] = var;
+        }
+        self
+    }
+
+    /// Range-bias state of slot `j`, m (0 for a slot out of range).
+    pub fn range_bias_m(&self, j: usize) -> f64 {
+        if j < MAX_RANGE_BIASES {
+            self.x[IDX_RANGE_BIAS + j]
+        } else {
+            0.0
         }
     }
 
@@ -156,7 +229,9 @@ impl Estimate {
         // f(x): p' = p + (1+k)·s·[sin ψ, cos ψ]
         self.x[0] += s_true * sn;
         self.x[1] += s_true * cs;
-        // F = ∂f/∂x; ∂p'/∂b = (1+k)·s·[−cos ψ, sin ψ], ∂p'/∂k = s·[sin ψ, cos ψ]
+        // F = ∂f/∂x; ∂p'/∂b = (1+k)·s·[−cos ψ, sin ψ], ∂p'/∂k = s·[sin ψ, cos ψ]; the
+        // range biases do not move with a step, so F = diag(F₄, I) and only the first four
+        // rows and columns of P change.
         #[rustfmt::skip]
         let f = Matrix4::new(
             1.0, 0.0, -s_true * cs, stride_m * sn,
@@ -174,14 +249,29 @@ impl Estimate {
         q.fixed_view_mut::<2, 2>(0, 0).copy_from(&q2);
         // Bias random walk over the distance of this step.
         q[(IDX_BIAS, IDX_BIAS)] = noise.bias_walk_rad_per_sqrt_m.powi(2) * s_true;
-        // P' = F P Fᵀ + Q
-        self.p = f * self.p * f.transpose() + q;
+        // P' = F P Fᵀ + Q, by blocks: P₁₁' = F₄ P₁₁ F₄ᵀ + Q, P₁₂' = F₄ P₁₂, P₂₂' = P₂₂.
+        let p11 = self.p.fixed_view::<4, 4>(0, 0).into_owned();
+        let p12 = self
+            .p
+            .fixed_view::<4, MAX_RANGE_BIASES>(0, IDX_RANGE_BIAS)
+            .into_owned();
+        let p12 = f * p12;
+        self.p
+            .fixed_view_mut::<4, 4>(0, 0)
+            .copy_from(&(f * p11 * f.transpose() + q));
+        self.p
+            .fixed_view_mut::<4, MAX_RANGE_BIASES>(0, IDX_RANGE_BIAS)
+            .copy_from(&p12);
+        self.p
+            .fixed_view_mut::<MAX_RANGE_BIASES, 4>(IDX_RANGE_BIAS, 0)
+            .copy_from(&p12.transpose());
         self.symmetrize();
     }
 
     /// Predicts `dt_s` seconds of time: random walks of position, heading bias and stride
     /// scale, Q = diag(q_pos·dt, q_pos·dt, q_b·dt, q_k·dt), q_pos by what the user is doing
-    /// (see [`ProcessNoise`]).
+    /// (see [`ProcessNoise`]); the range biases decay towards zero as Gauss–Markov
+    /// processes (module doc): β' = φ·β, P' = Φ P Φᵀ + Q_β, Φ = diag(1, 1, 1, 1, φ, …, φ).
     pub fn predict_time(&mut self, dt_s: f64, motion: Motion, noise: &ProcessNoise) {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return;
@@ -192,6 +282,23 @@ impl Estimate {
         self.p[(1, 1)] += qp;
         self.p[(2, 2)] += noise.bias_walk_rad_per_sqrt_s.powi(2) * dt_s;
         self.p[(3, 3)] += noise.scale_walk_per_sqrt_s.powi(2) * dt_s;
+        let sb = noise.range_bias_std_m;
+        if sb.is_finite() && sb > 0.0 {
+            let tau = noise.range_bias_time_s;
+            let phi = if tau.is_finite() && tau > 0.0 {
+                libm::exp(-dt_s / tau)
+            } else {
+                0.0
+            };
+            for i in IDX_RANGE_BIAS..N {
+                self.x[i] *= phi;
+                for c in 0..N {
+                    self.p[(i, c)] *= phi;
+                    self.p[(c, i)] *= phi;
+                }
+                self.p[(i, i)] += sb * sb * (1.0 - phi * phi);
+            }
+        }
     }
 
     /// Keeps P exactly symmetric (numerical hygiene after each update).
@@ -237,6 +344,9 @@ pub struct RangeObs {
     pub distance_m: f64,
     /// 1-sigma, m.
     pub std_m: f64,
+    /// Range-bias state of this anchor (its index among the site's anchors, when below
+    /// [`MAX_RANGE_BIASES`]); None: the range error is taken as white.
+    pub bias_slot: Option<usize>,
 }
 
 impl Estimate {
@@ -255,11 +365,10 @@ impl Estimate {
         if !(z.iter().all(|v| v.is_finite()) && r.iter().all(|v| v.is_finite())) {
             return UpdateOutcome::Invalid;
         }
-        let mut h = nalgebra::Matrix2x4::zeros();
-        h[(0, 0)] = 1.0;
-        h[(1, 1)] = 1.0;
         let y = z - self.position();
-        let s = h * self.p * h.transpose() + r;
+        // P Hᵀ is the first two columns of P, H P Hᵀ its top-left block.
+        let pht: SMatrix<f64, N, 2> = self.p.fixed_view::<N, 2>(0, 0).into_owned();
+        let s = self.position_cov() + r;
         let Some(s_inv) = s.try_inverse() else {
             return UpdateOutcome::Invalid;
         };
@@ -270,16 +379,30 @@ impl Estimate {
         if nis > gate_nis {
             return UpdateOutcome::Gated { nis };
         }
-        let k = self.p * h.transpose() * s_inv;
+        let k = pht * s_inv;
         self.x += k * y;
-        let ikh = Matrix4::identity() - k * h;
-        self.p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
-        self.symmetrize();
+        self.joseph(&pht, &k, &s);
         UpdateOutcome::Applied { nis }
     }
 
+    /// The Joseph-form covariance update P' = (I − KH) P (I − KH)ᵀ + K R Kᵀ, expanded with
+    /// PHᵀ and S = HPHᵀ + R so that it costs O(N²·m) instead of O(N³):
+    /// P' = P − K (PHᵀ)ᵀ − PHᵀ Kᵀ + K S Kᵀ.
+    fn joseph<const M: usize>(
+        &mut self,
+        pht: &SMatrix<f64, N, M>,
+        k: &SMatrix<f64, N, M>,
+        s: &SMatrix<f64, M, M>,
+    ) {
+        let kpt = k * pht.transpose();
+        self.p += k * s * k.transpose() - kpt - kpt.transpose();
+        self.symmetrize();
+    }
+
     /// Fuses one range (EKF, SAIL-style range-level fusion: works with one or two anchors).
-    /// h(x) = √((p_x − a_x)² + (p_y − a_y)² + Δz²), H = [(p_x − a_x)/h, (p_y − a_y)/h, 0, 0].
+    /// h(x) = √((p_x − a_x)² + (p_y − a_y)² + Δz²) + β_j, H = [(p_x − a_x)/ρ, (p_y − a_y)/ρ,
+    /// 0, 0, 0 … 1 (slot j) … 0], ρ the geometric range; β_j only when the range has a bias
+    /// slot.
     /// Gate: reject when y²/S > `gate_nis` (χ²₁: 10.8 is the 99.9 % point).
     pub fn update_range(&mut self, obs: &RangeObs, gate_nis: f64) -> UpdateOutcome {
         let vals = [
@@ -298,10 +421,18 @@ impl Estimate {
             // At the anchor the direction is undefined: no information on position.
             return UpdateOutcome::Invalid;
         }
-        let h = nalgebra::RowVector4::new(dx / pred, dy / pred, 0.0, 0.0);
-        let y = obs.distance_m - pred;
+        let mut h = SMatrix::<f64, 1, N>::zeros();
+        h[0] = dx / pred;
+        h[1] = dy / pred;
+        let mut expected = pred;
+        if let Some(j) = obs.bias_slot.filter(|&j| j < MAX_RANGE_BIASES) {
+            h[IDX_RANGE_BIAS + j] = 1.0;
+            expected += self.x[IDX_RANGE_BIAS + j];
+        }
+        let y = obs.distance_m - expected;
         let r = obs.std_m * obs.std_m;
-        let s = (h * self.p * h.transpose())[(0, 0)] + r;
+        let pht = self.p * h.transpose();
+        let s = (h * pht)[(0, 0)] + r;
         if !(s > 0.0) {
             return UpdateOutcome::Invalid;
         }
@@ -309,12 +440,10 @@ impl Estimate {
         if nis > gate_nis {
             return UpdateOutcome::Gated { nis };
         }
-        let k = self.p * h.transpose() / s;
+        let k = pht / s;
         self.x += k * y;
         // Joseph form, as in update_position.
-        let ikh = Matrix4::identity() - k * h;
-        self.p = ikh * self.p * ikh.transpose() + k * k.transpose() * r;
-        self.symmetrize();
+        self.joseph(&pht, &k, &SMatrix::<f64, 1, 1>::new(s));
         UpdateOutcome::Applied { nis }
     }
 }
@@ -391,6 +520,7 @@ mod tests {
                     dz_m: 0.0,
                     distance_m: d,
                     std_m: 0.1,
+                    bias_slot: None,
                 };
                 assert!(e.update_range(&obs, 1e9).applied());
             }
@@ -401,6 +531,99 @@ mod tests {
             e.x
         );
         assert!(e.semi_major_m() < 0.2);
+    }
+
+    /// Four anchors around a 10 m square, the walker going round it; anchor 0's ranges
+    /// run 1.5 m long and the site does not know it.
+    fn biased_square_walk(slot: Option<usize>, noise: &ProcessNoise) -> (Estimate, f64) {
+        let anchors = [(-2.0, -2.0), (12.0, -2.0), (12.0, 12.0), (-2.0, 12.0)];
+        let mut e = Estimate::new(Vector2::new(0.0, 0.0), 0.3, 0.01, 0.01)
+            .with_range_bias_std(noise.range_bias_std_m);
+        let (mut p, mut worst) = (Vector2::new(0.0, 0.0), 0.0_f64);
+        for k in 0..200 {
+            // 0.5 m steps: north, east, south, west, 20 steps each side, twice round.
+            let b = match (k / 20) % 4 {
+                0 => 0.0,
+                1 => core::f64::consts::FRAC_PI_2,
+                2 => core::f64::consts::PI,
+                _ => -core::f64::consts::FRAC_PI_2,
+            };
+            p += Vector2::new(libm::sin(b), libm::cos(b)) * 0.5;
+            e.predict_step(0.5, b, 0.01, noise);
+            e.predict_time(0.5, Motion::Walking, noise);
+            for (j, a) in anchors.iter().enumerate() {
+                let d = ((p.x - a.0).powi(2) + (p.y - a.1).powi(2)).sqrt();
+                let obs = RangeObs {
+                    anchor_x_m: a.0,
+                    anchor_y_m: a.1,
+                    dz_m: 0.0,
+                    distance_m: d + if j == 0 { 1.5 } else { 0.0 },
+                    std_m: 0.2,
+                    bias_slot: slot.filter(|_| j == 0),
+                };
+                e.update_range(&obs, 1e9);
+            }
+            if k >= 100 {
+                worst = worst.max((e.position() - p).norm());
+            }
+        }
+        (e, worst)
+    }
+
+    #[test]
+    fn an_unknown_range_bias_is_learned_while_walking() {
+        let noise = ProcessNoise::default();
+        let (e, worst) = biased_square_walk(Some(0), &noise);
+        assert!(
+            (e.range_bias_m(0) - 1.5).abs() < 0.1,
+            "bias {}",
+            e.range_bias_m(0)
+        );
+        assert!(worst < 0.15, "second lap, worst position error {worst}");
+        // The same ranges without the state pull the position off.
+        let (_, worst_white) = biased_square_walk(None, &noise);
+        assert!(worst_white > 0.4, "{worst_white}");
+        // Slots not used keep their prior and no correlation with the position.
+        assert!((e.p[(IDX_RANGE_BIAS + 1, IDX_RANGE_BIAS + 1)] - 1.5f64.powi(2)).abs() < 1e-9);
+        assert!(e.p[(0, IDX_RANGE_BIAS + 1)].abs() < 1e-12);
+    }
+
+    #[test]
+    fn range_bias_states_off_leave_the_filter_unchanged() {
+        let noise = ProcessNoise {
+            range_bias_std_m: 0.0,
+            ..Default::default()
+        };
+        let (with_slot, _) = biased_square_walk(Some(0), &noise);
+        let (without, _) = biased_square_walk(None, &noise);
+        assert!((with_slot.x - without.x).amax() < 1e-12);
+        assert!((with_slot.p - without.p).amax() < 1e-12);
+        assert_eq!(with_slot.range_bias_m(0), 0.0);
+        assert!(
+            with_slot
+                .p
+                .fixed_view::<MAX_RANGE_BIASES, MAX_RANGE_BIASES>(IDX_RANGE_BIAS, IDX_RANGE_BIAS)
+                .amax()
+                == 0.0
+        );
+    }
+
+    #[test]
+    fn range_bias_decays_as_gauss_markov() {
+        let noise = ProcessNoise {
+            range_bias_std_m: 1.0,
+            range_bias_time_s: 10.0,
+            ..Default::default()
+        };
+        let mut e = Estimate::new(Vector2::zeros(), 1.0, 0.1, 0.1).with_range_bias_std(1.0);
+        e.x[IDX_RANGE_BIAS] = 2.0;
+        e.p[(IDX_RANGE_BIAS, IDX_RANGE_BIAS)] = 0.25;
+        e.predict_time(10.0, Motion::Still, &noise);
+        // β' = e^{-1}·β; P' = e^{-2}·0.25 + 1·(1 − e^{-2}).
+        let phi = (-1.0f64).exp();
+        assert!((e.x[IDX_RANGE_BIAS] - 2.0 * phi).abs() < 1e-12);
+        let want = phi * phi * 0.25 + (1.0 - phi * phi);
+        assert!((e.p[(IDX_RANGE_BIAS, IDX_RANGE_BIAS)] - want).abs() < 1e-12);
     }
 
     #[test]

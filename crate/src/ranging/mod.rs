@@ -26,4 +26,9 @@ pub struct AnchorRange {
     /// Measurements of this anchor that were dropped (non-finite, unknown rate, gated,
     /// outliers).
     pub n_rejected: usize,
+    /// True when some of the converted ranges had no calibrated bias in the site file
+    /// (`bias_m`, `bias_by_device_m`): the filter then estimates this anchor's bias as a
+    /// state. Raw ToF ranges are calibrated by the site's ref0 per rate: always false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub bias_unknown: bool,
 }

@@ -700,6 +700,7 @@ mod tests {
                 std_m,
                 n_used: 10,
                 n_rejected: 0,
+                bias_unknown: false,
             })
             .collect()
     }
@@ -905,6 +906,7 @@ mod tests {
             let a = anchors(&pts);
             let r: Vec<AnchorRange> = a.iter().enumerate().map(|(i, a)| AnchorRange {
                 anchor: a.id.clone(), distance_m: dist[i], std_m: std[i], n_used: 1, n_rejected: 0,
+                bias_unknown: false,
             }).collect();
             let prior = prior.map(|(x, y)| Prior { x, y });
             if let Ok(f) = solve_fix(&a, &r, prior.as_ref(), &MultilatConfig::default()) {

@@ -45,6 +45,8 @@ pub struct CorrectedRange {
     pub distance_m: f64,
     /// max(reported std, floor), m.
     pub std_m: f64,
+    /// Whether the site file had a bias for this anchor and device.
+    pub bias_calibrated: bool,
 }
 
 /// Why a range was not used.
@@ -81,6 +83,7 @@ pub fn correct_range(
         anchor: m.anchor.clone(),
         distance_m: m.distance_m - bias,
         std_m: m.std_m.abs().max(floor),
+        bias_calibrated: anchor.has_bias_for(m.device.as_deref()),
     })
 }
 
@@ -136,6 +139,7 @@ pub fn ranges_from_measurements(
             std_m,
             n_used: kept.len(),
             n_rejected,
+            bias_unknown: kept.iter().any(|c| !c.bias_calibrated),
         });
     }
     out
@@ -283,6 +287,45 @@ mod tests {
             correct_range(&meas("AP1", 5000.0, 0.5, None), &a, &cfg),
             Err(RangeRejection::OutOfRange)
         );
+    }
+
+    #[test]
+    fn ranges_without_a_calibrated_bias_say_so() {
+        let cfg = RangeFilterConfig::default();
+        let calibrated = anchor("AP1");
+        let per_device_only = Anchor {
+            bias_m: None,
+            ..anchor("AP2")
+        };
+        let bare = Anchor {
+            bias_m: None,
+            bias_by_device_m: Default::default(),
+            ..anchor("AP3")
+        };
+        let anchors = [calibrated, per_device_only, bare];
+        let unknown = |ms: &[RangeMeasurement]| -> Vec<bool> {
+            ranges_from_measurements(ms, &anchors, &cfg)
+                .iter()
+                .map(|r| r.bias_unknown)
+                .collect()
+        };
+        assert_eq!(
+            unknown(&[
+                meas("AP1", 5.0, 0.1, Some("M7")),
+                meas("AP2", 5.0, 0.1, Some("M2")),
+                meas("AP3", 5.0, 0.1, Some("M2")),
+            ]),
+            [false, false, true]
+        );
+        // AP2 knows M2 only: a window with one M1 range has an unknown part.
+        assert_eq!(
+            unknown(&[
+                meas("AP2", 5.0, 0.1, Some("M2")),
+                meas("AP2", 5.0, 0.1, Some("M1")),
+            ]),
+            [true]
+        );
+        assert_eq!(unknown(&[meas("AP2", 5.0, 0.1, None)]), [true]);
     }
 
     #[test]

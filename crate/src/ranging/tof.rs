@@ -237,6 +237,7 @@ pub fn ranges_from_echoes_detailed(
                         std_m,
                         n_used: xs.len(),
                         n_rejected,
+                        bias_unknown: false,
                     });
                     continue;
                 }

@@ -4,7 +4,7 @@
 //! (echo pipeline, or converted-range pipeline), and a fix when ≥ 3 anchors answer.
 
 use crate::calibrate::range_bias::median;
-use crate::filter::ekf::RangeObs;
+use crate::filter::ekf::{RangeObs, MAX_RANGE_BIASES};
 use crate::ranging::multilat::{solve_fix, Fix, MultilatConfig, MultilatError, Prior};
 use crate::ranging::range::{ranges_from_measurements, RangeFilterConfig};
 use crate::ranging::tof::{ranges_from_echoes, TofFilterConfig};
@@ -139,9 +139,12 @@ pub fn window_ranges(site: &Site, w: &CycleWindow, cfg: &RangingConfig) -> Vec<A
 }
 
 /// One range as a filter observation: anchor position and height difference to the device
-/// (2D ranges, Δz = 0, where the anchor has no height); None for an anchor the site lacks.
+/// (2D ranges, Δz = 0, where the anchor has no height), and the anchor's range-bias state
+/// (its index in the site, when its bias is not calibrated); None for an anchor the site
+/// lacks.
 pub fn anchor_obs(site: &Site, r: &AnchorRange, cfg: &RangingConfig) -> Option<RangeObs> {
-    let a = site.anchor(&r.anchor)?;
+    let slot = site.anchors.iter().position(|a| a.id == r.anchor)?;
+    let a = &site.anchors[slot];
     let dz = if a.z != 0.0 {
         a.z - cfg.multilat.device_height_m
     } else {
@@ -153,6 +156,7 @@ pub fn anchor_obs(site: &Site, r: &AnchorRange, cfg: &RangingConfig) -> Option<R
         dz_m: dz,
         distance_m: r.distance_m,
         std_m: r.std_m,
+        bias_slot: (r.bias_unknown && slot < MAX_RANGE_BIASES).then_some(slot),
     })
 }
 

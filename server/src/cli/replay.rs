@@ -33,6 +33,10 @@ pub struct ReplayArgs {
     /// Ranging cycle length, seconds.
     #[arg(long, env = "TOFU_CYCLE_S", default_value_t = 0.8)]
     pub cycle_s: f64,
+    /// Prior 1-sigma of the range bias of an anchor without a calibrated bias in the site
+    /// file, metres: the EKF estimates such biases as states (0 switches them off).
+    #[arg(long, env = "TOFU_RANGE_BIAS_STD_M", default_value_t = tofu_core::filter::ekf::RANGE_BIAS_STD_M)]
+    pub range_bias_std_m: f64,
     /// Where to write TRACK.csv (default: standard output).
     #[arg(long, env = "TOFU_OUT")]
     pub out: Option<PathBuf>,
@@ -41,11 +45,20 @@ pub struct ReplayArgs {
     pub summary: Option<PathBuf>,
 }
 
+/// Checks `--range-bias-std-m`.
+pub fn range_bias_std_m(v: f64) -> Result<f64> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        anyhow::bail!("--range-bias-std-m must be a number of metres ≥ 0 (0 switches the range-bias states off), not {v}")
+    }
+}
+
 /// Runs `tofu replay`.
 pub fn run(a: ReplayArgs) -> Result<()> {
     let site = read_site(&a.site)?;
     let events = read_trace(&a.trace)?;
-    let opts = ReplayOptions {
+    let mut opts = ReplayOptions {
         mode: a.mode,
         filter: a.filter,
         threshold_m: a.threshold_m,
@@ -53,6 +66,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         network_delay_s: a.network_delay_s,
         ..Default::default()
     };
+    opts.tracker.noise.range_bias_std_m = range_bias_std_m(a.range_bias_std_m)?;
     let out = replay(&events, &site, &opts)?;
     let csv = tofu_core::replay::track_csv(&out.rows);
     let summary = tofu_core::replay::summary_json(&out.summary);

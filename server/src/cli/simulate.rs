@@ -55,6 +55,10 @@ pub struct SimulateArgs {
     /// Monte Carlo: on-demand threshold on the 1-sigma semi-major axis, metres.
     #[arg(long, env = "TOFU_THRESHOLD_M", default_value_t = 1.5)]
     pub threshold_m: f64,
+    /// Monte Carlo: prior 1-sigma of the range bias of an anchor without a calibrated bias,
+    /// metres (the EKF's range-bias states; 0 switches them off).
+    #[arg(long, env = "TOFU_RANGE_BIAS_STD_M", default_value_t = tofu_core::filter::ekf::RANGE_BIAS_STD_M)]
+    pub range_bias_std_m: f64,
     /// Monte Carlo: write the error ECDFs of the modes as a PNG plot.
     #[arg(long, env = "TOFU_ECDF_PNG")]
     pub ecdf_png: Option<PathBuf>,
@@ -159,7 +163,11 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         if !(a.threshold_m.is_finite() && a.threshold_m > 0.0) {
             bail!("--threshold-m must be a positive number of metres");
         }
-        let modes = super::monte_carlo::standard_modes(a.threshold_m);
+        let range_bias_std_m = super::replay::range_bias_std_m(a.range_bias_std_m)?;
+        let mut modes = super::monte_carlo::standard_modes(a.threshold_m);
+        for m in &mut modes {
+            m.opts.tracker.noise.range_bias_std_m = range_bias_std_m;
+        }
         let rep = super::monte_carlo::run(a.seed, runs, a.scenario, &opts, &modes, !a.json)?;
         if a.json {
             println!("{}", serde_json::to_string_pretty(&rep.to_json())?);
