@@ -95,7 +95,7 @@ pub fn uncalibrated(data: &Path, threshold_m: f64) -> Vec<ModeResult> {
         ..Default::default()
     };
     let mut off = o(Mode::Fused);
-    off.tracker.noise.range_bias_std_m = 0.0;
+    off.set_range_bias_std_m(0.0);
     vec![
         run_mode_uncalibrated(&base, &walks, "tof", &o(Mode::Tof)),
         run_mode_uncalibrated(&base, &walks, "fused (ekf)", &o(Mode::Fused)),

@@ -73,7 +73,7 @@ fn uncalibrated_biases_are_estimated_as_states() {
     let tof = run_mode_uncalibrated(&base, &walks, "tof", &o(Mode::Tof));
     let fused = run_mode_uncalibrated(&base, &walks, "fused", &o(Mode::Fused));
     let mut off = o(Mode::Fused);
-    off.tracker.noise.range_bias_std_m = 0.0;
+    off.set_range_bias_std_m(0.0);
     let plain = run_mode_uncalibrated(&base, &walks, "fused, no bias states", &off);
     eprintln!(
         "uncalibrated: tof {:.3} m, fused {:.3} m (2σ cover {:.1} %), without bias states {:.3} m",

@@ -77,9 +77,9 @@ fn thesis_testbed_monte_carlo_targets() {
 
 /// A random floor of FTM anchors whose biases (0.5–2.5 m) the site file does not have: the
 /// EKF estimates them as states while the walker moves. Measured over seeds 1–20
-/// (`tofu simulate --scenario random-floor-ftm --runs 20`): fused 0.62 m against tof 2.71 m,
-/// 2σ coverage 85 %; without the states (`--range-bias-std-m 0`) fused was 3.62 m, worse
-/// than ranging alone, at 1 % coverage.
+/// (`tofu simulate --scenario random-floor-ftm --runs 20`): fused 0.55 m against tof 2.56 m,
+/// 2σ coverage 89 %; without the states (`--range-bias-std-m 0`) fused is 3.62 m, worse
+/// than ranging alone (2.71 m), at 1 % coverage.
 #[test]
 fn uncalibrated_ftm_biases_are_estimated_as_states() {
     let o = |mode, std_m| {
@@ -88,7 +88,7 @@ fn uncalibrated_ftm_biases_are_estimated_as_states() {
             threshold_m: 1.5,
             ..Default::default()
         };
-        o.tracker.noise.range_bias_std_m = std_m;
+        o.set_range_bias_std_m(std_m);
         o
     };
     let modes = vec![

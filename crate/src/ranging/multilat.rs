@@ -66,6 +66,16 @@ pub struct MultilatConfig {
     pub max_range_m: f64,
     /// Smallest range std used (smaller or zero stds are raised to it), m.
     pub min_std_m: f64,
+    /// Added in quadrature to the std of a range whose bias the site file lacks
+    /// ([`AnchorRange::bias_unknown`]), m: within one cycle an unknown bias is noise. The
+    /// default is the prior the EKF gives such a bias (`filter::ekf::RANGE_BIAS_STD_M`), so
+    /// a first fix from such ranges does not claim more than they can tell.
+    #[serde(default = "default_unknown_bias_std_m")]
+    pub unknown_bias_std_m: f64,
+}
+
+fn default_unknown_bias_std_m() -> f64 {
+    crate::filter::ekf::RANGE_BIAS_STD_M
 }
 
 impl Default for MultilatConfig {
@@ -82,6 +92,7 @@ impl Default for MultilatConfig {
             min_anchor_spread_m: 0.1,
             max_range_m: 1000.0,
             min_std_m: 0.01,
+            unknown_bias_std_m: default_unknown_bias_std_m(),
         }
     }
 }
@@ -198,7 +209,11 @@ pub fn solve_fix(
         if r.std_m == f64::INFINITY {
             continue;
         }
-        raw.push((pos, r.distance_m.max(0.0), r.std_m.abs().max(min_std), idx));
+        let mut std_m = r.std_m.abs().max(min_std);
+        if r.bias_unknown && cfg.unknown_bias_std_m.is_finite() {
+            std_m = std_m.hypot(cfg.unknown_bias_std_m);
+        }
+        raw.push((pos, r.distance_m.max(0.0), std_m, idx));
     }
     let distinct = distinct_positions(&raw);
     let z_span = if distinct.is_empty() {

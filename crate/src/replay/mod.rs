@@ -106,6 +106,14 @@ impl Default for ReplayOptions {
 }
 
 impl ReplayOptions {
+    /// Sets the prior 1-sigma of the range bias of an anchor without a calibrated bias, m:
+    /// the EKF's range-bias states and the noise the multilateration adds for such ranges
+    /// (0 switches both off).
+    pub fn set_range_bias_std_m(&mut self, std_m: f64) {
+        self.tracker.noise.range_bias_std_m = std_m;
+        self.ranging.multilat.unknown_bias_std_m = std_m;
+    }
+
     /// Checks the numeric options.
     pub fn validate(&self) -> Result<(), CoreError> {
         let bad = |o: &str, m: &str| {

@@ -66,7 +66,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         network_delay_s: a.network_delay_s,
         ..Default::default()
     };
-    opts.tracker.noise.range_bias_std_m = range_bias_std_m(a.range_bias_std_m)?;
+    opts.set_range_bias_std_m(range_bias_std_m(a.range_bias_std_m)?);
     let out = replay(&events, &site, &opts)?;
     let csv = tofu_core::replay::track_csv(&out.rows);
     let summary = tofu_core::replay::summary_json(&out.summary);

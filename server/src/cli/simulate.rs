@@ -166,7 +166,7 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         let range_bias_std_m = super::replay::range_bias_std_m(a.range_bias_std_m)?;
         let mut modes = super::monte_carlo::standard_modes(a.threshold_m);
         for m in &mut modes {
-            m.opts.tracker.noise.range_bias_std_m = range_bias_std_m;
+            m.opts.set_range_bias_std_m(range_bias_std_m);
         }
         let rep = super::monte_carlo::run(a.seed, runs, a.scenario, &opts, &modes, !a.json)?;
         if a.json {
