@@ -28,6 +28,8 @@
 //! anchor in slot j measures h(x) = |p − a| + β_j. With σ_β = 0 the slots stay at zero with
 //! zero covariance and the filter is the plain 4-state one.
 
+use core::ops::AddAssign;
+
 use nalgebra::{Matrix2, Matrix4, SMatrix, SVector, Vector2, Vector4};
 
 /// Anchors with a range-bias state (the first ones of the site; later anchors' ranges are
@@ -249,22 +251,13 @@ impl Estimate {
         q.fixed_view_mut::<2, 2>(0, 0).copy_from(&q2);
         // Bias random walk over the distance of this step.
         q[(IDX_BIAS, IDX_BIAS)] = noise.bias_walk_rad_per_sqrt_m.powi(2) * s_true;
-        // P' = F P Fᵀ + Q, by blocks: P₁₁' = F₄ P₁₁ F₄ᵀ + Q, P₁₂' = F₄ P₁₂, P₂₂' = P₂₂.
-        let p11 = self.p.fixed_view::<4, 4>(0, 0).into_owned();
-        let p12 = self
-            .p
-            .fixed_view::<4, MAX_RANGE_BIASES>(0, IDX_RANGE_BIAS)
-            .into_owned();
-        let p12 = f * p12;
-        self.p
-            .fixed_view_mut::<4, 4>(0, 0)
-            .copy_from(&(f * p11 * f.transpose() + q));
-        self.p
-            .fixed_view_mut::<4, MAX_RANGE_BIASES>(0, IDX_RANGE_BIAS)
-            .copy_from(&p12);
-        self.p
-            .fixed_view_mut::<MAX_RANGE_BIASES, 4>(IDX_RANGE_BIAS, 0)
-            .copy_from(&p12.transpose());
+        // P' = F P Fᵀ + Q with F = diag(F₄, I): F₄ applied to the first four rows, then F₄ᵀ to
+        // the first four columns; the range-bias block is unchanged.
+        let rows = f * self.p.fixed_rows::<4>(0);
+        self.p.fixed_rows_mut::<4>(0).copy_from(&rows);
+        let cols = self.p.fixed_columns::<4>(0) * f.transpose();
+        self.p.fixed_columns_mut::<4>(0).copy_from(&cols);
+        self.p.fixed_view_mut::<4, 4>(0, 0).add_assign(&q);
         self.symmetrize();
     }
 
@@ -421,18 +414,20 @@ impl Estimate {
             // At the anchor the direction is undefined: no information on position.
             return UpdateOutcome::Invalid;
         }
-        let mut h = SMatrix::<f64, 1, N>::zeros();
-        h[0] = dx / pred;
-        h[1] = dy / pred;
-        let mut expected = pred;
-        if let Some(j) = obs.bias_slot.filter(|&j| j < MAX_RANGE_BIASES) {
-            h[IDX_RANGE_BIAS + j] = 1.0;
-            expected += self.x[IDX_RANGE_BIAS + j];
-        }
+        let (hx, hy) = (dx / pred, dy / pred);
+        let slot = obs
+            .bias_slot
+            .filter(|&j| j < MAX_RANGE_BIASES)
+            .map(|j| IDX_RANGE_BIAS + j);
+        let expected = pred + slot.map_or(0.0, |i| self.x[i]);
         let y = obs.distance_m - expected;
         let r = obs.std_m * obs.std_m;
-        let pht = self.p * h.transpose();
-        let s = (h * pht)[(0, 0)] + r;
+        // P Hᵀ with H sparse: the position columns, plus the bias slot's.
+        let mut pht: StateVec = self.p.column(0) * hx + self.p.column(1) * hy;
+        if let Some(i) = slot {
+            pht += self.p.column(i);
+        }
+        let s = hx * pht[0] + hy * pht[1] + slot.map_or(0.0, |i| pht[i]) + r;
         if !(s > 0.0) {
             return UpdateOutcome::Invalid;
         }
