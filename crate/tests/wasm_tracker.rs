@@ -329,3 +329,38 @@ fn gps_calibration_shorter_than_a_window_is_a_clear_error() {
     assert!(tr.calibration_cancel());
     assert!(!tr.calibration_cancel());
 }
+
+/// The phone reads the server's `bias_unknown` extension: ranges whose anchor has no
+/// calibrated bias feed that anchor's range-bias state, so the same ranges leave the
+/// position less certain than calibrated ones do.
+#[wasm_bindgen_test]
+fn ranges_with_unknown_bias_inform_less() {
+    let site = r#"{"anchors":[{"id":"A1","x":0,"y":0},{"id":"A2","x":10,"y":0},
+        {"id":"A3","x":10,"y":10},{"id":"A4","x":0,"y":10}]}"#;
+    let cov_after = |bias_unknown: bool| -> f64 {
+        let mut tr = WasmTracker::new(site, JsValue::UNDEFINED).expect("site");
+        assert!(tr.init(0.0, 4.0, 5.0, 1.0));
+        let ranges: Vec<String> = [
+            ("A1", 0.0, 0.0),
+            ("A2", 10.0, 0.0),
+            ("A3", 10.0, 10.0),
+            ("A4", 0.0, 10.0),
+        ]
+        .iter()
+        .map(|(id, x, y): &(&str, f64, f64)| {
+            let d = ((x - 4.0).powi(2) + (y - 5.0).powi(2)).sqrt();
+            format!(
+                r#"{{"anchor":"{id}","distance_m":{d},"std_m":0.3,"bias_unknown":{bias_unknown}}}"#
+            )
+        })
+        .collect();
+        let body = format!("[{}]", ranges.join(","));
+        assert!(tr.apply_ranges(JsValue::from_str(&body), 0.5).unwrap());
+        num(&tr.state().unwrap(), "cov_xx")
+    };
+    let (calibrated, unknown) = (cov_after(false), cov_after(true));
+    assert!(
+        unknown > 2.0 * calibrated,
+        "cov_xx {unknown} with unknown biases vs {calibrated} calibrated"
+    );
+}

@@ -3,8 +3,8 @@
 //!
 //! State `x = [p_x, p_y, b, k, β_1 … β_M]ᵀ`: position in the site frame (m), heading bias b
 //! (rad, measured − true bearing), stride scale error k (true stride = (1 + k)·profile
-//! stride) and the range error β_j of the anchor in bias slot j (m, measured − true range,
-//! what is left after the calibrated `bias_m`; M = [`MAX_RANGE_BIASES`]).
+//! stride) and the range bias β_j of the anchor in bias slot j (m, measured − true range;
+//! M = [`MAX_RANGE_BIASES`]), for anchors whose bias the site file does not have.
 //! Heading error is mostly a bias (magnetic disturbances, the phone held at an angle), and
 //! stride error mostly a scale (an uncalibrated gait profile is 20–30 % long, thesis §4.1),
 //! so both are states: their uncertainty makes the position covariance grow with distance,
@@ -20,9 +20,13 @@
 //!
 //! Range biases (state augmentation for coloured measurement noise, Bryson & Henrikson,
 //! "Estimation using sampled data containing sequentially correlated noise", J. Spacecraft
-//! 5(6), 1968): on the real RTT walks the range error of an anchor persists for seconds
-//! (multipath changes slowly while the user moves slowly), so ranges are not independent and
-//! a filter that treats them so averages the error down and claims too small a covariance.
+//! 5(6), 1968): an RTT/FTM access point whose offset was never calibrated (`tofu calibrate
+//! range-bias`) gives ranges that are all off by the same 0.5–2.5 m. Taken as white noise,
+//! that offset pulls the position and the filter averages it down, so the estimate is wrong
+//! and sure of itself; as a state, the offset is learned as the user walks past the anchor
+//! (the geometry changes, the offset does not). Ranges from calibrated anchors and from raw
+//! ToF echoes (calibrated by ref0 per rate) take no state: on the calibrated canteen walks
+//! such states cost accuracy (README, "Tried and not adopted").
 //! Each β_j is a first-order Gauss–Markov process, β' = φ·β + w, φ = e^{−Δt/τ},
 //! Var w = σ_β²·(1 − φ²) (stationary variance σ_β², correlation time τ), and a range of the
 //! anchor in slot j measures h(x) = |p − a| + β_j. With σ_β = 0 the slots stay at zero with

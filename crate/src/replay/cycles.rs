@@ -177,6 +177,33 @@ mod tests {
     use crate::trace::parse_trace;
 
     #[test]
+    fn only_ranges_with_an_unknown_bias_get_a_bias_state() {
+        let anchors: String = (0..MAX_RANGE_BIASES + 1)
+            .map(|i| format!(r#"{{"id":"A{i}","x":{i}.0,"y":0.0}}"#))
+            .collect::<Vec<_>>()
+            .join(",");
+        let site = Site::from_json(&format!(r#"{{"anchors":[{anchors}]}}"#)).unwrap();
+        let cfg = RangingConfig::default();
+        let slot = |id: &str, bias_unknown: bool| {
+            let r = AnchorRange {
+                anchor: id.into(),
+                distance_m: 3.0,
+                std_m: 0.3,
+                n_used: 1,
+                n_rejected: 0,
+                bias_unknown,
+            };
+            anchor_obs(&site, &r, &cfg).map(|o| o.bias_slot)
+        };
+        assert_eq!(slot("A2", true), Some(Some(2)));
+        assert_eq!(slot("A2", false), Some(None));
+        // Past the last slot: white noise only.
+        let last = format!("A{MAX_RANGE_BIASES}");
+        assert_eq!(slot(&last, true), Some(None));
+        assert_eq!(slot("nope", true), None);
+    }
+
+    #[test]
     fn each_anchor_gets_the_median_time_of_its_own_measurements() {
         // Anchor A ranges early in the cycle, B late; a range of C between them.
         let text = r#"{"t":0.05,"type":"tof","anchor":"A","rate_mbps":11,"cycles":19060}
