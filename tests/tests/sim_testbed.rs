@@ -2,9 +2,35 @@
 //! (`tofu simulate --scenario thesis-testbed --runs 20 --threshold-m 0.85` prints the same
 //! and more). The posterior CRB must bound the fused RMSE from below.
 
-use tofu::cli::monte_carlo::{run, McMode};
+use tofu::cli::monte_carlo::{run, McMode, McReport, McResult};
 use tofu_core::replay::{FilterKind, Mode, ReplayOptions};
 use tofu_core::sim::{Scenario, SimOptions};
+
+/// Seeds 1..=`runs` of `scenario` replayed in each named configuration; prints the table.
+fn monte_carlo(scenario: Scenario, runs: u32, modes: &[(&str, ReplayOptions)]) -> McReport {
+    let modes: Vec<McMode> = modes
+        .iter()
+        .map(|(name, opts)| McMode {
+            name: (*name).into(),
+            opts: *opts,
+        })
+        .collect();
+    let rep = run(1, runs, scenario, &SimOptions::default(), &modes, false).unwrap();
+    eprint!("{}", rep.table());
+    rep
+}
+
+/// Asserts mean(a) ≤ ratio · mean(b).
+fn assert_mean_within(a: &McResult, ratio: f64, b: &McResult) {
+    assert!(
+        a.mean_m() <= ratio * b.mean_m(),
+        "{} {:.3} m vs {} {:.3} m: more than {ratio}×",
+        a.name,
+        a.mean_m(),
+        b.name,
+        b.mean_m()
+    );
+}
 
 #[test]
 fn thesis_testbed_monte_carlo_targets() {
@@ -14,47 +40,22 @@ fn thesis_testbed_monte_carlo_targets() {
         threshold_m,
         ..Default::default()
     };
-    let modes = vec![
-        McMode {
-            name: "tof".into(),
-            opts: o(Mode::Tof, 1.5),
-        },
-        McMode {
-            name: "fused".into(),
-            opts: o(Mode::Fused, 1.5),
-        },
-        McMode {
-            name: "ondemand".into(),
-            opts: o(Mode::Ondemand, 0.85),
-        },
-    ];
-    let rep = run(
-        1,
-        20,
+    let rep = monte_carlo(
         Scenario::ThesisTestbed,
-        &SimOptions::default(),
-        &modes,
-        false,
-    )
-    .unwrap();
-    eprint!("{}", rep.table());
+        20,
+        &[
+            ("tof", o(Mode::Tof, 1.5)),
+            ("fused", o(Mode::Fused, 1.5)),
+            ("ondemand", o(Mode::Ondemand, 0.85)),
+        ],
+    );
     let (tof, fused, od) = (
         rep.get("tof").unwrap(),
         rep.get("fused").unwrap(),
         rep.get("ondemand").unwrap(),
     );
-    assert!(
-        fused.mean_m() <= 0.6 * tof.mean_m(),
-        "fused {:.3} vs tof {:.3}",
-        fused.mean_m(),
-        tof.mean_m()
-    );
-    assert!(
-        od.mean_m() <= 0.85 * tof.mean_m(),
-        "ondemand {:.3} vs tof {:.3}",
-        od.mean_m(),
-        tof.mean_m()
-    );
+    assert_mean_within(fused, 0.6, tof);
+    assert_mean_within(od, 0.85, tof);
     assert!(
         od.cycle_fraction() <= 0.20,
         "ondemand used {:.1} % of cycles",
@@ -91,47 +92,22 @@ fn uncalibrated_ftm_biases_are_estimated_as_states() {
         o.set_range_bias_std_m(std_m);
         o
     };
-    let modes = vec![
-        McMode {
-            name: "tof".into(),
-            opts: o(Mode::Tof, 1.5),
-        },
-        McMode {
-            name: "fused".into(),
-            opts: o(Mode::Fused, 1.5),
-        },
-        McMode {
-            name: "fused, no bias states".into(),
-            opts: o(Mode::Fused, 0.0),
-        },
-    ];
-    let rep = run(
-        1,
-        6,
+    let rep = monte_carlo(
         Scenario::RandomFloorFtm,
-        &SimOptions::default(),
-        &modes,
-        false,
-    )
-    .unwrap();
-    eprint!("{}", rep.table());
+        6,
+        &[
+            ("tof", o(Mode::Tof, 1.5)),
+            ("fused", o(Mode::Fused, 1.5)),
+            ("fused, no bias states", o(Mode::Fused, 0.0)),
+        ],
+    );
     let (tof, fused, plain) = (
         rep.get("tof").unwrap(),
         rep.get("fused").unwrap(),
         rep.get("fused, no bias states").unwrap(),
     );
-    assert!(
-        fused.mean_m() <= 0.4 * tof.mean_m(),
-        "fused {:.3} vs tof {:.3}",
-        fused.mean_m(),
-        tof.mean_m()
-    );
-    assert!(
-        fused.mean_m() <= 0.4 * plain.mean_m(),
-        "fused {:.3} vs without the states {:.3}",
-        fused.mean_m(),
-        plain.mean_m()
-    );
+    assert_mean_within(fused, 0.4, tof);
+    assert_mean_within(fused, 0.4, plain);
     assert!(
         (0.7..=0.97).contains(&fused.coverage_2sigma()),
         "fused 2-sigma coverage {:.1} %",
