@@ -353,10 +353,17 @@ impl Tracker {
         ) {
             return false;
         }
-        let Some(e) = self.est.as_ref() else {
-            return true;
-        };
-        // The uncertainty predicted to `t` without touching the filter: P_pos + q·dt·I.
+        match self.semi_major_at(t) {
+            None => true,
+            Some(a) => a > self.cfg.threshold_m,
+        }
+    }
+
+    /// The 1-sigma semi-major axis predicted to `t` (m), as [`wants_fix`](Self::wants_fix)
+    /// compares it with the threshold, without touching the filter: P_pos + q·dt·I. None
+    /// before the first position.
+    pub fn semi_major_at(&self, t: f64) -> Option<f64> {
+        let e = self.est.as_ref()?;
         let pw = self.cfg.noise.pos_walk_m_per_sqrt_s(self.motion(t));
         let dt = if t.is_finite() {
             (t - self.t_filter).max(0.0)
@@ -364,7 +371,7 @@ impl Tracker {
             0.0
         };
         let p = e.position_cov() + Matrix2::identity() * (pw * pw * dt);
-        crate::filter::ekf::semi_major_m(&p) > self.cfg.threshold_m
+        Some(crate::filter::ekf::semi_major_m(&p))
     }
 
     /// Records that a fix was requested at `t`.

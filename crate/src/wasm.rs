@@ -523,6 +523,12 @@ impl WasmTracker {
         }
     }
 
+    /// The 1-sigma semi-major axis predicted to `t` (s), m: what `wants_fix(t)` compares with
+    /// the threshold (NaN before the first position).
+    pub fn semi_major_at(&self, t: f64) -> f64 {
+        self.tracker.semi_major_at(t).unwrap_or(f64::NAN)
+    }
+
     /// Records that a fix was requested at `t` (s).
     pub fn fix_requested(&mut self, t: f64) {
         self.tracker.fix_requested(t);

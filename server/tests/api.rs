@@ -402,6 +402,44 @@ async fn demo_fix_has_the_stable_shape_and_devices_are_isolated() {
     );
 }
 
+/// On a demo of FTM anchors whose biases the site lacks, every range of a fix answer says
+/// so (`bias_unknown`, an extension), and the testbed's ToF ranges never do.
+#[tokio::test]
+async fn ranges_of_uncalibrated_anchors_say_so() {
+    use tofu::serve::config::builtin_site;
+    use tofu_core::sim::Scenario;
+    for (scenario, unknown) in [
+        (Scenario::RandomFloorFtm, true),
+        (Scenario::ThesisTestbed, false),
+    ] {
+        let mut cfg = Config::for_tests(true, ADMIN);
+        cfg.scenario = scenario;
+        cfg.site = builtin_site(0, scenario);
+        let s = server_with(cfg, false);
+        let (d, dt) = device(&s.app).await;
+        let url = format!("/api/v1/devices/{d}/fixes");
+        let r = call(&s.app, "POST", &url, Some(&dt), Some(json!({"t": T0}))).await;
+        let ranges = if r.status == StatusCode::OK {
+            r.body["fix"]["ranges"].clone()
+        } else {
+            assert_eq!(r.status, StatusCode::SERVICE_UNAVAILABLE, "{}", r.text);
+            r.body["ranges"].clone()
+        };
+        let ranges = ranges.as_array().unwrap();
+        assert!(!ranges.is_empty(), "{scenario}: {}", r.text);
+        for rg in ranges {
+            assert_eq!(
+                rg.get("bias_unknown").is_some(),
+                unknown,
+                "{scenario}: {rg}"
+            );
+            if unknown {
+                assert_eq!(rg["bias_unknown"], json!(true));
+            }
+        }
+    }
+}
+
 #[tokio::test]
 async fn no_anchors_answers_503_with_ranges() {
     let s = server(false);

@@ -80,8 +80,9 @@ async function policy() {
   if (!app.running || app.pending || !app.api.device) return;
   const t = now();
   if (performance.now() < app.nextTry_ms || !app.tracker.wants_fix(t)) return;
-  const st = app.tracker.state();
-  app.fixLog.push({ t, semi_major_m: st.semi_major_m, threshold_m: settings.threshold_m });
+  // The uncertainty the decision used: predicted to now, not the last sample's.
+  const a = app.tracker.semi_major_at(t);
+  app.fixLog.push({ t, semi_major_m: Number.isFinite(a) ? a : null, threshold_m: settings.threshold_m });
   app.tracker.fix_requested(t);
   app.pending = true;
   let res;

@@ -2,7 +2,8 @@
 //! delay. The tracker keeps a short history of every filter input with the estimate before
 //! it; a late measurement rewinds to t_m, is applied there, and the later inputs are
 //! re-applied ("out-of-sequence measurement" by re-propagation; Bar-Shalom, Chen & Mallick,
-//! IEEE TAES 2004, call this the exact but costly solution — cheap here, the filter has 4 states).
+//! IEEE TAES 2004, call this the exact but costly solution — cheap here: the filter has 12
+//! states, and a record with its estimate is about 1.3 KB).
 
 use std::collections::VecDeque;
 

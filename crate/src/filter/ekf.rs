@@ -59,6 +59,9 @@ pub type StateCov = SMatrix<f64, N, N>;
 /// canteen walks: +0.9 to +2.5 m for one phone, more for the other; the simulator draws
 /// U(0.5, 2.5) m), so a zero-mean prior of 1.5 m covers them.
 pub const RANGE_BIAS_STD_M: f64 = 1.5;
+/// Largest range-bias prior accepted, m (a larger one switches the states off rather than
+/// overflow the covariance).
+pub const MAX_RANGE_BIAS_STD_M: f64 = 1000.0;
 /// Default correlation time of the range-bias states, s: an access point's offset comes
 /// from its chipset and antenna path, so it is nearly constant; 1000 s lets it drift by
 /// ≈ 0.07 m/√s (σ·√(2/τ)).
@@ -175,7 +178,7 @@ impl Estimate {
     /// Starts every range-bias state at zero with its stationary variance `std_m`² (the
     /// anchors' calibrated biases are already removed; what is left is unknown).
     pub fn with_range_bias_std(mut self, std_m: f64) -> Self {
-        let var = if std_m.is_finite() {
+        let var = if std_m.is_finite() && std_m > 0.0 && std_m <= MAX_RANGE_BIAS_STD_M {
             std_m * std_m
         } else {
             0.0
@@ -280,14 +283,19 @@ impl Estimate {
         self.p[(2, 2)] += noise.bias_walk_rad_per_sqrt_s.powi(2) * dt_s;
         self.p[(3, 3)] += noise.scale_walk_per_sqrt_s.powi(2) * dt_s;
         let sb = noise.range_bias_std_m;
-        if sb.is_finite() && sb > 0.0 {
+        if sb.is_finite() && sb > 0.0 && sb <= MAX_RANGE_BIAS_STD_M {
+            // τ = ∞: a random constant (φ = 1); τ ≤ 0 or NaN: white (φ = 0).
             let tau = noise.range_bias_time_s;
-            let phi = if tau.is_finite() && tau > 0.0 {
+            let phi = if tau > 0.0 {
                 libm::exp(-dt_s / tau)
             } else {
                 0.0
             };
+            // Only the slots `with_range_bias_std` switched on (zero variance: off).
             for i in IDX_RANGE_BIAS..N {
+                if !(self.p[(i, i)] > 0.0) {
+                    continue;
+                }
                 self.x[i] *= phi;
                 for c in 0..N {
                     self.p[(i, c)] *= phi;
@@ -348,11 +356,12 @@ pub struct RangeObs {
 
 impl Estimate {
     /// Fuses a position fix z with covariance R (m²). H = [I₂ 0].
-    /// Gate: reject when yᵀS⁻¹y > `gate_nis` (χ²₂: 13.8 is the 99.9 % point).
+    /// Gate: reject when yᵀS⁻¹y > `gate_nis` (χ²₂: 13.8 is the 99.9 % point), S = H P Hᵀ + R.
     ///
-    /// K = P Hᵀ S⁻¹, S = H P Hᵀ + R; x = x + K y;
-    /// P = (I − KH) P (I − KH)ᵀ + K R Kᵀ — the Joseph form, which stays symmetric positive
-    /// definite even for a non-optimal K (Bucy & Joseph 1968; FilterPy `update`).
+    /// The update itself runs as two scalar updates on the whitened fix (R = L Lᵀ, Cholesky;
+    /// z' = L⁻¹ z, H' = L⁻¹ H, unit noise): for a linear H this is exactly the joint update
+    /// x + K y, K = P Hᵀ S⁻¹ (Bierman, "Factorization methods for discrete sequential
+    /// estimation", 1977, ch. II), and each step uses the Joseph form (see [`Self::scalar`]).
     pub fn update_position(
         &mut self,
         z: Vector2<f64>,
@@ -363,8 +372,6 @@ impl Estimate {
             return UpdateOutcome::Invalid;
         }
         let y = z - self.position();
-        // P Hᵀ is the first two columns of P, H P Hᵀ its top-left block.
-        let pht: SMatrix<f64, N, 2> = self.p.fixed_view::<N, 2>(0, 0).into_owned();
         let s = self.position_cov() + r;
         let Some(s_inv) = s.try_inverse() else {
             return UpdateOutcome::Invalid;
@@ -376,26 +383,49 @@ impl Estimate {
         if nis > gate_nis {
             return UpdateOutcome::Gated { nis };
         }
-        let k = pht * s_inv;
-        self.x += k * y;
-        self.joseph(&pht, &k, &s);
+        // Cholesky of R: l₁₁ = √r₁₁, l₂₁ = r₂₁/l₁₁, l₂₂ = √(r₂₂ − l₂₁²).
+        let l11 = r[(0, 0)].sqrt();
+        let l21 = 0.5 * (r[(0, 1)] + r[(1, 0)]) / l11;
+        let l22 = (r[(1, 1)] - l21 * l21).sqrt();
+        if !(l11 > 0.0 && l22 > 0.0) {
+            return UpdateOutcome::Invalid;
+        }
+        // Row 1: z'₁ = z_x / l₁₁, h'₁ = [1/l₁₁, 0].
+        let (h1x, z1) = (1.0 / l11, z.x / l11);
+        let pht = self.pht(h1x, 0.0, None);
+        self.scalar(&pht, h1x * pht[0] + 1.0, z1 - h1x * self.x[0], 1.0);
+        // Row 2: z'₂ = (z_y − l₂₁ z'₁) / l₂₂, h'₂ = [−l₂₁/(l₁₁ l₂₂), 1/l₂₂].
+        let (h2x, h2y) = (-l21 / (l11 * l22), 1.0 / l22);
+        let z2 = (z.y - l21 * z1) / l22;
+        let pht = self.pht(h2x, h2y, None);
+        let s2 = h2x * pht[0] + h2y * pht[1] + 1.0;
+        self.scalar(&pht, s2, z2 - h2x * self.x[0] - h2y * self.x[1], 1.0);
         UpdateOutcome::Applied { nis }
     }
 
-    /// The Joseph-form covariance update P' = (I − KH) P (I − KH)ᵀ + K R Kᵀ, expanded with
-    /// PHᵀ and S = HPHᵀ + R so that it costs O(N²·m) instead of O(N³):
-    /// P' = P − K (PHᵀ)ᵀ − PHᵀ Kᵀ + K S Kᵀ.
-    fn joseph<const M: usize>(
-        &mut self,
-        pht: &SMatrix<f64, N, M>,
-        k: &SMatrix<f64, N, M>,
-        s: &SMatrix<f64, M, M>,
-    ) {
-        let kpt = k * pht.transpose();
-        self.p += k * s * k.transpose() - kpt - kpt.transpose();
-        self.symmetrize();
+    /// P Hᵀ for a sparse H = [h_x, h_y, 0, 0, … 1 (state `slot`) …].
+    fn pht(&self, hx: f64, hy: f64, slot: Option<usize>) -> StateVec {
+        let mut pht: StateVec = self.p.column(0) * hx + self.p.column(1) * hy;
+        if let Some(i) = slot {
+            pht += self.p.column(i);
+        }
+        pht
     }
 
+    /// One scalar update with `pht` = P Hᵀ, innovation variance `s` = H P Hᵀ + r (> 0),
+    /// innovation `y` and noise variance `r`: K = P Hᵀ / s, x = x + K y, and the Joseph form
+    /// P' = (I − KH) P (I − KH)ᵀ + K r Kᵀ (Bucy & Joseph 1968; FilterPy `update`), which
+    /// stays symmetric positive semi-definite under rounding. It is computed without the
+    /// N×N matrix I − KH: A = (I − KH) P = P − K (PHᵀ)ᵀ, A Hᵀ = PHᵀ − K (s − r), then
+    /// P' = A − (A Hᵀ) Kᵀ + r K Kᵀ: O(N²).
+    fn scalar(&mut self, pht: &StateVec, s: f64, y: f64, r: f64) {
+        let k = pht / s;
+        self.x += k * y;
+        let a = self.p - k * pht.transpose();
+        let aht = pht - k * (s - r);
+        self.p = a - aht * k.transpose() + k * k.transpose() * r;
+        self.symmetrize();
+    }
     /// Fuses one range (EKF, SAIL-style range-level fusion: works with one or two anchors).
     /// h(x) = √((p_x − a_x)² + (p_y − a_y)² + Δz²) + β_j, H = [(p_x − a_x)/ρ, (p_y − a_y)/ρ,
     /// 0, 0, 0 … 1 (slot j) … 0], ρ the geometric range; β_j only when the range has a bias
@@ -426,11 +456,7 @@ impl Estimate {
         let expected = pred + slot.map_or(0.0, |i| self.x[i]);
         let y = obs.distance_m - expected;
         let r = obs.std_m * obs.std_m;
-        // P Hᵀ with H sparse: the position columns, plus the bias slot's.
-        let mut pht: StateVec = self.p.column(0) * hx + self.p.column(1) * hy;
-        if let Some(i) = slot {
-            pht += self.p.column(i);
-        }
+        let pht = self.pht(hx, hy, slot);
         let s = hx * pht[0] + hy * pht[1] + slot.map_or(0.0, |i| pht[i]) + r;
         if !(s > 0.0) {
             return UpdateOutcome::Invalid;
@@ -439,10 +465,7 @@ impl Estimate {
         if nis > gate_nis {
             return UpdateOutcome::Gated { nis };
         }
-        let k = pht / s;
-        self.x += k * y;
-        // Joseph form, as in update_position.
-        self.joseph(&pht, &k, &SMatrix::<f64, 1, 1>::new(s));
+        self.scalar(&pht, s, y, r);
         UpdateOutcome::Applied { nis }
     }
 }
@@ -605,6 +628,114 @@ mod tests {
                 .amax()
                 == 0.0
         );
+    }
+
+    /// A full, well-conditioned SPD covariance with every cross term non-zero, and a state.
+    fn dense_estimate() -> Estimate {
+        let mut seed = 0x2545_f491_u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let l = StateCov::from_fn(|_, _| rnd());
+        let mut x = StateVec::from_fn(|_, _| rnd());
+        x[0] += 3.0;
+        x[1] += 4.0;
+        Estimate {
+            x,
+            p: l * l.transpose() * 0.2 + StateCov::identity() * 0.05,
+        }
+    }
+
+    fn dense_joseph(e: &Estimate, h: &SMatrix<f64, 1, N>, r: f64, y: f64) -> Estimate {
+        let s = (h * e.p * h.transpose())[(0, 0)] + r;
+        let k = e.p * h.transpose() / s;
+        let ikh = StateCov::identity() - k * h;
+        Estimate {
+            x: e.x + k * y,
+            p: ikh * e.p * ikh.transpose() + k * k.transpose() * r,
+        }
+    }
+
+    #[test]
+    fn structured_updates_match_the_dense_formulas() {
+        let noise = ProcessNoise::default();
+        // Step: F = diag(F₄, I), P' = F P Fᵀ + Q.
+        let mut e = dense_estimate();
+        let d = e;
+        e.predict_step(0.7, 0.4, 0.05, &noise);
+        let (b, k) = (d.x[IDX_BIAS], d.x[IDX_SCALE]);
+        let psi = 0.4 - b;
+        let st = (1.0 + k) * 0.7;
+        let mut f = StateCov::identity();
+        f[(0, 2)] = -st * psi.cos();
+        f[(0, 3)] = 0.7 * psi.sin();
+        f[(1, 2)] = st * psi.sin();
+        f[(1, 3)] = 0.7 * psi.cos();
+        let u = Vector2::new(psi.sin(), psi.cos());
+        let n = Vector2::new(psi.cos(), -psi.sin());
+        let mut q = StateCov::zeros();
+        let q2 = u * u.transpose() * (0.05 * st).powi(2) + n * n.transpose() * (st * 0.05).powi(2);
+        q.fixed_view_mut::<2, 2>(0, 0).copy_from(&q2);
+        q[(IDX_BIAS, IDX_BIAS)] = noise.bias_walk_rad_per_sqrt_m.powi(2) * st;
+        assert!((e.p - (f * d.p * f.transpose() + q)).amax() < 1e-12);
+        // Range with a bias slot: the sparse H and the product Joseph form.
+        let mut e = dense_estimate();
+        let obs = RangeObs {
+            anchor_x_m: -2.0,
+            anchor_y_m: 1.0,
+            dz_m: 0.5,
+            distance_m: 6.5,
+            std_m: 0.4,
+            bias_slot: Some(3),
+        };
+        let (dx, dy) = (e.x[0] + 2.0, e.x[1] - 1.0);
+        let rho = (dx * dx + dy * dy + 0.25).sqrt();
+        let mut h = SMatrix::<f64, 1, N>::zeros();
+        h[0] = dx / rho;
+        h[1] = dy / rho;
+        h[IDX_RANGE_BIAS + 3] = 1.0;
+        let want = dense_joseph(&e, &h, 0.16, 6.5 - rho - e.x[IDX_RANGE_BIAS + 3]);
+        assert!(e.update_range(&obs, 1e9).applied());
+        assert!((e.x - want.x).amax() < 1e-12 && (e.p - want.p).amax() < 1e-12);
+        // A 2-D fix: H = [I₂ 0].
+        let mut e = dense_estimate();
+        let d = e;
+        let (z, r) = (Vector2::new(3.2, 3.9), Matrix2::new(0.3, 0.05, 0.05, 0.2));
+        assert!(e.update_position(z, r, 1e9).applied());
+        let mut h = SMatrix::<f64, 2, N>::zeros();
+        h[(0, 0)] = 1.0;
+        h[(1, 1)] = 1.0;
+        let s = h * d.p * h.transpose() + r;
+        let k = d.p * h.transpose() * s.try_inverse().unwrap();
+        let ikh = StateCov::identity() - k * h;
+        let p = ikh * d.p * ikh.transpose() + k * r * k.transpose();
+        assert!((e.x - (d.x + k * (z - h * d.x))).amax() < 1e-12);
+        assert!((e.p - p).amax() < 1e-12);
+        // Time: Φ P Φᵀ + Q with φ on the bias states.
+        let noise = ProcessNoise {
+            range_bias_time_s: 20.0,
+            ..Default::default()
+        };
+        let mut e = dense_estimate();
+        let d = e;
+        e.predict_time(2.0, Motion::Walking, &noise);
+        let phi = (-0.1f64).exp();
+        let mut f = StateCov::identity();
+        let mut q = StateCov::zeros();
+        let pw = noise.pos_walk_walking_m_per_sqrt_s;
+        q[(0, 0)] = pw * pw * 2.0;
+        q[(1, 1)] = pw * pw * 2.0;
+        q[(2, 2)] = noise.bias_walk_rad_per_sqrt_s.powi(2) * 2.0;
+        q[(3, 3)] = noise.scale_walk_per_sqrt_s.powi(2) * 2.0;
+        for i in IDX_RANGE_BIAS..N {
+            f[(i, i)] = phi;
+            q[(i, i)] = noise.range_bias_std_m.powi(2) * (1.0 - phi * phi);
+        }
+        assert!((e.x - f * d.x).amax() < 1e-12);
+        assert!((e.p - (f * d.p * f.transpose() + q)).amax() < 1e-12);
     }
 
     #[test]

@@ -734,6 +734,28 @@ mod tests {
     ];
 
     #[test]
+    fn ranges_with_an_unknown_bias_widen_the_fix() {
+        let a = anchors(&CORRIDOR);
+        let cfg = MultilatConfig::default();
+        let mut r = ranges_to(&a, (5.4927, -8.5189, 1.2), 0.3);
+        let known = solve_fix(&a, &r, None, &cfg).unwrap();
+        for x in &mut r {
+            x.bias_unknown = true;
+        }
+        let unknown = solve_fix(&a, &r, None, &cfg).unwrap();
+        // Every std grows from 0.3 to √(0.3² + 1.5²): the covariance by (0.09 + 2.25) / 0.09.
+        let ratio = unknown.cov[0][0] / known.cov[0][0];
+        assert!((ratio - 2.34 / 0.09).abs() < 0.5, "{ratio}");
+        assert!((unknown.x - known.x).abs() < 1e-6 && (unknown.y - known.y).abs() < 1e-6);
+        let off = MultilatConfig {
+            unknown_bias_std_m: 0.0,
+            ..cfg
+        };
+        let same = solve_fix(&a, &r, None, &off).unwrap();
+        assert!((same.cov[0][0] - known.cov[0][0]).abs() < 1e-12);
+    }
+
+    #[test]
     fn recovers_point_noise_free_2d_with_heights() {
         let a = anchors(&CORRIDOR);
         let cfg = MultilatConfig::default();

@@ -140,11 +140,17 @@ pub fn window_ranges(site: &Site, w: &CycleWindow, cfg: &RangingConfig) -> Vec<A
 
 /// One range as a filter observation: anchor position and height difference to the device
 /// (2D ranges, Δz = 0, where the anchor has no height), and the anchor's range-bias state
-/// (its index in the site, when its bias is not calibrated); None for an anchor the site
-/// lacks.
+/// when its bias is not calibrated (its index among the site's anchors without `bias_m`;
+/// past [`MAX_RANGE_BIASES`] of them, none); None for an anchor the site lacks.
 pub fn anchor_obs(site: &Site, r: &AnchorRange, cfg: &RangingConfig) -> Option<RangeObs> {
-    let slot = site.anchors.iter().position(|a| a.id == r.anchor)?;
-    let a = &site.anchors[slot];
+    let a = site.anchor(&r.anchor)?;
+    // Slots go to the anchors without a bias for every device (`bias_m`), in site order:
+    // calibrated anchors take none.
+    let slot = site
+        .anchors
+        .iter()
+        .filter(|b| b.bias_m.is_none())
+        .position(|b| b.id == r.anchor);
     let dz = if a.z != 0.0 {
         a.z - cfg.multilat.device_height_m
     } else {
@@ -156,7 +162,7 @@ pub fn anchor_obs(site: &Site, r: &AnchorRange, cfg: &RangingConfig) -> Option<R
         dz_m: dz,
         distance_m: r.distance_m,
         std_m: r.std_m,
-        bias_slot: (r.bias_unknown && slot < MAX_RANGE_BIASES).then_some(slot),
+        bias_slot: slot.filter(|&j| r.bias_unknown && j < MAX_RANGE_BIASES),
     })
 }
 

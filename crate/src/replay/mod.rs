@@ -134,6 +134,20 @@ impl ReplayOptions {
                 "must be a non-negative number of seconds",
             );
         }
+        let sb = self.tracker.noise.range_bias_std_m;
+        if !(sb.is_finite() && (0.0..=crate::filter::ekf::MAX_RANGE_BIAS_STD_M).contains(&sb)) {
+            return bad(
+                "range_bias_std_m",
+                "must be a number of metres in 0..=1000 (0 switches the range-bias states off)",
+            );
+        }
+        let tau = self.tracker.noise.range_bias_time_s;
+        if !(tau > 0.0) {
+            return bad(
+                "range_bias_time_s",
+                "must be a positive number of seconds (inf: a constant bias)",
+            );
+        }
         Ok(())
     }
 }

@@ -47,10 +47,10 @@ pub struct ReplayArgs {
 
 /// Checks `--range-bias-std-m`.
 pub fn range_bias_std_m(v: f64) -> Result<f64> {
-    if v.is_finite() && v >= 0.0 {
+    if v.is_finite() && (0.0..=tofu_core::filter::ekf::MAX_RANGE_BIAS_STD_M).contains(&v) {
         Ok(v)
     } else {
-        anyhow::bail!("--range-bias-std-m must be a number of metres ≥ 0 (0 switches the range-bias states off), not {v}")
+        anyhow::bail!("--range-bias-std-m must be a number of metres in 0..=1000 (0 switches the range-bias states off), not {v}")
     }
 }
 

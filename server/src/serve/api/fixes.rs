@@ -120,7 +120,14 @@ pub async fn request_fix(
     }
     let ranges_json: Vec<Value> = ranges
         .iter()
-        .map(|r| json!({"anchor": r.anchor, "distance_m": r.distance_m, "std_m": r.std_m}))
+        .map(|r| {
+            let mut v = json!({"anchor": r.anchor, "distance_m": r.distance_m, "std_m": r.std_m});
+            // Extension: the anchor has no calibrated bias, so the phone estimates it.
+            if r.bias_unknown {
+                v["bias_unknown"] = json!(true);
+            }
+            v
+        })
         .collect();
     let echoes = window.len() as u64;
     s.metrics
