@@ -67,6 +67,12 @@ pub const MAX_RANGE_BIAS_STD_M: f64 = 1000.0;
 /// ≈ 0.07 m/√s (σ·√(2/τ)).
 pub const RANGE_BIAS_TIME_S: f64 = 1000.0;
 
+/// The variance of a range-bias prior `std_m`, when it switches the states on (a finite
+/// std in (0, [`MAX_RANGE_BIAS_STD_M`]]).
+fn range_bias_var(std_m: f64) -> Option<f64> {
+    (std_m.is_finite() && std_m > 0.0 && std_m <= MAX_RANGE_BIAS_STD_M).then_some(std_m * std_m)
+}
+
 /// Filter state and covariance, as a value (adskalman's `StateAndCovariance`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
@@ -178,11 +184,7 @@ impl Estimate {
     /// Starts every range-bias state at zero with its stationary variance `std_m`² (the
     /// anchors' calibrated biases are already removed; what is left is unknown).
     pub fn with_range_bias_std(mut self, std_m: f64) -> Self {
-        let var = if std_m.is_finite() && std_m > 0.0 && std_m <= MAX_RANGE_BIAS_STD_M {
-            std_m * std_m
-        } else {
-            0.0
-        };
+        let var = range_bias_var(std_m).unwrap_or(0.0);
         for j in 0..MAX_RANGE_BIASES {
             let i = IDX_RANGE_BIAS + j;
             self.x[i] = 0.0;
@@ -282,8 +284,7 @@ impl Estimate {
         self.p[(1, 1)] += qp;
         self.p[(2, 2)] += noise.bias_walk_rad_per_sqrt_s.powi(2) * dt_s;
         self.p[(3, 3)] += noise.scale_walk_per_sqrt_s.powi(2) * dt_s;
-        let sb = noise.range_bias_std_m;
-        if sb.is_finite() && sb > 0.0 && sb <= MAX_RANGE_BIAS_STD_M {
+        if let Some(var) = range_bias_var(noise.range_bias_std_m) {
             // τ = ∞: a random constant (φ = 1); τ ≤ 0 or NaN: white (φ = 0).
             let tau = noise.range_bias_time_s;
             let phi = if tau > 0.0 {
@@ -301,7 +302,7 @@ impl Estimate {
                     self.p[(i, c)] *= phi;
                     self.p[(c, i)] *= phi;
                 }
-                self.p[(i, i)] += sb * sb * (1.0 - phi * phi);
+                self.p[(i, i)] += var * (1.0 - phi * phi);
             }
         }
     }
@@ -392,24 +393,25 @@ impl Estimate {
         }
         // Row 1: z'₁ = z_x / l₁₁, h'₁ = [1/l₁₁, 0].
         let (h1x, z1) = (1.0 / l11, z.x / l11);
-        let pht = self.pht(h1x, 0.0, None);
-        self.scalar(&pht, h1x * pht[0] + 1.0, z1 - h1x * self.x[0], 1.0);
+        let (pht, s1) = self.pht(h1x, 0.0, None, 1.0);
+        self.scalar(&pht, s1, z1 - h1x * self.x[0], 1.0);
         // Row 2: z'₂ = (z_y − l₂₁ z'₁) / l₂₂, h'₂ = [−l₂₁/(l₁₁ l₂₂), 1/l₂₂].
         let (h2x, h2y) = (-l21 / (l11 * l22), 1.0 / l22);
         let z2 = (z.y - l21 * z1) / l22;
-        let pht = self.pht(h2x, h2y, None);
-        let s2 = h2x * pht[0] + h2y * pht[1] + 1.0;
+        let (pht, s2) = self.pht(h2x, h2y, None, 1.0);
         self.scalar(&pht, s2, z2 - h2x * self.x[0] - h2y * self.x[1], 1.0);
         UpdateOutcome::Applied { nis }
     }
 
-    /// P Hᵀ for a sparse H = [h_x, h_y, 0, 0, … 1 (state `slot`) …].
-    fn pht(&self, hx: f64, hy: f64, slot: Option<usize>) -> StateVec {
+    /// P Hᵀ and the innovation variance s = H P Hᵀ + r for a sparse
+    /// H = [h_x, h_y, 0, 0, … 1 (state `slot`) …].
+    fn pht(&self, hx: f64, hy: f64, slot: Option<usize>, r: f64) -> (StateVec, f64) {
         let mut pht: StateVec = self.p.column(0) * hx + self.p.column(1) * hy;
         if let Some(i) = slot {
             pht += self.p.column(i);
         }
-        pht
+        let s = hx * pht[0] + hy * pht[1] + slot.map_or(0.0, |i| pht[i]) + r;
+        (pht, s)
     }
 
     /// One scalar update with `pht` = P Hᵀ, innovation variance `s` = H P Hᵀ + r (> 0),
@@ -456,8 +458,7 @@ impl Estimate {
         let expected = pred + slot.map_or(0.0, |i| self.x[i]);
         let y = obs.distance_m - expected;
         let r = obs.std_m * obs.std_m;
-        let pht = self.pht(hx, hy, slot);
-        let s = hx * pht[0] + hy * pht[1] + slot.map_or(0.0, |i| pht[i]) + r;
+        let (pht, s) = self.pht(hx, hy, slot, r);
         if !(s > 0.0) {
             return UpdateOutcome::Invalid;
         }
