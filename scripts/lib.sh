@@ -27,6 +27,8 @@ WASM_TARGET=wasm32-unknown-unknown
 # Debian route: lld 14 is too old for rustc-web's LLVM 22, use lld-22's wasm-ld.
 DEBIAN_WASM_LD=/usr/lib/llvm-22/bin/wasm-ld
 DEBIAN_WASM_PKGS=(rustc-web cargo-web rust-web-src lld-22)
+# wasm-opt (Binaryen) shrinks the browser module after wasm-bindgen, on either route.
+WASM_OPT_PKGS=(binaryen)
 BROWSER_PKGS=(chromium chromium-driver fonts-dejavu-core)
 CHROMIUM_BIN=/usr/bin/chromium
 CHROMEDRIVER_BIN=/usr/bin/chromedriver
@@ -144,6 +146,17 @@ ensure_wasm_toolchain() {
     esac
 }
 
+# Installs wasm-opt (Binaryen) from Debian if missing. Without it (no dpkg) the module is
+# built unoptimised, with a warning: it works the same, ~3 % larger.
+ensure_wasm_opt() {
+    command -v wasm-opt >/dev/null 2>&1 || ensure_apt "${WASM_OPT_PKGS[@]}"
+    if command -v wasm-opt >/dev/null 2>&1; then
+        log "wasm-opt: $(wasm-opt --version)"
+    else
+        log "WARNING: wasm-opt not found: web/pkg will not be size-optimised"
+    fi
+}
+
 # Installs wasm-bindgen-cli (wasm-bindgen + wasm-bindgen-test-runner) at the locked
 # version, unless both binaries already report it. Never --locked: one of the CLI's
 # locked dependencies is no longer on the registry (TOOLCHAIN.md).
@@ -205,6 +218,16 @@ build_web() {
     [ -f "$wasm" ] || die "build produced no $wasm"
     rm -rf "$out"
     wasm-bindgen --target web --remove-name-section --remove-producers-section --out-dir "$out" "$wasm"
+    if command -v wasm-opt >/dev/null 2>&1; then
+        # -O1, not -Oz/-Os: measured on this module (Binaryen 108), -O1 gives 291.4 KB /
+        # 117.8 KB gzipped against 300.0 / 118.2 unoptimised, -Oz 272.2 / 122.6 and -Os
+        # 274.3 / 122.1 (smaller, but over the 120 KB gzipped budget). The features are those
+        # rustc's wasm32 target emits; wasm-opt refuses a module that uses others.
+        wasm-opt -O1 --enable-bulk-memory --enable-sign-ext --enable-nontrapping-float-to-int \
+            --enable-mutable-globals --enable-multivalue --enable-reference-types \
+            "$out/tofu_core_bg.wasm" -o "$out/tofu_core_bg.opt.wasm"
+        mv "$out/tofu_core_bg.opt.wasm" "$out/tofu_core_bg.wasm"
+    fi
     log "cargo output   $wasm: $(size_line "$wasm")"
     log "web/pkg module $out/tofu_core_bg.wasm: $(size_line "$out/tofu_core_bg.wasm")"
     log "web/pkg glue   $out/tofu_core.js: $(size_line "$out/tofu_core.js")"

@@ -3,7 +3,9 @@
 //!
 //! `cargo run --release -p tofu-tests --example fusion_oracle [RUNS]` (default 20 seeds).
 
-use tofu_tests::fusion_oracle::{bearing_rms_rad, prepare, stage, Bearing, InStep, Stride};
+use tofu_tests::fusion_oracle::{
+    bearing_rms_rad, prepare, stage, stage_gait_unknown, Bearing, InStep, Stride,
+};
 
 fn main() {
     let runs: u64 = std::env::args()
@@ -35,6 +37,7 @@ fn main() {
         (B::MidStep, S::Truth, I::Exact),
         (B::Truth, S::FrontEnd, I::Exact),
         (B::Strike, S::FrontEnd, I::None),
+        (B::MidStep, S::FrontEnd, I::None),
         (B::Strike, S::FrontEnd, I::Causal),
         (B::MidStep, S::FrontEnd, I::Causal),
     ] {
@@ -55,4 +58,11 @@ fn main() {
         };
         println!("{bearing:<10} {stride:<10} {in_step:<8} {rmse:>8.3} {ratio:>10.2}");
     }
+    let (rmse, ratio) = stage_gait_unknown(&data);
+    let bound_u = data.iter().map(|r| r.bound_gait_unknown_m).sum::<f64>() / runs as f64;
+    println!(
+        "\nwith a heading offset and a stride scale drawn per run from the priors of the bound \
+         with the gait unknown ({bound_u:.3} m), the EKF estimating both (truth otherwise, \
+         exact in-step): {rmse:.3} m, {ratio:.2}× that bound"
+    );
 }

@@ -34,6 +34,7 @@ use tofu_core::filter::ekf::{Estimate, Motion, ProcessNoise, RangeObs};
 use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
 use tofu_core::replay::cycles::windows;
 use tofu_core::sim::echoes::{distance_3d, PHONE_HEIGHT_M};
+use tofu_core::sim::pcrb::gait_unknown_prior_stds;
 use tofu_core::sim::rng::SimRng;
 use tofu_core::sim::walk::WalkPlan;
 use tofu_core::sim::{pcrb, simulate, Ablation, Scenario, SimOptions, Simulation};
@@ -95,7 +96,14 @@ pub struct Run {
     fe: Vec<FrontEndStep>,
     /// The run's PCRB (mean over cycles), m.
     pub bound_m: f64,
+    /// The run's PCRB with the stride scale and hand offset unknown, m.
+    pub bound_gait_unknown_m: f64,
+    /// A heading offset (rad) and stride scale error drawn from that bound's priors.
+    unknown: (f64, f64),
 }
+
+/// Stream id of the drawn heading offset and stride scale.
+const UNKNOWN_STREAM: u64 = 0x6a56;
 
 /// Simulates seed `seed` and runs the front end over it.
 pub fn prepare(seed: u64) -> Run {
@@ -114,7 +122,10 @@ pub fn prepare(seed: u64) -> Run {
             ..SimOptions::default()
         },
     );
-    let bound_m = pcrb(&sim, 0.8).mean_rmse_bound_m;
+    let bound = pcrb(&sim, 0.8);
+    let (h_std, c_std) = gait_unknown_prior_stds();
+    let mut u = SimRng::new(seed, UNKNOWN_STREAM);
+    let unknown = (h_std * u.normal(), c_std * u.normal());
     let mut r = SimRng::new(seed, GAUSS_STREAM);
     let mut ranges = Vec::new();
     for w in windows(&sim.events, 0.8) {
@@ -176,7 +187,9 @@ pub fn prepare(seed: u64) -> Run {
         sim,
         ranges,
         fe,
-        bound_m,
+        bound_m: bound.mean_rmse_bound_m,
+        bound_gait_unknown_m: bound.mean_rmse_bound_gait_unknown_m,
+        unknown,
     }
 }
 
@@ -187,11 +200,24 @@ fn along(len_m: f64, bearing_rad: f64) -> [f64; 2] {
     ]
 }
 
-/// Σ squared error and count over the truth rows of one run.
-pub fn score(run: &Run, bearing: Bearing, stride: Stride, in_step: InStep) -> (f64, usize) {
+/// Σ squared error and count over the truth rows of one run. With `gait_unknown`, every
+/// step's bearing is off by the run's drawn heading offset h and its stride by the drawn
+/// scale error c (stride/(1 + c)), and the filter starts from the bound's priors of both.
+pub fn score(
+    run: &Run,
+    bearing: Bearing,
+    stride: Stride,
+    in_step: InStep,
+    gait_unknown: bool,
+) -> (f64, usize) {
     let plan: &WalkPlan = &run.sim.truth.plan;
     let walker = &run.sim.truth.walker;
-    let step_known = |k: usize| -> (f64, f64) {
+    let (h, c) = if gait_unknown {
+        run.unknown
+    } else {
+        (0.0, 0.0)
+    };
+    let step_given = |k: usize| -> (f64, f64) {
         let s = &plan.steps[k];
         let len = match stride {
             Stride::Truth => walker.gait.stride_m(s.cadence_hz),
@@ -202,8 +228,9 @@ pub fn score(run: &Run, bearing: Bearing, stride: Stride, in_step: InStep) -> (f
             Bearing::Strike => run.fe[k].strike_rad,
             Bearing::MidStep => run.fe[k].mid_step_rad,
         };
-        (len, b)
+        (len / (1.0 + c), b + h)
     };
+    let step_known = step_given;
     let last_foot = |t: f64| -> [f64; 2] {
         let k = plan.steps.partition_point(|s| s.t_s <= t);
         if k == 0 {
@@ -258,7 +285,12 @@ pub fn score(run: &Run, bearing: Bearing, stride: Stride, in_step: InStep) -> (f
         range_nis: f64::INFINITY,
     };
     let start = Vector2::new(plan.start[0], plan.start[1]);
-    let mut est = Estimate::new(start, 10.0, 1e-6, 1e-6);
+    let (h_std, c_std) = if gait_unknown {
+        gait_unknown_prior_stds()
+    } else {
+        (1e-6, 1e-6)
+    };
+    let mut est = Estimate::new(start, 10.0, h_std, c_std);
     let mut history = History::new(30.0);
     let (mut si, mut ri, mut t_filter) = (0usize, 0usize, 0.0f64);
     let (mut sum_sq, mut n) = (0.0, 0usize);
@@ -333,11 +365,31 @@ pub fn bearing_rms_rad(runs: &[Run]) -> (f64, f64) {
 
 /// Pooled RMSE over `runs` of one stage, m, and its ratio to the mean PCRB.
 pub fn stage(runs: &[Run], bearing: Bearing, stride: Stride, in_step: InStep) -> (f64, f64) {
-    let (sq, n) = runs
-        .iter()
-        .map(|r| score(r, bearing, stride, in_step))
-        .fold((0.0, 0), |a, x| (a.0 + x.0, a.1 + x.1));
+    let (sq, n) = pooled(runs, bearing, stride, in_step, false);
     let rmse = (sq / n.max(1) as f64).sqrt();
     let bound = runs.iter().map(|r| r.bound_m).sum::<f64>() / runs.len().max(1) as f64;
     (rmse, rmse / bound)
+}
+
+/// The EKF with the true bearings, strides and in-step motion, but each run's bearings off
+/// by a drawn heading offset and its strides by a drawn scale error (the priors of the "gait
+/// unknown" bound, `sim::pcrb`), its heading-bias and stride-scale states started from those
+/// priors: pooled RMSE, m, and its ratio to the mean "gait unknown" bound.
+pub fn stage_gait_unknown(runs: &[Run]) -> (f64, f64) {
+    let (sq, n) = pooled(runs, Bearing::Truth, Stride::Truth, InStep::Exact, true);
+    let rmse = (sq / n.max(1) as f64).sqrt();
+    let bound = runs.iter().map(|r| r.bound_gait_unknown_m).sum::<f64>() / runs.len().max(1) as f64;
+    (rmse, rmse / bound)
+}
+
+fn pooled(
+    runs: &[Run],
+    bearing: Bearing,
+    stride: Stride,
+    in_step: InStep,
+    gait_unknown: bool,
+) -> (f64, usize) {
+    runs.iter()
+        .map(|r| score(r, bearing, stride, in_step, gait_unknown))
+        .fold((0.0, 0), |a, x| (a.0 + x.0, a.1 + x.1))
 }

@@ -69,9 +69,10 @@ fn thesis_testbed_monte_carlo_targets() {
         100.0 * fused.coverage_2sigma()
     );
     assert!(
-        fused.rmse_m() >= rep.pcrb_m,
-        "the PCRB ({:.3} m) must bound the RMSE ({:.3} m)",
+        fused.rmse_m() >= rep.pcrb_gait_unknown_m && rep.pcrb_gait_unknown_m > rep.pcrb_m,
+        "the PCRB ({:.3} m; {:.3} m with the gait unknown) must bound the RMSE ({:.3} m)",
         rep.pcrb_m,
+        rep.pcrb_gait_unknown_m,
         fused.rmse_m()
     );
 }
@@ -124,7 +125,7 @@ fn uncalibrated_ftm_biases_are_estimated_as_states() {
 /// can tell.
 #[test]
 fn pcrb_is_valid_and_attained_by_the_ekf_with_ideal_inputs() {
-    use tofu_tests::fusion_oracle::{prepare, stage, Bearing, InStep, Stride};
+    use tofu_tests::fusion_oracle::{prepare, stage, stage_gait_unknown, Bearing, InStep, Stride};
     let runs: Vec<_> = (1..=5).map(prepare).collect();
     let (_, ideal) = stage(&runs, Bearing::Truth, Stride::Truth, InStep::Exact);
     assert!(
@@ -133,4 +134,16 @@ fn pcrb_is_valid_and_attained_by_the_ekf_with_ideal_inputs() {
     );
     let (_, held) = stage(&runs, Bearing::Truth, Stride::Truth, InStep::None);
     assert!(held > 1.8, "without the stride in progress: {held:.3}×");
+    // The bound with the walker's stride scale and hand offset unknown (`sim::pcrb`) is
+    // higher (0.174 against 0.156 m over 20 seeds) and attained by the same EKF estimating
+    // both from those priors (1.00× over 20 seeds).
+    let (cal, unk) = runs.iter().fold((0.0, 0.0), |a, r| {
+        (a.0 + r.bound_m, a.1 + r.bound_gait_unknown_m)
+    });
+    assert!(unk > 1.05 * cal, "gait-unknown bound {unk:.3} vs {cal:.3}");
+    let (_, ratio) = stage_gait_unknown(&runs);
+    assert!(
+        (0.9..=1.2).contains(&ratio),
+        "EKF estimating the drawn offset and scale at {ratio:.3}× the gait-unknown bound"
+    );
 }

@@ -23,6 +23,9 @@ fn dot(a: V3, b: V3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
+/// Largest hand heading offset, degrees (drawn uniformly in ± this).
+pub const HAND_OFFSET_MAX_DEG: f64 = 8.0;
+
 /// How the phone is held: a pitch wandering smoothly in 30–50° and a constant hand offset.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PhoneHold {
@@ -39,7 +42,9 @@ impl PhoneHold {
     /// Draws a hold.
     pub fn draw(r: &mut SimRng) -> Self {
         Self {
-            hand_heading_offset_rad: r.range(-8.0, 8.0).to_radians(),
+            hand_heading_offset_rad: r
+                .range(-HAND_OFFSET_MAX_DEG, HAND_OFFSET_MAX_DEG)
+                .to_radians(),
             pitch_mean_rad: 40f64.to_radians(),
             pitch_wander: [
                 (

@@ -26,12 +26,35 @@
 //!   Q_k = (|Δp_k|²/2)·I, Δp_k the true displacement over the cycle (its energy spread over
 //!   both axes, direction unknown). It is the reference for `tofu replay --mode tof`-like
 //!   systems; the first bound is for fused PDR + ranging.
+//! - A third bound, "gait unknown", does not grant the calibration: the walker's stride
+//!   scale c and the hand heading offset h are random constants, drawn per run, that no
+//!   phone knows beforehand. The state is augmented to x = (p, h, c) (the Bayesian bound of
+//!   the joint state, Van Trees 1968, ch. 2.4; its position block bounds the position), with
+//!   priors of the variances the simulator draws them with, as Gaussians (a uniform prior
+//!   has no Fisher information of its own):
+//!   h ~ U(±[`HAND_OFFSET_MAX_DEG`]) → σ_h = 2·8°/√12 = 4.6°;
+//!   the stride ratio to the profile is drawn in 1 − U([`STRIDE_SHORTFALL_RANGE`]) at both
+//!   ends of the cadence range, independently → σ_c = (0.24 − 0.11)/√12/√2 relative to its
+//!   mean (mid-cadence, the smaller of the spreads, so the bound stays a lower one). A step
+//!   of true length s along ψ moves p by s·u(ψ) with Jacobians ∂p/∂h = s·(−cos ψ, sin ψ),
+//!   ∂p/∂c = s·u (as `filter::ekf::Estimate::predict_step`); it is linear-Gaussian at the
+//!   true trajectory, so the bound is the covariance recursion P⁻ = F P Fᵀ + Q,
+//!   P = P⁻ − P⁻gᵀ(g P⁻ gᵀ + σ²)⁻¹ g P⁻ per range (sequential scalar updates).
+//!   The magnetic bends and the gyro bias stay out: an ideal estimator integrating the gyro
+//!   (bias a learnable constant) needs the compass only for the absolute heading, which h
+//!   already stands for.
 
 use std::collections::BTreeMap;
 
+use core::ops::AddAssign;
+
+use nalgebra::{Matrix4, RowVector4, Vector2};
+
 use super::echoes::{distance_3d, ftm_range, tof_echo};
+use super::imu::HAND_OFFSET_MAX_DEG;
 use super::rng::{streams, SimRng};
 use super::scenario::{RangingTruth, TOF_RATES_MBPS};
+use super::walk::{TruthStep, WalkerGait, STRIDE_SHORTFALL_RANGE};
 use super::Simulation;
 use crate::site::rate_key;
 use crate::trace::EventKind;
@@ -53,6 +76,10 @@ pub struct PcrbResult {
     pub rmse_bound_no_pdr_m: Vec<f64>,
     /// Mean of `rmse_bound_no_pdr_m`, m.
     pub mean_rmse_bound_no_pdr_m: f64,
+    /// The bound with the stride scale and hand offset unknown (see the module doc), m.
+    pub rmse_bound_gait_unknown_m: Vec<f64>,
+    /// Mean of `rmse_bound_gait_unknown_m`, m.
+    pub mean_rmse_bound_gait_unknown_m: f64,
 }
 
 /// Prior standard deviation of the start position per axis, m.
@@ -89,6 +116,72 @@ fn outer(v: [f64; 2], w: f64) -> M2 {
         [w * v[0] * v[0], w * v[0] * v[1]],
         [w * v[1] * v[0], w * v[1] * v[1]],
     ]
+}
+
+/// Prior stds of the "gait unknown" bound: (hand heading offset, rad; stride scale, relative).
+pub fn gait_unknown_prior_stds() -> (f64, f64) {
+    (hand_offset_std_rad(), stride_scale_std())
+}
+
+/// Prior std of the hand heading offset, rad: a uniform in ±`HAND_OFFSET_MAX_DEG`.
+fn hand_offset_std_rad() -> f64 {
+    (2.0 * HAND_OFFSET_MAX_DEG).to_radians() / 12f64.sqrt()
+}
+
+/// Prior std of the stride scale, relative: the spread of 1 − U(shortfall) at one end of the
+/// cadence range, /√2 for the mean of the two independent ends (mid-cadence), over its mean.
+fn stride_scale_std() -> f64 {
+    let (a, b) = STRIDE_SHORTFALL_RANGE;
+    (b - a) / 12f64.sqrt() / 2f64.sqrt() / (1.0 - 0.5 * (a + b))
+}
+
+/// The covariance recursion of the "gait unknown" bound, state (x, y, h, c).
+struct GaitUnknown {
+    p: Matrix4<f64>,
+}
+
+impl GaitUnknown {
+    fn new(pos_std_m: f64, heading_std_rad: f64, scale_std: f64) -> Self {
+        Self {
+            p: Matrix4::from_diagonal(&nalgebra::Vector4::new(
+                pos_std_m.powi(2),
+                pos_std_m.powi(2),
+                heading_std_rad.powi(2),
+                scale_std.powi(2),
+            )),
+        }
+    }
+
+    /// One true step: P = F P Fᵀ + Q, Q the walker's own scatter as in the main bound.
+    fn step(&mut self, s: &TruthStep, w: &WalkerGait) {
+        let (sn, cs) = (libm::sin(s.heading_rad), libm::cos(s.heading_rad));
+        let l = s.stride_m;
+        #[rustfmt::skip]
+        let f = Matrix4::new(
+            1.0, 0.0, -l * cs, l * sn,
+            0.0, 1.0,  l * sn, l * cs,
+            0.0, 0.0,  1.0,    0.0,
+            0.0, 0.0,  0.0,    1.0,
+        );
+        let (u, n) = (Vector2::new(sn, cs), Vector2::new(cs, -sn));
+        let q = u * u.transpose() * (w.stride_noise_frac * l).powi(2)
+            + n * n.transpose() * (l * w.step_direction_std_rad).powi(2);
+        self.p = f * self.p * f.transpose();
+        self.p.fixed_view_mut::<2, 2>(0, 0).add_assign(&q);
+    }
+
+    /// One range of std `sigma_m` along the unit vector `g` (anchor → phone, horizontal).
+    fn range(&mut self, g: [f64; 2], sigma_m: f64) {
+        let h = RowVector4::new(g[0], g[1], 0.0, 0.0);
+        let ph = self.p * h.transpose();
+        let s = (h * ph)[0] + sigma_m * sigma_m;
+        self.p -= ph * ph.transpose() / s;
+        self.p = 0.5 * (self.p + self.p.transpose());
+    }
+
+    fn rmse_bound_m(&self) -> f64 {
+        (self.p[(0, 0)] + self.p[(1, 1)]).max(0.0).sqrt()
+    }
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -240,8 +333,11 @@ pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
         mean_rmse_bound_m: 0.0,
         rmse_bound_no_pdr_m: Vec::with_capacity(n_cycles),
         mean_rmse_bound_no_pdr_m: 0.0,
+        rmse_bound_gait_unknown_m: Vec::with_capacity(n_cycles),
+        mean_rmse_bound_gait_unknown_m: 0.0,
     };
     let mut j_np = j;
+    let mut unknown = GaitUnknown::new(PRIOR_STD_M, hand_offset_std_rad(), stride_scale_std());
     for (k, row) in counts.iter().enumerate() {
         let t_end = (k + 1) as f64 * cycle_s;
         // Q_k from the steps completed in this cycle.
@@ -254,6 +350,7 @@ pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
                 q,
                 outer(nrm, (s.stride_m * w.step_direction_std_rad).powi(2)),
             );
+            unknown.step(s, w);
             next_step += 1;
         }
         // Prediction: (Q + J⁻¹)⁻¹.
@@ -285,6 +382,7 @@ pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
             };
             j = add2(j, outer(g, 1.0 / (s * s)));
             j_np = add2(j_np, outer(g, 1.0 / (s * s)));
+            unknown.range(g, s);
             used += 1;
         }
         let (Some(cov), Some(cov_np)) = (inv2(j), inv2(j_np)) else {
@@ -296,10 +394,12 @@ pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
         out.rmse_bound_m
             .push((cov[0][0] + cov[1][1]).max(0.0).sqrt());
         out.anchors_used.push(used);
+        out.rmse_bound_gait_unknown_m.push(unknown.rmse_bound_m());
     }
     let n = out.rmse_bound_m.len().max(1) as f64;
     out.mean_rmse_bound_m = out.rmse_bound_m.iter().sum::<f64>() / n;
     out.mean_rmse_bound_no_pdr_m = out.rmse_bound_no_pdr_m.iter().sum::<f64>() / n;
+    out.mean_rmse_bound_gait_unknown_m = out.rmse_bound_gait_unknown_m.iter().sum::<f64>() / n;
     out
 }
 
@@ -344,6 +444,53 @@ mod tests {
             assert!(all.mean_rmse_bound_m < all.mean_rmse_bound_no_pdr_m);
             // Without anchors the bound only grows.
             assert!(none.rmse_bound_m.windows(2).all(|w| w[1] >= w[0] - 1e-12));
+        }
+    }
+
+    #[test]
+    fn gait_unknown_bound_is_higher_and_agrees_when_the_gait_is_known() {
+        let opts = SimOptions {
+            duration_s: Some(90.0),
+            ..SimOptions::default()
+        };
+        let sim = simulate(5, Scenario::ThesisTestbed, &opts);
+        let b = pcrb(&sim, 0.8);
+        assert_eq!(b.rmse_bound_gait_unknown_m.len(), b.rmse_bound_m.len());
+        for (u, c) in b.rmse_bound_gait_unknown_m.iter().zip(&b.rmse_bound_m) {
+            assert!(u.is_finite() && *u >= c - 1e-9, "{u} < {c}");
+        }
+        assert!(b.mean_rmse_bound_gait_unknown_m > 1.02 * b.mean_rmse_bound_m);
+        // With both constants known (zero prior), the covariance recursion is the
+        // information recursion of the main bound: the same steps and ranges through both.
+        let w = sim.truth.walker;
+        let mut cov = GaitUnknown::new(PRIOR_STD_M, 0.0, 0.0);
+        let mut j: M2 = [[PRIOR_STD_M.powi(-2), 0.0], [0.0, PRIOR_STD_M.powi(-2)]];
+        for (k, s) in sim.truth.plan.steps.iter().take(60).enumerate() {
+            cov.step(s, &w);
+            let u = [libm::sin(s.heading_rad), libm::cos(s.heading_rad)];
+            let q = add2(
+                outer(u, (w.stride_noise_frac * s.stride_m).powi(2)),
+                outer(
+                    [u[1], -u[0]],
+                    (s.stride_m * w.step_direction_std_rad).powi(2),
+                ),
+            );
+            j = inv2(add2(q, inv2(j).unwrap())).unwrap();
+            let g = [libm::cos(k as f64), libm::sin(k as f64)];
+            let sigma = 0.5 + 0.01 * k as f64;
+            cov.range(g, sigma);
+            j = add2(j, outer(g, 1.0 / (sigma * sigma)));
+            let p = inv2(j).unwrap();
+            for (a, b) in [
+                (cov.p[(0, 0)], p[0][0]),
+                (cov.p[(0, 1)], p[0][1]),
+                (cov.p[(1, 1)], p[1][1]),
+            ] {
+                assert!(
+                    (a - b).abs() < 1e-9 * (1.0 + b.abs()),
+                    "step {k}: {a} vs {b}"
+                );
+            }
         }
     }
 

@@ -23,6 +23,9 @@ const STOP_TURN_RATE_RAD_S: f64 = 1.5;
 pub const STAND_S: f64 = 2.0;
 /// The cadence range of the walker, steps/s (task: ~1.6–2.1 steps/s).
 pub const CADENCE_RANGE_HZ: (f64, f64) = (1.6, 2.1);
+/// How much shorter than the default profile's the walker's stride is drawn, at each end of
+/// [`CADENCE_RANGE_HZ`] (uniform, fraction of the default stride).
+pub const STRIDE_SHORTFALL_RANGE: (f64, f64) = (0.11, 0.24);
 
 /// The walker's true gait, as drawn from the seed.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,8 +60,9 @@ impl WalkerGait {
     pub fn draw(r: &mut SimRng) -> Self {
         let sign = -1.0;
         let (f_lo, f_hi) = CADENCE_RANGE_HZ;
-        let s_lo = (1.0 + sign * r.range(0.11, 0.24)) * default_stride_m(f_lo);
-        let s_hi = (1.0 + sign * r.range(0.11, 0.24)) * default_stride_m(f_hi);
+        let (a, b) = STRIDE_SHORTFALL_RANGE;
+        let s_lo = (1.0 + sign * r.range(a, b)) * default_stride_m(f_lo);
+        let s_hi = (1.0 + sign * r.range(a, b)) * default_stride_m(f_hi);
         let slope = (s_hi - s_lo) / (f_hi - f_lo);
         Self {
             gait: GaitParams {

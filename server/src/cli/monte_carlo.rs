@@ -84,6 +84,8 @@ pub struct McReport {
     pub pcrb_m: f64,
     /// Mean PCRB RMSE bound without steps, m.
     pub pcrb_no_pdr_m: f64,
+    /// Mean PCRB RMSE bound with the walker's stride scale and hand offset unknown, m.
+    pub pcrb_gait_unknown_m: f64,
 }
 
 /// Runs the Monte Carlo with a progress bar on standard error.
@@ -106,7 +108,7 @@ pub fn run(
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message(format!("simulate {}", scenario.name()));
-    let (mut pc, mut pc0) = (0.0, 0.0);
+    let (mut pc, mut pc0, mut pcu) = (0.0, 0.0, 0.0);
     let mut seeds = Vec::new();
     for i in 0..runs {
         let seed = seed0 + i as u64;
@@ -115,6 +117,7 @@ pub fn run(
         let b = pcrb(&sim, sim_opts.cycle_s);
         pc += b.mean_rmse_bound_m;
         pc0 += b.mean_rmse_bound_no_pdr_m;
+        pcu += b.mean_rmse_bound_gait_unknown_m;
         for (m, r) in modes.iter().zip(results.iter_mut()) {
             let out = replay(&sim.events, &sim.site, &m.opts)?;
             r.add(evaluate(&sim.events, &out.rows), &out.summary);
@@ -128,6 +131,7 @@ pub fn run(
         results,
         pcrb_m: pc / runs.max(1) as f64,
         pcrb_no_pdr_m: pc0 / runs.max(1) as f64,
+        pcrb_gait_unknown_m: pcu / runs.max(1) as f64,
     })
 }
 
@@ -141,18 +145,19 @@ impl McReport {
     pub fn table(&self) -> String {
         let tof = self.get("tof").map_or(f64::NAN, |r| r.mean_m());
         let mut s = format!(
-            "{} Monte Carlo, {} runs (seeds {}..={}); PCRB RMSE bound {:.3} m (no steps: {:.3} m)\n\
-             mode                  mean_m  median  p90     rmse   ×tof   rmse×PCRB  cycles used  2σ cover\n",
+            "{} Monte Carlo, {} runs (seeds {}..={}); PCRB RMSE bound {:.3} m (gait and hand offset unknown: {:.3} m; no steps: {:.3} m)\n\
+             mode                  mean_m  median  p90     rmse   ×tof   rmse×PCRB  (gait unknown)  cycles used  2σ cover\n",
             self.scenario.name(),
             self.seeds.len(),
             self.seeds.first().unwrap_or(&0),
             self.seeds.last().unwrap_or(&0),
             self.pcrb_m,
+            self.pcrb_gait_unknown_m,
             self.pcrb_no_pdr_m
         );
         for r in &self.results {
             s.push_str(&format!(
-                "{:<20} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>6.2} {:>9.2} {:>9.1} % {:>7.1} %\n",
+                "{:<20} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>6.2} {:>9.2} {:>15.2} {:>9.1} % {:>7.1} %\n",
                 r.name,
                 r.mean_m(),
                 r.percentile_m(50.0),
@@ -160,6 +165,7 @@ impl McReport {
                 r.rmse_m(),
                 r.mean_m() / tof,
                 r.rmse_m() / self.pcrb_m,
+                r.rmse_m() / self.pcrb_gait_unknown_m,
                 100.0 * r.cycle_fraction(),
                 100.0 * r.coverage_2sigma()
             ));
@@ -175,6 +181,7 @@ impl McReport {
             "seeds": self.seeds,
             "pcrb_rmse_m": self.pcrb_m,
             "pcrb_no_pdr_rmse_m": self.pcrb_no_pdr_m,
+            "pcrb_gait_unknown_rmse_m": self.pcrb_gait_unknown_m,
             "modes": self.results.iter().map(|r| serde_json::json!({
                 "name": r.name,
                 "mean_m": r.mean_m(),
@@ -183,6 +190,7 @@ impl McReport {
                 "rmse_m": r.rmse_m(),
                 "ratio_to_tof": r.mean_m() / tof,
                 "rmse_over_pcrb": r.rmse_m() / self.pcrb_m,
+                "rmse_over_pcrb_gait_unknown": r.rmse_m() / self.pcrb_gait_unknown_m,
                 "cycle_fraction": r.cycle_fraction(),
                 "coverage_2sigma": Some(r.coverage_2sigma()).filter(|c| c.is_finite()),
                 "scored": r.errors_m.len(),
