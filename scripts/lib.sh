@@ -146,14 +146,20 @@ ensure_wasm_toolchain() {
     esac
 }
 
-# Installs wasm-opt (Binaryen) from Debian if missing. Without it (no dpkg) the module is
-# built unoptimised, with a warning: it works the same, ~3 % larger.
+# Installs wasm-opt (Binaryen) from Debian if missing, as a best effort: where that cannot be
+# done (no dpkg, not root and no password-less sudo, no package, offline) the module is built
+# unoptimised, with a warning. It works the same, ~3 % larger (298.7 KB instead of 290.1).
 ensure_wasm_opt() {
-    command -v wasm-opt >/dev/null 2>&1 || ensure_apt "${WASM_OPT_PKGS[@]}"
+    if ! command -v wasm-opt >/dev/null 2>&1; then
+        if [ "$(id -u)" -eq 0 ] || sudo -n true 2>/dev/null; then
+            # A subshell: a failed install (ensure_apt dies) must not end the build.
+            (ensure_apt "${WASM_OPT_PKGS[@]}") || log "WARNING: installing ${WASM_OPT_PKGS[*]} failed"
+        fi
+    fi
     if command -v wasm-opt >/dev/null 2>&1; then
-        log "wasm-opt: $(wasm-opt --version)"
+        log "wasm-opt: $(command -v wasm-opt), $(wasm-opt --version)"
     else
-        log "WARNING: wasm-opt not found: web/pkg will not be size-optimised"
+        log "WARNING: wasm-opt not found: web/pkg will not be size-optimised (~299 KB instead of ~290 KB)"
     fi
 }
 
@@ -203,30 +209,45 @@ size_line() {
 }
 
 # Builds tofu-core for wasm32 and runs wasm-bindgen into web/pkg (ES module for
-# `<script type="module">`). Assumes ensure_wasm_toolchain and ensure_wasm_bindgen_cli.
+# `<script type="module">`), then shrinks it with wasm-opt when there is one. Assumes
+# ensure_wasm_toolchain, ensure_wasm_bindgen_cli and (optional) ensure_wasm_opt.
 build_web() {
     local wasm out="$REPO_ROOT/web/pkg"
     local flags="${RUSTFLAGS:-}"
-    if [ "$(wasm_route)" != rustup ]; then
+    local route
+    route="$(wasm_route)"
+    if [ "$route" != rustup ]; then
         # std is built from source on this route, so it can drop the panic-message
         # machinery: a panic aborts (as panic = "abort" already does) without formatting a
         # message. The core never panics by design; this saves ~27 KB (300 → 273 KB).
-        flags="$flags -Zunstable-options -Cpanic=immediate-abort"
+        # It also builds without the reference-types feature: wasm-bindgen then keeps JS
+        # values in a JS-side table instead of a Wasm externref table, which Binaryen 108
+        # (Debian's) does not round-trip (the page fails at Table.set), and the module is
+        # smaller (298.7 KB against 300.0 KB before wasm-opt).
+        flags="$flags -Zunstable-options -Cpanic=immediate-abort -Ctarget-feature=-reference-types"
     fi
     (cd "$REPO_ROOT" && RUSTFLAGS="$flags" wasm_cargo build --profile "$WASM_PROFILE" -p tofu-core --lib)
     wasm="$(wasm_target_dir)/$WASM_TARGET/$WASM_PROFILE/tofu_core.wasm"
     [ -f "$wasm" ] || die "build produced no $wasm"
     rm -rf "$out"
     wasm-bindgen --target web --remove-name-section --remove-producers-section --out-dir "$out" "$wasm"
-    if command -v wasm-opt >/dev/null 2>&1; then
-        # -O1, not -Oz/-Os: measured on this module (Binaryen 108), -O1 gives 291.4 KB /
-        # 117.8 KB gzipped against 300.0 / 118.2 unoptimised, -Oz 272.2 / 122.6 and -Os
-        # 274.3 / 122.1 (smaller, but over the 120 KB gzipped budget). The features are those
-        # rustc's wasm32 target emits; wasm-opt refuses a module that uses others.
-        wasm-opt -O1 --enable-bulk-memory --enable-sign-ext --enable-nontrapping-float-to-int \
-            --enable-mutable-globals --enable-multivalue --enable-reference-types \
-            "$out/tofu_core_bg.wasm" -o "$out/tofu_core_bg.opt.wasm"
-        mv "$out/tofu_core_bg.opt.wasm" "$out/tofu_core_bg.wasm"
+    if [ "$route" = rustup ]; then
+        log "rustup route: the module keeps reference types, so wasm-opt is not run"
+    elif command -v wasm-opt >/dev/null 2>&1; then
+        # -O1, not -Oz/-Os: measured on this module (Binaryen 108), -O1 gives 290.1 KB /
+        # 117.2 KB gzipped against 298.7 / 117.7 unoptimised; -Oz and -Os are smaller
+        # (272 / 274 KB) but over the 120 KB gzipped budget (122.6 / 122.1 KB). The features
+        # are those the module uses; wasm-opt refuses a module that uses others, and a
+        # refusal (an older Binaryen, a feature a newer rustc adds) leaves the module
+        # unoptimised, with a warning, rather than failing the build.
+        if wasm-opt -O1 --enable-bulk-memory --enable-sign-ext --enable-nontrapping-float-to-int \
+            --enable-mutable-globals --enable-multivalue \
+            "$out/tofu_core_bg.wasm" -o "$out/tofu_core_bg.opt.wasm"; then
+            mv "$out/tofu_core_bg.opt.wasm" "$out/tofu_core_bg.wasm"
+        else
+            rm -f "$out/tofu_core_bg.opt.wasm"
+            log "WARNING: wasm-opt failed: web/pkg is not size-optimised"
+        fi
     fi
     log "cargo output   $wasm: $(size_line "$wasm")"
     log "web/pkg module $out/tofu_core_bg.wasm: $(size_line "$out/tofu_core_bg.wasm")"

@@ -61,8 +61,8 @@ fn main() {
     let (rmse, ratio) = stage_gait_unknown(&data);
     let bound_u = data.iter().map(|r| r.bound_gait_unknown_m).sum::<f64>() / runs as f64;
     println!(
-        "\nwith a heading offset and a stride scale drawn per run from the priors of the bound \
-         with the gait unknown ({bound_u:.3} m), the EKF estimating both (truth otherwise, \
-         exact in-step): {rmse:.3} m, {ratio:.2}× that bound"
+        "\nwith a heading offset and a stride scale drawn per run as the simulator draws them \
+         (uniform), the EKF estimating both from the priors of the bound with the gait unknown \
+         ({bound_u:.3} m; truth otherwise, exact in-step): {rmse:.3} m, {ratio:.2}× that bound"
     );
 }

@@ -34,9 +34,11 @@ use tofu_core::filter::ekf::{Estimate, Motion, ProcessNoise, RangeObs};
 use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
 use tofu_core::replay::cycles::windows;
 use tofu_core::sim::echoes::{distance_3d, PHONE_HEIGHT_M};
+use tofu_core::sim::imu::HAND_OFFSET_MAX_DEG;
 use tofu_core::sim::pcrb::gait_unknown_prior_stds;
 use tofu_core::sim::rng::SimRng;
 use tofu_core::sim::walk::WalkPlan;
+use tofu_core::sim::walk::STRIDE_SHORTFALL_RANGE;
 use tofu_core::sim::{pcrb, simulate, Ablation, Scenario, SimOptions, Simulation};
 use tofu_core::tracker::TrackerConfig;
 use tofu_core::{Event, EventKind};
@@ -98,7 +100,7 @@ pub struct Run {
     pub bound_m: f64,
     /// The run's PCRB with the stride scale and hand offset unknown, m.
     pub bound_gait_unknown_m: f64,
-    /// A heading offset (rad) and stride scale error drawn from that bound's priors.
+    /// A heading offset (rad) and stride scale error, drawn as the simulator draws them.
     unknown: (f64, f64),
 }
 
@@ -123,9 +125,16 @@ pub fn prepare(seed: u64) -> Run {
         },
     );
     let bound = pcrb(&sim, 0.8);
-    let (h_std, c_std) = gait_unknown_prior_stds();
+    // Drawn as the simulator draws them (not from the bound's Gaussian stand-ins): the hand
+    // offset uniform in ±8°, the stride ratio the mean of two independent 1 − U(a, b)
+    // (mid-cadence), as an error relative to its mean ratio.
     let mut u = SimRng::new(seed, UNKNOWN_STREAM);
-    let unknown = (h_std * u.normal(), c_std * u.normal());
+    let h = u
+        .range(-HAND_OFFSET_MAX_DEG, HAND_OFFSET_MAX_DEG)
+        .to_radians();
+    let (a, b) = STRIDE_SHORTFALL_RANGE;
+    let ratio = 1.0 - 0.5 * (u.range(a, b) + u.range(a, b));
+    let unknown = (h, ratio / (1.0 - 0.5 * (a + b)) - 1.0);
     let mut r = SimRng::new(seed, GAUSS_STREAM);
     let mut ranges = Vec::new();
     for w in windows(&sim.events, 0.8) {
@@ -217,7 +226,7 @@ pub fn score(
     } else {
         (0.0, 0.0)
     };
-    let step_given = |k: usize| -> (f64, f64) {
+    let step_known = |k: usize| -> (f64, f64) {
         let s = &plan.steps[k];
         let len = match stride {
             Stride::Truth => walker.gait.stride_m(s.cadence_hz),
@@ -230,7 +239,6 @@ pub fn score(
         };
         (len / (1.0 + c), b + h)
     };
-    let step_known = step_given;
     let last_foot = |t: f64| -> [f64; 2] {
         let k = plan.steps.partition_point(|s| s.t_s <= t);
         if k == 0 {
@@ -372,9 +380,9 @@ pub fn stage(runs: &[Run], bearing: Bearing, stride: Stride, in_step: InStep) ->
 }
 
 /// The EKF with the true bearings, strides and in-step motion, but each run's bearings off
-/// by a drawn heading offset and its strides by a drawn scale error (the priors of the "gait
-/// unknown" bound, `sim::pcrb`), its heading-bias and stride-scale states started from those
-/// priors: pooled RMSE, m, and its ratio to the mean "gait unknown" bound.
+/// by a heading offset and its strides by a scale error drawn as the simulator draws them,
+/// its heading-bias and stride-scale states started from the "gait unknown" bound's priors
+/// (`sim::pcrb`): pooled RMSE, m, and its ratio to the mean "gait unknown" bound.
 pub fn stage_gait_unknown(runs: &[Run]) -> (f64, f64) {
     let (sq, n) = pooled(runs, Bearing::Truth, Stride::Truth, InStep::Exact, true);
     let rmse = (sq / n.max(1) as f64).sqrt();

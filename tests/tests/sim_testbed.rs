@@ -136,7 +136,7 @@ fn pcrb_is_valid_and_attained_by_the_ekf_with_ideal_inputs() {
     assert!(held > 1.8, "without the stride in progress: {held:.3}×");
     // The bound with the walker's stride scale and hand offset unknown (`sim::pcrb`) is
     // higher (0.174 against 0.156 m over 20 seeds) and attained by the same EKF estimating
-    // both from those priors (1.00× over 20 seeds).
+    // both, drawn as the simulator draws them (1.01× over 20 seeds).
     let (cal, unk) = runs.iter().fold((0.0, 0.0), |a, r| {
         (a.0 + r.bound_m, a.1 + r.bound_gait_unknown_m)
     });

@@ -28,27 +28,30 @@
 //!   systems; the first bound is for fused PDR + ranging.
 //! - A third bound, "gait unknown", does not grant the calibration: the walker's stride
 //!   scale c and the hand heading offset h are random constants, drawn per run, that no
-//!   phone knows beforehand. The state is augmented to x = (p, h, c) (the Bayesian bound of
-//!   the joint state, Van Trees 1968, ch. 2.4; its position block bounds the position), with
-//!   priors of the variances the simulator draws them with, as Gaussians (a uniform prior
-//!   has no Fisher information of its own):
-//!   h ~ U(±[`HAND_OFFSET_MAX_DEG`]) → σ_h = 2·8°/√12 = 4.6°;
-//!   the stride ratio to the profile is drawn in 1 − U([`STRIDE_SHORTFALL_RANGE`]) at both
-//!   ends of the cadence range, independently → σ_c = (0.24 − 0.11)/√12/√2 relative to its
-//!   mean (mid-cadence, the smaller of the spreads, so the bound stays a lower one). A step
-//!   of true length s along ψ moves p by s·u(ψ) with Jacobians ∂p/∂h = s·(−cos ψ, sin ψ),
-//!   ∂p/∂c = s·u (as `filter::ekf::Estimate::predict_step`); it is linear-Gaussian at the
-//!   true trajectory, so the bound is the covariance recursion P⁻ = F P Fᵀ + Q,
-//!   P = P⁻ − P⁻gᵀ(g P⁻ gᵀ + σ²)⁻¹ g P⁻ per range (sequential scalar updates).
-//!   The magnetic bends and the gyro bias stay out: an ideal estimator integrating the gyro
-//!   (bias a learnable constant) needs the compass only for the absolute heading, which h
-//!   already stands for.
-
-use std::collections::BTreeMap;
+//!   phone knows beforehand. The state is augmented to x = (p, h, c) (Bayesian bound of the
+//!   joint state, Van Trees 1968, ch. 2.4; its position block bounds the position), the
+//!   priors Gaussians of the variances the simulator draws them with:
+//!   - h is uniform in ±A, A = [`HAND_OFFSET_MAX_DEG`]: σ_h = 2A/√12;
+//!   - the walker's stride is 1 − U(a, b) of the profile's at both ends of the cadence
+//!     range, drawn independently ([`STRIDE_SHORTFALL_RANGE`] = (a, b)); near mid-cadence
+//!     the ratio is about the mean of the two, of std (b − a)/√12/√2 (the smallest over the
+//!     cadences), so c, relative to the mean ratio 1 − (a + b)/2, has
+//!     σ_c = (b − a)/√24 / (1 − (a + b)/2).
+//!   A step of true length l along ψ moves p by l·u(ψ), u = (sin ψ, cos ψ); linearised at
+//!   the truth (h = c = 0) the Jacobians are ∂p/∂h = l·(−cos ψ, sin ψ) and ∂p/∂c = l·u, as
+//!   in `filter::ekf::Estimate::predict_step` at k = 0. The model is then linear-Gaussian,
+//!   and its bound is the covariance recursion P⁻ = F P Fᵀ + Q with a Joseph-form scalar
+//!   update per range.
+//!   What it is: exact for Gaussian priors; for the simulator's uniform draws it is the
+//!   error of the best *linear* estimator (a nonlinear one could use the bounded support and
+//!   do slightly better; a uniform prior breaks the Van Trees regularity conditions, so no
+//!   exact Bayesian bound of this form exists for it). The magnetic bends and the gyro bias
+//!   are still granted (known), which only lowers the bound.
 
 use core::ops::AddAssign;
+use std::collections::BTreeMap;
 
-use nalgebra::{Matrix4, RowVector4, Vector2};
+use nalgebra::{Matrix4, RowVector4, Vector2, Vector4};
 
 use super::echoes::{distance_3d, ftm_range, tof_echo};
 use super::imu::HAND_OFFSET_MAX_DEG;
@@ -143,7 +146,7 @@ struct GaitUnknown {
 impl GaitUnknown {
     fn new(pos_std_m: f64, heading_std_rad: f64, scale_std: f64) -> Self {
         Self {
-            p: Matrix4::from_diagonal(&nalgebra::Vector4::new(
+            p: Matrix4::from_diagonal(&Vector4::new(
                 pos_std_m.powi(2),
                 pos_std_m.powi(2),
                 heading_std_rad.powi(2),
@@ -173,9 +176,11 @@ impl GaitUnknown {
     /// One range of std `sigma_m` along the unit vector `g` (anchor → phone, horizontal).
     fn range(&mut self, g: [f64; 2], sigma_m: f64) {
         let h = RowVector4::new(g[0], g[1], 0.0, 0.0);
-        let ph = self.p * h.transpose();
-        let s = (h * ph)[0] + sigma_m * sigma_m;
-        self.p -= ph * ph.transpose() / s;
+        let r = sigma_m * sigma_m;
+        let k = self.p * h.transpose() / ((h * self.p * h.transpose())[0] + r);
+        // Joseph form: P = (I − K H) P (I − K H)ᵀ + K R Kᵀ.
+        let ikh = Matrix4::identity() - k * h;
+        self.p = ikh * self.p * ikh.transpose() + k * k.transpose() * r;
         self.p = 0.5 * (self.p + self.p.transpose());
     }
 
@@ -285,6 +290,11 @@ impl RangeStdModel {
 /// Measurements of anchors the site does not list are ignored; a non-finite or
 /// non-positive `cycle_s` falls back to 0.8 s.
 pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
+    pcrb_with(sim, cycle_s, gait_unknown_prior_stds())
+}
+
+/// [`pcrb`] with the priors (hand offset, rad; stride scale) of the "gait unknown" bound.
+fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> PcrbResult {
     let cycle_s = if cycle_s.is_finite() && cycle_s > 0.0 {
         cycle_s
     } else {
@@ -337,7 +347,7 @@ pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
         mean_rmse_bound_gait_unknown_m: 0.0,
     };
     let mut j_np = j;
-    let mut unknown = GaitUnknown::new(PRIOR_STD_M, hand_offset_std_rad(), stride_scale_std());
+    let mut unknown = GaitUnknown::new(PRIOR_STD_M, h_std_rad, c_std);
     for (k, row) in counts.iter().enumerate() {
         let t_end = (k + 1) as f64 * cycle_s;
         // Q_k from the steps completed in this cycle.
@@ -448,7 +458,7 @@ mod tests {
     }
 
     #[test]
-    fn gait_unknown_bound_is_higher_and_agrees_when_the_gait_is_known() {
+    fn gait_unknown_bound_is_higher_and_is_the_first_with_the_gait_known() {
         let opts = SimOptions {
             duration_s: Some(90.0),
             ..SimOptions::default()
@@ -460,38 +470,83 @@ mod tests {
             assert!(u.is_finite() && *u >= c - 1e-9, "{u} < {c}");
         }
         assert!(b.mean_rmse_bound_gait_unknown_m > 1.02 * b.mean_rmse_bound_m);
-        // With both constants known (zero prior), the covariance recursion is the
-        // information recursion of the main bound: the same steps and ranges through both.
-        let w = sim.truth.walker;
-        let mut cov = GaitUnknown::new(PRIOR_STD_M, 0.0, 0.0);
-        let mut j: M2 = [[PRIOR_STD_M.powi(-2), 0.0], [0.0, PRIOR_STD_M.powi(-2)]];
-        for (k, s) in sim.truth.plan.steps.iter().take(60).enumerate() {
-            cov.step(s, &w);
-            let u = [libm::sin(s.heading_rad), libm::cos(s.heading_rad)];
-            let q = add2(
-                outer(u, (w.stride_noise_frac * s.stride_m).powi(2)),
-                outer(
-                    [u[1], -u[0]],
-                    (s.stride_m * w.step_direction_std_rad).powi(2),
-                ),
-            );
-            j = inv2(add2(q, inv2(j).unwrap())).unwrap();
-            let g = [libm::cos(k as f64), libm::sin(k as f64)];
-            let sigma = 0.5 + 0.01 * k as f64;
-            cov.range(g, sigma);
-            j = add2(j, outer(g, 1.0 / (sigma * sigma)));
-            let p = inv2(j).unwrap();
-            for (a, b) in [
-                (cov.p[(0, 0)], p[0][0]),
-                (cov.p[(0, 1)], p[0][1]),
-                (cov.p[(1, 1)], p[1][1]),
-            ] {
-                assert!(
-                    (a - b).abs() < 1e-9 * (1.0 + b.abs()),
-                    "step {k}: {a} vs {b}"
-                );
-            }
+        // With both constants known (zero prior) the covariance recursion must give the
+        // information recursion's bound, cycle by cycle (same steps, ranges and order).
+        let known = pcrb_with(&sim, 0.8, (0.0, 0.0));
+        for (k, (u, c)) in known
+            .rmse_bound_gait_unknown_m
+            .iter()
+            .zip(&known.rmse_bound_m)
+            .enumerate()
+        {
+            assert!((u - c).abs() < 1e-9 * (1.0 + c), "cycle {k}: {u} vs {c}");
         }
+        // The priors are the simulator's draws: ±8° uniform, stride 11–24 % short.
+        let (h, c) = gait_unknown_prior_stds();
+        assert!((h.to_degrees() - 16.0 / 12f64.sqrt()).abs() < 1e-12);
+        assert!((c - 0.13 / 24f64.sqrt() / 0.825).abs() < 1e-12);
+    }
+
+    #[test]
+    fn gait_unknown_step_is_the_ekf_step_and_the_closed_form() {
+        use crate::filter::ekf::{Estimate, ProcessNoise};
+        let sim = simulate(
+            6,
+            Scenario::ThesisTestbed,
+            &SimOptions {
+                duration_s: Some(30.0),
+                ..SimOptions::default()
+            },
+        );
+        let w = sim.truth.walker;
+        let (h_std, c_std) = (0.08, 0.05);
+        // The EKF's step prediction at h = c = 0 with only the white step noise.
+        let noise = ProcessNoise {
+            stride_white_frac: w.stride_noise_frac,
+            bias_walk_rad_per_sqrt_s: 0.0,
+            scale_walk_per_sqrt_s: 0.0,
+            bias_walk_rad_per_sqrt_m: 0.0,
+            pos_walk_moving_m_per_sqrt_s: 0.0,
+            pos_walk_still_m_per_sqrt_s: 0.0,
+            pos_walk_walking_m_per_sqrt_s: 0.0,
+            range_bias_std_m: 0.0,
+            range_bias_time_s: 1.0,
+        };
+        let mut ekf = Estimate::new(nalgebra::Vector2::new(0.0, 0.0), 1.0, h_std, c_std);
+        let mut bound = GaitUnknown::new(1.0, h_std, c_std);
+        for s in sim.truth.plan.steps.iter().take(40) {
+            ekf.predict_step(s.stride_m, s.heading_rad, w.step_direction_std_rad, &noise);
+            bound.step(s, &w);
+            let e = ekf.p.fixed_view::<4, 4>(0, 0);
+            assert!((e - bound.p).abs().max() < 1e-9, "{e} vs {}", bound.p);
+        }
+        // A straight walk of n steps of length l along ψ from a known start, no ranges:
+        // cross-track variance (n·l·σ_h)² + n·(l·σ_ψ)², along-track (n·l·σ_c)² + n·(σ_s·l)².
+        let (n, l, psi) = (25usize, 0.7, 0.3);
+        let mut b = GaitUnknown::new(0.0, h_std, c_std);
+        let mut step = sim.truth.plan.steps[0];
+        step.stride_m = l;
+        step.heading_rad = psi;
+        for _ in 0..n {
+            b.step(&step, &w);
+        }
+        let (u, nrm) = ([psi.sin(), psi.cos()], [psi.cos(), -psi.sin()]);
+        let var_along = |p: &Matrix4<f64>, v: [f64; 2]| {
+            v[0] * v[0] * p[(0, 0)] + 2.0 * v[0] * v[1] * p[(0, 1)] + v[1] * v[1] * p[(1, 1)]
+        };
+        let nf = n as f64;
+        let along = (nf * l * c_std).powi(2) + nf * (w.stride_noise_frac * l).powi(2);
+        let cross = (nf * l * h_std).powi(2) + nf * (l * w.step_direction_std_rad).powi(2);
+        assert!(
+            (var_along(&b.p, u) - along).abs() < 1e-9,
+            "{} vs {along}",
+            var_along(&b.p, u)
+        );
+        assert!(
+            (var_along(&b.p, nrm) - cross).abs() < 1e-9,
+            "{} vs {cross}",
+            var_along(&b.p, nrm)
+        );
     }
 
     #[test]
