@@ -37,16 +37,16 @@
 //!     the ratio is about the mean of the two, of std (b − a)/√12/√2 (the smallest over the
 //!     cadences), so c, relative to the mean ratio 1 − (a + b)/2, has
 //!     σ_c = (b − a)/√24 / (1 − (a + b)/2).
-//!   A step of true length l along ψ moves p by l·u(ψ), u = (sin ψ, cos ψ); linearised at
-//!   the truth (h = c = 0) the Jacobians are ∂p/∂h = l·(−cos ψ, sin ψ) and ∂p/∂c = l·u, as
-//!   in `filter::ekf::Estimate::predict_step` at k = 0. The model is then linear-Gaussian,
-//!   and its bound is the covariance recursion P⁻ = F P Fᵀ + Q with a Joseph-form scalar
-//!   update per range.
-//!   What it is: exact for Gaussian priors; for the simulator's uniform draws it is the
-//!   error of the best *linear* estimator (a nonlinear one could use the bounded support and
-//!   do slightly better; a uniform prior breaks the Van Trees regularity conditions, so no
-//!   exact Bayesian bound of this form exists for it). The magnetic bends and the gyro bias
-//!   are still granted (known), which only lowers the bound.
+//!   - a step of true length l along ψ moves p by l·u(ψ), u = (sin ψ, cos ψ); linearised
+//!     at the truth (h = c = 0) the Jacobians are ∂p/∂h = l·(−cos ψ, sin ψ) and
+//!     ∂p/∂c = l·u, as in `filter::ekf::Estimate::predict_step` at k = 0. The model is then
+//!     linear-Gaussian, and its bound is the covariance recursion P⁻ = F P Fᵀ + Q with a
+//!     Joseph-form scalar update per range;
+//!   - what it is: exact for Gaussian priors; for the simulator's uniform draws it is the
+//!     error of the best *linear* estimator (a nonlinear one could use the bounded support
+//!     and do slightly better; a uniform prior breaks the Van Trees regularity conditions,
+//!     so no exact Bayesian bound of this form exists for it). The magnetic bends and the
+//!     gyro bias are still granted (known), which only lowers the bound.
 
 use core::ops::AddAssign;
 use std::collections::BTreeMap;
