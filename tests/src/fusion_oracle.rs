@@ -277,17 +277,7 @@ pub fn score(
         let (len, b) = step_known(k - 1);
         along(len * frac.min(1.0), b)
     };
-    let noise = ProcessNoise {
-        stride_white_frac: walker.stride_noise_frac,
-        bias_walk_rad_per_sqrt_s: 0.0,
-        scale_walk_per_sqrt_s: 0.0,
-        bias_walk_rad_per_sqrt_m: 0.0,
-        pos_walk_moving_m_per_sqrt_s: 0.0,
-        pos_walk_still_m_per_sqrt_s: 0.0,
-        pos_walk_walking_m_per_sqrt_s: 0.0,
-        range_bias_std_m: 0.0,
-        range_bias_time_s: 1.0,
-    };
+    let noise = ProcessNoise::steps_only(walker.stride_noise_frac);
     let gates = Gates {
         fix_nis: f64::INFINITY,
         range_nis: f64::INFINITY,

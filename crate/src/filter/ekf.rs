@@ -152,6 +152,22 @@ pub enum Motion {
 }
 
 impl ProcessNoise {
+    /// The noise of the steps alone, white stride noise `stride_white_frac`: no random walks,
+    /// range-bias states off (as a bound or an oracle with known inputs wants it).
+    pub fn steps_only(stride_white_frac: f64) -> Self {
+        Self {
+            stride_white_frac,
+            bias_walk_rad_per_sqrt_s: 0.0,
+            scale_walk_per_sqrt_s: 0.0,
+            bias_walk_rad_per_sqrt_m: 0.0,
+            pos_walk_moving_m_per_sqrt_s: 0.0,
+            pos_walk_still_m_per_sqrt_s: 0.0,
+            pos_walk_walking_m_per_sqrt_s: 0.0,
+            range_bias_std_m: 0.0,
+            range_bias_time_s: 1.0,
+        }
+    }
+
     /// The position random walk that applies, m/√s.
     pub fn pos_walk_m_per_sqrt_s(&self, motion: Motion) -> f64 {
         match motion {

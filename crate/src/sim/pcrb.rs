@@ -501,17 +501,7 @@ mod tests {
         let w = sim.truth.walker;
         let (h_std, c_std) = (0.08, 0.05);
         // The EKF's step prediction at h = c = 0 with only the white step noise.
-        let noise = ProcessNoise {
-            stride_white_frac: w.stride_noise_frac,
-            bias_walk_rad_per_sqrt_s: 0.0,
-            scale_walk_per_sqrt_s: 0.0,
-            bias_walk_rad_per_sqrt_m: 0.0,
-            pos_walk_moving_m_per_sqrt_s: 0.0,
-            pos_walk_still_m_per_sqrt_s: 0.0,
-            pos_walk_walking_m_per_sqrt_s: 0.0,
-            range_bias_std_m: 0.0,
-            range_bias_time_s: 1.0,
-        };
+        let noise = ProcessNoise::steps_only(w.stride_noise_frac);
         let mut ekf = Estimate::new(nalgebra::Vector2::new(0.0, 0.0), 1.0, h_std, c_std);
         let mut bound = GaitUnknown::new(1.0, h_std, c_std);
         for s in sim.truth.plan.steps.iter().take(40) {
