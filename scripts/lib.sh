@@ -27,7 +27,7 @@ WASM_TARGET=wasm32-unknown-unknown
 # Debian route: lld 14 is too old for rustc-web's LLVM 22, use lld-22's wasm-ld.
 DEBIAN_WASM_LD=/usr/lib/llvm-22/bin/wasm-ld
 DEBIAN_WASM_PKGS=(rustc-web cargo-web rust-web-src lld-22)
-# wasm-opt (Binaryen) shrinks the browser module after wasm-bindgen, on either route.
+# wasm-opt (Binaryen) shrinks the browser module after wasm-bindgen (Debian route only).
 WASM_OPT_PKGS=(binaryen)
 BROWSER_PKGS=(chromium chromium-driver fonts-dejavu-core)
 CHROMIUM_BIN=/usr/bin/chromium
@@ -150,6 +150,9 @@ ensure_wasm_toolchain() {
 # done (no dpkg, not root and no password-less sudo, no package, offline) the module is built
 # unoptimised, with a warning. It works the same, ~3 % larger (298.7 KB instead of 290.1).
 ensure_wasm_opt() {
+    if [ "$(wasm_route)" = rustup ]; then
+        return 0 # build_web runs wasm-opt only on the Debian route
+    fi
     if ! command -v wasm-opt >/dev/null 2>&1; then
         if [ "$(id -u)" -eq 0 ] || sudo -n true 2>/dev/null; then
             # A subshell: a failed install (ensure_apt dies) must not end the build.

@@ -363,10 +363,7 @@ pub fn bearing_rms_rad(runs: &[Run]) -> (f64, f64) {
 
 /// Pooled RMSE over `runs` of one stage, m, and its ratio to the mean PCRB.
 pub fn stage(runs: &[Run], bearing: Bearing, stride: Stride, in_step: InStep) -> (f64, f64) {
-    let (sq, n) = pooled(runs, bearing, stride, in_step, false);
-    let rmse = (sq / n.max(1) as f64).sqrt();
-    let bound = runs.iter().map(|r| r.bound_m).sum::<f64>() / runs.len().max(1) as f64;
-    (rmse, rmse / bound)
+    pooled(runs, bearing, stride, in_step, false)
 }
 
 /// The EKF with the true bearings, strides and in-step motion, but each run's bearings off
@@ -374,20 +371,30 @@ pub fn stage(runs: &[Run], bearing: Bearing, stride: Stride, in_step: InStep) ->
 /// its heading-bias and stride-scale states started from the "gait unknown" bound's priors
 /// (`sim::pcrb`): pooled RMSE, m, and its ratio to the mean "gait unknown" bound.
 pub fn stage_gait_unknown(runs: &[Run]) -> (f64, f64) {
-    let (sq, n) = pooled(runs, Bearing::Truth, Stride::Truth, InStep::Exact, true);
-    let rmse = (sq / n.max(1) as f64).sqrt();
-    let bound = runs.iter().map(|r| r.bound_gait_unknown_m).sum::<f64>() / runs.len().max(1) as f64;
-    (rmse, rmse / bound)
+    pooled(runs, Bearing::Truth, Stride::Truth, InStep::Exact, true)
 }
 
+/// Pooled RMSE of [`score`] over `runs`, m, and its ratio to the mean of the matching bound
+/// (the "gait unknown" one with `gait_unknown`).
 fn pooled(
     runs: &[Run],
     bearing: Bearing,
     stride: Stride,
     in_step: InStep,
     gait_unknown: bool,
-) -> (f64, usize) {
-    runs.iter()
+) -> (f64, f64) {
+    let (sq, n) = runs
+        .iter()
         .map(|r| score(r, bearing, stride, in_step, gait_unknown))
-        .fold((0.0, 0), |a, x| (a.0 + x.0, a.1 + x.1))
+        .fold((0.0, 0), |a, x| (a.0 + x.0, a.1 + x.1));
+    let rmse = (sq / n.max(1) as f64).sqrt();
+    let bound_of = |r: &Run| {
+        if gait_unknown {
+            r.bound_gait_unknown_m
+        } else {
+            r.bound_m
+        }
+    };
+    let bound = runs.iter().map(bound_of).sum::<f64>() / runs.len().max(1) as f64;
+    (rmse, rmse / bound)
 }

@@ -138,6 +138,16 @@ fn stride_scale_std() -> f64 {
     (b - a) / 12f64.sqrt() / 2f64.sqrt() / (1.0 - 0.5 * (a + b))
 }
 
+/// What dead reckoning cannot know of one true step (module doc, Q_k): its unit direction
+/// u = (sin ψ, cos ψ), the variance along u (stride noise) and across it (direction noise), m².
+fn step_scatter(s: &TruthStep, w: &WalkerGait) -> ([f64; 2], f64, f64) {
+    (
+        [libm::sin(s.heading_rad), libm::cos(s.heading_rad)],
+        (w.stride_noise_frac * s.stride_m).powi(2),
+        (s.stride_m * w.step_direction_std_rad).powi(2),
+    )
+}
+
 /// The covariance recursion of the "gait unknown" bound, state (x, y, h, c).
 struct GaitUnknown {
     p: Matrix4<f64>,
@@ -155,9 +165,9 @@ impl GaitUnknown {
         }
     }
 
-    /// One true step: P = F P Fᵀ + Q, Q the walker's own scatter as in the main bound.
+    /// One true step: P = F P Fᵀ + Q, Q the walker's own scatter ([`step_scatter`]).
     fn step(&mut self, s: &TruthStep, w: &WalkerGait) {
-        let (sn, cs) = (libm::sin(s.heading_rad), libm::cos(s.heading_rad));
+        let ([sn, cs], var_along, var_across) = step_scatter(s, w);
         let l = s.stride_m;
         #[rustfmt::skip]
         let f = Matrix4::new(
@@ -167,8 +177,7 @@ impl GaitUnknown {
             0.0, 0.0,  0.0,    1.0,
         );
         let (u, n) = (Vector2::new(sn, cs), Vector2::new(cs, -sn));
-        let q = u * u.transpose() * (w.stride_noise_frac * l).powi(2)
-            + n * n.transpose() * (l * w.step_direction_std_rad).powi(2);
+        let q = u * u.transpose() * var_along + n * n.transpose() * var_across;
         self.p = f * self.p * f.transpose();
         self.p.fixed_view_mut::<2, 2>(0, 0).add_assign(&q);
     }
@@ -353,13 +362,9 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
         // Q_k from the steps completed in this cycle.
         let mut q: M2 = [[1e-12, 0.0], [0.0, 1e-12]];
         while let Some(s) = plan.steps.get(next_step).filter(|s| s.t_s < t_end) {
-            let u = [libm::sin(s.heading_rad), libm::cos(s.heading_rad)];
-            let nrm = [u[1], -u[0]];
-            q = add2(q, outer(u, (w.stride_noise_frac * s.stride_m).powi(2)));
-            q = add2(
-                q,
-                outer(nrm, (s.stride_m * w.step_direction_std_rad).powi(2)),
-            );
+            let (u, var_along, var_across) = step_scatter(s, w);
+            q = add2(q, outer(u, var_along));
+            q = add2(q, outer([u[1], -u[0]], var_across));
             unknown.step(s, w);
             next_step += 1;
         }
