@@ -86,19 +86,23 @@ export function tmpdir() { return fs.mkdtempSync(path.join(os.tmpdir(), 'tofu-e2
 /** Feeds the trace's sensor lines through CDP in real time; returns the truth step count fed.
  * `onEvent(e, t)`, if given, is awaited for every line (truth lines included) at its time
  * `t` (s from the first line), before its reading is sent: a hook for other real-time
- * inputs such as geolocation. */
-export async function feedTrace(cdp, lines, { maxS = Infinity, onEvent } = {}) {
-  const t0 = Date.now();
-  let truthSteps = 0, first = null;
+ * inputs such as geolocation. `sent`, if given, gets `[Date.now(), e.t]` pushed for every
+ * reading sent, so that a page state can be mapped back to the trace's clock. `clock`
+ * (`{t0_ms, first_t}`, filled in by the first call) lets several calls share one schedule:
+ * a chunk fed late is then sent at once to catch up, instead of its lag adding to the next
+ * chunk's. */
+export async function feedTrace(cdp, lines, { maxS = Infinity, onEvent, sent, clock = {} } = {}) {
+  clock.t0_ms ??= Date.now();
+  let truthSteps = 0;
   for (const line of lines) {
     const e = JSON.parse(line);
-    if (first === null) first = e.t;
-    const t = e.t - first;
+    clock.first_t ??= e.t;
+    const t = e.t - clock.first_t;
     if (t > maxS) break;
     if (e.type === 'truth' && Number.isFinite(e.steps)) truthSteps = e.steps;
     const type = { accel: 'accelerometer', gyro: 'gyroscope', mag: 'magnetometer' }[e.type];
     if (!type && e.type !== 'orientation' && !onEvent) continue;
-    const wait = t * 1000 - (Date.now() - t0);
+    const wait = t * 1000 - (Date.now() - clock.t0_ms);
     if (wait > 2) await new Promise((r) => setTimeout(r, wait));
     if (onEvent) await onEvent(e, t);
     if (!type && e.type !== 'orientation') continue;
@@ -106,6 +110,7 @@ export async function feedTrace(cdp, lines, { maxS = Infinity, onEvent } = {}) {
       ? { quaternion: { x: e.quat[0], y: e.quat[1], z: e.quat[2], w: e.quat[3] } }
       : { xyz: { x: e.x, y: e.y, z: e.z } };
     await cdp.send('Emulation.setSensorOverrideReadings', { type: type || 'absolute-orientation', reading });
+    sent?.push([Date.now(), e.t]);
   }
   return truthSteps;
 }

@@ -462,6 +462,8 @@ window.tofu = {
   place: (x, y, std_m = 1.0) => app.tracker.init(now(), x, y, std_m),
   device: () => app.api.device,
   fixLog: () => app.fixLog.slice(),
+  /** Wall-clock time (ms since the Unix epoch, as `Date.now()`) of tracker time `t_s`. */
+  epochMs: (t_s) => performance.timeOrigin + app.t0_ms + t_s * 1000,
   traceText: () => app.log.join('\n'),
   Tracker: () => Tracker,
 };

@@ -1,13 +1,18 @@
 // Against `tofu serve --demo`: the test reads the page's own device's demo walk stream and
 // feeds its sensor lines through the CDP sensor overrides, so the server's fixes range the
 // same walk. Asserts steps within 5 % of truth, mean error ≤ 1.5× `tofu replay --mode
-// ondemand` on the recorded walk, and fix requests only above the threshold. Why 1.5×: the
-// served fixes range at other times than the replay's cycles, so one walk scatters by up to
-// ±25 % about it (server/tests/demo_accuracy.rs checks the pooled mean of six walks at
-// 1.15×); and the phone's state is scored against the newest truth line fed, so the page's
-// processing lag counts too, which grows with load. Measured on this walk (replay 0.76 m):
-// phone 0.83–0.97 m on an idle machine (six runs), 0.90–1.13 m with both cores compiling
-// (six runs, before and after the web build's wasm-opt alike); at 1.3× two of those failed.
+// ondemand` on the recorded walk, and fix requests only above the threshold.
+// The feed keeps one schedule for the whole stream (feedTrace's `clock`): before, each chunk
+// was paced from when its feeding began, so under load the phone fell ever further behind the
+// walker the server ranges, and its fixes landed on a stale track (1.33 m in one loaded run).
+// The phone's state is scored against the truth at the state's own time (its tracker time
+// mapped to the wall clock, and through the readings' send times to the trace's clock).
+// Measured on this walk (replay 0.76 m): phone 0.87–0.90 m idle (three runs), 0.75–0.90 m
+// with both cores busy (nine runs); before the shared schedule 0.83–0.97 m idle and
+// 0.85–1.33 m loaded. Why 1.5× still: the served fixes range at other times than the
+// replay's cycles, so one walk scatters about it (server/tests/demo_accuracy.rs checks the
+// pooled mean of six walks at 1.15×); the limit is there to fail a phone whose fixes do not
+// apply (several metres).
 // SKIPS (with a message) only while this build's `tofu serve --help` has no --demo.
 import test from 'node:test';
 import assert from 'node:assert/strict';
@@ -56,14 +61,14 @@ test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', 
       done = true; reader.cancel().catch(() => {});
     })();
     // Feed lines as they arrive (the stream is itself real time).
-    const truth = []; let truthSteps = 0, i = 0;
+    const truth = [], sent = [], scored = [], clock = {}; let truthSteps = 0, i = 0;
     while (!done || i < lines.length) {
       if (i >= lines.length) { await new Promise((r) => setTimeout(r, 20)); continue; }
       const chunk = lines.slice(i); i = lines.length;
       for (const l of chunk) { const e = JSON.parse(l); if (e.type === 'truth') { if (Number.isFinite(e.steps)) truthSteps = e.steps; if (Number.isFinite(e.x)) truth.push(e); } }
-      await feedTrace(cdp, chunk.filter((l) => !l.includes('"truth"')));
-      const st = await page.evaluate(() => window.tofu.state());
-      if (st.x !== null && truth.length) { const tr = truth[truth.length - 1]; truth.errs = truth.errs || []; truth.errs.push(Math.hypot(st.x - tr.x, st.y - tr.y)); }
+      await feedTrace(cdp, chunk.filter((l) => !l.includes('"truth"')), { sent, clock });
+      const st = await page.evaluate(() => { const s = window.tofu.state(); return { ...s, epoch_ms: s.t === null ? null : window.tofu.epochMs(s.t) }; });
+      if (st.x !== null && st.epoch_ms !== null) scored.push(st);
     }
     await collect;
     const st = await page.evaluate(() => window.tofu.state());
@@ -81,7 +86,12 @@ test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', 
     fs.writeFileSync(path.join(dir, 'site.json'), await (await fetch(new URL('api/v1/site', base))).text());
     tofu(['replay', '--site', path.join(dir, 'site.json'), '--trace', path.join(dir, 'walk.jsonl'), '--mode', 'ondemand', '--out', path.join(dir, 'track.csv')]);
     const ev = JSON.parse(tofu(['evaluate', '--trace', path.join(dir, 'walk.jsonl'), '--track', path.join(dir, 'track.csv'), '--json']));
-    const mean = truth.errs.reduce((a, b) => a + b, 0) / truth.errs.length;
+    const errs = scored.map((st) => {
+      const tr = truthAt(truth, traceTimeOf(sent, st.epoch_ms));
+      return tr && Math.hypot(st.x - tr.x, st.y - tr.y);
+    }).filter(Number.isFinite);
+    assert.ok(errs.length > 0.8 * scored.length && errs.length > 20, `${errs.length} of ${scored.length} states scored`);
+    const mean = errs.reduce((a, b) => a + b, 0) / errs.length;
     console.log(`# mean error: phone ${mean.toFixed(2)} m vs tofu replay --mode ondemand ${ev.mean_m.toFixed(2)} m`);
     assert.ok(mean <= 1.5 * ev.mean_m, `phone ${mean} m vs replay ${ev.mean_m} m`);
     // And through window.tofu.replay: steps within 3 %.
@@ -94,3 +104,22 @@ test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', 
     server.kill('SIGTERM');
   }
 });
+
+/** The trace time of the wall-clock instant `epochMs`: the last reading sent at or before it,
+ * plus the wall time since (`sent`: `[Date.now(), trace t]` pairs in send order). */
+function traceTimeOf(sent, epochMs) {
+  let lo = 0, hi = sent.length;
+  while (lo < hi) { const mid = (lo + hi) >> 1; if (sent[mid][0] <= epochMs) lo = mid + 1; else hi = mid; }
+  if (lo === 0) return NaN;
+  const [wall, t] = sent[lo - 1];
+  return t + (epochMs - wall) / 1000;
+}
+
+/** Truth position at trace time `t` (linear between the truth lines; null outside them). */
+function truthAt(truth, t) {
+  if (!Number.isFinite(t) || !truth.length || t < truth[0].t || t > truth[truth.length - 1].t) return null;
+  let k = truth.findIndex((e) => e.t >= t);
+  if (k <= 0) return truth[0];
+  const a = truth[k - 1], b = truth[k], f = (t - a.t) / (b.t - a.t || 1);
+  return { x: a.x + f * (b.x - a.x), y: a.y + f * (b.y - a.y) };
+}
