@@ -63,8 +63,13 @@ fn range_residuals(sim: &Simulation, cfg: &RangingConfig) -> Vec<f64> {
     out
 }
 
-/// Replaces the echoes with one Gaussian range (σ = `std_m`) per anchor and window.
+/// Replaces the echoes with one Gaussian range (σ = `std_m`) per anchor and window. They have
+/// no bias, and the site says so (`bias_m` 0): otherwise the filter would take them for
+/// uncalibrated FTM ranges and give each anchor a range-bias state.
 fn gaussian_ranges(sim: &mut Simulation, std_m: f64) {
+    for a in &mut sim.site.anchors {
+        a.bias_m = Some(0.0);
+    }
     let mut r = SimRng::new(sim.truth.seed, GAUSS_STREAM);
     let wins = windows(&sim.events, 0.8);
     sim.events.retain(|e| !matches!(e.kind, EventKind::Tof(_)));
