@@ -23,7 +23,7 @@ fn main() {
         mid.to_degrees()
     );
     println!(
-        "{:<10} {:<10} {:<8} {:>8} {:>10}",
+        "{:<10} {:<10} {:<10} {:>8} {:>10}",
         "bearing", "stride", "in-step", "rmse_m", "rmse/pcrb"
     );
     use Bearing as B;
@@ -32,12 +32,15 @@ fn main() {
     for (b, s, i) in [
         (B::Truth, S::Truth, I::None),
         (B::Truth, S::Truth, I::Exact),
+        (B::Truth, S::Truth, I::LookAhead),
         (B::Truth, S::Truth, I::Causal),
         (B::Strike, S::Truth, I::Exact),
         (B::MidStep, S::Truth, I::Exact),
         (B::Truth, S::FrontEnd, I::Exact),
         (B::Strike, S::FrontEnd, I::None),
         (B::MidStep, S::FrontEnd, I::None),
+        (B::Strike, S::FrontEnd, I::LookAhead),
+        (B::MidStep, S::FrontEnd, I::LookAhead),
         (B::Strike, S::FrontEnd, I::Causal),
         (B::MidStep, S::FrontEnd, I::Causal),
     ] {
@@ -54,9 +57,10 @@ fn main() {
         let in_step = match i {
             I::None => "none",
             I::Exact => "exact",
+            I::LookAhead => "look-ahead",
             I::Causal => "causal",
         };
-        println!("{bearing:<10} {stride:<10} {in_step:<8} {rmse:>8.3} {ratio:>10.2}");
+        println!("{bearing:<10} {stride:<10} {in_step:<10} {rmse:>8.3} {ratio:>10.2}");
     }
     let (rmse, ratio) = stage_gait_unknown(&data);
     let bound_u = data.iter().map(|r| r.bound_gait_unknown_m).sum::<f64>() / runs as f64;

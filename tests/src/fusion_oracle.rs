@@ -17,10 +17,14 @@
 //! - **in-step motion**: the filter's position is the last landed foot; the walker and the
 //!   ranges are part-way into the next stride. `none`: ranges are fused as if from the last
 //!   foot and the track shows that foot (the tracker today). `exact`: the true part of the
-//!   stride is known. `causal`: ranges use the fraction between the two strikes of the next
-//!   step's stride and bearing (known once that step is, i.e. re-applied then); the track
-//!   shows the last step's stride carried on for the time since its strike (capped at one
-//!   stride, dropped 1.5 periods after the strike, when the walker has stopped).
+//!   stride is known. `look-ahead`: ranges use the fraction between the two strikes of the
+//!   next step's stride and bearing, applied at once, so the estimate already knows a step
+//!   that has not happened yet (up to one step of look-ahead: not causal). `causal`: a range
+//!   is first seen with the last step carried on for the time since its strike, and
+//!   re-applied as in `look-ahead` once the next step is known, so each estimate uses only
+//!   what had happened by its time. In both, the track shows the last step's stride carried
+//!   on for the time since its strike (capped at one stride, dropped 1.5 periods after the
+//!   strike, when the walker has stopped).
 //!
 //! The error is scored at every 10 Hz truth row against the filter's estimate at that time
 //! (position plus the in-step part where the stage has one).
@@ -29,7 +33,7 @@
 //! `tests/tests/sim_testbed.rs` checks that the bound is valid and attainable.
 
 use nalgebra::Vector2;
-use tofu_core::filter::delayed::{Gates, History, Input, Measurement};
+use tofu_core::filter::delayed::{apply, Gates, History, Input, Measurement};
 use tofu_core::filter::ekf::{Estimate, Motion, ProcessNoise, RangeObs};
 use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
 use tofu_core::replay::cycles::windows;
@@ -77,6 +81,9 @@ pub enum InStep {
     None,
     /// Exactly.
     Exact,
+    /// Ranges placed with the next step's stride and bearing before that step is known
+    /// (up to one step of look-ahead).
+    LookAhead,
     /// Predicted from the last step; ranges re-seen once the next step is known.
     Causal,
 }
@@ -202,6 +209,26 @@ pub fn prepare(seed: u64) -> Run {
     }
 }
 
+/// Propagates `est` from `t_filter` to `t` (nothing if `t` is not later), recorded.
+fn advance(
+    history: &mut History,
+    est: &mut Estimate,
+    t_filter: &mut f64,
+    t: f64,
+    noise: &ProcessNoise,
+    gates: &Gates,
+) {
+    if t > *t_filter {
+        let time = Input::Time {
+            from_s: *t_filter,
+            to_s: t,
+            motion: Motion::Walking,
+        };
+        history.push(est, t, time, noise, gates);
+        *t_filter = t;
+    }
+}
+
 fn along(len_m: f64, bearing_rad: f64) -> [f64; 2] {
     [
         len_m * libm::sin(bearing_rad),
@@ -291,6 +318,15 @@ pub fn score(
     let mut est = Estimate::new(start, 10.0, h_std, c_std);
     let mut history = History::new(30.0);
     let (mut si, mut ri, mut t_filter) = (0usize, 0usize, 0.0f64);
+    // `causal`: the ranges since the last strike, applied for good once the next step is.
+    let mut pending: Vec<(f64, RangeObs)> = Vec::new();
+    // A range seen from `d` past the last landed foot.
+    let seen = |o: &RangeObs, d: [f64; 2]| {
+        let mut o = *o;
+        o.anchor_x_m -= d[0];
+        o.anchor_y_m -= d[1];
+        Input::Measure(Measurement::Ranges(vec![o]))
+    };
     let (mut sum_sq, mut n) = (0.0, 0usize);
     let mut tt = TRUTH_DT_S;
     while tt <= plan.end_s {
@@ -301,15 +337,16 @@ pub fn score(
             if t > tt {
                 break;
             }
-            if t > t_filter {
-                let time = Input::Time {
-                    from_s: t_filter,
-                    to_s: t,
-                    motion: Motion::Walking,
-                };
-                history.push(&mut est, t, time, &noise, &gates);
-                t_filter = t;
+            if ts > tr && in_step == InStep::Causal {
+                pending.push(run.ranges[ri]);
+                ri += 1;
+                continue;
             }
+            for (t_r, o) in pending.drain(..) {
+                advance(&mut history, &mut est, &mut t_filter, t_r, &noise, &gates);
+                history.push(&mut est, t_r, seen(&o, seen_in_step(t_r)), &noise, &gates);
+            }
+            advance(&mut history, &mut est, &mut t_filter, t, &noise, &gates);
             if ts <= tr {
                 let (stride_m, b) = step_known(si);
                 let step = Input::Step {
@@ -320,26 +357,39 @@ pub fn score(
                 history.push(&mut est, t, step, &noise, &gates);
                 si += 1;
             } else {
-                let mut o = run.ranges[ri].1;
                 let d = match in_step {
                     InStep::None => [0.0; 2],
                     InStep::Exact => exact(t),
-                    InStep::Causal => seen_in_step(t),
+                    InStep::LookAhead | InStep::Causal => seen_in_step(t),
                 };
-                o.anchor_x_m -= d[0];
-                o.anchor_y_m -= d[1];
-                let m = Input::Measure(Measurement::Ranges(vec![o]));
+                let m = seen(&run.ranges[ri].1, d);
                 history.push(&mut est, t, m, &noise, &gates);
                 ri += 1;
             }
         }
+        // `causal`: what is known at `tt`, the ranges since the last strike seen from the
+        // last step carried on (a copy; `est` gets them once the next step is known).
+        let mut now = est;
+        let mut t_now = t_filter;
+        for (t_r, o) in &pending {
+            if *t_r > t_now {
+                let time = Input::Time {
+                    from_s: t_now,
+                    to_s: *t_r,
+                    motion: Motion::Walking,
+                };
+                apply(&mut now, &time, &noise, &gates);
+                t_now = *t_r;
+            }
+            apply(&mut now, &seen(o, shown_in_step(*t_r)), &noise, &gates);
+        }
         let d = match in_step {
             InStep::None => [0.0; 2],
             InStep::Exact => exact(tt),
-            InStep::Causal => shown_in_step(tt),
+            InStep::LookAhead | InStep::Causal => shown_in_step(tt),
         };
         let p = run.sim.truth.position_at(tt);
-        sum_sq += (est.x[0] + d[0] - p[0]).powi(2) + (est.x[1] + d[1] - p[1]).powi(2);
+        sum_sq += (now.x[0] + d[0] - p[0]).powi(2) + (now.x[1] + d[1] - p[1]).powi(2);
         n += 1;
         tt += TRUTH_DT_S;
     }
