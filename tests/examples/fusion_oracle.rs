@@ -43,6 +43,9 @@ fn main() {
         (B::MidStep, S::FrontEnd, I::LookAhead),
         (B::Strike, S::FrontEnd, I::Causal),
         (B::MidStep, S::FrontEnd, I::Causal),
+        (B::Truth, S::LastInterval, I::Exact),
+        (B::Strike, S::LastInterval, I::None),
+        (B::MidStep, S::LastInterval, I::Causal),
     ] {
         let (rmse, ratio) = stage(&data, b, s, i);
         let bearing = match b {
@@ -53,6 +56,7 @@ fn main() {
         let stride = match s {
             S::Truth => "truth",
             S::FrontEnd => "front end",
+            S::LastInterval => "last step",
         };
         let in_step = match i {
             I::None => "none",

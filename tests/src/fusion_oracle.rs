@@ -12,8 +12,9 @@
 //!   (`strike`); the front end's heading half a step period earlier (`mid-step`). The
 //!   simulated body turns between steps with keyframes at mid-step (`sim/walk.rs`), so in
 //!   turns the heading at the strike is already half-way to the next step's direction.
-//! - **stride**: the walker's own profile at its true cadence (`truth`), or the front end's
-//!   (profile at the cadence it measured from step intervals, `front end`).
+//! - **stride**: the walker's own profile at its true cadence (`truth`), the front end's
+//!   (profile at the cadence it measured, the median of five step intervals, `front end`),
+//!   or the profile at the cadence of the last interval alone (`last step`).
 //! - **in-step motion**: the filter's position is the last landed foot; the walker and the
 //!   ranges are part-way into the next stride. `none`: ranges are fused as if from the last
 //!   foot and the track shows that foot (the tracker today). `exact`: the true part of the
@@ -70,8 +71,12 @@ pub enum Bearing {
 pub enum Stride {
     /// The walker's own profile at its true cadence.
     Truth,
-    /// The front end's (profile at the cadence it measured).
+    /// The front end's (profile at the cadence it measured: 1 / median of the last five
+    /// step intervals).
     FrontEnd,
+    /// The profile at the cadence of the last step interval alone (what a one-interval
+    /// cadence window would give; the front end's where there is none within 2 s).
+    LastInterval,
 }
 
 /// How the part of the stride in progress is known.
@@ -258,6 +263,10 @@ pub fn score(
         let len = match stride {
             Stride::Truth => walker.gait.stride_m(s.cadence_hz),
             Stride::FrontEnd => run.fe[k].stride_m,
+            Stride::LastInterval => match k.checked_sub(1).map(|j| s.t_s - plan.steps[j].t_s) {
+                Some(dt) if dt > 0.0 && dt <= 2.0 => walker.gait.stride_m(1.0 / dt),
+                _ => run.fe[k].stride_m,
+            },
         };
         let b = match bearing {
             Bearing::Truth => s.heading_rad,
