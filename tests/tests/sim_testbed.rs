@@ -134,6 +134,13 @@ fn pcrb_is_valid_and_attained_by_the_ekf_with_ideal_inputs() {
     );
     let (_, held) = stage(&runs, Bearing::Truth, Stride::Truth, InStep::None);
     assert!(held > 1.8, "without the stride in progress: {held:.3}×");
+    // Predicted causally (the last stride carried on, re-applied once the next step is
+    // known), the in-step part recovers some of it: 1.47× over 20 seeds.
+    let (_, causal) = stage(&runs, Bearing::Truth, Stride::Truth, InStep::Causal);
+    assert!(
+        ideal < causal && causal < 0.8 * held,
+        "causal in-step part at {causal:.3}× (exact {ideal:.3}×, none {held:.3}×)"
+    );
     // The bound with the walker's stride scale and hand offset unknown (`sim::pcrb`) is
     // higher (0.174 against 0.156 m over 20 seeds) and attained by the same EKF estimating
     // both, drawn as the simulator draws them (1.01× over 20 seeds).
