@@ -214,24 +214,17 @@ pub fn prepare(seed: u64) -> Run {
     }
 }
 
-/// Propagates `est` from `t_filter` to `t` (nothing if `t` is not later), recorded.
-fn advance(
-    history: &mut History,
-    est: &mut Estimate,
-    t_filter: &mut f64,
-    t: f64,
-    noise: &ProcessNoise,
-    gates: &Gates,
-) {
-    if t > *t_filter {
-        let time = Input::Time {
-            from_s: *t_filter,
+/// The time input that takes a filter from `*t_filter` to `t`, moving `*t_filter` there;
+/// None if `t` is not later.
+fn time_until(t_filter: &mut f64, t: f64) -> Option<Input> {
+    (t > *t_filter).then(|| {
+        let from_s = core::mem::replace(t_filter, t);
+        Input::Time {
+            from_s,
             to_s: t,
             motion: Motion::Walking,
-        };
-        history.push(est, t, time, noise, gates);
-        *t_filter = t;
-    }
+        }
+    })
 }
 
 fn along(len_m: f64, bearing_rad: f64) -> [f64; 2] {
@@ -352,10 +345,14 @@ pub fn score(
                 continue;
             }
             for (t_r, o) in pending.drain(..) {
-                advance(&mut history, &mut est, &mut t_filter, t_r, &noise, &gates);
+                if let Some(time) = time_until(&mut t_filter, t_r) {
+                    history.push(&mut est, t_r, time, &noise, &gates);
+                }
                 history.push(&mut est, t_r, seen(&o, seen_in_step(t_r)), &noise, &gates);
             }
-            advance(&mut history, &mut est, &mut t_filter, t, &noise, &gates);
+            if let Some(time) = time_until(&mut t_filter, t) {
+                history.push(&mut est, t, time, &noise, &gates);
+            }
             if ts <= tr {
                 let (stride_m, b) = step_known(si);
                 let step = Input::Step {
@@ -381,14 +378,8 @@ pub fn score(
         let mut now = est;
         let mut t_now = t_filter;
         for (t_r, o) in &pending {
-            if *t_r > t_now {
-                let time = Input::Time {
-                    from_s: t_now,
-                    to_s: *t_r,
-                    motion: Motion::Walking,
-                };
+            if let Some(time) = time_until(&mut t_now, *t_r) {
                 apply(&mut now, &time, &noise, &gates);
-                t_now = *t_r;
             }
             apply(&mut now, &seen(o, shown_in_step(*t_r)), &noise, &gates);
         }
