@@ -46,6 +46,10 @@ fn main() {
         (B::Truth, S::LastInterval, I::Exact),
         (B::Strike, S::LastInterval, I::None),
         (B::MidStep, S::LastInterval, I::Causal),
+        (B::Truth, S::Truth, I::CausalNow),
+        (B::Strike, S::FrontEnd, I::CausalNow),
+        (B::MidStep, S::FrontEnd, I::CausalNow),
+        (B::MidStep, S::LastInterval, I::CausalNow),
     ] {
         let (rmse, ratio) = stage(&data, b, s, i);
         let bearing = match b {
@@ -63,6 +67,7 @@ fn main() {
             I::Exact => "exact",
             I::LookAhead => "look-ahead",
             I::Causal => "causal",
+            I::CausalNow => "causal-now",
         };
         println!("{bearing:<10} {stride:<10} {in_step:<10} {rmse:>8.3} {ratio:>10.2}");
     }

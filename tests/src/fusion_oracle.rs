@@ -25,7 +25,9 @@
 //!   re-applied as in `look-ahead` once the next step is known, so each estimate uses only
 //!   what had happened by its time. In both, the track shows the last step's stride carried
 //!   on for the time since its strike (capped at one stride, dropped 1.5 periods after the
-//!   strike, when the walker has stopped).
+//!   strike, when the walker has stopped). `causal-now`: as `causal`, but the last stride
+//!   is carried on along the front end's heading at the time, and dropped 1.1 periods after
+//!   the strike (a strike that was due has not come: the walker stopped).
 //!
 //! The error is scored at every 10 Hz truth row against the filter's estimate at that time
 //! (position plus the in-step part where the stage has one).
@@ -91,6 +93,10 @@ pub enum InStep {
     LookAhead,
     /// Predicted from the last step; ranges re-seen once the next step is known.
     Causal,
+    /// As `Causal`, but the last step is carried on along the front end's heading at the
+    /// time (where the walker is turning now, not where the last step went), and dropped
+    /// 1.1 periods after its strike, as soon as a strike that was due has not come.
+    CausalNow,
 }
 
 /// What the front end made of one true step.
@@ -108,6 +114,8 @@ pub struct Run {
     pub sim: Simulation,
     ranges: Vec<(f64, RangeObs)>,
     fe: Vec<FrontEndStep>,
+    /// The front end's site bearing after each sensor sample, `(t, rad)`.
+    headings: Vec<(f64, f64)>,
     /// The run's PCRB (mean over cycles), m.
     pub bound_m: f64,
     /// The run's PCRB with the stride scale and hand offset unknown, m.
@@ -208,6 +216,7 @@ pub fn prepare(seed: u64) -> Run {
         sim,
         ranges,
         fe,
+        headings,
         bound_m: bound.mean_rmse_bound_m,
         bound_gait_unknown_m: bound.mean_rmse_bound_gait_unknown_m,
         unknown,
@@ -293,17 +302,28 @@ pub fn score(
         let (len, b) = step_known(k);
         along(len * (t - t0) / (t1 - t0), b)
     };
-    // The track: the last step carried on.
+    // The track: the last step carried on, until `drop_periods` periods after its strike.
+    let drop_periods = if in_step == InStep::CausalNow {
+        1.1
+    } else {
+        1.5
+    };
     let shown_in_step = |t: f64| -> [f64; 2] {
         let k = plan.steps.partition_point(|s| s.t_s <= t);
         if k == 0 {
             return [0.0; 2];
         }
         let frac = (t - plan.steps[k - 1].t_s) * run.fe[k - 1].freq_hz;
-        if frac > 1.5 {
+        if frac > drop_periods {
             return [0.0; 2];
         }
         let (len, b) = step_known(k - 1);
+        let b = if in_step == InStep::CausalNow {
+            let j = run.headings.partition_point(|x| x.0 <= t);
+            run.headings.get(j.wrapping_sub(1)).map_or(b, |x| x.1 + h)
+        } else {
+            b
+        };
         along(len * frac.min(1.0), b)
     };
     let noise = ProcessNoise::steps_only(walker.stride_noise_frac);
@@ -339,7 +359,7 @@ pub fn score(
             if t > tt {
                 break;
             }
-            if ts > tr && in_step == InStep::Causal {
+            if ts > tr && matches!(in_step, InStep::Causal | InStep::CausalNow) {
                 pending.push(run.ranges[ri]);
                 ri += 1;
                 continue;
@@ -366,7 +386,7 @@ pub fn score(
                 let d = match in_step {
                     InStep::None => [0.0; 2],
                     InStep::Exact => exact(t),
-                    InStep::LookAhead | InStep::Causal => seen_in_step(t),
+                    InStep::LookAhead | InStep::Causal | InStep::CausalNow => seen_in_step(t),
                 };
                 let m = seen(&run.ranges[ri].1, d);
                 history.push(&mut est, t, m, &noise, &gates);
@@ -386,7 +406,7 @@ pub fn score(
         let d = match in_step {
             InStep::None => [0.0; 2],
             InStep::Exact => exact(tt),
-            InStep::LookAhead | InStep::Causal => shown_in_step(tt),
+            InStep::LookAhead | InStep::Causal | InStep::CausalNow => shown_in_step(tt),
         };
         let p = run.sim.truth.position_at(tt);
         sum_sq += (now.x[0] + d[0] - p[0]).powi(2) + (now.x[1] + d[1] - p[1]).powi(2);
