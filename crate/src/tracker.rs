@@ -1,12 +1,11 @@
 //! The tracker: one object that owns the PDR front end and the filter, fed with samples in
 //! time order. The browser binding and the replay driver both drive this type.
 
-use std::collections::VecDeque;
-
-use nalgebra::Matrix2;
 use nalgebra::Vector2;
 
-use crate::filter::delayed::{Gates, History, Input, MeasureReport, Measurement, StepPart};
+use nalgebra::Matrix2;
+
+use crate::filter::delayed::{Gates, History, Input, MeasureReport, Measurement};
 use crate::filter::ekf::{Estimate, Motion, ProcessNoise, RangeObs, IDX_BIAS, IDX_SCALE};
 use crate::pdr::dead_reckoning::{PdrConfig, PdrFrontEnd, StepMotion};
 use crate::policy::FixRequests;
@@ -41,12 +40,6 @@ pub struct TrackerConfig {
     /// After this many fixes in a row are gated, the filter trusts the fix and resets its
     /// position (the estimate had drifted outside its own uncertainty).
     pub max_gated_fixes: u32,
-    /// While walking, a `walk` row is shown at least this often, s (0: only step and fix
-    /// rows).
-    pub walk_row_s: f64,
-    /// The step in progress is carried on for at most this many step periods after the last
-    /// strike; later the walker is taken to have stopped there (see [`Tracker::in_step_m`]).
-    pub in_step_periods: f64,
 }
 
 impl Default for TrackerConfig {
@@ -71,11 +64,6 @@ impl Default for TrackerConfig {
             min_request_interval_s: 1.0,
             request_timeout_s: 5.0,
             max_gated_fixes: 3,
-            walk_row_s: 0.1,
-            // A strike is due one period after the last, and the detector confirms it about
-            // half a period later (0.29 s on the simulated testbed): until then the walker is
-            // taken to be walking on.
-            in_step_periods: 1.6,
         }
     }
 }
@@ -89,8 +77,6 @@ pub enum Source {
     Step,
     /// After a ranging fix (or range set) was applied.
     Fix,
-    /// Between steps: the walker's progress into the step in progress.
-    Walk,
 }
 
 impl Source {
@@ -100,7 +86,6 @@ impl Source {
             Source::Init => "init",
             Source::Step => "step",
             Source::Fix => "fix",
-            Source::Walk => "walk",
         }
     }
 }
@@ -178,51 +163,6 @@ pub struct Tracker {
     requests: FixRequests,
     gated_in_row: u32,
     fixes_applied: u64,
-    /// Time of the latest row `accel` returned, s.
-    last_row_t: f64,
-    /// The latest steps, oldest first, to place measurements within the step in progress.
-    recent_steps: VecDeque<StepMotion>,
-}
-
-/// Steps kept to place measurements within a step ([`step_part_at`]); at ~2 steps/s this covers
-/// the longest delay a range set is applied with (cycle + network, a few seconds).
-const RECENT_STEPS: usize = 16;
-
-/// Where the walker was at `t_m` within the step after the last foot landed by then (the
-/// filter's position; `Input::InStep`), from the steps known now:
-/// - the next step is known: the fraction of it walked by `t_m`. The walker moves evenly
-///   between two strikes; after a stop (more than 1.5 periods between them) only during
-///   the last period before the next strike;
-/// - it is not yet: the last step carried on for `t_m` − its strike, as
-///   [`Tracker::in_step_m`] does, and None after `periods` periods (the walker stopped at
-///   the foot).
-fn step_part_at(steps: &VecDeque<StepMotion>, periods: f64, t_m: f64) -> Option<StepPart> {
-    let j = steps.partition_point(|s| s.t <= t_m);
-    let prev = steps[j.checked_sub(1)?];
-    let (s, frac) = match steps.get(j) {
-        Some(next) => {
-            let span = next.t - prev.t;
-            let f = next.freq_hz.max(0.1);
-            let frac = if span * f > 1.5 {
-                1.0 - (next.t - t_m) * f
-            } else {
-                (t_m - prev.t) / span
-            };
-            (*next, frac.clamp(0.0, 1.0))
-        }
-        None => {
-            let frac = (t_m - prev.t) * prev.freq_hz;
-            if !(frac <= periods) {
-                return None;
-            }
-            (prev, frac.max(0.0))
-        }
-    };
-    Some(StepPart {
-        stride_m: s.stride_m,
-        bearing_rad: s.bearing_rad?,
-        frac: if frac.is_finite() { frac } else { 0.0 },
-    })
 }
 
 impl Tracker {
@@ -254,8 +194,6 @@ impl Tracker {
             requests: FixRequests::default(),
             gated_in_row: 0,
             fixes_applied: 0,
-            last_row_t: f64::NEG_INFINITY,
-            recent_steps: VecDeque::with_capacity(RECENT_STEPS + 1),
         }
     }
 
@@ -350,48 +288,10 @@ impl Tracker {
     }
 
     /// Accelerometer sample at `t` (s), m/s² with gravity. Returns a row when a step was applied.
-    /// While walking, a `walk` row comes every `walk_row_s` between the steps' rows.
     pub fn accel(&mut self, t: f64, a: [f64; 3]) -> Option<TrackRow> {
         let step = self.pdr.accel(t, a);
         self.tick(t);
-        let row = step.and_then(|s| self.apply_step(s)).or_else(|| {
-            let due = self.cfg.walk_row_s > 0.0 && t - self.last_row_t >= self.cfg.walk_row_s;
-            (due && !self.not_walking(t))
-                .then(|| self.row(Source::Walk))
-                .flatten()
-        });
-        if row.is_some() && t.is_finite() {
-            self.last_row_t = t;
-        }
-        row
-    }
-
-    /// The walker's progress past the last confirmed foot at `t`, m (site frame), which the
-    /// filter's position (that foot) does not hold: the last step carried on for the time
-    /// since its strike, `(1 + k)·s·f·Δt` along the current bearing less the heading bias,
-    /// with the EKF's stride scale k and bias b (the step model of `filter::ekf`); beyond one
-    /// period the walker is on the next step, which the detector has not confirmed yet.
-    /// Zero before the first step and once `in_step_periods` periods have passed without a
-    /// strike (the walker stopped at the last foot). Rows and the state show the filter's
-    /// position plus this; `fusion_oracle` measures what it is worth.
-    pub fn in_step_m(&self, t: f64) -> Vector2<f64> {
-        let (Some(s), Some(e), Some(psi)) =
-            (self.last_step, self.est.as_ref(), self.pdr.bearing_site_rad())
-        else {
-            return Vector2::zeros();
-        };
-        let frac = (t - s.t) * s.freq_hz;
-        if !(frac.is_finite() && frac > 0.0 && frac <= self.cfg.in_step_periods)
-            || s.bearing_rad.is_none()
-        {
-            return Vector2::zeros();
-        }
-        let part = StepPart {
-            stride_m: s.stride_m,
-            bearing_rad: psi,
-            frac,
-        };
-        part.ahead_m(e)
+        step.and_then(|s| self.apply_step(s))
     }
 
     /// Gyroscope sample at `t` (s), rad/s.
@@ -421,17 +321,11 @@ impl Tracker {
 
     fn apply_step(&mut self, s: StepMotion) -> Option<TrackRow> {
         self.steps += 1;
-        let prev_strike_s = self.last_step.map_or(f64::NEG_INFINITY, |p| p.t);
         self.last_step = Some(s);
         self.last_step_t = Some(s.t.max(self.last_step_t.unwrap_or(f64::NEG_INFINITY)));
         self.freq_hz = s.freq_hz;
-        self.recent_steps.push_back(s);
-        if self.recent_steps.len() > RECENT_STEPS {
-            self.recent_steps.pop_front();
-        }
-        // The detector confirms a step after its strike (≤ 0.5 s): it goes into the history
-        // at the strike, where the foot landed, and the measurements since the previous
-        // strike are restated with the step now known (`step_part_at`).
+        // The step happened at s.t, but the detector confirms it later; the filter is
+        // already at the confirmation time, so the step is applied now (≤ 0.5 s late).
         let now = self.t_last;
         self.propagate_to(now);
         let scale = self.est.map_or(0.0, |e| e.x[IDX_SCALE]);
@@ -442,28 +336,8 @@ impl Tracker {
             bearing_rad: s.bearing_rad,
             heading_std_rad: s.heading_std_rad,
         };
-        let (noise, gates) = (&self.cfg.noise, &self.cfg.gates);
-        let late = s.t.is_finite() && s.t < self.t_filter;
-        if !late
-            || self
-                .history
-                .insert_late(est, s.t, input.clone(), noise, gates)
-                .is_none()
-        {
-            self.history.push(est, now, input, noise, gates);
-        }
-        let (steps, periods) = (&self.recent_steps, self.cfg.in_step_periods);
-        self.history.restate(
-            est,
-            prev_strike_s,
-            |t, input| {
-                if let Input::InStep { part, .. } = input {
-                    *part = step_part_at(steps, periods, t);
-                }
-            },
-            noise,
-            gates,
-        );
+        self.history
+            .push(est, now, input, &self.cfg.noise, &self.cfg.gates);
         self.row(Source::Step)
     }
 
@@ -529,17 +403,13 @@ impl Tracker {
 
     fn measure(&mut self, t_m: f64, m: Measurement) -> Option<MeasureReport> {
         let est = self.est.as_mut()?;
-        let m = Input::InStep {
-            measurement: m,
-            part: step_part_at(&self.recent_steps, self.cfg.in_step_periods, t_m),
-        };
         if t_m >= self.t_filter {
             self.propagate_to(t_m);
             let est = self.est.as_mut()?;
             let tt = self.t_filter;
             Some(
                 self.history
-                    .push(est, tt, m, &self.cfg.noise, &self.cfg.gates),
+                    .push(est, tt, Input::Measure(m), &self.cfg.noise, &self.cfg.gates),
             )
         } else {
             self.history
@@ -585,10 +455,9 @@ impl Tracker {
         if self.gated_in_row >= self.cfg.max_gated_fixes {
             // The estimate has left its own uncertainty: trust the fixes again.
             self.gated_in_row = 0;
-            let d = self.in_step_m(self.t_last);
             if let Some(e) = self.est.as_mut() {
-                e.x[0] = x - d.x;
-                e.x[1] = y - d.y;
+                e.x[0] = x;
+                e.x[1] = y;
                 for i in 0..2 {
                     for j in 0..crate::filter::ekf::N {
                         e.p[(i, j)] = 0.0;
@@ -639,11 +508,10 @@ impl Tracker {
     /// The current estimate as a track row, if initialised.
     pub fn row(&self, source: Source) -> Option<TrackRow> {
         let e = self.est.as_ref()?;
-        let d = self.in_step_m(self.t_last);
         Some(TrackRow {
             t: self.t_last,
-            x: e.x[0] + d.x,
-            y: e.x[1] + d.y,
+            x: e.x[0],
+            y: e.x[1],
             cov_xx: e.p[(0, 0)],
             cov_xy: e.p[(0, 1)],
             cov_yy: e.p[(1, 1)],
@@ -691,11 +559,10 @@ impl Tracker {
             v
         };
         let bias = self.est.map_or(0.0, |e| e.x[IDX_BIAS]);
-        let d = self.in_step_m(self.t_last);
         TrackerState {
             t: self.t_last,
-            x: self.est.map(|e| e.x[0] + d.x),
-            y: self.est.map(|e| e.x[1] + d.y),
+            x: self.est.map(|e| e.x[0]),
+            y: self.est.map(|e| e.x[1]),
             cov_xx: self.est.map_or(f64::INFINITY, |e| e.p[(0, 0)]),
             cov_xy: self.est.map_or(0.0, |e| e.p[(0, 1)]),
             cov_yy: self.est.map_or(f64::INFINITY, |e| e.p[(1, 1)]),
@@ -883,49 +750,6 @@ mod tests {
         feed(&mut tr, 0.0, 60.0);
         assert!(tr.semi_major_m() > 1.0);
         assert!(tr.wants_fix(60.0));
-    }
-
-    #[test]
-    fn walk_rows_show_the_walker_past_the_last_foot() {
-        let site = Site::from_json("{}").unwrap();
-        let mut tr = Tracker::new(&site, TrackerConfig::default());
-        tr.init(0.0, 0.0, 0.0, 0.3);
-        let mut rows = Vec::new();
-        // 50 Hz samples, a platform step every 0.5 s until 6 s, then standing until 10 s.
-        for k in 0..=500 {
-            let t = k as f64 / 50.0;
-            rows.extend(tr.accel(t, [0.0, 0.0, 9.81]));
-            tr.gyro(t, [0.0, 0.0, 0.0]);
-            tr.mag(t, [0.0, 20.0, -40.0]);
-            if k % 25 == 0 && t > 0.0 && t <= 6.0 {
-                rows.extend(tr.platform_step(t));
-            }
-        }
-        let walk: Vec<&TrackRow> = rows.iter().filter(|r| r.source == Source::Walk).collect();
-        assert!(walk.len() > 40, "{} walk rows", walk.len());
-        assert!(walk.windows(2).all(|w| w[1].t - w[0].t >= 0.1 - 1e-9));
-        // Between two steps, each walk row is further from the last step's row.
-        let mut last_step: Option<&TrackRow> = None;
-        let mut last_d = 0.0;
-        for r in &rows {
-            match (r.source, last_step) {
-                (Source::Step, _) => {
-                    last_step = Some(r);
-                    last_d = 0.0;
-                }
-                (Source::Walk, Some(s)) if r.t < 6.0 => {
-                    let d = ((r.x - s.x).powi(2) + (r.y - s.y).powi(2)).sqrt();
-                    assert!(d > last_d && d < 1.0, "at {}: {d} after {last_d}", r.t);
-                    last_d = d;
-                }
-                _ => {}
-            }
-        }
-        // Standing: no walk rows once not walking, and the step in progress is dropped
-        // `in_step_periods` periods after the last strike.
-        assert!(walk.iter().all(|r| r.t < 6.0 + tr.config().still_after_s + 1e-9));
-        assert_eq!(tr.in_step_m(9.0), Vector2::zeros());
-        assert!(tr.in_step_m(6.3).norm() > 0.1);
     }
 
     #[test]

@@ -17,8 +17,8 @@ fn main() {
     let (at, mid) = bearing_rms_rad(&data);
     println!(
         "thesis-testbed, seeds 1..={runs}, phone errors off, true heel strikes; PCRB {bound:.3} m\n\
-         front-end bearing vs the walking direction of the step, RMS: at the strike {:.1}°, \
-         half a period after it {:.1}°\n",
+         front-end bearing vs the body heading during the step, RMS: at the strike {:.1}°, \
+         half a period before it {:.1}°\n",
         at.to_degrees(),
         mid.to_degrees()
     );
@@ -35,27 +35,27 @@ fn main() {
         (B::Truth, S::Truth, I::LookAhead),
         (B::Truth, S::Truth, I::Causal),
         (B::Strike, S::Truth, I::Exact),
-        (B::Confirmed, S::Truth, I::Exact),
+        (B::MidStep, S::Truth, I::Exact),
         (B::Truth, S::FrontEnd, I::Exact),
         (B::Strike, S::FrontEnd, I::None),
-        (B::Confirmed, S::FrontEnd, I::None),
+        (B::MidStep, S::FrontEnd, I::None),
         (B::Strike, S::FrontEnd, I::LookAhead),
-        (B::Confirmed, S::FrontEnd, I::LookAhead),
+        (B::MidStep, S::FrontEnd, I::LookAhead),
         (B::Strike, S::FrontEnd, I::Causal),
-        (B::Confirmed, S::FrontEnd, I::Causal),
+        (B::MidStep, S::FrontEnd, I::Causal),
         (B::Truth, S::LastInterval, I::Exact),
         (B::Strike, S::LastInterval, I::None),
-        (B::Confirmed, S::LastInterval, I::Causal),
+        (B::MidStep, S::LastInterval, I::Causal),
         (B::Truth, S::Truth, I::CausalNow),
         (B::Strike, S::FrontEnd, I::CausalNow),
-        (B::Confirmed, S::FrontEnd, I::CausalNow),
-        (B::Confirmed, S::LastInterval, I::CausalNow),
+        (B::MidStep, S::FrontEnd, I::CausalNow),
+        (B::MidStep, S::LastInterval, I::CausalNow),
     ] {
         let (rmse, ratio) = stage(&data, b, s, i);
         let bearing = match b {
             B::Truth => "truth",
             B::Strike => "strike",
-            B::Confirmed => "confirmed",
+            B::MidStep => "mid-step",
         };
         let stride = match s {
             S::Truth => "truth",

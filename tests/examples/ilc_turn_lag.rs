@@ -3,8 +3,10 @@
 //! every waypoint where the truth turns by 30° or more: the time the front end's bearing
 //! (the tracker's default heading source) is half-way from its mean over the middle third of
 //! the incoming segment to its mean over the middle third of the outgoing one, less the
-//! waypoint's time. Positive: the phone turns after the truth's corner. The simulator's
-//! `HEADING_LAG_STEPS` (`crate/src/sim/walk.rs`) cites it.
+//! waypoint's time. Positive: the phone turns after the truth's corner. Read it with care:
+//! a walker who stops at a waypoint to mark it and then turns towards the next one also
+//! turns after the mark, so this cannot tell a phone that lags the walking direction from
+//! a collection protocol (README, "Tried and not adopted").
 //!
 //! `cargo run --release -p tofu-tests --example ilc_turn_lag`
 

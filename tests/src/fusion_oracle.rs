@@ -7,12 +7,11 @@
 //! simulator injected (4 % stride, 2° step direction, no random walks, no gates).
 //!
 //! Three things are switched:
-//! - **bearing** of each step: the walker's true walking direction of the step (`truth`);
-//!   the front end's heading at the heel strike (`strike`); the front end's heading half a
-//!   step period after it (`confirmed`), about when the detector confirms the step and the
-//!   tracker reads it. The simulated phone's heading lags the walking direction by one step
-//!   (`sim::walk::HEADING_LAG_STEPS`, measured on the real ILC walks), so in turns the
-//!   heading at the strike is still half-way from the last step's direction.
+//! - **bearing** of each step: the walker's true body heading during the step (`truth`); the
+//!   front end's heading when the step is applied, at the heel strike, as the tracker does
+//!   (`strike`); the front end's heading half a step period earlier (`mid-step`). The
+//!   simulated body turns between steps with keyframes at mid-step (`sim/walk.rs`), so in
+//!   turns the heading at the strike is already half-way to the next step's direction.
 //! - **stride**: the walker's own profile at its true cadence (`truth`), the front end's
 //!   (profile at the cadence it measured, the median of five step intervals, `front end`),
 //!   or the profile at the cadence of the last interval alone (`last step`).
@@ -61,13 +60,12 @@ const TRUTH_DT_S: f64 = 0.1;
 /// Where each step's bearing comes from.
 #[derive(Clone, Copy, PartialEq, Debug)]
 pub enum Bearing {
-    /// The walker's true walking direction of the step.
+    /// The walker's true body heading during the step.
     Truth,
-    /// The front end's heading at the heel strike.
+    /// The front end's heading when the step is applied.
     Strike,
-    /// The front end's heading half a step period after the strike (as the detector
-    /// confirms the step).
-    Confirmed,
+    /// The front end's heading half a step period earlier.
+    MidStep,
 }
 
 /// Where each step's length comes from.
@@ -106,7 +104,7 @@ pub enum InStep {
 struct FrontEndStep {
     stride_m: f64,
     strike_rad: f64,
-    confirmed_rad: f64,
+    mid_step_rad: f64,
     freq_hz: f64,
 }
 
@@ -198,20 +196,15 @@ pub fn prepare(seed: u64) -> Run {
             headings.push((e.t, b));
         }
         if let Some(m) = step {
+            let t_mid = m.t - 0.5 / m.freq_hz.max(0.1);
+            let k = headings.partition_point(|h| h.0 <= t_mid);
             let strike = m.bearing_rad.unwrap_or(0.0);
             fe.push(FrontEndStep {
                 stride_m: m.stride_m,
                 strike_rad: strike,
-                confirmed_rad: strike, // set below, once the heading after it is known
+                mid_step_rad: headings.get(k.saturating_sub(1)).map_or(strike, |h| h.1),
                 freq_hz: m.freq_hz,
             });
-        }
-    }
-    for (f, s) in fe.iter_mut().zip(&plan.steps) {
-        let t = s.t_s + 0.5 / f.freq_hz.max(0.1);
-        let k = headings.partition_point(|h| h.0 <= t);
-        if let Some(h) = k.checked_sub(1).map(|i| headings[i].1) {
-            f.confirmed_rad = h;
         }
     }
     assert_eq!(
@@ -280,7 +273,7 @@ pub fn score(
         let b = match bearing {
             Bearing::Truth => s.heading_rad,
             Bearing::Strike => run.fe[k].strike_rad,
-            Bearing::Confirmed => run.fe[k].confirmed_rad,
+            Bearing::MidStep => run.fe[k].mid_step_rad,
         };
         (len / (1.0 + c), b + h)
     };
@@ -423,14 +416,14 @@ pub fn score(
     (sum_sq, n)
 }
 
-/// RMS of the front end's bearing against the walking direction of each step, rad: read at
-/// the strike, and half a period after it.
+/// RMS of the front end's bearing against the body heading during each step, rad: read at
+/// the strike, and half a period before it.
 pub fn bearing_rms_rad(runs: &[Run]) -> (f64, f64) {
     let (mut a, mut b, mut n) = (0.0, 0.0, 0usize);
     for r in runs {
         for (s, f) in r.sim.truth.plan.steps.iter().zip(&r.fe) {
             a += tofu_core::angle::wrap_pi(f.strike_rad - s.heading_rad).powi(2);
-            b += tofu_core::angle::wrap_pi(f.confirmed_rad - s.heading_rad).powi(2);
+            b += tofu_core::angle::wrap_pi(f.mid_step_rad - s.heading_rad).powi(2);
             n += 1;
         }
     }

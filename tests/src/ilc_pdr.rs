@@ -41,6 +41,13 @@ pub struct Report {
     pub coverage_cal: f64,
     /// 2-sigma coverage over all uncalibrated track rows.
     pub coverage_raw: f64,
+    /// Mean error over every truth waypoint of every walk (the latest row at or before it;
+    /// the end is one of them, where the walker has stopped), m, uncalibrated.
+    pub pooled_mean_m_raw: f64,
+    /// The same, calibrated.
+    pub pooled_mean_m_cal: f64,
+    /// Truth waypoints scored.
+    pub waypoints: usize,
     /// The best any calibration of the issue's form could do (see [`Hindsight`]).
     pub hindsight: Hindsight,
 }
@@ -231,7 +238,15 @@ pub fn run(data: &Path) -> Report {
             .sum();
         inside / n.max(1) as f64
     };
+    let mean = |f: &dyn Fn(&WalkResult) -> &Evaluation| {
+        let n: usize = out.iter().map(|w| f(w).scored).sum();
+        let sum: f64 = out.iter().map(|w| f(w).mean_m * f(w).scored as f64).sum();
+        sum / n.max(1) as f64
+    };
     Report {
+        pooled_mean_m_raw: mean(&|w| &w.raw),
+        pooled_mean_m_cal: mean(&|w| &w.cal),
+        waypoints: out.iter().map(|w| w.cal.scored).sum(),
         pooled_end_pct_raw: pooled(&|w| &w.raw),
         pooled_end_pct_cal: pooled(&|w| &w.cal),
         coverage_cal: coverage(&|w| &w.cal),
@@ -271,13 +286,18 @@ pub fn table(r: &Report) -> String {
     let rows: usize = r.walks.iter().map(|w| w.cal.coverage_rows).sum();
     s.push_str(&format!(
         "pooled end error / distance: uncalibrated {:.1} %, calibrated (leave-one-walk-out) {:.1} %\n\
-         2-sigma coverage over all step rows: uncalibrated {:.1} %, calibrated {:.1} % ({:.0} of {} rows)\n",
+         2-sigma coverage over all track rows: uncalibrated {:.1} %, calibrated {:.1} % ({:.0} of {} rows)\n",
         r.pooled_end_pct_raw,
         r.pooled_end_pct_cal,
         100.0 * r.coverage_raw,
         100.0 * r.coverage_cal,
         r.coverage_cal * rows as f64,
         rows
+    ));
+    s.push_str(&format!(
+        "mean error over every truth waypoint (the latest row at or before it; {} waypoints): \
+         uncalibrated {:.2} m, calibrated {:.2} m\n",
+        r.waypoints, r.pooled_mean_m_raw, r.pooled_mean_m_cal
     ));
     let h = &r.hindsight;
     s.push_str(&format!(

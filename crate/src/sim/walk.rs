@@ -17,18 +17,6 @@ use super::scenario::dist2;
 
 /// Fastest body turn while walking, rad/s (≈ 100°/s).
 pub const MAX_TURN_RATE_RAD_S: f64 = 1.75;
-/// How far the heading of the body and the phone in hand lags the walking direction, in
-/// step intervals: each step's direction is the heading keyframe one interval after the
-/// step's middle. On the shared ILC walks (real phones, `tests/examples/heading_eval.rs`)
-/// the phone's bearing matches the direction of a step best when read as the detector
-/// confirms it, about half a period after the heel strike (12.3° RMS; at the strike 13.6°,
-/// half a step before it 22.5°), and the phone is half-way through a turn 0.84 s after the
-/// waypoint (median of 8 turns, 0.24–1.29 s; `tests/examples/ilc_turn_lag.rs`): a lag of
-/// one interval is 0.5–0.6 s. With no lag (the keyframe at the
-/// middle of the step, before December 2026) the simulated phone led its steps instead:
-/// 8.3° RMS off at the strike, 0.3° half a period earlier (`fusion_oracle`, phone errors
-/// off), the opposite of the real walks.
-pub const HEADING_LAG_STEPS: f64 = 1.0;
 /// Turn rate when turning in place during a stop, rad/s.
 const STOP_TURN_RATE_RAD_S: f64 = 1.5;
 /// Standing still at the start and at the end of a walk, s.
@@ -108,9 +96,8 @@ pub struct TruthStep {
     pub to: [f64; 2],
     /// Stride length, m.
     pub stride_m: f64,
-    /// Walking direction (site bearing, rad) of the step, which the body and the phone's
-    /// heading reach [`HEADING_LAG_STEPS`] later; the step's own direction differs from it by
-    /// the injected direction error.
+    /// Body heading (site bearing, rad) during the step; the step's own direction differs
+    /// from it by the injected direction error.
     pub heading_rad: f64,
     /// The cadence of the walking segment, steps/s.
     pub cadence_hz: f64,
@@ -226,7 +213,7 @@ impl WalkPlan {
                 impact_m_s2: impact,
                 bout,
             });
-            keys.push((t + (0.5 + HEADING_LAG_STEPS) * interval, psi));
+            keys.push((t + 0.5 * interval, psi));
             t += interval;
             pos = to;
             seg_steps += 1;
@@ -251,10 +238,8 @@ impl WalkPlan {
                 let new_psi = bearing(pos, target_of(target_i));
                 let turn = wrap_pi(new_psi - psi).abs();
                 let t_turn = (turn / STOP_TURN_RATE_RAD_S).clamp(0.5, dur - 0.8);
-                // After the last step's keyframe, which the lag puts past its strike.
-                let t_turn_start = (t + 0.4).max(keys.last().map_or(t, |k| k.0) + 0.05);
-                keys.push((t_turn_start, psi));
-                keys.push((t_turn_start + t_turn, new_psi));
+                keys.push((t + 0.4, psi));
+                keys.push((t + 0.4 + t_turn, new_psi));
                 psi = new_psi;
                 stops.push(TruthStop {
                     t_start_s: t,
