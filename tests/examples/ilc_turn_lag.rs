@@ -11,10 +11,11 @@
 //! `cargo run --release -p tofu-tests --example ilc_turn_lag`
 
 use tofu_core::angle::wrap_pi;
+use tofu_core::calibrate::range_bias::median;
+use tofu_core::evaluate::truth_positions;
 use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
 use tofu_core::site::{Frame, GaitParams};
 use tofu_core::tracker::TrackerConfig;
-use tofu_core::EventKind;
 
 /// Smallest truth turn at a waypoint that is scored, degrees.
 const MIN_TURN_DEG: f64 = 30.0;
@@ -35,15 +36,13 @@ fn main() {
     let mut lags = Vec::new();
     println!("walk                      waypoint_s  turn_deg  phone_half_turn_minus_waypoint_s");
     for (name, ev) in &walks {
-        let truth: Vec<(f64, f64, f64)> = ev
-            .iter()
-            .filter_map(|e| match e.kind {
-                EventKind::TruthPosition { x, y } => Some((e.t, x, y)),
-                _ => None,
-            })
-            .collect();
+        let truth = truth_positions(ev);
         let cfg = TrackerConfig::default();
-        let mut fe = PdrFrontEnd::new(cfg.pdr.for_trace(ev), Frame::default(), GaitParams::default());
+        let mut fe = PdrFrontEnd::new(
+            cfg.pdr.for_trace(ev),
+            Frame::default(),
+            GaitParams::default(),
+        );
         let mut hist: Vec<(f64, f64)> = Vec::new();
         for e in ev {
             fe.feed(e);
@@ -86,17 +85,11 @@ fn main() {
             );
         }
     }
-    if lags.is_empty() {
+    let Some(median) = median(&mut lags) else {
         println!("no turns of {MIN_TURN_DEG}° or more");
         return;
-    }
-    lags.sort_by(f64::total_cmp);
-    let n = lags.len();
-    let median = if n % 2 == 1 {
-        lags[n / 2]
-    } else {
-        0.5 * (lags[n / 2 - 1] + lags[n / 2])
     };
+    let n = lags.len();
     println!(
         "\n{n} turns: the phone is half-way through the turn {median:.2} s after the waypoint \
          (median; range {:.2} to {:.2} s)",

@@ -54,13 +54,7 @@ pub struct WalkErrors {
 
 /// The straight segments (≥ [`MIN_SEGMENT_M`]) of a trace's truth positions.
 pub fn segments(events: &[Event]) -> Vec<Segment> {
-    let wps: Vec<(f64, f64, f64)> = events
-        .iter()
-        .filter_map(|e| match e.kind {
-            EventKind::TruthPosition { x, y } => Some((e.t, x, y)),
-            _ => None,
-        })
-        .collect();
+    let wps = tofu_core::evaluate::truth_positions(events);
     wps.windows(2)
         .filter_map(|w| {
             let (dx, dy) = (w[1].1 - w[0].1, w[1].2 - w[0].2);
