@@ -17,6 +17,8 @@ use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
 use tofu_core::site::{Frame, GaitParams};
 use tofu_core::tracker::TrackerConfig;
 
+/// A step gap across a waypoint longer than this many median step intervals is a pause.
+const PAUSE_INTERVALS: f64 = 2.0;
 /// Smallest truth turn at a waypoint that is scored, degrees.
 const MIN_TURN_DEG: f64 = 30.0;
 
@@ -34,6 +36,7 @@ fn mean_bearing(hist: &[(f64, f64)], t0: f64, t1: f64) -> Option<f64> {
 fn main() {
     let walks = tofu_tests::ilc::load_walks();
     let mut lags = Vec::new();
+    let mut gaps = Vec::new();
     println!("walk                      waypoint_s  turn_deg  phone_half_turn_minus_waypoint_s");
     for (name, ev) in &walks {
         let truth = truth_positions(ev);
@@ -44,12 +47,23 @@ fn main() {
             GaitParams::default(),
         );
         let mut hist: Vec<(f64, f64)> = Vec::new();
+        let mut strikes: Vec<f64> = Vec::new();
         for e in ev {
-            fe.feed(e);
+            strikes.extend(fe.feed(e).map(|s| s.t));
             if let Some(b) = fe.bearing_site_rad() {
                 if hist.last().is_none_or(|h| e.t > h.0) {
                     hist.push((e.t, b));
                 }
+            }
+        }
+        // Did the walker pause at the waypoints? The gap between the steps either side of each
+        // inner waypoint's time, against the walk's median step interval.
+        let mut intervals: Vec<f64> = strikes.windows(2).map(|w| w[1] - w[0]).collect();
+        let typical = median(&mut intervals).unwrap_or(f64::NAN);
+        for w in truth.windows(3) {
+            let k = strikes.partition_point(|&t| t <= w[1].0);
+            if let (Some(a), Some(b)) = (k.checked_sub(1).map(|i| strikes[i]), strikes.get(k)) {
+                gaps.push((b - a) / typical);
             }
         }
         let dir = |a: (f64, f64, f64), b: (f64, f64, f64)| libm::atan2(b.1 - a.1, b.2 - a.2);
@@ -85,6 +99,16 @@ fn main() {
             );
         }
     }
+    let paused = gaps.iter().filter(|&&g| g > PAUSE_INTERVALS).count();
+    println!(
+        "\nthe step gap across each inner waypoint, in the walk's median step intervals: {} \
+         ({paused} of {} over {PAUSE_INTERVALS}: the walker paused there)",
+        gaps.iter()
+            .map(|g| format!("{g:.1}"))
+            .collect::<Vec<_>>()
+            .join(" "),
+        gaps.len()
+    );
     let Some(median) = median(&mut lags) else {
         println!("no turns of {MIN_TURN_DEG}° or more");
         return;
