@@ -11,6 +11,7 @@
 //! `cargo run --release -p tofu-tests --example ilc_turn_lag`
 
 use tofu_core::angle::wrap_pi;
+use tofu_core::calibrate::gait::circular_mean;
 use tofu_core::calibrate::range_bias::median;
 use tofu_core::evaluate::truth_positions;
 use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
@@ -24,13 +25,7 @@ const MIN_TURN_DEG: f64 = 30.0;
 
 /// Circular mean of the bearings recorded in `[t0, t1]`, rad.
 fn mean_bearing(hist: &[(f64, f64)], t0: f64, t1: f64) -> Option<f64> {
-    let (s, c, n) = hist
-        .iter()
-        .filter(|h| h.0 >= t0 && h.0 <= t1)
-        .fold((0.0, 0.0, 0usize), |a, h| {
-            (a.0 + libm::sin(h.1), a.1 + libm::cos(h.1), a.2 + 1)
-        });
-    (n > 0).then(|| libm::atan2(s, c))
+    circular_mean(hist.iter().filter(|h| h.0 >= t0 && h.0 <= t1).map(|h| h.1))
 }
 
 fn main() {

@@ -197,12 +197,11 @@ pub fn prepare(seed: u64) -> Run {
         }
         if let Some(m) = step {
             let t_mid = m.t - 0.5 / m.freq_hz.max(0.1);
-            let k = headings.partition_point(|h| h.0 <= t_mid);
             let strike = m.bearing_rad.unwrap_or(0.0);
             fe.push(FrontEndStep {
                 stride_m: m.stride_m,
                 strike_rad: strike,
-                mid_step_rad: headings.get(k.saturating_sub(1)).map_or(strike, |h| h.1),
+                mid_step_rad: bearing_at(&headings, t_mid).unwrap_or(strike),
                 freq_hz: m.freq_hz,
             });
         }
@@ -221,6 +220,12 @@ pub fn prepare(seed: u64) -> Run {
         bound_gait_unknown_m: bound.mean_rmse_bound_gait_unknown_m,
         unknown,
     }
+}
+
+/// The latest bearing of `headings` (`(t, rad)`, in time order) at or before `t`.
+fn bearing_at(headings: &[(f64, f64)], t: f64) -> Option<f64> {
+    let k = headings.partition_point(|h| h.0 <= t);
+    k.checked_sub(1).map(|i| headings[i].1)
 }
 
 /// The time input that takes a filter from `*t_filter` to `t`, moving `*t_filter` there;
@@ -319,8 +324,7 @@ pub fn score(
         }
         let (len, b) = step_known(k - 1);
         let b = if in_step == InStep::CausalNow {
-            let j = run.headings.partition_point(|x| x.0 <= t);
-            run.headings.get(j.wrapping_sub(1)).map_or(b, |x| x.1 + h)
+            bearing_at(&run.headings, t).map_or(b, |x| x + h)
         } else {
             b
         };

@@ -46,8 +46,6 @@ pub struct Report {
     pub pooled_mean_m_raw: f64,
     /// The same, calibrated.
     pub pooled_mean_m_cal: f64,
-    /// Truth waypoints scored.
-    pub waypoints: usize,
     /// The best any calibration of the issue's form could do (see [`Hindsight`]).
     pub hindsight: Hindsight,
 }
@@ -230,23 +228,21 @@ pub fn run(data: &Path) -> Report {
         let d: f64 = out.iter().map(|w| f(w).distance_m).sum();
         100.0 * e / d
     };
-    let coverage = |f: &dyn Fn(&WalkResult) -> &Evaluation| {
-        let n: usize = out.iter().map(|w| f(w).coverage_rows).sum();
-        let inside: f64 = out
-            .iter()
-            .map(|w| f(w).coverage_2sigma.unwrap_or(0.0) * f(w).coverage_rows as f64)
-            .sum();
-        inside / n.max(1) as f64
-    };
-    let mean = |f: &dyn Fn(&WalkResult) -> &Evaluation| {
-        let n: usize = out.iter().map(|w| f(w).scored).sum();
-        let sum: f64 = out.iter().map(|w| f(w).mean_m * f(w).scored as f64).sum();
+    // Σ value·weight / Σ weight over the walks' raw or calibrated evaluations.
+    let weighted = |f: &dyn Fn(&WalkResult) -> &Evaluation,
+                    value: fn(&Evaluation) -> f64,
+                    weight: fn(&Evaluation) -> usize| {
+        let n: usize = out.iter().map(|w| weight(f(w))).sum();
+        let sum: f64 = out.iter().map(|w| value(f(w)) * weight(f(w)) as f64).sum();
         sum / n.max(1) as f64
     };
+    let coverage = |f: &dyn Fn(&WalkResult) -> &Evaluation| {
+        weighted(f, |e| e.coverage_2sigma.unwrap_or(0.0), |e| e.coverage_rows)
+    };
+    let mean = |f: &dyn Fn(&WalkResult) -> &Evaluation| weighted(f, |e| e.mean_m, |e| e.scored);
     Report {
         pooled_mean_m_raw: mean(&|w| &w.raw),
         pooled_mean_m_cal: mean(&|w| &w.cal),
-        waypoints: out.iter().map(|w| w.cal.scored).sum(),
         pooled_end_pct_raw: pooled(&|w| &w.raw),
         pooled_end_pct_cal: pooled(&|w| &w.cal),
         coverage_cal: coverage(&|w| &w.cal),
@@ -284,6 +280,7 @@ pub fn table(r: &Report) -> String {
         ));
     }
     let rows: usize = r.walks.iter().map(|w| w.cal.coverage_rows).sum();
+    let waypoints: usize = r.walks.iter().map(|w| w.cal.scored).sum();
     s.push_str(&format!(
         "pooled end error / distance: uncalibrated {:.1} %, calibrated (leave-one-walk-out) {:.1} %\n\
          2-sigma coverage over all track rows: uncalibrated {:.1} %, calibrated {:.1} % ({:.0} of {} rows)\n",
@@ -297,7 +294,7 @@ pub fn table(r: &Report) -> String {
     s.push_str(&format!(
         "mean error over every truth waypoint (the latest row at or before it; {} waypoints): \
          uncalibrated {:.2} m, calibrated {:.2} m\n",
-        r.waypoints, r.pooled_mean_m_raw, r.pooled_mean_m_cal
+        waypoints, r.pooled_mean_m_raw, r.pooled_mean_m_cal
     ));
     let h = &r.hindsight;
     s.push_str(&format!(
