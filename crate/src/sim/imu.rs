@@ -26,6 +26,9 @@ fn dot(a: V3, b: V3) -> f64 {
 /// Largest hand heading offset, degrees (drawn uniformly in ± this).
 pub const HAND_OFFSET_MAX_DEG: f64 = 8.0;
 
+/// Std of the gyro's constant bias per device axis, rad/s (drawn normal).
+pub const GYRO_BIAS_STD_RAD_S: f64 = 0.01;
+
 /// How the phone is held: a pitch wandering smoothly in 30–50° and a constant hand offset.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PhoneHold {
@@ -247,7 +250,7 @@ impl ImuErrors {
         }
         let mut bias = [0.0; 3];
         for b in &mut bias {
-            *b = r.gauss(0.0, 0.01);
+            *b = r.gauss(0.0, GYRO_BIAS_STD_RAD_S);
         }
         Self {
             accel_offset_m_s2: off,

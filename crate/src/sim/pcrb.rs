@@ -47,14 +47,28 @@
 //!     and do slightly better; a uniform prior breaks the Van Trees regularity conditions,
 //!     so no exact Bayesian bound of this form exists for it). The magnetic bends and the
 //!     gyro bias are still granted (known), which only lowers the bound.
+//! - A fourth bound, "phone heading", takes that grant away too: the phone knows its
+//!   heading only from its gyro and its compass, as simulated. The state grows to
+//!   (p, h, c, e, β, m_1 … m_N): e the error of the gyro-integrated heading (prior σ 1 rad:
+//!   the compass must find it), β the gyro's heading-rate bias (prior σ
+//!   [`GYRO_BIAS_STD_RAD_S`], the simulator's draw), m_j the compass bend at step j. Between
+//!   steps e drifts by −β·Δt plus the gyro's white noise (σ_g²/fs rad² per s); each step
+//!   brings one compass reading of e + m_j (the magnetometer's per-axis noise across the
+//!   horizontal field, σ/B_h rad per sample, averaged over the step's samples), and its
+//!   displacement is l·(1 + c)·u(ψ + e − h). The bends' prior is their sample covariance over
+//!   [`BEND_DRAWS`] fields drawn as the simulator draws them for this walk (bumps along its
+//!   path, largest bend 20–30°, `sim::imu::MagField::draw`), read at each step's midpoint:
+//!   exact second moments, revisits included, so (as above) it is the error of the best
+//!   linear estimator. Still granted: the tilt (accelerometer offset and noise, pitch
+//!   wander), the step times, and the bend's variation within a step.
 
 use core::ops::AddAssign;
 use std::collections::BTreeMap;
 
-use nalgebra::{Matrix4, RowVector4, Vector2, Vector4};
+use nalgebra::{DMatrix, DVector, Matrix4, RowVector4, Vector2, Vector4};
 
 use super::echoes::{distance_3d, ftm_range, tof_echo};
-use super::imu::HAND_OFFSET_MAX_DEG;
+use super::imu::{MagField, GYRO_BIAS_STD_RAD_S, HAND_OFFSET_MAX_DEG};
 use super::rng::{streams, SimRng};
 use super::scenario::{RangingTruth, TOF_RATES_MBPS};
 use super::walk::{TruthStep, WalkerGait, STRIDE_SHORTFALL_RANGE};
@@ -83,6 +97,11 @@ pub struct PcrbResult {
     pub rmse_bound_gait_unknown_m: Vec<f64>,
     /// Mean of `rmse_bound_gait_unknown_m`, m.
     pub mean_rmse_bound_gait_unknown_m: f64,
+    /// The bound with the phone's heading known only through its gyro and compass as
+    /// simulated, on top of the gait unknowns (see the module doc), m.
+    pub rmse_bound_phone_m: Vec<f64>,
+    /// Mean of `rmse_bound_phone_m`, m.
+    pub mean_rmse_bound_phone_m: f64,
 }
 
 /// Prior standard deviation of the start position per axis, m.
@@ -196,6 +215,203 @@ impl GaitUnknown {
     fn rmse_bound_m(&self) -> f64 {
         (self.p[(0, 0)] + self.p[(1, 1)]).max(0.0).sqrt()
     }
+}
+
+/// The covariance recursion of the "phone heading" bound (module doc), state
+/// (x, y, h, c, e, β, m_1 … m_N): position, hand offset, stride scale, the error of the
+/// gyro-integrated phone heading, the heading-rate bias of the gyro, and the compass bend
+/// at each of the walk's N steps.
+struct PhoneHeading {
+    p: DMatrix<f64>,
+    /// Variance growth of e from the gyro's white noise, rad²/s.
+    gyro_var_rad2_s: f64,
+    /// Compass variance of one step's magnetometer samples averaged, rad², per second of
+    /// samples (divide by the step interval).
+    compass_var_rad2_s: f64,
+    /// Time of the last step (for the gyro's drift), s.
+    last_t_s: Option<f64>,
+    /// Index of the next step (its bend is state 6 + index).
+    next: usize,
+}
+
+/// Index of e (the gyro heading error), β (the gyro bias) and the first bend in the state.
+const PH_E: usize = 4;
+const PH_B: usize = 5;
+const PH_M0: usize = 6;
+
+impl PhoneHeading {
+    fn new(
+        pos_std_m: f64,
+        (heading_std_rad, scale_std): (f64, f64),
+        (e0_std_rad, bias_std_rad_s): (f64, f64),
+        bend_cov: &DMatrix<f64>,
+        gyro_var_rad2_s: f64,
+        compass_var_rad2_s: f64,
+    ) -> Self {
+        let n = bend_cov.nrows();
+        let mut p = DMatrix::zeros(PH_M0 + n, PH_M0 + n);
+        for (i, s) in [
+            pos_std_m,
+            pos_std_m,
+            heading_std_rad,
+            scale_std,
+            e0_std_rad,
+            bias_std_rad_s,
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            p[(i, i)] = s * s;
+        }
+        p.view_mut((PH_M0, PH_M0), (n, n)).copy_from(bend_cov);
+        Self {
+            p,
+            gyro_var_rad2_s,
+            compass_var_rad2_s,
+            last_t_s: None,
+            next: 0,
+        }
+    }
+
+    /// x_i += a·x_j in the state: P = F P Fᵀ for F = I + a·e_i·e_jᵀ.
+    fn shear(&mut self, i: usize, j: usize, a: f64) {
+        if a == 0.0 {
+            return;
+        }
+        let n = self.p.nrows();
+        for k in 0..n {
+            let v = self.p[(j, k)];
+            self.p[(i, k)] += a * v;
+        }
+        for k in 0..n {
+            let v = self.p[(k, j)];
+            self.p[(k, i)] += a * v;
+        }
+    }
+
+    /// A scalar measurement with row `h` (sparse: (index, coefficient)) and variance `r`:
+    /// P = P − P hᵀ h P / (h P hᵀ + r), symmetrised.
+    fn update(&mut self, h: &[(usize, f64)], r: f64) {
+        let mut ph = DVector::zeros(self.p.nrows());
+        for &(i, a) in h {
+            ph.axpy(a, &self.p.column(i), 1.0);
+        }
+        let s: f64 = h.iter().map(|&(i, a)| a * ph[i]).sum::<f64>() + r;
+        if !(s.is_finite() && s > 0.0) {
+            return;
+        }
+        self.p.ger(-1.0 / s, &ph, &ph, 1.0);
+        let pt = self.p.transpose();
+        self.p += pt;
+        self.p *= 0.5;
+    }
+
+    /// One true step: the gyro's drift since the last step (e += −β·Δt, plus white noise),
+    /// the step's compass reading of e + m_j (its samples averaged), then the displacement
+    /// l·(1 + c)·u(ψ + e − h) linearised at the truth (as [`GaitUnknown::step`], with e beside
+    /// h) and the walker's scatter.
+    fn step(&mut self, s: &TruthStep, w: &WalkerGait) {
+        let dt = self.last_t_s.map_or(0.0, |t| (s.t_s - t).max(0.0));
+        self.last_t_s = Some(s.t_s);
+        self.shear(PH_E, PH_B, -dt);
+        self.p[(PH_E, PH_E)] += self.gyro_var_rad2_s * dt;
+        let m = PH_M0 + self.next;
+        self.next += 1;
+        if m < self.p.nrows() {
+            let r = self.compass_var_rad2_s / (s.t_s - s.t_start_s).max(0.05);
+            self.update(&[(PH_E, 1.0), (m, 1.0)], r);
+        }
+
+        let ([sn, cs], var_along, var_across) = step_scatter(s, w);
+        let l = s.stride_m;
+        // ∂p/∂ψ = l·(cos ψ, −sin ψ); ∂p/∂c = l·(sin ψ, cos ψ).
+        for (row, d_psi, d_c) in [(0, l * cs, l * sn), (1, -l * sn, l * cs)] {
+            self.shear(row, PH_E, d_psi);
+            self.shear(row, 2, -d_psi);
+            self.shear(row, 3, d_c);
+        }
+        let (u, n) = (Vector2::new(sn, cs), Vector2::new(cs, -sn));
+        let q = u * u.transpose() * var_along + n * n.transpose() * var_across;
+        self.p.view_mut((0, 0), (2, 2)).add_assign(&q);
+    }
+
+    fn range(&mut self, g: [f64; 2], sigma_m: f64) {
+        self.update(&[(0, g[0]), (1, g[1])], sigma_m * sigma_m);
+    }
+
+    fn rmse_bound_m(&self) -> f64 {
+        (self.p[(0, 0)] + self.p[(1, 1)]).max(0.0).sqrt()
+    }
+}
+
+/// Draws of the compass bend behind the run's steps: `draws` fields drawn as the simulator
+/// draws them for this walk (largest bend 20–30°, [`MagField::draw`]), read at each step's
+/// midpoint; their sample covariance (N × N). Zero when the run's disturbance was
+/// ablated.
+fn bend_covariance(sim: &Simulation, draws: usize) -> DMatrix<f64> {
+    let t = &sim.truth;
+    let pts: Vec<[f64; 2]> = t
+        .plan
+        .steps
+        .iter()
+        .map(|s| [0.5 * (s.from[0] + s.to[0]), 0.5 * (s.from[1] + s.to[1])])
+        .collect();
+    let n = pts.len();
+    if t.max_bend_rad == 0.0 || t.field.bumps.is_empty() || draws < 2 {
+        return DMatrix::zeros(n, n);
+    }
+    let mut r = SimRng::new(t.seed, streams::PCRB_BEND);
+    let mut x = DMatrix::zeros(n, draws);
+    for k in 0..draws {
+        let max_bend = r.range(20.0, 30.0).to_radians();
+        let f = MagField::draw(
+            &mut r,
+            &t.plan,
+            t.field.earth_ut,
+            t.field.dip_rad,
+            t.field.declination_rad,
+            t.field.rotation_rad,
+            max_bend,
+        );
+        for (i, p) in pts.iter().enumerate() {
+            x[(i, k)] = f.bend_rad(*p);
+        }
+    }
+    let mean = x.column_mean();
+    for mut c in x.column_iter_mut() {
+        c -= &mean;
+    }
+    &x * x.transpose() / (draws - 1) as f64
+}
+
+/// Draws of the compass field for the "phone heading" bound's bend prior.
+const BEND_DRAWS: usize = 100;
+/// Prior std of the gyro-integrated heading's error before the first compass reading, rad.
+const PHONE_HEADING_PRIOR_STD_RAD: f64 = 1.0;
+
+/// The "phone heading" recursion of run `sim`, with the gait priors `gait` (module doc).
+fn phone_heading_bound(sim: &Simulation, gait: (f64, f64)) -> PhoneHeading {
+    let t = &sim.truth;
+    let fs_hz = t.options.sample_hz.max(1.0);
+    let bias_std = if t.options.ablate.gyro_bias {
+        0.0
+    } else {
+        GYRO_BIAS_STD_RAD_S
+    };
+    // One magnetometer sample's heading noise: its per-axis noise across the horizontal
+    // field, σ/B_h rad; averaged over a step's fs·Δt samples.
+    let b_h_ut = t.field.earth_ut * libm::cos(t.field.dip_rad);
+    let compass_var = (t.imu.mag_noise_std_ut / b_h_ut).powi(2) / fs_hz;
+    // The gyro's white rate noise integrated: σ_g²/fs rad² per second.
+    let gyro_var = t.imu.gyro_noise_std_rad_s.powi(2) / fs_hz;
+    PhoneHeading::new(
+        PRIOR_STD_M,
+        gait,
+        (PHONE_HEADING_PRIOR_STD_RAD, bias_std),
+        &bend_covariance(sim, BEND_DRAWS),
+        gyro_var,
+        compass_var,
+    )
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -354,9 +570,12 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
         mean_rmse_bound_no_pdr_m: 0.0,
         rmse_bound_gait_unknown_m: Vec::with_capacity(n_cycles),
         mean_rmse_bound_gait_unknown_m: 0.0,
+        rmse_bound_phone_m: Vec::with_capacity(n_cycles),
+        mean_rmse_bound_phone_m: 0.0,
     };
     let mut j_np = j;
     let mut unknown = GaitUnknown::new(PRIOR_STD_M, h_std_rad, c_std);
+    let mut phone = phone_heading_bound(sim, (h_std_rad, c_std));
     for (k, row) in counts.iter().enumerate() {
         let t_end = (k + 1) as f64 * cycle_s;
         // Q_k from the steps completed in this cycle.
@@ -366,6 +585,7 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
             q = add2(q, outer(u, var_along));
             q = add2(q, outer([u[1], -u[0]], var_across));
             unknown.step(s, w);
+            phone.step(s, w);
             next_step += 1;
         }
         // Prediction: (Q + J⁻¹)⁻¹.
@@ -398,6 +618,7 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
             j = add2(j, outer(g, 1.0 / (s * s)));
             j_np = add2(j_np, outer(g, 1.0 / (s * s)));
             unknown.range(g, s);
+            phone.range(g, s);
             used += 1;
         }
         let (Some(cov), Some(cov_np)) = (inv2(j), inv2(j_np)) else {
@@ -410,11 +631,13 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
             .push((cov[0][0] + cov[1][1]).max(0.0).sqrt());
         out.anchors_used.push(used);
         out.rmse_bound_gait_unknown_m.push(unknown.rmse_bound_m());
+        out.rmse_bound_phone_m.push(phone.rmse_bound_m());
     }
     let n = out.rmse_bound_m.len().max(1) as f64;
     out.mean_rmse_bound_m = out.rmse_bound_m.iter().sum::<f64>() / n;
     out.mean_rmse_bound_no_pdr_m = out.rmse_bound_no_pdr_m.iter().sum::<f64>() / n;
     out.mean_rmse_bound_gait_unknown_m = out.rmse_bound_gait_unknown_m.iter().sum::<f64>() / n;
+    out.mean_rmse_bound_phone_m = out.rmse_bound_phone_m.iter().sum::<f64>() / n;
     out
 }
 
@@ -542,6 +765,112 @@ mod tests {
             "{} vs {cross}",
             var_along(&b.p, nrm)
         );
+    }
+
+    /// Runs `sim`'s first `n` steps, with one range after each, through both recursions.
+    fn side_by_side(sim: &Simulation, n: usize, a: &mut GaitUnknown, b: &mut PhoneHeading) {
+        let w = sim.truth.walker;
+        for (i, s) in sim.truth.plan.steps.iter().take(n).enumerate() {
+            a.step(s, &w);
+            b.step(s, &w);
+            let ang = 0.7 * i as f64;
+            a.range([ang.sin(), ang.cos()], 0.5);
+            b.range([ang.sin(), ang.cos()], 0.5);
+        }
+    }
+
+    #[test]
+    fn phone_heading_bound_is_the_gait_unknown_bound_with_the_heading_known() {
+        let sim = simulate(
+            7,
+            Scenario::ThesisTestbed,
+            &SimOptions {
+                duration_s: Some(40.0),
+                ..SimOptions::default()
+            },
+        );
+        let n = sim.truth.plan.steps.len();
+        let (h_std, c_std) = gait_unknown_prior_stds();
+        let mut a = GaitUnknown::new(1.0, h_std, c_std);
+        // No heading error, no bias, no bends, no gyro noise: e stays 0 and the compass
+        // readings carry no information.
+        let mut b = PhoneHeading::new(
+            1.0,
+            (h_std, c_std),
+            (0.0, 0.0),
+            &DMatrix::zeros(n, n),
+            0.0,
+            1e-4,
+        );
+        side_by_side(&sim, n, &mut a, &mut b);
+        let pb = b.p.view((0, 0), (4, 4));
+        assert!((pb - a.p).abs().max() < 1e-9, "{pb} vs {}", a.p);
+        // A heading that must be found adds error, and more of it when the compass is bent.
+        let mut c = PhoneHeading::new(
+            1.0,
+            (h_std, c_std),
+            (1.0, 0.01),
+            &DMatrix::zeros(n, n),
+            1e-6,
+            1e-4,
+        );
+        let mut d = PhoneHeading::new(
+            1.0,
+            (h_std, c_std),
+            (1.0, 0.01),
+            &DMatrix::from_diagonal_element(n, n, 0.2f64.powi(2)),
+            1e-6,
+            1e-4,
+        );
+        let mut a2 = GaitUnknown::new(1.0, h_std, c_std);
+        side_by_side(&sim, n, &mut a2, &mut c);
+        let mut a3 = GaitUnknown::new(1.0, h_std, c_std);
+        side_by_side(&sim, n, &mut a3, &mut d);
+        assert!(
+            a2.rmse_bound_m() < c.rmse_bound_m(),
+            "{} {}",
+            a2.rmse_bound_m(),
+            c.rmse_bound_m()
+        );
+        assert!(
+            c.rmse_bound_m() < d.rmse_bound_m(),
+            "{} {}",
+            c.rmse_bound_m(),
+            d.rmse_bound_m()
+        );
+    }
+
+    #[test]
+    fn bend_prior_is_the_simulators_and_the_phone_bound_the_highest_with_steps() {
+        let opts = SimOptions {
+            duration_s: Some(60.0),
+            ..SimOptions::default()
+        };
+        let sim = simulate(8, Scenario::ThesisTestbed, &opts);
+        let n = sim.truth.plan.steps.len();
+        let c = bend_covariance(&sim, 50);
+        assert_eq!((c.nrows(), c.ncols()), (n, n));
+        let max_std = (0..n).map(|i| c[(i, i)].sqrt()).fold(0.0, f64::max);
+        // Largest bends of 20–30° along the path: the spread at a step is below that.
+        assert!(
+            max_std > 1f64.to_radians() && max_std < 30f64.to_radians(),
+            "{max_std}"
+        );
+        assert!((c.clone() - c.transpose()).abs().max() < 1e-12);
+        let b = pcrb(&sim, 0.8);
+        for (ph, gu) in b
+            .rmse_bound_phone_m
+            .iter()
+            .zip(&b.rmse_bound_gait_unknown_m)
+        {
+            assert!(ph.is_finite() && *ph >= gu - 1e-9, "{ph} < {gu}");
+        }
+        assert!(b.mean_rmse_bound_phone_m > b.mean_rmse_bound_gait_unknown_m);
+        // Without the disturbance there is no bend to learn.
+        let mut ab = opts;
+        ab.ablate.mag_disturbance = true;
+        let quiet = simulate(8, Scenario::ThesisTestbed, &ab);
+        assert_eq!(bend_covariance(&quiet, 50).abs().max(), 0.0);
     }
 
     #[test]

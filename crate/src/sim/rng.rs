@@ -25,6 +25,7 @@ pub(crate) mod streams {
     pub const RANGE: u64 = 11;
     pub const GPS: u64 = 12;
     pub const PCRB_MC: u64 = 13;
+    pub const PCRB_BEND: u64 = 14;
 }
 
 /// A ChaCha8 generator with hand-written distributions.

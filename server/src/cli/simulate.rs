@@ -151,6 +151,7 @@ pub fn summary_json(sim: &Simulation, bound: &PcrbResult) -> serde_json::Value {
         "pcrb_mean_rmse_m": bound.mean_rmse_bound_m,
         "pcrb_no_pdr_mean_rmse_m": bound.mean_rmse_bound_no_pdr_m,
         "pcrb_gait_unknown_mean_rmse_m": bound.mean_rmse_bound_gait_unknown_m,
+        "pcrb_phone_mean_rmse_m": bound.mean_rmse_bound_phone_m,
     })
 }
 
@@ -244,9 +245,10 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         );
     }
     println!(
-        "PCRB: mean RMSE bound {:.3} m fused with PDR ({:.3} m with the walker's stride scale and hand offset unknown), {:.3} m ranging without steps, over {} cycles of {} s",
+        "PCRB: mean RMSE bound {:.3} m fused with PDR ({:.3} m with the walker's stride scale and hand offset unknown, {:.3} m and the phone's heading known only from its gyro and compass), {:.3} m ranging without steps, over {} cycles of {} s",
         bound.mean_rmse_bound_m,
         bound.mean_rmse_bound_gait_unknown_m,
+        bound.mean_rmse_bound_phone_m,
         bound.mean_rmse_bound_no_pdr_m,
         bound.rmse_bound_m.len(),
         bound.cycle_s
