@@ -24,13 +24,13 @@ fn main() {
     // Sensitivity of the fused filter to its two a-priori noise figures (for information
     // only: the defaults were not chosen from this, which would be tuning on the test set).
     println!("\nGyroCompass sensitivity (LOWO mean / p90, deg):");
-    println!("gyro_rw rad/sqrt(s)  compass_std 0.05   0.10   0.20   0.40");
+    println!("gyro_rw rad/sqrt(s)  compass error at start 2.5°  5°     10°     20°");
     for rw in [0.003, 0.01, 0.03, 0.1] {
         let mut line = format!("{rw:>19}");
-        for cs in [0.05, 0.1, 0.2, 0.4] {
+        for bend_deg in [2.5f64, 5.0, 10.0, 20.0] {
             let c = HeadingConfig {
                 gyro_heading_rw_rad_per_sqrt_s: rw,
-                compass_std_rad: cs,
+                compass_error_std_rad: bend_deg.to_radians(),
                 ..HeadingConfig::default()
             };
             let r = &evaluate_ilc(c)[2];

@@ -70,12 +70,34 @@ pub struct HeadingConfig {
     /// Time constant with which the gyro-propagated field of the fused filter is pulled
     /// towards the magnetometer, s (short: noise smoothing only, so disturbances stay steps).
     pub fused_mag_tau_s: f64,
-    /// Heading random walk of the gyro prediction, rad/√s: residual bias, scale and
-    /// tilt-integration errors of a calibrated phone gyro (≈ 0.3°/s over 10 s).
+    /// Heading random walk of the gyro prediction, rad/√s: white rate noise, scale and
+    /// tilt-integration errors of a phone gyro (≈ 0.3°/s over 10 s).
     pub gyro_heading_rw_rad_per_sqrt_s: f64,
-    /// 1-sigma of one compass sample as a heading measurement in the Kalman filter, rad.
-    pub compass_std_rad: f64,
-    /// Compass samples whose innovation exceeds this many sigmas of √(P + R) are rejected.
+    /// Prior 1-sigma of the gyro's bias about the vertical, rad/s (≈ 0.6°/s, an
+    /// uncalibrated MEMS gyro); the filter estimates it from the compass.
+    pub gyro_bias_std_rad_s: f64,
+    /// Random walk of that bias, rad/s/√s (it drifts with temperature and, about the
+    /// vertical, with the phone's tilt).
+    pub gyro_bias_rw_rad_s_per_sqrt_s: f64,
+    /// RMS error of one compass reading before the filter has measured it, rad: indoor
+    /// magnetic disturbances bend the compass by degrees to tens of degrees.
+    pub compass_error_std_rad: f64,
+    /// Smallest RMS compass error the filter will assume, rad.
+    pub compass_error_floor_rad: f64,
+    /// Time constant over which the compass error is measured from the innovations, s:
+    /// σ_c² is the running mean of ν² − P over the accepted samples (covariance matching,
+    /// Mehra, "Approaches to adaptive filtering", IEEE TAC 17(5), 1972), so that a clean
+    /// building gets a strong compass and a disturbed one a weak one.
+    pub compass_error_adapt_s: f64,
+    /// Correlation time of the compass error, s (at least the field low-pass's
+    /// `fused_mag_tau_s`). The error is modelled as a first-order Gauss–Markov process
+    /// (σ_c, τ_c); below 1/τ_c its spectral density is 2σ_c²τ_c, so a sample taken Δt after
+    /// the previous one is a measurement of variance max(2σ_c²τ_c/Δt, σ_c²) (its white
+    /// equivalent, Maybeck, *Stochastic Models, Estimation and Control* vol. 1, §4.11): the
+    /// compass's weight is per second, whatever the sample rate.
+    pub compass_error_time_s: f64,
+    /// Compass samples whose innovation exceeds this many sigmas of √(P + σ_c²) are
+    /// rejected.
     pub innovation_gate_sigma: f64,
     /// Compass samples whose |m| departs from the running reference by more than this
     /// fraction are rejected.
@@ -109,7 +131,12 @@ impl Default for HeadingConfig {
             fused_gravity_tau_s: 2.0,
             fused_mag_tau_s: 0.1,
             gyro_heading_rw_rad_per_sqrt_s: 0.01,
-            compass_std_rad: 0.1,
+            gyro_bias_std_rad_s: 0.01,
+            gyro_bias_rw_rad_s_per_sqrt_s: 1e-4,
+            compass_error_std_rad: 10f64.to_radians(),
+            compass_error_floor_rad: 2f64.to_radians(),
+            compass_error_adapt_s: 10.0,
+            compass_error_time_s: 0.1,
             innovation_gate_sigma: 3.0,
             field_norm_gate_frac: 0.1,
             dip_gate_rad: 0.1,
@@ -252,6 +279,73 @@ pub fn enu_from_quat(q: [f64; 4]) -> Option<(V3, V3, V3)> {
     Some((r[0], r[1], r[2]))
 }
 
+/// The fused heading's Kalman state: the heading ψ (rad) and the gyro's bias about the
+/// vertical b (rad/s), their covariance P, and the time they refer to (s).
+///
+/// Time update (the gyro's vertical rate ω_u over Δt; a bearing turns by −(ω_u − b)·Δt):
+///   ψ ← ψ − (ω_u − b)·Δt,  F = [[1, Δt], [0, 1]],  P ← F P Fᵀ + diag(q_ψ², q_b²)·Δt;
+/// measurement update with the compass (H = [1, 0]): S = P₀₀ + R, K = P·Hᵀ/S,
+///   x ← x + K·ν, P ← P − K·S·Kᵀ
+/// (the standard two-state heading/bias filter, e.g. Groves, *Principles of GNSS, Inertial
+/// and Multisensor Integrated Navigation Systems*, 2nd ed., §6.1 and ch. 14).
+#[derive(Debug, Clone, Copy)]
+struct HeadingKf {
+    psi: f64,
+    bias: f64,
+    p: [[f64; 2]; 2],
+    t: f64,
+}
+
+impl HeadingKf {
+    /// From a compass reading of variance `var` (rad²): ψ = ψ_c, b = 0 with its prior.
+    fn start(psi_c: f64, var: f64, t: f64, cfg: &HeadingConfig) -> Self {
+        Self {
+            psi: psi_c,
+            bias: 0.0,
+            p: [[var, 0.0], [0.0, cfg.gyro_bias_std_rad_s.powi(2)]],
+            t,
+        }
+    }
+
+    /// The heading restarted from a compass reading of variance `var`; the bias estimate
+    /// is kept.
+    fn restart(&mut self, psi_c: f64, var: f64, t: f64) {
+        self.psi = psi_c;
+        self.p = [[var, 0.0], [0.0, self.p[1][1]]];
+        self.t = self.t.max(t);
+    }
+
+    /// Time update by `dt` with the vertical rate `rate_up` (rad/s); the state then refers
+    /// to `t` (never earlier than before).
+    fn predict(&mut self, rate_up: f64, dt: f64, t: f64, cfg: &HeadingConfig) {
+        let dt = dt.max(0.0);
+        self.psi = wrap_pi(self.psi - (rate_up - self.bias) * dt);
+        let [[a, b], [_, d]] = self.p;
+        let p00 = a + 2.0 * dt * b + dt * dt * d + cfg.gyro_heading_rw_rad_per_sqrt_s.powi(2) * dt;
+        let p01 = b + dt * d;
+        let p11 = d + cfg.gyro_bias_rw_rad_s_per_sqrt_s.powi(2) * dt;
+        self.p = [[p00, p01], [p01, p11]];
+        self.t = self.t.max(t);
+    }
+
+    /// Measurement update with the innovation `nu` (rad) of a compass reading of variance
+    /// `r` (rad²).
+    fn update(&mut self, nu: f64, r: f64) {
+        let [[a, b], [_, d]] = self.p;
+        let s = a + r;
+        if !(s.is_finite() && s > 0.0) {
+            return;
+        }
+        let (k0, k1) = (a / s, b / s);
+        self.psi = wrap_pi(self.psi + k0 * nu);
+        self.bias += k1 * nu;
+        self.p = [
+            [a - k0 * k0 * s, b - k0 * k1 * s],
+            [b - k0 * k1 * s, d - k1 * k1 * s],
+        ];
+    }
+}
+
 /// Fuses gyroscope, magnetometer, gravity and (when present) the absolute orientation
 /// quaternion into the phone's magnetic bearing.
 #[derive(Debug, Clone)]
@@ -267,8 +361,8 @@ pub struct HeadingFilter {
     g_f: Option<(f64, V3)>,
     m_f: Option<(f64, V3)>,
     t_gyro: Option<f64>,
-    /// Kalman state: heading (rad), its variance (rad²) and the time it refers to (s).
-    kf: Option<(f64, f64, f64)>,
+    /// The fused heading's Kalman state.
+    kf: Option<HeadingKf>,
     /// Running references of |m| (µT) and dip (rad), for the disturbance gate.
     field_ref: Option<(f64, f64, f64)>,
     accepted: u64,
@@ -277,6 +371,8 @@ pub struct HeadingFilter {
     reject_since: Option<f64>,
     // Quaternion.
     quat: Option<(f64, f64)>,
+    /// The compass error's variance measured from the innovations, rad².
+    compass_err_var: f64,
 }
 
 impl Default for HeadingFilter {
@@ -303,6 +399,7 @@ impl HeadingFilter {
             rejected: 0,
             reject_since: None,
             quat: None,
+            compass_err_var: cfg.compass_error_std_rad.powi(2),
         }
     }
 
@@ -379,11 +476,9 @@ impl HeadingFilter {
         let Some(up) = self.g_f.and_then(|(_, g)| unit(g)) else {
             return;
         };
-        let q2 = self.cfg.gyro_heading_rw_rad_per_sqrt_s.powi(2);
-        if let Some((psi, p, t_kf)) = self.kf {
-            let psi = wrap_pi(psi - dot(w, up) * dt);
-            let p = p + q2 * (t - t_kf).max(0.0);
-            self.kf = Some((psi, p, t.max(t_kf)));
+        let cfg = self.cfg;
+        if let Some(kf) = &mut self.kf {
+            kf.predict(dot(w, up), dt, t, &cfg);
         }
     }
 
@@ -412,9 +507,10 @@ impl HeadingFilter {
     }
 
     /// Kalman measurement update of the fused heading with the compass from the
-    /// gyro-propagated gravity and field (H = 1, R = compass_std²):
+    /// gyro-propagated gravity and field (H = 1, R the white equivalent of the bend for the
+    /// time since the previous sample, [`HeadingConfig::compass_error_time_s`]):
     /// ν = wrap(ψ_c − ψ), S = P + R, K = P/S, ψ += K·ν, P = (1 − K)·P,
-    /// after the field-strength, dip and innovation (|ν| ≤ k·√S) gates.
+    /// after the field-strength, dip and innovation (|ν| ≤ k·√(P + σ_b²)) gates.
     fn fused_update(&mut self, t: f64) {
         let (Some((_, g)), Some((_, m))) = (self.g_f, self.m_f) else {
             return;
@@ -428,8 +524,15 @@ impl HeadingFilter {
         let m_norm = norm(m);
         // Dip: angle of the field below the horizontal, asin(−m·û/|m|).
         let dip = libm::asin((-dot(m, u) / m_norm).clamp(-1.0, 1.0));
-        let r = self.cfg.compass_std_rad.powi(2);
-        let q2 = self.cfg.gyro_heading_rw_rad_per_sqrt_s.powi(2);
+        let dt_mag = self.field_ref.map_or(0.0, |(_, _, t0)| t - t0);
+        let err_var = self
+            .compass_err_var
+            .max(self.cfg.compass_error_floor_rad.powi(2));
+        let r = if dt_mag > 0.0 {
+            (2.0 * err_var * self.cfg.compass_error_time_s / dt_mag).max(err_var)
+        } else {
+            err_var
+        };
 
         // Field reference gate.
         let field_ok = match self.field_ref {
@@ -452,29 +555,36 @@ impl HeadingFilter {
         let gyro_fresh = self
             .t_gyro
             .is_some_and(|tg| t - tg <= self.cfg.gyro_stale_s);
-        match self.kf {
+        let cfg = self.cfg;
+        match &mut self.kf {
             // Start (or restart without gyro) from the compass itself.
             None => {
-                self.kf = Some((psi_c, r, t));
+                self.kf = Some(HeadingKf::start(psi_c, err_var, t, &cfg));
                 self.reject_since = None;
             }
-            Some(_) if !gyro_fresh => self.kf = Some((psi_c, r, t)),
-            Some((psi, p, t_kf)) => {
-                let p = p + q2 * (t - t_kf).max(0.0);
-                let s = p + r;
-                let nu = wrap_pi(psi_c - psi);
-                if field_ok && nu.abs() <= self.cfg.innovation_gate_sigma * s.sqrt() {
-                    let k = p / s;
-                    self.kf = Some((wrap_pi(psi + k * nu), (1.0 - k) * p, t.max(t_kf)));
+            Some(kf) if !gyro_fresh => kf.restart(psi_c, err_var, t),
+            Some(kf) => {
+                // The compass carries no rotation: propagate by the bias alone.
+                kf.predict(0.0, t - kf.t, t, &cfg);
+                let nu = wrap_pi(psi_c - kf.psi);
+                let gate = cfg.innovation_gate_sigma * (kf.p[0][0] + err_var).sqrt();
+                if field_ok && nu.abs() <= gate {
+                    // Only accepted samples measure the error: a rejected disturbance must
+                    // not widen the gate that rejected it.
+                    if dt_mag > 0.0 {
+                        let e = nu * nu - kf.p[0][0];
+                        let a = lp_gain(dt_mag, cfg.compass_error_adapt_s);
+                        self.compass_err_var += a * (e - self.compass_err_var);
+                    }
+                    kf.update(nu, r);
                     self.accepted += 1;
                     self.reject_since = None;
-                } else if t - *self.reject_since.get_or_insert(t) > self.cfg.max_reject_s {
+                } else if t - *self.reject_since.get_or_insert(t) > cfg.max_reject_s {
                     // Every compass sample rejected for this long: the gyro-carried heading
                     // is the likelier culprit (bad start, bias); restart from the compass.
-                    self.kf = Some((psi_c, r, t));
+                    kf.restart(psi_c, err_var, t);
                     self.reject_since = None;
                 } else {
-                    self.kf = Some((psi, p, t.max(t_kf)));
                     self.rejected += 1;
                 }
             }
@@ -517,7 +627,7 @@ impl HeadingFilter {
                 _ => None,
             },
             HeadingSource::TiltCompass => self.compass_rad,
-            HeadingSource::GyroCompass => self.kf.map(|(psi, _, _)| psi),
+            HeadingSource::GyroCompass => self.kf.map(|kf| kf.psi),
         }
     }
 
@@ -544,12 +654,26 @@ impl HeadingFilter {
     /// Standard deviation of the fused Kalman heading (rad): its total (white and slow)
     /// uncertainty as the filter models it, once initialised.
     pub fn fused_std_rad(&self) -> Option<f64> {
-        self.kf.map(|(_, p, _)| p.sqrt())
+        self.kf.map(|kf| kf.p[0][0].sqrt())
     }
 
     /// Compass samples accepted and rejected by the fused filter's gates so far.
     pub fn compass_gate_counts(&self) -> (u64, u64) {
         (self.accepted, self.rejected)
+    }
+
+    /// The fused filter's estimate of the gyro's bias about the vertical, rad/s, once
+    /// initialised.
+    pub fn gyro_bias_rad_s(&self) -> Option<f64> {
+        self.kf.map(|kf| kf.bias)
+    }
+
+    /// The compass error the fused filter assumes now, 1-sigma rad (measured from its
+    /// innovations, [`HeadingConfig::compass_error_adapt_s`]).
+    pub fn compass_error_std_rad(&self) -> f64 {
+        self.compass_err_var
+            .max(self.cfg.compass_error_floor_rad.powi(2))
+            .sqrt()
     }
 
     /// Low-passed gravity in device coordinates (m/s², pointing up), once known.
@@ -765,6 +889,87 @@ mod tests {
         // The propagated gravity stays vertical after the turn (turn about the vertical).
         let g = f.g_f.unwrap().1;
         assert!(dot(unit(g).unwrap(), up_dev) > 0.9999);
+    }
+
+    /// A phone held still at bearing `bearing` for `secs` at `hz`, its gyro reading
+    /// `gyro_bias` about the vertical and its compass bent by `bend(i)` at sample i.
+    fn feed_biased(
+        f: &mut HeadingFilter,
+        bearing: f64,
+        secs: f64,
+        hz: f64,
+        gyro_bias: f64,
+        bend: impl Fn(usize) -> f64,
+    ) {
+        let rows = attitude(bearing, 0.0);
+        let acc = to_device(rows, [0.0, 0.0, G]);
+        // Flat phone: device z is up, so a rate b about +z turns the bearing by −b·t.
+        for i in 0..(secs * hz) as usize {
+            let t = i as f64 / hz;
+            let (sb, cb) = (libm::sin(bend(i)), libm::cos(bend(i)));
+            let field = [
+                FIELD_ENU[0] * cb + FIELD_ENU[1] * sb,
+                -FIELD_ENU[0] * sb + FIELD_ENU[1] * cb,
+                FIELD_ENU[2],
+            ];
+            f.accel(t, acc);
+            f.gyro(t, [0.0, 0.0, gyro_bias]);
+            f.mag(t, to_device(rows, field));
+        }
+    }
+
+    #[test]
+    fn gyro_bias_is_estimated_and_the_heading_stays() {
+        // 0.6°/s of bias would carry a gyro-only heading 36° off in a minute.
+        let mut f = HeadingFilter::default();
+        let bias = 0.01;
+        feed_biased(&mut f, 40.0 * DEG, 120.0, 50.0, bias, |_| 0.0);
+        let b = f.gyro_bias_rad_s().unwrap();
+        assert!((b - bias).abs() < 0.1 * bias, "bias {b} vs {bias}");
+        let err = crate::angle::abs_error(
+            f.heading_of(HeadingSource::GyroCompass).unwrap(),
+            40.0 * DEG,
+        );
+        assert!(err < 0.5 * DEG, "heading off by {} deg", err / DEG);
+    }
+
+    #[test]
+    fn compass_error_is_measured_from_the_innovations() {
+        // A clean compass: the assumed error falls to the floor.
+        let mut clean = HeadingFilter::default();
+        feed_biased(&mut clean, 0.0, 60.0, 50.0, 0.0, |_| 0.0);
+        let floor = clean.config().compass_error_floor_rad;
+        assert!((clean.compass_error_std_rad() - floor).abs() < 1e-12);
+        // A compass wobbling ±12° (a square wave of 0.5 s halves, a disturbed corridor):
+        // the assumed error rises to about its RMS, and the heading holds the mean.
+        let mut bent = HeadingFilter::default();
+        feed_biased(&mut bent, 0.0, 60.0, 50.0, 0.0, |i| {
+            if (i / 25) % 2 == 0 {
+                12.0 * DEG
+            } else {
+                -12.0 * DEG
+            }
+        });
+        let s = bent.compass_error_std_rad();
+        assert!(s > 8.0 * DEG && s < 14.0 * DEG, "{} deg", s / DEG);
+        let psi = bent.heading_of(HeadingSource::GyroCompass).unwrap();
+        assert!(
+            crate::angle::abs_error(psi, 0.0) < 3.0 * DEG,
+            "{} deg",
+            psi / DEG
+        );
+        // The compass weighs per second, not per sample: at 4× the rate the same wobble
+        // leaves the heading's variance about where it was.
+        let mut fast = HeadingFilter::default();
+        feed_biased(&mut fast, 0.0, 60.0, 200.0, 0.0, |i| {
+            if (i / 100) % 2 == 0 {
+                12.0 * DEG
+            } else {
+                -12.0 * DEG
+            }
+        });
+        let (p50, p200) = (bent.fused_std_rad().unwrap(), fast.fused_std_rad().unwrap());
+        assert!((p200 / p50 - 1.0).abs() < 0.25, "{p50} vs {p200}");
     }
 
     #[test]
