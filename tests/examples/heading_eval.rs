@@ -24,7 +24,11 @@ fn main() {
     // Sensitivity of the fused filter to its two a-priori noise figures (for information
     // only: the defaults were not chosen from this, which would be tuning on the test set).
     println!("\nGyroCompass sensitivity (LOWO mean / p90, deg):");
-    println!("gyro_rw rad/sqrt(s)  compass error at start 2.5°  5°     10°     20°");
+    println!("{:<19}  compass error at start:", "");
+    println!(
+        "{:<19}{:>11}{:>11}{:>11}{:>11}",
+        "gyro_rw rad/sqrt(s)", "2.5°", "5°", "10°", "20°"
+    );
     for rw in [0.003, 0.01, 0.03, 0.1] {
         let mut line = format!("{rw:>19}");
         for bend_deg in [2.5f64, 5.0, 10.0, 20.0] {

@@ -26,13 +26,15 @@
 //! |-------------|-----------:|----------:|---------:|----------:|
 //! | Quaternion  |        5.2 |      10.4 |     30.3 |       6.3 |
 //! | TiltCompass |        5.9 |      12.9 |     30.6 |      11.0 |
-//! | GyroCompass |        5.6 |      10.6 |     30.0 |       6.1 |
+//! | GyroCompass |        5.3 |      10.6 |     29.4 |       6.1 |
 //!
 //! The default is `Quaternion`, the lowest LOWO mean, falling back to `GyroCompass`
 //! (0.2° behind, a tie within the noise of 21 waypoints) when the platform gives no
 //! absolute orientation; both clearly beat the raw tilt compass (half its white scatter).
 //! The fused filter is insensitive to its noise figures on these walks (LOWO mean
-//! 10.6–11.0° over a 30× range of each), so they stay at their a-priori values.
+//! 10.4–10.9° over a 30× range of the gyro's and an 8× range of the compass's starting
+//! error), so they stay at their a-priori values; the compass error's correlation time was
+//! chosen with these walks in view (README, "Tried and not adopted").
 
 use core::f64::consts::PI;
 
