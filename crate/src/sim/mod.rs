@@ -31,7 +31,7 @@ use crate::site::Site;
 use crate::trace::{Event, EventKind};
 
 pub use echoes::InjectedCounts;
-pub use pcrb::{pcrb, PcrbResult};
+pub use pcrb::{pcrb, PcrbResult, PHONE_BOUND_MAX_STEPS};
 pub use scenario::{FtmNoise, RangingTruth, Scenario, TofNoise};
 
 use echoes::{FtmGen, GpsGen};

@@ -98,10 +98,11 @@ pub struct PcrbResult {
     /// Mean of `rmse_bound_gait_unknown_m`, m.
     pub mean_rmse_bound_gait_unknown_m: f64,
     /// The bound with the phone's heading known only through its gyro and compass as
-    /// simulated, on top of the gait unknowns (see the module doc), m.
+    /// simulated, on top of the gait unknowns (see the module doc), m; empty for a walk of
+    /// more than [`PHONE_BOUND_MAX_STEPS`] steps.
     pub rmse_bound_phone_m: Vec<f64>,
-    /// Mean of `rmse_bound_phone_m`, m.
-    pub mean_rmse_bound_phone_m: f64,
+    /// Mean of `rmse_bound_phone_m`, m; None when it was not computed.
+    pub mean_rmse_bound_phone_m: Option<f64>,
 }
 
 /// Prior standard deviation of the start position per axis, m.
@@ -389,9 +390,18 @@ const BEND_DRAWS: usize = 100;
 /// Prior std of the gyro-integrated heading's error before the first compass reading, rad.
 const PHONE_HEADING_PRIOR_STD_RAD: f64 = 1.0;
 
-/// The "phone heading" recursion of run `sim`, with the gait priors `gait` (module doc).
-fn phone_heading_bound(sim: &Simulation, gait: (f64, f64)) -> PhoneHeading {
+/// Longest walk, in steps, that gets the "phone heading" bound: its covariance has a row per
+/// step, so its cost grows with the square of the steps times the ranges (a 285-step,
+/// 3-minute testbed walk takes ≈ 0.6 s; 900 s of walking over a minute).
+pub const PHONE_BOUND_MAX_STEPS: usize = 600;
+
+/// The "phone heading" recursion of run `sim`, with the gait priors `gait` (module doc);
+/// None for a walk of more than [`PHONE_BOUND_MAX_STEPS`] steps.
+fn phone_heading_bound(sim: &Simulation, gait: (f64, f64)) -> Option<PhoneHeading> {
     let t = &sim.truth;
+    if t.plan.steps.len() > PHONE_BOUND_MAX_STEPS {
+        return None;
+    }
     let fs_hz = t.options.sample_hz.max(1.0);
     let bias_std = if t.options.ablate.gyro_bias {
         0.0
@@ -404,14 +414,14 @@ fn phone_heading_bound(sim: &Simulation, gait: (f64, f64)) -> PhoneHeading {
     let compass_var = (t.imu.mag_noise_std_ut / b_h_ut).powi(2) / fs_hz;
     // The gyro's white rate noise integrated: σ_g²/fs rad² per second.
     let gyro_var = t.imu.gyro_noise_std_rad_s.powi(2) / fs_hz;
-    PhoneHeading::new(
+    Some(PhoneHeading::new(
         PRIOR_STD_M,
         gait,
         (PHONE_HEADING_PRIOR_STD_RAD, bias_std),
         &bend_covariance(sim, BEND_DRAWS),
         gyro_var,
         compass_var,
-    )
+    ))
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -571,7 +581,7 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
         rmse_bound_gait_unknown_m: Vec::with_capacity(n_cycles),
         mean_rmse_bound_gait_unknown_m: 0.0,
         rmse_bound_phone_m: Vec::with_capacity(n_cycles),
-        mean_rmse_bound_phone_m: 0.0,
+        mean_rmse_bound_phone_m: None,
     };
     let mut j_np = j;
     let mut unknown = GaitUnknown::new(PRIOR_STD_M, h_std_rad, c_std);
@@ -585,7 +595,9 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
             q = add2(q, outer(u, var_along));
             q = add2(q, outer([u[1], -u[0]], var_across));
             unknown.step(s, w);
-            phone.step(s, w);
+            if let Some(ph) = &mut phone {
+                ph.step(s, w);
+            }
             next_step += 1;
         }
         // Prediction: (Q + J⁻¹)⁻¹.
@@ -618,7 +630,9 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
             j = add2(j, outer(g, 1.0 / (s * s)));
             j_np = add2(j_np, outer(g, 1.0 / (s * s)));
             unknown.range(g, s);
-            phone.range(g, s);
+            if let Some(ph) = &mut phone {
+                ph.range(g, s);
+            }
             used += 1;
         }
         let (Some(cov), Some(cov_np)) = (inv2(j), inv2(j_np)) else {
@@ -631,13 +645,17 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
             .push((cov[0][0] + cov[1][1]).max(0.0).sqrt());
         out.anchors_used.push(used);
         out.rmse_bound_gait_unknown_m.push(unknown.rmse_bound_m());
-        out.rmse_bound_phone_m.push(phone.rmse_bound_m());
+        if let Some(ph) = &phone {
+            out.rmse_bound_phone_m.push(ph.rmse_bound_m());
+        }
     }
     let n = out.rmse_bound_m.len().max(1) as f64;
     out.mean_rmse_bound_m = out.rmse_bound_m.iter().sum::<f64>() / n;
     out.mean_rmse_bound_no_pdr_m = out.rmse_bound_no_pdr_m.iter().sum::<f64>() / n;
     out.mean_rmse_bound_gait_unknown_m = out.rmse_bound_gait_unknown_m.iter().sum::<f64>() / n;
-    out.mean_rmse_bound_phone_m = out.rmse_bound_phone_m.iter().sum::<f64>() / n;
+    out.mean_rmse_bound_phone_m = phone
+        .is_some()
+        .then(|| out.rmse_bound_phone_m.iter().sum::<f64>() / n);
     out
 }
 
@@ -865,7 +883,21 @@ mod tests {
         {
             assert!(ph.is_finite() && *ph >= gu - 1e-9, "{ph} < {gu}");
         }
-        assert!(b.mean_rmse_bound_phone_m > b.mean_rmse_bound_gait_unknown_m);
+        assert!(b.mean_rmse_bound_phone_m.unwrap() > b.mean_rmse_bound_gait_unknown_m);
+        assert_eq!(b.rmse_bound_phone_m.len(), b.rmse_bound_m.len());
+        // A walk too long for it gets none, and the other bounds as before.
+        let long = simulate(
+            8,
+            Scenario::ThesisTestbed,
+            &SimOptions {
+                duration_s: Some(600.0),
+                ..SimOptions::default()
+            },
+        );
+        assert!(long.truth.plan.steps.len() > PHONE_BOUND_MAX_STEPS);
+        let lb = pcrb(&long, 0.8);
+        assert!(lb.mean_rmse_bound_phone_m.is_none() && lb.rmse_bound_phone_m.is_empty());
+        assert!(lb.mean_rmse_bound_gait_unknown_m.is_finite());
         // Without the disturbance there is no bend to learn.
         let mut ab = opts;
         ab.ablate.mag_disturbance = true;

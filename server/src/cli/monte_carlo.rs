@@ -86,8 +86,9 @@ pub struct McReport {
     pub pcrb_no_pdr_m: f64,
     /// Mean PCRB RMSE bound with the walker's stride scale and hand offset unknown, m.
     pub pcrb_gait_unknown_m: f64,
-    /// Mean PCRB with the phone's heading known only through its gyro and compass, m.
-    pub pcrb_phone_m: f64,
+    /// Mean PCRB with the phone's heading known only through its gyro and compass, m; None
+    /// when a run was too long for it (`sim::pcrb::PHONE_BOUND_MAX_STEPS`).
+    pub pcrb_phone_m: Option<f64>,
 }
 
 /// Runs the Monte Carlo with a progress bar on standard error.
@@ -110,7 +111,7 @@ pub fn run(
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message(format!("simulate {}", scenario.name()));
-    let (mut pc, mut pc0, mut pcu, mut pch) = (0.0, 0.0, 0.0, 0.0);
+    let (mut pc, mut pc0, mut pcu, mut pch) = (0.0, 0.0, 0.0, Some(0.0));
     let mut seeds = Vec::new();
     for i in 0..runs {
         let seed = seed0 + i as u64;
@@ -120,7 +121,7 @@ pub fn run(
         pc += b.mean_rmse_bound_m;
         pc0 += b.mean_rmse_bound_no_pdr_m;
         pcu += b.mean_rmse_bound_gait_unknown_m;
-        pch += b.mean_rmse_bound_phone_m;
+        pch = pch.zip(b.mean_rmse_bound_phone_m).map(|(a, v)| a + v);
         for (m, r) in modes.iter().zip(results.iter_mut()) {
             let out = replay(&sim.events, &sim.site, &m.opts)?;
             r.add(evaluate(&sim.events, &out.rows), &out.summary);
@@ -135,8 +136,16 @@ pub fn run(
         pcrb_m: pc / runs.max(1) as f64,
         pcrb_no_pdr_m: pc0 / runs.max(1) as f64,
         pcrb_gait_unknown_m: pcu / runs.max(1) as f64,
-        pcrb_phone_m: pch / runs.max(1) as f64,
+        pcrb_phone_m: pch.map(|v| v / runs.max(1) as f64),
     })
+}
+
+/// A bound in metres, or "n/a" when it was not computed.
+fn fmt_m(v: Option<f64>) -> String {
+    v.map_or_else(
+        || "n/a (walk too long)".to_string(),
+        |v| format!("{v:.3} m"),
+    )
 }
 
 impl McReport {
@@ -149,7 +158,7 @@ impl McReport {
     pub fn table(&self) -> String {
         let tof = self.get("tof").map_or(f64::NAN, |r| r.mean_m());
         let mut s = format!(
-            "{} Monte Carlo, {} runs (seeds {}..={}); PCRB RMSE bound {:.3} m (gait and hand offset unknown: {:.3} m; and the phone's heading from its gyro and compass: {:.3} m; no steps: {:.3} m)\n\
+            "{} Monte Carlo, {} runs (seeds {}..={}); PCRB RMSE bound {:.3} m (gait and hand offset unknown: {:.3} m; and the phone's heading from its gyro and compass: {}; no steps: {:.3} m)\n\
              mode                  mean_m  median  p90     rmse   ×tof   rmse×PCRB  (gait unknown)  (phone)  cycles used  2σ cover\n",
             self.scenario.name(),
             self.seeds.len(),
@@ -157,12 +166,12 @@ impl McReport {
             self.seeds.last().unwrap_or(&0),
             self.pcrb_m,
             self.pcrb_gait_unknown_m,
-            self.pcrb_phone_m,
+            fmt_m(self.pcrb_phone_m),
             self.pcrb_no_pdr_m
         );
         for r in &self.results {
             s.push_str(&format!(
-                "{:<20} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>6.2} {:>9.2} {:>15.2} {:>8.2} {:>9.1} % {:>7.1} %\n",
+                "{:<20} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>6.2} {:>9.2} {:>15.2} {:>8} {:>9.1} % {:>7.1} %\n",
                 r.name,
                 r.mean_m(),
                 r.percentile_m(50.0),
@@ -171,7 +180,8 @@ impl McReport {
                 r.mean_m() / tof,
                 r.rmse_m() / self.pcrb_m,
                 r.rmse_m() / self.pcrb_gait_unknown_m,
-                r.rmse_m() / self.pcrb_phone_m,
+                self.pcrb_phone_m
+                    .map_or("n/a".to_string(), |b| format!("{:.2}", r.rmse_m() / b)),
                 100.0 * r.cycle_fraction(),
                 100.0 * r.coverage_2sigma()
             ));
@@ -198,7 +208,7 @@ impl McReport {
                 "ratio_to_tof": r.mean_m() / tof,
                 "rmse_over_pcrb": r.rmse_m() / self.pcrb_m,
                 "rmse_over_pcrb_gait_unknown": r.rmse_m() / self.pcrb_gait_unknown_m,
-                "rmse_over_pcrb_phone": r.rmse_m() / self.pcrb_phone_m,
+                "rmse_over_pcrb_phone": self.pcrb_phone_m.map(|b| r.rmse_m() / b),
                 "cycle_fraction": r.cycle_fraction(),
                 "coverage_2sigma": Some(r.coverage_2sigma()).filter(|c| c.is_finite()),
                 "scored": r.errors_m.len(),

@@ -8,6 +8,7 @@ use anyhow::{bail, Result};
 use clap::Args;
 use tofu_core::sim::{
     pcrb, simulate, Ablation, PcrbResult, RangingTruth, Scenario, SimOptions, Simulation,
+    PHONE_BOUND_MAX_STEPS,
 };
 
 use super::files::write_text;
@@ -245,10 +246,17 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         );
     }
     println!(
-        "PCRB: mean RMSE bound {:.3} m fused with PDR ({:.3} m with the walker's stride scale and hand offset unknown, {:.3} m and the phone's heading known only from its gyro and compass), {:.3} m ranging without steps, over {} cycles of {} s",
+        "PCRB: mean RMSE bound {:.3} m fused with PDR ({:.3} m with the walker's stride scale and hand offset unknown, {}), {:.3} m ranging without steps, over {} cycles of {} s",
         bound.mean_rmse_bound_m,
         bound.mean_rmse_bound_gait_unknown_m,
-        bound.mean_rmse_bound_phone_m,
+        bound.mean_rmse_bound_phone_m.map_or_else(
+            || format!(
+                "none with the phone's heading unknown: more than {PHONE_BOUND_MAX_STEPS} steps"
+            ),
+            |v| format!(
+                "{v:.3} m and the phone's heading known only from its gyro and compass"
+            )
+        ),
         bound.mean_rmse_bound_no_pdr_m,
         bound.rmse_bound_m.len(),
         bound.cycle_s
