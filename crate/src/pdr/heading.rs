@@ -26,13 +26,13 @@
 //! |-------------|-----------:|----------:|---------:|----------:|
 //! | Quaternion  |        5.2 |      10.4 |     30.3 |       6.3 |
 //! | TiltCompass |        5.9 |      12.9 |     30.6 |      11.0 |
-//! | GyroCompass |        5.3 |      10.6 |     29.4 |       6.1 |
+//! | GyroCompass |        5.8 |      10.7 |     30.8 |       6.1 |
 //!
 //! The default is `Quaternion`, the lowest LOWO mean, falling back to `GyroCompass`
-//! (0.2° behind, a tie within the noise of 21 waypoints) when the platform gives no
+//! (0.3° behind, a tie within the noise of 21 waypoints) when the platform gives no
 //! absolute orientation; both clearly beat the raw tilt compass (half its white scatter).
 //! The fused filter is insensitive to its noise figures on these walks (LOWO mean
-//! 10.4–10.9° over a 30× range of the gyro's and an 8× range of the compass's starting
+//! 10.6–10.9° over a 30× range of the gyro's and an 8× range of the compass's starting
 //! error), so they stay at their a-priori values; the compass error's correlation time was
 //! chosen with these walks in view (README, "Tried and not adopted").
 
@@ -95,7 +95,7 @@ pub struct HeadingConfig {
     /// `fused_mag_tau_s`). The error is modelled as a first-order Gauss–Markov process
     /// (σ_c, τ_c); below 1/τ_c its spectral density is 2σ_c²τ_c, so a sample taken Δt after
     /// the previous one is a measurement of variance max(2σ_c²τ_c/Δt, σ_c²) (its white
-    /// equivalent, Maybeck, *Stochastic Models, Estimation and Control* vol. 1, §4.11): the
+    /// equivalent; Maybeck, *Stochastic Models, Estimation and Control* vol. 1, 1979, ch. 4): the
     /// compass's weight is per second, whatever the sample rate.
     pub compass_error_time_s: f64,
     /// Compass samples whose innovation exceeds this many sigmas of √(P + σ_c²) are
@@ -288,8 +288,9 @@ pub fn enu_from_quat(q: [f64; 4]) -> Option<(V3, V3, V3)> {
 ///   ψ ← ψ − (ω_u − b)·Δt,  F = [[1, Δt], [0, 1]],  P ← F P Fᵀ + diag(q_ψ², q_b²)·Δt;
 /// measurement update with the compass (H = [1, 0]): S = P₀₀ + R, K = P·Hᵀ/S,
 ///   x ← x + K·ν, P ← P − K·S·Kᵀ
-/// (the standard two-state heading/bias filter, e.g. Groves, *Principles of GNSS, Inertial
-/// and Multisensor Integrated Navigation Systems*, 2nd ed., §6.1 and ch. 14).
+/// (the standard two-state heading and gyro-bias filter; magnetic heading aiding as in
+/// Groves, *Principles of GNSS, Inertial and Multisensor Integrated Navigation Systems*,
+/// 2nd ed., 2013, ch. 6 and 16).
 #[derive(Debug, Clone, Copy)]
 struct HeadingKf {
     psi: f64,
@@ -317,11 +318,13 @@ impl HeadingKf {
         self.t = self.t.max(t);
     }
 
-    /// Time update by `dt` with the vertical rate `rate_up` (rad/s); the state then refers
-    /// to `t` (never earlier than before).
-    fn predict(&mut self, rate_up: f64, dt: f64, t: f64, cfg: &HeadingConfig) {
-        let dt = dt.max(0.0);
-        self.psi = wrap_pi(self.psi - (rate_up - self.bias) * dt);
+    /// Time update to `t`: the gyro's measured rotation `rate_up`·`dt_rate` (rad/s over the
+    /// gyro's own sample interval, s), and the bias and the noise over the time since the
+    /// state's own (the part of the gyro interval before a compass update was propagated
+    /// there already).
+    fn predict(&mut self, rate_up: f64, dt_rate: f64, t: f64, cfg: &HeadingConfig) {
+        let dt = (t - self.t).max(0.0);
+        self.psi = wrap_pi(self.psi - rate_up * dt_rate.max(0.0) + self.bias * dt);
         let [[a, b], [_, d]] = self.p;
         let p00 = a + 2.0 * dt * b + dt * dt * d + cfg.gyro_heading_rw_rad_per_sqrt_s.powi(2) * dt;
         let p01 = b + dt * d;
@@ -567,7 +570,7 @@ impl HeadingFilter {
             Some(kf) if !gyro_fresh => kf.restart(psi_c, err_var, t),
             Some(kf) => {
                 // The compass carries no rotation: propagate by the bias alone.
-                kf.predict(0.0, t - kf.t, t, &cfg);
+                kf.predict(0.0, 0.0, t, &cfg);
                 let nu = wrap_pi(psi_c - kf.psi);
                 let gate = cfg.innovation_gate_sigma * (kf.p[0][0] + err_var).sqrt();
                 if field_ok && nu.abs() <= gate {
