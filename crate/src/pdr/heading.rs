@@ -285,7 +285,10 @@ pub fn enu_from_quat(q: [f64; 4]) -> Option<(V3, V3, V3)> {
 /// vertical b (rad/s), their covariance P, and the time they refer to (s).
 ///
 /// Time update (the gyro's vertical rate ω_u over Δt; a bearing turns by −(ω_u − b)·Δt):
-///   ψ ← ψ − (ω_u − b)·Δt,  F = [[1, Δt], [0, 1]],  P ← F P Fᵀ + diag(q_ψ², q_b²)·Δt;
+///   ψ ← ψ − (ω_u − b)·Δt,  F = [[1, Δt], [0, 1]],  P ← F P Fᵀ + Q,
+///   Q = [[q_ψ²Δt + q_b²Δt³/3, q_b²Δt²/2], [q_b²Δt²/2, q_b²Δt]]
+/// (the exact discretisation of white heading noise q_ψ² and a random-walk bias q_b², so
+/// that one long step equals two short ones);
 /// measurement update with the compass (H = [1, 0]): S = P₀₀ + R, K = P·Hᵀ/S,
 ///   x ← x + K·ν, P ← P − K·S·Kᵀ
 /// (the standard two-state heading and gyro-bias filter; magnetic heading aiding as in
@@ -326,9 +329,13 @@ impl HeadingKf {
         let dt = (t - self.t).max(0.0);
         self.psi = wrap_pi(self.psi - rate_up * dt_rate.max(0.0) + self.bias * dt);
         let [[a, b], [_, d]] = self.p;
-        let p00 = a + 2.0 * dt * b + dt * dt * d + cfg.gyro_heading_rw_rad_per_sqrt_s.powi(2) * dt;
-        let p01 = b + dt * d;
-        let p11 = d + cfg.gyro_bias_rw_rad_s_per_sqrt_s.powi(2) * dt;
+        let (qp, qb) = (
+            cfg.gyro_heading_rw_rad_per_sqrt_s.powi(2),
+            cfg.gyro_bias_rw_rad_s_per_sqrt_s.powi(2),
+        );
+        let p00 = a + 2.0 * dt * b + dt * dt * d + qp * dt + qb * dt.powi(3) / 3.0;
+        let p01 = b + dt * d + qb * dt * dt / 2.0;
+        let p11 = d + qb * dt;
         self.p = [[p00, p01], [p01, p11]];
         self.t = self.t.max(t);
     }
@@ -921,6 +928,35 @@ mod tests {
             f.gyro(t, [0.0, 0.0, gyro_bias]);
             f.mag(t, to_device(rows, field));
         }
+    }
+
+    #[test]
+    fn heading_kf_propagation_splits_at_a_compass_time() {
+        // Propagating to a compass sample in the middle of a gyro interval and then to the
+        // gyro sample must equal propagating straight there: the bias and the noise over
+        // the interval count once.
+        let cfg = HeadingConfig::default();
+        let mut a = HeadingKf::start(0.3, 0.01, 0.0, &cfg);
+        a.bias = 0.02;
+        a.p[0][1] = 1e-5;
+        a.p[1][0] = 1e-5;
+        let mut b = a;
+        a.predict(0.5, 0.01, 0.01, &cfg);
+        b.predict(0.0, 0.0, 0.004, &cfg);
+        b.predict(0.5, 0.01, 0.01, &cfg);
+        assert!((a.psi - b.psi).abs() < 1e-15, "{} vs {}", a.psi, b.psi);
+        for i in 0..2 {
+            for j in 0..2 {
+                let tol = 1e-12 * a.p[i][j].abs();
+                assert!(
+                    (a.p[i][j] - b.p[i][j]).abs() < tol,
+                    "{:?} vs {:?}",
+                    a.p,
+                    b.p
+                );
+            }
+        }
+        assert!((a.psi - (0.3 - 0.5 * 0.01 + 0.02 * 0.01)).abs() < 1e-15);
     }
 
     #[test]
