@@ -983,14 +983,18 @@ mod tests {
         assert!((clean.compass_error_std_rad() - floor).abs() < 1e-12);
         // A compass wobbling ±12° (a square wave of 0.5 s halves, a disturbed corridor):
         // the assumed error rises to about its RMS, and the heading holds the mean.
-        let mut bent = HeadingFilter::default();
-        feed_biased(&mut bent, 0.0, 60.0, 50.0, 0.0, |i| {
-            if (i / 25) % 2 == 0 {
-                12.0 * DEG
-            } else {
-                -12.0 * DEG
+        // ±12° in halves of `n` samples.
+        let wobble = |n: usize| {
+            move |i: usize| {
+                if (i / n) % 2 == 0 {
+                    12.0 * DEG
+                } else {
+                    -12.0 * DEG
+                }
             }
-        });
+        };
+        let mut bent = HeadingFilter::default();
+        feed_biased(&mut bent, 0.0, 60.0, 50.0, 0.0, wobble(25));
         let s = bent.compass_error_std_rad();
         assert!(s > 8.0 * DEG && s < 14.0 * DEG, "{} deg", s / DEG);
         let psi = bent.heading_of(HeadingSource::GyroCompass).unwrap();
@@ -1002,13 +1006,7 @@ mod tests {
         // The compass weighs per second, not per sample: at 4× the rate the same wobble
         // leaves the heading's variance about where it was.
         let mut fast = HeadingFilter::default();
-        feed_biased(&mut fast, 0.0, 60.0, 200.0, 0.0, |i| {
-            if (i / 100) % 2 == 0 {
-                12.0 * DEG
-            } else {
-                -12.0 * DEG
-            }
-        });
+        feed_biased(&mut fast, 0.0, 60.0, 200.0, 0.0, wobble(100));
         let (p50, p200) = (bent.fused_std_rad().unwrap(), fast.fused_std_rad().unwrap());
         assert!((p200 / p50 - 1.0).abs() < 0.25, "{p50} vs {p200}");
     }
