@@ -986,7 +986,7 @@ mod tests {
         // ±12° in halves of `n` samples.
         let wobble = |n: usize| {
             move |i: usize| {
-                if (i / n) % 2 == 0 {
+                if (i / n).is_multiple_of(2) {
                     12.0 * DEG
                 } else {
                     -12.0 * DEG
