@@ -26,6 +26,9 @@ fn dot(a: V3, b: V3) -> f64 {
 /// Largest hand heading offset, degrees (drawn uniformly in ± this).
 pub const HAND_OFFSET_MAX_DEG: f64 = 8.0;
 
+/// Range of the largest compass bend along a walk, degrees (drawn uniformly in it).
+pub const MAX_BEND_RANGE_DEG: (f64, f64) = (20.0, 30.0);
+
 /// Std of the gyro's constant bias per device axis, rad/s (drawn normal).
 pub const GYRO_BIAS_STD_RAD_S: f64 = 0.01;
 

@@ -348,7 +348,9 @@ impl Walker {
             }
         }
         let mut fr = SimRng::new(seed, streams::MAG_FIELD);
-        let max_bend_rad = fr.range(20.0, 30.0).to_radians();
+        let max_bend_rad = fr
+            .range(imu::MAX_BEND_RANGE_DEG.0, imu::MAX_BEND_RANGE_DEG.1)
+            .to_radians();
         let mut field = MagField::draw(
             &mut fr,
             &plan,

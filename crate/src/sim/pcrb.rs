@@ -65,10 +65,10 @@
 use core::ops::AddAssign;
 use std::collections::BTreeMap;
 
-use nalgebra::{DMatrix, DVector, Matrix4, RowVector4, Vector2, Vector4};
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix4, RowVector4, Vector2, Vector4};
 
 use super::echoes::{distance_3d, ftm_range, tof_echo};
-use super::imu::{MagField, GYRO_BIAS_STD_RAD_S, HAND_OFFSET_MAX_DEG};
+use super::imu::{MagField, GYRO_BIAS_STD_RAD_S, HAND_OFFSET_MAX_DEG, MAX_BEND_RANGE_DEG};
 use super::rng::{streams, SimRng};
 use super::scenario::{RangingTruth, TOF_RATES_MBPS};
 use super::walk::{TruthStep, WalkerGait, STRIDE_SHORTFALL_RANGE};
@@ -168,6 +168,13 @@ fn step_scatter(s: &TruthStep, w: &WalkerGait) -> ([f64; 2], f64, f64) {
     )
 }
 
+/// [`step_scatter`] as a 2 × 2 covariance: σ_along²·u·uᵀ + σ_across²·n·nᵀ, m².
+fn step_scatter_cov(s: &TruthStep, w: &WalkerGait) -> Matrix2<f64> {
+    let ([sn, cs], var_along, var_across) = step_scatter(s, w);
+    let (u, n) = (Vector2::new(sn, cs), Vector2::new(cs, -sn));
+    u * u.transpose() * var_along + n * n.transpose() * var_across
+}
+
 /// The covariance recursion of the "gait unknown" bound, state (x, y, h, c).
 struct GaitUnknown {
     p: Matrix4<f64>,
@@ -187,7 +194,7 @@ impl GaitUnknown {
 
     /// One true step: P = F P Fᵀ + Q, Q the walker's own scatter ([`step_scatter`]).
     fn step(&mut self, s: &TruthStep, w: &WalkerGait) {
-        let ([sn, cs], var_along, var_across) = step_scatter(s, w);
+        let ([sn, cs], _, _) = step_scatter(s, w);
         let l = s.stride_m;
         #[rustfmt::skip]
         let f = Matrix4::new(
@@ -196,8 +203,7 @@ impl GaitUnknown {
             0.0, 0.0,  1.0,    0.0,
             0.0, 0.0,  0.0,    1.0,
         );
-        let (u, n) = (Vector2::new(sn, cs), Vector2::new(cs, -sn));
-        let q = u * u.transpose() * var_along + n * n.transpose() * var_across;
+        let q = step_scatter_cov(s, w);
         self.p = f * self.p * f.transpose();
         self.p.fixed_view_mut::<2, 2>(0, 0).add_assign(&q);
     }
@@ -323,7 +329,7 @@ impl PhoneHeading {
             self.update(&[(PH_E, 1.0), (m, 1.0)], r);
         }
 
-        let ([sn, cs], var_along, var_across) = step_scatter(s, w);
+        let ([sn, cs], _, _) = step_scatter(s, w);
         let l = s.stride_m;
         // ∂p/∂ψ = l·(cos ψ, −sin ψ); ∂p/∂c = l·(sin ψ, cos ψ).
         for (row, d_psi, d_c) in [(0, l * cs, l * sn), (1, -l * sn, l * cs)] {
@@ -331,8 +337,7 @@ impl PhoneHeading {
             self.shear(row, 2, -d_psi);
             self.shear(row, 3, d_c);
         }
-        let (u, n) = (Vector2::new(sn, cs), Vector2::new(cs, -sn));
-        let q = u * u.transpose() * var_along + n * n.transpose() * var_across;
+        let q = step_scatter_cov(s, w);
         self.p.view_mut((0, 0), (2, 2)).add_assign(&q);
     }
 
@@ -364,7 +369,9 @@ fn bend_covariance(sim: &Simulation, draws: usize) -> DMatrix<f64> {
     let mut r = SimRng::new(t.seed, streams::PCRB_BEND);
     let mut x = DMatrix::zeros(n, draws);
     for k in 0..draws {
-        let max_bend = r.range(20.0, 30.0).to_radians();
+        let max_bend = r
+            .range(MAX_BEND_RANGE_DEG.0, MAX_BEND_RANGE_DEG.1)
+            .to_radians();
         let f = MagField::draw(
             &mut r,
             &t.plan,
