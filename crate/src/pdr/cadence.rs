@@ -27,7 +27,10 @@ impl Cadence {
                 self.next = (self.next + 1) % self.intervals_s.len();
                 self.n = (self.n + 1).min(self.intervals_s.len());
             } else if dt > MAX_INTERVAL_S {
+                // A stop: the walk resumes with a fresh window, written from its start, since
+                // `freq_hz` reads `intervals_s[..n]`.
                 self.n = 0;
+                self.next = 0;
             }
         }
         self.last_t = Some(t_s);
@@ -66,5 +69,22 @@ mod tests {
         assert!((c.freq_hz().unwrap() - 2.0).abs() < 1e-12);
         c.step(10.0); // a long pause resets
         assert_eq!(c.freq_hz(), None);
+    }
+
+    #[test]
+    fn after_a_stop_only_the_new_cadence_counts() {
+        let mut c = Cadence::default();
+        for i in 0..8 {
+            c.step(i as f64 * 0.45);
+        }
+        let t0 = 7.0 * 0.45 + 5.0;
+        assert_eq!(c.step(t0), None);
+        for i in 1..6 {
+            let f = c.step(t0 + i as f64 * 0.7).unwrap();
+            assert!(
+                (f - 1.0 / 0.7).abs() < 1e-9,
+                "step {i} after the stop: {f} steps/s"
+            );
+        }
     }
 }

@@ -336,6 +336,7 @@ impl StepDetector {
                         // New time base: step times of the old one mean nothing now.
                         self.last_step_t = None;
                         self.n_intervals = 0;
+                        self.next_interval = 0;
                     }
                     self.restart_filters(pt, pm);
                     self.pending = None;
