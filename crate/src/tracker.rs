@@ -163,7 +163,13 @@ pub struct Tracker {
     requests: FixRequests,
     gated_in_row: u32,
     fixes_applied: u64,
+    /// Steps applied while there was no position yet: (time applied, input), oldest first.
+    pending_steps: Vec<(f64, Input)>,
 }
+
+/// Steps kept while the tracker has no position yet, to re-apply those after the first
+/// fix's measurement time once it arrives (≈ 10 s of walking).
+const PENDING_STEPS: usize = 20;
 
 impl Tracker {
     /// A tracker for a site: frame and gait profile come from the site file, and so do the
@@ -194,6 +200,7 @@ impl Tracker {
             requests: FixRequests::default(),
             gated_in_row: 0,
             fixes_applied: 0,
+            pending_steps: Vec::new(),
         }
     }
 
@@ -219,21 +226,40 @@ impl Tracker {
 
     /// Sets the first position (from a fix, or the start point of a `pdr` replay) at `t`.
     pub fn init(&mut self, t: f64, x: f64, y: f64, pos_std_m: f64) -> Option<TrackRow> {
-        if !(t.is_finite() && x.is_finite() && y.is_finite() && pos_std_m.is_finite()) {
+        if !pos_std_m.is_finite() {
             return None;
         }
-        let pos_std_m = pos_std_m.max(1e-3);
-        self.est = Some(
-            Estimate::new(
-                Vector2::new(x, y),
-                pos_std_m,
-                self.cfg.bias_std_rad,
-                self.cfg.scale_std,
-            )
-            .with_range_bias_std(self.cfg.noise.range_bias_std_m),
-        );
+        let var_m2 = pos_std_m.max(1e-3).powi(2);
+        self.init_with_cov(t, x, y, Matrix2::new(var_m2, 0.0, 0.0, var_m2))
+    }
+
+    /// [`Self::init`] with a position covariance `r` (m², symmetric positive definite).
+    fn init_with_cov(&mut self, t: f64, x: f64, y: f64, r: Matrix2<f64>) -> Option<TrackRow> {
+        if !(t.is_finite() && x.is_finite() && y.is_finite() && r.iter().all(|v| v.is_finite())) {
+            return None;
+        }
+        let mut est = Estimate::new(
+            Vector2::new(x, y),
+            1.0,
+            self.cfg.bias_std_rad,
+            self.cfg.scale_std,
+        )
+        .with_range_bias_std(self.cfg.noise.range_bias_std_m);
+        est.p.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
+        self.est = Some(est);
         self.t_filter = t;
         self.history.clear();
+        // Steps the front end confirmed after `t` (a first fix arrives a cycle and the
+        // network delay after it was measured) moved the walker on from the fix.
+        for (ts, input) in std::mem::take(&mut self.pending_steps) {
+            if ts > t {
+                self.propagate_to(ts);
+                if let Some(est) = self.est.as_mut() {
+                    self.history
+                        .push(est, ts, input, &self.cfg.noise, &self.cfg.gates);
+                }
+            }
+        }
         self.touch(t);
         self.row(Source::Init)
     }
@@ -330,11 +356,17 @@ impl Tracker {
         self.propagate_to(now);
         let scale = self.est.map_or(0.0, |e| e.x[IDX_SCALE]);
         self.distance_walked_m += (1.0 + scale).max(0.0) * s.stride_m;
-        let est = self.est.as_mut()?;
         let input = Input::Step {
             stride_m: s.stride_m,
             bearing_rad: s.bearing_rad,
             heading_std_rad: s.heading_std_rad,
+        };
+        let Some(est) = self.est.as_mut() else {
+            if self.pending_steps.len() == PENDING_STEPS {
+                self.pending_steps.remove(0);
+            }
+            self.pending_steps.push((now, input));
+            return None;
         };
         self.history
             .push(est, now, input, &self.cfg.noise, &self.cfg.gates);
@@ -401,19 +433,38 @@ impl Tracker {
         }
     }
 
-    fn measure(&mut self, t_m: f64, m: Measurement) -> Option<MeasureReport> {
-        let est = self.est.as_mut()?;
+    /// Applies `input` at `t_m`: now when `t_m` is not older than the filter, else in the
+    /// history at `t_m` (None when it is older than the history). A measurement stamped
+    /// after the latest sample moves "now" to it, so that the inputs after it stay in time
+    /// order (a phone whose server clock runs ahead).
+    fn input_at(&mut self, t_m: f64, input: Input) -> Option<MeasureReport> {
+        self.est.as_ref()?;
+        self.touch(t_m);
         if t_m >= self.t_filter {
             self.propagate_to(t_m);
             let est = self.est.as_mut()?;
             let tt = self.t_filter;
             Some(
                 self.history
-                    .push(est, tt, Input::Measure(m), &self.cfg.noise, &self.cfg.gates),
+                    .push(est, tt, input, &self.cfg.noise, &self.cfg.gates),
             )
         } else {
+            let est = self.est.as_mut()?;
             self.history
-                .insert_late(est, t_m, m, &self.cfg.noise, &self.cfg.gates)
+                .insert_late(est, t_m, input, &self.cfg.noise, &self.cfg.gates)
+        }
+    }
+
+    fn measure(&mut self, t_m: f64, m: Measurement) -> Option<MeasureReport> {
+        self.input_at(t_m, Input::Measure(m))
+    }
+
+    /// Restarts the position at `z` (covariance `r`; [`Input::Reset`]) at `t_m`, or now
+    /// when `t_m` is older than the history.
+    fn reset_at(&mut self, t_m: f64, z: Vector2<f64>, r: Matrix2<f64>) {
+        if self.input_at(t_m, Input::Reset { z, r }).is_none() {
+            let now = self.t_filter;
+            self.input_at(now, Input::Reset { z, r });
         }
     }
 
@@ -436,10 +487,7 @@ impl Tracker {
             return None;
         }
         if self.est.is_none() {
-            self.init(t_m, x, y, 1.0)?;
-            if let Some(e) = self.est.as_mut() {
-                e.p.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
-            }
+            self.init_with_cov(t_m, x, y, r)?;
             self.fixes_applied += 1;
             self.touch(t_m);
             return self.row(Source::Fix);
@@ -453,20 +501,10 @@ impl Tracker {
         }
         self.gated_in_row += 1;
         if self.gated_in_row >= self.cfg.max_gated_fixes {
-            // The estimate has left its own uncertainty: trust the fixes again.
+            // The estimate has left its own uncertainty: trust the fixes again. The position
+            // restarts where the fix was measured, and the steps walked since are re-applied.
             self.gated_in_row = 0;
-            if let Some(e) = self.est.as_mut() {
-                e.x[0] = x;
-                e.x[1] = y;
-                for i in 0..2 {
-                    for j in 0..crate::filter::ekf::N {
-                        e.p[(i, j)] = 0.0;
-                        e.p[(j, i)] = 0.0;
-                    }
-                }
-                e.p.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
-            }
-            self.history.clear();
+            self.reset_at(t_m, z, r);
             self.fixes_applied += 1;
             return self.row(Source::Fix);
         }
@@ -801,5 +839,135 @@ mod tests {
         c.apply_ranges(4.45, &[r1, r2]).unwrap();
         feed(&mut c, 5.72, 8.0);
         assert!((c.estimate().unwrap().x - eb.x).amax() > 1e-3);
+    }
+
+    /// Standing still at 50 Hz from `t0` to `t1` (s): a quiet accelerometer, no steps.
+    fn stand(tr: &mut Tracker, t0: f64, t1: f64) {
+        let mut k = libm::round(t0 * 50.0) as i64;
+        while (k as f64) / 50.0 <= t1 + 1e-12 {
+            tr.accel(k as f64 / 50.0, [0.0, 0.0, 9.81]);
+            k += 1;
+        }
+    }
+
+    fn range_to(a: (f64, f64), p: (f64, f64), bias_m: f64) -> RangeObs {
+        RangeObs {
+            anchor_x_m: a.0,
+            anchor_y_m: a.1,
+            dz_m: 0.0,
+            distance_m: ((p.0 - a.0).powi(2) + (p.1 - a.1).powi(2)).sqrt() + bias_m,
+            std_m: 0.3,
+            bias_slot: None,
+        }
+    }
+
+    fn error_m(tr: &Tracker, p: (f64, f64)) -> f64 {
+        let e = tr.estimate().unwrap();
+        ((e.x[0] - p.0).powi(2) + (e.x[1] - p.1).powi(2)).sqrt()
+    }
+
+    #[test]
+    fn one_anchor_gated_cycle_after_cycle_leaves_the_estimate_alone() {
+        let site = Site::from_json("{}").unwrap();
+        let truth = (5.0, 4.0);
+        let mut tr = Tracker::new(&site, TrackerConfig::default());
+        tr.init(0.0, truth.0, truth.1, 0.1);
+        let mut t = 0.0;
+        for cycle in 1..=10 {
+            stand(&mut tr, t + 0.02, cycle as f64 * 0.8);
+            t = cycle as f64 * 0.8;
+            // Three good ranges and one 6 m long (a blocked line of sight).
+            let mut set: Vec<RangeObs> = [(0.0, 0.0), (10.0, 0.0), (5.0, 9.0)]
+                .iter()
+                .map(|&a| range_to(a, truth, 0.0))
+                .collect();
+            set.push(range_to((0.0, 9.0), truth, 6.0));
+            tr.apply_ranges(t, &set).unwrap();
+        }
+        let p = tr.estimate().unwrap().position_cov();
+        assert!(error_m(&tr, truth) < 0.2, "{} m off", error_m(&tr, truth));
+        assert!(p[(0, 0)] < 0.05 && p[(1, 1)] < 0.05, "{p}");
+    }
+
+    /// Feeds the walk to each fix's arrival time and applies it there, then on to `t_end`.
+    fn walk_with_fixes(tr: &mut Tracker, fixes: &[(f64, f64, (f64, f64))], t_end: f64) {
+        let cov = [[0.04, 0.0], [0.0, 0.04]];
+        let mut t = 0.0;
+        for &(arrive_s, measured_s, (x, y)) in fixes {
+            feed(tr, t + 0.02, arrive_s);
+            t = arrive_s;
+            tr.apply_fix(measured_s, x, y, cov);
+        }
+        feed(tr, t + 0.02, t_end);
+    }
+
+    #[test]
+    fn a_restart_at_a_late_fix_equals_it_on_time() {
+        let site = Site::from_json("{}").unwrap();
+        let mk = || {
+            let mut tr = Tracker::new(&site, TrackerConfig::default());
+            tr.init(0.0, 0.0, 0.0, 0.1);
+            tr
+        };
+        // Fixes 30 m away: gated twice, then trusted (max_gated_fixes = 3); then one more
+        // fix, measured after the restart.
+        let far = |k: f64| (30.0 + k, 1.0);
+        let on_time = [
+            (4.0, 4.0, far(0.0)),
+            (4.8, 4.8, far(0.1)),
+            (5.6, 5.6, far(0.2)),
+            (6.4, 6.4, far(0.3)),
+        ];
+        let late: Vec<_> = on_time.iter().map(|&(a, m, p)| (a + 1.8, m, p)).collect();
+        let (mut a, mut b) = (mk(), mk());
+        walk_with_fixes(&mut a, &on_time, 10.0);
+        walk_with_fixes(&mut b, &late, 10.0);
+        let (ea, eb) = (a.estimate().unwrap(), b.estimate().unwrap());
+        assert!(ea.x[0] > 25.0, "the restart happened: {}", ea.x);
+        assert!((ea.x - eb.x).amax() < 1e-9, "{} vs {}", ea.x, eb.x);
+        assert!((ea.p - eb.p).amax() < 1e-9, "{} vs {}", ea.p, eb.p);
+        assert_eq!(a.fixes_applied(), b.fixes_applied());
+    }
+
+    #[test]
+    fn steps_before_a_late_first_fix_move_the_walker_on_from_it() {
+        let site = Site::from_json("{}").unwrap();
+        let cov = [[0.04, 0.0], [0.0, 0.04]];
+        let (mut a, mut b) = (
+            Tracker::new(&site, TrackerConfig::default()),
+            Tracker::new(&site, TrackerConfig::default()),
+        );
+        // A: the first fix, measured at 5.0 s, applied then.
+        feed(&mut a, 0.0, 5.0);
+        a.apply_fix(5.0, 3.0, 4.0, cov).unwrap();
+        feed(&mut a, 5.02, 9.0);
+        // B: it arrives 1.8 s late, after three more steps.
+        feed(&mut b, 0.0, 6.8);
+        b.apply_fix(5.0, 3.0, 4.0, cov).unwrap();
+        feed(&mut b, 6.82, 9.0);
+        let (ea, eb) = (a.estimate().unwrap(), b.estimate().unwrap());
+        assert!((ea.x - eb.x).amax() < 1e-9, "{} vs {}", ea.x, eb.x);
+        let d = ea.p - eb.p;
+        assert!(
+            d.amax() < 1e-9,
+            "{}",
+            d.fixed_view::<4, 4>(0, 0).clone_owned()
+        );
+    }
+
+    #[test]
+    fn a_fix_stamped_ahead_of_the_sensors_keeps_the_inputs_in_time_order() {
+        let site = Site::from_json("{}").unwrap();
+        let mut tr = Tracker::new(&site, TrackerConfig::default());
+        tr.init(0.0, 0.0, 0.0, 0.3);
+        feed(&mut tr, 0.0, 5.0);
+        // A server clock 0.6 s ahead of the phone's.
+        let e = tr.estimate().unwrap().position();
+        tr.apply_fix(5.6, e.x + 0.3, e.y, [[0.25, 0.0], [0.0, 0.25]])
+            .unwrap();
+        feed(&mut tr, 5.02, 8.0);
+        let t = tr.history.times_s();
+        assert!(t.windows(2).all(|w| w[0] <= w[1]), "{t:?}");
+        assert_eq!(tr.state().t, 8.0);
     }
 }

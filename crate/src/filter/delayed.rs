@@ -66,6 +66,15 @@ pub enum Input {
     },
     /// A measurement.
     Measure(Measurement),
+    /// The position restarted at a fix (the estimate had left its own uncertainty: see
+    /// `TrackerConfig::max_gated_fixes`). In the history like any input, so the inputs after
+    /// it are re-applied from it, and a later late measurement rewinds through it.
+    Reset {
+        /// Position, m.
+        z: Vector2<f64>,
+        /// Covariance, m².
+        r: Matrix2<f64>,
+    },
 }
 
 /// What applying a measurement did.
@@ -98,11 +107,17 @@ pub fn apply(
         } => match bearing_rad {
             Some(b) => est.predict_step(*stride_m, *b, *heading_std_rad, noise),
             None => {
-                // No heading yet: the step went somewhere within a stride.
-                est.p[(0, 0)] += stride_m * stride_m;
-                est.p[(1, 1)] += stride_m * stride_m;
+                // No heading yet: a stride s in a direction uniform over the circle has a
+                // variance E[s² sin²ψ] = s²/2 per axis.
+                est.p[(0, 0)] += 0.5 * stride_m * stride_m;
+                est.p[(1, 1)] += 0.5 * stride_m * stride_m;
             }
         },
+        Input::Reset { z, r } => {
+            if est.reset_position(*z, *r) {
+                rep.applied += 1;
+            }
+        }
         Input::Measure(Measurement::Fix { z, r }) => {
             match est.update_position(*z, *r, gates.fix_nis) {
                 UpdateOutcome::Applied { .. } => rep.applied += 1,
@@ -174,6 +189,12 @@ impl History {
         rep
     }
 
+    /// The recorded inputs' times, oldest first (for tests of their order).
+    #[cfg(test)]
+    pub(crate) fn times_s(&self) -> Vec<f64> {
+        self.records.iter().map(|r| r.t).collect()
+    }
+
     /// Oldest time a late measurement can still be applied at, s.
     pub fn oldest_s(&self) -> Option<f64> {
         self.records.front().map(|r| match r.input {
@@ -182,14 +203,15 @@ impl History {
         })
     }
 
-    /// Applies a measurement that happened at `t_m`, before some recorded inputs: rewinds to
-    /// `t_m`, applies it there and re-applies the later inputs, replacing `est` with the
-    /// re-propagated estimate. Returns None when `t_m` is older than the history.
+    /// Applies an input (a measurement, or a reset) that happened at `t_m`, before some
+    /// recorded inputs: rewinds to `t_m`, applies it there and re-applies the later inputs,
+    /// replacing `est` with the re-propagated estimate. Returns what the input itself did,
+    /// or None when `t_m` is older than the history.
     pub fn insert_late(
         &mut self,
         est: &mut Estimate,
         t_m: f64,
-        m: Measurement,
+        m: Input,
         noise: &ProcessNoise,
         gates: &Gates,
     ) -> Option<MeasureReport> {
@@ -203,9 +225,11 @@ impl History {
             .unwrap_or(self.records.len());
         let mut tail: Vec<Record> = self.records.drain(i..).collect();
         let mut e = tail.first().map_or(*est, |r| r.before);
-        let mut new_inputs: Vec<(f64, Input)> = Vec::with_capacity(tail.len() + 2);
-        // Split a time interval that spans t_m.
+        // The inputs from t_m on: the new one first, after the part before t_m of a time
+        // interval that spans it (the rest of that interval follows the new input).
         let mut rest = tail.drain(..);
+        let mut head: Option<(f64, Input)> = None;
+        let mut after: Vec<(f64, Input)> = Vec::with_capacity(rest.len() + 1);
         if let Some(first) = rest.next() {
             match first.input {
                 Input::Time {
@@ -213,7 +237,7 @@ impl History {
                     to_s,
                     motion,
                 } if from_s < t_m => {
-                    new_inputs.push((
+                    head = Some((
                         t_m,
                         Input::Time {
                             from_s,
@@ -221,8 +245,7 @@ impl History {
                             motion,
                         },
                     ));
-                    new_inputs.push((t_m, Input::Measure(m)));
-                    new_inputs.push((
+                    after.push((
                         to_s,
                         Input::Time {
                             from_s: t_m,
@@ -231,26 +254,47 @@ impl History {
                         },
                     ));
                 }
-                other => {
-                    new_inputs.push((t_m, Input::Measure(m)));
-                    new_inputs.push((first.t, other));
-                }
+                other => after.push((first.t, other)),
             }
-        } else {
-            new_inputs.push((t_m, Input::Measure(m)));
         }
-        new_inputs.extend(rest.map(|r| (r.t, r.input)));
-        let mut report = None;
-        for (t, input) in new_inputs {
-            let is_new = report.is_none() && matches!(input, Input::Measure(_));
+        after.extend(rest.map(|r| (r.t, r.input)));
+        let mut push = |records: &mut VecDeque<Record>, t: f64, input: Input| {
             let before = e;
             let rep = apply(&mut e, &input, noise, gates);
-            if is_new {
-                report = Some(rep);
-            }
-            self.records.push_back(Record { t, before, input });
+            records.push_back(Record { t, before, input });
+            rep
+        };
+        if let Some((t, input)) = head {
+            push(&mut self.records, t, input);
+        }
+        let report = push(&mut self.records, t_m, m);
+        for (t, input) in after {
+            push(&mut self.records, t, input);
         }
         *est = e;
-        report
+        Some(report)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_step_without_heading_spreads_the_stride_over_the_circle() {
+        // A stride s in a direction uniform over the circle: E[(s sin ψ)²] = s²/2 per axis.
+        let mut est = Estimate::new(Vector2::new(1.0, 2.0), 0.5, 0.1, 0.05);
+        let p0 = est.p;
+        let step = Input::Step {
+            stride_m: 0.8,
+            bearing_rad: None,
+            heading_std_rad: 0.1,
+        };
+        apply(&mut est, &step, &ProcessNoise::default(), &Gates::default());
+        let d = est.p - p0;
+        assert!((d[(0, 0)] - 0.32).abs() < 1e-12, "{}", d[(0, 0)]);
+        assert!((d[(1, 1)] - 0.32).abs() < 1e-12, "{}", d[(1, 1)]);
+        assert_eq!(d[(0, 1)], 0.0);
+        assert_eq!(est.position(), Vector2::new(1.0, 2.0));
     }
 }

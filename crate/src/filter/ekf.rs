@@ -372,6 +372,26 @@ pub struct RangeObs {
 }
 
 impl Estimate {
+    /// Restarts the position at `z` with covariance `r` (m, m²), uncorrelated with the other
+    /// states, which keep their values and covariances: for an estimate that has left its
+    /// own uncertainty (the tracker's fixes gated several times in a row). A
+    /// non-finite `z` or `r` leaves the estimate as it is and returns false.
+    pub fn reset_position(&mut self, z: Vector2<f64>, r: Matrix2<f64>) -> bool {
+        if !(z.iter().all(|v| v.is_finite()) && r.iter().all(|v| v.is_finite())) {
+            return false;
+        }
+        self.x[0] = z.x;
+        self.x[1] = z.y;
+        for i in 0..2 {
+            for j in 0..N {
+                self.p[(i, j)] = 0.0;
+                self.p[(j, i)] = 0.0;
+            }
+        }
+        self.p.fixed_view_mut::<2, 2>(0, 0).copy_from(&r);
+        true
+    }
+
     /// Fuses a position fix z with covariance R (m²). H = [I₂ 0].
     /// Gate: reject when yᵀS⁻¹y > `gate_nis` (χ²₂: 13.8 is the 99.9 % point), S = H P Hᵀ + R.
     ///
@@ -444,6 +464,7 @@ impl Estimate {
         self.p = a - aht * k.transpose() + k * k.transpose() * r;
         self.symmetrize();
     }
+
     /// Fuses one range (EKF, SAIL-style range-level fusion: works with one or two anchors).
     /// h(x) = √((p_x − a_x)² + (p_y − a_y)² + Δz²) + β_j, H = [(p_x − a_x)/ρ, (p_y − a_y)/ρ,
     /// 0, 0, 0 … 1 (slot j) … 0], ρ the geometric range; β_j only when the range has a bias
