@@ -3,10 +3,7 @@
 //! the threshold of the README's figures), with leave-one-walk-out biases and with none.
 
 fn main() {
-    let t: f64 = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0.4);
+    let t: f64 = tofu_tests::first_arg_or(0.4);
     println!("on-demand threshold {t} m; biases calibrated leave-one-walk-out");
     let r = tofu_tests::canteen::standard(&tofu_tests::data_dir(), t);
     print!("{}", tofu_tests::canteen::table(&r));

@@ -48,10 +48,7 @@ impl Acc {
 }
 
 fn main() {
-    let runs: u64 = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(20);
+    let runs: u64 = tofu_tests::first_arg_or(20);
     let opts = ReplayOptions {
         mode: Mode::Fused,
         ..ReplayOptions::default()
@@ -127,7 +124,11 @@ fn main() {
         );
     }
     for (i, g) in by_stop_s.iter().enumerate() {
-        let to = if i == 5 { "+".to_string() } else { format!("-{}", i + 1) };
+        let to = if i == 5 {
+            "+".to_string()
+        } else {
+            format!("-{}", i + 1)
+        };
         println!("  standing, {i}{to} s into a stop: {}", g.line());
     }
     for (i, g) in by_phase.iter().enumerate() {

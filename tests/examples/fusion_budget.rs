@@ -103,10 +103,7 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
 }
 
 fn main() {
-    let runs: u64 = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(20);
+    let runs: u64 = tofu_tests::first_arg_or(20);
     let opts = ReplayOptions {
         mode: Mode::Fused,
         ..ReplayOptions::default()

@@ -8,10 +8,7 @@ use tofu_tests::fusion_oracle::{
 };
 
 fn main() {
-    let runs: u64 = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(20);
+    let runs: u64 = tofu_tests::first_arg_or(20);
     let data: Vec<_> = (1..=runs).map(prepare).collect();
     let bound = data.iter().map(|r| r.bound_m).sum::<f64>() / runs as f64;
     let (at, mid) = bearing_rms_rad(&data);

@@ -10,6 +10,15 @@ pub mod ilc;
 pub mod ilc_pdr;
 pub mod steps_lopo;
 
+/// The examples' first command-line argument as a number (a seed count, a threshold), or
+/// `default` when it is absent or not a number.
+pub fn first_arg_or<T: std::str::FromStr>(default: T) -> T {
+    std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(default)
+}
+
 /// `../shared/data` relative to the repository root, or `$TOFU_DATA_DIR` when set.
 /// Panics with a clear message when the data is missing: tests that need it fail, never skip.
 pub fn data_dir() -> PathBuf {
