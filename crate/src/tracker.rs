@@ -6,10 +6,14 @@ use nalgebra::Vector2;
 use nalgebra::Matrix2;
 
 use crate::filter::delayed::{Gates, History, Input, MeasureReport, Measurement};
-use crate::filter::ekf::{Estimate, Motion, ProcessNoise, RangeObs, IDX_BIAS, IDX_SCALE};
+use crate::filter::ekf::{
+    Estimate, Motion, ProcessNoise, RangeObs, IDX_BIAS, IDX_RANGE_BIAS, IDX_SCALE, MAX_RANGE_BIASES,
+};
 use crate::pdr::dead_reckoning::{PdrConfig, PdrFrontEnd, StepMotion};
 use crate::policy::FixRequests;
-use crate::site::{Frame, GaitParams, Site};
+use crate::ranging::multilat::{solve_fix, Dimension, MultilatConfig};
+use crate::ranging::AnchorRange;
+use crate::site::{Anchor, Frame, GaitParams, Site};
 
 /// Tracker parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -165,6 +169,18 @@ pub struct Tracker {
     fixes_applied: u64,
     /// Steps applied while there was no position yet: (time applied, input), oldest first.
     pending_steps: Vec<(f64, Input)>,
+    /// The last range sets that were mostly gated and agreed among themselves, oldest
+    /// first (see [`Tracker::check_lost`]).
+    lost_sets: Vec<LostSet>,
+}
+
+/// A range set the gate mostly rejected, solved on its own ([`Tracker::check_lost`]).
+#[derive(Debug, Clone, Copy)]
+struct LostSet {
+    /// Covariance of its fix, m².
+    r: Matrix2<f64>,
+    /// Its fix less the estimate, m.
+    offset: Vector2<f64>,
 }
 
 /// Steps kept while the tracker has no position yet, to re-apply those after the first
@@ -201,6 +217,7 @@ impl Tracker {
             gated_in_row: 0,
             fixes_applied: 0,
             pending_steps: Vec::new(),
+            lost_sets: Vec::new(),
         }
     }
 
@@ -529,11 +546,15 @@ impl Tracker {
         let mut timed: Vec<&(f64, RangeObs)> =
             ranges.iter().filter(|(t, _)| t.is_finite()).collect();
         timed.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let mut applied = 0;
-        for (t, o) in timed {
+        let (mut applied, mut gated) = (0, 0);
+        for (t, o) in &timed {
             if let Some(rep) = self.measure(*t, Measurement::Ranges(vec![*o])) {
                 applied += rep.applied;
+                gated += rep.gated;
             }
+        }
+        if self.check_lost(&timed, applied, gated) {
+            applied += 1;
         }
         if applied > 0 {
             self.fixes_applied += 1;
@@ -541,6 +562,97 @@ impl Tracker {
         } else {
             None
         }
+    }
+
+    /// The range-only twin of the fix path's restart (`max_gated_fixes`). A set whose
+    /// ranges the gate mostly rejected (at least 2, and more than it let through) is solved
+    /// on its own (robust multilateration, the estimate's range biases removed). If at least
+    /// 3 anchors fit within 3σ, its offset from the estimate, fix − estimate, is kept.
+    /// `max_gated_fixes` such sets in a row whose offsets agree pairwise (χ²₂ gate on their
+    /// summed covariances) mean the estimate is off by a steady vector, not that the ranges
+    /// are: the position restarts at the last fix, at its time. Anything else (a set the
+    /// gate mostly passed, ranges that disagree among themselves, offsets that jump, as
+    /// blocked lines of sight give) starts the count again. Returns whether it restarted.
+    fn check_lost(&mut self, timed: &[&(f64, RangeObs)], applied: usize, gated: usize) -> bool {
+        let fix = if gated >= 2 && gated > applied {
+            self.set_fix(timed)
+        } else {
+            None
+        };
+        let (Some((t, z, r)), Some(e)) = (fix, self.est.as_ref()) else {
+            self.lost_sets.clear();
+            return false;
+        };
+        let d = z - e.position();
+        let gate = self.cfg.gates.fix_nis;
+        let agrees = self.lost_sets.iter().all(|s0| {
+            let dd = d - s0.offset;
+            (r + s0.r)
+                .try_inverse()
+                .is_some_and(|s| (dd.transpose() * s * dd)[(0, 0)] <= gate)
+        });
+        if !agrees {
+            self.lost_sets.clear();
+        }
+        self.lost_sets.push(LostSet { r, offset: d });
+        if self.lost_sets.len() < self.cfg.max_gated_fixes.max(1) as usize {
+            return false;
+        }
+        self.lost_sets.clear();
+        self.reset_at(t, z, r);
+        true
+    }
+
+    /// A fix from one set of ranges alone, when at least 3 anchors fit it within 3σ:
+    /// (the set's middle range time, position, covariance).
+    fn set_fix(&self, timed: &[&(f64, RangeObs)]) -> Option<(f64, Vector2<f64>, Matrix2<f64>)> {
+        let e = self.est.as_ref()?;
+        let mlat = MultilatConfig {
+            dimension: Dimension::TwoD,
+            ..MultilatConfig::default()
+        };
+        let mut anchors = Vec::with_capacity(timed.len());
+        let mut ranges = Vec::with_capacity(timed.len());
+        for (i, (_, o)) in timed.iter().enumerate() {
+            let (bias_m, bias_var_m2) = match o.bias_slot {
+                Some(j) if j < MAX_RANGE_BIASES => (
+                    e.range_bias_m(j),
+                    e.p[(IDX_RANGE_BIAS + j, IDX_RANGE_BIAS + j)],
+                ),
+                _ => (0.0, 0.0),
+            };
+            anchors.push(Anchor {
+                id: i.to_string(),
+                x: o.anchor_x_m,
+                y: o.anchor_y_m,
+                z: o.dz_m + mlat.device_height_m,
+                bias_m: None,
+                bias_by_device_m: Default::default(),
+            });
+            ranges.push(AnchorRange {
+                anchor: i.to_string(),
+                distance_m: o.distance_m - bias_m,
+                std_m: (o.std_m * o.std_m + bias_var_m2).sqrt(),
+                n_used: 1,
+                n_rejected: 0,
+                bias_unknown: false,
+            });
+        }
+        let fix = solve_fix(&anchors, &ranges, None, &mlat).ok()?;
+        let fits = fix.anchors_used.len() >= 3
+            && fix
+                .anchors_used
+                .iter()
+                .zip(&fix.residuals_m)
+                .all(|(id, res)| {
+                    ranges
+                        .iter()
+                        .find(|a| &a.anchor == id)
+                        .is_some_and(|a| res.abs() <= 3.0 * a.std_m)
+                });
+        let r = Matrix2::new(fix.cov[0][0], fix.cov[0][1], fix.cov[1][0], fix.cov[1][1]);
+        (fits && r.determinant() > 0.0)
+            .then(|| (timed[timed.len() / 2].0, Vector2::new(fix.x, fix.y), r))
     }
 
     /// The current estimate as a track row, if initialised.
@@ -864,6 +976,25 @@ mod tests {
     fn error_m(tr: &Tracker, p: (f64, f64)) -> f64 {
         let e = tr.estimate().unwrap();
         ((e.x[0] - p.0).powi(2) + (e.x[1] - p.1).powi(2)).sqrt()
+    }
+
+    #[test]
+    fn ranges_gated_cycle_after_cycle_restart_the_position() {
+        let site = Site::from_json("{}").unwrap();
+        let anchors = [(0.0, 0.0), (10.0, 0.0), (5.0, 9.0), (0.0, 9.0)];
+        let truth = (5.0, 4.0);
+        let mut tr = Tracker::new(&site, TrackerConfig::default());
+        // 8 m off and sure of it: the ranges are gated (one may pass and pull it onto its
+        // circle).
+        tr.init(0.0, 13.0, 4.0, 0.3);
+        let mut t = 0.0;
+        for cycle in 1..=6 {
+            stand(&mut tr, t + 0.02, cycle as f64 * 0.8);
+            t = cycle as f64 * 0.8;
+            let set: Vec<RangeObs> = anchors.iter().map(|&a| range_to(a, truth, 0.0)).collect();
+            tr.apply_ranges(t, &set);
+        }
+        assert!(error_m(&tr, truth) < 0.3, "{} m off", error_m(&tr, truth));
     }
 
     #[test]
