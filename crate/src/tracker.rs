@@ -1,6 +1,8 @@
 //! The tracker: one object that owns the PDR front end and the filter, fed with samples in
 //! time order. The browser binding and the replay driver both drive this type.
 
+use std::collections::VecDeque;
+
 use nalgebra::Vector2;
 
 use nalgebra::Matrix2;
@@ -168,7 +170,7 @@ pub struct Tracker {
     gated_in_row: u32,
     fixes_applied: u64,
     /// Steps applied while there was no position yet: (time applied, input), oldest first.
-    pending_steps: Vec<(f64, Input)>,
+    pending_steps: VecDeque<(f64, Input)>,
     /// The last range sets that were mostly gated and agreed among themselves, oldest
     /// first (see [`Tracker::check_lost`]).
     lost_sets: Vec<LostSet>,
@@ -216,7 +218,7 @@ impl Tracker {
             requests: FixRequests::default(),
             gated_in_row: 0,
             fixes_applied: 0,
-            pending_steps: Vec::new(),
+            pending_steps: VecDeque::with_capacity(PENDING_STEPS),
             lost_sets: Vec::new(),
         }
     }
@@ -380,9 +382,9 @@ impl Tracker {
         };
         let Some(est) = self.est.as_mut() else {
             if self.pending_steps.len() == PENDING_STEPS {
-                self.pending_steps.remove(0);
+                self.pending_steps.pop_front();
             }
-            self.pending_steps.push((now, input));
+            self.pending_steps.push_back((now, input));
             return None;
         };
         self.history
@@ -645,9 +647,10 @@ impl Tracker {
                 .iter()
                 .zip(&fix.residuals_m)
                 .all(|(id, res)| {
-                    ranges
-                        .iter()
-                        .find(|a| &a.anchor == id)
+                    // The ids are the indices into `ranges` given above.
+                    id.parse::<usize>()
+                        .ok()
+                        .and_then(|i| ranges.get(i))
                         .is_some_and(|a| res.abs() <= 3.0 * a.std_m)
                 });
         let r = Matrix2::new(fix.cov[0][0], fix.cov[0][1], fix.cov[1][0], fix.cov[1][1]);

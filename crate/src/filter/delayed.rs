@@ -258,18 +258,18 @@ impl History {
             }
         }
         after.extend(rest.map(|r| (r.t, r.input)));
-        let mut push = |records: &mut VecDeque<Record>, t: f64, input: Input| {
+        let mut push = |t: f64, input: Input| {
             let before = e;
             let rep = apply(&mut e, &input, noise, gates);
-            records.push_back(Record { t, before, input });
+            self.records.push_back(Record { t, before, input });
             rep
         };
         if let Some((t, input)) = head {
-            push(&mut self.records, t, input);
+            push(t, input);
         }
-        let report = push(&mut self.records, t_m, m);
+        let report = push(t_m, m);
         for (t, input) in after {
-            push(&mut self.records, t, input);
+            push(t, input);
         }
         *est = e;
         Some(report)
