@@ -4,7 +4,8 @@
 //! `cargo run --release -p tofu-tests --example fusion_oracle [RUNS]` (default 20 seeds).
 
 use tofu_tests::fusion_oracle::{
-    bearing_rms_rad, prepare, stage, stage_gait_unknown, Bearing, InStep, Stride,
+    bearing_rms_rad, prepare, prepare_with, stage, stage_gait_unknown, stage_tuned, Bearing,
+    InStep, Stride, Tuning, ALL_PHONE_ERRORS_OFF,
 };
 
 fn main() {
@@ -75,4 +76,111 @@ fn main() {
          (uniform), the EKF estimating both from the priors of the bound with the gait unknown \
          ({bound_u:.3} m; truth otherwise, exact in-step): {rmse:.3} m, {ratio:.2}× that bound"
     );
+    phone_errors_back(runs);
+}
+
+/// The tracker's inputs and the best causal stage again, with the phone's errors switched
+/// back on, one at a time and together, the filter tuned as the tracker is.
+fn phone_errors_back(runs: u64) {
+    let off = ALL_PHONE_ERRORS_OFF;
+    let sets = [
+        ("none", off),
+        (
+            "compass bends",
+            tofu_core::sim::Ablation {
+                mag_disturbance: false,
+                ..off
+            },
+        ),
+        (
+            "gyro bias",
+            tofu_core::sim::Ablation {
+                gyro_bias: false,
+                ..off
+            },
+        ),
+        (
+            "hand offset",
+            tofu_core::sim::Ablation {
+                hand_offset: false,
+                ..off
+            },
+        ),
+        (
+            "accel offset",
+            tofu_core::sim::Ablation {
+                accel_offset: false,
+                ..off
+            },
+        ),
+        (
+            "pitch wander",
+            tofu_core::sim::Ablation {
+                pitch_wander: false,
+                ..off
+            },
+        ),
+        (
+            "all but compass",
+            tofu_core::sim::Ablation {
+                mag_disturbance: true,
+                ..Default::default()
+            },
+        ),
+        ("all", Default::default()),
+    ];
+    let tracker = Tuning::tracker();
+    let tunings = [
+        tracker,
+        Tuning::Tracker {
+            pos_walk_m_per_sqrt_s: 0.05,
+            bias_walk_scale: 0.25,
+        },
+        Tuning::Tracker {
+            pos_walk_m_per_sqrt_s: 0.05,
+            bias_walk_scale: 0.5,
+        },
+        Tuning::Tracker {
+            pos_walk_m_per_sqrt_s: 0.05,
+            bias_walk_scale: 1.0,
+        },
+    ];
+    let Tuning::Tracker {
+        pos_walk_m_per_sqrt_s: pw,
+        ..
+    } = tracker
+    else {
+        unreachable!("Tuning::tracker is a tracker tuning")
+    };
+    println!(
+        "\nwith the phone's errors back on (true heel strikes and Gaussian ranges still), the \
+         filter tuned as the tracker is: its noise, gate and priors, position walk while \
+         walking P m/√s, heading-bias walks ×B (the tracker: P = {pw}, B = 1); fused RMSE ÷ PCRB"
+    );
+    let head = "P .30 ×1  P .05 ×¼  P .05 ×½  P .05 ×1";
+    println!(
+        "{:<16} | {:<40} | {}",
+        "phone errors on",
+        "strike, front end, none (the tracker's)",
+        "mid-step, last step, causal-now"
+    );
+    println!("{:<16} | {head:<40} | {head}", "");
+    let configs = [
+        (Bearing::Strike, Stride::FrontEnd, InStep::None),
+        (Bearing::MidStep, Stride::LastInterval, InStep::CausalNow),
+    ];
+    for (name, ablate) in sets {
+        let data: Vec<_> = (1..=runs).map(|seed| prepare_with(seed, ablate)).collect();
+        let cols: Vec<String> = configs
+            .iter()
+            .map(|&(b, s, i)| {
+                tunings
+                    .iter()
+                    .map(|&t| format!("{:>8.2}", stage_tuned(&data, b, s, i, t).1))
+                    .collect::<Vec<_>>()
+                    .join("  ")
+            })
+            .collect();
+        println!("{name:<16} | {:<40} | {}", cols[0], cols[1]);
+    }
 }

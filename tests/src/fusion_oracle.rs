@@ -32,6 +32,14 @@
 //! The error is scored at every 10 Hz truth row against the filter's estimate at that time
 //! (position plus the in-step part where the stage has one).
 //!
+//! **With the phone's errors back** ([`prepare_with`], [`stage_tuned`]): the same stages on
+//! a simulation that keeps some of the phone's errors (the compass bends, the gyro bias, the
+//! hand offset, the accelerometer offset, the pitch wander), the filter tuned as the tracker
+//! is ([`Tuning::Tracker`]: its process noise, gates and priors), with its position walk
+//! while walking and its heading-bias walks set. The injected-noise filter cannot take those
+//! errors (its heading bias neither moves nor starts uncertain), so this is what a filter
+//! that must live with them reaches, still with the true heel strikes and Gaussian ranges.
+//!
 //! `cargo run --release -p tofu-tests --example fusion_oracle [RUNS]` prints the table;
 //! `tests/tests/sim_testbed.rs` checks that the bound is valid and attainable.
 
@@ -99,6 +107,69 @@ pub enum InStep {
     CausalNow,
 }
 
+/// The filter's noise, gates and priors.
+#[derive(Clone, Copy, PartialEq, Debug)]
+pub enum Tuning {
+    /// What the simulator injected (the walker's stride and step-direction scatter), no
+    /// random walks, no gates, the heading bias and stride scale known.
+    Injected,
+    /// The tracker's (`TrackerConfig::default()`: its process noise, range gate, heading-bias
+    /// and stride-scale priors), with the position walk while walking (and while moving
+    /// unseen) set to `pos_walk_m_per_sqrt_s` and both heading-bias walks (per second and
+    /// per metre) scaled by `bias_walk_scale`.
+    Tracker {
+        pos_walk_m_per_sqrt_s: f64,
+        bias_walk_scale: f64,
+    },
+}
+
+impl Tuning {
+    /// The tracker's own tuning, unchanged.
+    pub fn tracker() -> Self {
+        let n = TrackerConfig::default().noise;
+        Tuning::Tracker {
+            pos_walk_m_per_sqrt_s: n.pos_walk_walking_m_per_sqrt_s,
+            bias_walk_scale: 1.0,
+        }
+    }
+
+    /// Process noise, gates and (heading-bias, stride-scale) prior stds for a walker whose
+    /// stride scatters by `stride_noise_frac`.
+    fn filter(&self, stride_noise_frac: f64) -> (ProcessNoise, Gates, (f64, f64)) {
+        match *self {
+            Tuning::Injected => (
+                ProcessNoise::steps_only(stride_noise_frac),
+                Gates {
+                    fix_nis: f64::INFINITY,
+                    range_nis: f64::INFINITY,
+                },
+                (1e-6, 1e-6),
+            ),
+            Tuning::Tracker {
+                pos_walk_m_per_sqrt_s,
+                bias_walk_scale,
+            } => {
+                let cfg = TrackerConfig::default();
+                let mut noise = cfg.noise;
+                noise.pos_walk_walking_m_per_sqrt_s = pos_walk_m_per_sqrt_s;
+                noise.pos_walk_moving_m_per_sqrt_s = pos_walk_m_per_sqrt_s;
+                noise.bias_walk_rad_per_sqrt_s *= bias_walk_scale;
+                noise.bias_walk_rad_per_sqrt_m *= bias_walk_scale;
+                (noise, cfg.gates, (cfg.bias_std_rad, cfg.scale_std))
+            }
+        }
+    }
+}
+
+/// Every phone error off (what [`prepare`] simulates).
+pub const ALL_PHONE_ERRORS_OFF: Ablation = Ablation {
+    mag_disturbance: true,
+    gyro_bias: true,
+    hand_offset: true,
+    accel_offset: true,
+    pitch_wander: true,
+};
+
 /// What the front end made of one true step.
 #[derive(Clone, Copy)]
 struct FrontEndStep {
@@ -127,15 +198,14 @@ pub struct Run {
 /// Stream id of the drawn heading offset and stride scale.
 const UNKNOWN_STREAM: u64 = 0x6a56;
 
-/// Simulates seed `seed` and runs the front end over it.
+/// Simulates seed `seed` with every phone error off and runs the front end over it.
 pub fn prepare(seed: u64) -> Run {
-    let ablate = Ablation {
-        mag_disturbance: true,
-        gyro_bias: true,
-        hand_offset: true,
-        accel_offset: true,
-        pitch_wander: true,
-    };
+    prepare_with(seed, ALL_PHONE_ERRORS_OFF)
+}
+
+/// Simulates seed `seed` with the phone errors `ablate` switches off (the rest on) and runs
+/// the front end over it.
+pub fn prepare_with(seed: u64, ablate: Ablation) -> Run {
     let sim = simulate(
         seed,
         Scenario::ThesisTestbed,
@@ -257,6 +327,7 @@ pub fn score(
     stride: Stride,
     in_step: InStep,
     gait_unknown: bool,
+    tuning: Tuning,
 ) -> (f64, usize) {
     let plan: &WalkPlan = &run.sim.truth.plan;
     let walker = &run.sim.truth.walker;
@@ -330,16 +401,12 @@ pub fn score(
         };
         along(len * frac.min(1.0), b)
     };
-    let noise = ProcessNoise::steps_only(walker.stride_noise_frac);
-    let gates = Gates {
-        fix_nis: f64::INFINITY,
-        range_nis: f64::INFINITY,
-    };
+    let (noise, gates, priors) = tuning.filter(walker.stride_noise_frac);
     let start = Vector2::new(plan.start[0], plan.start[1]);
     let (h_std, c_std) = if gait_unknown {
         gait_unknown_prior_stds()
     } else {
-        (1e-6, 1e-6)
+        priors
     };
     let mut est = Estimate::new(start, 10.0, h_std, c_std);
     let mut history = History::new(30.0);
@@ -437,7 +504,18 @@ pub fn bearing_rms_rad(runs: &[Run]) -> (f64, f64) {
 
 /// Pooled RMSE over `runs` of one stage, m, and its ratio to the mean PCRB.
 pub fn stage(runs: &[Run], bearing: Bearing, stride: Stride, in_step: InStep) -> (f64, f64) {
-    pooled(runs, bearing, stride, in_step, false)
+    pooled(runs, bearing, stride, in_step, false, Tuning::Injected)
+}
+
+/// As [`stage`], with the filter tuned by `tuning`.
+pub fn stage_tuned(
+    runs: &[Run],
+    bearing: Bearing,
+    stride: Stride,
+    in_step: InStep,
+    tuning: Tuning,
+) -> (f64, f64) {
+    pooled(runs, bearing, stride, in_step, false, tuning)
 }
 
 /// The EKF with the true bearings, strides and in-step motion, but each run's bearings off
@@ -445,7 +523,14 @@ pub fn stage(runs: &[Run], bearing: Bearing, stride: Stride, in_step: InStep) ->
 /// its heading-bias and stride-scale states started from the "gait unknown" bound's priors
 /// (`sim::pcrb`): pooled RMSE, m, and its ratio to the mean "gait unknown" bound.
 pub fn stage_gait_unknown(runs: &[Run]) -> (f64, f64) {
-    pooled(runs, Bearing::Truth, Stride::Truth, InStep::Exact, true)
+    pooled(
+        runs,
+        Bearing::Truth,
+        Stride::Truth,
+        InStep::Exact,
+        true,
+        Tuning::Injected,
+    )
 }
 
 /// Pooled RMSE of [`score`] over `runs`, m, and its ratio to the mean of the matching bound
@@ -456,10 +541,11 @@ fn pooled(
     stride: Stride,
     in_step: InStep,
     gait_unknown: bool,
+    tuning: Tuning,
 ) -> (f64, f64) {
     let (sq, n) = runs
         .iter()
-        .map(|r| score(r, bearing, stride, in_step, gait_unknown))
+        .map(|r| score(r, bearing, stride, in_step, gait_unknown, tuning))
         .fold((0.0, 0), |a, x| (a.0 + x.0, a.1 + x.1));
     let rmse = (sq / n.max(1) as f64).sqrt();
     let bound_of = |r: &Run| {
@@ -471,4 +557,41 @@ fn pooled(
     };
     let bound = runs.iter().map(bound_of).sum::<f64>() / runs.len().max(1) as f64;
     (rmse, rmse / bound)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `Tuning::tracker()` is the tracker's own filter: the "tracker's inputs" rows of the
+    /// phone-errors table run what the tracker runs, not a look-alike.
+    #[test]
+    fn the_tracker_tuning_is_the_trackers_filter() {
+        let cfg = TrackerConfig::default();
+        let (noise, gates, priors) = Tuning::tracker().filter(0.04);
+        assert_eq!(noise, cfg.noise);
+        assert_eq!(gates, cfg.gates);
+        assert_eq!(priors, (cfg.bias_std_rad, cfg.scale_std));
+        // And a changed tuning changes what it says it does, and nothing else.
+        let (tuned, _, _) = Tuning::Tracker {
+            pos_walk_m_per_sqrt_s: 0.05,
+            bias_walk_scale: 0.5,
+        }
+        .filter(0.04);
+        assert_eq!(tuned.pos_walk_walking_m_per_sqrt_s, 0.05);
+        assert_eq!(tuned.pos_walk_moving_m_per_sqrt_s, 0.05);
+        assert_eq!(
+            tuned.pos_walk_still_m_per_sqrt_s,
+            cfg.noise.pos_walk_still_m_per_sqrt_s
+        );
+        assert_eq!(
+            tuned.bias_walk_rad_per_sqrt_s,
+            0.5 * cfg.noise.bias_walk_rad_per_sqrt_s
+        );
+        assert_eq!(
+            tuned.bias_walk_rad_per_sqrt_m,
+            0.5 * cfg.noise.bias_walk_rad_per_sqrt_m
+        );
+        assert_eq!(tuned.stride_white_frac, cfg.noise.stride_white_frac);
+    }
 }
