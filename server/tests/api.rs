@@ -803,3 +803,240 @@ async fn rate_limit_cors_and_static_files() {
         404
     );
 }
+
+#[tokio::test]
+async fn echoes_are_checked_against_their_own_rate() {
+    let s = server(false);
+    let (d, _) = device(&s.app).await;
+    let a1 = anchor(&s.app, "A1").await;
+    let t = T0 - 1.0;
+    let up = |m: Vec<Value>| Some(json!({"anchor": "A1", "measurements": m}));
+    // Within the 1 Mb/s window (ref0 ≈ 27915) but ~25 km past 11 Mb/s's (ref0 ≈ 19047), and
+    // the other way round.
+    for (rate, cycles) in [(11.0, 33_908.0), (1.0, 14_040.0)] {
+        call(
+            &s.app,
+            "POST",
+            "/api/v1/measurements",
+            Some(&a1),
+            up(vec![echo(&d, t, rate, cycles)]),
+        )
+        .await
+        .assert_error(400, Some("measurements[0].cycles"), Some(0));
+    }
+    // No cycle is open: stored, none joined.
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        up(vec![echo(&d, t, 11.0, 19_050.0)]),
+    )
+    .await;
+    assert_eq!(
+        (r.body["stored"].as_u64(), r.body["joined"].as_u64()),
+        (Some(1), Some(0)),
+        "{}",
+        r.text
+    );
+    // A site without a ref0 for a rate names the rate, not an empty range.
+    let mut site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    site["tof"]["ref0_cycles"] = json!({"1": 27915.0});
+    let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        up(vec![echo(&d, t, 11.0, 19_050.0)]),
+    )
+    .await;
+    r.assert_error(400, Some("measurements[0].rate_mbps"), Some(0));
+    assert!(r.text.contains("no ref0 for 11 Mb/s"), "{}", r.text);
+}
+
+#[tokio::test]
+async fn reported_positions_and_motion_are_checked() {
+    let s = server(false);
+    let (d, dt) = device(&s.app).await;
+    let url = format!("/api/v1/devices/{d}/positions");
+    let bad: [(Value, &str); 5] = [
+        (
+            json!({"t": T0, "x": 1, "y": 2, "cov": [[1, 0.5], [-0.9, 1]]}),
+            "cov",
+        ),
+        (
+            json!({"t": T0, "x": 1, "y": 2, "cov": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}),
+            "cov",
+        ),
+        (
+            json!({"t": T0, "x": 1, "y": 2, "cov_xx": 1e200, "cov_yy": 1e200, "cov_xy": 1e300}),
+            "cov",
+        ),
+        (
+            json!({"t": T0, "x": 1e300, "y": 2, "cov_xx": 1, "cov_yy": 1}),
+            "x",
+        ),
+        (
+            json!({"t": T0, "x": 1, "y": -2e5, "cov_xx": 1, "cov_yy": 1}),
+            "y",
+        ),
+    ];
+    for (p, field) in bad {
+        call(
+            &s.app,
+            "POST",
+            &url,
+            Some(&dt),
+            Some(json!({"positions": [p]})),
+        )
+        .await
+        .assert_error(400, Some(&format!("positions[0].{field}")), Some(0));
+    }
+    // A late batch of old positions is stored, but the admin view keeps the newest.
+    let p = |t: f64, x: f64| json!({"t": t, "x": x, "y": 0, "cov_xx": 1, "cov_yy": 1});
+    for (t, x) in [(T0, 5.0), (T0 - 600.0, -7.0)] {
+        let r = call(
+            &s.app,
+            "POST",
+            &url,
+            Some(&dt),
+            Some(json!({"positions": [p(t, x)]})),
+        )
+        .await;
+        assert_eq!(r.status, 200, "{}", r.text);
+    }
+    let latest = s.state.latest.lock().unwrap().get(&d).cloned().unwrap();
+    assert_eq!(latest.0, T0);
+    assert!(latest.1.contains("\"x\":5.0"), "{}", latest.1);
+
+    let murl = format!("/api/v1/devices/{d}/motion");
+    let r = call(
+        &s.app,
+        "POST",
+        &murl,
+        Some(&dt),
+        Some(json!({"t": T0, "heading_rad": 90})),
+    )
+    .await;
+    r.assert_error(400, Some("reports[0].heading_rad"), Some(0));
+    assert!(r.text.contains("degrees"), "{}", r.text);
+    call(&s.app, "POST", &murl, Some(&dt), Some(json!({"t": T0})))
+        .await
+        .assert_error(400, Some("reports[0].speed_mps"), Some(0));
+    let r = call(
+        &s.app,
+        "POST",
+        &murl,
+        Some(&dt),
+        Some(json!({"t": T0, "heading_rad": -6.0})),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+}
+
+#[tokio::test]
+async fn anchor_heights_are_kept_or_changed_as_asked() {
+    let s = server(false);
+    let z_of = |s: &common::TestServer, id: &str| {
+        s.state.site().anchor(id).map(|a| (a.x, a.y, a.z)).unwrap()
+    };
+    let (x2, y2, z2) = z_of(&s, "A2");
+    assert!(z2 != 0.0);
+    // Moved without a z: the height stays.
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(json!({"id": "A2", "x": 10.1, "y": -5.0})),
+    )
+    .await;
+    assert_eq!(r.status, 201, "{}", r.text);
+    assert_eq!(z_of(&s, "A2"), (10.1, -5.0, z2));
+    // A z alone: the height changes, the position stays.
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(json!({"id": "A3", "z": 3.0})),
+    )
+    .await;
+    assert_eq!(r.status, 201, "{}", r.text);
+    let (x3, y3, z3) = z_of(&s, "A3");
+    assert_eq!(z3, 3.0);
+    assert!(x3.is_finite() && y3.is_finite());
+    call(
+        &s.app,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(json!({"id": "Q1", "z": 3.0})),
+    )
+    .await
+    .assert_error(400, Some("x"), None);
+    let _ = (x2, y2);
+}
+
+#[tokio::test]
+async fn a_put_site_is_stored_and_drops_the_anchors_it_removes() {
+    use std::sync::Arc;
+    use tofu::serve::app::{app, AppState};
+    use tofu::serve::clock::ManualClock;
+    use tofu::serve::store::SqliteStore;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("site.db");
+    let open = || {
+        let store = Arc::new(SqliteStore::open(db.to_str().unwrap()).unwrap());
+        let state = AppState::with_store(
+            Config::for_tests(false, ADMIN),
+            store,
+            Arc::new(ManualClock::new(T0)),
+        )
+        .unwrap();
+        (app(state.clone()), state)
+    };
+    let (a, state) = open();
+    let t8 = anchor(&a, "A8").await;
+    let t1 = anchor(&a, "A1").await;
+    let mut site = call(&a, "GET", "/api/v1/site", None, None).await.body;
+    site["name"] = json!("stored");
+    let anchors = site["anchors"].as_array_mut().unwrap();
+    anchors.retain(|x| x["id"] != "A8");
+    // Ids and coordinates are checked as POST /anchors checks them.
+    for (k, v, field) in [
+        ("id", json!("has space"), "anchors[0].id"),
+        ("x", json!(1e300), "anchors[0].x"),
+    ] {
+        let mut bad = site.clone();
+        bad["anchors"][0][k] = v;
+        call(&a, "PUT", "/api/v1/site", Some(ADMIN), Some(bad))
+            .await
+            .assert_error(400, Some(field), None);
+    }
+    let r = call(&a, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let poll = |id: &str| format!("/api/v1/anchors/{id}/ranging-requests?timeout_s=0");
+    call(&a, "GET", &poll("A8"), Some(&t8), None)
+        .await
+        .assert_error(401, None, None);
+    drop((a, state));
+    // Restarted on the same database: the put site, A8 gone, A1's token alive.
+    let (a, _state) = open();
+    let site = call(&a, "GET", "/api/v1/site", None, None).await.body;
+    assert_eq!(site["name"], "stored");
+    assert!(site["anchors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|x| x["id"] != "A8"));
+    assert_eq!(
+        call(&a, "GET", &poll("A1"), Some(&t1), None).await.status,
+        200
+    );
+    call(&a, "GET", &poll("A8"), Some(&t8), None)
+        .await
+        .assert_error(401, None, None);
+}

@@ -296,3 +296,74 @@ async fn sigkill_run(sync: &str) {
     );
     assert_eq!(missing, 0);
 }
+
+/// SIGTERM while an admin stream is open: the stream ends, the server exits at once (it
+/// waited for the stream's keep-alive before), and every fix answered 200 is in the
+/// database (the fix log is written without waiting; it is drained before the exit).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_ends_streams_and_keeps_every_answered_fix() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("term.db");
+    let dbs = db.to_str().unwrap().to_string();
+    let (mut child, addr) = start(&dbs, &["--demo", "--rate-limit", "0"]);
+    let mut c = HttpClient::new(addr);
+    let (_, dev) = req(&mut c, "POST", "/api/v1/devices", None, None).await;
+    let device = dev["id"].as_str().unwrap().to_string();
+    let dtok = dev["token"].as_str().unwrap().to_string();
+    // An admin stream, read in the background until the server closes it.
+    let mut sse = tokio::net::TcpStream::connect(addr).await.unwrap();
+    sse.write_all(
+        format!("GET /api/v1/stream?token={ADMIN} HTTP/1.1\r\nHost: x\r\nAccept: text/event-stream\r\n\r\n")
+            .as_bytes(),
+    )
+    .await
+    .unwrap();
+    let reader = tokio::spawn(async move {
+        let mut buf = vec![0u8; 4096];
+        while let Ok(n) = sse.read(&mut buf).await {
+            if n == 0 {
+                break;
+            }
+        }
+    });
+    let mut answered = 0;
+    for _ in 0..40 {
+        let (st, _) = req(
+            &mut c,
+            "POST",
+            &format!("/api/v1/devices/{device}/fixes"),
+            Some(&dtok),
+            Some(json!({})),
+        )
+        .await;
+        assert_eq!(st, 200);
+        answered += 1;
+    }
+    let t = Instant::now();
+    let pid = child.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let status = child.wait().unwrap();
+    let took = t.elapsed();
+    assert!(status.success(), "exit status {status}");
+    assert!(
+        took < Duration::from_secs(5),
+        "the server took {took:?} to stop with a stream open"
+    );
+    tokio::time::timeout(Duration::from_secs(5), reader)
+        .await
+        .expect("the stream was not closed")
+        .unwrap();
+    let store = tofu::serve::store::SqliteStore::open(&dbs).unwrap();
+    let track =
+        tofu::serve::store::Store::track(&store, &device, f64::NEG_INFINITY, 10_000).unwrap();
+    assert_eq!(
+        track.fixes.len(),
+        answered,
+        "answered fixes missing after SIGTERM"
+    );
+}

@@ -12,7 +12,7 @@ use axum::routing::{get, post};
 use axum::Router;
 use tofu_core::replay::cycles::RangingConfig;
 use tofu_core::site::{Anchor, Site};
-use tokio::sync::broadcast;
+use tokio::sync::{broadcast, watch};
 
 use super::api;
 use super::auth::{hash_token, Principal, RateLimiter, TokenTable};
@@ -54,10 +54,12 @@ pub struct AppState {
     pub ranging: RangingConfig,
     /// Last fix per device (the solver's initial guess).
     pub last_fix: Mutex<HashMap<String, (f64, f64)>>,
-    /// Latest position per device (JSON), for new stream subscribers.
-    pub latest: Mutex<HashMap<String, String>>,
+    /// Latest position per device (its time, Unix s, and JSON), for new stream subscribers.
+    pub latest: Mutex<HashMap<String, (f64, String)>>,
     /// Position updates for the admin stream (JSON).
     pub feed: broadcast::Sender<String>,
+    /// Set once the server is shutting down: open streams end.
+    pub stop: watch::Sender<bool>,
 }
 
 /// A shared state handle.
@@ -79,6 +81,17 @@ impl AppState {
         let tokens = TokenTable::default();
         tokens.insert(hash_token(&config.admin_token), Principal::Admin);
         let mut site = config.site.clone();
+        if let Some((json, t)) = store.site()? {
+            site = serde_json::from_str::<Site>(&json)
+                .map_err(|e| e.to_string())
+                .and_then(|s| s.validate().map(|()| s).map_err(|e| e.to_string()))
+                .map_err(|e| {
+                    format!("the site stored by PUT /api/v1/site at {t} is invalid: {e}")
+                })?;
+            tracing::warn!(
+                "site: using the one stored by PUT /api/v1/site at {t}, not the configured one"
+            );
+        }
         let mut devices = HashSet::new();
         for d in store.devices()? {
             tokens.insert(d.token_hash, Principal::Device(d.id.clone()));
@@ -109,8 +122,18 @@ impl AppState {
             last_fix: Mutex::new(HashMap::new()),
             latest: Mutex::new(HashMap::new()),
             feed,
+            stop: watch::channel(false).0,
             config,
         }))
+    }
+
+    /// Resolves once the server is shutting down ([`Self::stop`]); streams end on it, so
+    /// that a graceful shutdown does not wait on them.
+    pub fn stopping(&self) -> impl std::future::Future<Output = ()> + Send + 'static {
+        let mut rx = self.stop.subscribe();
+        async move {
+            let _ = rx.wait_for(|stopping| *stopping).await;
+        }
     }
 
     /// A snapshot of the site.

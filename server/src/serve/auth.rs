@@ -89,6 +89,11 @@ impl TokenTable {
         m.retain(|_, v| *v != p || p == Principal::Admin);
         m.insert(hash, p);
     }
+    /// Revokes `p`'s token, if it has one.
+    pub fn remove(&self, p: &Principal) {
+        let mut m = self.by_hash.lock().unwrap_or_else(|e| e.into_inner());
+        m.retain(|_, v| v != p);
+    }
     /// The principal of a plain token.
     pub fn lookup(&self, token: &str) -> Option<Principal> {
         let m = self.by_hash.lock().unwrap_or_else(|e| e.into_inner());

@@ -81,8 +81,18 @@ pub struct Metrics {
 }
 
 impl Metrics {
-    /// Counts one request.
+    /// Counts one request. Methods other than the standard ones count as `other`, so that a
+    /// client sending made-up method names cannot grow the series without bound (the routes
+    /// are the router's own, and statuses are three digits).
     pub fn request(&self, method: &str, route: &str, status: u16, latency_s: f64) {
+        const KNOWN: [&str; 9] = [
+            "GET", "POST", "PUT", "DELETE", "PATCH", "HEAD", "OPTIONS", "CONNECT", "TRACE",
+        ];
+        let method = if KNOWN.contains(&method) {
+            method
+        } else {
+            "other"
+        };
         let mut r = self.requests.lock().unwrap_or_else(|e| e.into_inner());
         *r.entry((method.into(), route.into(), status)).or_insert(0) += 1;
         drop(r);
@@ -192,5 +202,20 @@ mod tests {
         assert!(
             t.contains("tofu_http_request_duration_seconds_bucket{route=\"/healthz\",le=\"5\"} 2")
         );
+    }
+
+    #[test]
+    fn made_up_methods_share_one_series() {
+        let m = Metrics::default();
+        for i in 0..100 {
+            m.request(&format!("X{i}"), "/healthz", 405, 0.001);
+        }
+        m.request("POST", "/healthz", 405, 0.001);
+        let t = m.render();
+        assert!(t.contains(
+            "tofu_http_requests_total{method=\"other\",route=\"/healthz\",status=\"405\"} 100"
+        ));
+        assert!(t.contains("method=\"POST\""));
+        assert!(!t.contains("X1"));
     }
 }

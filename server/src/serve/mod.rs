@@ -17,6 +17,7 @@ pub mod openapi;
 pub mod ranging;
 pub mod store;
 
+use std::future::IntoFuture;
 use std::io::Write;
 
 use anyhow::{Context, Result};
@@ -46,17 +47,47 @@ pub async fn run(config: config::Config) -> Result<()> {
             web_dir.display()
         );
     }
+    let stopping = state.clone();
+    let store = state.store.clone();
     let listener = tokio::net::TcpListener::bind(addr)
         .await
         .with_context(|| format!("binding {addr}"))?;
     let local = listener.local_addr()?;
     println!("listening on http://{local}");
     let _ = std::io::stdout().flush();
-    axum::serve(listener, app::app(state))
-        .with_graceful_shutdown(shutdown())
-        .await?;
+    let server = axum::serve(listener, app::app(state))
+        .with_graceful_shutdown({
+            let s = stopping.clone();
+            async move {
+                shutdown().await;
+                // Streams end; requests in flight finish.
+                let _ = s.stop.send(true);
+            }
+        })
+        .into_future();
+    let grace = async {
+        stopping.stopping().await;
+        tokio::time::sleep(SHUTDOWN_GRACE).await;
+    };
+    tokio::select! {
+        r = server => r?,
+        () = grace => eprintln!(
+            "shutdown: connections still open after {} s, closing them",
+            SHUTDOWN_GRACE.as_secs()
+        ),
+    }
+    // Answered fixes are logged without waiting (api/fixes.rs): let every queued write land
+    // before the process exits.
+    store
+        .write(store::WriteOp::Barrier)
+        .await
+        .map_err(|e| anyhow::anyhow!("database: {e}"))?
+        .map_err(|e| anyhow::anyhow!("database: {e}"))?;
     Ok(())
 }
+
+/// How long a shutdown waits for requests in flight (a long-poll, a fix's ranging cycle).
+pub const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_secs(10);
 
 async fn shutdown() {
     let ctrl_c = async {

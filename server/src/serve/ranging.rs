@@ -17,6 +17,12 @@ use tokio::sync::Notify;
 /// An anchor that polled within this long is asked to range, s.
 pub const ANCHOR_ACTIVE_S: f64 = 30.0;
 
+/// How far outside a cycle's span an uploaded echo may be stamped and still join it, s:
+/// the anchors' clocks against the server's (NTP keeps them within tens of ms). An echo
+/// stamped further out was measured in another cycle, or its clock is wrong; it is stored
+/// but does not join.
+pub const JOIN_SLACK_S: f64 = 1.0;
+
 /// What an anchor is asked to do.
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct RangingRequest {
@@ -161,7 +167,8 @@ impl Cycles {
     }
 
     /// Adds uploaded echoes of `anchor` to the open cycles of their devices; returns the
-    /// cycle id each echo joined (None: no cycle open for its device).
+    /// cycle id each echo joined (None: no cycle open for its device, or the echo is
+    /// stamped more than [`JOIN_SLACK_S`] outside the cycle's span).
     pub fn add_uploaded(
         &self,
         anchor: &str,
@@ -171,7 +178,7 @@ impl Cycles {
         let mut out = Vec::with_capacity(echoes.len());
         for (dev, t, e) in echoes {
             match open.get_mut(dev) {
-                Some(c) => {
+                Some(c) if (c.t_start - JOIN_SLACK_S..=c.t_end + JOIN_SLACK_S).contains(t) => {
                     c.echoes.push((*t, e.clone()));
                     out.push(Some(c.id));
                     if c.expected.contains(anchor)
@@ -181,7 +188,7 @@ impl Cycles {
                         c.done.notify_one();
                     }
                 }
-                None => out.push(None),
+                _ => out.push(None),
             }
         }
         out
@@ -235,11 +242,26 @@ mod tests {
             rate_mbps: 11.0,
             cycles: 19050.0,
         };
+        let e2 = TofEcho {
+            anchor: "A2".into(),
+            ..e.clone()
+        };
         let j = c.add_uploaded(
             "A1",
             &[("d".into(), 100.7, e.clone()), ("x".into(), 1.0, e)],
         );
         assert_eq!(j, vec![Some(1), None]);
+        // Echoes stamped outside the cycle's span (another cycle's, or a wrong clock) do
+        // not join it, and do not count as an answer.
+        let stale = c.add_uploaded(
+            "A2",
+            &[
+                ("d".into(), 1e9, e2.clone()),
+                ("d".into(), 100.5 - JOIN_SLACK_S - 0.01, e2.clone()),
+                ("d".into(), 101.3 + JOIN_SLACK_S + 0.01, e2),
+            ],
+        );
+        assert_eq!(stale, vec![None, None, None]);
         let cy = c.close("d").unwrap();
         assert_eq!(cy.answered.len(), 1);
         assert_eq!(cy.window().len(), 1);

@@ -137,6 +137,17 @@ pub enum WriteOp {
     /// Nothing: acknowledged once every write queued before it is committed, so a read that
     /// follows it sees them (read-your-writes for writes that were not awaited).
     Barrier,
+    /// The site replaced (`PUT /api/v1/site`): its JSON and time (Unix s). It becomes the
+    /// site the server starts with; registered anchors it no longer has are deleted (their
+    /// tokens die), and the others take their positions from it.
+    Site {
+        /// The site file's JSON.
+        json: String,
+        /// When it was put, Unix s.
+        t: f64,
+        /// Ids of the anchors in it.
+        anchors: Vec<String>,
+    },
 }
 
 /// Error text of a failed store call.
@@ -156,10 +167,13 @@ pub trait Store: Send + Sync {
     fn echoes(&self, anchor: Option<&str>) -> Result<Vec<EchoRow>, StoreError>;
     /// Largest cycle id stored (0 when none).
     fn max_cycle(&self) -> Result<u64, StoreError>;
+    /// The site last put (its JSON and time, Unix s), if any.
+    fn site(&self) -> Result<Option<(String, f64)>, StoreError>;
 }
 
 /// Schema migrations, applied in order; `PRAGMA user_version` is the number applied.
-const MIGRATIONS: &[&str] = &[r#"
+const MIGRATIONS: &[&str] = &[
+    r#"
 CREATE TABLE devices (
     id TEXT PRIMARY KEY, token_hash TEXT NOT NULL UNIQUE, created_t REAL NOT NULL);
 CREATE TABLE anchors (
@@ -182,7 +196,12 @@ CREATE INDEX positions_device_t ON positions (device, t);
 CREATE TABLE motion (
     id INTEGER PRIMARY KEY, device TEXT NOT NULL, t REAL NOT NULL, speed_mps REAL,
     heading_rad REAL);
-"#];
+"#,
+    r#"
+CREATE TABLE site (
+    id INTEGER PRIMARY KEY CHECK (id = 1), json TEXT NOT NULL, t REAL NOT NULL);
+"#,
+];
 
 /// When a COMMIT returns (SQLite `synchronous` in WAL mode).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -399,6 +418,21 @@ fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<()> {
         }
         WriteOp::Echoes(rows) => insert_echoes(c, rows)?,
         WriteOp::Barrier => {}
+        WriteOp::Site { json, t, anchors } => {
+            c.execute(
+                "INSERT INTO site (id, json, t) VALUES (1, ?1, ?2)
+                 ON CONFLICT (id) DO UPDATE SET json = excluded.json, t = excluded.t",
+                params![json, t],
+            )?;
+            let stored: Vec<String> = c
+                .prepare("SELECT id FROM anchors")?
+                .query_map([], |r| r.get(0))?
+                .collect::<rusqlite::Result<_>>()?;
+            for id in stored.iter().filter(|id| !anchors.contains(id)) {
+                c.execute("DELETE FROM anchors WHERE id = ?1", params![id])?;
+            }
+            c.execute("UPDATE anchors SET x = NULL, y = NULL, z = NULL", [])?;
+        }
         WriteOp::Fix(f, echoes) => {
             insert_echoes(c, echoes)?;
             let (x, y, cov) = match f.fix {
@@ -603,10 +637,26 @@ impl Store for SqliteStore {
         rows.collect::<Result<_, _>>().map_err(e2s)
     }
 
+    fn site(&self) -> Result<Option<(String, f64)>, StoreError> {
+        let c = self.lock();
+        c.query_row("SELECT json, t FROM site WHERE id = 1", [], |r| {
+            Ok((r.get(0)?, r.get(1)?))
+        })
+        .optional()
+        .map_err(e2s)
+    }
+
     fn max_cycle(&self) -> Result<u64, StoreError> {
         let c = self.lock();
         let v: Option<i64> = c
-            .query_row("SELECT max(cycle) FROM fixes", [], |r| r.get(0))
+            // Echoes too: a cycle that was abandoned (its request went away) left echoes
+            // with its id but no fix row.
+            .query_row(
+                "SELECT max(m) FROM (SELECT max(cycle) AS m FROM fixes \
+                 UNION ALL SELECT max(cycle) FROM tof_echoes)",
+                [],
+                |r| r.get(0),
+            )
             .optional()
             .map_err(e2s)?
             .flatten();
@@ -655,6 +705,18 @@ mod tests {
         let s = SqliteStore::open(p.to_str().unwrap()).unwrap();
         assert_eq!(s.echoes(Some("A1")).unwrap().len(), 6);
         assert_eq!(s.devices().unwrap().len(), 1);
+    }
+
+    /// A cycle abandoned by its request leaves echoes with its id and no fix row: the next
+    /// id after a restart is past it, so two cycles never share an id.
+    #[tokio::test]
+    async fn cycle_ids_count_echoes_of_abandoned_cycles() {
+        let s = SqliteStore::open(":memory:").unwrap();
+        assert_eq!(s.max_cycle().unwrap(), 0);
+        let mut e = echo(1);
+        e.cycle = Some(7);
+        s.write(WriteOp::Echoes(vec![e])).await.unwrap().unwrap();
+        assert_eq!(s.max_cycle().unwrap(), 7);
     }
 
     #[tokio::test]

@@ -17,6 +17,9 @@ use crate::serve::store::{AnchorRow, WriteOp};
 /// Longest long-poll, s.
 pub const MAX_POLL_S: f64 = 60.0;
 
+/// Farthest coordinate from the site origin, m (anchors and reported positions).
+pub const MAX_COORD_M: f64 = 100_000.0;
+
 /// True for ids of 1–64 characters from `[A-Za-z0-9_.-]`.
 pub fn valid_id(id: &str) -> bool {
     (1..=64).contains(&id.len())
@@ -26,7 +29,9 @@ pub fn valid_id(id: &str) -> bool {
 }
 
 /// Registers (or re-keys) an anchor: `{"id": "A1"}` for a site anchor, or with
-/// `"x", "y"[, "z"]` (site m) to add or move one; `201 {"id", "token"}`, the token shown once.
+/// `"x", "y"[, "z"]` (site m) to add or move one, or `"z"` alone to change a site anchor's
+/// height; `201 {"id", "token"}`, the token shown once. A z left out keeps the site anchor's
+/// (0 for a new one).
 #[utoipa::path(post, path = "/api/v1/anchors", responses((status = 201, description = "{\"id\", \"token\"}"), (status = 400), (status = 401), (status = 403)))]
 pub async fn register(
     State(s): State<Shared>,
@@ -49,28 +54,30 @@ pub async fn register(
     let f = |name: &'static str| move |m: &str| ApiError::field(name.to_string(), m.to_string());
     let x = opt_num(&v, "x", &f("x"))?;
     let y = opt_num(&v, "y", &f("y"))?;
-    let z = opt_num(&v, "z", &f("z"))?.unwrap_or(0.0);
-    let xyz = match (x, y) {
-        (Some(x), Some(y)) => {
-            for (name, c) in [("x", x), ("y", y), ("z", z)] {
-                if c.abs() > 100_000.0 {
-                    return Err(ApiError::field(
-                        name,
-                        "coordinate beyond 100 km of the site origin",
-                    ));
-                }
-            }
-            Some((x, y, z))
+    let z = opt_num(&v, "z", &f("z"))?;
+    let known = s.site().anchor(&id).map(|a| (a.x, a.y, a.z));
+    let xyz = match (x, y, known) {
+        (Some(x), Some(y), _) => Some((x, y, z.or(known.map(|k| k.2)).unwrap_or(0.0))),
+        // Re-key only, or a new height for a site anchor.
+        (None, None, Some((kx, ky, _))) => z.map(|z| (kx, ky, z)),
+        (None, None, None) => {
+            return Err(ApiError::field(
+                "x",
+                format!("anchor `{id}` is not in the site: give its x and y"),
+            ))
         }
-        (None, None) => None,
-        (None, _) => return Err(ApiError::field("x", "missing `x` (give both x and y)")),
-        (_, None) => return Err(ApiError::field("y", "missing `y` (give both x and y)")),
+        (None, _, _) => return Err(ApiError::field("x", "missing `x` (give both x and y)")),
+        (_, None, _) => return Err(ApiError::field("y", "missing `y` (give both x and y)")),
     };
-    if xyz.is_none() && s.site().anchor(&id).is_none() {
-        return Err(ApiError::field(
-            "x",
-            format!("anchor `{id}` is not in the site: give its x and y"),
-        ));
+    if let Some((x, y, z)) = xyz {
+        for (name, c) in [("x", x), ("y", y), ("z", z)] {
+            if c.abs() > MAX_COORD_M {
+                return Err(ApiError::field(
+                    name,
+                    "coordinate beyond 100 km of the site origin",
+                ));
+            }
+        }
     }
     let token = new_token("anchor");
     let row = AnchorRow {

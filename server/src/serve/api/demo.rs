@@ -41,6 +41,7 @@ pub async fn walk(
     let start = dw.start_unix;
     let end_s = dw.walker.duration_s();
     let state = (dw.walker.clone(), s.clone(), start, false);
+    let stopping = s.stopping();
     let chunks = stream::unfold(state, move |(mut w, s, start, finished)| async move {
         if finished {
             return None;
@@ -52,7 +53,8 @@ pub async fn walk(
         let lines: Vec<String> = w.advance_to(t).iter().map(to_line).collect();
         let done = t > end_s;
         Some((lines, (w, s, start, done)))
-    });
+    })
+    .take_until(stopping);
     let sse = headers
         .get(header::ACCEPT)
         .and_then(|v| v.to_str().ok())

@@ -8,6 +8,7 @@ use axum::response::IntoResponse;
 use axum::Json;
 use serde_json::{json, Value};
 
+use super::anchors::MAX_COORD_M;
 use super::{authenticate, known_device, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
 use crate::serve::auth::{hash_token, new_id, new_token, Principal};
@@ -15,6 +16,9 @@ use crate::serve::store::{DeviceRow, MotionRow, PositionRow, WriteOp};
 
 /// Largest batch of positions or motion reports.
 pub const MAX_REPORTS: usize = 10_000;
+/// Largest covariance entry of a reported position, m² (a 10 km standard deviation): the
+/// positive semi-definite check cannot overflow below it.
+pub const MAX_COV_M2: f64 = 1e8;
 
 /// Registers a device: `201 {"id", "token"}` (open unless `--closed-registration`).
 #[utoipa::path(post, path = "/api/v1/devices", responses((status = 201, description = "{\"id\", \"token\"}"), (status = 401), (status = 403)))]
@@ -105,16 +109,29 @@ pub async fn positions(
         let p = it.v;
         let x = it.num("x")?;
         let y = it.num("y")?;
+        for (name, c) in [("x", x), ("y", y)] {
+            if c.abs() > MAX_COORD_M {
+                return Err(it.err(name, "coordinate beyond 100 km of the site origin"));
+            }
+        }
         let (cxx, cxy, cyy) = match p.get("cov") {
             Some(c) => {
-                let g = |r: usize, k: usize| {
-                    c.get(r)
-                        .and_then(|row| row.get(k))
-                        .and_then(Value::as_f64)
-                        .filter(|x| x.is_finite())
+                let row = |r: usize| -> Option<[f64; 2]> {
+                    let v = c.get(r)?.as_array().filter(|v| v.len() == 2)?;
+                    let f = |k: usize| v[k].as_f64().filter(|x| x.is_finite());
+                    Some([f(0)?, f(1)?])
                 };
-                match (g(0, 0), g(0, 1), g(1, 0), g(1, 1)) {
-                    (Some(a), Some(b), Some(_), Some(d)) => (a, b, d),
+                let shape_ok = c.as_array().is_some_and(|rows| rows.len() == 2);
+                match (shape_ok, row(0), row(1)) {
+                    (true, Some([a, b]), Some([b2, d])) => {
+                        if (b - b2).abs() > 1e-9 * b.abs().max(b2.abs()).max(1e-12) {
+                            return Err(it.err(
+                                "cov",
+                                format!("`cov` must be symmetric: xy {b} but yx {b2}"),
+                            ));
+                        }
+                        (a, b, d)
+                    }
                     _ => {
                         return Err(it.err(
                             "cov",
@@ -129,6 +146,12 @@ pub async fn positions(
                 it.num("cov_yy")?,
             ),
         };
+        if [cxx, cxy, cyy].iter().any(|c| c.abs() > MAX_COV_M2) {
+            return Err(it.err(
+                "cov",
+                format!("covariance entries must be at most {MAX_COV_M2:e} m² (a 10 km std)"),
+            ));
+        }
         if !(cxx >= 0.0 && cyy >= 0.0 && cxy * cxy <= cxx * cyy * (1.0 + 1e-9)) {
             return Err(it.err("cov", "covariance must be positive semi-definite"));
         }
@@ -154,15 +177,19 @@ pub async fn positions(
     Ok(Json(json!({"stored": n})))
 }
 
-/// Sends a position to the admin stream and remembers it as the device's latest.
+/// Sends a position to the admin stream and remembers it as the device's latest, unless
+/// the device already has a later one (an old batch uploaded late is stored, not shown).
 pub fn publish(s: &Shared, device: &str, p: PositionRow, source: &str) {
     let msg = json!({"device": device, "t": p.t, "x": p.x, "y": p.y,
         "cov": [[p.cov_xx, p.cov_xy], [p.cov_xy, p.cov_yy]], "source": source})
     .to_string();
-    s.latest
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .insert(device.to_string(), msg.clone());
+    {
+        let mut latest = s.latest.lock().unwrap_or_else(|e| e.into_inner());
+        if latest.get(device).is_some_and(|(t, _)| *t > p.t) {
+            return;
+        }
+        latest.insert(device.to_string(), (p.t, msg.clone()));
+    }
     let _ = s.feed.send(msg);
 }
 
@@ -182,8 +209,17 @@ pub async fn motion(
             return Err(it.err("speed_mps", "speed must be within 0..20 m/s"));
         }
         let heading = it.opt_num("heading_rad")?;
-        if heading.is_some_and(|h| h.abs() > 100.0) {
-            return Err(it.err("heading_rad", "heading must be in radians"));
+        if let Some(h) = heading.filter(|h| h.abs() > std::f64::consts::TAU) {
+            return Err(it.err(
+                "heading_rad",
+                format!("heading {h} is beyond ±2π: it must be in radians, not degrees"),
+            ));
+        }
+        if speed.is_none() && heading.is_none() {
+            return Err(it.err(
+                "speed_mps",
+                "a motion report needs `speed_mps` or `heading_rad`",
+            ));
         }
         Ok(MotionRow {
             t,

@@ -16,14 +16,16 @@ use crate::serve::store::{EchoRow, WriteOp};
 pub const MAX_BATCH: usize = 10_000;
 /// PHY rates of 802.11b, Mb/s (thesis Table 1.1).
 pub const RATES_MBPS: [f64; 4] = [1.0, 2.0, 5.5, 11.0];
-/// Plausible cycles: from this far below the smallest ref0 …
+/// Plausible cycles: from this far below the echo's rate's ref0 …
 pub const CYCLES_BELOW_REF0: f64 = 5_000.0;
-/// … to this far above the largest (≈ 10 km of range at 1.70 m per cycle).
+/// … to this far above it (≈ 10 km of range at 1.70 m per cycle). Raw echoes are stored as
+/// measured, the thesis's kilometre outliers included; the echo pipeline rejects them.
 pub const CYCLES_ABOVE_REF0: f64 = 6_000.0;
 
 /// `{"anchor": "A1", "measurements": [{"device", "t", "rate_mbps", "cycles"}]}` →
-/// `200 {"stored": n}`; any bad element → 4xx `{error, field, index}` and nothing stored.
-#[utoipa::path(post, path = "/api/v1/measurements", responses((status = 200, description = "{\"stored\": n}"), (status = 400), (status = 401), (status = 403), (status = 413)))]
+/// `200 {"stored": n, "joined": k}` (k of them joined an open ranging cycle of their
+/// device); any bad element → 4xx `{error, field, index}` and nothing stored.
+#[utoipa::path(post, path = "/api/v1/measurements", responses((status = 200, description = "{\"stored\": n, \"joined\": k}"), (status = 400), (status = 401), (status = 403), (status = 413)))]
 pub async fn upload(
     State(s): State<Shared>,
     headers: HeaderMap,
@@ -61,15 +63,6 @@ pub async fn upload(
             format!("at most {MAX_BATCH} echoes per batch, got {}", list.len()),
         ));
     }
-    let ref0s: Vec<f64> = site
-        .tof
-        .ref0_cycles
-        .values()
-        .copied()
-        .filter(|v| v.is_finite())
-        .collect();
-    let lo = ref0s.iter().copied().fold(f64::INFINITY, f64::min) - CYCLES_BELOW_REF0;
-    let hi = ref0s.iter().copied().fold(f64::NEG_INFINITY, f64::max) + CYCLES_ABOVE_REF0;
     let now = s.clock.now();
     let mut rows = Vec::with_capacity(list.len());
     {
@@ -99,11 +92,21 @@ pub async fn upload(
                     format!("rate {rate} Mb/s is not one of 1, 2, 5.5, 11"),
                 ));
             }
+            let Some(ref0) = site.tof.ref0_for(rate).filter(|r| r.is_finite()) else {
+                return Err(it.err(
+                    "rate_mbps",
+                    format!("the site has no ref0 for {rate} Mb/s (tof.ref0_cycles)"),
+                ));
+            };
             let cycles = it.num("cycles")?;
+            let (lo, hi) = (ref0 - CYCLES_BELOW_REF0, ref0 + CYCLES_ABOVE_REF0);
             if !(lo..=hi).contains(&cycles) {
                 return Err(it.err(
                     "cycles",
-                    format!("{cycles} cycles is outside the plausible {lo}..{hi}"),
+                    format!(
+                        "{cycles} cycles is outside the plausible {lo}..{hi} for {rate} Mb/s \
+                         (ref0 {ref0} − {CYCLES_BELOW_REF0} to + {CYCLES_ABOVE_REF0})"
+                    ),
                 ));
             }
             rows.push(EchoRow {
@@ -135,6 +138,7 @@ pub async fn upload(
             })
             .collect::<Vec<_>>(),
     );
+    let n_joined = joined.iter().filter(|c| c.is_some()).count();
     for (r, c) in rows.iter_mut().zip(joined) {
         r.cycle = c;
     }
@@ -147,5 +151,5 @@ pub async fn upload(
     s.metrics
         .echoes_ingested
         .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
-    Ok(Json(json!({"stored": n})))
+    Ok(Json(json!({"stored": n, "joined": n_joined})))
 }

@@ -6,9 +6,11 @@ use axum::response::IntoResponse;
 use axum::Json;
 use tofu_core::site::Site;
 
+use super::anchors::{valid_id, MAX_COORD_M};
 use super::{authenticate, ApiError, ApiResult, JsonBody};
 use crate::serve::app::Shared;
 use crate::serve::auth::Principal;
+use crate::serve::store::WriteOp;
 
 /// The site: anchors, frame, floor plan, calibration (the site file format).
 #[utoipa::path(get, path = "/api/v1/site", responses((status = 200, description = "The site file (JSON)")))]
@@ -16,7 +18,9 @@ pub async fn get_site(State(s): State<Shared>) -> impl IntoResponse {
     Json(serde_json::to_value(s.site()).unwrap_or_default())
 }
 
-/// Replaces the site (admin).
+/// Replaces the site (admin). It is stored: the server starts with it from then on (and says
+/// so), instead of the configured site file; registered anchors it no longer has lose their
+/// tokens.
 #[utoipa::path(put, path = "/api/v1/site", responses((status = 200), (status = 400), (status = 401), (status = 403)))]
 pub async fn put_site(
     State(s): State<Shared>,
@@ -30,6 +34,42 @@ pub async fn put_site(
         .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("not a site file: {e}")))?;
     site.validate()
         .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, e.to_string()))?;
+    for (i, a) in site.anchors.iter().enumerate() {
+        if !valid_id(&a.id) {
+            return Err(ApiError::field(
+                format!("anchors[{i}].id"),
+                "an anchor id must be 1-64 characters of A-Z a-z 0-9 _ . -",
+            ));
+        }
+        for (name, c) in [("x", a.x), ("y", a.y), ("z", a.z)] {
+            if c.abs() > MAX_COORD_M {
+                return Err(ApiError::field(
+                    format!("anchors[{i}].{name}"),
+                    "coordinate beyond 100 km of the site origin",
+                ));
+            }
+        }
+    }
+    let json = serde_json::to_string(&site)
+        .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("not a site file: {e}")))?;
+    let ids: Vec<String> = site.anchors.iter().map(|a| a.id.clone()).collect();
+    // Stored first: a 200 survives a restart.
+    s.store
+        .write(WriteOp::Site {
+            json,
+            t: s.clock.now(),
+            anchors: ids.clone(),
+        })
+        .await
+        .map_err(ApiError::store)?
+        .map_err(ApiError::store)?;
     *s.site.write().unwrap_or_else(|e| e.into_inner()) = site;
+    // Registered anchors the site no longer has lose their tokens.
+    let mut anchors = s.anchors.write().unwrap_or_else(|e| e.into_inner());
+    for gone in anchors.iter().filter(|a| !ids.contains(a)) {
+        s.tokens.remove(&Principal::Anchor(gone.clone()));
+    }
+    anchors.retain(|a| ids.contains(a));
+    drop(anchors);
     Ok(Json(serde_json::to_value(s.site()).unwrap_or_default()))
 }

@@ -34,11 +34,12 @@ pub async fn stream(
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .values()
-        .cloned()
+        .map(|(_, json)| json.clone())
         .collect();
     let live = BroadcastStream::new(rx).filter_map(|m| async move { m.ok() });
     let all = stream::iter(snapshot)
         .chain(live)
         .map(|data| Ok(Event::default().event("position").data(data)));
+    let all = all.take_until(s.stopping());
     Ok(Sse::new(all).keep_alive(KeepAlive::new().interval(Duration::from_secs(15))))
 }
