@@ -1,8 +1,9 @@
 //! Reading and writing the stable file formats, with errors that name the file.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use tofu_core::{Event, Site};
 
 /// Reads a text file.
@@ -21,13 +22,281 @@ pub fn read_trace(path: &Path) -> Result<Vec<Event>> {
         .with_context(|| format!("in {}", path.display()))
 }
 
-/// Writes a file, creating its parent directory; the file is written whole to a temporary
-/// sibling first and renamed, so a failure never leaves half a file.
+/// Writes a file, creating its parent directory; see [`write_all`].
 pub fn write_text(path: &Path, text: &str) -> Result<()> {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+    write_all(&[(path, text)])
+}
+
+/// Writes several files all or nothing. A regular file (or a new one) is written whole to a
+/// temporary sibling first and renamed over the path once every output is written, so a
+/// failure never leaves half a file, nor one output of a command without the others; a
+/// symbolic link is followed (the file it points at is replaced, the link kept); a FIFO, a
+/// device (`/dev/null`) or an open file (`/dev/stdout`) is written straight to; a directory
+/// is refused before anything is written. Temporary files are removed on any error.
+pub fn write_all(outputs: &[(&Path, &str)]) -> Result<()> {
+    let plans = outputs
+        .iter()
+        .map(|&(path, text)| plan(path).map(|dest| (path, dest, text)))
+        .collect::<Result<Vec<_>>>()?;
+    let mut staged = Staged(Vec::new());
+    for &(path, ref dest, text) in &plans {
+        if let Dest::Replace(target) = dest {
+            staged.0.push((stage(path, target, text)?, target.clone()));
+        }
+    }
+    for &(path, ref dest, text) in &plans {
+        if let Dest::Direct(target) = dest {
+            std::fs::write(target, text)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+    }
+    staged.commit()
+}
+
+/// Where one output goes.
+enum Dest {
+    /// A regular file (or none yet) at this resolved path: written by rename.
+    Replace(PathBuf),
+    /// A FIFO, device, socket or open file (`/dev/stdout`): written in place.
+    Direct(PathBuf),
+}
+
+/// Temporary files written but not yet renamed, with their destinations; dropping them
+/// (on an error) removes the temporary files.
+struct Staged(Vec<(PathBuf, PathBuf)>);
+
+impl Staged {
+    /// Renames every temporary file over its destination.
+    fn commit(mut self) -> Result<()> {
+        while !self.0.is_empty() {
+            let (tmp, dest) = self.0.remove(0);
+            if let Err(e) = std::fs::rename(&tmp, &dest) {
+                let _ = std::fs::remove_file(&tmp);
+                return Err(e).with_context(|| format!("cannot write {}", dest.display()));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Staged {
+    fn drop(&mut self) {
+        for (tmp, _) in &self.0 {
+            let _ = std::fs::remove_file(tmp);
+        }
+    }
+}
+
+/// Most symbolic links followed from one path (Linux's MAXSYMLINKS).
+const MAX_SYMLINKS: usize = 40;
+
+/// Resolves `path` through symbolic links and decides how to write it, with no side effect;
+/// refuses a directory, or a parent that exists and is not a directory.
+fn plan(path: &Path) -> Result<Dest> {
+    let cannot = || format!("cannot write {}", path.display());
+    let mut target = path.to_path_buf();
+    for _ in 0..=MAX_SYMLINKS {
+        let meta = match std::fs::symlink_metadata(&target) {
+            Ok(m) => m,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::NotFound | std::io::ErrorKind::NotADirectory
+                ) =>
+            {
+                check_parent(path, &target)?;
+                return Ok(Dest::Replace(target));
+            }
+            Err(e) => return Err(e).with_context(cannot),
+        };
+        let kind = meta.file_type();
+        if kind.is_symlink() && names_an_open_file(&target) {
+            return Ok(Dest::Direct(path.to_path_buf()));
+        }
+        if kind.is_symlink() {
+            let link = std::fs::read_link(&target).with_context(cannot)?;
+            target = match target.parent() {
+                Some(dir) if link.is_relative() => dir.join(link),
+                _ => link,
+            };
+        } else if kind.is_dir() {
+            bail!("cannot write {}: it is a directory", path.display());
+        } else if kind.is_file() {
+            return Ok(Dest::Replace(target));
+        } else {
+            return Ok(Dest::Direct(target));
+        }
+    }
+    bail!(
+        "cannot write {}: more than {MAX_SYMLINKS} symbolic links",
+        path.display()
+    )
+}
+
+/// True for a link in `/proc` (`/dev/stdout` → `/proc/self/fd/1`): it names an open file
+/// (a pipe, a terminal, the file the shell redirected to), which is written in place.
+fn names_an_open_file(link: &Path) -> bool {
+    link.parent()
+        .and_then(|d| std::fs::canonicalize(d).ok())
+        .is_some_and(|d| d.starts_with("/proc"))
+}
+
+/// Checks that the nearest existing ancestor of `target` (the resolved `path`) is a
+/// directory, so its missing parents can be created.
+fn check_parent(path: &Path, target: &Path) -> Result<()> {
+    for dir in target.ancestors().skip(1) {
+        if dir.as_os_str().is_empty() {
+            return Ok(());
+        }
+        if let Ok(meta) = std::fs::metadata(dir) {
+            if !meta.is_dir() {
+                bail!(
+                    "cannot write {}: {} is not a directory",
+                    path.display(),
+                    dir.display()
+                );
+            }
+            return Ok(());
+        }
+    }
+    Ok(())
+}
+
+/// Temporary files made by this process so far (with the pid, a name no other run shares).
+static TMP_COUNT: AtomicU64 = AtomicU64::new(0);
+
+/// Writes `text` to a new temporary sibling of `target` (creating its parent directory)
+/// with the permissions of the file it will replace; removes it again on an error.
+fn stage(path: &Path, target: &Path, text: &str) -> Result<PathBuf> {
+    let dir = target.parent().filter(|d| !d.as_os_str().is_empty());
+    if let Some(dir) = dir {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let tmp = path.with_extension("tmp~");
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+    let name = target
+        .file_name()
+        .with_context(|| format!("cannot write {}: the path names no file", path.display()))?;
+    let mut tmp_name = name.to_os_string();
+    tmp_name.push(format!(
+        ".{}.{}.tmp~",
+        std::process::id(),
+        TMP_COUNT.fetch_add(1, Ordering::Relaxed)
+    ));
+    let tmp = dir.map_or_else(|| PathBuf::from(&tmp_name), |d| d.join(&tmp_name));
+    let written = std::fs::write(&tmp, text).and_then(|()| match std::fs::metadata(target) {
+        Ok(old) => std::fs::set_permissions(&tmp, old.permissions()),
+        Err(_) => Ok(()),
+    });
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e).with_context(|| format!("cannot write {}", tmp.display()));
+    }
+    Ok(tmp)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The names in `dir`, sorted.
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn replaces_a_regular_file_and_creates_parents() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("a/b/x.csv");
+        write_text(&p, "one").unwrap();
+        write_text(&p, "two").unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "two");
+        assert_eq!(names(&d.path().join("a/b")), ["x.csv"]);
+    }
+
+    #[test]
+    fn a_directory_is_refused_and_leaves_nothing() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("adir");
+        std::fs::create_dir(&p).unwrap();
+        let e = format!("{:#}", write_text(&p, "x").unwrap_err());
+        assert!(e.contains("is a directory"), "{e}");
+        assert_eq!(names(d.path()), ["adir"]);
+        assert!(names(&p).is_empty());
+    }
+
+    #[test]
+    fn a_symlink_is_followed_and_kept() {
+        let d = tempfile::tempdir().unwrap();
+        let target = d.path().join("real.csv");
+        std::fs::write(&target, "old").unwrap();
+        let link = d.path().join("link.csv");
+        std::os::unix::fs::symlink("real.csv", &link).unwrap();
+        write_text(&link, "new").unwrap();
+        assert!(std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        assert_eq!(std::fs::read_to_string(&target).unwrap(), "new");
+        assert_eq!(names(d.path()), ["link.csv", "real.csv"]);
+    }
+
+    #[test]
+    fn a_fifo_is_written_in_place() {
+        use std::os::unix::fs::FileTypeExt;
+        let d = tempfile::tempdir().unwrap();
+        let fifo = d.path().join("f");
+        let ok = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(ok.success());
+        let reader = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
+        };
+        write_text(&fifo, "through the pipe").unwrap();
+        assert!(std::fs::symlink_metadata(&fifo)
+            .unwrap()
+            .file_type()
+            .is_fifo());
+        assert_eq!(reader.join().unwrap(), "through the pipe");
+        assert_eq!(names(d.path()), ["f"]);
+    }
+
+    #[test]
+    fn an_open_file_in_proc_is_written_in_place() {
+        use std::os::fd::AsRawFd;
+        let d = tempfile::tempdir().unwrap();
+        let real = d.path().join("out.txt");
+        let open = std::fs::File::create(&real).unwrap();
+        // What `/dev/stdout` resolves to when the shell redirects to out.txt.
+        let fd = PathBuf::from(format!("/proc/self/fd/{}", open.as_raw_fd()));
+        write_text(&fd, "in place").unwrap();
+        assert_eq!(std::fs::read_to_string(&real).unwrap(), "in place");
+        assert_eq!(names(d.path()), ["out.txt"]);
+    }
+
+    #[test]
+    fn outputs_are_all_or_nothing_and_temp_names_differ() {
+        let d = tempfile::tempdir().unwrap();
+        let blocker = d.path().join("afile");
+        std::fs::write(&blocker, "").unwrap();
+        let good = d.path().join("x.csv");
+        let bad = blocker.join("x.json");
+        let e = format!(
+            "{:#}",
+            write_all(&[(&good, "csv"), (&bad, "json")]).unwrap_err()
+        );
+        assert!(e.contains("is not a directory"), "{e}");
+        assert_eq!(names(d.path()), ["afile"]);
+        // x.csv and x.json used to share the temporary name x.tmp~.
+        let json = d.path().join("x.json");
+        let a = stage(&good, &good, "a").unwrap();
+        let b = stage(&json, &json, "b").unwrap();
+        assert_ne!(a, b);
+    }
 }

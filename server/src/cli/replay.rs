@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
 
-use super::files::{read_site, read_trace, write_text};
+use super::files::{read_site, read_trace, write_all};
 
 /// `tofu replay --site SITE.json --trace TRACE.jsonl --mode MODE ...`
 #[derive(Debug, Args)]
@@ -70,13 +70,17 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     let out = replay(&events, &site, &opts)?;
     let csv = tofu_core::replay::track_csv(&out.rows);
     let summary = tofu_core::replay::summary_json(&out.summary);
-    match &a.out {
-        Some(p) => write_text(p, &csv)?,
-        None => print!("{csv}"),
+    // Both files or neither: a failed summary must not leave a fresh track beside it.
+    let files: Vec<(&std::path::Path, &str)> = [(&a.out, &csv), (&a.summary, &summary)]
+        .into_iter()
+        .filter_map(|(p, text)| p.as_deref().map(|p| (p, text.as_str())))
+        .collect();
+    write_all(&files)?;
+    if a.out.is_none() {
+        print!("{csv}");
     }
-    match &a.summary {
-        Some(p) => write_text(p, &summary)?,
-        None => eprintln!("{summary}"),
+    if a.summary.is_none() {
+        eprintln!("{summary}");
     }
     Ok(())
 }

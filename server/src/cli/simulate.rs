@@ -11,7 +11,7 @@ use tofu_core::sim::{
     PHONE_BOUND_MAX_STEPS,
 };
 
-use super::files::write_text;
+use super::files::write_all;
 
 /// `tofu simulate --seed N [--scenario NAME] [--gps] --site-out SITE.json --out TRACE.jsonl`
 #[derive(Debug, Args)]
@@ -186,8 +186,9 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         bail!("--site-out and --out are required (or --runs N for a Monte Carlo)");
     };
     let sim = simulate(a.seed, a.scenario, &opts);
-    write_text(site_out, &(sim.site.to_json() + "\n"))?;
-    write_text(out, &sim.trace_jsonl())?;
+    // The site and the trace together or neither.
+    let site_json = sim.site.to_json() + "\n";
+    write_all(&[(site_out, &site_json), (out, &sim.trace_jsonl())])?;
     let bound = pcrb(&sim, opts.cycle_s);
     let s = summary_json(&sim, &bound);
     if a.json {
