@@ -50,6 +50,29 @@ pub enum CoreError {
         /// What is wrong with it.
         message: String,
     },
+    /// A TRACK.csv line that could not be read (a missing column, a value that is not a
+    /// finite number, a row that goes back in time).
+    #[error("track line {line}: {message}")]
+    TrackLine {
+        /// 1-based line number in the track file.
+        line: usize,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// Track rows out of time order: scoring takes the latest row at or before each truth
+    /// position, so rows must be sorted by `t`.
+    #[error("track row {row} (0-based) at t = {t_s} s goes back in time from {prev_t_s} s: sort the rows by time")]
+    UnsortedTrack {
+        /// Index of the row that goes back in time.
+        row: usize,
+        /// Its time, s.
+        t_s: f64,
+        /// Time of the row before it, s.
+        prev_t_s: f64,
+    },
+    /// A track and a trace that give no error to score; the message says why.
+    #[error("nothing to score: {0}")]
+    NothingToScore(String),
     /// Not enough data to do what was asked (e.g. fit a gait profile from no steps).
     #[error("not enough data: {0}")]
     NotEnoughData(String),

@@ -92,18 +92,24 @@ impl Pooled {
         self.cycles_available += s.cycles_available;
     }
 
-    /// Pooled mean error, m.
+    /// Pooled mean error, m; NaN when nothing was scored (not 0: no error is not a perfect
+    /// track).
     pub fn mean_m(&self) -> f64 {
-        self.errors_m.iter().sum::<f64>() / self.errors_m.len().max(1) as f64
+        if self.errors_m.is_empty() {
+            return f64::NAN;
+        }
+        self.errors_m.iter().sum::<f64>() / self.errors_m.len() as f64
     }
 
-    /// Pooled RMSE, m.
+    /// Pooled RMSE, m; NaN when nothing was scored.
     pub fn rmse_m(&self) -> f64 {
-        (self.errors_m.iter().map(|e| e * e).sum::<f64>() / self.errors_m.len().max(1) as f64)
-            .sqrt()
+        if self.errors_m.is_empty() {
+            return f64::NAN;
+        }
+        (self.errors_m.iter().map(|e| e * e).sum::<f64>() / self.errors_m.len() as f64).sqrt()
     }
 
-    /// Pooled percentile (0–100) of the errors, m.
+    /// Pooled percentile (0–100) of the errors, m; NaN when nothing was scored.
     pub fn percentile_m(&self, pct: f64) -> f64 {
         let mut s = self.errors_m.clone();
         s.sort_by(f64::total_cmp);
@@ -182,7 +188,8 @@ pub fn interpolate_truth(truth: &[(f64, f64, f64)], t: f64) -> Option<(f64, f64)
     Some((a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2)))
 }
 
-/// Scores `rows` against the truth in `events`.
+/// Scores `rows` (in time order) against the truth in `events`; with nothing scored
+/// (`scored == 0`) the error statistics are NaN. [`evaluate_checked`] says why instead.
 pub fn evaluate(events: &[Event], rows: &[TrackRow]) -> Evaluation {
     let truth = truth_positions(events);
     let mut ev = Evaluation::default();
@@ -200,7 +207,15 @@ pub fn evaluate(events: &[Event], rows: &[TrackRow]) -> Evaluation {
             .push(((r.x - x).powi(2) + (r.y - y).powi(2)).sqrt());
     }
     ev.scored = ev.errors_m.len();
-    if ev.scored > 0 {
+    if ev.scored == 0 {
+        ev.mean_m = f64::NAN;
+        ev.median_m = f64::NAN;
+        ev.p75_m = f64::NAN;
+        ev.p90_m = f64::NAN;
+        ev.rmse_m = f64::NAN;
+        ev.max_m = f64::NAN;
+        ev.end_m = f64::NAN;
+    } else {
         let mut s = ev.errors_m.clone();
         s.sort_by(f64::total_cmp);
         let n = s.len() as f64;
@@ -251,6 +266,41 @@ pub fn evaluate(events: &[Event], rows: &[TrackRow]) -> Evaluation {
     ev
 }
 
+/// The first row of `rows` that goes back in time, as an error.
+pub fn check_time_order(rows: &[TrackRow]) -> Result<(), CoreError> {
+    match rows.windows(2).position(|w| w[1].t < w[0].t) {
+        Some(i) => Err(CoreError::UnsortedTrack {
+            row: i + 1,
+            t_s: rows[i + 1].t,
+            prev_t_s: rows[i].t,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// [`evaluate`], but an error for rows out of time order and for a track that scores
+/// nothing (no truth, no rows, or no row at or before any truth position), with the reason.
+pub fn evaluate_checked(events: &[Event], rows: &[TrackRow]) -> Result<Evaluation, CoreError> {
+    check_time_order(rows)?;
+    let ev = evaluate(events, rows);
+    if ev.scored > 0 {
+        return Ok(ev);
+    }
+    let truth = truth_positions(events);
+    let why = match (truth.first(), truth.last(), rows.first()) {
+        (None, _, _) | (_, None, _) => "the trace has no truth positions".to_string(),
+        (_, _, None) => "the track has no rows (a `fused` or `tof` replay of a trace without \
+                         ranging gives none)"
+            .to_string(),
+        (Some(first), Some(last), Some(r)) => format!(
+            "every truth position (t {} ..= {} s) comes before the track's first row \
+             (t {} s): the track and the trace do not overlap in time",
+            first.0, last.0, r.t
+        ),
+    };
+    Err(CoreError::NothingToScore(why))
+}
+
 impl Evaluation {
     /// The `--json` object (DESIGN.md keys, then extensions).
     pub fn to_json(&self) -> serde_json::Value {
@@ -298,13 +348,12 @@ impl Evaluation {
     }
 }
 
-/// Parses TRACK.csv (header `t,x,y,cov_xx,cov_xy,cov_yy,source,steps`, more columns allowed).
+/// Parses TRACK.csv (header `t,x,y,cov_xx,cov_xy,cov_yy,source,steps`, more columns allowed;
+/// rows in time order).
 pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
     let mut lines = text.lines().enumerate();
-    let bad = |line: usize, m: String| CoreError::BadOption {
-        option: format!("track line {line}"),
-        message: m,
-    };
+    let bad = |line: usize, message: String| CoreError::TrackLine { line, message };
+    let mut prev: Option<(usize, f64)> = None;
     let (_, header) = lines
         .next()
         .ok_or_else(|| bad(1, "empty track file".into()))?;
@@ -350,8 +399,16 @@ pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
             _ => Source::Step,
         };
         let steps = get(isteps, "steps")?;
+        let t = get(it, "t")?;
+        if let Some((prev_line, prev_t)) = prev.filter(|p| t < p.1) {
+            return Err(bad(
+                line_no,
+                format!("`t` goes back in time: {t} s after {prev_t} s on line {prev_line} (rows must be in time order)"),
+            ));
+        }
+        prev = Some((line_no, t));
         rows.push(TrackRow {
-            t: get(it, "t")?,
+            t,
             x: get(ix, "x")?,
             y: get(iy, "y")?,
             cov_xx: get(ixx, "cov_xx")?,
@@ -434,6 +491,71 @@ mod tests {
         let ev = evaluate(&events, &rows);
         assert_eq!(ev.coverage_rows, 2);
         assert_eq!(ev.coverage_2sigma, Some(0.5));
+    }
+
+    #[test]
+    fn nothing_scored_is_not_a_perfect_score() {
+        let truth = |t: f64| Event {
+            t,
+            kind: EventKind::TruthPosition { x: 0.0, y: 0.0 },
+        };
+        let events = vec![truth(0.0), truth(1.0)];
+        // A track that starts after the truth ends (time-shifted).
+        let late = vec![row(5.0, 0.0, 0.0, 0)];
+        let ev = evaluate(&events, &late);
+        assert_eq!(ev.scored, 0);
+        assert!(ev.mean_m.is_nan() && ev.rmse_m.is_nan() && ev.max_m.is_nan());
+        assert_eq!(ev.to_json()["mean_m"], serde_json::Value::Null);
+        let why = |rows: &[TrackRow], events: &[Event]| {
+            evaluate_checked(events, rows).unwrap_err().to_string()
+        };
+        assert!(why(&late, &events).contains("do not overlap in time"));
+        assert!(why(&[], &events).contains("no rows"));
+        assert!(why(&late, &[]).contains("no truth positions"));
+        assert_eq!(
+            evaluate_checked(&events, &[row(0.5, 3.0, 4.0, 0)])
+                .unwrap()
+                .scored,
+            1
+        );
+        let mut pooled = Pooled::new("none");
+        pooled.add(ev, &Summary::default());
+        assert!(pooled.mean_m().is_nan() && pooled.rmse_m().is_nan());
+    }
+
+    #[test]
+    fn rows_out_of_time_order_are_refused() {
+        let text = "t,x,y,cov_xx,cov_xy,cov_yy,source,steps\n\
+                    1,0,0,1,0,1,step,0\n\
+                    2,0,0,1,0,1,step,0\n\
+                    1.5,0,0,1,0,1,step,0\n";
+        let e = parse_track_csv(text).unwrap_err().to_string();
+        assert!(e.starts_with("track line 4: `t` goes back in time"), "{e}");
+        assert!(e.contains("line 3"), "{e}");
+        let rows = vec![row(2.0, 0.0, 0.0, 0), row(1.0, 0.0, 0.0, 0)];
+        let events = vec![Event {
+            t: 1.5,
+            kind: EventKind::TruthPosition { x: 0.0, y: 0.0 },
+        }];
+        assert!(matches!(
+            evaluate_checked(&events, &rows),
+            Err(CoreError::UnsortedTrack { row: 1, .. })
+        ));
+        // Equal times (a fix and a step at one instant) are in order.
+        assert!(check_time_order(&[row(1.0, 0.0, 0.0, 0), row(1.0, 1.0, 0.0, 0)]).is_ok());
+    }
+
+    #[test]
+    fn track_errors_name_the_line_not_an_option() {
+        let e = parse_track_csv(
+            "t,x,y,cov_xx,cov_xy,cov_yy,source,steps\n1,2,3,1,0,1,step,0\ninf,2,3,1,0,1,step,0\n",
+        )
+        .unwrap_err();
+        assert!(
+            matches!(&e, CoreError::TrackLine { line: 3, message } if message == "`t` is not finite"),
+            "{e:?}"
+        );
+        assert_eq!(e.to_string(), "track line 3: `t` is not finite");
     }
 
     #[test]

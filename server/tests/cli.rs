@@ -106,3 +106,112 @@ fn a_directory_as_output_is_refused() {
     assert_eq!(names(&p), before);
     assert!(names(&p.join("adir")).is_empty());
 }
+
+#[test]
+fn evaluate_refuses_a_track_that_scores_nothing() {
+    let (_d, p) = fixture();
+    let mut args = REPLAY.to_vec();
+    args.extend([
+        "--mode",
+        "tof",
+        "--out",
+        "track.csv",
+        "--summary",
+        "sum.json",
+    ]);
+    succeeds(&p, &args);
+    let track = std::fs::read_to_string(p.join("track.csv")).unwrap();
+    let header = track.lines().next().unwrap();
+    std::fs::write(p.join("empty.csv"), format!("{header}\n")).unwrap();
+    // Every row 1000 s later: after the last truth position.
+    let shifted: Vec<String> = track
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let (t, rest) = l.split_once(',').unwrap();
+            format!("{},{rest}", t.parse::<f64>().unwrap() + 1000.0)
+        })
+        .collect();
+    std::fs::write(
+        p.join("late.csv"),
+        format!("{header}\n{}\n", shifted.join("\n")),
+    )
+    .unwrap();
+    let eval = |track: &str| {
+        fails(
+            &p,
+            &["evaluate", "--trace", "t.jsonl", "--track", track, "--json"],
+        )
+    };
+    let e = eval("empty.csv");
+    assert!(
+        e.contains("nothing to score") && e.contains("no rows"),
+        "{e}"
+    );
+    let e = eval("late.csv");
+    assert!(e.contains("do not overlap in time"), "{e}");
+    // The real track still scores.
+    let ok = succeeds(
+        &p,
+        &["evaluate", "--trace", "t.jsonl", "--track", "track.csv"],
+    );
+    assert!(ok.starts_with("scored "), "{ok}");
+}
+
+#[test]
+fn evaluate_names_the_file_and_line_of_a_bad_track() {
+    let (_d, p) = fixture();
+    let header = "t,x,y,cov_xx,cov_xy,cov_yy,source,steps";
+    std::fs::write(
+        p.join("back.csv"),
+        format!("{header}\n1,0,0,1,0,1,step,0\n3,0,0,1,0,1,step,0\n2,0,0,1,0,1,step,0\n"),
+    )
+    .unwrap();
+    std::fs::write(
+        p.join("inf.csv"),
+        format!("{header}\n1,0,0,1,0,1,step,0\ninf,0,0,1,0,1,step,0\n"),
+    )
+    .unwrap();
+    let eval = |track: &str| fails(&p, &["evaluate", "--trace", "t.jsonl", "--track", track]);
+    let e = eval("back.csv");
+    assert!(e.contains("back.csv line 4: `t` goes back in time"), "{e}");
+    let e = eval("inf.csv");
+    assert!(e.contains("inf.csv line 3: `t` is not finite"), "{e}");
+    assert!(!e.contains("option"), "{e}");
+}
+
+#[test]
+fn aggregate_tables_show_n_a_for_nothing_scored() {
+    let (_d, p) = fixture();
+    let out = succeeds(
+        &p,
+        &[
+            "sweep",
+            "--site",
+            "s.json",
+            "--trace",
+            "t.jsonl",
+            "--cycle-s",
+            "1e300",
+            "--thresholds",
+            "1",
+            "--every-kth",
+            "1",
+        ],
+    );
+    let tof = out.lines().find(|l| l.starts_with("tof")).unwrap();
+    assert!(tof.ends_with("n/a"), "{out}");
+    assert!(!out.contains("0.000"), "{out}");
+    let out = succeeds(
+        &p,
+        &["simulate", "--runs", "1", "--duration-s", "0.5", "--json"],
+    );
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for m in v["modes"].as_array().unwrap() {
+        if m["scored"] == 0 {
+            assert!(m["mean_m"].is_null() && m["rmse_m"].is_null(), "{m}");
+        }
+    }
+    let text = succeeds(&p, &["simulate", "--runs", "1", "--duration-s", "0.5"]);
+    assert!(!text.contains("NaN") && text.contains("n/a"), "{text}");
+}

@@ -2,11 +2,11 @@
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
-use tofu_core::evaluate::{evaluate, parse_track_csv, Evaluation};
+use tofu_core::evaluate::{evaluate_checked, Evaluation};
 
-use super::files::{read_text, read_trace, write_text};
+use super::files::{read_trace, read_track, write_text};
 use crate::plot::{ecdf_points, line_plot, Series};
 
 /// `tofu evaluate --trace TRACE.jsonl --track TRACK.csv [--json] [--ecdf-png PATH]`
@@ -65,8 +65,14 @@ pub fn table(e: &Evaluation) -> String {
 /// Runs `tofu evaluate`.
 pub fn run(a: EvaluateArgs) -> Result<()> {
     let events = read_trace(&a.trace)?;
-    let rows = parse_track_csv(&read_text(&a.track)?)?;
-    let e = evaluate(&events, &rows);
+    let rows = read_track(&a.track)?;
+    let e = evaluate_checked(&events, &rows).with_context(|| {
+        format!(
+            "scoring {} against {}",
+            a.track.display(),
+            a.trace.display()
+        )
+    })?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&e.to_json())?);
     } else {

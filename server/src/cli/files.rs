@@ -3,8 +3,9 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use anyhow::{bail, Context, Result};
-use tofu_core::{Event, Site};
+use anyhow::{anyhow, bail, Context, Result};
+use tofu_core::tracker::TrackRow;
+use tofu_core::{CoreError, Event, Site};
 
 /// Reads a text file.
 pub fn read_text(path: &Path) -> Result<String> {
@@ -20,6 +21,16 @@ pub fn read_site(path: &Path) -> Result<Site> {
 pub fn read_trace(path: &Path) -> Result<Vec<Event>> {
     tofu_core::trace::parse_trace(&read_text(path)?)
         .with_context(|| format!("in {}", path.display()))
+}
+
+/// Reads a track file (TRACK.csv); an error names the file and line.
+pub fn read_track(path: &Path) -> Result<Vec<TrackRow>> {
+    tofu_core::evaluate::parse_track_csv(&read_text(path)?).map_err(|e| match e {
+        CoreError::TrackLine { line, message } => {
+            anyhow!("{} line {line}: {message}", path.display())
+        }
+        e => anyhow::Error::new(e).context(format!("in {}", path.display())),
+    })
 }
 
 /// Writes a file, creating its parent directory; see [`write_all`].

@@ -148,6 +148,21 @@ fn fmt_m(v: Option<f64>) -> String {
     )
 }
 
+/// A table cell with `decimals`, or "n/a" for a figure that could not be computed (a mode
+/// that scored nothing: NaN, not a perfect 0).
+pub fn cell(v: f64, decimals: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.decimals$}")
+    } else {
+        "n/a".to_string()
+    }
+}
+
+/// A JSON figure: None (null) for one that could not be computed.
+pub fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
 impl McReport {
     /// The result named `name`.
     pub fn get(&self, name: &str) -> Option<&McResult> {
@@ -171,19 +186,18 @@ impl McReport {
         );
         for r in &self.results {
             s.push_str(&format!(
-                "{:<20} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>6.2} {:>9.2} {:>15.2} {:>8} {:>9.1} % {:>7.1} %\n",
+                "{:<20} {:>7} {:>7} {:>7} {:>7} {:>6} {:>9} {:>15} {:>8} {:>9.1} % {:>7} %\n",
                 r.name,
-                r.mean_m(),
-                r.percentile_m(50.0),
-                r.percentile_m(90.0),
-                r.rmse_m(),
-                r.mean_m() / tof,
-                r.rmse_m() / self.pcrb_m,
-                r.rmse_m() / self.pcrb_gait_unknown_m,
-                self.pcrb_phone_m
-                    .map_or("n/a".to_string(), |b| format!("{:.2}", r.rmse_m() / b)),
+                cell(r.mean_m(), 3),
+                cell(r.percentile_m(50.0), 3),
+                cell(r.percentile_m(90.0), 3),
+                cell(r.rmse_m(), 3),
+                cell(r.mean_m() / tof, 2),
+                cell(r.rmse_m() / self.pcrb_m, 2),
+                cell(r.rmse_m() / self.pcrb_gait_unknown_m, 2),
+                cell(self.pcrb_phone_m.map_or(f64::NAN, |b| r.rmse_m() / b), 2),
                 100.0 * r.cycle_fraction(),
-                100.0 * r.coverage_2sigma()
+                cell(100.0 * r.coverage_2sigma(), 1)
             ));
         }
         s
@@ -201,16 +215,16 @@ impl McReport {
             "pcrb_phone_rmse_m": self.pcrb_phone_m,
             "modes": self.results.iter().map(|r| serde_json::json!({
                 "name": r.name,
-                "mean_m": r.mean_m(),
-                "median_m": r.percentile_m(50.0),
-                "p90_m": r.percentile_m(90.0),
-                "rmse_m": r.rmse_m(),
-                "ratio_to_tof": r.mean_m() / tof,
-                "rmse_over_pcrb": r.rmse_m() / self.pcrb_m,
-                "rmse_over_pcrb_gait_unknown": r.rmse_m() / self.pcrb_gait_unknown_m,
-                "rmse_over_pcrb_phone": self.pcrb_phone_m.map(|b| r.rmse_m() / b),
+                "mean_m": finite(r.mean_m()),
+                "median_m": finite(r.percentile_m(50.0)),
+                "p90_m": finite(r.percentile_m(90.0)),
+                "rmse_m": finite(r.rmse_m()),
+                "ratio_to_tof": finite(r.mean_m() / tof),
+                "rmse_over_pcrb": finite(r.rmse_m() / self.pcrb_m),
+                "rmse_over_pcrb_gait_unknown": finite(r.rmse_m() / self.pcrb_gait_unknown_m),
+                "rmse_over_pcrb_phone": self.pcrb_phone_m.and_then(|b| finite(r.rmse_m() / b)),
                 "cycle_fraction": r.cycle_fraction(),
-                "coverage_2sigma": Some(r.coverage_2sigma()).filter(|c| c.is_finite()),
+                "coverage_2sigma": finite(r.coverage_2sigma()),
                 "scored": r.errors_m.len(),
             })).collect::<Vec<_>>(),
         })

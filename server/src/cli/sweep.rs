@@ -11,6 +11,7 @@ use tofu_core::evaluate::evaluate;
 use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
 
 use super::files::{read_site, read_trace};
+use super::monte_carlo::{cell, finite};
 use crate::plot::{line_plot, Series};
 
 /// `tofu sweep --site SITE.json --trace TRACE.jsonl [--thresholds 0.5,1,2,4] [--png PATH]`
@@ -68,6 +69,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
         network_delay_s: a.network_delay_s,
         ..Default::default()
     };
+    // (fraction of cycles used, mean error in m; NaN when the replay scored nothing)
     let point = |opts: &ReplayOptions| -> Result<(f64, f64)> {
         let out = replay(&events, &site, opts)?;
         let e = evaluate(&events, &out.rows);
@@ -102,27 +104,41 @@ pub fn run(a: SweepArgs) -> Result<()> {
     }
     if a.json {
         let v = serde_json::json!({
-            "tof": {"cycle_fraction": tof.0, "mean_m": tof.1},
-            "ondemand": ondemand.iter().map(|(t, (f, m))| serde_json::json!({"threshold_m": t, "cycle_fraction": f, "mean_m": m})).collect::<Vec<_>>(),
-            "fused_every_kth": kth.iter().map(|(k, (f, m))| serde_json::json!({"k": k, "cycle_fraction": f, "mean_m": m})).collect::<Vec<_>>(),
+            "tof": {"cycle_fraction": tof.0, "mean_m": finite(tof.1)},
+            "ondemand": ondemand.iter().map(|(t, (f, m))| serde_json::json!({"threshold_m": t, "cycle_fraction": f, "mean_m": finite(*m)})).collect::<Vec<_>>(),
+            "fused_every_kth": kth.iter().map(|(k, (f, m))| serde_json::json!({"k": k, "cycle_fraction": f, "mean_m": finite(*m)})).collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("mode        setting      cycles used  mean error (m)");
         println!(
-            "tof         every cycle  {:>9.1} %  {:.3}",
+            "tof         every cycle  {:>9.1} %  {}",
             100.0 * tof.0,
-            tof.1
+            cell(tof.1, 3)
         );
         for (t, (f, m)) in &ondemand {
-            println!("ondemand    {t:<5} m      {:>9.1} %  {m:.3}", 100.0 * f);
+            println!(
+                "ondemand    {t:<5} m      {:>9.1} %  {}",
+                100.0 * f,
+                cell(*m, 3)
+            );
         }
         for (k, (f, m)) in &kth {
-            println!("fused       every {k:<3}    {:>9.1} %  {m:.3}", 100.0 * f);
+            println!(
+                "fused       every {k:<3}    {:>9.1} %  {}",
+                100.0 * f,
+                cell(*m, 3)
+            );
         }
     }
     if let Some(p) = &a.png {
-        let pct = |v: &[(f64, f64)]| v.iter().map(|(f, m)| (100.0 * f, *m)).collect::<Vec<_>>();
+        // Settings that scored nothing have no point on the curve.
+        let pct = |v: &[(f64, f64)]| {
+            v.iter()
+                .filter(|(_, m)| m.is_finite())
+                .map(|(f, m)| (100.0 * f, *m))
+                .collect::<Vec<_>>()
+        };
         let od: Vec<(f64, f64)> = ondemand.iter().map(|(_, p)| *p).collect();
         let kt: Vec<(f64, f64)> = kth.iter().map(|(_, p)| *p).collect();
         let mut od_sorted = pct(&od);
@@ -145,7 +161,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
                 },
                 Series {
                     label: "tof only",
-                    points: vec![(0.0, tof.1), (100.0, tof.1)],
+                    points: pct(&[(0.0, tof.1), (1.0, tof.1)]),
                 },
             ],
         )?;
