@@ -215,3 +215,62 @@ fn aggregate_tables_show_n_a_for_nothing_scored() {
     let text = succeeds(&p, &["simulate", "--runs", "1", "--duration-s", "0.5"]);
     assert!(!text.contains("NaN") && text.contains("n/a"), "{text}");
 }
+
+#[test]
+fn bad_numbers_are_refused_with_the_flag() {
+    let (_d, p) = fixture();
+    for cal in ["tof", "range-bias"] {
+        for h in ["NaN", "inf", "-1", "120"] {
+            let e = fails(
+                &p,
+                &[
+                    "calibrate",
+                    cal,
+                    "--site",
+                    "s.json",
+                    "t.jsonl",
+                    "--out",
+                    "cal.json",
+                    &format!("--device-height-m={h}"),
+                ],
+            );
+            assert!(e.contains("--device-height-m"), "{cal} {h}: {e}");
+            assert!(!p.join("cal.json").exists());
+        }
+    }
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "tof", "--cycle-s", "1e-300"]);
+    let e = fails(&p, &args);
+    assert!(e.contains("cycle_s") && e.contains("0.01"), "{e}");
+    let e = fails(
+        &p,
+        &["simulate", "--seed", "18446744073709551615", "--runs", "2"],
+    );
+    assert!(e.contains("--seed") && e.contains("--runs"), "{e}");
+    let e = fails(
+        &p,
+        &[
+            "sweep",
+            "--site",
+            "s.json",
+            "--trace",
+            "t.jsonl",
+            "--every-kth",
+            "0,2",
+        ],
+    );
+    assert!(e.contains("--every-kth"), "{e}");
+    let e = fails(
+        &p,
+        &[
+            "simulate",
+            "--laps",
+            "4294967295",
+            "--site-out",
+            "x.json",
+            "--out",
+            "x.jsonl",
+        ],
+    );
+    assert!(e.contains("--laps must be within 1..=1000"), "{e}");
+}

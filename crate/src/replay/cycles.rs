@@ -83,7 +83,21 @@ impl CycleWindow {
     }
 }
 
-/// The windows that hold at least one ranging measurement, in time order.
+/// Largest window index magnitude, 2⁵³: up to here k and k + 1 are exact in an f64, and
+/// k·cycle_s stays finite for any finite cycle.
+const MAX_WINDOW_INDEX: f64 = 9_007_199_254_740_992.0;
+
+/// Index k of the window [k·cycle_s, (k+1)·cycle_s) that holds `t_s`, with `round` the
+/// rounding of t/cycle_s (`libm::floor`: the window holding t; `libm::ceil`: the first
+/// window starting at or after t); None when t is not finite or k is too large for the
+/// window's bounds to be computed (|k| > 2⁵³), so an index never saturates.
+pub fn window_index(t_s: f64, cycle_s: f64, round: fn(f64) -> f64) -> Option<i64> {
+    let k = round(t_s / cycle_s);
+    (k.abs() <= MAX_WINDOW_INDEX).then_some(k as i64)
+}
+
+/// The windows that hold at least one ranging measurement, in time order; a measurement
+/// whose window index cannot be computed ([`window_index`]) is left out.
 pub fn windows(events: &[Event], cycle_s: f64) -> Vec<CycleWindow> {
     let mut out: Vec<CycleWindow> = Vec::new();
     for e in events {
@@ -92,10 +106,9 @@ pub fn windows(events: &[Event], cycle_s: f64) -> Vec<CycleWindow> {
             EventKind::Range(r) => (None, Some(r)),
             _ => continue,
         };
-        if !e.t.is_finite() {
+        let Some(k) = window_index(e.t, cycle_s, libm::floor) else {
             continue;
-        }
-        let k = libm::floor(e.t / cycle_s) as i64;
+        };
         if out.last().is_none_or(|w| w.k != k) {
             out.push(CycleWindow {
                 k,
@@ -207,6 +220,25 @@ mod tests {
         let last = format!("A{MAX_RANGE_BIASES}");
         assert_eq!(slot(&last, true), Some(None));
         assert_eq!(slot("nope", true), None);
+    }
+
+    #[test]
+    fn window_indices_never_saturate() {
+        assert_eq!(window_index(1.7, 0.8, libm::floor), Some(2));
+        assert_eq!(window_index(1.7, 0.8, libm::ceil), Some(3));
+        assert_eq!(window_index(-0.1, 0.8, libm::floor), Some(-1));
+        assert_eq!(window_index(0.2, 1e-300, libm::floor), None);
+        assert_eq!(window_index(1e300, 0.01, libm::ceil), None);
+        assert_eq!(window_index(f64::NAN, 0.8, libm::floor), None);
+        // Two measurements 1e300 s apart used to share the saturated window i64::MAX.
+        let text = r#"{"t":0.5,"type":"range","anchor":"A","distance_m":4.0,"std_m":0.2}
+{"t":1e300,"type":"range","anchor":"A","distance_m":4.0,"std_m":0.2}
+{"t":2e300,"type":"range","anchor":"A","distance_m":4.0,"std_m":0.2}"#;
+        let events = parse_trace(text).unwrap();
+        let w = windows(&events, 0.25);
+        assert_eq!(w.len(), 1);
+        assert_eq!(w[0].k, 2);
+        assert!(w[0].end_s.is_finite());
     }
 
     #[test]

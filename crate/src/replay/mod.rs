@@ -12,7 +12,9 @@ use crate::filter::ekf::RangeObs;
 use crate::site::Site;
 use crate::trace::{Event, EventKind};
 use crate::tracker::{Source, TrackRow, Tracker, TrackerConfig};
-use cycles::{anchor_obs, window_fix, window_ranges, windows, CycleWindow, RangingConfig};
+use cycles::{
+    anchor_obs, window_fix, window_index, window_ranges, windows, CycleWindow, RangingConfig,
+};
 use thesis::ThesisDriver;
 
 /// What the replay uses.
@@ -67,6 +69,10 @@ impl std::str::FromStr for FilterKind {
         }
     }
 }
+
+/// Shortest ranging cycle, s: 10 ms, well under the 0.8 s of the testbed (thesis §1.2.4) and
+/// the ≈ 0.2 s of an FTM burst; shorter cycles would split one anchor's echoes.
+pub const MIN_CYCLE_S: f64 = 0.01;
 
 /// Replay options (DESIGN.md defaults).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -125,8 +131,11 @@ impl ReplayOptions {
         if !(self.threshold_m.is_finite() && self.threshold_m > 0.0) {
             return bad("threshold_m", "must be a positive number of metres");
         }
-        if !(self.cycle_s.is_finite() && self.cycle_s > 0.0) {
-            return bad("cycle_s", "must be a positive number of seconds");
+        if !(self.cycle_s.is_finite() && self.cycle_s >= MIN_CYCLE_S) {
+            return bad(
+                "cycle_s",
+                "must be a number of seconds of at least 0.01 (one ranging cycle)",
+            );
         }
         if !(self.network_delay_s.is_finite() && self.network_delay_s >= 0.0) {
             return bad(
@@ -403,7 +412,9 @@ pub fn replay(
         rows.extend(fusion.feed(ev));
         if opts.mode == Mode::Ondemand && !pending && ev.t.is_finite() && fusion.wants_fix(ev.t) {
             // The request gets the first cycle window that starts at or after t.
-            let k = libm::ceil(ev.t / opts.cycle_s) as i64;
+            let Some(k) = window_index(ev.t, opts.cycle_s, libm::ceil) else {
+                continue;
+            };
             let end = (k + 1) as f64 * opts.cycle_s;
             let window = wins.binary_search_by_key(&k, |w| w.k).ok();
             fusion.fix_requested(ev.t);
@@ -472,4 +483,22 @@ pub fn summary_json(s: &Summary) -> String {
         "distance_walked_m": s.distance_walked_m,
     });
     serde_json::to_string_pretty(&v).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cycles_shorter_than_the_minimum_are_refused() {
+        let with = |cycle_s| ReplayOptions {
+            cycle_s,
+            ..Default::default()
+        };
+        assert!(with(MIN_CYCLE_S).validate().is_ok());
+        for c in [1e-300, 0.001, 0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let e = with(c).validate().unwrap_err().to_string();
+            assert!(e.contains("cycle_s") && e.contains("0.01"), "{c}: {e}");
+        }
+    }
 }

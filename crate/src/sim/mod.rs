@@ -40,13 +40,19 @@ use rng::{streams, SimRng};
 use scenario::round_to;
 use walk::{WalkPlan, WalkerGait};
 
+/// Longest walk, s (24 h): `duration_s` is capped here, and so is a walk of many laps.
+pub const MAX_DURATION_S: f64 = 86_400.0;
+/// Most laps of a route (more are capped here, and the walk at [`MAX_DURATION_S`]).
+pub const MAX_LAPS: u32 = 1000;
+
 /// Options of a run. Non-finite or out-of-range values are replaced by the defaults.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimOptions {
     /// Also emit GPS fixes (1 Hz).
     pub gps: bool,
     /// Laps of the route (ignored when `duration_s` is set); None: the scenario's default
-    /// (3 laps of the testbed, ≈ 3 min; laps of a random floor until ≥ 120 s).
+    /// (3 laps of the testbed, ≈ 3 min; laps of a random floor until ≥ 120 s). The walk
+    /// stops at [`MAX_DURATION_S`] however many laps are asked for.
     pub laps: Option<u32>,
     /// Walk (repeating the route) for this long instead, s.
     pub duration_s: Option<f64>,
@@ -126,11 +132,11 @@ impl SimOptions {
         };
         Self {
             gps: self.gps,
-            laps: self.laps.map(|l| l.clamp(1, 1000)),
+            laps: self.laps.map(|l| l.clamp(1, MAX_LAPS)),
             duration_s: self
                 .duration_s
                 .filter(|v| v.is_finite() && *v > 0.0)
-                .map(|v| v.min(86_400.0)),
+                .map(|v| v.min(MAX_DURATION_S)),
             sample_hz: pick(self.sample_hz, 1.0, 1000.0, d.sample_hz),
             truth_hz: pick(self.truth_hz, 0.1, 100.0, d.truth_hz),
             cycle_s: pick(self.cycle_s, 0.05, 10.0, d.cycle_s),

@@ -14,6 +14,7 @@ use crate::site::GaitParams;
 
 use super::rng::SimRng;
 use super::scenario::dist2;
+use super::MAX_DURATION_S;
 
 /// Fastest body turn while walking, rad/s (≈ 100°/s).
 pub const MAX_TURN_RATE_RAD_S: f64 = 1.75;
@@ -157,7 +158,8 @@ fn bearing(from: [f64; 2], to: [f64; 2]) -> f64 {
 }
 
 impl WalkPlan {
-    /// Plans a walk along `route` (a closed lap), `laps` times, or until `duration_s`.
+    /// Plans a walk along `route` (a closed lap), `laps` times, or until `duration_s`; a walk
+    /// of laps ends at [`MAX_DURATION_S`] at the latest.
     pub fn plan(
         route: &[[f64; 2]],
         gait: &WalkerGait,
@@ -173,7 +175,7 @@ impl WalkPlan {
         } else {
             (laps.max(1) as usize) * n
         };
-        let t_stop_planning = duration_s.map_or(f64::INFINITY, |d| (d - STAND_S).max(0.0));
+        let t_stop_planning = (duration_s.unwrap_or(MAX_DURATION_S) - STAND_S).max(0.0);
         let mut steps = Vec::new();
         let mut stops = Vec::new();
         let mut bouts: Vec<(usize, usize)> = Vec::new();
@@ -251,7 +253,9 @@ impl WalkPlan {
         if steps.len() > bout_first {
             bouts.push((bout_first, steps.len() - 1));
         }
-        let end_s = duration_s.unwrap_or(t + STAND_S).max(0.0);
+        let end_s = duration_s
+            .unwrap_or((t + STAND_S).min(MAX_DURATION_S))
+            .max(0.0);
         Self {
             steps,
             stops,
@@ -427,6 +431,18 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn many_laps_stop_at_the_longest_walk() {
+        let mut r = SimRng::new(3, streams::GAIT);
+        let g = WalkerGait::draw(&mut r);
+        // A 1 km lap takes ≈ 12 min, so 1000 laps would take ≈ 8 days.
+        let route = [[0.0, 0.0], [500.0, 0.0]];
+        let p = WalkPlan::plan(&route, &g, 1000, None, &mut SimRng::new(3, streams::WALK));
+        assert!(p.end_s <= MAX_DURATION_S, "{}", p.end_s);
+        assert!(p.end_s > MAX_DURATION_S - 60.0, "{}", p.end_s);
+        assert!(p.steps.last().unwrap().t_s <= MAX_DURATION_S);
     }
 
     #[test]

@@ -73,6 +73,23 @@ pub struct RangingCalArgs {
     pub min_samples: usize,
 }
 
+/// Highest plausible phone height above the floor, m: well above a raised hand (≈ 2 m), low
+/// enough to catch a height typed in centimetres.
+pub const MAX_DEVICE_HEIGHT_M: f64 = 3.0;
+
+impl RangingCalArgs {
+    /// Checks the numeric options.
+    pub fn validate(&self) -> Result<()> {
+        let h = self.device_height_m;
+        if !(h.is_finite() && (0.0..=MAX_DEVICE_HEIGHT_M).contains(&h)) {
+            bail!(
+                "--device-height-m must be a phone height above the floor within 0..={MAX_DEVICE_HEIGHT_M} m, got {h}"
+            );
+        }
+        Ok(())
+    }
+}
+
 /// Runs a calibration.
 pub fn run(c: CalibrateCommand) -> Result<()> {
     match c {
@@ -140,6 +157,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             Ok(())
         }
         CalibrateCommand::RangeBias(a) => {
+            a.validate()?;
             let mut site = read_site(&a.site)?;
             let mut samples = Vec::new();
             for p in &a.traces {
@@ -175,6 +193,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             Ok(())
         }
         CalibrateCommand::Tof(a) => {
+            a.validate()?;
             let mut site = read_site(&a.site)?;
             let mut all: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
             for p in &a.traces {
@@ -195,7 +214,11 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                     continue;
                 }
                 let n = v.len();
-                let m = tofu_core::calibrate::range_bias::median(&mut v).expect("non-empty");
+                let Some(m) =
+                    tofu_core::calibrate::range_bias::median(&mut v).filter(|m| m.is_finite())
+                else {
+                    bail!("rate {rate}: the ref0 estimate is not a finite number of cycles");
+                };
                 let before = site.tof.ref0_cycles.get(&rate).copied();
                 println!(
                     "{rate:<10} {:<12} {m:.1}  {n}",

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use tofu_core::evaluate::evaluate;
 use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
@@ -91,6 +91,18 @@ pub struct McReport {
     pub pcrb_phone_m: Option<f64>,
 }
 
+/// The last seed of `runs` runs from `seed0`; an error when it would pass `u64::MAX`.
+pub fn last_seed(seed0: u64, runs: u32) -> Result<u64> {
+    seed0
+        .checked_add(u64::from(runs).saturating_sub(1))
+        .with_context(|| {
+            format!(
+                "--seed {seed0} with --runs {runs} needs seeds past {}: give a smaller --seed",
+                u64::MAX
+            )
+        })
+}
+
 /// Runs the Monte Carlo with a progress bar on standard error.
 pub fn run(
     seed0: u64,
@@ -112,10 +124,12 @@ pub fn run(
     );
     bar.set_message(format!("simulate {}", scenario.name()));
     let (mut pc, mut pc0, mut pcu, mut pch) = (0.0, 0.0, 0.0, Some(0.0));
-    let mut seeds = Vec::new();
-    for i in 0..runs {
-        let seed = seed0 + i as u64;
-        seeds.push(seed);
+    let seeds: Vec<u64> = if runs == 0 {
+        Vec::new()
+    } else {
+        (seed0..=last_seed(seed0, runs)?).collect()
+    };
+    for &seed in &seeds {
         let sim = simulate(seed, scenario, sim_opts);
         let b = pcrb(&sim, sim_opts.cycle_s);
         pc += b.mean_rmse_bound_m;

@@ -8,7 +8,7 @@ use anyhow::{bail, Result};
 use clap::Args;
 use tofu_core::sim::{
     pcrb, simulate, Ablation, PcrbResult, RangingTruth, Scenario, SimOptions, Simulation,
-    PHONE_BOUND_MAX_STEPS,
+    MAX_DURATION_S, MAX_LAPS, PHONE_BOUND_MAX_STEPS,
 };
 
 use super::files::write_all;
@@ -81,12 +81,16 @@ impl SimulateArgs {
             bail!("--cycle-s must be within 0.05..10 s, got {}", self.cycle_s);
         }
         if let Some(d) = self.duration_s {
-            if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
-                bail!("--duration-s must be within (0, 86400] s, got {d}");
+            if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
+                bail!("--duration-s must be within (0, {MAX_DURATION_S}] s, got {d}");
             }
         }
-        if self.laps == Some(0) {
-            bail!("--laps must be at least 1");
+        if let Some(l) = self.laps {
+            if !(1..=MAX_LAPS).contains(&l) {
+                bail!(
+                    "--laps must be within 1..={MAX_LAPS} (and the walk stops at {MAX_DURATION_S} s, as --duration-s does), got {l}"
+                );
+            }
         }
         Ok(SimOptions {
             gps: self.gps,
@@ -163,6 +167,7 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         if runs == 0 {
             bail!("--runs must be at least 1");
         }
+        super::monte_carlo::last_seed(a.seed, runs)?;
         if !(a.threshold_m.is_finite() && a.threshold_m > 0.0) {
             bail!("--threshold-m must be a positive number of metres");
         }

@@ -63,6 +63,9 @@ pub fn run(a: SweepArgs) -> Result<()> {
     if a.thresholds.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
         bail!("--thresholds must be positive numbers of metres");
     }
+    if a.every_kth.contains(&0) {
+        bail!("--every-kth must be whole numbers of cycles of at least 1 (1 uses every cycle)");
+    }
     let base = ReplayOptions {
         filter: a.filter,
         cycle_s: a.cycle_s,
@@ -97,7 +100,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
             k,
             point(&ReplayOptions {
                 mode: Mode::Fused,
-                every_kth: k.max(1),
+                every_kth: k,
                 ..base
             })?,
         ));
