@@ -8,10 +8,10 @@ use anyhow::{bail, Result};
 use clap::Args;
 use tofu_core::sim::{
     pcrb, simulate, Ablation, PcrbResult, RangingTruth, Scenario, SimOptions, Simulation,
-    PHONE_BOUND_MAX_STEPS,
+    MAX_DURATION_S, MAX_LAPS, PHONE_BOUND_MAX_STEPS,
 };
 
-use super::files::write_text;
+use super::files::write_all;
 
 /// `tofu simulate --seed N [--scenario NAME] [--gps] --site-out SITE.json --out TRACE.jsonl`
 #[derive(Debug, Args)]
@@ -81,12 +81,16 @@ impl SimulateArgs {
             bail!("--cycle-s must be within 0.05..10 s, got {}", self.cycle_s);
         }
         if let Some(d) = self.duration_s {
-            if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
-                bail!("--duration-s must be within (0, 86400] s, got {d}");
+            if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
+                bail!("--duration-s must be within (0, {MAX_DURATION_S}] s, got {d}");
             }
         }
-        if self.laps == Some(0) {
-            bail!("--laps must be at least 1");
+        if let Some(l) = self.laps {
+            if !(1..=MAX_LAPS).contains(&l) {
+                bail!(
+                    "--laps must be within 1..={MAX_LAPS} (and the walk stops at {MAX_DURATION_S} s, as --duration-s does), got {l}"
+                );
+            }
         }
         Ok(SimOptions {
             gps: self.gps,
@@ -163,6 +167,7 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         if runs == 0 {
             bail!("--runs must be at least 1");
         }
+        super::monte_carlo::last_seed(a.seed, runs)?;
         if !(a.threshold_m.is_finite() && a.threshold_m > 0.0) {
             bail!("--threshold-m must be a positive number of metres");
         }
@@ -186,8 +191,9 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         bail!("--site-out and --out are required (or --runs N for a Monte Carlo)");
     };
     let sim = simulate(a.seed, a.scenario, &opts);
-    write_text(site_out, &(sim.site.to_json() + "\n"))?;
-    write_text(out, &sim.trace_jsonl())?;
+    // The site and the trace together or neither.
+    let site_json = sim.site.to_json() + "\n";
+    write_all(&[(site_out, &site_json), (out, &sim.trace_jsonl())])?;
     let bound = pcrb(&sim, opts.cycle_s);
     let s = summary_json(&sim, &bound);
     if a.json {

@@ -1,0 +1,276 @@
+//! The `tofu` binary on bad input: errors that name their cause, no partial outputs, no
+//! perfect scores made of nothing. Sites and traces come from `tofu simulate` (seed 1, a
+//! 30 s walk of the thesis testbed).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// Runs `tofu` with `args` in `dir`.
+fn tofu(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_tofu"))
+        .args(args)
+        .current_dir(dir)
+        .env_clear()
+        .output()
+        .expect("the tofu binary runs")
+}
+
+/// Standard error of a run that must fail.
+fn fails(dir: &Path, args: &[&str]) -> String {
+    let out = tofu(dir, args);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "{args:?} succeeded: {err}");
+    err
+}
+
+/// Standard output of a run that must succeed.
+fn succeeds(dir: &Path, args: &[&str]) -> String {
+    let out = tofu(dir, args);
+    assert!(
+        out.status.success(),
+        "{args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The names in `dir`, sorted.
+fn names(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// A temporary directory with `s.json` and `t.jsonl` (seed 1, 30 s) and a regular file
+/// `afile` (a parent that is not a directory).
+fn fixture() -> (tempfile::TempDir, PathBuf) {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().to_path_buf();
+    succeeds(
+        &p,
+        &[
+            "simulate",
+            "--seed",
+            "1",
+            "--duration-s",
+            "30",
+            "--site-out",
+            "s.json",
+            "--out",
+            "t.jsonl",
+        ],
+    );
+    std::fs::write(p.join("afile"), "").unwrap();
+    (d, p)
+}
+
+const REPLAY: [&str; 5] = ["replay", "--site", "s.json", "--trace", "t.jsonl"];
+
+#[test]
+fn a_failed_output_leaves_no_other_output() {
+    let (_d, p) = fixture();
+    let before = names(&p);
+    let mut args = REPLAY.to_vec();
+    args.extend(["--out", "part.csv", "--summary", "afile/x.json"]);
+    let e = fails(&p, &args);
+    assert!(e.contains("afile") && e.contains("not a directory"), "{e}");
+    assert_eq!(names(&p), before);
+    let e = fails(
+        &p,
+        &[
+            "simulate",
+            "--duration-s",
+            "5",
+            "--site-out",
+            "s2.json",
+            "--out",
+            "afile/t2.jsonl",
+        ],
+    );
+    assert!(e.contains("not a directory"), "{e}");
+    assert_eq!(names(&p), before);
+}
+
+#[test]
+fn a_directory_as_output_is_refused() {
+    let (_d, p) = fixture();
+    std::fs::create_dir(p.join("adir")).unwrap();
+    let before = names(&p);
+    let mut args = REPLAY.to_vec();
+    args.extend(["--out", "adir", "--summary", "sum.json"]);
+    let e = fails(&p, &args);
+    assert!(e.contains("adir: it is a directory"), "{e}");
+    assert_eq!(names(&p), before);
+    assert!(names(&p.join("adir")).is_empty());
+}
+
+#[test]
+fn evaluate_refuses_a_track_that_scores_nothing() {
+    let (_d, p) = fixture();
+    let mut args = REPLAY.to_vec();
+    args.extend([
+        "--mode",
+        "tof",
+        "--out",
+        "track.csv",
+        "--summary",
+        "sum.json",
+    ]);
+    succeeds(&p, &args);
+    let track = std::fs::read_to_string(p.join("track.csv")).unwrap();
+    let header = track.lines().next().unwrap();
+    std::fs::write(p.join("empty.csv"), format!("{header}\n")).unwrap();
+    // Every row 1000 s later: after the last truth position.
+    let shifted: Vec<String> = track
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let (t, rest) = l.split_once(',').unwrap();
+            format!("{},{rest}", t.parse::<f64>().unwrap() + 1000.0)
+        })
+        .collect();
+    std::fs::write(
+        p.join("late.csv"),
+        format!("{header}\n{}\n", shifted.join("\n")),
+    )
+    .unwrap();
+    let eval = |track: &str| {
+        fails(
+            &p,
+            &["evaluate", "--trace", "t.jsonl", "--track", track, "--json"],
+        )
+    };
+    let e = eval("empty.csv");
+    assert!(
+        e.contains("nothing to score") && e.contains("no rows"),
+        "{e}"
+    );
+    let e = eval("late.csv");
+    assert!(e.contains("do not overlap in time"), "{e}");
+    // The real track still scores.
+    let ok = succeeds(
+        &p,
+        &["evaluate", "--trace", "t.jsonl", "--track", "track.csv"],
+    );
+    assert!(ok.starts_with("scored "), "{ok}");
+}
+
+#[test]
+fn evaluate_names_the_file_and_line_of_a_bad_track() {
+    let (_d, p) = fixture();
+    let header = "t,x,y,cov_xx,cov_xy,cov_yy,source,steps";
+    std::fs::write(
+        p.join("back.csv"),
+        format!("{header}\n1,0,0,1,0,1,step,0\n3,0,0,1,0,1,step,0\n2,0,0,1,0,1,step,0\n"),
+    )
+    .unwrap();
+    std::fs::write(
+        p.join("inf.csv"),
+        format!("{header}\n1,0,0,1,0,1,step,0\ninf,0,0,1,0,1,step,0\n"),
+    )
+    .unwrap();
+    let eval = |track: &str| fails(&p, &["evaluate", "--trace", "t.jsonl", "--track", track]);
+    let e = eval("back.csv");
+    assert!(e.contains("back.csv line 4: `t` goes back in time"), "{e}");
+    let e = eval("inf.csv");
+    assert!(e.contains("inf.csv line 3: `t` is not finite"), "{e}");
+    assert!(!e.contains("option"), "{e}");
+}
+
+#[test]
+fn aggregate_tables_show_n_a_for_nothing_scored() {
+    let (_d, p) = fixture();
+    let out = succeeds(
+        &p,
+        &[
+            "sweep",
+            "--site",
+            "s.json",
+            "--trace",
+            "t.jsonl",
+            "--cycle-s",
+            "1e300",
+            "--thresholds",
+            "1",
+            "--every-kth",
+            "1",
+        ],
+    );
+    let tof = out.lines().find(|l| l.starts_with("tof")).unwrap();
+    assert!(tof.ends_with("n/a"), "{out}");
+    assert!(!out.contains("0.000"), "{out}");
+    let out = succeeds(
+        &p,
+        &["simulate", "--runs", "1", "--duration-s", "0.5", "--json"],
+    );
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    for m in v["modes"].as_array().unwrap() {
+        if m["scored"] == 0 {
+            assert!(m["mean_m"].is_null() && m["rmse_m"].is_null(), "{m}");
+        }
+    }
+    let text = succeeds(&p, &["simulate", "--runs", "1", "--duration-s", "0.5"]);
+    assert!(!text.contains("NaN") && text.contains("n/a"), "{text}");
+}
+
+#[test]
+fn bad_numbers_are_refused_with_the_flag() {
+    let (_d, p) = fixture();
+    for cal in ["tof", "range-bias"] {
+        for h in ["NaN", "inf", "-1", "120"] {
+            let e = fails(
+                &p,
+                &[
+                    "calibrate",
+                    cal,
+                    "--site",
+                    "s.json",
+                    "t.jsonl",
+                    "--out",
+                    "cal.json",
+                    &format!("--device-height-m={h}"),
+                ],
+            );
+            assert!(e.contains("--device-height-m"), "{cal} {h}: {e}");
+            assert!(!p.join("cal.json").exists());
+        }
+    }
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "tof", "--cycle-s", "1e-300"]);
+    let e = fails(&p, &args);
+    assert!(e.contains("cycle_s") && e.contains("0.01"), "{e}");
+    let e = fails(
+        &p,
+        &["simulate", "--seed", "18446744073709551615", "--runs", "2"],
+    );
+    assert!(e.contains("--seed") && e.contains("--runs"), "{e}");
+    let e = fails(
+        &p,
+        &[
+            "sweep",
+            "--site",
+            "s.json",
+            "--trace",
+            "t.jsonl",
+            "--every-kth",
+            "0,2",
+        ],
+    );
+    assert!(e.contains("--every-kth"), "{e}");
+    let e = fails(
+        &p,
+        &[
+            "simulate",
+            "--laps",
+            "4294967295",
+            "--site-out",
+            "x.json",
+            "--out",
+            "x.jsonl",
+        ],
+    );
+    assert!(e.contains("--laps must be within 1..=1000"), "{e}");
+}
