@@ -36,7 +36,7 @@ fn walk(seconds: f64, hz: f64) -> Vec<[f64; 10]> {
 }
 
 fn bench(c: &mut Criterion) {
-    let site = Site::from_json("{}").unwrap();
+    let site = Site::default();
     let samples = walk(3600.0, 100.0);
     let mut g = c.benchmark_group("pdr");
     g.sample_size(10);

@@ -238,9 +238,66 @@ pub struct Floorplan {
     pub height_m: f64,
 }
 
+/// Largest anchor or floor-plan coordinate accepted, m (100 km: no building is larger, and
+/// a value beyond it is a unit or typing error, not a venue).
+pub const MAX_SITE_COORD_M: f64 = 1e5;
+/// Largest anchor height accepted, m.
+pub const MAX_ANCHOR_HEIGHT_M: f64 = 1e3;
+/// Largest range bias accepted, m (real RTT biases are a few metres).
+pub const MAX_RANGE_BIAS_M: f64 = 100.0;
+/// Chipset clocks accepted, Hz (the thesis's is 88 MHz).
+pub const CLOCK_HZ_RANGE: (f64, f64) = (1e6, 1e11);
+/// Largest |slope| (m per step/s) and |intercept| (m) of a gait profile accepted.
+pub const MAX_GAIT_COEFF: f64 = 5.0;
+/// Largest |rotation| or |declination| accepted, degrees.
+pub const MAX_FRAME_DEG: f64 = 360.0;
+/// Largest ref0 accepted, cycles.
+pub const MAX_REF0_CYCLES: f64 = 1e9;
+
+/// The thesis defaults and no anchors (what a site file of `{"anchors": []}` gives).
+impl Default for Site {
+    fn default() -> Self {
+        Self {
+            name: String::new(),
+            frame: Frame::default(),
+            anchors: Vec::new(),
+            tof: TofCalibration::default(),
+            gait: GaitParams::default(),
+            floorplan: None,
+            dead_reckoning: None,
+        }
+    }
+}
+
 impl Site {
-    /// Reads and validates a site file.
+    /// Reads and validates a site file. The file must be a JSON object with an `anchors`
+    /// list (`[]` for a site without anchors); everything else has a default (DESIGN.md:
+    /// `tof`, `gait`, `floorplan` and anchor `z` are optional; a missing `name` is empty and
+    /// a missing `frame` is rotation 0, declination 0). So `[]`, `{}` or any JSON that is
+    /// not a site is an error naming what is missing, not the thesis's default site.
     pub fn from_json(text: &str) -> Result<Self, CoreError> {
+        let value: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| CoreError::SiteJson(e.to_string()))?;
+        let Some(obj) = value.as_object() else {
+            let kind = match value {
+                serde_json::Value::Null => "null",
+                serde_json::Value::Bool(_) => "a boolean",
+                serde_json::Value::Number(_) => "a number",
+                serde_json::Value::String(_) => "a string",
+                serde_json::Value::Array(_) => "an array",
+                serde_json::Value::Object(_) => "an object",
+            };
+            return Err(CoreError::SiteJson(format!(
+                "must be a JSON object (name, frame, anchors, ...), found {kind}"
+            )));
+        };
+        if !obj.contains_key("anchors") {
+            return Err(CoreError::SiteField {
+                field: "anchors".into(),
+                message: "missing: a site file lists its anchors (`[]` for none)".into(),
+            });
+        }
+        // Parsed again from the text, so that type errors keep their line and column.
         let site: Site =
             serde_json::from_str(text).map_err(|e| CoreError::SiteJson(e.to_string()))?;
         site.validate()?;
@@ -252,7 +309,9 @@ impl Site {
         serde_json::to_string_pretty(self).unwrap_or_default()
     }
 
-    /// Checks every number is finite and every anchor id is unique.
+    /// Checks every number is finite and plausible (the bounds above: a clock of 1e-300 Hz
+    /// or an anchor at x = 1e308 m is an error, not a venue) and every anchor id is unique.
+    /// Errors name the field.
     pub fn validate(&self) -> Result<(), CoreError> {
         let bad = |field: String, message: &str| {
             Err(CoreError::SiteField {
@@ -260,19 +319,104 @@ impl Site {
                 message: message.to_string(),
             })
         };
-        for (name, v) in [
-            ("frame.rotation_deg", self.frame.rotation_deg),
-            ("frame.declination_deg", self.frame.declination_deg),
-            ("gait.slope", self.gait.slope),
-            ("gait.intercept", self.gait.intercept),
-            ("tof.clock_hz", self.tof.clock_hz),
-        ] {
-            if !v.is_finite() {
-                return bad(name.into(), "not a finite number");
+        // (field, value, largest magnitude, what it is).
+        let mut bounded: Vec<(String, f64, f64, &str)> = vec![
+            (
+                "frame.rotation_deg".into(),
+                self.frame.rotation_deg,
+                MAX_FRAME_DEG,
+                "degrees",
+            ),
+            (
+                "frame.declination_deg".into(),
+                self.frame.declination_deg,
+                MAX_FRAME_DEG,
+                "degrees",
+            ),
+            (
+                "gait.slope".into(),
+                self.gait.slope,
+                MAX_GAIT_COEFF,
+                "m per step/s",
+            ),
+            (
+                "gait.intercept".into(),
+                self.gait.intercept,
+                MAX_GAIT_COEFF,
+                "m",
+            ),
+            (
+                "tof.percentile_model.intercept".into(),
+                self.tof.percentile_model.intercept,
+                f64::MAX,
+                "cycles",
+            ),
+            (
+                "tof.percentile_model.slope".into(),
+                self.tof.percentile_model.slope,
+                f64::MAX,
+                "cycles",
+            ),
+        ];
+        if let Some(fp) = &self.floorplan {
+            for (f, v) in [
+                ("origin_x_m", fp.origin_x_m),
+                ("origin_y_m", fp.origin_y_m),
+                ("width_m", fp.width_m),
+                ("height_m", fp.height_m),
+            ] {
+                bounded.push((format!("floorplan.{f}"), v, MAX_SITE_COORD_M, "m"));
             }
         }
-        if self.tof.clock_hz <= 0.0 {
-            return bad("tof.clock_hz".into(), "must be positive");
+        for (i, a) in self.anchors.iter().enumerate() {
+            bounded.push((format!("anchors[{i}].x"), a.x, MAX_SITE_COORD_M, "m"));
+            bounded.push((format!("anchors[{i}].y"), a.y, MAX_SITE_COORD_M, "m"));
+            bounded.push((format!("anchors[{i}].z"), a.z, MAX_ANCHOR_HEIGHT_M, "m"));
+            if let Some(b) = a.bias_m {
+                bounded.push((format!("anchors[{i}].bias_m"), b, MAX_RANGE_BIAS_M, "m"));
+            }
+            for (d, b) in &a.bias_by_device_m {
+                bounded.push((
+                    format!("anchors[{i}].bias_by_device_m.{d}"),
+                    *b,
+                    MAX_RANGE_BIAS_M,
+                    "m",
+                ));
+            }
+        }
+        for (field, v, max, unit) in bounded {
+            if !v.is_finite() {
+                return bad(field, "not a finite number");
+            }
+            if v.abs() > max {
+                return bad(
+                    field,
+                    &format!("{v:?} is implausible: must be within ±{max} {unit}"),
+                );
+            }
+        }
+        let clock = self.tof.clock_hz;
+        if !(CLOCK_HZ_RANGE.0..=CLOCK_HZ_RANGE.1).contains(&clock) {
+            return bad(
+                "tof.clock_hz".into(),
+                &format!(
+                    "{clock:?} is implausible: must be a chipset clock from {:e} to {:e} Hz",
+                    CLOCK_HZ_RANGE.0, CLOCK_HZ_RANGE.1
+                ),
+            );
+        }
+        for (rate, v) in &self.tof.ref0_cycles {
+            if !(0.0..=MAX_REF0_CYCLES).contains(v) {
+                return bad(
+                    format!("tof.ref0_cycles.{rate}"),
+                    &format!("{v:?} is implausible: must be 0 to {MAX_REF0_CYCLES} cycles"),
+                );
+            }
+        }
+        if let Some(fp) = &self.floorplan {
+            if !(fp.width_m > 0.0 && fp.height_m > 0.0) {
+                return bad("floorplan".into(), "width_m and height_m must be positive");
+            }
         }
         if let Some(d) = &self.dead_reckoning {
             if !(d.stride_scale_std > 0.0 && d.stride_scale_std <= 1.0) {
@@ -294,11 +438,6 @@ impl Site {
             }
             if self.anchors[..i].iter().any(|b| b.id == a.id) {
                 return bad(format!("anchors[{i}].id"), "duplicate anchor id");
-            }
-            for (f, v) in [("x", a.x), ("y", a.y), ("z", a.z)] {
-                if !v.is_finite() {
-                    return bad(format!("anchors[{i}].{f}"), "not a finite number");
-                }
             }
         }
         Ok(())
@@ -345,9 +484,65 @@ mod tests {
     }
 
     #[test]
+    fn garbage_is_not_a_site() {
+        for (text, want) in [
+            ("[]", "must be a JSON object"),
+            ("null", "must be a JSON object"),
+            ("42", "must be a JSON object"),
+            ("{}", "`anchors`: missing"),
+            (r#"{"name":"x","frame":{}}"#, "`anchors`: missing"),
+        ] {
+            let e = Site::from_json(text).unwrap_err().to_string();
+            assert!(e.contains(want), "{text}: {e}");
+        }
+        assert_eq!(
+            Site::from_json(r#"{"anchors":[]}"#).unwrap(),
+            Site::default()
+        );
+    }
+
+    #[test]
+    fn absurd_values_are_rejected_naming_the_field() {
+        let anchor = |extra: &str| format!(r#"{{"anchors":[{{"id":"A","x":0,"y":0{extra}}}]}}"#);
+        for (text, field) in [
+            (anchor(r#","bias_m":1e300"#), "anchors[0].bias_m"),
+            (anchor(r#","bias_by_device_m":{"M2":-1e9}"#), "anchors[0].bias_by_device_m.M2"),
+            (anchor(r#","z":1e6"#), "anchors[0].z"),
+            (
+                r#"{"anchors":[{"id":"A","x":1e308,"y":0}]}"#.to_string(),
+                "anchors[0].x",
+            ),
+            (r#"{"anchors":[],"tof":{"clock_hz":1e-300}}"#.into(), "tof.clock_hz"),
+            (r#"{"anchors":[],"tof":{"clock_hz":-88e6}}"#.into(), "tof.clock_hz"),
+            (
+                r#"{"anchors":[],"tof":{"ref0_cycles":{"1":-5}}}"#.into(),
+                "tof.ref0_cycles.1",
+            ),
+            (r#"{"anchors":[],"gait":{"slope":1e200,"intercept":0}}"#.into(), "gait.slope"),
+            (r#"{"anchors":[],"frame":{"rotation_deg":1e9}}"#.into(), "frame.rotation_deg"),
+            (
+                r#"{"anchors":[],"floorplan":{"image":"f.png","origin_x_m":0,"origin_y_m":0,"width_m":0,"height_m":5}}"#
+                    .into(),
+                "floorplan",
+            ),
+            (
+                r#"{"anchors":[],"floorplan":{"image":"f.png","origin_x_m":-1e150,"origin_y_m":0,"width_m":5,"height_m":5}}"#
+                    .into(),
+                "floorplan.origin_x_m",
+            ),
+        ] {
+            match Site::from_json(&text) {
+                Err(CoreError::SiteField { field: f, .. }) => assert_eq!(f, field, "{text}"),
+                other => panic!("{text}: {other:?}"),
+            }
+        }
+        // Real values pass: the design example's 88 MHz, a 4.4 m RTT bias.
+        assert!(Site::from_json(&anchor(r#","bias_m":4.4,"z":2.5"#)).is_ok());
+    }
+
+    #[test]
     fn dead_reckoning_spread_round_trips_and_is_checked() {
-        let text =
-            r#"{"dead_reckoning":{"stride_scale_std":0.2,"heading_bias_std_deg":9.5,"walks":5}}"#;
+        let text = r#"{"anchors":[],"dead_reckoning":{"stride_scale_std":0.2,"heading_bias_std_deg":9.5,"walks":5}}"#;
         let s = Site::from_json(text).unwrap();
         let d = s.dead_reckoning.unwrap();
         assert_eq!(
@@ -356,10 +551,7 @@ mod tests {
         );
         assert_eq!(Site::from_json(&s.to_json()).unwrap(), s);
         // Absent by default, and not written when absent.
-        assert!(!Site::from_json("{}")
-            .unwrap()
-            .to_json()
-            .contains("dead_reckoning"));
+        assert!(!Site::default().to_json().contains("dead_reckoning"));
         for (bad, field) in [
             (
                 r#"{"stride_scale_std":0,"heading_bias_std_deg":9,"walks":5}"#,
@@ -374,7 +566,8 @@ mod tests {
                 "heading_bias_std_deg",
             ),
         ] {
-            let e = Site::from_json(&format!(r#"{{"dead_reckoning":{bad}}}"#)).unwrap_err();
+            let e = Site::from_json(&format!(r#"{{"anchors":[],"dead_reckoning":{bad}}}"#))
+                .unwrap_err();
             assert!(e.to_string().contains(field), "{e}");
         }
     }

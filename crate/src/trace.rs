@@ -179,9 +179,25 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
             if accuracy_m < 0.0 {
                 return Err(TraceError::new(line_no, "accuracy_m", "negative"));
             }
+            let lat = need(line_no, "lat", raw.lat)?;
+            if lat.abs() > 90.0 {
+                return Err(TraceError::new(
+                    line_no,
+                    "lat",
+                    "must be a latitude in degrees, −90 to 90",
+                ));
+            }
+            let lon = need(line_no, "lon", raw.lon)?;
+            if lon.abs() > 180.0 {
+                return Err(TraceError::new(
+                    line_no,
+                    "lon",
+                    "must be a longitude in degrees, −180 to 180",
+                ));
+            }
             EventKind::Gps(Gps {
-                lat: need(line_no, "lat", raw.lat)?,
-                lon: need(line_no, "lon", raw.lon)?,
+                lat,
+                lon,
                 accuracy_m,
                 speed_mps: raw.speed_mps.filter(|v| v.is_finite()),
             })
@@ -232,23 +248,64 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
     Ok(Some(Event { t, kind }))
 }
 
-/// Parses a whole trace. Times must be non-decreasing; the error names the first line
-/// that goes back in time.
+/// Parses a whole trace. Times must be non-decreasing: a line that goes back in time is
+/// an error, and it names the line that made the jump. When the line before it jumped
+/// forward and this one is back in sequence with the line before that (one corrupted
+/// clock, `t` = 1e12 on a single line), the error is on the line that jumped forward;
+/// otherwise it is on the line that went back, naming the line whose `t` it went back from.
+/// A trace without a single event (empty, or only blank lines and unknown types) is an
+/// error too: nothing could be replayed, evaluated or calibrated from it.
 pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
-    let mut out = Vec::new();
-    let mut last_t = f64::NEG_INFINITY;
+    let mut out: Vec<Event> = Vec::new();
+    // (line, t) of the last two events.
+    let mut last: Option<(usize, f64)> = None;
+    let mut before_last: Option<(usize, f64)> = None;
+    let mut lines = 0;
     for (i, line) in text.lines().enumerate() {
+        lines = i + 1;
         if let Some(ev) = parse_line(i + 1, line)? {
-            if ev.t < last_t {
-                return Err(TraceError::new(
-                    i + 1,
-                    "t",
-                    &format!("goes back in time ({} after {})", ev.t, last_t),
-                ));
+            if let Some((last_line, last_t)) = last {
+                if ev.t < last_t {
+                    return Err(match before_last {
+                        Some((prev_line, prev_t)) if ev.t >= prev_t => TraceError::new(
+                            last_line,
+                            "t",
+                            &format!(
+                                "jumps forward by {} s (to {last_t} s from {prev_t} s on line \
+                                 {prev_line}), and line {} is back at {} s",
+                                last_t - prev_t,
+                                i + 1,
+                                ev.t
+                            ),
+                        ),
+                        _ => TraceError::new(
+                            i + 1,
+                            "t",
+                            &format!(
+                                "goes back in time by {} s (to {} s from {last_t} s on line \
+                                 {last_line})",
+                                last_t - ev.t,
+                                ev.t
+                            ),
+                        ),
+                    });
+                }
             }
-            last_t = ev.t;
+            before_last = last;
+            last = Some((i + 1, ev.t));
             out.push(ev);
         }
+    }
+    if out.is_empty() {
+        return Err(TraceError::new(
+            lines.max(1),
+            "",
+            if lines == 0 {
+                "the trace is empty: no events"
+            } else {
+                "no events: every line is blank or of an unknown type"
+            },
+        ));
     }
     Ok(out)
 }
@@ -413,11 +470,49 @@ mod tests {
         let e =
             parse_trace("{\"t\":2,\"type\":\"step\"}\n{\"t\":1,\"type\":\"step\"}\n").unwrap_err();
         assert_eq!((e.line, e.field.as_str()), (2, "t"));
+        // One corrupted clock: the error names the line that jumped, not the next one.
+        let mut lines: Vec<String> = (0..40)
+            .map(|i| format!("{{\"t\":{},\"type\":\"step\"}}", i as f64 * 0.1))
+            .collect();
+        lines[32] = "{\"t\":1e12,\"type\":\"step\"}".into();
+        let e = parse_trace(&lines.join("\n")).unwrap_err();
+        assert_eq!((e.line, e.field.as_str()), (33, "t"), "{e}");
+        assert!(e.to_string().contains("jumps forward"), "{e}");
+        assert!(e.to_string().contains("line 34"), "{e}");
+        // A clock that really goes back: the line that went back, naming the one before.
+        lines[32] = "{\"t\":3.2,\"type\":\"step\"}".into();
+        lines[33] = "{\"t\":0.5,\"type\":\"step\"}".into();
+        let e = parse_trace(&lines.join("\n")).unwrap_err();
+        assert_eq!(e.line, 34, "{e}");
+        assert!(e.to_string().contains("from 3.2 s on line 33"), "{e}");
         let e = parse_line(
             7,
             "{\"t\":1,\"type\":\"range\",\"anchor\":\"A\",\"distance_m\":1,\"std_m\":-1}",
         )
         .unwrap_err();
         assert_eq!((e.line, e.field.as_str()), (7, "std_m"));
+        for (line, field) in [
+            (
+                r#"{"t":1,"type":"gps","lat":500,"lon":7,"accuracy_m":4}"#,
+                "lat",
+            ),
+            (
+                r#"{"t":1,"type":"gps","lat":46,"lon":-181,"accuracy_m":4}"#,
+                "lon",
+            ),
+        ] {
+            let e = parse_line(3, line).unwrap_err();
+            assert_eq!((e.line, e.field.as_str()), (3, field), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_trace_without_events_is_an_error() {
+        let e = parse_trace("").unwrap_err();
+        assert!(e.to_string().contains("empty"), "{e}");
+        let e = parse_trace("\n{\"t\":1,\"type\":\"wifi\"}\n\n").unwrap_err();
+        assert_eq!(e.line, 3, "{e}");
+        assert!(e.to_string().contains("no events"), "{e}");
+        assert_eq!(parse_trace("{\"t\":1,\"type\":\"step\"}").unwrap().len(), 1);
     }
 }

@@ -763,7 +763,7 @@ mod tests {
     #[test]
     fn calibrated_spread_in_the_site_sets_the_priors() {
         let cfg = TrackerConfig::default();
-        let mut site = Site::from_json("{}").unwrap();
+        let mut site = Site::default();
         let prior = |site: &Site| {
             let mut tr = Tracker::new(site, cfg);
             tr.init(0.0, 0.0, 0.0, 0.3);
@@ -787,7 +787,7 @@ mod tests {
 
     #[test]
     fn delayed_fix_equals_on_time_fix() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let mk = || {
             let mut tr = Tracker::new(&site, TrackerConfig::default());
             tr.init(0.0, 0.0, 0.0, 0.3);
@@ -818,7 +818,7 @@ mod tests {
     /// is quiet, the shuffling one when it is not.
     #[test]
     fn position_walk_follows_walking_still_and_shuffling() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let mut cfg = TrackerConfig::default();
         // Three different walks, so that each check can tell which one applied.
         cfg.noise.pos_walk_still_m_per_sqrt_s = 0.1;
@@ -863,7 +863,7 @@ mod tests {
 
     #[test]
     fn last_step_is_reported_with_or_without_a_position() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let mut tr = Tracker::new(&site, TrackerConfig::default());
         assert_eq!(tr.last_step(), None);
         // No position yet (outdoors, no fix): the steps still count and are reported.
@@ -885,7 +885,7 @@ mod tests {
 
     #[test]
     fn policy_requests_first_position_then_on_threshold() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let mut tr = Tracker::new(
             &site,
             TrackerConfig {
@@ -907,7 +907,7 @@ mod tests {
 
     #[test]
     fn timed_ranges_apply_each_range_at_its_own_time() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let mk = || {
             let mut tr = Tracker::new(&site, TrackerConfig::default());
             tr.init(0.0, 0.0, 0.0, 0.3);
@@ -983,7 +983,7 @@ mod tests {
 
     #[test]
     fn ranges_gated_cycle_after_cycle_restart_the_position() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let anchors = [(0.0, 0.0), (10.0, 0.0), (5.0, 9.0), (0.0, 9.0)];
         let truth = (5.0, 4.0);
         let mut tr = Tracker::new(&site, TrackerConfig::default());
@@ -1002,7 +1002,7 @@ mod tests {
 
     #[test]
     fn one_anchor_gated_cycle_after_cycle_leaves_the_estimate_alone() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let truth = (5.0, 4.0);
         let mut tr = Tracker::new(&site, TrackerConfig::default());
         tr.init(0.0, truth.0, truth.1, 0.1);
@@ -1037,7 +1037,7 @@ mod tests {
 
     #[test]
     fn a_restart_at_a_late_fix_equals_it_on_time() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let mk = || {
             let mut tr = Tracker::new(&site, TrackerConfig::default());
             tr.init(0.0, 0.0, 0.0, 0.1);
@@ -1065,7 +1065,7 @@ mod tests {
 
     #[test]
     fn steps_before_a_late_first_fix_move_the_walker_on_from_it() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let cov = [[0.04, 0.0], [0.0, 0.04]];
         let (mut a, mut b) = (
             Tracker::new(&site, TrackerConfig::default()),
@@ -1091,7 +1091,7 @@ mod tests {
 
     #[test]
     fn a_fix_stamped_ahead_of_the_sensors_keeps_the_inputs_in_time_order() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let mut tr = Tracker::new(&site, TrackerConfig::default());
         tr.init(0.0, 0.0, 0.0, 0.3);
         feed(&mut tr, 0.0, 5.0);

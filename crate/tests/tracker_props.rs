@@ -57,7 +57,7 @@ proptest! {
     fn tracker_never_panics_or_outputs_nan(events in trace(), x0 in -50.0f64..50.0) {
         let mut ev = events;
         ev.insert(0, Event { t: 0.0, kind: EventKind::TruthPosition { x: x0, y: -x0 } });
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let opts = ReplayOptions { mode: Mode::Pdr, ..Default::default() };
         let out = replay(&ev, &site, &opts).unwrap();
         prop_assert!(!out.rows.is_empty());
@@ -97,7 +97,7 @@ proptest! {
     ) {
         use tofu_core::filter::ekf::RangeObs;
         use tofu_core::tracker::{Tracker, TrackerConfig};
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let mk = || {
             let mut tr = Tracker::new(&site, TrackerConfig::default());
             tr.init(0.0, 0.0, 0.0, 0.5);

@@ -53,11 +53,11 @@ fn trace_summary_counts_each_kind() {
 }
 
 #[wasm_bindgen_test]
-fn empty_trace_has_zero_counts() {
-    let s = parse_trace_summary("").expect("empty trace is valid");
-    for key in ["events", "accel", "gyro", "mag", "truth"] {
-        assert_eq!(num(&s, key), 0.0, "{key}");
-    }
+fn empty_trace_is_an_error() {
+    let err = parse_trace_summary("").expect_err("a trace without events");
+    let err: js_sys::Error = err.dyn_into().expect("a JS Error object");
+    let msg: String = err.message().into();
+    assert!(msg.contains("empty"), "message: {msg}");
 }
 
 #[wasm_bindgen_test]

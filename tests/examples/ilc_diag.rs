@@ -8,7 +8,7 @@ use tofu_core::Site;
 
 fn main() {
     let walks = tofu_tests::ilc::load_walks();
-    let site = Site::from_json("{}").unwrap();
+    let site = Site::default();
     let amp: f64 = std::env::var("AMP")
         .ok()
         .and_then(|s| s.parse().ok())

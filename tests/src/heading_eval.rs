@@ -314,7 +314,7 @@ pub fn step_bearing_timing(walks: &[(String, Vec<Event>)]) -> Vec<StepBearingTim
     use tofu_core::pdr::dead_reckoning::PdrFrontEnd;
     use tofu_core::tracker::TrackerConfig;
     let cfg = TrackerConfig::default();
-    let site = tofu_core::Site::from_json("{}").expect("empty site");
+    let site = tofu_core::Site::default();
     // (truth step length, error at step, mid-step, mean, at strike) of every walk
     let mut per_walk: Vec<(String, Vec<[f64; 5]>)> = Vec::new();
     for (name, ev) in walks {

@@ -200,7 +200,7 @@ pub fn calibrate(base: &Site, train: &[&[Event]], cfg: &TrackerConfig) -> Site {
 /// Runs the whole evaluation.
 pub fn run(data: &Path) -> Report {
     let walks = crate::ilc::load_walks_from(data);
-    let base = Site::from_json(r#"{"name":"ilc20-site1-F1"}"#).unwrap();
+    let base = Site::from_json(r#"{"name":"ilc20-site1-F1","anchors":[]}"#).unwrap();
     let opts = ReplayOptions::default();
     let mut out = Vec::new();
     let mut raw_tracks = Vec::new();

@@ -516,7 +516,7 @@ mod tests {
             intercept: 0.02,
         };
         let events = gps_walk(truth);
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let steps = steps_of(&events, &site, &TrackerConfig::default());
         let segs = segments_from_gps(&events, &steps);
         assert!(segs.len() > 20, "{} segments", segs.len());
@@ -552,7 +552,7 @@ mod tests {
     #[test]
     fn a_recorded_walk_gives_the_segments_of_its_trace() {
         let events = gps_walk(WALK_TRUTH);
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         // The steps as the phone's tracker applies them, one event at a time.
         let mut tracker = crate::tracker::Tracker::new(&site, TrackerConfig::default());
         let mut walk = CalibrationWalk::new();
@@ -597,7 +597,7 @@ mod tests {
 
     #[test]
     fn a_walk_without_a_full_window_says_how_far_it_got() {
-        let site = Site::from_json("{}").unwrap();
+        let site = Site::default();
         let record = |events: &[Event]| {
             let mut walk = CalibrationWalk::new();
             for s in steps_of(events, &site, &TrackerConfig::default()) {

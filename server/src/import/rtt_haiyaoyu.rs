@@ -224,7 +224,7 @@ pub fn site_from_aps(text: &str, name: &str) -> Result<Site> {
     let site = Site {
         name: name.to_string(),
         anchors,
-        ..Site::from_json("{}")?
+        ..Site::default()
     };
     site.validate()?;
     Ok(site)
