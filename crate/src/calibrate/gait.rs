@@ -1,10 +1,13 @@
 //! Gait-profile and site-heading calibration from recorded walks (`tofu calibrate gait`).
 //!
 //! Two sources of known distance:
-//! - **Truth**: consecutive truth positions (waypoints) bound segments; the distance between
-//!   them and the steps detected in between give one segment each. The same segments give
-//!   the site heading offset: the circular mean of (measured site bearing − truth bearing)
-//!   over the steps of segments at least [`MIN_HEADING_SEGMENT_M`] long.
+//! - **Truth**: runs of consecutive truth positions at least [`MIN_GAIT_SEGMENT_M`] long
+//!   along the truth path bound segments; the path length of a run and the steps detected
+//!   in it give one segment each. Sparse waypoints are mostly one run per pair; dense truth
+//!   (the simulator's 10 Hz) is grouped into runs of several steps, so a step is never
+//!   credited with the 0.1 s of walk between two rows. Runs at least
+//!   [`MIN_HEADING_SEGMENT_M`] long and straight give the site heading offset: the circular
+//!   mean of (measured site bearing − truth bearing) over their steps.
 //! - **GPS**: displacement between GPS fixes over windows of at least [`MIN_GPS_WINDOW_M`]
 //!   walked (by the step model, so the window choice does not depend on GPS noise), weighted by
 //!   1/(σ₁² + σ₂²) from the fixes' `accuracy_m`, skipping fixes worse than
@@ -42,16 +45,75 @@ fn steps_between(steps: &[StepMotion], t0: f64, t1: f64) -> &[StepMotion] {
     &steps[a..b.max(a)]
 }
 
-/// Gait segments between consecutive truth positions.
-pub fn segments_from_truth(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSegment> {
-    let truth = crate::evaluate::truth_positions(events);
+/// Truth runs shorter than this (along the truth path) are merged with the next truth row
+/// before they become a gait segment, m. Steps are counted between truth rows, so a run's
+/// count is off by up to a step at each end (the walker's step phase at the row times);
+/// over ≥ 3 m (≈ 5 steps) that quantisation biases the fitted stride by ≲ 1 % (errors in
+/// the step count attenuate a least-squares fit by ≈ var(count error) / count²). Sparse
+/// waypoints (the ILC walks, a few metres apart) are mostly one run per pair as they are;
+/// dense truth (10 Hz: 0.1 s, a fraction of a step, per row) is grouped into runs of a few
+/// steps instead of crediting every row pair that holds a step with a whole step.
+pub const MIN_GAIT_SEGMENT_M: f64 = 3.0;
+/// A run of truth rows votes on the heading offset only when its chord is at least this
+/// fraction of its path (a straight stretch: a run round a corner has no single bearing).
+pub const MIN_HEADING_STRAIGHTNESS: f64 = 0.95;
+
+/// Distance between two truth positions `(t, x, y)`, m.
+fn truth_dist(a: &(f64, f64, f64), b: &(f64, f64, f64)) -> f64 {
+    ((b.1 - a.1).powi(2) + (b.2 - a.2).powi(2)).sqrt()
+}
+
+/// Consecutive runs of truth rows, as index pairs `(i, j)` (rows i..=j, j > i): a run ends
+/// at the first row where its path length reaches `min_m`. A last run shorter than `min_m`
+/// is merged into the one before (or kept alone when it is the only one), so that every
+/// row pair is in exactly one run. Returns `(i, j, path length in m)`.
+fn truth_runs(truth: &[(f64, f64, f64)], min_m: f64) -> Vec<(usize, usize, f64)> {
+    let mut runs: Vec<(usize, usize, f64)> = Vec::new();
+    let (mut start, mut path) = (0usize, 0.0);
+    for j in 1..truth.len() {
+        path += truth_dist(&truth[j - 1], &truth[j]);
+        if path >= min_m {
+            runs.push((start, j, path));
+            start = j;
+            path = 0.0;
+        }
+    }
+    if start + 1 < truth.len() {
+        let last = truth.len() - 1;
+        match runs.last_mut() {
+            Some(r) => {
+                r.1 = last;
+                r.2 += path;
+            }
+            None => runs.push((start, last, path)),
+        }
+    }
+    runs
+}
+
+/// Truth positions usable for calibration: finite, in time order.
+fn usable_truth(events: &[Event]) -> Vec<(f64, f64, f64)> {
+    let mut truth: Vec<(f64, f64, f64)> = crate::evaluate::truth_positions(events)
+        .into_iter()
+        .filter(|p| p.0.is_finite() && p.1.is_finite() && p.2.is_finite())
+        .collect();
+    truth.sort_by(|a, b| a.0.total_cmp(&b.0));
     truth
-        .windows(2)
-        .filter_map(|w| {
-            let d = ((w[1].1 - w[0].1).powi(2) + (w[1].2 - w[0].2).powi(2)).sqrt();
-            let s = steps_between(steps, w[0].0, w[1].0);
+}
+
+/// Gait segments from truth positions: runs of consecutive truth rows at least
+/// [`MIN_GAIT_SEGMENT_M`] long along the truth path ([`truth_runs`]), each with the truth
+/// path length of the run and the steps detected in it. Works for sparse waypoints (one run
+/// per pair a few metres apart, the straight line between them) and dense truth alike (a
+/// run of many 10 Hz rows, the polyline through them). Runs without a step are left out.
+pub fn segments_from_truth(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSegment> {
+    let truth = usable_truth(events);
+    truth_runs(&truth, MIN_GAIT_SEGMENT_M)
+        .into_iter()
+        .filter_map(|(i, j, path_m)| {
+            let s = steps_between(steps, truth[i].0, truth[j].0);
             (!s.is_empty()).then(|| GaitSegment {
-                distance_m: d,
+                distance_m: path_m,
                 step_freqs_hz: s.iter().map(|m| m.freq_hz).collect(),
                 weight: 1.0,
             })
@@ -59,18 +121,23 @@ pub fn segments_from_truth(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSe
         .collect()
 }
 
-/// Heading offset votes: (measured − truth) site bearing per step of long truth segments, rad.
+/// Heading offset votes: (measured − truth) site bearing per step, rad, over runs of truth
+/// rows at least [`MIN_HEADING_SEGMENT_M`] long ([`truth_runs`]) that are straight (chord ≥
+/// [`MIN_HEADING_STRAIGHTNESS`] of the path): a waypoint pair that long on its own, or a
+/// straight stretch of dense truth.
 pub fn heading_offsets_from_truth(events: &[Event], steps: &[StepMotion]) -> Vec<f64> {
-    let truth = crate::evaluate::truth_positions(events);
+    let truth = usable_truth(events);
     let mut out = Vec::new();
-    for w in truth.windows(2) {
-        let (dx, dy) = (w[1].1 - w[0].1, w[1].2 - w[0].2);
-        if (dx * dx + dy * dy).sqrt() < MIN_HEADING_SEGMENT_M {
+    for (i, j, path_m) in truth_runs(&truth, MIN_HEADING_SEGMENT_M) {
+        let (a, b) = (truth[i], truth[j]);
+        let (dx, dy) = (b.1 - a.1, b.2 - a.2);
+        let chord = (dx * dx + dy * dy).sqrt();
+        if chord < MIN_HEADING_SEGMENT_M || chord < MIN_HEADING_STRAIGHTNESS * path_m {
             continue;
         }
         // Bearing clockwise from +y: atan2(dx, dy).
         let truth_bearing = libm::atan2(dx, dy);
-        for s in steps_between(steps, w[0].0, w[1].0) {
+        for s in steps_between(steps, a.0, b.0) {
             if let Some(b) = s.bearing_rad {
                 out.push(wrap_pi(b - truth_bearing));
             }
@@ -152,6 +219,10 @@ pub fn calibrate_walks(
         .map(|off| (off, votes.len()));
     let off = heading_offset.map_or(0.0, |(o, _)| o);
     site.frame.declination_deg -= off.to_degrees();
+    if site.frame.declination_deg.abs() > 180.0 {
+        // Repeated calibrations fold offsets in again: keep the declination a bearing.
+        site.frame.declination_deg = wrap_pi(site.frame.declination_deg.to_radians()).to_degrees();
+    }
     let spread = dead_reckoning_spread(&samples, fit.params, off);
     if spread.is_some() {
         site.dead_reckoning = spread;
@@ -708,6 +779,122 @@ mod tests {
         ];
         let d = dead_reckoning_spread(&same, gait, 0.0).unwrap();
         assert!(d.stride_scale_std > 0.0 && d.heading_bias_std_deg > 0.0);
+    }
+
+    /// A straight walk north on platform steps at cadences 1.5–2.25 steps/s (one per
+    /// minute) with the stride of `truth`, and truth positions every `truth_dt_s`
+    /// (interpolated along the walk, as the simulator's 10 Hz truth or sparse waypoints).
+    fn truth_walk(truth: GaitParams, truth_dt_s: f64) -> (Vec<Event>, f64) {
+        // (time, distance walked) at every step.
+        let mut at = vec![(0.0, 0.0)];
+        let (mut t, mut d) = (0.0, 0.0);
+        for minute in 0..6 {
+            let f = 1.5 + 0.15 * minute as f64;
+            let end = t + 60.0;
+            while t < end {
+                t += 1.0 / f;
+                d += truth.stride_m(f);
+                at.push((t, d));
+            }
+        }
+        let mut ev: Vec<Event> = at[1..]
+            .iter()
+            .map(|&(t, _)| Event {
+                t,
+                kind: EventKind::Step,
+            })
+            .collect();
+        let mut k = 0;
+        let mut tt = 0.0;
+        while tt <= t {
+            while at[k + 1].0 < tt {
+                k += 1;
+            }
+            let ((t0, d0), (t1, d1)) = (at[k], at[k + 1]);
+            let y = d0 + (d1 - d0) * (tt - t0) / (t1 - t0);
+            ev.push(Event {
+                t: tt,
+                kind: EventKind::TruthPosition { x: 0.0, y },
+            });
+            tt += truth_dt_s;
+        }
+        ev.sort_by(|a, b| a.t.total_cmp(&b.t));
+        (ev, d)
+    }
+
+    #[test]
+    fn fits_gait_from_dense_and_sparse_truth_alike() {
+        let site = Site::from_json(r#"{"anchors":[]}"#).unwrap();
+        for dt in [0.1, 4.0, 7.5] {
+            let (events, walked_m) = truth_walk(WALK_TRUTH, dt);
+            let steps = steps_of(&events, &site, &TrackerConfig::default());
+            let segs = segments_from_truth(&events, &steps);
+            // Every metre of truth is in a segment (the first step's stretch aside).
+            let d: f64 = segs.iter().map(|s| s.distance_m).sum();
+            assert!(
+                (d / walked_m - 1.0).abs() < 0.01,
+                "dt {dt}: {d} of {walked_m} m"
+            );
+            assert!(
+                segs.iter()
+                    .all(|s| s.distance_m >= MIN_GAIT_SEGMENT_M && s.step_freqs_hz.len() >= 3),
+                "dt {dt}: runs of several steps"
+            );
+            let mut cal = GaitCalibrator::new();
+            for s in &segs {
+                cal.add(s);
+            }
+            let fit = cal.fit().unwrap();
+            for f in [1.6, 2.0, 2.2] {
+                let rel = fit.params.stride_m(f) / WALK_TRUTH.stride_m(f) - 1.0;
+                assert!(rel.abs() < 0.02, "dt {dt}, f={f}: {rel:+.3} {fit:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn truth_runs_cover_every_row_pair_once() {
+        let row = |t: f64, y: f64| (t, 0.0, y);
+        // 1 m apart: runs of three pairs; the 1 m left at the end joins the last run.
+        let truth: Vec<_> = (0..8).map(|i| row(i as f64, i as f64)).collect();
+        assert_eq!(truth_runs(&truth, 3.0), vec![(0, 3, 3.0), (3, 7, 4.0)]);
+        // Shorter than one run: kept alone; one row: no run.
+        assert_eq!(truth_runs(&truth[..3], 3.0), vec![(0, 2, 2.0)]);
+        assert!(truth_runs(&truth[..1], 3.0).is_empty());
+        assert!(truth_runs(&[], 3.0).is_empty());
+    }
+
+    /// The simulator's walk (10 Hz truth, the walker's own gait, a detected step at a
+    /// time): the fitted stride at the walker's cadence is the simulator's, the heading
+    /// offset is fitted, and the calibrated profile walks the truth path's length.
+    #[test]
+    fn recovers_the_simulated_walkers_gait() {
+        use crate::sim::{simulate, Scenario, SimOptions};
+        let sim = simulate(1, Scenario::ThesisTestbed, &SimOptions::default());
+        let sources = DistanceSources {
+            truth: true,
+            gps: false,
+        };
+        let cfg = TrackerConfig::default();
+        let c = calibrate_walks(&sim.site, &[&sim.events], &cfg, sources, true).unwrap();
+        let f = sim.truth.mean_cadence_hz();
+        let want = sim.truth.walker.gait.stride_m(f);
+        let got = c.fit.params.stride_m(f);
+        assert!(
+            (got / want - 1.0).abs() < 0.03,
+            "stride at {f:.2} steps/s: fitted {got:.3} m, walker {want:.3} m ({:?})",
+            c.fit
+        );
+        let (off, votes) = c.heading_offset.expect("straight stretches vote");
+        assert!(votes > 100 && off.abs() < 0.2, "{off} rad from {votes}");
+        let steps = steps_of(&sim.events, &c.site, &cfg);
+        let pdr_m: f64 = steps.iter().map(|s| c.fit.params.stride_m(s.freq_hz)).sum();
+        let truth_m =
+            crate::evaluate::path_length_m(&crate::evaluate::truth_positions(&sim.events));
+        assert!(
+            (pdr_m / truth_m - 1.0).abs() < 0.03,
+            "PDR {pdr_m:.1} m vs truth {truth_m:.1} m"
+        );
     }
 
     #[test]
