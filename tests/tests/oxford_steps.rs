@@ -11,6 +11,36 @@ fn files() -> Vec<Placement> {
     load_placements(&tofu_tests::data_dir())
 }
 
+/// The reviewer's case: the armband file with the timestamp on line 100 multiplied by 1000
+/// imported 100 of 19,296 samples without a word. It is an error naming the line.
+#[test]
+fn importer_rejects_a_corrupted_timestamp_in_a_real_file() {
+    let dir = tofu_tests::data_dir().join("oxford-steps-user1");
+    let path = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().contains("armband"))
+        .expect("armband file");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let lines: Vec<String> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 99 {
+                let (t, rest) = l.split_once(',').unwrap();
+                format!("{}{},{rest}", t.trim(), "000")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    let e = format!(
+        "{:#}",
+        tofu::import::oxford::import(&lines.join("\n")).unwrap_err()
+    );
+    assert!(e.contains("line 100") && e.contains("jumps forward"), "{e}");
+}
+
 #[test]
 fn importer_reads_the_real_files() {
     let dir = tofu_tests::data_dir().join("oxford-steps-user1");

@@ -9,11 +9,18 @@
 //! - no header row; blank lines and a trailing `\r` are ignored;
 //! - all-zero accelerometer samples (the hand file starts with one) are dropped;
 //! - repeated timestamps (armband, neck pouch) are dropped, so every accel `t` is distinct;
-//!   a timestamp going backwards is dropped the same way; gaps (~220 ms) are kept as they are;
+//!   gaps (~220 ms) are kept as they are; both drops are counted in a warning on stderr;
+//! - a timestamp that goes back, or jumps forward by more than [`MAX_GAP_S`], is an error
+//!   naming its line: none of the files does either, and one corrupted timestamp must not
+//!   silently drop every sample after it (as keeping only later times did);
 //! - `t` is seconds since the first kept sample.
 
 use anyhow::{anyhow, bail, Context, Result};
 use tofu_core::{Event, EventKind};
+
+/// Largest gap between consecutive samples accepted, s. The files sample at 100 Hz with
+/// gaps of up to ~220 ms (armband, neck pouch); a longer one is a corrupted timestamp.
+pub const MAX_GAP_S: f64 = 10.0;
 
 /// One parsed line of an Oxford file.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -98,22 +105,58 @@ pub fn import(text: &str) -> Result<Vec<Event>> {
 }
 
 /// As [`import`], from rows already parsed.
+///
+/// # Errors
+/// No non-zero sample; a timestamp going back or jumping forward by more than
+/// [`MAX_GAP_S`] (the error names the line and the line before).
 pub fn events_from_rows(rows: &[Row]) -> Result<Vec<Event>> {
     let is_zero = |r: &Row| r.acc_m_s2.iter().all(|v| *v == 0.0);
     let Some(first) = rows.iter().find(|r| !is_zero(r)) else {
         bail!("no accelerometer sample (the file is empty or all samples are zero)");
     };
     let t0_ns = first.t_ns;
+    let max_gap_ns = (MAX_GAP_S * 1e9) as i128;
     let mut out = Vec::with_capacity(rows.len() + 8);
     let mut last_ns: Option<i64> = None;
     let mut last_t = 0.0_f64;
     let mut truth: Option<u64> = None;
+    let (mut zero, mut repeated) = (Vec::new(), Vec::new());
+    let mut prev: Option<&Row> = None;
     for r in rows {
-        // Times of dropped rows (before the first kept sample, or going back) are clamped
-        // so that `t` never decreases.
-        let t = (((r.t_ns - t0_ns) as f64) * 1e-9).max(last_t);
-        let keep = !is_zero(r) && last_ns.is_none_or(|p| r.t_ns > p);
-        if keep {
+        if let Some(p) = prev {
+            // i128: no overflow whatever the file holds.
+            let d = r.t_ns as i128 - p.t_ns as i128;
+            if d < 0 {
+                bail!(
+                    "line {}: `timestamp_ns` {} goes back by {:.3} s from line {}'s {} \
+                     (a corrupted timestamp?)",
+                    r.line,
+                    r.t_ns,
+                    -d as f64 * 1e-9,
+                    p.line,
+                    p.t_ns
+                );
+            }
+            if d > max_gap_ns {
+                bail!(
+                    "line {}: `timestamp_ns` {} jumps forward by {:.3} s from line {}'s {} \
+                     (more than {MAX_GAP_S} s: a corrupted timestamp?)",
+                    r.line,
+                    r.t_ns,
+                    d as f64 * 1e-9,
+                    p.line,
+                    p.t_ns
+                );
+            }
+        }
+        prev = Some(r);
+        // Rows before the first kept sample get t = 0, so that `t` never decreases.
+        let t = ((r.t_ns as i128 - t0_ns as i128) as f64 * 1e-9).max(last_t);
+        if is_zero(r) {
+            zero.push(r.line);
+        } else if last_ns == Some(r.t_ns) {
+            repeated.push(r.line);
+        } else {
             out.push(Event {
                 t,
                 kind: EventKind::Accel(r.acc_m_s2),
@@ -130,6 +173,19 @@ pub fn events_from_rows(rows: &[Row]) -> Result<Vec<Event>> {
             truth = Some(r.truth_steps);
         }
     }
+    for (lines, what) in [
+        (&zero, "all-zero accelerometer sample"),
+        (&repeated, "sample with a repeated timestamp"),
+    ] {
+        if !lines.is_empty() {
+            eprintln!(
+                "warning: dropped {} {what}{} (line {})",
+                lines.len(),
+                if lines.len() == 1 { "" } else { "s" },
+                line_list(lines)
+            );
+        }
+    }
     if let Some(n) = truth {
         out.push(Event {
             t: last_t,
@@ -137,6 +193,15 @@ pub fn events_from_rows(rows: &[Row]) -> Result<Vec<Event>> {
         });
     }
     Ok(out)
+}
+
+/// The first few line numbers, comma-separated ("3, 7, 9, ...").
+fn line_list(lines: &[usize]) -> String {
+    let mut s: Vec<String> = lines.iter().take(5).map(|l| l.to_string()).collect();
+    if lines.len() > 5 {
+        s.push("...".into());
+    }
+    s.join(", ")
 }
 
 #[cfg(test)]
@@ -219,11 +284,33 @@ mod tests {
     }
 
     #[test]
-    fn backwards_timestamp_dropped() {
-        let text = "2000,1,2,9,0,0,0\n1000,1,2,9,0,0,0\n3000,1,2,8,0,0,0\n";
-        let a = accel(&import(text).unwrap());
-        assert_eq!(a.len(), 2);
-        assert!(a[1].0 > a[0].0);
+    fn backwards_or_jumping_timestamp_is_an_error_naming_the_line() {
+        let e = format!(
+            "{:#}",
+            import("2000,1,2,9,0,0,0\n1000,1,2,9,0,0,0\n3000,1,2,8,0,0,0\n").unwrap_err()
+        );
+        assert!(e.contains("line 2") && e.contains("goes back"), "{e}");
+        // One corrupted timestamp (×1000) in a 100 Hz file: an error, not the samples after
+        // it silently dropped.
+        let mut text = String::new();
+        for i in 0..300i64 {
+            let t = 1_000_000_000 + i * 10_000_000;
+            let t = if i == 99 { t * 1000 } else { t };
+            text.push_str(&format!("{t},0.1,0.2,9.8,0,0,0\n"));
+        }
+        let e = format!("{:#}", import(&text).unwrap_err());
+        assert!(
+            e.contains("line 100") && e.contains("jumps forward") && e.contains("line 99"),
+            "{e}"
+        );
+        // Extremes do not overflow.
+        let e = import(&format!(
+            "{},1,2,9,0,0,0\n{},1,2,9,0,0,0\n",
+            i64::MIN,
+            i64::MAX
+        ))
+        .unwrap_err();
+        assert!(format!("{e:#}").contains("line 2"), "{e:#}");
     }
 
     #[test]
