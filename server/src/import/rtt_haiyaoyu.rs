@@ -7,12 +7,45 @@
 //! truth either as one `M1 Ground Truth` string `"[x, y]"` or as `… Ground Truth_x` /
 //! `… Ground Truth_y` columns (matched by suffix). CRLF line endings. Valid rows with
 //! std 0 occur: the importer keeps the reported value and the range pipeline floors it.
+//!
+//! Errors name the file line (the CSV reader skips blank lines, so the line is the
+//! record's own position, not its index). The IMU columns are all nine or none: some of
+//! them missing (a renamed `AccX`) is an error naming them, none at all a warning. A time
+//! stamp that goes back or jumps forward by more than [`MAX_GAP_S`] is an error naming its
+//! line (the walks sample at 2–5 Hz with gaps under a second).
 
 use std::collections::BTreeMap;
 
 use anyhow::{anyhow, bail, Context, Result};
 use tofu_core::site::{Anchor, Site};
 use tofu_core::trace::{Event, EventKind, RangeMeasurement};
+
+/// Largest gap between consecutive rows accepted, s (the files' largest is 0.66 s).
+pub const MAX_GAP_S: f64 = 60.0;
+
+/// The IMU columns of a cleaned walk file, in the order accel, gyro, mag.
+const IMU_COLUMNS: [&str; 9] = [
+    "AccX", "AccY", "AccZ", "GyroX", "GyroY", "GyroZ", "MagX", "MagY", "MagZ",
+];
+
+/// The 1-based file line that a CSV position (a record's start, or an error's) is on,
+/// counted in `text` itself: the reader skips blank lines, and with CRLF endings its own
+/// line count lags by one (the `\n` of a `\r\n` is consumed as the next record starts),
+/// so neither the record's index nor `Position::line` is the file line.
+fn line_at(text: &str, pos: Option<&csv::Position>) -> Option<usize> {
+    let bytes = text.as_bytes();
+    let mut b = usize::try_from(pos?.byte()).ok()?.min(bytes.len());
+    // Line terminators and blank lines before the record's first field belong before it.
+    while b < bytes.len() && (bytes[b] == b'\r' || bytes[b] == b'\n') {
+        b += 1;
+    }
+    Some(1 + bytes[..b].iter().filter(|&&c| c == b'\n').count())
+}
+
+/// Where a CSV read error is: `line N` when the error knows its position, else the record.
+fn error_at(text: &str, e: &csv::Error, record: usize) -> String {
+    line_at(text, e.position()).map_or(format!("record {record}"), |l| format!("line {l}"))
+}
 
 struct ApCols {
     name: String,
@@ -67,10 +100,25 @@ pub fn import(text: &str) -> Result<(Vec<Event>, String)> {
     if aps.is_empty() {
         bail!("header has no `APk RTT Distance (m)` columns");
     }
-    let imu = [
-        "AccX", "AccY", "AccZ", "GyroX", "GyroY", "GyroZ", "MagX", "MagY", "MagZ",
-    ]
-    .map(|n| headers.iter().position(|h| h == n));
+    let imu = IMU_COLUMNS.map(|n| headers.iter().position(|h| h == n));
+    let missing: Vec<&str> = IMU_COLUMNS
+        .iter()
+        .zip(&imu)
+        .filter(|(_, c)| c.is_none())
+        .map(|(n, _)| *n)
+        .collect();
+    if missing.len() == IMU_COLUMNS.len() {
+        eprintln!(
+            "warning: header has no IMU columns ({}): ranges and truth only",
+            IMU_COLUMNS.join(", ")
+        );
+    } else if !missing.is_empty() {
+        bail!(
+            "header has IMU columns but not `{}`: without them every accel, gyro and mag \
+             sample would be dropped",
+            missing.join("`, `")
+        );
+    }
     let gt_one = find_suffix(&headers, "Ground Truth");
     let gt_x = find_suffix(&headers, "Ground Truth_x");
     let gt_y = find_suffix(&headers, "Ground Truth_y");
@@ -78,9 +126,14 @@ pub fn import(text: &str) -> Result<(Vec<Event>, String)> {
         bail!("header has neither `… Ground Truth` nor `… Ground Truth_x`/`_y` columns");
     }
     let mut events = Vec::new();
+    // (line, t in s) of the previous row.
+    let mut prev: Option<(usize, f64)> = None;
     for (i, rec) in rdr.records().enumerate() {
-        let line = i + 2;
-        let rec = rec.with_context(|| format!("line {line}: malformed CSV"))?;
+        let rec = match rec {
+            Ok(r) => r,
+            Err(e) => bail!("{}: malformed CSV: {e}", error_at(text, &e, i + 1)),
+        };
+        let line = line_at(text, rec.position()).unwrap_or(i + 2);
         if rec.iter().all(|f| f.trim().is_empty()) {
             continue;
         }
@@ -98,6 +151,25 @@ pub fn import(text: &str) -> Result<(Vec<Event>, String)> {
             Ok(v)
         };
         let t = num(ts_col, &headers[ts_col])? / 1000.0;
+        if let Some((pl, pt)) = prev {
+            if t < pt {
+                bail!(
+                    "line {line}: `{}` goes back by {:.3} s from line {pl}'s (a corrupted time \
+                     stamp?)",
+                    headers[ts_col],
+                    pt - t
+                );
+            }
+            if t - pt > MAX_GAP_S {
+                bail!(
+                    "line {line}: `{}` jumps forward by {:.3} s from line {pl}'s (more than \
+                     {MAX_GAP_S} s: a corrupted time stamp?)",
+                    headers[ts_col],
+                    t - pt
+                );
+            }
+        }
+        prev = Some((line, t));
         for ap in &aps {
             let vals = [
                 num(ap.truth, &headers[ap.truth])?,
@@ -195,8 +267,11 @@ pub fn site_from_aps(text: &str, name: &str) -> Result<Site> {
         .ok_or_else(|| anyhow!("AP file: no `y` column"))?;
     let mut anchors = Vec::new();
     for (i, rec) in rdr.records().enumerate() {
-        let line = i + 2;
-        let rec = rec?;
+        let rec = match rec {
+            Ok(r) => r,
+            Err(e) => bail!("AP file {}: malformed CSV: {e}", error_at(text, &e, i + 1)),
+        };
+        let line = line_at(text, rec.position()).unwrap_or(i + 2);
         let id = rec
             .get(0)
             .unwrap_or("")
@@ -291,6 +366,46 @@ mod tests {
         );
         let bad = ONE_COLUMN.replace("\"[-2.5, -14.40]\"", "\"[-2.5]\"");
         assert!(import(&bad).unwrap_err().to_string().contains("line 3"));
+    }
+
+    #[test]
+    fn errors_name_the_file_line_after_blank_lines() {
+        // Two blank lines before the data rows: the bad field is on file line 5 (the
+        // reader skips blank lines, so the record's index would say line 3).
+        let mut lines: Vec<&str> = ONE_COLUMN.split("\r\n").collect();
+        lines.insert(1, "");
+        lines.insert(1, "");
+        let bad = lines.join("\r\n").replace("250.5,5.0,6.0", "250.5,5.0,abc");
+        let e = import(&bad).unwrap_err().to_string();
+        assert!(
+            e.contains("line 5") && e.contains("AP1 RTT Distance"),
+            "{e}"
+        );
+        // LF endings count the same.
+        let e = import(&bad.replace("\r\n", "\n")).unwrap_err().to_string();
+        assert!(e.contains("line 5"), "{e}");
+        // The AP file the same way: the bad row is file line 4.
+        let e = site_from_aps("\u{feff},x,y\r\n\r\nAP1,-14.44,-11.03\r\nAP3,zz,0\r\n", "c")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 4"), "{e}");
+    }
+
+    #[test]
+    fn a_missing_imu_column_is_an_error_naming_it() {
+        let bad = ONE_COLUMN.replacen("AccX", "AccelX", 1);
+        let e = import(&bad).unwrap_err().to_string();
+        assert!(e.contains("`AccX`"), "{e}");
+    }
+
+    #[test]
+    fn clock_jumps_are_errors_naming_the_line() {
+        let jump = ONE_COLUMN.replace("\r\n250.5,", "\r\n1e15,");
+        let e = import(&jump).unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("jumps forward"), "{e}");
+        let back = ONE_COLUMN.replace("\r\n0.0,", "\r\n900.0,");
+        let e = import(&back).unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("goes back"), "{e}");
     }
 
     #[test]
