@@ -111,3 +111,40 @@ fn site_for_the_floor() {
     assert!((fp.width_m - 239.817).abs() < 1e-3 && (fp.height_m - 176.441).abs() < 1e-3);
     assert!(std::path::Path::new(&fp.image).exists(), "{}", fp.image);
 }
+
+/// `tofu import ilc --site-out` on a walk whose floor has no `floor_info.json`: an error,
+/// and no trace written (it used to write the trace, then fail on the site). A file with
+/// nothing to import is an error too, not "wrote 0 events".
+#[test]
+fn import_fails_before_writing_anything() {
+    use clap::Parser;
+    let run = |args: &[&str]| {
+        let mut argv = vec!["tofu", "import", "ilc"];
+        argv.extend_from_slice(args);
+        tofu::cli::run(tofu::cli::Cli::try_parse_from(argv).expect("valid command line"))
+    };
+    let dir = std::env::temp_dir().join(format!("tofu-ilc-nofloor-{}", std::process::id()));
+    let files = dir.join("floor").join("path_data_files");
+    std::fs::create_dir_all(&files).unwrap();
+    let walk = files.join("w.txt");
+    // A real walk, without its floor's floor_info.json next to it.
+    std::fs::copy(&walks()[0], &walk).unwrap();
+    let (out, site) = (dir.join("w.jsonl"), dir.join("site.json"));
+    let (w, o, s) = (
+        walk.to_str().unwrap(),
+        out.to_str().unwrap(),
+        site.to_str().unwrap(),
+    );
+    let e = run(&[w, "--out", o, "--site-out", s]).unwrap_err();
+    assert!(format!("{e:#}").contains("floor_info.json"), "{e:#}");
+    assert!(!out.exists() && !site.exists(), "nothing written");
+    // Without --site-out the walk imports.
+    run(&[w, "--out", o]).unwrap();
+    assert!(out.exists());
+    std::fs::remove_file(&out).unwrap();
+    std::fs::write(&walk, "#\tstartTime:1\n1\tTYPE_WIFI\tx\n#\tendTime:2\n").unwrap();
+    let e = run(&[w, "--out", o]).unwrap_err();
+    assert!(format!("{e:#}").contains("nothing to import"), "{e:#}");
+    assert!(!out.exists());
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -55,10 +55,14 @@ pub fn run(c: ImportCommand) -> Result<()> {
         } => {
             let events = crate::import::ilc::import(&read_text(&path)?)
                 .with_context(|| format!("importing {}", path.display()))?;
+            // The site first: a missing floor_info.json must fail before anything is written.
+            let site = site_out
+                .as_ref()
+                .map(|_| crate::import::ilc::site_for(&path))
+                .transpose()?;
             write_text(&out, &tofu_core::trace::to_jsonl(&events))?;
             eprintln!("wrote {} events to {}", events.len(), out.display());
-            if let Some(s) = site_out {
-                let site = crate::import::ilc::site_for(&path)?;
+            if let (Some(s), Some(site)) = (site_out, site) {
                 write_text(&s, &site.to_json())?;
                 eprintln!("wrote site {}", s.display());
             }

@@ -14,13 +14,18 @@
 //! `TYPE_BLU4`, `TYPE_DIST1/2`, `*ACCURACY_CHANGED`, `#` header lines, the `# endTime`
 //! footer, blank lines and any other type. Hundreds of lines go back in time (waypoints are
 //! appended late, by up to ~2 s), so events are sorted by time (stable) and `t` is seconds
-//! since the earliest kept event.
+//! since the earliest kept event. After sorting, a gap of more than [`MAX_GAP_S`] between
+//! two kept events (the files' largest is 0.27 s) is a corrupted time and an error naming
+//! both lines, as is a file with no kept event at all.
 
 use std::path::Path;
 
 use anyhow::{anyhow, bail, Context};
 use tofu_core::site::{Floorplan, Frame};
 use tofu_core::{Event, EventKind, Site};
+
+/// Largest gap between consecutive kept events (in time order) accepted, s.
+pub const MAX_GAP_S: f64 = 60.0;
 
 /// Parses the numeric field `idx` of a split line; errors name the line and field.
 fn num(fields: &[&str], idx: usize, line_no: usize, what: &str) -> anyhow::Result<f64> {
@@ -60,15 +65,22 @@ pub fn quat_from_rotation_vector(x: f64, y: f64, z: f64) -> [f64; 4] {
 
 /// Imports one ILC 2.0 path file into trace events ordered by `t` (s since the earliest kept
 /// event). A kept line whose time or values do not parse is an error naming its line number.
+///
+/// # Errors
+/// Also when no line is kept (an empty file, or only skipped types), and when two kept
+/// events in time order are more than [`MAX_GAP_S`] apart (naming both lines): a time of
+/// ±i64::MAX ms is an error, never a wrapped subtraction.
 pub fn import(text: &str) -> anyhow::Result<Vec<tofu_core::Event>> {
-    // (unix_ms, kind) in file order; sorted stably afterwards.
-    let mut raw: Vec<(i64, EventKind)> = Vec::new();
+    // (unix_ms, line, kind) in file order; sorted stably afterwards.
+    let mut raw: Vec<(i64, usize, EventKind)> = Vec::new();
+    let (mut lines, mut skipped) = (0usize, 0usize);
     for (i, line) in text.lines().enumerate() {
         let line_no = i + 1;
         let line = line.trim_end_matches('\r');
         if line.trim().is_empty() || line.trim_start().starts_with('#') {
             continue;
         }
+        lines += 1;
         let fields: Vec<&str> = line.split('\t').collect();
         let Some(kind_name) = fields.get(1).map(|s| s.trim()) else {
             bail!("line {line_no}: expected `unix_ms<TAB>TYPE...`, found no tab");
@@ -88,24 +100,55 @@ pub fn import(text: &str) -> anyhow::Result<Vec<tofu_core::Event>> {
                 x: num(&fields, 2, line_no, kind_name)?,
                 y: num(&fields, 3, line_no, kind_name)?,
             },
-            _ => continue,
+            _ => {
+                skipped += 1;
+                continue;
+            }
         };
         let ts = fields[0].trim();
         let unix_ms: i64 = ts
             .parse()
             .map_err(|_| anyhow!("line {line_no}: time `{ts}` is not an integer of ms"))?;
-        raw.push((unix_ms, kind));
+        raw.push((unix_ms, line_no, kind));
+    }
+    if raw.is_empty() {
+        bail!(
+            "no accelerometer, gyroscope, magnetometer, rotation vector or waypoint line \
+             ({lines} data lines, {skipped} of other types skipped): nothing to import"
+        );
     }
     // Stable sort: lines with equal times keep their file order.
-    raw.sort_by_key(|(ms, _)| *ms);
-    let t0 = raw.first().map(|(ms, _)| *ms).unwrap_or(0);
-    Ok(raw
-        .into_iter()
-        .map(|(ms, kind)| Event {
-            t: (ms - t0) as f64 / 1000.0,
-            kind,
+    raw.sort_by_key(|(ms, _, _)| *ms);
+    let max_gap_ms = (MAX_GAP_S * 1000.0) as i64;
+    for w in raw.windows(2) {
+        let ((a, la, _), (b, lb, _)) = (&w[0], &w[1]);
+        // checked: times of ±i64::MAX ms must not wrap.
+        let gap = b.checked_sub(*a);
+        if gap.is_none_or(|g| g > max_gap_ms) {
+            bail!(
+                "line {lb}: time {b} ms is {} after line {la}'s {a} ms (more than \
+                 {MAX_GAP_S} s between two events in time order: a corrupted time?)",
+                gap.map_or("too far".to_string(), |g| format!(
+                    "{:.3} s",
+                    g as f64 / 1000.0
+                )),
+            );
+        }
+    }
+    let t0 = raw[0].0;
+    raw.into_iter()
+        .map(|(ms, line_no, kind)| {
+            // Cannot overflow after the gap check (the span is at most MAX_GAP_S per event),
+            // checked all the same.
+            let d = ms
+                .checked_sub(t0)
+                .ok_or_else(|| anyhow!("line {line_no}: time {ms} ms out of range"))?;
+            Ok(Event {
+                t: d as f64 / 1000.0,
+                kind,
+            })
         })
-        .collect())
+        .collect()
 }
 
 /// The site of the floor a path file belongs to (`<floor>/path_data_files/<walk>.txt`):
@@ -273,7 +316,42 @@ mod tests {
         let e = import("no tabs here\n").unwrap_err();
         assert!(e.to_string().contains("line 1"), "{e}");
         // Skipped types are not parsed, so their odd fields are no error.
-        assert!(import("1\tTYPE_WIFI\t\t\t\t\t\n").unwrap().is_empty());
+        assert_eq!(
+            import("1\tTYPE_WIFI\t\t\t\t\t\n2\tTYPE_WAYPOINT\t1\t2\n")
+                .unwrap()
+                .len(),
+            1
+        );
+    }
+
+    #[test]
+    fn a_file_with_nothing_to_import_is_an_error() {
+        for text in [
+            "",
+            "#\tstartTime:1\n\n",
+            "1\tTYPE_WIFI\t\t\t\t\t\n#\tendTime:2\n",
+        ] {
+            let e = import(text).unwrap_err().to_string();
+            assert!(e.contains("nothing to import"), "{text:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn extreme_times_are_an_error_not_a_wrapped_trace() {
+        let text = format!(
+            "{}\tTYPE_ACCELEROMETER\t1\t0\t0\t3\n{}\tTYPE_ACCELEROMETER\t2\t0\t0\t3\n",
+            i64::MAX,
+            -i64::MAX
+        );
+        let e = import(&text).unwrap_err().to_string();
+        assert!(e.contains("line 1") && e.contains("line 2"), "{e}");
+        // A single corrupted time in a walk names its line.
+        let text = "1000\tTYPE_ACCELEROMETER\t1\t0\t0\t3\n\
+            1020\tTYPE_ACCELEROMETER\t1\t0\t0\t3\n\
+            99999999999\tTYPE_ACCELEROMETER\t1\t0\t0\t3\n\
+            1040\tTYPE_ACCELEROMETER\t1\t0\t0\t3\n";
+        let e = import(text).unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains("corrupted"), "{e}");
     }
 
     #[test]
