@@ -66,7 +66,8 @@ fn truth_dist(a: &(f64, f64, f64), b: &(f64, f64, f64)) -> f64 {
 /// Consecutive runs of truth rows, as index pairs `(i, j)` (rows i..=j, j > i): a run ends
 /// at the first row where its path length reaches `min_m`. A last run shorter than `min_m`
 /// is merged into the one before (or kept alone when it is the only one), so that every
-/// row pair is in exactly one run. Returns `(i, j, path length in m)`.
+/// row pair is in exactly one run and the gait fit uses all the truth distance. Returns
+/// `(i, j, path length in m)`.
 fn truth_runs(truth: &[(f64, f64, f64)], min_m: f64) -> Vec<(usize, usize, f64)> {
     let mut runs: Vec<(usize, usize, f64)> = Vec::new();
     let (mut start, mut path) = (0usize, 0.0);
@@ -86,6 +87,30 @@ fn truth_runs(truth: &[(f64, f64, f64)], min_m: f64) -> Vec<(usize, usize, f64)>
                 r.2 += path;
             }
             None => runs.push((start, last, path)),
+        }
+    }
+    runs
+}
+
+/// Runs of truth rows for heading votes, `(i, j, path length in m)`: a row pair at least
+/// `min_m` apart is a run on its own (sparse waypoints vote pair by pair, as they always
+/// did); shorter pairs (dense truth) are accumulated until the run's path reaches `min_m`.
+/// A pending short run is dropped, never merged into a long pair (that would only bend the
+/// pair's bearing), and so is a short tail.
+fn heading_runs(truth: &[(f64, f64, f64)], min_m: f64) -> Vec<(usize, usize, f64)> {
+    let mut runs = Vec::new();
+    let (mut start, mut path) = (0usize, 0.0);
+    for j in 1..truth.len() {
+        let d = truth_dist(&truth[j - 1], &truth[j]);
+        if d >= min_m {
+            runs.push((j - 1, j, d));
+            (start, path) = (j, 0.0);
+            continue;
+        }
+        path += d;
+        if path >= min_m {
+            runs.push((start, j, path));
+            (start, path) = (j, 0.0);
         }
     }
     runs
@@ -122,13 +147,13 @@ pub fn segments_from_truth(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSe
 }
 
 /// Heading offset votes: (measured − truth) site bearing per step, rad, over runs of truth
-/// rows at least [`MIN_HEADING_SEGMENT_M`] long ([`truth_runs`]) that are straight (chord ≥
+/// rows at least [`MIN_HEADING_SEGMENT_M`] long ([`heading_runs`]) that are straight (chord ≥
 /// [`MIN_HEADING_STRAIGHTNESS`] of the path): a waypoint pair that long on its own, or a
 /// straight stretch of dense truth.
 pub fn heading_offsets_from_truth(events: &[Event], steps: &[StepMotion]) -> Vec<f64> {
     let truth = usable_truth(events);
     let mut out = Vec::new();
-    for (i, j, path_m) in truth_runs(&truth, MIN_HEADING_SEGMENT_M) {
+    for (i, j, path_m) in heading_runs(&truth, MIN_HEADING_SEGMENT_M) {
         let (a, b) = (truth[i], truth[j]);
         let (dx, dy) = (b.1 - a.1, b.2 - a.2);
         let chord = (dx * dx + dy * dy).sqrt();
@@ -862,6 +887,11 @@ mod tests {
         assert_eq!(truth_runs(&truth[..3], 3.0), vec![(0, 2, 2.0)]);
         assert!(truth_runs(&truth[..1], 3.0).is_empty());
         assert!(truth_runs(&[], 3.0).is_empty());
+        // Heading runs: the short tail is left out; a long pair is a run on its own, and
+        // the short run pending before it is dropped, not merged into it.
+        assert_eq!(heading_runs(&truth, 3.0), vec![(0, 3, 3.0), (3, 6, 3.0)]);
+        let sparse = [row(0.0, 0.0), row(1.0, 1.0), row(2.0, 6.0), row(3.0, 6.5)];
+        assert_eq!(heading_runs(&sparse, 2.0), vec![(1, 2, 5.0)]);
     }
 
     /// The simulator's walk (10 Hz truth, the walker's own gait, a detected step at a
