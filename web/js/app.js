@@ -16,7 +16,7 @@ const settings = Object.assign({ threshold_m: 1.5, hz: 25, site: 'api/v1/site', 
   JSON.parse(localStorage.getItem('tofu.settings') || '{}'));
 
 const app = {
-  site: null, siteText: '{}', tracker: null, map: new MapView($('map')), api: new Api(),
+  site: null, siteText: '{"anchors": []}', tracker: null, map: new MapView($('map')), api: new Api(),
   running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, wakeLockPending: false, geo: null, cal: null,
   log: [], trail: [], truth: null, errors: [], lastFix: null, fixStatus: 'no fix',
   pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [],
@@ -47,7 +47,7 @@ async function loadSite() {
       return { site, text, base: r.url };
     } catch { /* next */ }
   }
-  return { site: { anchors: [] }, text: '{}', base: location.href };
+  return { site: { anchors: [] }, text: '{"anchors": []}', base: location.href };
 }
 
 /** A fresh tracker for a session, with the gait profile last calibrated on this phone. */
