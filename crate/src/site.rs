@@ -18,8 +18,8 @@ pub struct Site {
     /// How the site frame relates to geographic north.
     #[serde(default)]
     pub frame: Frame,
-    /// Fixed Wi-Fi anchors (access points).
-    #[serde(default)]
+    /// Fixed Wi-Fi anchors (access points); required (`[]` for none), so that a file that
+    /// is not a site is not read as the thesis's default one.
     pub anchors: Vec<Anchor>,
     /// Raw ToF calibration (thesis §1.2).
     #[serde(default)]
@@ -276,28 +276,14 @@ impl Site {
     /// a missing `frame` is rotation 0, declination 0). So `[]`, `{}` or any JSON that is
     /// not a site is an error naming what is missing, not the thesis's default site.
     pub fn from_json(text: &str) -> Result<Self, CoreError> {
-        let value: serde_json::Value =
-            serde_json::from_str(text).map_err(|e| CoreError::SiteJson(e.to_string()))?;
-        let Some(obj) = value.as_object() else {
-            let kind = match value {
-                serde_json::Value::Null => "null",
-                serde_json::Value::Bool(_) => "a boolean",
-                serde_json::Value::Number(_) => "a number",
-                serde_json::Value::String(_) => "a string",
-                serde_json::Value::Array(_) => "an array",
-                serde_json::Value::Object(_) => "an object",
-            };
-            return Err(CoreError::SiteJson(format!(
-                "must be a JSON object (name, frame, anchors, ...), found {kind}"
-            )));
-        };
-        if !obj.contains_key("anchors") {
-            return Err(CoreError::SiteField {
-                field: "anchors".into(),
-                message: "missing: a site file lists its anchors (`[]` for none)".into(),
-            });
+        // serde would read a JSON array as the struct's fields in order; a site file is an
+        // object. (Checked on the text: a `serde_json::Value` pass costs the wasm build 5 KB.)
+        if !text.trim_start().starts_with('{') {
+            return Err(CoreError::SiteJson(
+                "must be a JSON object (name, frame, anchors, ...)".into(),
+            ));
         }
-        // Parsed again from the text, so that type errors keep their line and column.
+        // `anchors` has no default, so `{}` fails naming it.
         let site: Site =
             serde_json::from_str(text).map_err(|e| CoreError::SiteJson(e.to_string()))?;
         site.validate()?;
@@ -489,8 +475,8 @@ mod tests {
             ("[]", "must be a JSON object"),
             ("null", "must be a JSON object"),
             ("42", "must be a JSON object"),
-            ("{}", "`anchors`: missing"),
-            (r#"{"name":"x","frame":{}}"#, "`anchors`: missing"),
+            ("{}", "missing field `anchors`"),
+            (r#"{"name":"x","frame":{}}"#, "missing field `anchors`"),
         ] {
             let e = Site::from_json(text).unwrap_err().to_string();
             assert!(e.contains(want), "{text}: {e}");
