@@ -385,10 +385,7 @@ impl Site {
         if !(CLOCK_HZ_RANGE.0..=CLOCK_HZ_RANGE.1).contains(&clock) {
             return bad(
                 "tof.clock_hz".into(),
-                &format!(
-                    "{clock:?} is implausible: must be a chipset clock from {:e} to {:e} Hz",
-                    CLOCK_HZ_RANGE.0, CLOCK_HZ_RANGE.1
-                ),
+                &format!("{clock:?} is implausible: must be a chipset clock from 1 MHz to 100 GHz"),
             );
         }
         for (rate, v) in &self.tof.ref0_cycles {

@@ -4,6 +4,7 @@ use axum::extract::State;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::IntoResponse;
 use axum::Json;
+use tofu_core::error::CoreError;
 use tofu_core::site::Site;
 
 use super::anchors::{valid_id, MAX_COORD_M};
@@ -32,8 +33,10 @@ pub async fn put_site(
     }
     let site: Site = serde_json::from_value(v)
         .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("not a site file: {e}")))?;
-    site.validate()
-        .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, e.to_string()))?;
+    site.validate().map_err(|e| match e {
+        CoreError::SiteField { field, message } => ApiError::field(field, message),
+        other => ApiError::new(StatusCode::BAD_REQUEST, other.to_string()),
+    })?;
     for (i, a) in site.anchors.iter().enumerate() {
         if !valid_id(&a.id) {
             return Err(ApiError::field(
