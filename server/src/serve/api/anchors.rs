@@ -17,8 +17,9 @@ use crate::serve::store::{AnchorRow, WriteOp};
 /// Longest long-poll, s.
 pub const MAX_POLL_S: f64 = 60.0;
 
-/// Farthest coordinate from the site origin, m (anchors and reported positions).
-pub const MAX_COORD_M: f64 = 100_000.0;
+/// Farthest coordinate from the site origin, m (anchors and reported positions): the site
+/// file's own bound.
+pub const MAX_COORD_M: f64 = tofu_core::site::MAX_SITE_COORD_M;
 
 /// True for ids of 1–64 characters from `[A-Za-z0-9_.-]`.
 pub fn valid_id(id: &str) -> bool {

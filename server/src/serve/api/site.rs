@@ -7,7 +7,7 @@ use axum::Json;
 use tofu_core::error::CoreError;
 use tofu_core::site::Site;
 
-use super::anchors::{valid_id, MAX_COORD_M};
+use super::anchors::valid_id;
 use super::{authenticate, ApiError, ApiResult, JsonBody};
 use crate::serve::app::Shared;
 use crate::serve::auth::Principal;
@@ -37,20 +37,13 @@ pub async fn put_site(
         CoreError::SiteField { field, message } => ApiError::field(field, message),
         other => ApiError::new(StatusCode::BAD_REQUEST, other.to_string()),
     })?;
+    // The core's check bounds the coordinates; ids are also URL path segments here.
     for (i, a) in site.anchors.iter().enumerate() {
         if !valid_id(&a.id) {
             return Err(ApiError::field(
                 format!("anchors[{i}].id"),
                 "an anchor id must be 1-64 characters of A-Z a-z 0-9 _ . -",
             ));
-        }
-        for (name, c) in [("x", a.x), ("y", a.y), ("z", a.z)] {
-            if c.abs() > MAX_COORD_M {
-                return Err(ApiError::field(
-                    format!("anchors[{i}].{name}"),
-                    "coordinate beyond 100 km of the site origin",
-                ));
-            }
         }
     }
     let json = serde_json::to_string(&site)
