@@ -94,6 +94,12 @@ export function tmpdir() { return fs.mkdtempSync(path.join(os.tmpdir(), 'tofu-e2
 export async function feedTrace(cdp, lines, { maxS = Infinity, onEvent, sent, clock = {} } = {}) {
   clock.t0_ms ??= Date.now();
   let truthSteps = 0;
+  // Readings are sent without waiting for each reply (CDP keeps their order), and the replies
+  // are collected before every sleep. Awaiting each of the 300 readings a second in turn made
+  // the feed's pace the round-trip time: on a loaded machine it fell behind, caught up in
+  // bursts, and the page (which samples the override at its own rate) missed step peaks.
+  let pending = [];
+  const settle = async () => { const p = pending; pending = []; await Promise.all(p); };
   for (const line of lines) {
     const e = JSON.parse(line);
     clock.first_t ??= e.t;
@@ -103,15 +109,18 @@ export async function feedTrace(cdp, lines, { maxS = Infinity, onEvent, sent, cl
     const type = { accel: 'accelerometer', gyro: 'gyroscope', mag: 'magnetometer' }[e.type];
     if (!type && e.type !== 'orientation' && !onEvent) continue;
     const wait = t * 1000 - (Date.now() - clock.t0_ms);
-    if (wait > 2) await new Promise((r) => setTimeout(r, wait));
+    if (wait > 2 || pending.length >= 64) await settle();
+    const left = t * 1000 - (Date.now() - clock.t0_ms);
+    if (left > 2) await new Promise((r) => setTimeout(r, left));
     if (onEvent) await onEvent(e, t);
     if (!type && e.type !== 'orientation') continue;
     const reading = e.type === 'orientation'
       ? { quaternion: { x: e.quat[0], y: e.quat[1], z: e.quat[2], w: e.quat[3] } }
       : { xyz: { x: e.x, y: e.y, z: e.z } };
-    await cdp.send('Emulation.setSensorOverrideReadings', { type: type || 'absolute-orientation', reading });
+    pending.push(cdp.send('Emulation.setSensorOverrideReadings', { type: type || 'absolute-orientation', reading }));
     sent?.push([Date.now(), e.t]);
   }
+  await settle();
   return truthSteps;
 }
 
