@@ -237,13 +237,17 @@ build_web() {
     if [ "$route" = rustup ]; then
         log "rustup route: the module keeps reference types, so wasm-opt is not run"
     elif command -v wasm-opt >/dev/null 2>&1; then
-        # -O1, not -Oz/-Os: measured on this module (Binaryen 108), -O1 gives 290.1 KB /
-        # 117.2 KB gzipped against 298.7 / 117.7 unoptimised; -Oz and -Os are smaller
-        # (272 / 274 KB) but over the 120 KB gzipped budget (122.6 / 122.1 KB). The features
-        # are those the module uses; wasm-opt refuses a module that uses others, and a
-        # refusal (an older Binaryen, a feature a newer rustc adds) leaves the module
-        # unoptimised, with a warning, rather than failing the build.
-        if wasm-opt -O1 --enable-bulk-memory --enable-sign-ext --enable-nontrapping-float-to-int \
+        # -O1 with dead-argument elimination, repeated until it converges; not -O2..-Oz.
+        # Measured on this module (Binaryen 108, December 2026; bytes / gzip -9 bytes):
+        #   none 307,658 / 121,309   -O1 298,702 / 120,667   -O1 --dae-optimizing
+        #   --converge 294,634 / 118,960   -O2 285,183 / 126,517   -Oz 279,520 / 125,803.
+        # -O2 and up are smaller but compress worse (their function reordering alone adds
+        # ~5 KB gzipped), over the 120 KB gzipped budget. The features are those the module
+        # uses; wasm-opt refuses a module that uses others, and a refusal (an older
+        # Binaryen, a feature a newer rustc adds) leaves the module unoptimised, with a
+        # warning, rather than failing the build.
+        if wasm-opt -O1 --dae-optimizing --converge \
+            --enable-bulk-memory --enable-sign-ext --enable-nontrapping-float-to-int \
             --enable-mutable-globals --enable-multivalue \
             "$out/tofu_core_bg.wasm" -o "$out/tofu_core_bg.opt.wasm"; then
             mv "$out/tofu_core_bg.opt.wasm" "$out/tofu_core_bg.wasm"
