@@ -1040,3 +1040,101 @@ async fn a_put_site_is_stored_and_drops_the_anchors_it_removes() {
         .await
         .assert_error(401, None, None);
 }
+
+/// An upload the database refuses (here a trigger that fails every echo insert, as a full
+/// disk would) answers 500 and is taken back out of the ranging cycle it joined: the anchor
+/// does not count as answered, and the fix uses only the echoes that were stored.
+#[tokio::test]
+async fn an_upload_the_store_refuses_is_not_used_by_the_fix() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("tofu.db");
+    let db = db.to_str().unwrap();
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cycle_s = 5.0;
+    let s = server_on(cfg, true, db);
+    let (d, dt) = device(&s.app).await;
+    let tok = anchor(&s.app, "A1").await;
+    let poll = |timeout: u32| format!("/api/v1/anchors/A1/ranging-requests?timeout_s={timeout}");
+    call(&s.app, "GET", &poll(0), Some(&tok), None).await;
+    let fix = {
+        let (app, d, dt) = (s.app.clone(), d.clone(), dt.clone());
+        tokio::spawn(async move {
+            call(
+                &app,
+                "POST",
+                &format!("/api/v1/devices/{d}/fixes"),
+                Some(&dt),
+                None,
+            )
+            .await
+        })
+    };
+    let r = call(&s.app, "GET", &poll(30), Some(&tok), None).await;
+    let t0 = r.body["requests"][0]["t_start"].as_f64().unwrap();
+    // Ten echoes per rate, all `extra` cycles above the rate's ref0 (one distance).
+    let site = s.state.site();
+    let batch = |extra: f64| -> Vec<Value> {
+        (0..40)
+            .map(|i| {
+                let rate = [1.0, 2.0, 5.5, 11.0][i % 4];
+                let ref0 = site.tof.ref0_for(rate).unwrap();
+                echo(&d, t0 + 0.001 * i as f64, rate, ref0 + extra)
+            })
+            .collect()
+    };
+    let distance = |extra: f64| {
+        let e = tofu_core::trace::TofEcho {
+            anchor: "A1".into(),
+            rate_mbps: 11.0,
+            cycles: site.tof.ref0_for(11.0).unwrap() + extra,
+        };
+        tofu_core::ranging::tof::echo_distance_m(&e, &site.tof).unwrap()
+    };
+    let other = rusqlite::Connection::open(db).unwrap();
+    other
+        .execute_batch(
+            "CREATE TRIGGER refuse BEFORE INSERT ON tof_echoes \
+             BEGIN SELECT RAISE(ABORT, 'disk full (test)'); END;",
+        )
+        .unwrap();
+    let upload = |m: Vec<Value>| json!({"anchor": "A1", "measurements": m});
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&tok),
+        Some(upload(batch(4.0))),
+    )
+    .await;
+    assert_eq!(r.status, StatusCode::INTERNAL_SERVER_ERROR, "{}", r.text);
+    assert!(r.text.contains("disk full (test)"), "{}", r.text);
+    // The refused upload did not answer the cycle: the fix is still waiting.
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    assert!(
+        !fix.is_finished(),
+        "the cycle closed on echoes that were not stored"
+    );
+    other.execute_batch("DROP TRIGGER refuse;").unwrap();
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&tok),
+        Some(upload(batch(12.0))),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.body["joined"], 40, "{}", r.text);
+    let r = fix.await.unwrap();
+    assert_eq!(r.status, 503, "{}", r.text);
+    let ranges = r.body["ranges"].as_array().unwrap();
+    assert_eq!(ranges.len(), 1, "{}", r.text);
+    let got = ranges[0]["distance_m"].as_f64().unwrap();
+    assert!(
+        (got - distance(12.0)).abs() < 0.5 && (distance(12.0) - distance(4.0)).abs() > 5.0,
+        "A1 at {got} m: the stored echoes give {} m, the refused ones {} m",
+        distance(12.0),
+        distance(4.0)
+    );
+    assert_eq!(s.state.store.echoes(None).unwrap().len(), 40);
+}

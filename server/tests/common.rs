@@ -25,7 +25,12 @@ pub struct TestServer {
 
 /// A server on an in-memory store; a manual clock unless `real_clock`.
 pub fn server_with(cfg: Config, real_clock: bool) -> TestServer {
-    let store = Arc::new(SqliteStore::open(":memory:").unwrap());
+    server_on(cfg, real_clock, ":memory:")
+}
+
+/// A server on the SQLite database `db` (a file, or `:memory:`).
+pub fn server_on(cfg: Config, real_clock: bool, db: &str) -> TestServer {
+    let store = Arc::new(SqliteStore::open(db).unwrap());
     let (clock, manual): (Arc<dyn Clock>, _) = if real_clock {
         (Arc::new(SystemClock), None)
     } else {

@@ -166,32 +166,54 @@ impl Cycles {
         }
     }
 
-    /// Adds uploaded echoes of `anchor` to the open cycles of their devices; returns the
-    /// cycle id each echo joined (None: no cycle open for its device, or the echo is
-    /// stamped more than [`JOIN_SLACK_S`] outside the cycle's span).
-    pub fn add_uploaded(
-        &self,
-        anchor: &str,
-        echoes: &[(String, f64, TofEcho)],
-    ) -> Vec<Option<u64>> {
+    /// Adds uploaded echoes to the open cycles of their devices; returns the cycle id each
+    /// echo joined (None: no cycle open for its device, or the echo is stamped more than
+    /// [`JOIN_SLACK_S`] outside the cycle's span). The anchor counts as answered only once
+    /// [`Cycles::confirm`] says the echoes are stored; [`Cycles::withdraw`] takes them back
+    /// if they could not be.
+    pub fn add_uploaded(&self, echoes: &[(String, f64, TofEcho)]) -> Vec<Option<u64>> {
         let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
-        let mut out = Vec::with_capacity(echoes.len());
-        for (dev, t, e) in echoes {
-            match open.get_mut(dev) {
+        echoes
+            .iter()
+            .map(|(dev, t, e)| match open.get_mut(dev) {
                 Some(c) if (c.t_start - JOIN_SLACK_S..=c.t_end + JOIN_SLACK_S).contains(t) => {
                     c.echoes.push((*t, e.clone()));
-                    out.push(Some(c.id));
-                    if c.expected.contains(anchor)
-                        && c.answered.insert(anchor.to_string())
-                        && c.answered.len() >= c.expected.len()
-                    {
-                        c.done.notify_one();
-                    }
+                    Some(c.id)
                 }
-                _ => out.push(None),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// `anchor` answered the cycles its stored echoes joined (`joined`, from
+    /// [`Cycles::add_uploaded`]); a cycle every asked anchor answered is woken to close.
+    pub fn confirm(&self, anchor: &str, echoes: &[(String, f64, TofEcho)], joined: &[Option<u64>]) {
+        let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
+        for ((dev, ..), id) in echoes.iter().zip(joined) {
+            let Some(c) = open.get_mut(dev).filter(|c| Some(c.id) == *id) else {
+                continue;
+            };
+            if c.expected.contains(anchor)
+                && c.answered.insert(anchor.to_string())
+                && c.answered.len() >= c.expected.len()
+            {
+                c.done.notify_one();
             }
         }
-        out
+    }
+
+    /// Takes echoes [`Cycles::add_uploaded`] joined (`joined`: its answer for them) back out
+    /// of the cycles still open: they could not be stored, so no fix may use them.
+    pub fn withdraw(&self, echoes: &[(String, f64, TofEcho)], joined: &[Option<u64>]) {
+        let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
+        for ((dev, t, e), id) in echoes.iter().zip(joined) {
+            let Some(c) = open.get_mut(dev).filter(|c| Some(c.id) == *id) else {
+                continue;
+            };
+            if let Some(i) = c.echoes.iter().position(|(te, ee)| te == t && ee == e) {
+                c.echoes.remove(i);
+            }
+        }
     }
 
     /// Closes `device`'s cycle and hands it over.
@@ -246,25 +268,58 @@ mod tests {
             anchor: "A2".into(),
             ..e.clone()
         };
-        let j = c.add_uploaded(
-            "A1",
-            &[("d".into(), 100.7, e.clone()), ("x".into(), 1.0, e)],
-        );
+        let up = [("d".into(), 100.7, e.clone()), ("x".into(), 1.0, e)];
+        let j = c.add_uploaded(&up);
         assert_eq!(j, vec![Some(1), None]);
+        c.confirm("A1", &up, &j);
         // Echoes stamped outside the cycle's span (another cycle's, or a wrong clock) do
         // not join it, and do not count as an answer.
-        let stale = c.add_uploaded(
-            "A2",
-            &[
-                ("d".into(), 1e9, e2.clone()),
-                ("d".into(), 100.5 - JOIN_SLACK_S - 0.01, e2.clone()),
-                ("d".into(), 101.3 + JOIN_SLACK_S + 0.01, e2),
-            ],
-        );
+        let up = [
+            ("d".into(), 1e9, e2.clone()),
+            ("d".into(), 100.5 - JOIN_SLACK_S - 0.01, e2.clone()),
+            ("d".into(), 101.3 + JOIN_SLACK_S + 0.01, e2),
+        ];
+        let stale = c.add_uploaded(&up);
         assert_eq!(stale, vec![None, None, None]);
+        c.confirm("A2", &up, &stale);
         let cy = c.close("d").unwrap();
         assert_eq!(cy.answered.len(), 1);
         assert_eq!(cy.window().len(), 1);
         assert!(c.close("d").is_none());
+    }
+
+    #[test]
+    fn withdrawn_echoes_leave_the_cycle_and_do_not_answer_it() {
+        let c = Cycles::new(0);
+        c.poll("A1", 100.0);
+        c.poll("A2", 100.0);
+        let (id, ..) = c.open("d", 100.5, 0.8).unwrap();
+        let echo = |a: &str, cycles: f64| TofEcho {
+            anchor: a.into(),
+            rate_mbps: 11.0,
+            cycles,
+        };
+        let kept = [("d".to_string(), 100.6, echo("A2", 19050.0))];
+        let j = c.add_uploaded(&kept);
+        assert_eq!(j, vec![Some(id)]);
+        c.confirm("A2", &kept, &j);
+        let failed = [
+            ("d".to_string(), 100.7, echo("A1", 19050.0)),
+            ("d".to_string(), 100.8, echo("A1", 19051.0)),
+        ];
+        let joined = c.add_uploaded(&failed);
+        assert_eq!(joined, vec![Some(id), Some(id)]);
+        c.withdraw(&failed, &joined);
+        let cy = c.close("d").unwrap();
+        assert_eq!(cy.echoes, vec![(100.6, echo("A2", 19050.0))]);
+        assert_eq!(cy.answered, HashSet::from(["A2".to_string()]));
+        // Another cycle of the device is left alone.
+        let (id2, ..) = c.open("d", 102.0, 0.8).unwrap();
+        let late = [("d".to_string(), 102.1, echo("A1", 19050.0))];
+        assert_eq!(c.add_uploaded(&late), vec![Some(id2)]);
+        c.withdraw(&late, &[Some(id)]);
+        c.confirm("A1", &late, &[Some(id)]);
+        let cy = c.close("d").unwrap();
+        assert_eq!((cy.echoes.len(), cy.answered.len()), (1, 0));
     }
 }

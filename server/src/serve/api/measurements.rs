@@ -120,34 +120,37 @@ pub async fn upload(
             });
         }
     }
-    // Join open ranging cycles (the cycle id is stored with each echo).
-    let joined = s.cycles.add_uploaded(
-        &anchor,
-        &rows
-            .iter()
-            .map(|r| {
-                (
-                    r.device.clone(),
-                    r.t,
-                    TofEcho {
-                        anchor: anchor.clone(),
-                        rate_mbps: r.rate_mbps,
-                        cycles: r.cycles,
-                    },
-                )
-            })
-            .collect::<Vec<_>>(),
-    );
+    // Join open ranging cycles (the cycle id is stored with each echo). The anchor answers
+    // its cycles once the echoes are stored; an upload the store refuses is taken back out
+    // of them, so that no fix uses echoes that were not stored.
+    let echoes: Vec<(String, f64, TofEcho)> = rows
+        .iter()
+        .map(|r| {
+            let echo = TofEcho {
+                anchor: anchor.clone(),
+                rate_mbps: r.rate_mbps,
+                cycles: r.cycles,
+            };
+            (r.device.clone(), r.t, echo)
+        })
+        .collect();
+    let joined = s.cycles.add_uploaded(&echoes);
     let n_joined = joined.iter().filter(|c| c.is_some()).count();
-    for (r, c) in rows.iter_mut().zip(joined) {
-        r.cycle = c;
+    for (r, c) in rows.iter_mut().zip(&joined) {
+        r.cycle = *c;
     }
     let n = rows.len();
-    s.store
+    let stored = s
+        .store
         .write(WriteOp::Echoes(rows))
         .await
-        .map_err(ApiError::store)?
-        .map_err(ApiError::store)?;
+        .map_err(ApiError::store)
+        .and_then(|r| r.map_err(ApiError::store));
+    if let Err(e) = stored {
+        s.cycles.withdraw(&echoes, &joined);
+        return Err(e);
+    }
+    s.cycles.confirm(&anchor, &echoes, &joined);
     s.metrics
         .echoes_ingested
         .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
