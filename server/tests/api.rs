@@ -1138,3 +1138,78 @@ async fn an_upload_the_store_refuses_is_not_used_by_the_fix() {
     );
     assert_eq!(s.state.store.echoes(None).unwrap().len(), 40);
 }
+
+/// `POST /api/v1/devices` from one client address: a burst, then the sustained rate; other
+/// addresses and the admin are not held back; behind a trusted proxy the last
+/// `X-Forwarded-For` entry is the client.
+#[tokio::test]
+async fn device_registration_is_limited_per_client_address() {
+    use axum::extract::ConnectInfo;
+    use std::net::SocketAddr;
+    let register = |app: axum::Router, peer: &str, xff: Option<&str>, token: Option<&str>| {
+        let mut b = axum::http::Request::post("/api/v1/devices");
+        if let Some(x) = xff {
+            b = b.header("x-forwarded-for", x);
+        }
+        if let Some(t) = token {
+            b = b.header("authorization", format!("Bearer {t}"));
+        }
+        let peer: SocketAddr = peer.parse().unwrap();
+        let req = b.extension(ConnectInfo(peer)).body(Body::empty()).unwrap();
+        async move {
+            let r = tower::ServiceExt::oneshot(app, req).await.unwrap();
+            let status = r.status().as_u16();
+            let body = axum::body::to_bytes(r.into_body(), 1 << 20).await.unwrap();
+            (status, String::from_utf8_lossy(&body).into_owned())
+        }
+    };
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.registration_per_min = 60.0;
+    cfg.registration_burst = 3;
+    let s = server_with(cfg.clone(), false);
+    let a = "10.0.0.1:5000";
+    let mut codes = Vec::new();
+    for _ in 0..4 {
+        codes.push(register(s.app.clone(), a, None, None).await.0);
+    }
+    assert_eq!(codes, [201, 201, 201, 429]);
+    let (st, body) = register(s.app.clone(), a, None, None).await;
+    assert_eq!(st, 429);
+    assert!(
+        body.contains("too many device registrations from 10.0.0.1"),
+        "{body}"
+    );
+    // Another port of the same address is the same client; another address is not.
+    assert_eq!(
+        register(s.app.clone(), "10.0.0.1:6000", None, None).await.0,
+        429
+    );
+    assert_eq!(
+        register(s.app.clone(), "10.0.0.2:5000", None, None).await.0,
+        201
+    );
+    assert_eq!(register(s.app.clone(), a, None, Some(ADMIN)).await.0, 201);
+    // One a second sustained.
+    s.clock.as_ref().unwrap().advance_to(T0 + 1.0);
+    assert_eq!(register(s.app.clone(), a, None, None).await.0, 201);
+    assert_eq!(register(s.app.clone(), a, None, None).await.0, 429);
+    // The header is ignored unless the proxy is trusted ...
+    let x = Some("10.0.0.1, 192.0.2.7");
+    assert_eq!(register(s.app.clone(), a, x, None).await.0, 429);
+    // ... and then its last entry (the proxy's) is the client, not what the client wrote.
+    cfg.trust_forwarded_for = true;
+    let s = server_with(cfg, false);
+    let proxy = "127.0.0.1:40000";
+    for _ in 0..3 {
+        assert_eq!(register(s.app.clone(), proxy, x, None).await.0, 201);
+    }
+    let (st, body) = register(s.app.clone(), proxy, Some("203.0.113.9, 192.0.2.7"), None).await;
+    assert_eq!(st, 429);
+    assert!(body.contains("from 192.0.2.7"), "{body}");
+    assert_eq!(
+        register(s.app.clone(), proxy, Some("192.0.2.8"), None)
+            .await
+            .0,
+        201
+    );
+}

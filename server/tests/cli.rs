@@ -274,3 +274,26 @@ fn bad_numbers_are_refused_with_the_flag() {
     );
     assert!(e.contains("--laps must be within 1..=1000"), "{e}");
 }
+
+#[test]
+fn serve_refuses_impossible_limits_before_it_listens() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("x.db");
+    let db = db.to_str().unwrap();
+    for (args, want) in [
+        (&["--rate-limit=-1"][..], "--rate-limit must be ≥ 0"),
+        (
+            &["--registration-rate", "NaN"][..],
+            "--registration-rate must be ≥ 0",
+        ),
+        (
+            &["--registration-burst", "0"][..],
+            "--registration-burst must be ≥ 1",
+        ),
+    ] {
+        let mut a = vec!["serve", "--addr", "127.0.0.1:0", "--db", db];
+        a.extend_from_slice(args);
+        let err = fails(dir.path(), &a);
+        assert!(err.contains(want), "{args:?}: {err}");
+    }
+}

@@ -183,6 +183,31 @@ async fn end_to_end_with_long_polling_anchors() {
     child.wait().unwrap();
 }
 
+/// The per-client registration limit over a real connection (the peer address is the key).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn device_registration_is_limited_per_client_address() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("reg.db");
+    let args = ["--registration-rate", "1", "--registration-burst", "2"];
+    let (mut child, addr) = start(db.to_str().unwrap(), &args);
+    let mut c = HttpClient::new(addr);
+    let mut codes = Vec::new();
+    for _ in 0..3 {
+        codes.push(req(&mut c, "POST", "/api/v1/devices", None, None).await.0);
+    }
+    let (st, admin) = req(&mut c, "POST", "/api/v1/devices", Some(ADMIN), None).await;
+    let (_, body) = req(&mut c, "POST", "/api/v1/devices", None, None).await;
+    child.kill().unwrap();
+    let _ = child.wait();
+    assert_eq!(codes, [201, 201, 429]);
+    assert_eq!(st, 201, "the admin is not limited: {admin}");
+    let e = body["error"].as_str().unwrap_or_default();
+    assert!(
+        e.contains("too many device registrations from 127.0.0.1"),
+        "{body}"
+    );
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_acknowledged_echo_survives_sigkill() {
     // Both durability levels promise this (`normal` only loses data on power loss).

@@ -42,6 +42,19 @@ pub struct ServeArgs {
     /// Requests per second allowed per token (token bucket; burst twice this); 0 disables.
     #[arg(long, env = "TOFU_RATE_LIMIT", default_value_t = 100.0)]
     pub rate_limit: f64,
+    /// Device registrations per minute allowed per client address (token bucket; bursts of
+    /// `--registration-burst`); 0 disables. The admin is not limited.
+    #[arg(long, env = "TOFU_REGISTRATION_RATE", default_value_t = 30.0)]
+    pub registration_rate: f64,
+    /// Registrations one client address may make at once before `--registration-rate`
+    /// applies (a class of phones behind one NAT registering together).
+    #[arg(long, env = "TOFU_REGISTRATION_BURST", default_value_t = 60)]
+    pub registration_burst: u32,
+    /// Behind a reverse proxy: take the client address from the last `X-Forwarded-For`
+    /// entry (the one the proxy appended) instead of the connection's peer. Only set it when
+    /// a proxy you run fronts the server: clients can write the header themselves.
+    #[arg(long, env = "TOFU_TRUST_FORWARDED_FOR")]
+    pub trust_forwarded_for: bool,
     /// Durability of a 2xx: `full` (WAL fsynced at every group commit: survives power loss)
     /// or `normal` (WAL written: survives a crash or SIGKILL of the server, not power loss).
     #[arg(long, env = "TOFU_SYNC", default_value = "full")]

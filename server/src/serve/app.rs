@@ -42,6 +42,8 @@ pub struct AppState {
     pub anchors: RwLock<HashSet<String>>,
     /// Per-token rate limit.
     pub limiter: RateLimiter,
+    /// Device registrations per client address.
+    pub registrations: RateLimiter,
     /// Ranging cycles.
     pub cycles: Cycles,
     /// Virtual testbed (with `--demo`).
@@ -109,6 +111,10 @@ impl AppState {
         let (feed, _) = broadcast::channel(4096);
         Ok(Arc::new(Self {
             limiter: RateLimiter::new(config.rate_limit_per_s),
+            registrations: RateLimiter::with_burst(
+                config.registration_per_min / 60.0,
+                f64::from(config.registration_burst),
+            ),
             cycles: Cycles::new(store.max_cycle()?),
             site: RwLock::new(site),
             store,

@@ -101,18 +101,25 @@ impl TokenTable {
     }
 }
 
-/// Token bucket per token hash: `rate_per_s` sustained, bursts of `2·rate_per_s`.
+/// Token bucket per key (a token hash, a client address): `rate_per_s` sustained, bursts
+/// of `burst`.
 #[derive(Debug)]
 pub struct RateLimiter {
     rate_per_s: f64,
+    burst: f64,
     buckets: Mutex<HashMap<String, (f64, f64)>>,
 }
 
 impl RateLimiter {
-    /// `rate_per_s` = 0 disables the limit.
+    /// `rate_per_s` sustained, bursts of twice that; `rate_per_s` = 0 disables the limit.
     pub fn new(rate_per_s: f64) -> Self {
+        Self::with_burst(rate_per_s, 2.0 * rate_per_s)
+    }
+    /// `rate_per_s` sustained, bursts of `burst` (at least 1); `rate_per_s` = 0 disables.
+    pub fn with_burst(rate_per_s: f64, burst: f64) -> Self {
         Self {
             rate_per_s,
+            burst: burst.max(1.0),
             buckets: Mutex::new(HashMap::new()),
         }
     }
@@ -121,7 +128,7 @@ impl RateLimiter {
         if self.rate_per_s <= 0.0 {
             return true;
         }
-        let burst = 2.0 * self.rate_per_s;
+        let burst = self.burst;
         let mut m = self.buckets.lock().unwrap_or_else(|e| e.into_inner());
         if m.len() > 100_000 {
             // Bound memory: forget full buckets.

@@ -38,6 +38,12 @@ pub struct Config {
     pub admin_token_generated: bool,
     /// Requests/s per token (0: off).
     pub rate_limit_per_s: f64,
+    /// Device registrations per minute per client address (0: off).
+    pub registration_per_min: f64,
+    /// Registrations a client address may make at once.
+    pub registration_burst: u32,
+    /// Client address from the last `X-Forwarded-For` entry.
+    pub trust_forwarded_for: bool,
     /// Allowed CORS origins (empty: closed).
     pub cors_origins: Vec<String>,
 }
@@ -50,6 +56,15 @@ impl Config {
         }
         if !(a.rate_limit.is_finite() && a.rate_limit >= 0.0) {
             bail!("--rate-limit must be ≥ 0 requests/s, got {}", a.rate_limit);
+        }
+        if !(a.registration_rate.is_finite() && a.registration_rate >= 0.0) {
+            bail!(
+                "--registration-rate must be ≥ 0 registrations/min, got {}",
+                a.registration_rate
+            );
+        }
+        if a.registration_burst == 0 {
+            bail!("--registration-burst must be ≥ 1 (--registration-rate 0 turns the limit off)");
         }
         let site = match &a.site {
             Some(p) => {
@@ -77,6 +92,9 @@ impl Config {
             admin_token,
             admin_token_generated: generated,
             rate_limit_per_s: a.rate_limit,
+            registration_per_min: a.registration_rate,
+            registration_burst: a.registration_burst,
+            trust_forwarded_for: a.trust_forwarded_for,
             cors_origins: a.cors_origin.clone(),
         })
     }
@@ -97,6 +115,9 @@ impl Config {
             admin_token: admin_token.into(),
             admin_token_generated: false,
             rate_limit_per_s: 0.0,
+            registration_per_min: 0.0,
+            registration_burst: 60,
+            trust_forwarded_for: false,
             cors_origins: Vec::new(),
         }
     }

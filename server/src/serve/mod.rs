@@ -55,7 +55,9 @@ pub async fn run(config: config::Config) -> Result<()> {
     let local = listener.local_addr()?;
     println!("listening on http://{local}");
     let _ = std::io::stdout().flush();
-    let server = axum::serve(listener, app::app(state))
+    // The peer address is kept for the per-client registration limit.
+    let make = app::app(state).into_make_service_with_connect_info::<std::net::SocketAddr>();
+    let server = axum::serve(listener, make)
         .with_graceful_shutdown({
             let s = stopping.clone();
             async move {

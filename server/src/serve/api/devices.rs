@@ -1,17 +1,18 @@
 //! Devices: registration, reported positions and motion, stored track.
 
 use std::collections::HashMap;
+use std::net::SocketAddr;
 
-use axum::extract::{Path, Query, State};
+use axum::extract::{ConnectInfo, Path, Query, State};
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::IntoResponse;
-use axum::Json;
+use axum::{Extension, Json};
 use serde_json::{json, Value};
 
 use super::anchors::MAX_COORD_M;
 use super::{authenticate, known_device, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
-use crate::serve::auth::{hash_token, new_id, new_token, Principal};
+use crate::serve::auth::{bearer, hash_token, new_id, new_token, Principal};
 use crate::serve::store::{DeviceRow, MotionRow, PositionRow, WriteOp};
 
 /// Largest batch of positions or motion reports.
@@ -21,11 +22,31 @@ pub const MAX_REPORTS: usize = 10_000;
 pub const MAX_COV_M2: f64 = 1e8;
 
 /// Registers a device: `201 {"id", "token"}` (open unless `--closed-registration`).
-#[utoipa::path(post, path = "/api/v1/devices", responses((status = 201, description = "{\"id\", \"token\"}"), (status = 401), (status = 403)))]
-pub async fn register(State(s): State<Shared>, headers: HeaderMap) -> ApiResult<impl IntoResponse> {
-    if s.config.closed_registration && authenticate(&s, &headers, None)? != Principal::Admin {
+/// `429` when the client address registered more than `--registration-rate` allows.
+#[utoipa::path(post, path = "/api/v1/devices", responses((status = 201, description = "{\"id\", \"token\"}"), (status = 401), (status = 403), (status = 429)))]
+pub async fn register(
+    State(s): State<Shared>,
+    peer: Option<Extension<ConnectInfo<SocketAddr>>>,
+    headers: HeaderMap,
+) -> ApiResult<impl IntoResponse> {
+    let admin =
+        bearer(&headers, None).is_some_and(|t| s.tokens.lookup(&t) == Some(Principal::Admin));
+    if s.config.closed_registration && !admin {
+        // A wrong or missing token is told so; a device's or an anchor's is refused.
+        authenticate(&s, &headers, None)?;
         return Err(ApiError::forbidden(
             "register devices (closed registration: admin only)",
+        ));
+    }
+    let client = client_address(&s, peer.map(|Extension(ConnectInfo(a))| a), &headers);
+    if !admin && !s.registrations.allow(&client, s.clock.now()) {
+        return Err(ApiError::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            format!(
+                "too many device registrations from {client} (at most {} a minute after a \
+                 burst of {}: --registration-rate, --registration-burst)",
+                s.config.registration_per_min, s.config.registration_burst
+            ),
         ));
     }
     let id = new_id("d");
@@ -47,6 +68,25 @@ pub async fn register(State(s): State<Shared>, headers: HeaderMap) -> ApiResult<
         .unwrap_or_else(|e| e.into_inner())
         .insert(id.clone());
     Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
+}
+
+/// The client's address for per-client limits: the connection's peer, or with
+/// `--trust-forwarded-for` the last `X-Forwarded-For` entry (the one a reverse proxy in front
+/// appended; the entries before it are whatever the client sent). "unknown" without either.
+fn client_address(s: &Shared, peer: Option<SocketAddr>, headers: &HeaderMap) -> String {
+    if s.config.trust_forwarded_for {
+        let last = headers
+            .get_all("x-forwarded-for")
+            .iter()
+            .filter_map(|v| v.to_str().ok())
+            .flat_map(|v| v.split(','))
+            .map(str::trim)
+            .rfind(|a| !a.is_empty());
+        if let Some(a) = last {
+            return a.to_string();
+        }
+    }
+    peer.map_or_else(|| "unknown".to_string(), |p| p.ip().to_string())
 }
 
 /// Checks that the token may act as device `id`, which must exist.
