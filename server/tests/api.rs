@@ -1097,15 +1097,17 @@ async fn an_upload_the_store_refuses_is_not_used_by_the_fix() {
              BEGIN SELECT RAISE(ABORT, 'disk full (test)'); END;",
         )
         .unwrap();
-    let upload = |m: Vec<Value>| json!({"anchor": "A1", "measurements": m});
-    let r = call(
-        &s.app,
-        "POST",
-        "/api/v1/measurements",
-        Some(&tok),
-        Some(upload(batch(4.0))),
-    )
-    .await;
+    let upload = |extra: f64| {
+        let body = json!({"anchor": "A1", "measurements": batch(extra)});
+        call(
+            &s.app,
+            "POST",
+            "/api/v1/measurements",
+            Some(&tok),
+            Some(body),
+        )
+    };
+    let r = upload(4.0).await;
     assert_eq!(r.status, StatusCode::INTERNAL_SERVER_ERROR, "{}", r.text);
     assert!(r.text.contains("disk full (test)"), "{}", r.text);
     // The refused upload did not answer the cycle: the fix is still waiting.
@@ -1115,14 +1117,7 @@ async fn an_upload_the_store_refuses_is_not_used_by_the_fix() {
         "the cycle closed on echoes that were not stored"
     );
     other.execute_batch("DROP TRIGGER refuse;").unwrap();
-    let r = call(
-        &s.app,
-        "POST",
-        "/api/v1/measurements",
-        Some(&tok),
-        Some(upload(batch(12.0))),
-    )
-    .await;
+    let r = upload(12.0).await;
     assert_eq!(r.status, 200, "{}", r.text);
     assert_eq!(r.body["joined"], 40, "{}", r.text);
     let r = fix.await.unwrap();
