@@ -61,7 +61,7 @@ pub fn standard_modes(threshold_m: f64) -> Vec<McMode> {
     ];
     for k in [2u32, 3, 5, 10] {
         v.push(McMode {
-            name: format!("fused every {k}th"),
+            name: format!("fused, 1 fix in {k}"),
             opts: ReplayOptions {
                 every_kth: k,
                 ..o(Mode::Fused, FilterKind::Ekf)
@@ -249,7 +249,7 @@ impl McReport {
         let series: Vec<Series> = self
             .results
             .iter()
-            .filter(|r| !r.name.starts_with("fused every") && r.name != "pdr")
+            .filter(|r| !r.name.starts_with("fused, 1 fix in") && r.name != "pdr")
             .map(|r| Series {
                 label: &r.name,
                 points: ecdf_points(&r.errors_m),
