@@ -29,11 +29,17 @@ pub struct VirtualCycle {
     pub ranges: Vec<(f64, RangeMeasurement)>,
 }
 
+/// Most walkers kept in memory (≈ 50–100 KB each). Past it, starting a walker drops the
+/// one used least recently; that device's walk starts again if it comes back.
+pub const MAX_WALKERS: usize = 2000;
+
 /// All demo walkers.
 pub struct Demo {
     seed: u64,
     scenario: Scenario,
-    walkers: Mutex<HashMap<String, Arc<DemoWalker>>>,
+    max_walkers: usize,
+    /// Each device's walker and when it was last used, Unix s.
+    walkers: Mutex<HashMap<String, (Arc<DemoWalker>, f64)>>,
     next_stream: Mutex<u64>,
 }
 
@@ -42,11 +48,17 @@ pub struct Demo {
 const VIRTUAL_STREAM_BASE: u64 = 1 << 32;
 
 impl Demo {
-    /// Walkers of (seed, scenario).
+    /// Walkers of (seed, scenario), at most [`MAX_WALKERS`] kept.
     pub fn new(seed: u64, scenario: Scenario) -> Self {
+        Self::with_max_walkers(seed, scenario, MAX_WALKERS)
+    }
+
+    /// Walkers of (seed, scenario), at most `max_walkers` (≥ 1) kept.
+    pub fn with_max_walkers(seed: u64, scenario: Scenario, max_walkers: usize) -> Self {
         Self {
             seed,
             scenario,
+            max_walkers: max_walkers.max(1),
             walkers: Mutex::new(HashMap::new()),
             next_stream: Mutex::new(0),
         }
@@ -68,10 +80,19 @@ impl Demo {
                 SimRng::new(self.seed, base + 1),
             )),
         });
-        self.walkers
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .insert(device.to_string(), w.clone());
+        let mut walkers = self.walkers.lock().unwrap_or_else(|e| e.into_inner());
+        walkers.insert(device.to_string(), (w.clone(), now_unix));
+        while walkers.len() > self.max_walkers {
+            let oldest = walkers
+                .iter()
+                .filter(|(d, _)| d.as_str() != device)
+                .min_by(|a, b| a.1 .1.total_cmp(&b.1 .1))
+                .map(|(d, _)| d.clone());
+            match oldest {
+                Some(d) => walkers.remove(&d),
+                None => break,
+            };
+        }
         w
     }
 
@@ -81,8 +102,11 @@ impl Demo {
             .walkers
             .lock()
             .unwrap_or_else(|e| e.into_inner())
-            .get(device)
-            .cloned();
+            .get_mut(device)
+            .map(|(w, used)| {
+                *used = used.max(now_unix);
+                w.clone()
+            });
         have.unwrap_or_else(|| self.start(device, now_unix))
     }
 
@@ -156,6 +180,23 @@ impl Demo {
 mod tests {
     use super::*;
     use tofu_core::sim::echoes::distance_3d;
+
+    #[test]
+    fn past_the_cap_the_least_recently_used_walker_is_dropped() {
+        let demo = Demo::with_max_walkers(3, Scenario::ThesisTestbed, 2);
+        let a = demo.start("a", 100.0);
+        let b = demo.start("b", 101.0);
+        // "a" is used after "b", so "b" is the least recently used when "c" starts.
+        assert!(Arc::ptr_eq(&demo.walker("a", 102.0), &a));
+        demo.start("c", 103.0);
+        assert!(Arc::ptr_eq(&demo.walker("a", 104.0), &a), "a was dropped");
+        // "b" comes back to a new walk (which drops "c", now the least recently used).
+        let b2 = demo.walker("b", 105.0);
+        assert!(!Arc::ptr_eq(&b2, &b));
+        assert_eq!(b2.start_unix, 105.0);
+        assert_eq!(demo.walkers.lock().unwrap().len(), 2);
+        assert!(demo.walkers.lock().unwrap().contains_key("a"));
+    }
 
     #[test]
     fn virtual_echoes_follow_the_walker_in_the_cycle_window() {
