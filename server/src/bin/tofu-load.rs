@@ -210,9 +210,12 @@ async fn main() -> Result<()> {
         .iter()
         .filter_map(|x| x["id"].as_str().map(str::to_string))
         .collect();
+    // Registered as the admin, whom the per-address registration limit does not hold back.
     let mut devices = Vec::new();
     for _ in 0..a.devices.max(1) {
-        let r = c.request("POST", "/api/v1/devices", None, None).await?;
+        let r = c
+            .request("POST", "/api/v1/devices", Some(&a.admin_token), None)
+            .await?;
         if r.status != 201 {
             bail!("device registration: {} {}", r.status, r.body);
         }
@@ -228,7 +231,9 @@ async fn main() -> Result<()> {
     // ranging cycles.
     let mut recorded = Vec::new();
     for _ in 0..8 {
-        let r = c.request("POST", "/api/v1/devices", None, None).await?;
+        let r = c
+            .request("POST", "/api/v1/devices", Some(&a.admin_token), None)
+            .await?;
         recorded.push(r.json()["id"].as_str().unwrap_or("").to_string());
     }
     let mut anchors = Vec::new();
