@@ -1207,4 +1207,45 @@ async fn device_registration_is_limited_per_client_address() {
             .0,
         201
     );
+    // An entry with a port is its address; one that is no address shares one key.
+    let (st, body) = register(s.app.clone(), proxy, Some("192.0.2.7:5555"), None).await;
+    assert_eq!(st, 429, "{body}");
+    for _ in 0..3 {
+        assert_eq!(
+            register(s.app.clone(), proxy, Some("junk"), None).await.0,
+            201
+        );
+    }
+    let (st, body) = register(s.app.clone(), proxy, Some("1.2.3.4, other-junk"), None).await;
+    assert_eq!(st, 429);
+    assert!(body.contains("an unreadable X-Forwarded-For"), "{body}");
+    // IPv6 clients are keyed by their /64; IPv4 mapped into IPv6 is the IPv4 address.
+    let mut cfg = s.state.config.clone();
+    cfg.trust_forwarded_for = false;
+    let s = server_with(cfg, false);
+    for i in 1..=3 {
+        let a = format!("[2001:db8:1:2::{i}]:443");
+        assert_eq!(register(s.app.clone(), &a, None, None).await.0, 201);
+    }
+    let (st, body) = register(s.app.clone(), "[2001:db8:1:2:ffff::9]:443", None, None).await;
+    assert_eq!(st, 429);
+    assert!(body.contains("from 2001:db8:1:2::/64"), "{body}");
+    assert_eq!(
+        register(s.app.clone(), "[2001:db8:1:3::1]:443", None, None)
+            .await
+            .0,
+        201
+    );
+    for _ in 0..3 {
+        assert_eq!(
+            register(s.app.clone(), "192.0.2.50:1", None, None).await.0,
+            201
+        );
+    }
+    assert_eq!(
+        register(s.app.clone(), "[::ffff:192.0.2.50]:1", None, None)
+            .await
+            .0,
+        429
+    );
 }

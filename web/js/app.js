@@ -19,7 +19,7 @@ const app = {
   site: null, siteText: '{"anchors": []}', tracker: null, map: new MapView($('map')), api: new Api(),
   running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, wakeLockPending: false, geo: null, cal: null,
   log: [], trail: [], truth: null, errors: [], lastFix: null, fixStatus: 'no fix',
-  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [],
+  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [], registerError: null,
   armed: false, fixLog: [],
 };
 
@@ -131,8 +131,9 @@ function collectRows() {
 
 async function ensureDevice() {
   if (app.api.device) return true;
-  try { await app.api.register(); return true; } catch (e) {
-    app.fixStatus = 'no fix (no server)';
+  try { await app.api.register(); app.registerError = null; return true; } catch (e) {
+    app.registerError = e;
+    app.fixStatus = e.status ? `no fix (${e.message})` : 'no fix (no server)';
     return false;
   }
 }
@@ -231,7 +232,11 @@ async function stop() {
 
 async function startDemo() {
   status('demo: connecting…');
-  if (!(await ensureDevice())) throw Object.assign(new Error('The demo needs the Tofu server (tofu serve --demo), which is not reachable.'), { reason: 'no-server' });
+  if (!(await ensureDevice())) {
+    const msg = app.registerError?.status ? `The demo could not register this phone: ${app.registerError.message}.`
+      : 'The demo needs the Tofu server (tofu serve --demo), which is not reachable.';
+    throw Object.assign(new Error(msg), { reason: 'no-server' });
+  }
   app.demoAbort = new AbortController();
   const res = await fetch(app.api.url(`api/v1/demo/walk?device=${encodeURIComponent(app.api.device.id)}&token=${encodeURIComponent(app.api.device.token)}`),
     { headers: { authorization: `Bearer ${app.api.device.token}` }, signal: app.demoAbort.signal });

@@ -36,7 +36,11 @@ export class Api {
     if (saved) { try { this.device = JSON.parse(saved); } catch { /* re-register */ } }
     if (this.device && this.device.id) return this.device;
     const r = await this.call('api/v1/devices', { method: 'POST', body: {}, auth: false });
-    if (r.status !== 201 && r.status !== 200) throw new Error(`registration failed (HTTP ${r.status})`);
+    if (r.status !== 201 && r.status !== 200) {
+      // The server answered: say what it said (a 429 names the limit), not "no server".
+      const why = r.json && typeof r.json.error === 'string' ? `: ${r.json.error}` : '';
+      throw Object.assign(new Error(`registration refused (HTTP ${r.status}${why})`), { status: r.status });
+    }
     if (!r.json || !r.json.id || !r.json.token) throw new Error('registration answer has no id/token');
     this.device = { id: r.json.id, token: r.json.token };
     localStorage.setItem('tofu.device', JSON.stringify(this.device));

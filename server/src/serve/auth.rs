@@ -131,8 +131,18 @@ impl RateLimiter {
         let burst = self.burst;
         let mut m = self.buckets.lock().unwrap_or_else(|e| e.into_inner());
         if m.len() > 100_000 {
-            // Bound memory: forget full buckets.
-            m.retain(|_, (level, _)| *level < burst);
+            // Bound memory: forget the buckets that have refilled by now (a full bucket is
+            // what an unknown key starts with), and if that is not enough, the least
+            // recently used half.
+            let rate = self.rate_per_s;
+            m.retain(|_, (level, last)| *level + (now_s - *last).max(0.0) * rate < burst);
+            if m.len() > 100_000 {
+                let mut lasts: Vec<f64> = m.values().map(|(_, last)| *last).collect();
+                let mid = lasts.len() / 2;
+                let (_, cut, _) = lasts.select_nth_unstable_by(mid, f64::total_cmp);
+                let cut = *cut;
+                m.retain(|_, (_, last)| *last > cut);
+            }
         }
         let (level, last) = m.entry(key.to_string()).or_insert((burst, now_s));
         let dt = (now_s - *last).max(0.0);
@@ -150,6 +160,23 @@ impl RateLimiter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_limiter_forgets_refilled_buckets_past_its_size_bound() {
+        let r = RateLimiter::with_burst(1.0, 2.0);
+        for i in 0..100_001 {
+            assert!(r.allow(&format!("k{i}"), 0.0));
+        }
+        // An hour later every bucket has refilled: the next call forgets them all.
+        assert!(r.allow("new", 3600.0));
+        assert_eq!(r.buckets.lock().unwrap().len(), 1);
+        // Buckets still in use (none refilled) lose their older half instead.
+        for i in 0..100_001 {
+            assert!(r.allow(&format!("j{i}"), 3600.0 + i as f64 * 1e-6));
+        }
+        assert!(r.allow("newer", 3600.2));
+        assert!(r.buckets.lock().unwrap().len() <= 50_002);
+    }
 
     #[test]
     fn tokens_are_random_and_hashed() {

@@ -49,8 +49,11 @@ pub struct OpenCycle {
     pub expected: HashSet<String>,
     /// Real anchors that answered.
     pub answered: HashSet<String>,
-    /// Echoes (Unix time).
+    /// Echoes (Unix time) the fix uses: virtual ones, and uploaded ones once stored.
     pub echoes: Vec<(f64, TofEcho)>,
+    /// Uploaded echoes whose write is still in flight, by upload id: the fix does not use
+    /// them (a cycle that closes first goes without them).
+    pub pending: Vec<(u64, f64, TofEcho)>,
     /// Converted ranges (Unix time).
     pub ranges: Vec<(f64, RangeMeasurement)>,
     /// Woken when every expected anchor answered.
@@ -84,6 +87,7 @@ struct AnchorSlot {
 #[derive(Debug, Default)]
 pub struct Cycles {
     next_id: Mutex<u64>,
+    next_upload: std::sync::atomic::AtomicU64,
     open: Mutex<HashMap<String, OpenCycle>>,
     anchors: Mutex<HashMap<String, AnchorSlot>>,
 }
@@ -145,6 +149,7 @@ impl Cycles {
                 expected,
                 answered: HashSet::new(),
                 echoes: Vec::new(),
+                pending: Vec::new(),
                 ranges: Vec::new(),
                 done: done.clone(),
             },
@@ -166,52 +171,66 @@ impl Cycles {
         }
     }
 
-    /// Adds uploaded echoes to the open cycles of their devices; returns the cycle id each
-    /// echo joined (None: no cycle open for its device, or the echo is stamped more than
-    /// [`JOIN_SLACK_S`] outside the cycle's span). The anchor counts as answered only once
-    /// [`Cycles::confirm`] says the echoes are stored; [`Cycles::withdraw`] takes them back
-    /// if they could not be.
-    pub fn add_uploaded(&self, echoes: &[(String, f64, TofEcho)]) -> Vec<Option<u64>> {
+    /// Adds uploaded echoes to the open cycles of their devices, as pending; returns the
+    /// upload's id and the cycle id each echo joined (None: no cycle open for its device,
+    /// or the echo is stamped more than [`JOIN_SLACK_S`] outside the cycle's span). Once
+    /// the echoes are stored, [`Cycles::confirm`] hands them to the fix and counts the
+    /// anchor as answered; if they could not be, [`Cycles::withdraw`] drops them. An upload
+    /// that is neither (its request went away) is never used.
+    pub fn add_uploaded(&self, echoes: &[(String, f64, TofEcho)]) -> (u64, Vec<Option<u64>>) {
+        let upload = 1 + self
+            .next_upload
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
-        echoes
+        let joined = echoes
             .iter()
             .map(|(dev, t, e)| match open.get_mut(dev) {
                 Some(c) if (c.t_start - JOIN_SLACK_S..=c.t_end + JOIN_SLACK_S).contains(t) => {
-                    c.echoes.push((*t, e.clone()));
+                    c.pending.push((upload, *t, e.clone()));
                     Some(c.id)
                 }
                 _ => None,
             })
-            .collect()
+            .collect();
+        (upload, joined)
     }
 
-    /// `anchor` answered the cycles its stored echoes joined (`joined`, from
-    /// [`Cycles::add_uploaded`]); a cycle every asked anchor answered is woken to close.
-    pub fn confirm(&self, anchor: &str, echoes: &[(String, f64, TofEcho)], joined: &[Option<u64>]) {
+    /// Upload `upload` of `anchor` is stored: its echoes join the cycles still open that
+    /// they were added to (`devices`: the device of each cycle id in `joined`), and the
+    /// anchor answered them; a cycle every asked anchor answered is woken to close.
+    pub fn confirm(&self, anchor: &str, upload: u64, devices: &[&str], joined: &[Option<u64>]) {
+        self.settle(upload, devices, joined, Some(anchor));
+    }
+
+    /// Upload `upload` could not be stored: its pending echoes are dropped.
+    pub fn withdraw(&self, upload: u64, devices: &[&str], joined: &[Option<u64>]) {
+        self.settle(upload, devices, joined, None);
+    }
+
+    fn settle(
+        &self,
+        upload: u64,
+        devices: &[&str],
+        joined: &[Option<u64>],
+        stored_by: Option<&str>,
+    ) {
         let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
-        for ((dev, ..), id) in echoes.iter().zip(joined) {
-            let Some(c) = open.get_mut(dev).filter(|c| Some(c.id) == *id) else {
+        for (dev, id) in devices.iter().zip(joined) {
+            let Some(c) = open.get_mut(*dev).filter(|c| Some(c.id) == *id) else {
                 continue;
             };
+            let (mine, rest): (Vec<_>, Vec<_>) =
+                c.pending.drain(..).partition(|(u, ..)| *u == upload);
+            c.pending = rest;
+            let Some(anchor) = stored_by else {
+                continue;
+            };
+            c.echoes.extend(mine.into_iter().map(|(_, t, e)| (t, e)));
             if c.expected.contains(anchor)
                 && c.answered.insert(anchor.to_string())
                 && c.answered.len() >= c.expected.len()
             {
                 c.done.notify_one();
-            }
-        }
-    }
-
-    /// Takes echoes [`Cycles::add_uploaded`] joined (`joined`: its answer for them) back out
-    /// of the cycles still open: they could not be stored, so no fix may use them.
-    pub fn withdraw(&self, echoes: &[(String, f64, TofEcho)], joined: &[Option<u64>]) {
-        let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
-        for ((dev, t, e), id) in echoes.iter().zip(joined) {
-            let Some(c) = open.get_mut(dev).filter(|c| Some(c.id) == *id) else {
-                continue;
-            };
-            if let Some(i) = c.echoes.iter().position(|(te, ee)| te == t && ee == e) {
-                c.echoes.remove(i);
             }
         }
     }
@@ -269,9 +288,9 @@ mod tests {
             ..e.clone()
         };
         let up = [("d".into(), 100.7, e.clone()), ("x".into(), 1.0, e)];
-        let j = c.add_uploaded(&up);
+        let (u, j) = c.add_uploaded(&up);
         assert_eq!(j, vec![Some(1), None]);
-        c.confirm("A1", &up, &j);
+        c.confirm("A1", u, &["d", "x"], &j);
         // Echoes stamped outside the cycle's span (another cycle's, or a wrong clock) do
         // not join it, and do not count as an answer.
         let up = [
@@ -279,9 +298,9 @@ mod tests {
             ("d".into(), 100.5 - JOIN_SLACK_S - 0.01, e2.clone()),
             ("d".into(), 101.3 + JOIN_SLACK_S + 0.01, e2),
         ];
-        let stale = c.add_uploaded(&up);
+        let (u, stale) = c.add_uploaded(&up);
         assert_eq!(stale, vec![None, None, None]);
-        c.confirm("A2", &up, &stale);
+        c.confirm("A2", u, &["d"; 3], &stale);
         let cy = c.close("d").unwrap();
         assert_eq!(cy.answered.len(), 1);
         assert_eq!(cy.window().len(), 1);
@@ -289,7 +308,7 @@ mod tests {
     }
 
     #[test]
-    fn withdrawn_echoes_leave_the_cycle_and_do_not_answer_it() {
+    fn only_stored_uploads_reach_the_fix_and_answer_it() {
         let c = Cycles::new(0);
         c.poll("A1", 100.0);
         c.poll("A2", 100.0);
@@ -300,26 +319,29 @@ mod tests {
             cycles,
         };
         let kept = [("d".to_string(), 100.6, echo("A2", 19050.0))];
-        let j = c.add_uploaded(&kept);
+        let (u_kept, j) = c.add_uploaded(&kept);
         assert_eq!(j, vec![Some(id)]);
-        c.confirm("A2", &kept, &j);
+        c.confirm("A2", u_kept, &["d"], &j);
+        // Two uploads of A1 in flight at once: one refused, one still being written when
+        // the cycle closes. Neither reaches the fix, nor answers for A1.
         let failed = [
             ("d".to_string(), 100.7, echo("A1", 19050.0)),
-            ("d".to_string(), 100.8, echo("A1", 19051.0)),
+            ("d".to_string(), 100.7, echo("A1", 19050.0)),
         ];
-        let joined = c.add_uploaded(&failed);
+        let (u_failed, joined) = c.add_uploaded(&failed);
         assert_eq!(joined, vec![Some(id), Some(id)]);
-        c.withdraw(&failed, &joined);
+        let in_flight = [("d".to_string(), 100.7, echo("A1", 19050.0))];
+        let (u_flight, j_flight) = c.add_uploaded(&in_flight);
+        c.withdraw(u_failed, &["d", "d"], &joined);
         let cy = c.close("d").unwrap();
         assert_eq!(cy.echoes, vec![(100.6, echo("A2", 19050.0))]);
+        assert_eq!(cy.pending.len(), 1);
+        assert_eq!(cy.window().len(), 1);
         assert_eq!(cy.answered, HashSet::from(["A2".to_string()]));
-        // Another cycle of the device is left alone.
+        // Its write ends after the close, and another cycle of the device is left alone.
         let (id2, ..) = c.open("d", 102.0, 0.8).unwrap();
-        let late = [("d".to_string(), 102.1, echo("A1", 19050.0))];
-        assert_eq!(c.add_uploaded(&late), vec![Some(id2)]);
-        c.withdraw(&late, &[Some(id)]);
-        c.confirm("A1", &late, &[Some(id)]);
+        c.confirm("A1", u_flight, &["d"], &j_flight);
         let cy = c.close("d").unwrap();
-        assert_eq!((cy.echoes.len(), cy.answered.len()), (1, 0));
+        assert_eq!((cy.id, cy.echoes.len(), cy.answered.len()), (id2, 0, 0));
     }
 }

@@ -1,7 +1,7 @@
 //! Devices: registration, reported positions and motion, stored track.
 
 use std::collections::HashMap;
-use std::net::SocketAddr;
+use std::net::{IpAddr, SocketAddr};
 
 use axum::extract::{ConnectInfo, Path, Query, State};
 use axum::http::{HeaderMap, StatusCode};
@@ -70,23 +70,41 @@ pub async fn register(
     Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
 }
 
-/// The client's address for per-client limits: the connection's peer, or with
+/// The client's key for per-client limits: the connection's peer address, or with
 /// `--trust-forwarded-for` the last `X-Forwarded-For` entry (the one a reverse proxy in front
-/// appended; the entries before it are whatever the client sent). "unknown" without either.
+/// appended; the entries before it are whatever the client sent). IPv6 clients are keyed by
+/// their /64, which one host commonly owns whole. An entry that is not an address (with or
+/// without a port) shares one key, "an unreadable X-Forwarded-For"; "unknown" without
+/// either.
 fn client_address(s: &Shared, peer: Option<SocketAddr>, headers: &HeaderMap) -> String {
     if s.config.trust_forwarded_for {
         let last = headers
             .get_all("x-forwarded-for")
             .iter()
-            .filter_map(|v| v.to_str().ok())
-            .flat_map(|v| v.split(','))
-            .map(str::trim)
+            .flat_map(|v| v.as_bytes().split(|b| *b == b','))
+            .map(<[u8]>::trim_ascii)
             .rfind(|a| !a.is_empty());
-        if let Some(a) = last {
-            return a.to_string();
+        if let Some(entry) = last {
+            let ip = std::str::from_utf8(entry).ok().and_then(|e| {
+                e.parse::<IpAddr>()
+                    .ok()
+                    .or_else(|| e.parse::<SocketAddr>().ok().map(|a| a.ip()))
+            });
+            return ip.map_or_else(|| "an unreadable X-Forwarded-For".to_string(), client_key);
         }
     }
-    peer.map_or_else(|| "unknown".to_string(), |p| p.ip().to_string())
+    peer.map_or_else(|| "unknown".to_string(), |p| client_key(p.ip()))
+}
+
+/// An IPv4 address as is (also when it came as `::ffff:a.b.c.d`), an IPv6 one as its /64.
+fn client_key(ip: IpAddr) -> String {
+    match ip.to_canonical() {
+        IpAddr::V4(a) => a.to_string(),
+        IpAddr::V6(a) => {
+            let g = a.segments();
+            format!("{:x}:{:x}:{:x}:{:x}::/64", g[0], g[1], g[2], g[3])
+        }
+    }
 }
 
 /// Checks that the token may act as device `id`, which must exist.

@@ -120,9 +120,11 @@ pub async fn upload(
             });
         }
     }
-    // Join open ranging cycles (the cycle id is stored with each echo). The anchor answers
-    // its cycles once the echoes are stored; an upload the store refuses is taken back out
-    // of them, so that no fix uses echoes that were not stored.
+    // Join open ranging cycles (the cycle id is stored with each echo). The echoes wait as
+    // pending until they are stored: only then does the fix use them and the anchor count
+    // as answered, so no fix uses echoes that were not stored. An upload the store refuses
+    // is dropped from the cycles; one whose write ends after its cycle closed (or whose
+    // request went away) is stored with the cycle's id but was not used by its fix.
     let echoes: Vec<(String, f64, TofEcho)> = rows
         .iter()
         .map(|r| {
@@ -134,7 +136,8 @@ pub async fn upload(
             (r.device.clone(), r.t, echo)
         })
         .collect();
-    let joined = s.cycles.add_uploaded(&echoes);
+    let (upload, joined) = s.cycles.add_uploaded(&echoes);
+    let devices: Vec<&str> = echoes.iter().map(|(d, ..)| d.as_str()).collect();
     let n_joined = joined.iter().filter(|c| c.is_some()).count();
     for (r, c) in rows.iter_mut().zip(&joined) {
         r.cycle = *c;
@@ -147,10 +150,10 @@ pub async fn upload(
         .map_err(ApiError::store)
         .and_then(|r| r.map_err(ApiError::store));
     if let Err(e) = stored {
-        s.cycles.withdraw(&echoes, &joined);
+        s.cycles.withdraw(upload, &devices, &joined);
         return Err(e);
     }
-    s.cycles.confirm(&anchor, &echoes, &joined);
+    s.cycles.confirm(&anchor, upload, &devices, &joined);
     s.metrics
         .echoes_ingested
         .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
