@@ -82,16 +82,16 @@ impl Demo {
         });
         let mut walkers = self.walkers.lock().unwrap_or_else(|e| e.into_inner());
         walkers.insert(device.to_string(), (w.clone(), now_unix));
-        while walkers.len() > self.max_walkers {
+        // One walker was added, so at most one is over the cap.
+        if walkers.len() > self.max_walkers {
             let oldest = walkers
                 .iter()
                 .filter(|(d, _)| d.as_str() != device)
                 .min_by(|a, b| a.1 .1.total_cmp(&b.1 .1))
                 .map(|(d, _)| d.clone());
-            match oldest {
-                Some(d) => walkers.remove(&d),
-                None => break,
-            };
+            if let Some(d) = oldest {
+                walkers.remove(&d);
+            }
         }
         w
     }

@@ -92,6 +92,15 @@ pub struct Cycles {
     anchors: Mutex<HashMap<String, AnchorSlot>>,
 }
 
+/// Uploaded echoes that joined open cycles and wait for their write
+/// ([`Cycles::add_uploaded`]).
+#[derive(Debug)]
+pub struct Upload {
+    id: u64,
+    /// (device, cycle id) of every cycle the upload joined.
+    cycles: HashSet<(String, u64)>,
+}
+
 /// A cycle for this device is already open.
 #[derive(Debug)]
 pub struct AlreadyOpen;
@@ -172,55 +181,51 @@ impl Cycles {
     }
 
     /// Adds uploaded echoes to the open cycles of their devices, as pending; returns the
-    /// upload's id and the cycle id each echo joined (None: no cycle open for its device,
-    /// or the echo is stamped more than [`JOIN_SLACK_S`] outside the cycle's span). Once
-    /// the echoes are stored, [`Cycles::confirm`] hands them to the fix and counts the
-    /// anchor as answered; if they could not be, [`Cycles::withdraw`] drops them. An upload
-    /// that is neither (its request went away) is never used.
-    pub fn add_uploaded(&self, echoes: &[(String, f64, TofEcho)]) -> (u64, Vec<Option<u64>>) {
-        let upload = 1 + self
+    /// upload (its id and the cycles it joined) and the cycle id each echo joined (None: no
+    /// cycle open for its device, or the echo is stamped more than [`JOIN_SLACK_S`] outside
+    /// the cycle's span). Once the echoes are stored, [`Cycles::confirm`] hands them to the
+    /// fix and counts the anchor as answered; if they could not be, [`Cycles::withdraw`]
+    /// drops them. An upload that is neither (its request went away) is never used.
+    pub fn add_uploaded(&self, echoes: &[(String, f64, TofEcho)]) -> (Upload, Vec<Option<u64>>) {
+        let id = 1 + self
             .next_upload
             .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let mut cycles = HashSet::new();
         let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
         let joined = echoes
             .iter()
             .map(|(dev, t, e)| match open.get_mut(dev) {
                 Some(c) if (c.t_start - JOIN_SLACK_S..=c.t_end + JOIN_SLACK_S).contains(t) => {
-                    c.pending.push((upload, *t, e.clone()));
+                    c.pending.push((id, *t, e.clone()));
+                    cycles.insert((dev.clone(), c.id));
                     Some(c.id)
                 }
                 _ => None,
             })
             .collect();
-        (upload, joined)
+        (Upload { id, cycles }, joined)
     }
 
-    /// Upload `upload` of `anchor` is stored: its echoes join the cycles still open that
-    /// they were added to (`devices`: the device of each cycle id in `joined`), and the
-    /// anchor answered them; a cycle every asked anchor answered is woken to close.
-    pub fn confirm(&self, anchor: &str, upload: u64, devices: &[&str], joined: &[Option<u64>]) {
-        self.settle(upload, devices, joined, Some(anchor));
+    /// `upload` of `anchor` is stored: its echoes join the cycles still open that they were
+    /// added to, and the anchor answered them; a cycle every asked anchor answered is woken
+    /// to close.
+    pub fn confirm(&self, anchor: &str, upload: &Upload) {
+        self.settle(upload, Some(anchor));
     }
 
-    /// Upload `upload` could not be stored: its pending echoes are dropped.
-    pub fn withdraw(&self, upload: u64, devices: &[&str], joined: &[Option<u64>]) {
-        self.settle(upload, devices, joined, None);
+    /// `upload` could not be stored: its pending echoes are dropped.
+    pub fn withdraw(&self, upload: &Upload) {
+        self.settle(upload, None);
     }
 
-    fn settle(
-        &self,
-        upload: u64,
-        devices: &[&str],
-        joined: &[Option<u64>],
-        stored_by: Option<&str>,
-    ) {
+    fn settle(&self, upload: &Upload, stored_by: Option<&str>) {
         let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
-        for (dev, id) in devices.iter().zip(joined) {
-            let Some(c) = open.get_mut(*dev).filter(|c| Some(c.id) == *id) else {
+        for (dev, id) in &upload.cycles {
+            let Some(c) = open.get_mut(dev).filter(|c| c.id == *id) else {
                 continue;
             };
             let (mine, rest): (Vec<_>, Vec<_>) =
-                c.pending.drain(..).partition(|(u, ..)| *u == upload);
+                c.pending.drain(..).partition(|(u, ..)| *u == upload.id);
             c.pending = rest;
             let Some(anchor) = stored_by else {
                 continue;
@@ -290,7 +295,7 @@ mod tests {
         let up = [("d".into(), 100.7, e.clone()), ("x".into(), 1.0, e)];
         let (u, j) = c.add_uploaded(&up);
         assert_eq!(j, vec![Some(1), None]);
-        c.confirm("A1", u, &["d", "x"], &j);
+        c.confirm("A1", &u);
         // Echoes stamped outside the cycle's span (another cycle's, or a wrong clock) do
         // not join it, and do not count as an answer.
         let up = [
@@ -300,7 +305,7 @@ mod tests {
         ];
         let (u, stale) = c.add_uploaded(&up);
         assert_eq!(stale, vec![None, None, None]);
-        c.confirm("A2", u, &["d"; 3], &stale);
+        c.confirm("A2", &u);
         let cy = c.close("d").unwrap();
         assert_eq!(cy.answered.len(), 1);
         assert_eq!(cy.window().len(), 1);
@@ -321,7 +326,7 @@ mod tests {
         let kept = [("d".to_string(), 100.6, echo("A2", 19050.0))];
         let (u_kept, j) = c.add_uploaded(&kept);
         assert_eq!(j, vec![Some(id)]);
-        c.confirm("A2", u_kept, &["d"], &j);
+        c.confirm("A2", &u_kept);
         // Two uploads of A1 in flight at once: one refused, one still being written when
         // the cycle closes. Neither reaches the fix, nor answers for A1.
         let failed = [
@@ -331,8 +336,8 @@ mod tests {
         let (u_failed, joined) = c.add_uploaded(&failed);
         assert_eq!(joined, vec![Some(id), Some(id)]);
         let in_flight = [("d".to_string(), 100.7, echo("A1", 19050.0))];
-        let (u_flight, j_flight) = c.add_uploaded(&in_flight);
-        c.withdraw(u_failed, &["d", "d"], &joined);
+        let (u_flight, _) = c.add_uploaded(&in_flight);
+        c.withdraw(&u_failed);
         let cy = c.close("d").unwrap();
         assert_eq!(cy.echoes, vec![(100.6, echo("A2", 19050.0))]);
         assert_eq!(cy.pending.len(), 1);
@@ -340,7 +345,7 @@ mod tests {
         assert_eq!(cy.answered, HashSet::from(["A2".to_string()]));
         // Its write ends after the close, and another cycle of the device is left alone.
         let (id2, ..) = c.open("d", 102.0, 0.8).unwrap();
-        c.confirm("A1", u_flight, &["d"], &j_flight);
+        c.confirm("A1", &u_flight);
         let cy = c.close("d").unwrap();
         assert_eq!((cy.id, cy.echoes.len(), cy.answered.len()), (id2, 0, 0));
     }

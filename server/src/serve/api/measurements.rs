@@ -137,10 +137,9 @@ pub async fn upload(
         })
         .collect();
     let (upload, joined) = s.cycles.add_uploaded(&echoes);
-    let devices: Vec<&str> = echoes.iter().map(|(d, ..)| d.as_str()).collect();
     let n_joined = joined.iter().filter(|c| c.is_some()).count();
-    for (r, c) in rows.iter_mut().zip(&joined) {
-        r.cycle = *c;
+    for (r, c) in rows.iter_mut().zip(joined) {
+        r.cycle = c;
     }
     let n = rows.len();
     let stored = s
@@ -150,10 +149,10 @@ pub async fn upload(
         .map_err(ApiError::store)
         .and_then(|r| r.map_err(ApiError::store));
     if let Err(e) = stored {
-        s.cycles.withdraw(upload, &devices, &joined);
+        s.cycles.withdraw(&upload);
         return Err(e);
     }
-    s.cycles.confirm(&anchor, upload, &devices, &joined);
+    s.cycles.confirm(&anchor, &upload);
     s.metrics
         .echoes_ingested
         .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
