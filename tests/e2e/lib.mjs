@@ -4,7 +4,7 @@ import http from 'node:http';
 import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
-import { execFileSync, spawnSync } from 'node:child_process';
+import { execFileSync, spawn } from 'node:child_process';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
 
@@ -68,10 +68,22 @@ export function tofu(args) {
   return execFileSync(tofuBin(), args, { cwd: REPO, encoding: 'utf8', maxBuffer: 1 << 28 });
 }
 
-/** True when this build's `tofu serve --help` lists --demo (the server is merged). */
-export function hasDemoServer() {
-  const r = spawnSync(tofuBin(), ['serve', '--help'], { encoding: 'utf8' });
-  return r.status === 0 && /--demo/.test(r.stdout);
+/** Starts `tofu serve --demo ARGS` on 127.0.0.1:0 with an in-memory database and web/,
+ * admin token `e2e-admin`; resolves to {base (the URL, ending in /), stop()} once the server
+ * prints its "listening on" line. `stop()` kills the server by its PID (SIGTERM). */
+export async function serveDemo(args = []) {
+  const server = spawn(tofuBin(), ['serve', '--demo', '--addr', '127.0.0.1:0', '--db', ':memory:', '--web-dir', WEB, ...args],
+    { stdio: ['ignore', 'pipe', 'inherit'], env: { ...process.env, TOFU_ADMIN_TOKEN: 'e2e-admin' } });
+  const stop = () => { if (server.exitCode === null) server.kill('SIGTERM'); };
+  try {
+    const base = await new Promise((resolve, reject) => {
+      let out = '';
+      const timer = setTimeout(() => reject(new Error(`no "listening on" line: ${out}`)), 60000);
+      server.stdout.on('data', (d) => { out += d; const m = /listening on (http:\/\/[^\s]+)/.exec(out); if (m) { clearTimeout(timer); resolve(m[1].replace(/\/?$/, '/')); } });
+      server.on('exit', (c) => { clearTimeout(timer); reject(new Error(`tofu serve exited ${c}: ${out}`)); });
+    });
+    return { base, stop };
+  } catch (e) { stop(); throw e; }
 }
 
 /** TRACK.csv text → rows with numbers. */

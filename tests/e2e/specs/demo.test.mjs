@@ -13,25 +13,17 @@
 // replay's cycles, so one walk scatters about it (server/tests/demo_accuracy.rs checks the
 // pooled mean of six walks at 1.15×); the limit is there to fail a phone whose fixes do not
 // apply (several metres).
-// SKIPS (with a message) only while this build's `tofu serve --help` has no --demo.
 import test from 'node:test';
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
-import { spawn } from 'node:child_process';
 import path from 'node:path';
-import { launch, SENSORS, tofuBin, tofu, tmpdir, parseCsv, feedTrace, REPO } from '../lib.mjs';
+import { launch, SENSORS, tofu, tmpdir, parseCsv, feedTrace, serveDemo } from '../lib.mjs';
 
 const WALK_S = Number(process.env.TOFU_E2E_WALK_S || 60);
 test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', async () => {
-  const server = spawn(tofuBin(), ['serve', '--demo', '--addr', '127.0.0.1:0', '--db', ':memory:', '--web-dir', path.join(REPO, 'web')], { stdio: ['ignore', 'pipe', 'inherit'], env: { ...process.env, TOFU_ADMIN_TOKEN: 'e2e-admin' } });
+  const { base, stop } = await serveDemo();
   let br;
   try {
-    const base = await new Promise((resolve, reject) => {
-      let out = '';
-      const timer = setTimeout(() => reject(new Error(`no "listening on" line: ${out}`)), 60000);
-      server.stdout.on('data', (d) => { out += d; const m = /listening on (http:\/\/[^\s]+)/.exec(out); if (m) { clearTimeout(timer); resolve(m[1].replace(/\/?$/, '/')); } });
-      server.on('exit', (c) => reject(new Error(`tofu serve exited ${c}: ${out}`)));
-    });
     br = await launch();
     const page = await br.context.newPage();
     const cdp = await br.context.newCDPSession(page);
@@ -101,7 +93,7 @@ test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', 
     assert.ok(parseCsv(fs.readFileSync(path.join(dir, 'track.csv'), 'utf8')).length === rows.length);
   } finally {
     await br?.close();
-    server.kill('SIGTERM');
+    stop();
   }
 });
 

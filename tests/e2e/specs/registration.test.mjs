@@ -1,0 +1,55 @@
+// A server that refuses a registration: the page says what the server said, not "no server".
+// `tofu serve --demo --registration-burst 1` lets one device register from 127.0.0.1; a second
+// phone (the same page with its saved device forgotten) gets HTTP 429. In the demo the start
+// fails with the server's reason; with sensors the page measures on (dead reckoning) and its
+// Fix readout carries the reason.
+import test from 'node:test';
+import assert from 'node:assert/strict';
+import { launch, SENSORS, serveDemo } from '../lib.mjs';
+
+test('a refused registration shows the server\'s reason', async () => {
+  const { base, stop } = await serveDemo(['--registration-burst', '1', '--registration-rate', '1']);
+  let br;
+  try {
+    br = await launch();
+    const page = await br.context.newPage();
+    const cdp = await br.context.newCDPSession(page);
+    for (const type of SENSORS) await cdp.send('Emulation.setSensorOverrideEnabled', { enabled: true, type });
+    await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
+    const open = async () => {
+      await page.goto(base);
+      await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+    };
+
+    // The first phone registers and its demo walk starts.
+    await open();
+    const first = await page.evaluate(() => window.tofu.demo());
+    assert.equal(first.ok, true, JSON.stringify(first));
+    const dev = await page.evaluate(() => window.tofu.device());
+    assert.ok(dev?.id && dev?.token, JSON.stringify(dev));
+    await page.evaluate(() => window.tofu.stop());
+
+    // A second phone: no saved device, so it registers again and is refused.
+    await page.evaluate(() => localStorage.removeItem('tofu.device'));
+    await open();
+    const second = await page.evaluate(() => window.tofu.demo());
+    assert.equal(second.ok, false, JSON.stringify(second));
+    assert.match(second.message, /^The demo could not register this phone: registration refused \(HTTP 429: too many device registrations from 127\.0\.0\.1/);
+    assert.match(second.message, /--registration-burst/, 'the reason names the flag to change');
+    const shown = await page.locator('#message-text').textContent();
+    assert.equal(shown, second.message, 'the page shows the reason');
+    assert.equal(await page.evaluate(() => window.tofu.device()), null, 'no device is kept from a refusal');
+
+    // With sensors, measuring goes on without a server fix, and the Fix readout says why.
+    const live = await page.evaluate(() => window.tofu.start());
+    assert.equal(live.ok, true, JSON.stringify(live));
+    await page.waitForFunction(() => /HTTP 429/.test(document.getElementById('r-fix').textContent), null, { timeout: 10000 });
+    const fix = await page.locator('#r-fix').textContent();
+    assert.match(fix, /^no fix \(registration refused \(HTTP 429: too many device registrations/);
+    console.log(`# refused: ${second.message}`);
+    await page.evaluate(() => window.tofu.stop());
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
