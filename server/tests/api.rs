@@ -1249,3 +1249,54 @@ async fn device_registration_is_limited_per_client_address() {
         429
     );
 }
+
+/// `--max-devices` bounds what open registration creates in all, also when registrations
+/// run concurrently; the admin still registers, and devices in the database count.
+#[tokio::test]
+async fn open_registration_stops_at_max_devices() {
+    let register = |app: axum::Router, token: Option<&str>| {
+        let mut b = axum::http::Request::post("/api/v1/devices");
+        if let Some(t) = token {
+            b = b.header("authorization", format!("Bearer {t}"));
+        }
+        let req = b.body(Body::empty()).unwrap();
+        async move {
+            let r = tower::ServiceExt::oneshot(app, req).await.unwrap();
+            let status = r.status().as_u16();
+            let body = axum::body::to_bytes(r.into_body(), 1 << 20).await.unwrap();
+            (status, String::from_utf8_lossy(&body).into_owned())
+        }
+    };
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.max_devices = 5;
+    let s = server_with(cfg.clone(), false);
+    // Ten at once: each awaits its database write between the check and the insert.
+    let all = futures_util::future::join_all((0..10).map(|_| register(s.app.clone(), None))).await;
+    let codes: Vec<u16> = all.iter().map(|r| r.0).collect();
+    assert_eq!(codes.iter().filter(|&&c| c == 201).count(), 5, "{codes:?}");
+    assert_eq!(codes.iter().filter(|&&c| c == 503).count(), 5, "{codes:?}");
+    let (st, body) = register(s.app.clone(), None).await;
+    assert_eq!(st, 503);
+    assert!(
+        body.contains("the server holds 5 devices") && body.contains("--max-devices 5"),
+        "{body}"
+    );
+    assert_eq!(register(s.app.clone(), Some(ADMIN)).await.0, 201);
+    assert_eq!(register(s.app.clone(), None).await.0, 503);
+    assert_eq!(s.state.store.devices().unwrap().len(), 6);
+    // 0 is no bound; the devices a database already holds count at the next start.
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("t.db");
+    let db = db.to_str().unwrap();
+    cfg.max_devices = 0;
+    let s = server_on(cfg.clone(), false, db);
+    for _ in 0..8 {
+        assert_eq!(register(s.app.clone(), None).await.0, 201);
+    }
+    drop(s);
+    cfg.max_devices = 8;
+    let s = server_on(cfg, false, db);
+    let (st, body) = register(s.app.clone(), None).await;
+    assert_eq!(st, 503, "{body}");
+    assert!(body.contains("the server holds 8 devices"), "{body}");
+}

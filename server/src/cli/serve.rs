@@ -50,6 +50,11 @@ pub struct ServeArgs {
     /// applies (a class of phones behind one NAT registering together).
     #[arg(long, env = "TOFU_REGISTRATION_BURST", default_value_t = 60)]
     pub registration_burst: u32,
+    /// Most devices open registration may create: once the server holds this many (those in
+    /// its database count), only the admin registers more. Bounds what registrations from
+    /// many addresses can take (a database row and an in-memory token each); 0: no bound.
+    #[arg(long, env = "TOFU_MAX_DEVICES", default_value_t = 100_000)]
+    pub max_devices: usize,
     /// Behind a reverse proxy: take the client address from the last `X-Forwarded-For`
     /// entry (the one the proxy appended) instead of the connection's peer. Only set it when
     /// a proxy you run fronts the server: clients can write the header themselves.

@@ -2,6 +2,7 @@
 //! tests drive it with `tower::ServiceExt::oneshot`.
 
 use std::collections::{HashMap, HashSet};
+use std::sync::atomic::AtomicUsize;
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::Instant;
 
@@ -44,6 +45,9 @@ pub struct AppState {
     pub limiter: RateLimiter,
     /// Device registrations per client address.
     pub registrations: RateLimiter,
+    /// Open registrations between their `--max-devices` check and their insert into
+    /// `devices`: they count against the bound, so concurrent ones cannot overshoot it.
+    pub registering: AtomicUsize,
     /// Ranging cycles.
     pub cycles: Cycles,
     /// Virtual testbed (with `--demo`).
@@ -115,6 +119,7 @@ impl AppState {
                 config.registration_per_min / 60.0,
                 f64::from(config.registration_burst),
             ),
+            registering: AtomicUsize::new(0),
             cycles: Cycles::new(store.max_cycle()?),
             site: RwLock::new(site),
             store,

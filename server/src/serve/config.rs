@@ -42,6 +42,8 @@ pub struct Config {
     pub registration_per_min: f64,
     /// Registrations a client address may make at once.
     pub registration_burst: u32,
+    /// Devices open registration may create in all (0: no bound).
+    pub max_devices: usize,
     /// Client address from the last `X-Forwarded-For` entry.
     pub trust_forwarded_for: bool,
     /// Allowed CORS origins (empty: closed).
@@ -94,6 +96,7 @@ impl Config {
             rate_limit_per_s: a.rate_limit,
             registration_per_min: a.registration_rate,
             registration_burst: a.registration_burst,
+            max_devices: a.max_devices,
             trust_forwarded_for: a.trust_forwarded_for,
             cors_origins: a.cors_origin.clone(),
         })
@@ -117,6 +120,7 @@ impl Config {
             rate_limit_per_s: 0.0,
             registration_per_min: 0.0,
             registration_burst: 60,
+            max_devices: 0,
             trust_forwarded_for: false,
             cors_origins: Vec::new(),
         }

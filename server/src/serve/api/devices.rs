@@ -2,6 +2,7 @@
 
 use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use axum::extract::{ConnectInfo, Path, Query, State};
 use axum::http::{HeaderMap, StatusCode};
@@ -22,8 +23,9 @@ pub const MAX_REPORTS: usize = 10_000;
 pub const MAX_COV_M2: f64 = 1e8;
 
 /// Registers a device: `201 {"id", "token"}` (open unless `--closed-registration`).
-/// `429` when the client address registered more than `--registration-rate` allows.
-#[utoipa::path(post, path = "/api/v1/devices", responses((status = 201, description = "{\"id\", \"token\"}"), (status = 401), (status = 403), (status = 429)))]
+/// `429` when the client address registered more than `--registration-rate` allows, `503`
+/// when the server holds `--max-devices` devices (the admin is held back by neither).
+#[utoipa::path(post, path = "/api/v1/devices", responses((status = 201, description = "{\"id\", \"token\"}"), (status = 401), (status = 403), (status = 429), (status = 503)))]
 pub async fn register(
     State(s): State<Shared>,
     peer: Option<Extension<ConnectInfo<SocketAddr>>>,
@@ -49,6 +51,11 @@ pub async fn register(
             ),
         ));
     }
+    let _slot = if admin {
+        None
+    } else {
+        Some(DeviceSlot::take(&s)?)
+    };
     let id = new_id("d");
     let token = new_token("device");
     let row = DeviceRow {
@@ -68,6 +75,41 @@ pub async fn register(
         .unwrap_or_else(|e| e.into_inner())
         .insert(id.clone());
     Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
+}
+
+/// A place under `--max-devices` held by one open registration until it ends (stored and
+/// inserted, or failed): `registering` counts it meanwhile.
+struct DeviceSlot<'a>(&'a AtomicUsize);
+
+impl<'a> DeviceSlot<'a> {
+    fn take(s: &'a Shared) -> ApiResult<Self> {
+        let max = s.config.max_devices;
+        let held = s.devices.read().unwrap_or_else(|e| e.into_inner()).len();
+        // Counted before the comparison, so two registrations at `max - 1` cannot both pass.
+        let slot = Self(&s.registering);
+        let before = slot.0.fetch_add(1, Ordering::SeqCst);
+        if max > 0 && held + before >= max {
+            return Err(ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                format!(
+                    "the server holds {held} devices{}, the most open registration may \
+                     create (--max-devices {max}); the admin can still register devices",
+                    if before > 0 {
+                        format!(" and {before} being registered")
+                    } else {
+                        String::new()
+                    }
+                ),
+            ));
+        }
+        Ok(slot)
+    }
+}
+
+impl Drop for DeviceSlot<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
 }
 
 /// The client's key for per-client limits: the connection's peer address, or with
