@@ -1300,3 +1300,111 @@ async fn open_registration_stops_at_max_devices() {
     assert_eq!(st, 503, "{body}");
     assert!(body.contains("the server holds 8 devices"), "{body}");
 }
+
+/// `DELETE /api/v1/devices/{id}`: the device itself or the admin forgets it; its token dies,
+/// every row about it goes, other devices keep theirs, the admin stream is told, its place
+/// under `--max-devices` is free, and a write still in flight for it stores nothing.
+#[tokio::test]
+async fn a_forgotten_device_leaves_nothing_behind() {
+    use tofu::serve::store::{PositionRow, WriteOp};
+    let mut cfg = Config::for_tests(true, ADMIN);
+    cfg.max_devices = 2;
+    let s = server_with(cfg, false);
+    let (d, dt) = device(&s.app).await;
+    let (e, et) = device(&s.app).await;
+    call(&s.app, "POST", "/api/v1/devices", None, None)
+        .await
+        .assert_error(503, None, None);
+    let p = json!({"positions": [{"t": T0, "x": 1.0, "y": -2.0, "cov": [[0.5, 0.1], [0.1, 0.4]]}]});
+    for (id, tok) in [(&d, &dt), (&e, &et)] {
+        let fix = format!("/api/v1/devices/{id}/fixes");
+        let r = call(&s.app, "POST", &fix, Some(tok), Some(json!({"t": T0}))).await;
+        assert_eq!(r.status, 200, "{}", r.text);
+        let pos = format!("/api/v1/devices/{id}/positions");
+        let r = call(&s.app, "POST", &pos, Some(tok), Some(p.clone())).await;
+        assert_eq!(r.status, 200, "{}", r.text);
+    }
+    let echoes_of = |id: &str| {
+        s.state
+            .store
+            .echoes(None)
+            .unwrap()
+            .iter()
+            .filter(|r| r.device == id)
+            .count()
+    };
+    assert!(echoes_of(&d) > 100 && echoes_of(&e) > 100);
+    let url = format!("/api/v1/devices/{d}");
+    call(&s.app, "DELETE", &url, None, None)
+        .await
+        .assert_error(401, None, None);
+    call(&s.app, "DELETE", &url, Some(&et), None)
+        .await
+        .assert_error(403, None, None);
+    let mut feed = s.state.feed.subscribe();
+    let r = call(&s.app, "DELETE", &url, Some(&dt), None).await;
+    assert_eq!(r.status, 204, "{}", r.text);
+    let msg: Value = serde_json::from_str(&feed.try_recv().unwrap()).unwrap();
+    assert_eq!(msg, json!({"device": d, "removed": true}));
+    // Its token is dead, the device unknown, its rows gone; the other device keeps its own.
+    let track = format!("/api/v1/devices/{d}/track");
+    call(&s.app, "GET", &track, Some(&dt), None)
+        .await
+        .assert_error(401, None, None);
+    call(&s.app, "GET", &track, Some(ADMIN), None)
+        .await
+        .assert_error(404, None, None);
+    call(&s.app, "DELETE", &url, Some(ADMIN), None)
+        .await
+        .assert_error(404, None, None);
+    let gone = s.state.store.track(&d, f64::NEG_INFINITY, 100).unwrap();
+    assert!(gone.fixes.is_empty() && gone.positions.is_empty() && gone.echoes_requested == 0);
+    assert_eq!(echoes_of(&d), 0);
+    assert!(!s.state.store.devices().unwrap().iter().any(|r| r.id == d));
+    let kept = s.state.store.track(&e, f64::NEG_INFINITY, 100).unwrap();
+    assert_eq!((kept.fixes.len(), kept.positions.len()), (1, 1));
+    assert!(echoes_of(&e) > 100);
+    // A write that was in flight when its device was forgotten is dropped.
+    let late = PositionRow {
+        t: T0 + 1.0,
+        x: 0.0,
+        y: 0.0,
+        cov_xx: 1.0,
+        cov_xy: 0.0,
+        cov_yy: 1.0,
+    };
+    s.state
+        .store
+        .write(WriteOp::Positions(d.clone(), vec![late]))
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(s
+        .state
+        .store
+        .track(&d, f64::NEG_INFINITY, 100)
+        .unwrap()
+        .positions
+        .is_empty());
+    // Its place under --max-devices is free again; the admin may forget any device.
+    let (_, ft) = device(&s.app).await;
+    let r = call(
+        &s.app,
+        "DELETE",
+        &format!("/api/v1/devices/{e}"),
+        Some(ADMIN),
+        None,
+    )
+    .await;
+    assert_eq!(r.status, 204, "{}", r.text);
+    let r = call(
+        &s.app,
+        "POST",
+        &format!("/api/v1/devices/{e}/fixes"),
+        Some(&et),
+        None,
+    )
+    .await;
+    assert_eq!(r.status, 401, "{}", r.text);
+    assert!(!ft.is_empty());
+}

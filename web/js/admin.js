@@ -1,5 +1,6 @@
 // Admin map: every device live from the server's SSE stream (GET /api/v1/stream?token=).
 // Each event is JSON; a position is read from {device|id|device_id, x, y, cov | cov_xx..}.
+// {device, removed: true} takes a forgotten device off the map.
 import { MapView, ellipse } from './map.js';
 
 const $ = (id) => document.getElementById(id);
@@ -10,6 +11,7 @@ let source = null;
 
 function read(ev) {
   let m; try { m = JSON.parse(ev.data); } catch { return; }
+  if (m.removed) { devices.delete(m.device); return; } // the device was forgotten (DELETE /api/v1/devices/{id})
   for (const p of Array.isArray(m.positions) ? m.positions.map((q) => ({ device: m.device, ...q })) : [m]) {
     const id = p.device ?? p.device_id ?? p.id;
     const pos = p.position || p.fix || p;

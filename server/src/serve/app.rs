@@ -9,7 +9,7 @@ use std::time::Instant;
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
 use axum::middleware::{self, Next};
 use axum::response::Response;
-use axum::routing::{get, post};
+use axum::routing::{delete, get, post};
 use axum::Router;
 use tofu_core::replay::cycles::RangingConfig;
 use tofu_core::site::{Anchor, Site};
@@ -197,6 +197,7 @@ pub fn app(state: Shared) -> Router {
             get(api::site::get_site).put(api::site::put_site),
         )
         .route("/api/v1/devices", post(api::devices::register))
+        .route("/api/v1/devices/{id}", delete(api::devices::forget))
         .route("/api/v1/anchors", post(api::anchors::register))
         .route(
             "/api/v1/anchors/{id}/ranging-requests",
@@ -232,7 +233,7 @@ pub fn app(state: Shared) -> Router {
         r = r.layer(
             tower_http::cors::CorsLayer::new()
                 .allow_origin(origins)
-                .allow_methods([Method::GET, Method::POST, Method::PUT])
+                .allow_methods([Method::GET, Method::POST, Method::PUT, Method::DELETE])
                 .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE]),
         );
     }

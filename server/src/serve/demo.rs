@@ -96,6 +96,14 @@ impl Demo {
         w
     }
 
+    /// Drops `device`'s walker (the device was forgotten).
+    pub fn forget(&self, device: &str) {
+        self.walkers
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .remove(device);
+    }
+
     /// `device`'s walker, started now if it has none.
     pub fn walker(&self, device: &str, now_unix: f64) -> Arc<DemoWalker> {
         let have = self

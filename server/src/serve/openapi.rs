@@ -17,6 +17,7 @@ use super::api;
         api::site::get_site,
         api::site::put_site,
         api::devices::register,
+        api::devices::forget,
         api::devices::positions,
         api::devices::motion,
         api::devices::track,

@@ -134,6 +134,11 @@ pub enum WriteOp {
     Positions(String, Vec<PositionRow>),
     /// Motion reports.
     Motion(String, Vec<MotionRow>),
+    /// A device forgotten (`DELETE /api/v1/devices/{id}`): its row and every row about it
+    /// (fixes, positions, motion, echoes) deleted in one transaction. Fixes, positions and
+    /// motion of a device that is not registered are dropped by the writer, so a request
+    /// still in flight when its device is forgotten stores nothing after it.
+    ForgetDevice(String),
     /// Nothing: acknowledged once every write queued before it is committed, so a read that
     /// follows it sees them (read-your-writes for writes that were not awaited).
     Barrier,
@@ -395,7 +400,29 @@ fn insert_echoes(c: &Connection, rows: &[EchoRow]) -> rusqlite::Result<()> {
 }
 
 fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<()> {
+    let about = match op {
+        WriteOp::Fix(f, _) => Some(&f.device),
+        WriteOp::Positions(d, _) | WriteOp::Motion(d, _) => Some(d),
+        _ => None,
+    };
+    if let Some(device) = about {
+        let registered = c
+            .prepare_cached("SELECT 1 FROM devices WHERE id = ?1")?
+            .exists(params![device])?;
+        if !registered {
+            return Ok(()); // forgotten while its request was in flight (WriteOp::ForgetDevice)
+        }
+    }
     match op {
+        WriteOp::ForgetDevice(id) => {
+            for table in ["fixes", "positions", "motion", "tof_echoes"] {
+                c.execute(
+                    &format!("DELETE FROM {table} WHERE device = ?1"),
+                    params![id],
+                )?;
+            }
+            c.execute("DELETE FROM devices WHERE id = ?1", params![id])?;
+        }
         WriteOp::Device(d) => {
             c.execute(
                 "INSERT INTO devices (id, token_hash, created_t) VALUES (?1, ?2, ?3)",

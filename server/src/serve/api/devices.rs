@@ -77,6 +77,57 @@ pub async fn register(
     Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
 }
 
+/// Forgets a device (the admin, or the device itself): its token stops working, everything
+/// stored about it (fixes, positions, motion, echoes) is deleted, its place under
+/// `--max-devices` is free again, and the admin stream gets `{"device", "removed": true}`.
+/// `204`; `404` for an unknown device; `500` when the database refused, and then nothing is
+/// forgotten.
+#[utoipa::path(delete, path = "/api/v1/devices/{id}", responses((status = 204), (status = 401), (status = 403), (status = 404), (status = 500)))]
+pub async fn forget(
+    State(s): State<Shared>,
+    Path(id): Path<String>,
+    Query(q): Query<HashMap<String, String>>,
+    headers: HeaderMap,
+) -> ApiResult<StatusCode> {
+    device_auth(&s, &headers, q.get("token").map(String::as_str), &id)?;
+    // Out of the registry first: from here on its requests answer 404 and no upload names it.
+    let removed = s
+        .devices
+        .write()
+        .unwrap_or_else(|e| e.into_inner())
+        .remove(&id);
+    if !removed {
+        return Err(ApiError::not_found(format!("unknown device `{id}`"))); // forgotten meanwhile
+    }
+    let deleted = match s.store.write(WriteOp::ForgetDevice(id.clone())).await {
+        Ok(r) => r,
+        Err(e) => Err(e.to_string()),
+    };
+    if let Err(e) = deleted {
+        s.devices
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(id);
+        return Err(ApiError::store(e));
+    }
+    s.tokens.remove(&Principal::Device(id.clone()));
+    s.last_fix
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .remove(&id);
+    s.latest
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .remove(&id);
+    if let Some(demo) = &s.demo {
+        demo.forget(&id);
+    }
+    let _ = s
+        .feed
+        .send(json!({"device": id, "removed": true}).to_string());
+    Ok(StatusCode::NO_CONTENT)
+}
+
 /// A place under `--max-devices` held by one open registration until it ends (stored and
 /// inserted, or failed): `registering` counts it meanwhile.
 struct DeviceSlot<'a>(&'a AtomicUsize);
