@@ -19,7 +19,7 @@ const app = {
   site: null, siteText: '{"anchors": []}', tracker: null, map: new MapView($('map')), api: new Api(),
   running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, wakeLockPending: false, geo: null, cal: null,
   log: [], trail: [], truth: null, errors: [], lastFix: null, fixStatus: 'no fix',
-  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [], registerError: null,
+  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [], registerError: null, noServerNote: false,
   armed: false, fixLog: [],
 };
 
@@ -75,9 +75,21 @@ function onSample(kind, t_ms, v) {
 
 // ------------------------------------------------------------------ fixes
 
-/** Policy loop: asks for a fix when the tracker wants one (uncertainty above the threshold). */
+/** Policy loop: asks for a fix when the tracker wants one (uncertainty above the threshold).
+ * Without a device (no server at start, a refused registration, or a token the server no
+ * longer knows) it registers again, backing off as after a failed fix. */
 async function policy() {
-  if (!app.running || app.pending || !app.api.device) return;
+  if (!app.running || app.pending) return;
+  if (!app.api.device) {
+    if (app.mode !== 'sensors' || performance.now() < app.nextTry_ms) return;
+    app.pending = true;
+    const ok = await ensureDevice();
+    app.pending = false;
+    if (ok && app.noServerNote) { message(''); app.noServerNote = false; }
+    app.backoff_ms = ok ? 0 : Math.min(30000, (app.backoff_ms || 1000) * 2);
+    app.nextTry_ms = ok ? 0 : performance.now() + app.backoff_ms;
+    return;
+  }
   const t = now();
   if (performance.now() < app.nextTry_ms || !app.tracker.wants_fix(t)) return;
   // The uncertainty the decision used: predicted to now, not the last sample's.
@@ -141,7 +153,7 @@ async function ensureDevice() {
 async function start(opts = {}) {
   if (app.running) return;
   const demo = opts.demo ?? params.has('demo');
-  message('');
+  message(''); app.noServerNote = false;
   newTracker();
   app.log = []; app.trail = []; app.errors = []; app.fixLog = []; app.truth = null;
   app.t0_ms = performance.now();
@@ -175,7 +187,11 @@ async function start(opts = {}) {
     const cx = a.length ? a.reduce((s, p) => s + p.x, 0) / a.length : 0, cy = a.length ? a.reduce((s, p) => s + p.y, 0) / a.length : 0;
     app.tracker.init(now(), cx, cy, 5.0);
     message('No server: dead reckoning only, from a guessed start. Tap the map where you stand.', false);
+    app.noServerNote = true;
   }
+  // Registration is retried by the policy loop, the first time 2 s from now.
+  app.backoff_ms = online ? 0 : 1000;
+  app.nextTry_ms = online ? 0 : performance.now() + 2000;
   app.timers.push(setInterval(policy, 100), setInterval(reportPositions, POSITIONS_EVERY_MS));
   document.body.dataset.running = 'true';
   return { ok: true, mode: app.mode };
@@ -441,6 +457,7 @@ function bindUi() {
   $('export').onclick = exportTrace;
   $('s-threshold').value = settings.threshold_m; $('s-hz').value = settings.hz;
   $('s-site').value = settings.site; $('s-caldist').value = settings.cal_m || '';
+  $('s-forget').onclick = forgetPhone;
   $('s-save').onclick = () => {
     settings.threshold_m = Number($('s-threshold').value) || 1.5;
     settings.hz = Math.min(100, Math.max(5, Number($('s-hz').value) || 25));
@@ -450,6 +467,17 @@ function bindUi() {
     app.tracker?.set_threshold_m(settings.threshold_m);
     status('settings saved (frequency and site apply at the next start / reload)');
   };
+}
+
+/** Stops measuring and asks the server to delete this phone and everything it stored about
+ * it; the next start registers a new device. The gait profile stays on the phone. */
+async function forgetPhone() {
+  if (app.running) await stop();
+  let code;
+  try { code = await app.api.forget(); } catch (e) { code = -1; }
+  const said = { 0: 'this phone is not registered with the server', 204: 'the server forgot this phone: its fixes and positions there are deleted',
+    401: 'the server had already forgotten this phone', 404: 'the server had already forgotten this phone' }[code];
+  status(said ?? (code === -1 ? 'forget failed: no server' : `forget failed (HTTP ${code}): try again`));
 }
 
 // ------------------------------------------------------------------ boot

@@ -1,9 +1,10 @@
 // The admin view (admin.html) against `tofu serve --demo`: with the admin token it lists every
 // device from the server's stream with its position and 1σ, follows new reports, and drops a
-// device that is forgotten (DELETE /api/v1/devices/{id}). A wrong token is told so.
+// device that is forgotten (DELETE /api/v1/devices/{id}). A wrong token is told so. A phone
+// that measures shows on it, and its Settings button "Forget this phone" takes it off.
 import test from 'node:test';
 import assert from 'node:assert/strict';
-import { launch, serveDemo } from '../lib.mjs';
+import { launch, serveDemo, SENSORS } from '../lib.mjs';
 
 test('admin view: every device live, a forgotten one removed', async () => {
   const { base, stop } = await serveDemo();
@@ -52,6 +53,48 @@ test('admin view: every device live, a forgotten one removed', async () => {
     await page.reload();
     await page.waitForFunction(() => document.querySelectorAll('#devices tr').length === 1, null, { timeout: 10000 });
     assert.deepEqual(Object.keys(byId(await rows())), [a.id]);
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
+
+test('a phone that forgets itself leaves the admin map', async () => {
+  const { base, stop } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const admin = await br.context.newPage();
+    await admin.goto(new URL('admin.html', base).href);
+    await admin.fill('#token', 'e2e-admin');
+    await admin.click('#login button');
+    await admin.waitForFunction(() => document.getElementById('status').textContent === 'connected', null, { timeout: 10000 });
+    // The phone measures (sensors held still): the server's first fix places it, and its
+    // fused positions reach the admin map.
+    const phone = await br.context.newPage();
+    const cdp = await br.context.newCDPSession(phone);
+    for (const type of SENSORS) await cdp.send('Emulation.setSensorOverrideEnabled', { enabled: true, type });
+    await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
+    await phone.goto(base);
+    await phone.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+    const started = await phone.evaluate(() => window.tofu.start());
+    assert.equal(started.ok, true, JSON.stringify(started));
+    const dev = await phone.evaluate(() => window.tofu.device());
+    assert.ok(dev?.id, JSON.stringify(dev));
+    await admin.waitForFunction((id) => [...document.querySelectorAll('#devices tr')].some((tr) => tr.children[0].textContent === id), dev.id, { timeout: 20000 });
+    // Forget it: measuring stops, the server deletes it, the map drops it.
+    await phone.click('details.settings summary');
+    await phone.click('#s-forget');
+    await phone.waitForFunction(() => /the server forgot this phone/.test(document.getElementById('status').textContent), null, { timeout: 10000 });
+    assert.equal(await phone.evaluate(() => window.tofu.device()), null);
+    assert.equal(await phone.evaluate(() => localStorage.getItem('tofu.device')), null);
+    assert.equal(await phone.evaluate(() => document.body.dataset.running), 'false');
+    await admin.waitForFunction(() => document.querySelectorAll('#devices tr').length === 0, null, { timeout: 10000 });
+    const track = await fetch(new URL(`api/v1/devices/${dev.id}/track`, base), { headers: { authorization: 'Bearer e2e-admin' } });
+    assert.equal(track.status, 404, 'the server no longer knows the device');
+    // Again: nothing left to forget.
+    await phone.click('#s-forget');
+    await phone.waitForFunction(() => /not registered/.test(document.getElementById('status').textContent), null, { timeout: 10000 });
   } finally {
     await br?.close();
     stop();
