@@ -1387,7 +1387,7 @@ async fn a_forgotten_device_leaves_nothing_behind() {
         .positions
         .is_empty());
     // Its place under --max-devices is free again; the admin may forget any device.
-    let (_, ft) = device(&s.app).await;
+    device(&s.app).await; // 201, or it panics
     let r = call(
         &s.app,
         "DELETE",
@@ -1406,5 +1406,4 @@ async fn a_forgotten_device_leaves_nothing_behind() {
     )
     .await;
     assert_eq!(r.status, 401, "{}", r.text);
-    assert!(!ft.is_empty());
 }

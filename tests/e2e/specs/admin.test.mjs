@@ -4,7 +4,7 @@
 // that measures shows on it, and its Settings button "Forget this phone" takes it off.
 import test from 'node:test';
 import assert from 'node:assert/strict';
-import { launch, serveDemo, SENSORS } from '../lib.mjs';
+import { launch, openPhone, serveDemo } from '../lib.mjs';
 
 test('admin view: every device live, a forgotten one removed', async () => {
   const { base, stop } = await serveDemo();
@@ -71,12 +71,8 @@ test('a phone that forgets itself leaves the admin map', async () => {
     await admin.waitForFunction(() => document.getElementById('status').textContent === 'connected', null, { timeout: 10000 });
     // The phone measures (sensors held still): the server's first fix places it, and its
     // fused positions reach the admin map.
-    const phone = await br.context.newPage();
-    const cdp = await br.context.newCDPSession(phone);
-    for (const type of SENSORS) await cdp.send('Emulation.setSensorOverrideEnabled', { enabled: true, type });
+    const { page: phone, cdp } = await openPhone(br, base);
     await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
-    await phone.goto(base);
-    await phone.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
     const started = await phone.evaluate(() => window.tofu.start());
     assert.equal(started.ok, true, JSON.stringify(started));
     const dev = await phone.evaluate(() => window.tofu.device());

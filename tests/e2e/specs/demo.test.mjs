@@ -17,7 +17,7 @@ import test from 'node:test';
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
 import path from 'node:path';
-import { launch, SENSORS, tofu, tmpdir, parseCsv, feedTrace, serveDemo } from '../lib.mjs';
+import { launch, openPhone, tofu, tmpdir, parseCsv, feedTrace, serveDemo } from '../lib.mjs';
 
 const WALK_S = Number(process.env.TOFU_E2E_WALK_S || 60);
 test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', async () => {
@@ -25,11 +25,7 @@ test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', 
   let br;
   try {
     br = await launch();
-    const page = await br.context.newPage();
-    const cdp = await br.context.newCDPSession(page);
-    for (const type of SENSORS) await cdp.send('Emulation.setSensorOverrideEnabled', { enabled: true, type });
-    await page.goto(base);
-    await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+    const { page, cdp } = await openPhone(br, base);
     await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
     const started = await page.evaluate(() => window.tofu.start());
     assert.equal(started.ok, true, JSON.stringify(started));

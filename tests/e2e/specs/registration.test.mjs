@@ -7,24 +7,17 @@
 // forgets (DELETE /api/v1/devices/{id}) registers anew at its next fix request.
 import test from 'node:test';
 import assert from 'node:assert/strict';
-import { launch, SENSORS, serveDemo } from '../lib.mjs';
+import { launch, openPhone, serveDemo } from '../lib.mjs';
 
 test('a refused registration shows the server\'s reason', async () => {
   const { base, stop } = await serveDemo(['--registration-burst', '1', '--registration-rate', '6']);
   let br;
   try {
     br = await launch();
-    const page = await br.context.newPage();
-    const cdp = await br.context.newCDPSession(page);
-    for (const type of SENSORS) await cdp.send('Emulation.setSensorOverrideEnabled', { enabled: true, type });
+    const { page, cdp } = await openPhone(br, base);
     await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
-    const open = async () => {
-      await page.goto(base);
-      await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
-    };
 
     // The first phone registers and its demo walk starts.
-    await open();
     const first = await page.evaluate(() => window.tofu.demo());
     assert.equal(first.ok, true, JSON.stringify(first));
     const dev = await page.evaluate(() => window.tofu.device());
@@ -33,7 +26,8 @@ test('a refused registration shows the server\'s reason', async () => {
 
     // A second phone: no saved device, so it registers again and is refused.
     await page.evaluate(() => localStorage.removeItem('tofu.device'));
-    await open();
+    await page.reload();
+    await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
     const second = await page.evaluate(() => window.tofu.demo());
     assert.equal(second.ok, false, JSON.stringify(second));
     assert.match(second.message, /^The demo could not register this phone: registration refused \(HTTP 429: too many device registrations from 127\.0\.0\.1/);
