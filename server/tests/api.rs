@@ -1251,8 +1251,9 @@ async fn device_registration_is_limited_per_client_address() {
 }
 
 /// `--max-devices` bounds what open registration creates in all, also when registrations
-/// run concurrently; the admin still registers, and devices in the database count.
-#[tokio::test]
+/// run concurrently (on four worker threads); the admin still registers, and devices in the
+/// database count.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn open_registration_stops_at_max_devices() {
     let register = |app: axum::Router, token: Option<&str>| {
         let mut b = axum::http::Request::post("/api/v1/devices");
@@ -1270,7 +1271,20 @@ async fn open_registration_stops_at_max_devices() {
     let mut cfg = Config::for_tests(false, ADMIN);
     cfg.max_devices = 5;
     let s = server_with(cfg.clone(), false);
-    // Ten at once: each awaits its database write between the check and the insert.
+    // Ten at once, each its own task: each awaits its database write between the check and
+    // the insert. Repeated on fresh servers, since a race shows only now and then.
+    for _ in 0..20 {
+        let s = server_with(cfg.clone(), false);
+        let tasks: Vec<_> = (0..10)
+            .map(|_| tokio::spawn(register(s.app.clone(), None)))
+            .collect();
+        let mut codes = Vec::new();
+        for t in tasks {
+            codes.push(t.await.unwrap().0);
+        }
+        assert_eq!(codes.iter().filter(|&&c| c == 201).count(), 5, "{codes:?}");
+        assert_eq!(s.state.store.devices().unwrap().len(), 5);
+    }
     let all = futures_util::future::join_all((0..10).map(|_| register(s.app.clone(), None))).await;
     let codes: Vec<u16> = all.iter().map(|r| r.0).collect();
     assert_eq!(codes.iter().filter(|&&c| c == 201).count(), 5, "{codes:?}");
@@ -1361,6 +1375,41 @@ async fn a_forgotten_device_leaves_nothing_behind() {
     assert!(gone.fixes.is_empty() && gone.positions.is_empty() && gone.echoes_requested == 0);
     assert_eq!(echoes_of(&d), 0);
     assert!(!s.state.store.devices().unwrap().iter().any(|r| r.id == d));
+    assert!(!s.state.latest.lock().unwrap().contains_key(&d));
+    assert!(!s.state.last_fix.lock().unwrap().contains_key(&d));
+    // An anchor still holding a ranging request for it: those echoes are skipped, the
+    // others of the batch stored.
+    let a1 = anchor(&s.app, "A1").await;
+    let batch = json!({"anchor": "A1", "measurements": [
+        {"device": d, "t": T0 - 1.0, "rate_mbps": 11.0, "cycles": 19050.0},
+        {"device": e, "t": T0 - 1.0, "rate_mbps": 11.0, "cycles": 19050.0},
+        {"device": d, "t": T0 - 0.9, "rate_mbps": 11.0, "cycles": 19051.0}]});
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        Some(batch),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(
+        (r.body["stored"].as_u64(), r.body["forgotten"].as_u64()),
+        (Some(1), Some(2))
+    );
+    assert_eq!(echoes_of(&d), 0);
+    // A device that never was is still refused.
+    let batch = json!({"anchor": "A1", "measurements": [
+        {"device": "d-never", "t": T0 - 1.0, "rate_mbps": 11.0, "cycles": 19050.0}]});
+    call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        Some(batch),
+    )
+    .await
+    .assert_error(400, Some("measurements[0].device"), Some(0));
     let kept = s.state.store.track(&e, f64::NEG_INFINITY, 100).unwrap();
     assert_eq!((kept.fixes.len(), kept.positions.len()), (1, 1));
     assert!(echoes_of(&e) > 100);
@@ -1406,4 +1455,47 @@ async fn a_forgotten_device_leaves_nothing_behind() {
     )
     .await;
     assert_eq!(r.status, 401, "{}", r.text);
+}
+
+/// A fix request waiting out its ranging cycle when its device is forgotten: it answers 404,
+/// stores nothing, and neither the admin stream nor a new subscriber sees the device again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_device_forgotten_during_its_fix_stays_forgotten() {
+    let s = server_with(Config::for_tests(true, ADMIN), true);
+    let (d, dt) = device(&s.app).await;
+    let mut feed = s.state.feed.subscribe();
+    let app = s.app.clone();
+    let url = format!("/api/v1/devices/{d}/fixes");
+    let fix = tokio::spawn(async move { call(&app, "POST", &url, Some(&dt), None).await });
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    assert!(!fix.is_finished(), "the fix waits for its cycle (0.8 s)");
+    let r = call(
+        &s.app,
+        "DELETE",
+        &format!("/api/v1/devices/{d}"),
+        Some(ADMIN),
+        None,
+    )
+    .await;
+    assert_eq!(r.status, 204, "{}", r.text);
+    let r = fix.await.unwrap();
+    assert_eq!(r.status, 404, "{}", r.text);
+    let mut seen = Vec::new();
+    while let Ok(m) = feed.try_recv() {
+        seen.push(serde_json::from_str::<Value>(&m).unwrap());
+    }
+    assert_eq!(seen, [json!({"device": d, "removed": true})]);
+    assert!(s.state.latest.lock().unwrap().is_empty());
+    assert!(s.state.last_fix.lock().unwrap().is_empty());
+    // Let the writer finish: no fix row, no echo of it.
+    call(&s.app, "GET", "/healthz", None, None).await;
+    s.state
+        .store
+        .write(tofu::serve::store::WriteOp::Barrier)
+        .await
+        .unwrap()
+        .unwrap();
+    let t = s.state.store.track(&d, f64::NEG_INFINITY, 100).unwrap();
+    assert!(t.fixes.is_empty() && t.echoes_requested == 0);
+    assert!(s.state.store.echoes(None).unwrap().is_empty());
 }

@@ -86,8 +86,10 @@ async function policy() {
     const ok = await ensureDevice();
     app.pending = false;
     if (ok && app.noServerNote) { message(''); app.noServerNote = false; }
-    app.backoff_ms = ok ? 0 : Math.min(30000, (app.backoff_ms || 1000) * 2);
-    app.nextTry_ms = ok ? 0 : performance.now() + app.backoff_ms;
+    // The backoff is reset only by a fix that succeeds: a server that refuses every new
+    // token (another instance behind one proxy) gets a registration at most every 30 s.
+    if (ok) app.nextTry_ms = 0;
+    else { app.backoff_ms = Math.min(30000, (app.backoff_ms || 1000) * 2); app.nextTry_ms = performance.now() + app.backoff_ms; }
     return;
   }
   const t = now();
@@ -473,6 +475,8 @@ function bindUi() {
  * it; the next start registers a new device. The gait profile stays on the phone. */
 async function forgetPhone() {
   if (app.running) await stop();
+  // A registration or fix request still in flight ends first, so none registers it again after.
+  for (let i = 0; app.pending && i < 100; i++) await new Promise((r) => setTimeout(r, 100));
   let code;
   try { code = await app.api.forget(); } catch (e) { code = -1; }
   const said = { 0: 'this phone is not registered with the server', 204: 'the server forgot this phone: its fixes and positions there are deleted',

@@ -1,7 +1,7 @@
 //! The shared state and the router: `app(state)` serves everything without a socket, so
 //! tests drive it with `tower::ServiceExt::oneshot`.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::atomic::AtomicUsize;
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::Instant;
@@ -39,6 +39,9 @@ pub struct AppState {
     pub tokens: TokenTable,
     /// Registered devices.
     pub devices: RwLock<HashSet<String>>,
+    /// Devices forgotten lately (`DELETE /api/v1/devices/{id}`): anchors may still upload
+    /// echoes for them, which are then skipped instead of refusing the whole batch.
+    pub forgotten: ForgottenDevices,
     /// Registered anchors.
     pub anchors: RwLock<HashSet<String>>,
     /// Per-token rate limit.
@@ -120,6 +123,7 @@ impl AppState {
                 f64::from(config.registration_burst),
             ),
             registering: AtomicUsize::new(0),
+            forgotten: ForgottenDevices::default(),
             cycles: Cycles::new(store.max_cycle()?),
             site: RwLock::new(site),
             store,
@@ -238,4 +242,36 @@ pub fn app(state: Shared) -> Router {
         );
     }
     r.with_state(state)
+}
+
+/// How many forgotten device ids are kept; the oldest go first.
+const FORGOTTEN_KEPT: usize = 10_000;
+
+/// The ids of the last `FORGOTTEN_KEPT` devices forgotten (in memory: after a restart no
+/// anchor holds a ranging request for them any more).
+#[derive(Default)]
+pub struct ForgottenDevices {
+    ids: Mutex<(HashSet<String>, VecDeque<String>)>,
+}
+
+impl ForgottenDevices {
+    /// Remembers that `id` was forgotten.
+    pub fn remember(&self, id: &str) {
+        let mut g = self.ids.lock().unwrap_or_else(|e| e.into_inner());
+        let (set, order) = &mut *g;
+        if set.insert(id.to_string()) {
+            order.push_back(id.to_string());
+            if order.len() > FORGOTTEN_KEPT {
+                if let Some(old) = order.pop_front() {
+                    set.remove(&old);
+                }
+            }
+        }
+    }
+
+    /// True when `id` was forgotten lately.
+    pub fn contains(&self, id: &str) -> bool {
+        let g = self.ids.lock().unwrap_or_else(|e| e.into_inner());
+        g.0.contains(id)
+    }
 }

@@ -15,7 +15,7 @@ use futures_util::stream::{self, StreamExt};
 use tofu_core::trace::to_line;
 
 use super::devices::device_auth;
-use super::{ApiError, ApiResult};
+use super::{known_device, ApiError, ApiResult};
 use crate::serve::app::Shared;
 
 /// Lines are sent every this many seconds.
@@ -42,17 +42,22 @@ pub async fn walk(
     let end_s = dw.walker.duration_s();
     let state = (dw.walker.clone(), s.clone(), start, false);
     let stopping = s.stopping();
-    let chunks = stream::unfold(state, move |(mut w, s, start, finished)| async move {
-        if finished {
-            return None;
+    let id = device.clone();
+    let chunks = stream::unfold(state, move |(mut w, s, start, finished)| {
+        let id = id.clone();
+        async move {
+            // The walk ends with the walker's route, or when its device is forgotten.
+            if finished || known_device(&s, &id).is_err() {
+                return None;
+            }
+            let now = s.clock.now();
+            let next = start + ((now - start) / TICK_S).floor() * TICK_S + TICK_S;
+            s.clock.sleep_until(next).await;
+            let t = s.clock.now() - start;
+            let lines: Vec<String> = w.advance_to(t).iter().map(to_line).collect();
+            let done = t > end_s;
+            Some((lines, (w, s, start, done)))
         }
-        let now = s.clock.now();
-        let next = start + ((now - start) / TICK_S).floor() * TICK_S + TICK_S;
-        s.clock.sleep_until(next).await;
-        let t = s.clock.now() - start;
-        let lines: Vec<String> = w.advance_to(t).iter().map(to_line).collect();
-        let done = t > end_s;
-        Some((lines, (w, s, start, done)))
     })
     .take_until(stopping);
     let sse = headers

@@ -90,6 +90,9 @@ pub async fn forget(
     headers: HeaderMap,
 ) -> ApiResult<StatusCode> {
     device_auth(&s, &headers, q.get("token").map(String::as_str), &id)?;
+    // Its place under --max-devices stays taken until the forget ends (it may fail and put
+    // the device back).
+    let _place = DeviceSlot::hold(&s);
     // Out of the registry first: from here on its requests answer 404 and no upload names it.
     let removed = s
         .devices
@@ -111,20 +114,22 @@ pub async fn forget(
         return Err(ApiError::store(e));
     }
     s.tokens.remove(&Principal::Device(id.clone()));
-    s.last_fix
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .remove(&id);
-    s.latest
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
-        .remove(&id);
+    s.forgotten.remember(&id);
     if let Some(demo) = &s.demo {
         demo.forget(&id);
     }
-    let _ = s
-        .feed
-        .send(json!({"device": id, "removed": true}).to_string());
+    {
+        // Under the `latest` lock, as in `publish`: nothing of it is remembered or sent after.
+        let mut latest = s.latest.lock().unwrap_or_else(|e| e.into_inner());
+        latest.remove(&id);
+        s.last_fix
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .remove(&id);
+        let _ = s
+            .feed
+            .send(json!({"device": id, "removed": true}).to_string());
+    }
     Ok(StatusCode::NO_CONTENT)
 }
 
@@ -133,12 +138,19 @@ pub async fn forget(
 struct DeviceSlot<'a>(&'a AtomicUsize);
 
 impl<'a> DeviceSlot<'a> {
+    /// Counts one place as taken until dropped, without checking the bound.
+    fn hold(s: &'a Shared) -> Self {
+        s.registering.fetch_add(1, Ordering::SeqCst);
+        Self(&s.registering)
+    }
+
     fn take(s: &'a Shared) -> ApiResult<Self> {
         let max = s.config.max_devices;
-        let held = s.devices.read().unwrap_or_else(|e| e.into_inner()).len();
-        // Counted before the comparison, so two registrations at `max - 1` cannot both pass.
+        // Counted before the registry is read: a registration that passed before this one
+        // is then either still counted here or already in the registry, never neither.
+        let before = s.registering.fetch_add(1, Ordering::SeqCst);
         let slot = Self(&s.registering);
-        let before = slot.0.fetch_add(1, Ordering::SeqCst);
+        let held = s.devices.read().unwrap_or_else(|e| e.into_inner()).len();
         if max > 0 && held + before >= max {
             return Err(ApiError::new(
                 StatusCode::SERVICE_UNAVAILABLE,
@@ -146,7 +158,7 @@ impl<'a> DeviceSlot<'a> {
                     "the server holds {held} devices{}, the most open registration may \
                      create (--max-devices {max}); the admin can still register devices",
                     if before > 0 {
-                        format!(" and {before} being registered")
+                        format!(" and {before} being registered or forgotten")
                     } else {
                         String::new()
                     }
@@ -322,6 +334,8 @@ pub async fn positions(
         .await
         .map_err(ApiError::store)?
         .map_err(ApiError::store)?;
+    // Forgotten while the write was queued: the writer dropped it, or the forget deleted it.
+    known_device(&s, &id)?;
     if let Some(p) = last {
         publish(&s, &id, p, "phone");
     }
@@ -329,19 +343,33 @@ pub async fn positions(
 }
 
 /// Sends a position to the admin stream and remembers it as the device's latest, unless
-/// the device already has a later one (an old batch uploaded late is stored, not shown).
-pub fn publish(s: &Shared, device: &str, p: PositionRow, source: &str) {
+/// the device already has a later one (an old batch uploaded late is stored, not shown); a
+/// server fix (`source` "fix") also becomes the solver's next initial guess. False, and
+/// nothing remembered or sent, when the device was forgotten meanwhile.
+///
+/// All of it happens under the `latest` lock, which `forget` takes to clear the device and
+/// send its `removed`: so a position is never remembered after the device is forgotten, nor
+/// sent after its `removed`.
+pub fn publish(s: &Shared, device: &str, p: PositionRow, source: &str) -> bool {
     let msg = json!({"device": device, "t": p.t, "x": p.x, "y": p.y,
         "cov": [[p.cov_xx, p.cov_xy], [p.cov_xy, p.cov_yy]], "source": source})
     .to_string();
-    {
-        let mut latest = s.latest.lock().unwrap_or_else(|e| e.into_inner());
-        if latest.get(device).is_some_and(|(t, _)| *t > p.t) {
-            return;
-        }
-        latest.insert(device.to_string(), (p.t, msg.clone()));
+    let mut latest = s.latest.lock().unwrap_or_else(|e| e.into_inner());
+    if known_device(s, device).is_err() {
+        return false;
     }
+    if source == "fix" {
+        s.last_fix
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(device.to_string(), (p.x, p.y));
+    }
+    if latest.get(device).is_some_and(|(t, _)| *t > p.t) {
+        return true;
+    }
+    latest.insert(device.to_string(), (p.t, msg.clone()));
     let _ = s.feed.send(msg);
+    true
 }
 
 /// Speed/heading reports: `{"reports": [{"t", "speed_mps", "heading_rad"}]}` or one report;
@@ -380,10 +408,11 @@ pub async fn motion(
     })?;
     let n = rows.len();
     s.store
-        .write(WriteOp::Motion(id, rows))
+        .write(WriteOp::Motion(id.clone(), rows))
         .await
         .map_err(ApiError::store)?
         .map_err(ApiError::store)?;
+    known_device(&s, &id)?; // forgotten meanwhile: dropped or deleted, not stored
     Ok(Json(json!({"stored": n})))
 }
 

@@ -189,11 +189,7 @@ pub async fn request_fix(
     let (status, body) = match fix {
         Ok(f) => {
             s.metrics.fixes_computed.fetch_add(1, Ordering::Relaxed);
-            s.last_fix
-                .lock()
-                .unwrap_or_else(|e| e.into_inner())
-                .insert(id.clone(), (f.x, f.y));
-            publish(
+            let published = publish(
                 &s,
                 &id,
                 PositionRow {
@@ -206,6 +202,10 @@ pub async fn request_fix(
                 },
                 "fix",
             );
+            if !published {
+                // Forgotten during the cycle: its fix row was dropped by the writer too.
+                return Err(ApiError::not_found(format!("unknown device `{id}`")));
+            }
             (
                 StatusCode::OK,
                 json!({"fix": {"x": f.x, "y": f.y, "cov": f.cov, "anchors_used": f.anchors_used,

@@ -24,7 +24,9 @@ pub const CYCLES_ABOVE_REF0: f64 = 6_000.0;
 
 /// `{"anchor": "A1", "measurements": [{"device", "t", "rate_mbps", "cycles"}]}` →
 /// `200 {"stored": n, "joined": k}` (k of them joined an open ranging cycle of their
-/// device); any bad element → 4xx `{error, field, index}` and nothing stored.
+/// device); any bad element → 4xx `{error, field, index}` and nothing stored. Echoes for a
+/// device forgotten since its ranging request (`DELETE /api/v1/devices/{id}`) are not
+/// stored and not an error: the answer then also has `"forgotten": m`, their number.
 #[utoipa::path(post, path = "/api/v1/measurements", responses((status = 200, description = "{\"stored\": n, \"joined\": k}"), (status = 400), (status = 401), (status = 403), (status = 413)))]
 pub async fn upload(
     State(s): State<Shared>,
@@ -64,9 +66,12 @@ pub async fn upload(
         ));
     }
     let now = s.clock.now();
-    let mut rows = Vec::with_capacity(list.len());
-    {
+    // The registry stays read-locked until the write is queued: a device forgotten after
+    // this check has its ForgetDevice queued after these echoes, so it deletes them too.
+    let (upload, n, n_joined, n_forgotten, pending) = {
         let devices = s.devices.read().unwrap_or_else(|e| e.into_inner());
+        let mut rows = Vec::with_capacity(list.len());
+        let mut n_forgotten = 0;
         for (i, m) in list.iter().enumerate() {
             let it = Item {
                 list: "measurements",
@@ -78,6 +83,10 @@ pub async fn upload(
             }
             let device = match m.get("device") {
                 Some(Value::String(d)) if devices.contains(d) => d.clone(),
+                Some(Value::String(d)) if s.forgotten.contains(d) => {
+                    n_forgotten += 1;
+                    continue;
+                }
                 Some(Value::String(d)) => {
                     return Err(it.err("device", format!("unknown device `{d}`")))
                 }
@@ -119,32 +128,32 @@ pub async fn upload(
                 cycle: None,
             });
         }
-    }
-    // Join open ranging cycles (the cycle id is stored with each echo). The echoes wait as
-    // pending until they are stored: only then does the fix use them and the anchor count
-    // as answered, so no fix uses echoes that were not stored. An upload the store refuses
-    // is dropped from the cycles; one whose write ends after its cycle closed (or whose
-    // request went away) is stored with the cycle's id but was not used by its fix.
-    let echoes: Vec<(String, f64, TofEcho)> = rows
-        .iter()
-        .map(|r| {
-            let echo = TofEcho {
-                anchor: anchor.clone(),
-                rate_mbps: r.rate_mbps,
-                cycles: r.cycles,
-            };
-            (r.device.clone(), r.t, echo)
-        })
-        .collect();
-    let (upload, joined) = s.cycles.add_uploaded(&echoes);
-    let n_joined = joined.iter().filter(|c| c.is_some()).count();
-    for (r, c) in rows.iter_mut().zip(joined) {
-        r.cycle = c;
-    }
-    let n = rows.len();
-    let stored = s
-        .store
-        .write(WriteOp::Echoes(rows))
+        // Join open ranging cycles (the cycle id is stored with each echo). The echoes wait as
+        // pending until they are stored: only then does the fix use them and the anchor count
+        // as answered, so no fix uses echoes that were not stored. An upload the store refuses
+        // is dropped from the cycles; one whose write ends after its cycle closed (or whose
+        // request went away) is stored with the cycle's id but was not used by its fix.
+        let echoes: Vec<(String, f64, TofEcho)> = rows
+            .iter()
+            .map(|r| {
+                let echo = TofEcho {
+                    anchor: anchor.clone(),
+                    rate_mbps: r.rate_mbps,
+                    cycles: r.cycles,
+                };
+                (r.device.clone(), r.t, echo)
+            })
+            .collect();
+        let (upload, joined) = s.cycles.add_uploaded(&echoes);
+        let n_joined = joined.iter().filter(|c| c.is_some()).count();
+        for (r, c) in rows.iter_mut().zip(joined) {
+            r.cycle = c;
+        }
+        let n = rows.len();
+        let pending = s.store.write(WriteOp::Echoes(rows));
+        (upload, n, n_joined, n_forgotten, pending)
+    };
+    let stored = pending
         .await
         .map_err(ApiError::store)
         .and_then(|r| r.map_err(ApiError::store));
@@ -156,5 +165,9 @@ pub async fn upload(
     s.metrics
         .echoes_ingested
         .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
-    Ok(Json(json!({"stored": n, "joined": n_joined})))
+    let mut answer = json!({"stored": n, "joined": n_joined});
+    if n_forgotten > 0 {
+        answer["forgotten"] = json!(n_forgotten);
+    }
+    Ok(Json(answer))
 }

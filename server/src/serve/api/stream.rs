@@ -16,7 +16,9 @@ use crate::serve::app::Shared;
 use crate::serve::auth::Principal;
 
 /// Events `position` with data `{"device", "t", "x", "y", "cov", "source"}` (source `phone`
-/// for reported positions, `fix` for server fixes); the latest of each device first.
+/// for reported positions, `fix` for server fixes); the latest of each device first. A
+/// device forgotten (`DELETE /api/v1/devices/{id}`) sends `{"device", "removed": true}`,
+/// after which nothing more of it comes.
 #[utoipa::path(get, path = "/api/v1/stream", responses((status = 200, description = "text/event-stream"), (status = 401), (status = 403)))]
 pub async fn stream(
     State(s): State<Shared>,
