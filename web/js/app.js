@@ -96,7 +96,8 @@ async function policy() {
   if (performance.now() < app.nextTry_ms || !app.tracker.wants_fix(t)) return;
   // The uncertainty the decision used: predicted to now, not the last sample's.
   const a = app.tracker.semi_major_at(t);
-  app.fixLog.push({ t, semi_major_m: Number.isFinite(a) ? a : null, threshold_m: settings.threshold_m });
+  const entry = { t, semi_major_m: Number.isFinite(a) ? a : null, threshold_m: settings.threshold_m };
+  app.fixLog.push(entry);
   app.tracker.fix_requested(t);
   app.pending = true;
   let res;
@@ -112,10 +113,12 @@ async function policy() {
   }
   app.backoff_ms = 0;
   // Place the measurement in phone time: it was taken measured_s_before_response before
-  // the answer arrived, and not before the request left.
-  const before = res.kind === 'fix' ? res.body.measured_s_before_response : res.body.measured_s_before_response;
+  // the answer arrived, and not before the request left. A fix carries it inside `fix`, a
+  // 503 with ranges at the top.
+  const before = res.kind === 'fix' ? res.body.fix.measured_s_before_response : res.body.measured_s_before_response;
   const recv = tOf(res.received_ms), sent = tOf(res.sent_ms);
   const t_m = Math.min(recv, Math.max(sent, recv - (Number.isFinite(before) ? before : 0)));
+  Object.assign(entry, { kind: res.kind, sent_t: sent, received_t: recv, measured_t: t_m, before_s: Number.isFinite(before) ? before : null });
   let used;
   try {
     used = res.kind === 'fix' ? app.tracker.apply_fix(res.body, t_m) : app.tracker.apply_ranges(res.body, t_m);
