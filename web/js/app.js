@@ -119,14 +119,19 @@ async function policy() {
   const recv = tOf(res.received_ms), sent = tOf(res.sent_ms);
   const t_m = Math.min(recv, Math.max(sent, recv - (Number.isFinite(before) ? before : 0)));
   Object.assign(entry, { kind: res.kind, sent_t: sent, received_t: recv, measured_t: t_m, before_s: Number.isFinite(before) ? before : null });
+  // As `tofu replay` does: once the phone has a position it fuses the fix's ranges directly,
+  // each at the time its anchor ranged (the EKF's range updates, gated one by one); the
+  // multilateration fix itself only places the first position.
+  const ranges = (res.kind === 'fix' ? res.body.fix.ranges : res.body.ranges) || [];
+  const byRanges = res.kind === 'ranges' || (app.tracker.state().x !== null && ranges.length > 0);
   let used;
   try {
-    used = res.kind === 'fix' ? app.tracker.apply_fix(res.body, t_m) : app.tracker.apply_ranges(res.body, t_m);
+    used = byRanges ? app.tracker.apply_ranges(res.kind === 'fix' ? res.body.fix : res.body, t_m) : app.tracker.apply_fix(res.body, t_m);
   } catch (e) { app.fixStatus = `bad fix: ${e.message}`; return; }
-  const ranges = (res.kind === 'fix' ? res.body.fix.ranges : res.body.ranges) || [];
+  entry.applied = byRanges ? 'ranges' : 'fix';
   for (const r of ranges) logLine({ t: t_m, type: 'range', anchor: r.anchor, distance_m: r.distance_m, std_m: r.std_m });
   app.lastFix = { t: recv, kind: res.kind, used };
-  app.fixStatus = used ? (res.kind === 'fix' ? 'fix' : `ranges (${ranges.length})`) : 'fix rejected';
+  app.fixStatus = used ? (byRanges ? `ranges (${ranges.length})` : 'fix') : 'fix rejected';
 }
 
 function reportPositions() {

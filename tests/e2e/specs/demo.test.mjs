@@ -73,6 +73,10 @@ test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', 
     // before the request left.
     const answered = fixLog.filter((f) => f.kind === 'fix' || f.kind === 'ranges');
     assert.ok(answered.length >= 3, JSON.stringify(fixLog));
+    // The first answer places the phone with the fix; later ones are fused range by range,
+    // as `tofu replay` does.
+    assert.equal(answered[0].applied, 'fix', JSON.stringify(answered[0]));
+    assert.ok(answered.slice(1).every((f) => f.applied === 'ranges'), JSON.stringify(answered));
     for (const f of answered) {
       assert.ok(Number.isFinite(f.before_s) && f.before_s > 0 && f.before_s <= 0.85, JSON.stringify(f));
       const want = Math.max(f.sent_t, f.received_t - f.before_s);
