@@ -19,7 +19,7 @@ const app = {
   site: null, siteText: '{"anchors": []}', tracker: null, map: new MapView($('map')), api: new Api(),
   running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, wakeLockPending: false, geo: null, cal: null,
   log: [], trail: [], truth: null, errors: [], lastFix: null, fixStatus: 'no fix',
-  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [], registerError: null, noServerNote: false,
+  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [], registerError: null, noServerNote: false, session: 0, siteFallback: false,
   armed: false, fixLog: [],
 };
 
@@ -36,18 +36,33 @@ const now = () => tOf(performance.now());
 
 function logLine(obj) { app.log.push(JSON.stringify(obj)); }
 
-async function loadSite() {
-  for (const url of [settings.site, 'site-default.json']) {
+/** The site from Settings' URL (the server's by default), else the bundled illustrative one
+ * (`fallback`: its anchors are not the server's, so no fix is asked for on it). */
+async function loadSite({ fallback = true } = {}) {
+  for (const url of fallback ? [settings.site, 'site-default.json'] : [settings.site]) {
     try {
       const r = await fetch(new URL(url, location.href), { cache: 'no-store' });
       if (!r.ok) continue;
       const text = await r.text();
       const site = JSON.parse(text);
       if (!Array.isArray(site.anchors)) continue;
-      return { site, text, base: r.url };
+      return { site, text, base: r.url, fallback: url !== settings.site };
     } catch { /* next */ }
   }
-  return { site: { anchors: [] }, text: '{"anchors": []}', base: location.href };
+  return fallback ? { site: { anchors: [] }, text: '{"anchors": []}', base: location.href, fallback: true } : null;
+}
+
+/** Takes the server's site once it loads (the page started on the bundled one): the map
+ * redraws, and the tracker starts again, to be placed by the next fix. */
+async function adoptServerSite() {
+  const s = await loadSite({ fallback: false });
+  if (!s) return false;
+  app.site = s.site; app.siteText = s.text; app.siteFallback = false;
+  app.map.setSite(s.site, s.base);
+  newTracker();
+  app.trail = [];
+  message(`The site loaded from the server (${s.site.anchors.length} anchors): the position starts again from the next fix.`, false);
+  return true;
 }
 
 /** A fresh tracker for a session, with the gait profile last calibrated on this phone. */
@@ -92,6 +107,19 @@ async function policy() {
     else { app.backoff_ms = Math.min(30000, (app.backoff_ms || 1000) * 2); app.nextTry_ms = performance.now() + app.backoff_ms; }
     return;
   }
+  if (app.siteFallback) {
+    // Ranges against the bundled site's anchors would place the phone wrongly: first the
+    // server's site.
+    if (app.mode !== 'sensors' || performance.now() < app.nextTry_ms) return;
+    app.pending = true;
+    const ok = await adoptServerSite().catch(() => false);
+    app.pending = false;
+    if (!ok) {
+      app.fixStatus = `no fix (the site did not load from ${settings.site})`;
+      app.backoff_ms = Math.min(30000, (app.backoff_ms || 1000) * 2); app.nextTry_ms = performance.now() + app.backoff_ms;
+    }
+    return;
+  }
   const t = now();
   if (performance.now() < app.nextTry_ms || !app.tracker.wants_fix(t)) return;
   // The uncertainty the decision used: predicted to now, not the last sample's.
@@ -100,12 +128,20 @@ async function policy() {
   app.fixLog.push(entry);
   app.tracker.fix_requested(t);
   app.pending = true;
+  const session = app.session;
   let res;
   try { res = await app.api.fix(FIX_TIMEOUT_MS); } catch (e) { res = { kind: 'none', error: e }; }
   app.pending = false;
-  if (!app.running) return;
+  // An answer to a request of an earlier session (Stop, then Start) belongs to another tracker.
+  if (!app.running || app.session !== session) return;
   if (res.kind === 'none') {
     app.tracker.fix_failed();
+    if (res.status === 503 && Array.isArray(res.body?.ranges)) {
+      // The server ran the cycle and no anchor answered: ask again when the policy says so
+      // (its minimum interval), as `tofu replay` does, not after a growing backoff.
+      app.fixStatus = 'no fix (no anchor answered the cycle)';
+      return;
+    }
     app.fixStatus = res.error ? 'no fix (offline or timeout)' : `no fix (HTTP ${res.status})`;
     app.backoff_ms = Math.min(30000, (app.backoff_ms || 1000) * 2);
     app.nextTry_ms = performance.now() + app.backoff_ms;
@@ -116,20 +152,28 @@ async function policy() {
   // the answer arrived, and not before the request left. A fix carries it inside `fix`, a
   // 503 with ranges at the top.
   const before = res.kind === 'fix' ? res.body.fix.measured_s_before_response : res.body.measured_s_before_response;
+  const ago = Number.isFinite(before) ? Math.min(10, Math.max(0, before)) : 0;
   const recv = tOf(res.received_ms), sent = tOf(res.sent_ms);
-  const t_m = Math.min(recv, Math.max(sent, recv - (Number.isFinite(before) ? before : 0)));
-  Object.assign(entry, { kind: res.kind, sent_t: sent, received_t: recv, measured_t: t_m, before_s: Number.isFinite(before) ? before : null });
-  // As `tofu replay` does: once the phone has a position it fuses the fix's ranges directly,
-  // each at the time its anchor ranged (the EKF's range updates, gated one by one); the
-  // multilateration fix itself only places the first position.
+  // As `tofu replay` does: once a fix has placed the phone it fuses the fix's ranges
+  // directly, each at the time its anchor ranged (the EKF's range updates, gated one by one);
+  // the multilateration fix itself only places the first position (also over a guessed start).
   const ranges = (res.kind === 'fix' ? res.body.fix.ranges : res.body.ranges) || [];
-  const byRanges = res.kind === 'ranges' || (app.tracker.state().x !== null && ranges.length > 0);
+  const st = app.tracker.state();
+  const byRanges = res.kind === 'ranges' || (st.x !== null && st.fixes_applied > 0 && ranges.length > 0);
+  // Ranges: the body's time is recv − ago, and each range lands at recv − its own
+  // measured_s_before_response, unclamped (an anchor may have ranged before the request
+  // left). A position fix is kept within the request's flight.
+  const t_m = byRanges ? recv - ago : Math.min(recv, Math.max(sent, recv - ago));
+  Object.assign(entry, { kind: res.kind, sent_t: sent, received_t: recv, measured_t: t_m, before_s: Number.isFinite(before) ? before : null });
   let used;
   try {
     used = byRanges ? app.tracker.apply_ranges(res.kind === 'fix' ? res.body.fix : res.body, t_m) : app.tracker.apply_fix(res.body, t_m);
   } catch (e) { app.fixStatus = `bad fix: ${e.message}`; return; }
   entry.applied = byRanges ? 'ranges' : 'fix';
-  for (const r of ranges) logLine({ t: t_m, type: 'range', anchor: r.anchor, distance_m: r.distance_m, std_m: r.std_m });
+  for (const r of ranges) {
+    const t_r = Number.isFinite(r.measured_s_before_response) ? recv - r.measured_s_before_response : t_m;
+    logLine({ t: t_r, type: 'range', anchor: r.anchor, distance_m: r.distance_m, std_m: r.std_m });
+  }
   app.lastFix = { t: recv, kind: res.kind, used };
   app.fixStatus = used ? (byRanges ? `ranges (${ranges.length})` : 'fix') : 'fix rejected';
 }
@@ -144,7 +188,9 @@ function collectRows() {
   for (const r of app.tracker.take_rows()) {
     app.trail.push([r.x, r.y]);
     if (app.trail.length > 2000) app.trail.shift();
-    app.batch.push({ t: (performance.timeOrigin + app.t0_ms) / 1000 + r.t, x: r.x, y: r.y,
+    // Unix time from the wall clock now, not from the page's start: performance.now() may
+    // not advance while the phone sleeps, and the server keeps only a device's latest.
+    app.batch.push({ t: Date.now() / 1000 - (now() - r.t), x: r.x, y: r.y,
       cov: [[r.cov_xx, r.cov_xy], [r.cov_xy, r.cov_yy]], source: r.source, steps: r.steps });
   }
 }
@@ -164,6 +210,7 @@ async function start(opts = {}) {
   if (app.running) return;
   const demo = opts.demo ?? params.has('demo');
   message(''); app.noServerNote = false;
+  app.session += 1;
   newTracker();
   app.log = []; app.trail = []; app.errors = []; app.fixLog = []; app.truth = null;
   app.t0_ms = performance.now();
@@ -516,8 +563,8 @@ window.tofu = {
 const ready = (async () => {
   bindUi();
   await init();
-  const { site, text, base } = await loadSite();
-  app.site = site; app.siteText = text;
+  const { site, text, base, fallback } = await loadSite();
+  app.site = site; app.siteText = text; app.siteFallback = fallback;
   app.map.setSite(site, base);
   newTracker();
   requestAnimationFrame(render);

@@ -62,7 +62,7 @@ export class Api {
   async fix(timeout_ms) {
     const sent_ms = performance.now();
     const r = await this.call(`api/v1/devices/${encodeURIComponent(this.device.id)}/fixes`,
-      { method: 'POST', body: { t: Date.now() / 1000 }, timeout_ms });
+      { method: 'POST', body: {}, timeout_ms }); // no `t`: a phone clock off by minutes still gets fixes
     const received_ms = performance.now();
     if (r.status === 200 && r.json && r.json.fix) return { kind: 'fix', body: r.json, sent_ms, received_ms };
     if (r.status === 503 && r.json && Array.isArray(r.json.ranges) && r.json.ranges.length) return { kind: 'ranges', body: r.json, sent_ms, received_ms };

@@ -69,8 +69,8 @@ test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', 
     // request, before any position, has none).
     for (const f of fixLog.slice(1)) assert.ok(f.semi_major_m === null || f.semi_major_m > f.threshold_m * 0.999 || f.semi_major_m === undefined, JSON.stringify(f));
     // Each answered fix is applied at the time it was measured, not when it arrived: the
-    // server's measured_s_before_response (within the 0.8 s cycle) before the answer, and not
-    // before the request left.
+    // server's measured_s_before_response (within the 0.8 s cycle) before the answer; a
+    // position fix not before the request left.
     const answered = fixLog.filter((f) => f.kind === 'fix' || f.kind === 'ranges');
     assert.ok(answered.length >= 3, JSON.stringify(fixLog));
     // The first answer places the phone with the fix; later ones are fused range by range,
@@ -79,7 +79,7 @@ test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', 
     assert.ok(answered.slice(1).every((f) => f.applied === 'ranges'), JSON.stringify(answered));
     for (const f of answered) {
       assert.ok(Number.isFinite(f.before_s) && f.before_s > 0 && f.before_s <= 0.85, JSON.stringify(f));
-      const want = Math.max(f.sent_t, f.received_t - f.before_s);
+      const want = f.applied === 'fix' ? Math.max(f.sent_t, f.received_t - f.before_s) : f.received_t - f.before_s;
       assert.ok(Math.abs(f.measured_t - want) < 1e-9 && f.measured_t < f.received_t, JSON.stringify(f));
     }
     // Mean error vs `tofu replay --mode ondemand` on the recorded walk.
