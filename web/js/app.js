@@ -10,6 +10,8 @@ const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
 const CYCLE_S = 0.8; // one ranging cycle (thesis §1.2.4): "traffic saved" counts cycles not used
 const FIX_TIMEOUT_MS = 5000;
+/** Empty ranging cycles in a row retried at the policy's pace before backing off. */
+const EMPTY_CYCLES_AT_PACE = 5;
 const POSITIONS_EVERY_MS = 2000;
 
 const settings = Object.assign({ threshold_m: 1.5, hz: 25, site: 'api/v1/site', cal_m: 20 },
@@ -19,7 +21,7 @@ const app = {
   site: null, siteText: '{"anchors": []}', tracker: null, map: new MapView($('map')), api: new Api(),
   running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, wakeLockPending: false, geo: null, cal: null,
   log: [], trail: [], truth: null, errors: [], lastFix: null, fixStatus: 'no fix',
-  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [], registerError: null, noServerNote: false, session: 0, siteFallback: false,
+  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [], registerError: null, noServerNote: false, session: 0, siteFallback: false, emptyCycles: 0,
   armed: false, fixLog: [],
 };
 
@@ -41,7 +43,7 @@ function logLine(obj) { app.log.push(JSON.stringify(obj)); }
 async function loadSite({ fallback = true } = {}) {
   for (const url of fallback ? [settings.site, 'site-default.json'] : [settings.site]) {
     try {
-      const r = await fetch(new URL(url, location.href), { cache: 'no-store' });
+      const r = await fetch(new URL(url, location.href), { cache: 'no-store', signal: AbortSignal.timeout(FIX_TIMEOUT_MS) });
       if (!r.ok) continue;
       const text = await r.text();
       const site = JSON.parse(text);
@@ -53,24 +55,33 @@ async function loadSite({ fallback = true } = {}) {
 }
 
 /** Takes the server's site once it loads (the page started on the bundled one): the map
- * redraws, and the tracker starts again, to be placed by the next fix. */
+ * redraws, and the tracker starts again, to be placed by the next fix. 'adopted', 'failed'
+ * (not loaded, or refused by the core), or 'later' (stopped, restarted or calibrating). */
 async function adoptServerSite() {
+  const session = app.session;
   const s = await loadSite({ fallback: false });
-  if (!s) return false;
+  if (!s) return 'failed';
+  // Stopped or restarted meanwhile, or a gait calibration walk is on (its steps and GPS fixes
+  // live in this tracker): not now.
+  if (!app.running || app.session !== session || app.cal) return 'later';
+  app.tracker = makeTracker(s.text); // throws on a site the core refuses: then nothing changes
   app.site = s.site; app.siteText = s.text; app.siteFallback = false;
   app.map.setSite(s.site, s.base);
-  newTracker();
   app.trail = [];
   message(`The site loaded from the server (${s.site.anchors.length} anchors): the position starts again from the next fix.`, false);
-  return true;
+  return 'adopted';
 }
 
-/** A fresh tracker for a session, with the gait profile last calibrated on this phone. */
-function newTracker() {
-  app.tracker = new Tracker(app.siteText, { threshold_m: settings.threshold_m, mode: 'ondemand' });
+/** A tracker on `siteText`, with the gait profile last calibrated on this phone. */
+function makeTracker(siteText) {
+  const tracker = new Tracker(siteText, { threshold_m: settings.threshold_m, mode: 'ondemand' });
   const gait = JSON.parse(localStorage.getItem('tofu.gait') || 'null');
-  if (gait) app.tracker.set_gait(gait.slope, gait.intercept);
+  if (gait) tracker.set_gait(gait.slope, gait.intercept);
+  return tracker;
 }
+
+/** A fresh tracker for a session. */
+function newTracker() { app.tracker = makeTracker(app.siteText); }
 
 // ------------------------------------------------------------------ samples
 
@@ -110,11 +121,12 @@ async function policy() {
   if (app.siteFallback) {
     // Ranges against the bundled site's anchors would place the phone wrongly: first the
     // server's site.
-    if (app.mode !== 'sensors' || performance.now() < app.nextTry_ms) return;
+    if (performance.now() < app.nextTry_ms) return;
     app.pending = true;
-    const ok = await adoptServerSite().catch(() => false);
+    const got = await adoptServerSite().catch(() => 'failed');
     app.pending = false;
-    if (!ok) {
+    if (got === 'later') app.nextTry_ms = performance.now() + 2000;
+    if (got === 'failed') {
       app.fixStatus = `no fix (the site did not load from ${settings.site})`;
       app.backoff_ms = Math.min(30000, (app.backoff_ms || 1000) * 2); app.nextTry_ms = performance.now() + app.backoff_ms;
     }
@@ -136,9 +148,10 @@ async function policy() {
   if (!app.running || app.session !== session) return;
   if (res.kind === 'none') {
     app.tracker.fix_failed();
-    if (res.status === 503 && Array.isArray(res.body?.ranges)) {
+    if (res.status === 503 && Array.isArray(res.body?.ranges) && ++app.emptyCycles <= EMPTY_CYCLES_AT_PACE) {
       // The server ran the cycle and no anchor answered: ask again when the policy says so
-      // (its minimum interval), as `tofu replay` does, not after a growing backoff.
+      // (its minimum interval), as `tofu replay` does; past a few in a row (out of every
+      // anchor's reach), back off as after any failure.
       app.fixStatus = 'no fix (no anchor answered the cycle)';
       return;
     }
@@ -147,7 +160,7 @@ async function policy() {
     app.nextTry_ms = performance.now() + app.backoff_ms;
     return;
   }
-  app.backoff_ms = 0;
+  app.backoff_ms = 0; app.emptyCycles = 0;
   // Place the measurement in phone time: it was taken measured_s_before_response before
   // the answer arrived, and not before the request left. A fix carries it inside `fix`, a
   // 503 with ranges at the top.
