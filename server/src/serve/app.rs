@@ -275,3 +275,24 @@ impl ForgottenDevices {
         g.0.contains(id)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The forgotten ids are bounded: past `FORGOTTEN_KEPT` the oldest go first, and
+    /// remembering an id twice keeps one entry.
+    #[test]
+    fn forgotten_devices_keep_the_latest_ids() {
+        let f = ForgottenDevices::default();
+        f.remember("d-0");
+        f.remember("d-0");
+        for i in 1..=FORGOTTEN_KEPT {
+            f.remember(&format!("d-{i}"));
+        }
+        assert!(!f.contains("d-0"), "the oldest is dropped");
+        assert!(f.contains("d-1") && f.contains(&format!("d-{FORGOTTEN_KEPT}")));
+        let g = f.ids.lock().unwrap();
+        assert_eq!((g.0.len(), g.1.len()), (FORGOTTEN_KEPT, FORGOTTEN_KEPT));
+    }
+}
