@@ -101,6 +101,12 @@ function onSample(kind, t_ms, v) {
 
 // ------------------------------------------------------------------ fixes
 
+/** After a failed request: the next try waits twice as long as the last (2 s, 4 s, … 30 s). */
+function backOff() {
+  app.backoff_ms = Math.min(30000, (app.backoff_ms || 1000) * 2);
+  app.nextTry_ms = performance.now() + app.backoff_ms;
+}
+
 /** Policy loop: asks for a fix when the tracker wants one (uncertainty above the threshold).
  * Without a device (no server at start, a refused registration, or a token the server no
  * longer knows) it registers again, backing off as after a failed fix. */
@@ -115,7 +121,7 @@ async function policy() {
     // The backoff is reset only by a fix that succeeds: a server that refuses every new
     // token (another instance behind one proxy) gets a registration at most every 30 s.
     if (ok) app.nextTry_ms = 0;
-    else { app.backoff_ms = Math.min(30000, (app.backoff_ms || 1000) * 2); app.nextTry_ms = performance.now() + app.backoff_ms; }
+    else backOff();
     return;
   }
   if (app.siteFallback) {
@@ -128,7 +134,7 @@ async function policy() {
     if (got === 'later') app.nextTry_ms = performance.now() + 2000;
     if (got === 'failed') {
       app.fixStatus = `no fix (the site did not load from ${settings.site})`;
-      app.backoff_ms = Math.min(30000, (app.backoff_ms || 1000) * 2); app.nextTry_ms = performance.now() + app.backoff_ms;
+      backOff();
     }
     return;
   }
@@ -156,8 +162,7 @@ async function policy() {
       return;
     }
     app.fixStatus = res.error ? 'no fix (offline or timeout)' : `no fix (HTTP ${res.status})`;
-    app.backoff_ms = Math.min(30000, (app.backoff_ms || 1000) * 2);
-    app.nextTry_ms = performance.now() + app.backoff_ms;
+    backOff();
     return;
   }
   app.backoff_ms = 0; app.emptyCycles = 0;
