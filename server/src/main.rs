@@ -1,4 +1,4 @@
-//! `tofu`: replay, evaluate, import, calibrate (more to come: simulate, sweep, serve).
+//! `tofu`: the command line (`tofu --help`).
 
 use clap::Parser;
 
@@ -6,6 +6,8 @@ fn main() -> std::process::ExitCode {
     let cli = tofu::cli::Cli::parse();
     match tofu::cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        // The reader of a pipe has gone (`tofu sweep … | head -1`): what it wanted it got.
+        Err(e) if tofu::cli::is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE

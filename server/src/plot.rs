@@ -126,3 +126,236 @@ pub fn ecdf_points(errors: &[f64]) -> Vec<(f64, f64)> {
     }
     pts
 }
+
+/// What a map shows, in site metres (x east, y north).
+pub struct MapLayers<'a> {
+    /// The ground-truth path.
+    pub truth: &'a [(f64, f64)],
+    /// The estimated track.
+    pub track: &'a [(f64, f64)],
+    /// Track rows right after a ranging fix.
+    pub fixes: &'a [(f64, f64)],
+    /// Uncertainty ellipses (closed outlines), e.g. from [`ellipse_points`].
+    pub ellipses: &'a [Vec<(f64, f64)>],
+    /// Anchors: id, x, y.
+    pub anchors: &'a [(String, f64, f64)],
+}
+
+/// Longer side of a map's plotting area, px.
+const MAP_LONG_SIDE_PX: f64 = 1000.0;
+/// Shorter side of a map's plotting area at least, px (a corridor stays readable).
+const MAP_SHORT_SIDE_MIN_PX: f64 = 300.0;
+/// Height of the empty band at the top of a map that holds its legend, px.
+const MAP_LEGEND_BAND_PX: f64 = 120.0;
+
+/// Writes a map (PNG, metres on both axes at the same scale): truth in black, the track in
+/// blue, fixes as red dots, ellipses in light blue, anchors as green triangles with their ids.
+pub fn map_plot(path: &Path, title: &str, layers: &MapLayers) -> Result<()> {
+    ensure_font()?;
+    let all = layers
+        .truth
+        .iter()
+        .chain(layers.track)
+        .chain(layers.fixes)
+        .chain(layers.ellipses.iter().flatten())
+        .copied()
+        .chain(layers.anchors.iter().map(|a| (a.1, a.2)))
+        .filter(|p| p.0.is_finite() && p.1.is_finite());
+    let (mut x0, mut x1, mut y0, mut y1) =
+        (f64::INFINITY, -f64::INFINITY, f64::INFINITY, -f64::INFINITY);
+    for (x, y) in all {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !x0.is_finite() {
+        return Err(anyhow!("nothing to draw on the map"));
+    }
+    // One metre is the same number of pixels on both axes: the area's sides follow the
+    // extent's aspect, and the shorter extent widens when the area hits its minimum.
+    let pad_m = 1.0 + 0.03 * (x1 - x0).max(y1 - y0);
+    let (w_m, h_m) = (x1 - x0 + 2.0 * pad_m, y1 - y0 + 2.0 * pad_m);
+    let px_per_m = MAP_LONG_SIDE_PX / w_m.max(h_m);
+    // A band above the data for the legend, so that it hides nothing.
+    let y1 = y1 + MAP_LEGEND_BAND_PX / px_per_m;
+    let h_m = h_m + MAP_LEGEND_BAND_PX / px_per_m;
+    let (w_px, h_px) = (
+        (w_m * px_per_m).max(MAP_SHORT_SIDE_MIN_PX),
+        (h_m * px_per_m).max(MAP_SHORT_SIDE_MIN_PX),
+    );
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let (half_w, half_h) = (w_px / px_per_m / 2.0, h_px / px_per_m / 2.0);
+    let (left_px, bottom_px, margin_px, caption_px) = (60u32, 45u32, 15u32, 40u32);
+    let size = (
+        w_px.round() as u32 + left_px + 2 * margin_px,
+        h_px.round() as u32 + bottom_px + 2 * margin_px + caption_px,
+    );
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(margin_px)
+        .x_label_area_size(bottom_px)
+        .y_label_area_size(left_px)
+        .build_cartesian_2d(cx - half_w..cx + half_w, cy - half_h..cy + half_h)
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("x east (m)")
+        .y_desc("y north (m)")
+        .label_style(("sans-serif", 14))
+        .light_line_style(TRANSPARENT)
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    let ellipse_color = RGBColor(150, 190, 240);
+    for (i, e) in layers.ellipses.iter().enumerate() {
+        let s = chart
+            .draw_series(std::iter::once(PathElement::new(
+                e.clone(),
+                ellipse_color.stroke_width(1),
+            )))
+            .map_err(|e| anyhow!("{e}"))?;
+        if i == 0 {
+            s.label("2-sigma ellipse").legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], ellipse_color.stroke_width(1))
+            });
+        }
+    }
+    let lines = [
+        (layers.truth, BLACK, "truth"),
+        (layers.track, RGBColor(30, 90, 200), "track"),
+    ];
+    for (points, color, label) in lines {
+        if points.is_empty() {
+            continue;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                points.iter().copied(),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    if !layers.fixes.is_empty() {
+        let fix_color = RGBColor(210, 40, 40);
+        chart
+            .draw_series(
+                layers
+                    .fixes
+                    .iter()
+                    .map(|&p| Circle::new(p, 2, fix_color.filled())),
+            )
+            .map_err(|e| anyhow!("{e}"))?
+            .label("after a fix")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 3, fix_color.filled()));
+    }
+    if !layers.anchors.is_empty() {
+        let anchor_color = RGBColor(20, 130, 60);
+        chart
+            .draw_series(
+                layers
+                    .anchors
+                    .iter()
+                    .map(|a| TriangleMarker::new((a.1, a.2), 7, anchor_color.filled())),
+            )
+            .map_err(|e| anyhow!("{e}"))?
+            .label("anchor")
+            .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 6, anchor_color.filled()));
+        chart
+            .draw_series(layers.anchors.iter().map(|a| {
+                EmptyElement::at((a.1, a.2))
+                    + Text::new(
+                        a.0.clone(),
+                        (7, -16),
+                        ("sans-serif", 13).into_font().color(&anchor_color),
+                    )
+            }))
+            .map_err(|e| anyhow!("{e}"))?;
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    root.present()
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// The k-sigma ellipse of a 2×2 position covariance around (cx, cy), as `n` points of a closed
+/// outline; None when the covariance is not finite and positive semi-definite.
+///
+/// Eigen-decomposition of the symmetric 2×2 [[a, b], [b, c]]: λ₁,₂ = (a + c)/2 ± √(((a − c)/2)² + b²),
+/// the major axis at θ = ½·atan2(2b, a − c); the outline is k·(√λ₁ cos φ·e₁ + √λ₂ sin φ·e₂).
+pub fn ellipse_points(
+    center: (f64, f64),
+    cov: (f64, f64, f64),
+    k_sigma: f64,
+    n: usize,
+) -> Option<Vec<(f64, f64)>> {
+    let (a, b, c) = cov;
+    let mid = (a + c) / 2.0;
+    let rad = (((a - c) / 2.0).powi(2) + b * b).sqrt();
+    let (l1, l2) = (mid + rad, mid - rad);
+    if !(l1.is_finite()
+        && l2 >= -1e-12 * l1.abs().max(1.0)
+        && center.0.is_finite()
+        && center.1.is_finite())
+    {
+        return None;
+    }
+    let (r1, r2) = (k_sigma * l1.max(0.0).sqrt(), k_sigma * l2.max(0.0).sqrt());
+    let th = 0.5 * (2.0 * b).atan2(a - c);
+    let (st, ct) = th.sin_cos();
+    Some(
+        (0..=n)
+            .map(|i| {
+                let (sp, cp) = (std::f64::consts::TAU * i as f64 / n as f64).sin_cos();
+                let (u, v) = (r1 * cp, r2 * sp);
+                (center.0 + u * ct - v * st, center.1 + u * st + v * ct)
+            })
+            .collect(),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every outline point d of the k-sigma ellipse satisfies dᵀ·P⁻¹·d = k².
+    #[test]
+    fn ellipse_outline_lies_at_k_sigma() {
+        for (a, b, c) in [
+            (4.0, 0.0, 1.0),
+            (1.0, 0.0, 4.0),
+            (2.0, 1.2, 1.5),
+            (0.3, -0.25, 0.4),
+        ] {
+            let pts = ellipse_points((3.0, -2.0), (a, b, c), 2.0, 36).unwrap();
+            assert_eq!(pts.len(), 37);
+            let det = a * c - b * b;
+            for (x, y) in pts {
+                let (dx, dy) = (x - 3.0, y + 2.0);
+                let m = (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det;
+                assert!((m - 4.0).abs() < 1e-9, "({a},{b},{c}): {m}");
+            }
+        }
+    }
+
+    #[test]
+    fn ellipse_refuses_what_is_not_a_covariance() {
+        assert!(ellipse_points((0.0, 0.0), (1.0, 2.0, 1.0), 2.0, 8).is_none());
+        assert!(ellipse_points((0.0, 0.0), (f64::NAN, 0.0, 1.0), 2.0, 8).is_none());
+        assert!(ellipse_points((f64::INFINITY, 0.0), (1.0, 0.0, 1.0), 2.0, 8).is_none());
+        // A degenerate (rank-one) covariance is a segment, still drawable.
+        assert!(ellipse_points((0.0, 0.0), (1.0, 1.0, 1.0), 2.0, 8).is_some());
+    }
+}

@@ -297,3 +297,108 @@ fn serve_refuses_impossible_limits_before_it_listens() {
         assert!(err.contains(want), "{args:?}: {err}");
     }
 }
+
+/// Decodes a PNG: (width, height, RGB pixels).
+fn read_png(path: &Path) -> (u32, u32, Vec<[u8; 3]>) {
+    let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!(info.color_type, png::ColorType::Rgb, "{}", path.display());
+    let px = buf[..info.buffer_size()]
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    (info.width, info.height, px)
+}
+
+#[test]
+fn evaluate_draws_a_map_of_the_track_over_the_truth() {
+    let (_d, p) = fixture();
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "fused", "--out", "k.csv", "--summary", "k.json"]);
+    succeeds(&p, &args);
+    let eval = ["evaluate", "--trace", "t.jsonl", "--track", "k.csv"];
+    let with = |extra: &[&'static str]| [&eval[..], extra].concat();
+
+    succeeds(&p, &with(&["--map-png", "map.png", "--site", "s.json"]));
+    let (w, h, px) = read_png(&p.join("map.png"));
+    // The testbed's anchors span x −1…11 m and y −36…−4 m: at one scale on both axes the
+    // map is taller than wide.
+    assert!(h > w && w >= 300, "{w}×{h}");
+    let count = |rgb: [u8; 3]| px.iter().filter(|&&c| c == rgb).count();
+    let (truth, track, fix, anchor) = (
+        count([0, 0, 0]),
+        count([30, 90, 200]),
+        count([210, 40, 40]),
+        count([20, 130, 60]),
+    );
+    assert!(
+        truth > 200 && track > 200 && fix > 20 && anchor > 8 * 20,
+        "{truth} {track} {fix} {anchor}"
+    );
+
+    // No site: no anchors drawn.
+    succeeds(
+        &p,
+        &with(&["--map-png", "bare.png", "--ellipse-every-s", "0"]),
+    );
+    let (_, _, px) = read_png(&p.join("bare.png"));
+    assert_eq!(px.iter().filter(|&&c| c == [20, 130, 60]).count(), 0);
+
+    // Bad flags and a bad site are refused before anything is written.
+    let e = fails(&p, &with(&["--site", "s.json"]));
+    assert!(e.contains("--map-png"), "{e}");
+    for bad in [
+        "--ellipse-every-s=-1",
+        "--ellipse-every-s=NaN",
+        "--ellipse-every-s=inf",
+    ] {
+        let e = fails(&p, &with(&["--map-png", "x.png", bad]));
+        assert!(e.contains("--ellipse-every-s must be"), "{bad}: {e}");
+    }
+    std::fs::write(p.join("bad.json"), "{\"name\": 1}").unwrap();
+    let e = fails(
+        &p,
+        &with(&[
+            "--map-png",
+            "x.png",
+            "--site",
+            "bad.json",
+            "--ecdf-csv",
+            "e.csv",
+        ]),
+    );
+    assert!(e.contains("bad.json"), "{e}");
+    assert!(!p.join("x.png").exists() && !p.join("e.csv").exists());
+}
+
+/// A reader that leaves early (`tofu replay … | head -1`) ends the command quietly, with no
+/// panic, whether the output goes to standard output or to `--out /dev/stdout`.
+#[test]
+fn a_closed_standard_output_ends_the_command_quietly() {
+    let (_d, p) = fixture();
+    for extra in [
+        &["--summary", "s1.json"][..],
+        &["--summary", "s2.json", "--out", "/dev/stdout"],
+    ] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_tofu"))
+            .args(REPLAY)
+            .args(["--mode", "fused"])
+            .args(extra)
+            .current_dir(&p)
+            .env_clear()
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            out.status.success() && !err.contains("panicked"),
+            "{extra:?}: {:?} {err}",
+            out.status
+        );
+    }
+}

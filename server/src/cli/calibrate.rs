@@ -122,7 +122,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 eprintln!("{}: {steps} steps, {segments} segments", path.display());
             }
             let fit = &c.fit;
-            println!(
+            outln!(
                 "gait ({:?} fit): step size = {:.4}·f {:+.4} m  (slope SE {:.4}, intercept SE {:.4}; \
                  residual RMS {:.3} m over {} segments, {} steps)",
                 fit.model,
@@ -135,7 +135,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 fit.steps
             );
             if let Some((off, votes)) = c.heading_offset {
-                println!(
+                outln!(
                     "heading: measured bearings are {:+.2}° off truth over {votes} steps; \
                      frame.declination_deg is now {:.2}",
                     off.to_degrees(),
@@ -143,12 +143,14 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 );
             }
             match c.spread {
-                Some(d) => println!(
+                Some(d) => outln!(
                     "spread over {} walks: stride scale {:.3}, heading bias {:.1}° (1-sigma; \
                      the tracker's priors, in dead_reckoning)",
-                    d.walks, d.stride_scale_std, d.heading_bias_std_deg
+                    d.walks,
+                    d.stride_scale_std,
+                    d.heading_bias_std_deg
                 ),
-                None => println!(
+                None => outln!(
                     "spread: needs at least {MIN_SPREAD_WALKS} walks with truth segments and \
                      heading votes; dead_reckoning left as it was"
                 ),
@@ -175,16 +177,21 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 bail!("no range events with truth positions and known anchors in the traces");
             }
             let est = tofu_core::ranging::range::estimate_biases(&samples, a.min_samples.max(1));
-            println!("anchor  device  bias_m  spread_m  n");
+            outln!("anchor  device  bias_m  spread_m  n");
             for (anchor, st) in &est.per_anchor {
-                println!(
+                outln!(
                     "{anchor:<7} {:<7} {:+.3}  {:.3}  {}",
-                    "(all)", st.bias_m, st.spread_m, st.n
+                    "(all)",
+                    st.bias_m,
+                    st.spread_m,
+                    st.n
                 );
                 for (dev, st) in est.per_anchor_device.get(anchor).into_iter().flatten() {
-                    println!(
+                    outln!(
                         "{anchor:<7} {dev:<7} {:+.3}  {:.3}  {}",
-                        st.bias_m, st.spread_m, st.n
+                        st.bias_m,
+                        st.spread_m,
+                        st.n
                     );
                 }
             }
@@ -207,7 +214,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             if all.is_empty() {
                 bail!("no tof echoes with truth positions and known anchors in the traces");
             }
-            println!("rate_mbps  ref0_before  ref0_after  n");
+            outln!("rate_mbps  ref0_before  ref0_after  n");
             for (rate, mut v) in all {
                 if v.len() < a.min_samples.max(1) {
                     eprintln!("rate {rate}: only {} echoes, kept as it was", v.len());
@@ -220,7 +227,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                     bail!("rate {rate}: the ref0 estimate is not a finite number of cycles");
                 };
                 let before = site.tof.ref0_cycles.get(&rate).copied();
-                println!(
+                outln!(
                     "{rate:<10} {:<12} {m:.1}  {n}",
                     before.map_or("-".into(), |b| format!("{b:.1}"))
                 );

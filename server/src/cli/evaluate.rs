@@ -4,10 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use tofu_core::evaluate::{evaluate_checked, Evaluation};
+use tofu_core::evaluate::{evaluate_checked, truth_positions, Evaluation};
+use tofu_core::tracker::{Source, TrackRow};
 
-use super::files::{read_trace, read_track, write_text};
-use crate::plot::{ecdf_points, line_plot, Series};
+use super::files::{read_site, read_trace, read_track, write_text};
+use crate::plot::{ecdf_points, ellipse_points, line_plot, map_plot, MapLayers, Series};
 
 /// `tofu evaluate --trace TRACE.jsonl --track TRACK.csv [--json] [--ecdf-png PATH]`
 #[derive(Debug, Args)]
@@ -27,6 +28,16 @@ pub struct EvaluateArgs {
     /// Write the error ECDF as CSV (`error_m,fraction`).
     #[arg(long, env = "TOFU_ECDF_CSV")]
     pub ecdf_csv: Option<PathBuf>,
+    /// Write a map of the track over the truth as a PNG (equal scale on both axes): the truth
+    /// path, the track, the rows after fixes, 2-sigma ellipses, and the anchors of --site.
+    #[arg(long, env = "TOFU_MAP_PNG")]
+    pub map_png: Option<PathBuf>,
+    /// Site file whose anchors the map shows (only with --map-png).
+    #[arg(long, env = "TOFU_SITE", requires = "map_png")]
+    pub site: Option<PathBuf>,
+    /// Seconds between the 2-sigma ellipses on the map (0: none).
+    #[arg(long, env = "TOFU_ELLIPSE_EVERY_S", default_value_t = 5.0)]
+    pub ellipse_every_s: f64,
 }
 
 /// Formats the scores as a human-readable table.
@@ -66,6 +77,14 @@ pub fn table(e: &Evaluation) -> String {
 pub fn run(a: EvaluateArgs) -> Result<()> {
     let events = read_trace(&a.trace)?;
     let rows = read_track(&a.track)?;
+    // Read before anything is written, so that a bad site file leaves no partial outputs.
+    let site = a.site.as_deref().map(read_site).transpose()?;
+    if !(a.ellipse_every_s.is_finite() && a.ellipse_every_s >= 0.0) {
+        anyhow::bail!(
+            "--ellipse-every-s must be a number of seconds ≥ 0 (0 draws no ellipses), not {}",
+            a.ellipse_every_s
+        );
+    }
     let e = evaluate_checked(&events, &rows).with_context(|| {
         format!(
             "scoring {} against {}",
@@ -74,9 +93,9 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
         )
     })?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&e.to_json())?);
+        outln!("{}", serde_json::to_string_pretty(&e.to_json())?);
     } else {
-        print!("{}", table(&e));
+        out!("{}", table(&e));
     }
     if let Some(p) = &a.ecdf_csv {
         write_text(p, &e.ecdf_csv())?;
@@ -94,5 +113,62 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
             }],
         )?;
     }
+    if let Some(p) = &a.map_png {
+        let title = format!(
+            "{} over the truth of {}",
+            a.track.display(),
+            a.trace.display()
+        );
+        draw_map(p, &title, &events, &rows, site.as_ref(), a.ellipse_every_s)?;
+    }
     Ok(())
+}
+
+/// The map of `tofu evaluate --map-png`: ellipses at the first row at or after every
+/// `ellipse_every_s` seconds of track time.
+fn draw_map(
+    path: &std::path::Path,
+    title: &str,
+    events: &[tofu_core::Event],
+    rows: &[TrackRow],
+    site: Option<&tofu_core::Site>,
+    ellipse_every_s: f64,
+) -> Result<()> {
+    let truth: Vec<(f64, f64)> = truth_positions(events)
+        .iter()
+        .map(|&(_, x, y)| (x, y))
+        .collect();
+    let track: Vec<(f64, f64)> = rows.iter().map(|r| (r.x, r.y)).collect();
+    let fixes: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|r| r.source == Source::Fix)
+        .map(|r| (r.x, r.y))
+        .collect();
+    let mut ellipses = Vec::new();
+    if ellipse_every_s > 0.0 {
+        let mut next_t = f64::NEG_INFINITY;
+        for r in rows {
+            if r.t >= next_t {
+                if let Some(e) = ellipse_points((r.x, r.y), (r.cov_xx, r.cov_xy, r.cov_yy), 2.0, 48)
+                {
+                    ellipses.push(e);
+                }
+                next_t = r.t + ellipse_every_s;
+            }
+        }
+    }
+    let anchors: Vec<(String, f64, f64)> = site
+        .map(|s| s.anchors.iter().map(|a| (a.id.clone(), a.x, a.y)).collect())
+        .unwrap_or_default();
+    map_plot(
+        path,
+        title,
+        &MapLayers {
+            truth: &truth,
+            track: &track,
+            fixes: &fixes,
+            ellipses: &ellipses,
+            anchors: &anchors,
+        },
+    )
 }

@@ -1,6 +1,21 @@
 //! Command-line interface: argument definitions (clap) and one module per command.
 //! Every flag also reads an environment variable `TOFU_<FLAG>` (DESIGN.md).
 
+/// `print!` that returns an error instead of panicking when standard output is gone (the
+/// reader of `tofu sweep … | head -1` has exited); `main` then ends quietly.
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!($($arg)*))?
+    };
+}
+
+/// `println!` that returns an error instead of panicking; see `out!`.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!("{}\n", format_args!($($arg)*)))?
+    };
+}
+
 pub mod calibrate;
 pub mod evaluate;
 pub mod files;
@@ -56,4 +71,20 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::Serve(a) => serve::run(a),
     }
+}
+
+/// Writes to standard output and flushes.
+pub fn write_stdout(args: std::fmt::Arguments) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut o = std::io::stdout().lock();
+    o.write_fmt(args)?;
+    o.flush()
+}
+
+/// True when `e` comes from writing to a pipe whose reader has gone.
+pub fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }

@@ -77,7 +77,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         .collect();
     write_all(&files)?;
     if a.out.is_none() {
-        print!("{csv}");
+        out!("{csv}");
     }
     if a.summary.is_none() {
         eprintln!("{summary}");

@@ -178,9 +178,9 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         }
         let rep = super::monte_carlo::run(a.seed, runs, a.scenario, &opts, &modes, !a.json)?;
         if a.json {
-            println!("{}", serde_json::to_string_pretty(&rep.to_json())?);
+            outln!("{}", serde_json::to_string_pretty(&rep.to_json())?);
         } else {
-            print!("{}", rep.table());
+            out!("{}", rep.table());
         }
         if let Some(p) = &a.ecdf_png {
             rep.ecdf_png(p)?;
@@ -197,11 +197,11 @@ pub fn run(a: SimulateArgs) -> Result<()> {
     let bound = pcrb(&sim, opts.cycle_s);
     let s = summary_json(&sim, &bound);
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&s)?);
+        outln!("{}", serde_json::to_string_pretty(&s)?);
         return Ok(());
     }
     let t = &sim.truth;
-    println!(
+    outln!(
         "{} seed {}: {:.1} s, {:.1} m, {} steps, {} anchors, {} events",
         t.scenario,
         t.seed,
@@ -211,7 +211,7 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         sim.site.anchors.len(),
         sim.events.len()
     );
-    println!(
+    outln!(
         "gait: stride = {:.4}·f {:+.4} m ({:+.1}% vs default at {:.2} steps/s); hand offset {:+.1}°",
         t.walker.gait.slope,
         t.walker.gait.intercept,
@@ -221,20 +221,20 @@ pub fn run(a: SimulateArgs) -> Result<()> {
     );
     let o = t.imu.accel_offset_m_s2;
     let b = t.imu.gyro_bias_rad_s;
-    println!(
+    outln!(
         "accel offset [{:+.3}, {:+.3}, {:+.3}] m/s², gyro bias [{:+.4}, {:+.4}, {:+.4}] rad/s, compass bend ≤ {:.1}°",
         o[0], o[1], o[2], b[0], b[1], b[2], t.max_bend_rad.to_degrees()
     );
     let c = t.counts;
     match &t.ranging {
-        RangingTruth::Tof(_) => println!(
+        RangingTruth::Tof(_) => outln!(
             "tof: {} echoes, {:.1}% multipath, {:.2}% outliers, {:.1}% anchor dropouts",
             c.echoes,
             pct(c.multipath, c.echoes),
             pct(c.outliers, c.echoes),
             pct(c.dropouts, c.anchor_cycles)
         ),
-        RangingTruth::Ftm(n) => println!(
+        RangingTruth::Ftm(n) => outln!(
             "ftm: {} ranges, biases {} m (not in the site file), {:.1}% anchor dropouts",
             c.ranges,
             n.bias_m
@@ -246,12 +246,13 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         ),
     }
     if opts.gps {
-        println!(
+        outln!(
             "gps: {} fixes, {} more than 10 m off",
-            c.gps_fixes, c.gps_bad
+            c.gps_fixes,
+            c.gps_bad
         );
     }
-    println!(
+    outln!(
         "PCRB: mean RMSE bound {:.3} m fused with PDR ({:.3} m with the walker's stride scale and hand offset unknown, {}), {:.3} m ranging without steps, over {} cycles of {} s",
         bound.mean_rmse_bound_m,
         bound.mean_rmse_bound_gait_unknown_m,

@@ -111,23 +111,23 @@ pub fn run(a: SweepArgs) -> Result<()> {
             "ondemand": ondemand.iter().map(|(t, (f, m))| serde_json::json!({"threshold_m": t, "cycle_fraction": f, "mean_m": finite(*m)})).collect::<Vec<_>>(),
             "fused_every_kth": kth.iter().map(|(k, (f, m))| serde_json::json!({"k": k, "cycle_fraction": f, "mean_m": finite(*m)})).collect::<Vec<_>>(),
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!("mode        setting      cycles used  mean error (m)");
-        println!(
+        outln!("mode        setting      cycles used  mean error (m)");
+        outln!(
             "tof         every cycle  {:>9.1} %  {}",
             100.0 * tof.0,
             cell(tof.1, 3)
         );
         for (t, (f, m)) in &ondemand {
-            println!(
+            outln!(
                 "ondemand    {t:<5} m      {:>9.1} %  {}",
                 100.0 * f,
                 cell(*m, 3)
             );
         }
         for (k, (f, m)) in &kth {
-            println!(
+            outln!(
                 "fused       every {k:<3}    {:>9.1} %  {}",
                 100.0 * f,
                 cell(*m, 3)

@@ -33,7 +33,9 @@ pub async fn run(config: config::Config) -> Result<()> {
         .with_writer(std::io::stderr)
         .try_init();
     if config.admin_token_generated {
-        println!(
+        // Standard output may be a pipe whose reader has gone: the server serves on.
+        let _ = writeln!(
+            std::io::stdout(),
             "admin token (set TOFU_ADMIN_TOKEN to choose one): {}",
             config.admin_token
         );
@@ -53,7 +55,7 @@ pub async fn run(config: config::Config) -> Result<()> {
         .await
         .with_context(|| format!("binding {addr}"))?;
     let local = listener.local_addr()?;
-    println!("listening on http://{local}");
+    let _ = writeln!(std::io::stdout(), "listening on http://{local}");
     let _ = std::io::stdout().flush();
     // The peer address is kept for the per-client registration limit.
     let make = app::app(state).into_make_service_with_connect_info::<std::net::SocketAddr>();
