@@ -396,9 +396,22 @@ pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
         let source = match f.get(isrc).copied() {
             Some("init") => Source::Init,
             Some("fix") => Source::Fix,
-            _ => Source::Step,
+            Some("step") => Source::Step,
+            Some(other) => {
+                return Err(bad(
+                    line_no,
+                    format!("`source` must be init, step or fix, not `{other}`"),
+                ))
+            }
+            None => return Err(bad(line_no, "missing column `source`".into())),
         };
         let steps = get(isteps, "steps")?;
+        if steps < 0.0 || steps.fract() != 0.0 || steps > u64::MAX as f64 {
+            return Err(bad(
+                line_no,
+                format!("`steps` must be a whole number ≥ 0, not {steps}"),
+            ));
+        }
         let t = get(it, "t")?;
         if let Some((prev_line, prev_t)) = prev.filter(|p| t < p.1) {
             return Err(bad(
@@ -407,15 +420,30 @@ pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
             ));
         }
         prev = Some((line_no, t));
+        let (cov_xx, cov_xy, cov_yy) = (
+            get(ixx, "cov_xx")?,
+            get(ixy, "cov_xy")?,
+            get(iyy, "cov_yy")?,
+        );
+        // A covariance is positive semi-definite: both variances ≥ 0 and cov_xy² ≤ cov_xx·cov_yy
+        // (with room for the rounding of the written digits). Anything else would make the
+        // coverage score meaningless.
+        let det_room = 1e-6 * cov_xx * cov_yy + 1e-12;
+        if cov_xx < 0.0 || cov_yy < 0.0 || cov_xy * cov_xy > cov_xx * cov_yy + det_room {
+            return Err(bad(
+                line_no,
+                format!("the covariance (cov_xx {cov_xx}, cov_xy {cov_xy}, cov_yy {cov_yy}) is not positive semi-definite"),
+            ));
+        }
         rows.push(TrackRow {
             t,
             x: get(ix, "x")?,
             y: get(iy, "y")?,
-            cov_xx: get(ixx, "cov_xx")?,
-            cov_xy: get(ixy, "cov_xy")?,
-            cov_yy: get(iyy, "cov_yy")?,
+            cov_xx,
+            cov_xy,
+            cov_yy,
             source,
-            steps: steps.max(0.0) as u64,
+            steps: steps as u64,
         });
     }
     Ok(rows)
@@ -556,6 +584,32 @@ mod tests {
             "{e:?}"
         );
         assert_eq!(e.to_string(), "track line 3: `t` is not finite");
+    }
+
+    #[test]
+    fn impossible_track_rows_are_refused() {
+        let head = "t,x,y,cov_xx,cov_xy,cov_yy,source,steps\n";
+        for (row, what) in [
+            ("1,0,0,-5,0,1,step,0", "not positive semi-definite"),
+            ("1,0,0,1,0,-5,step,0", "not positive semi-definite"),
+            ("1,0,0,1,2,1,step,0", "not positive semi-definite"),
+            (
+                "1,0,0,1,0,1,walk,0",
+                "`source` must be init, step or fix, not `walk`",
+            ),
+            ("1,0,0,1,0,1,step,-3", "`steps` must be a whole number"),
+            ("1,0,0,1,0,1,step,2.5", "`steps` must be a whole number"),
+        ] {
+            let e = parse_track_csv(&format!("{head}{row}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.starts_with("track line 2") && e.contains(what),
+                "{row}: {e}"
+            );
+        }
+        // A singular covariance (a line) is still one.
+        assert!(parse_track_csv(&format!("{head}1,0,0,1,1,1,fix,0\n")).is_ok());
     }
 
     #[test]

@@ -30,6 +30,36 @@ fn ensure_font() -> Result<()> {
     .map_err(|e| anyhow!(e))
 }
 
+/// Checks, before a command does its work, that a plot can be written to `path`: the name
+/// ends in `.png` (the only format drawn) and its missing parent directories are created.
+pub fn prepare_png(path: &Path) -> Result<()> {
+    let is_png = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    if !is_png {
+        return Err(anyhow!(
+            "cannot write {}: plots are PNG images, so the path must end in .png",
+            path.display()
+        ));
+    }
+    if path.is_dir() {
+        return Err(anyhow!(
+            "cannot write {}: it is a directory",
+            path.display()
+        ));
+    }
+    match path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        Some(dir) => std::fs::create_dir_all(dir).with_context(|| {
+            format!(
+                "cannot write {}: cannot create {}",
+                path.display(),
+                dir.display()
+            )
+        }),
+        None => Ok(()),
+    }
+}
+
 /// One line of a plot: a label and its (x, y) points.
 pub struct Series<'a> {
     /// Legend label.
@@ -46,6 +76,7 @@ pub fn line_plot(
     y_label: &str,
     series: &[Series],
 ) -> Result<()> {
+    prepare_png(path)?;
     ensure_font()?;
     let (mut x_max, mut y_max, mut x_min, mut y_min) =
         (0.0f64, 0.0f64, f64::INFINITY, f64::INFINITY);
@@ -151,6 +182,7 @@ const MAP_LEGEND_BAND_PX: f64 = 120.0;
 /// Writes a map (PNG, metres on both axes at the same scale): truth in black, the track in
 /// blue, fixes as red dots, ellipses in light blue, anchors as green triangles with their ids.
 pub fn map_plot(path: &Path, title: &str, layers: &MapLayers) -> Result<()> {
+    prepare_png(path)?;
     ensure_font()?;
     let all = layers
         .truth

@@ -402,3 +402,216 @@ fn a_closed_standard_output_ends_the_command_quietly() {
         );
     }
 }
+
+/// `--summary /dev/stdout` appends to the file standard output was redirected to (`>>
+/// run.log` keeps the log), and two outputs to it follow each other.
+#[test]
+fn an_open_file_as_output_is_appended_to() {
+    let (_d, p) = fixture();
+    let log = p.join("run.log");
+    std::fs::write(&log, "earlier line\n").unwrap();
+    let f = std::fs::OpenOptions::new().append(true).open(&log).unwrap();
+    let mut args = REPLAY.to_vec();
+    args.extend([
+        "--mode",
+        "fused",
+        "--out",
+        "/dev/stdout",
+        "--summary",
+        "/dev/stdout",
+    ]);
+    let out = Command::new(env!("CARGO_BIN_EXE_tofu"))
+        .args(&args)
+        .current_dir(&p)
+        .env_clear()
+        .stdout(f)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        text.starts_with("earlier line\nt,x,y,cov_xx"),
+        "{}",
+        &text[..80.min(text.len())]
+    );
+    assert!(text.contains(",fix,") && text.contains("\"fixes_applied\""));
+}
+
+/// Outputs that name an input, or each other, are refused before anything is written.
+#[test]
+fn outputs_never_overwrite_inputs_or_each_other() {
+    let (_d, p) = fixture();
+    let trace = std::fs::read(p.join("t.jsonl")).unwrap();
+    let mut args = REPLAY.to_vec();
+    args.extend(["--out", "t.jsonl", "--summary", "s2.json"]);
+    let e = fails(&p, &args);
+    assert!(
+        e.contains("cannot write t.jsonl: it is the input t.jsonl"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read(p.join("t.jsonl")).unwrap(), trace);
+    let mut args = REPLAY.to_vec();
+    args.extend(["--out", "both", "--summary", "./both"]);
+    let e = fails(&p, &args);
+    assert!(e.contains("name the same file"), "{e}");
+    let e = fails(
+        &p,
+        &[
+            "simulate",
+            "--seed",
+            "2",
+            "--duration-s",
+            "5",
+            "--site-out",
+            "same",
+            "--out",
+            "same",
+        ],
+    );
+    assert!(e.contains("name the same file"), "{e}");
+    assert!(!p.join("both").exists() && !p.join("same").exists() && !p.join("s2.json").exists());
+    // A calibration may rewrite its site in place, not its trace.
+    let e = fails(
+        &p,
+        &[
+            "calibrate",
+            "tof",
+            "--site",
+            "s.json",
+            "t.jsonl",
+            "--out",
+            "t.jsonl",
+        ],
+    );
+    assert!(e.contains("it is the input"), "{e}");
+    assert_eq!(std::fs::read(p.join("t.jsonl")).unwrap(), trace);
+    // Plots are PNG, checked before the work.
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "fused", "--out", "k.csv", "--summary", "k.json"]);
+    succeeds(&p, &args);
+    let e = fails(
+        &p,
+        &[
+            "evaluate",
+            "--trace",
+            "t.jsonl",
+            "--track",
+            "k.csv",
+            "--ecdf-csv",
+            "e.csv",
+            "--ecdf-png",
+            "out.txt",
+        ],
+    );
+    assert!(e.contains("must end in .png"), "{e}");
+    assert!(!p.join("e.csv").exists());
+    succeeds(
+        &p,
+        &[
+            "evaluate",
+            "--trace",
+            "t.jsonl",
+            "--track",
+            "k.csv",
+            "--ecdf-png",
+            "plots/new/e.png",
+        ],
+    );
+    assert!(p.join("plots/new/e.png").is_file());
+}
+
+/// A calibration whose estimate the site format refuses (ranges in the wrong unit) writes
+/// nothing, so the site file every other command reads stays valid.
+#[test]
+fn an_implausible_calibration_keeps_the_old_site() {
+    let (_d, p) = fixture();
+    let text = std::fs::read_to_string(p.join("t.jsonl")).unwrap();
+    // Every echo 30,000 cycles early: ref0 would become negative.
+    let shifted: String = text
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            if v["type"] == "tof" {
+                let c = v["cycles"].as_f64().unwrap();
+                v["cycles"] = serde_json::json!(c - 30000.0);
+            }
+            format!("{v}\n")
+        })
+        .collect();
+    std::fs::write(p.join("shifted.jsonl"), shifted).unwrap();
+    let site = std::fs::read(p.join("s.json")).unwrap();
+    let e = fails(
+        &p,
+        &[
+            "calibrate",
+            "tof",
+            "--site",
+            "s.json",
+            "shifted.jsonl",
+            "--out",
+            "s.json",
+        ],
+    );
+    assert!(
+        e.contains("implausible") && e.contains("s.json was not written"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read(p.join("s.json")).unwrap(), site);
+}
+
+/// An import writes its trace and site both or neither.
+#[test]
+fn an_import_writes_its_trace_and_site_together() {
+    let (_d, p) = fixture();
+    std::fs::create_dir_all(p.join("floor/path_data_files")).unwrap();
+    std::fs::write(
+        p.join("floor/floor_info.json"),
+        r#"{"map_info":{"height":17.5,"width":23.25}}"#,
+    )
+    .unwrap();
+    std::fs::write(
+        p.join("floor/path_data_files/w.txt"),
+        "1000\tTYPE_WAYPOINT\t1.0\t2.0\n1002\tTYPE_ACCELEROMETER\t0\t0\t9.8\t2\n1900\tTYPE_WAYPOINT\t1.5\t2.0\n",
+    )
+    .unwrap();
+    std::fs::write(p.join("keep.jsonl"), "PRECIOUS").unwrap();
+    std::fs::create_dir(p.join("adir")).unwrap();
+    let w = "floor/path_data_files/w.txt";
+    let e = fails(
+        &p,
+        &[
+            "import",
+            "ilc",
+            w,
+            "--out",
+            "keep.jsonl",
+            "--site-out",
+            "adir",
+        ],
+    );
+    assert!(e.contains("adir"), "{e}");
+    assert_eq!(
+        std::fs::read_to_string(p.join("keep.jsonl")).unwrap(),
+        "PRECIOUS"
+    );
+    succeeds(
+        &p,
+        &[
+            "import",
+            "ilc",
+            w,
+            "--out",
+            "keep.jsonl",
+            "--site-out",
+            "site.json",
+        ],
+    );
+    assert!(std::fs::read_to_string(p.join("keep.jsonl"))
+        .unwrap()
+        .contains("truth"));
+    assert!(p.join("site.json").is_file());
+}

@@ -1,6 +1,6 @@
 //! `tofu calibrate ...`: fit site parameters from recordings with ground truth.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Result};
 use clap::{Subcommand, ValueEnum};
@@ -8,7 +8,7 @@ use tofu_core::calibrate::gait::{calibrate_walks, DistanceSources, MIN_SPREAD_WA
 use tofu_core::tracker::TrackerConfig;
 use tofu_core::CoreError;
 
-use super::files::{read_site, read_trace, write_text};
+use super::files::{check_outputs, read_site, read_trace, write_text};
 
 /// Where a gait fit takes its known distances from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -100,6 +100,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             source,
             no_heading,
         } => {
+            check_outputs(&paths(&traces), &[&out])?;
             let site = read_site(&site)?;
             let cfg = TrackerConfig::default();
             let mut walks = Vec::with_capacity(traces.len());
@@ -155,11 +156,11 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                      heading votes; dead_reckoning left as it was"
                 ),
             }
-            write_text(&out, &c.site.to_json())?;
-            Ok(())
+            write_site(&out, &c.site)
         }
         CalibrateCommand::RangeBias(a) => {
             a.validate()?;
+            check_outputs(&paths(&a.traces), &[&a.out])?;
             let mut site = read_site(&a.site)?;
             let mut samples = Vec::new();
             for p in &a.traces {
@@ -196,11 +197,11 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 }
             }
             est.apply_to(&mut site.anchors);
-            write_text(&a.out, &site.to_json())?;
-            Ok(())
+            write_site(&a.out, &site)
         }
         CalibrateCommand::Tof(a) => {
             a.validate()?;
+            check_outputs(&paths(&a.traces), &[&a.out])?;
             let mut site = read_site(&a.site)?;
             let mut all: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
             for p in &a.traces {
@@ -233,8 +234,25 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 );
                 site.tof.ref0_cycles.insert(rate, m);
             }
-            write_text(&a.out, &site.to_json())?;
-            Ok(())
+            write_site(&a.out, &site)
         }
     }
+}
+
+/// The paths as `&Path`s.
+fn paths(v: &[PathBuf]) -> Vec<&Path> {
+    v.iter().map(PathBuf::as_path).collect()
+}
+
+/// Writes a calibrated site only if every other command will read it: an estimate outside
+/// the site format's plausible range (a bias of 150 m from ranges in the wrong unit) leaves
+/// the old file as it was.
+fn write_site(out: &Path, site: &tofu_core::Site) -> Result<()> {
+    site.validate().map_err(|e| {
+        anyhow::anyhow!(
+            "the calibration is implausible, so {} was not written: {e}",
+            out.display()
+        )
+    })?;
+    write_text(out, &site.to_json())
 }

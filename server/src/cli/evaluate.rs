@@ -7,8 +7,10 @@ use clap::Args;
 use tofu_core::evaluate::{evaluate_checked, truth_positions, Evaluation};
 use tofu_core::tracker::{Source, TrackRow};
 
-use super::files::{read_site, read_trace, read_track, write_text};
-use crate::plot::{ecdf_points, ellipse_points, line_plot, map_plot, MapLayers, Series};
+use super::files::{check_outputs, read_site, read_trace, read_track, write_text};
+use crate::plot::{
+    ecdf_points, ellipse_points, line_plot, map_plot, prepare_png, MapLayers, Series,
+};
 
 /// `tofu evaluate --trace TRACE.jsonl --track TRACK.csv [--json] [--ecdf-png PATH]`
 #[derive(Debug, Args)]
@@ -75,6 +77,20 @@ pub fn table(e: &Evaluation) -> String {
 
 /// Runs `tofu evaluate`.
 pub fn run(a: EvaluateArgs) -> Result<()> {
+    let outputs: Vec<&std::path::Path> = [&a.ecdf_csv, &a.ecdf_png, &a.map_png]
+        .into_iter()
+        .flatten()
+        .map(PathBuf::as_path)
+        .collect();
+    let inputs: Vec<&std::path::Path> = [Some(&a.trace), Some(&a.track), a.site.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(PathBuf::as_path)
+        .collect();
+    check_outputs(&inputs, &outputs)?;
+    for p in [&a.ecdf_png, &a.map_png].into_iter().flatten() {
+        prepare_png(p)?;
+    }
     let events = read_trace(&a.trace)?;
     let rows = read_track(&a.track)?;
     // Read before anything is written, so that a bad site file leaves no partial outputs.

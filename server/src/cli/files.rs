@@ -49,6 +49,8 @@ pub fn write_all(outputs: &[(&Path, &str)]) -> Result<()> {
         .iter()
         .map(|&(path, text)| plan(path).map(|dest| (path, dest, text)))
         .collect::<Result<Vec<_>>>()?;
+    let paths: Vec<&Path> = outputs.iter().map(|&(p, _)| p).collect();
+    refuse_shared_outputs(&paths)?;
     let mut staged = Staged(Vec::new());
     for &(path, ref dest, text) in &plans {
         if let Dest::Replace(target) = dest {
@@ -57,11 +59,84 @@ pub fn write_all(outputs: &[(&Path, &str)]) -> Result<()> {
     }
     for &(path, ref dest, text) in &plans {
         if let Dest::Direct(target) = dest {
-            std::fs::write(target, text)
+            // Appended, not truncated: `--summary /dev/stdout >> run.log` keeps the log, and
+            // two outputs to one open file follow each other.
+            std::fs::OpenOptions::new()
+                .append(true)
+                .open(target)
+                .and_then(|mut f| std::io::Write::write_all(&mut f, text.as_bytes()))
                 .with_context(|| format!("cannot write {}", path.display()))?;
         }
     }
     staged.commit()
+}
+
+/// Refuses, before anything is read or written, outputs that would destroy an input
+/// (`--out` naming the trace) or each other (`--out` and `--summary` naming one file).
+/// Open files and devices (`/dev/stdout`, `/dev/null`) may be named more than once.
+pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
+    refuse_shared_outputs(outputs)?;
+    for out in outputs {
+        let Ok(o) = std::fs::metadata(out) else {
+            continue;
+        };
+        for input in inputs {
+            if o.is_file() && std::fs::metadata(input).is_ok_and(|i| same_file(&i, &o)) {
+                bail!(
+                    "cannot write {}: it is the input {}; choose another output path",
+                    out.display(),
+                    input.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Refuses two outputs that resolve to the same regular file (or new file).
+fn refuse_shared_outputs(outputs: &[&Path]) -> Result<()> {
+    let targets = outputs
+        .iter()
+        .map(|p| {
+            Ok(match plan(p)? {
+                Dest::Replace(t) => Some(identity(&t)),
+                Dest::Direct(_) => None,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    for (i, a) in targets.iter().enumerate() {
+        for (j, b) in targets.iter().enumerate().skip(i + 1) {
+            if a.is_some() && a == b {
+                bail!(
+                    "{} and {} name the same file: each output needs its own",
+                    outputs[i].display(),
+                    outputs[j].display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The same file on disk (device and inode).
+fn same_file(a: &std::fs::Metadata, b: &std::fs::Metadata) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    a.dev() == b.dev() && a.ino() == b.ino()
+}
+
+/// An absolute name for a resolved output path that may not exist yet: the canonical path
+/// of the file, else of its nearest existing ancestor joined with the rest.
+fn identity(target: &Path) -> PathBuf {
+    let abs = std::path::absolute(target).unwrap_or_else(|_| target.to_path_buf());
+    for dir in abs.ancestors() {
+        if let Ok(c) = std::fs::canonicalize(dir) {
+            return match abs.strip_prefix(dir) {
+                Ok(rest) if !rest.as_os_str().is_empty() => c.join(rest),
+                _ => c,
+            };
+        }
+    }
+    abs
 }
 
 /// Where one output goes.

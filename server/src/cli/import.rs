@@ -1,11 +1,11 @@
 //! `tofu import ...`: public recordings into the trace format.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
 
-use super::files::{read_text, write_text};
+use super::files::{check_outputs, read_text, write_all, write_text};
 
 /// Importers.
 #[derive(Debug, Subcommand)]
@@ -53,6 +53,7 @@ pub fn run(c: ImportCommand) -> Result<()> {
             out,
             site_out,
         } => {
+            check_outputs(&[&path], &outputs(&out, site_out.as_deref()))?;
             let events = crate::import::ilc::import(&read_text(&path)?)
                 .with_context(|| format!("importing {}", path.display()))?;
             // The site first: a missing floor_info.json must fail before anything is written.
@@ -60,14 +61,11 @@ pub fn run(c: ImportCommand) -> Result<()> {
                 .as_ref()
                 .map(|_| crate::import::ilc::site_for(&path))
                 .transpose()?;
-            write_text(&out, &tofu_core::trace::to_jsonl(&events))?;
+            write_trace_and_site(&out, &events, site_out.as_deref().zip(site.as_ref()))?;
             eprintln!("wrote {} events to {}", events.len(), out.display());
-            if let (Some(s), Some(site)) = (site_out, site) {
-                write_text(&s, &site.to_json())?;
-                eprintln!("wrote site {}", s.display());
-            }
         }
         ImportCommand::Oxford { file, out } => {
+            check_outputs(&[&file], &[&out])?;
             let events = crate::import::oxford::import(&read_text(&file)?)
                 .with_context(|| format!("importing {}", file.display()))?;
             write_text(&out, &tofu_core::trace::to_jsonl(&events))?;
@@ -79,6 +77,7 @@ pub fn run(c: ImportCommand) -> Result<()> {
             out,
             site_out,
         } => {
+            check_outputs(&[&walk, &aps], &outputs(&out, site_out.as_deref()))?;
             let aps_text = read_text(&aps)?;
             let site = crate::import::rtt_haiyaoyu::site_from_aps(&aps_text, "rtt-haiyaoyu")
                 .with_context(|| format!("reading {}", aps.display()))?;
@@ -96,17 +95,35 @@ pub fn run(c: ImportCommand) -> Result<()> {
                     }
                 }
             }
-            write_text(&out, &tofu_core::trace::to_jsonl(&events))?;
+            write_trace_and_site(&out, &events, site_out.as_deref().map(|s| (s, &site)))?;
             eprintln!(
                 "wrote {} events of phone {device} to {}",
                 events.len(),
                 out.display()
             );
-            if let Some(s) = site_out {
-                write_text(&s, &site.to_json())?;
-                eprintln!("wrote site {}", s.display());
-            }
         }
     }
     Ok(())
+}
+
+/// Writes the trace and, when asked, the site: both or neither.
+fn write_trace_and_site(
+    out: &Path,
+    events: &[tofu_core::Event],
+    site: Option<(&Path, &tofu_core::Site)>,
+) -> Result<()> {
+    let trace = tofu_core::trace::to_jsonl(events);
+    match site {
+        Some((path, site)) => {
+            write_all(&[(out, &trace), (path, &site.to_json())])?;
+            eprintln!("wrote site {}", path.display());
+            Ok(())
+        }
+        None => write_text(out, &trace),
+    }
+}
+
+/// The trace and, when asked, the site output.
+fn outputs<'a>(out: &'a Path, site_out: Option<&'a Path>) -> Vec<&'a Path> {
+    std::iter::once(out).chain(site_out).collect()
 }

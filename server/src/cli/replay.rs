@@ -56,6 +56,12 @@ pub fn range_bias_std_m(v: f64) -> Result<f64> {
 
 /// Runs `tofu replay`.
 pub fn run(a: ReplayArgs) -> Result<()> {
+    let outputs: Vec<&std::path::Path> = [&a.out, &a.summary]
+        .into_iter()
+        .flatten()
+        .map(PathBuf::as_path)
+        .collect();
+    super::files::check_outputs(&[&a.site, &a.trace], &outputs)?;
     let site = read_site(&a.site)?;
     let events = read_trace(&a.trace)?;
     let mut opts = ReplayOptions {

@@ -168,6 +168,9 @@ pub fn run(a: SimulateArgs) -> Result<()> {
             bail!("--runs must be at least 1");
         }
         super::monte_carlo::last_seed(a.seed, runs)?;
+        if let Some(p) = &a.ecdf_png {
+            crate::plot::prepare_png(p)?;
+        }
         if !(a.threshold_m.is_finite() && a.threshold_m > 0.0) {
             bail!("--threshold-m must be a positive number of metres");
         }

@@ -58,6 +58,10 @@ pub struct SweepArgs {
 
 /// Runs `tofu sweep`.
 pub fn run(a: SweepArgs) -> Result<()> {
+    if let Some(p) = &a.png {
+        super::files::check_outputs(&[&a.site, &a.trace], &[p])?;
+        crate::plot::prepare_png(p)?;
+    }
     let site = read_site(&a.site)?;
     let events = read_trace(&a.trace)?;
     if a.thresholds.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
