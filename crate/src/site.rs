@@ -389,6 +389,27 @@ impl Site {
             );
         }
         for (rate, v) in &self.tof.ref0_cycles {
+            // Echoes find their reference by `rate_key`: a key written otherwise ("11.0")
+            // would silently match no echo.
+            let canonical = rate
+                .parse::<f64>()
+                .ok()
+                .filter(|r| r.is_finite() && *r > 0.0)
+                .map(rate_key);
+            if canonical.as_deref() != Some(rate.as_str()) {
+                return bad(
+                    format!("tof.ref0_cycles.{rate}"),
+                    &match canonical {
+                        Some(k) => {
+                            format!("write the PHY rate key as \"{k}\" (Mb/s, no trailing .0)")
+                        }
+                        None => {
+                            "the key must be a PHY rate in Mb/s, such as \"1\", \"5.5\" or \"11\""
+                                .into()
+                        }
+                    },
+                );
+            }
             if !(0.0..=MAX_REF0_CYCLES).contains(v) {
                 return bad(
                     format!("tof.ref0_cycles.{rate}"),
@@ -500,6 +521,14 @@ mod tests {
             (
                 r#"{"anchors":[],"tof":{"ref0_cycles":{"1":-5}}}"#.into(),
                 "tof.ref0_cycles.1",
+            ),
+            (
+                r#"{"anchors":[],"tof":{"ref0_cycles":{"11.0":3000}}}"#.into(),
+                "tof.ref0_cycles.11.0",
+            ),
+            (
+                r#"{"anchors":[],"tof":{"ref0_cycles":{"fast":3000}}}"#.into(),
+                "tof.ref0_cycles.fast",
             ),
             (r#"{"anchors":[],"gait":{"slope":1e200,"intercept":0}}"#.into(), "gait.slope"),
             (r#"{"anchors":[],"frame":{"rotation_deg":1e9}}"#.into(), "frame.rotation_deg"),

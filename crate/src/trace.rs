@@ -135,6 +135,45 @@ fn vec3(line: usize, r: &RawLine) -> Result<[f64; 3], TraceError> {
     ])
 }
 
+/// Largest plausible magnitude of a sample, with the unit it must be in. Phones saturate
+/// far below these (accelerometers at ~160 m/s², gyroscopes at ~35 rad/s, the Earth's field
+/// is 25–65 µT); a sample above is in another unit (mm/s², deg/s, nT) or corrupt.
+const MAX_ACCEL_MPS2: f64 = 2000.0;
+const MAX_GYRO_RAD_S: f64 = 100.0;
+const MAX_MAG_UT: f64 = 5000.0;
+/// Largest plausible range, m, and range std, m (the ranges of one building).
+const MAX_RANGE_M: f64 = 10_000.0;
+/// Most negative range accepted, m: Android RTT reports slightly negative distances next to
+/// an access point, from its calibration offset.
+const MIN_RANGE_M: f64 = -100.0;
+/// Largest PHY rate, Mb/s (802.11be tops out near 46 Gb/s).
+const MAX_RATE_MBPS: f64 = 100_000.0;
+/// Longest gap between two events of one trace, s: longer is a clock jump.
+pub const MAX_GAP_S: f64 = 3600.0;
+
+/// A number for a message: plain below a billion, else in e-notation.
+fn short(v: f64) -> String {
+    if v.abs() < 1e9 {
+        format!("{v}")
+    } else {
+        format!("{v:.3e}")
+    }
+}
+
+/// A sensor vector whose magnitude is at most `max` (in `unit`).
+fn bounded3(line: usize, r: &RawLine, max: f64, unit: &str) -> Result<[f64; 3], TraceError> {
+    let v = vec3(line, r)?;
+    let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if n > max {
+        return Err(TraceError::new(
+            line,
+            "x",
+            &format!("the sample's magnitude {n:.4e} is implausible: must be at most {max} {unit} (another unit?)"),
+        ));
+    }
+    Ok(v)
+}
+
 /// Parses one trace line. `line_no` is 1-based and only used in errors.
 /// Returns `Ok(None)` for blank lines and unknown event types.
 pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceError> {
@@ -149,9 +188,9 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
         return Err(TraceError::new(line_no, "type", "missing"));
     };
     let kind = match kind_name {
-        "accel" => EventKind::Accel(vec3(line_no, &raw)?),
-        "gyro" => EventKind::Gyro(vec3(line_no, &raw)?),
-        "mag" => EventKind::Mag(vec3(line_no, &raw)?),
+        "accel" => EventKind::Accel(bounded3(line_no, &raw, MAX_ACCEL_MPS2, "m/s²")?),
+        "gyro" => EventKind::Gyro(bounded3(line_no, &raw, MAX_GYRO_RAD_S, "rad/s")?),
+        "mag" => EventKind::Mag(bounded3(line_no, &raw, MAX_MAG_UT, "µT")?),
         "orientation" => {
             let q = raw
                 .quat
@@ -202,19 +241,46 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
                 speed_mps: raw.speed_mps.filter(|v| v.is_finite()),
             })
         }
-        "tof" => EventKind::Tof(TofEcho {
-            anchor: need_str(line_no, "anchor", raw.anchor)?,
-            rate_mbps: need(line_no, "rate_mbps", raw.rate_mbps)?,
-            cycles: need(line_no, "cycles", raw.cycles)?,
-        }),
+        "tof" => {
+            let rate_mbps = need(line_no, "rate_mbps", raw.rate_mbps)?;
+            if !(rate_mbps > 0.0 && rate_mbps <= MAX_RATE_MBPS) {
+                return Err(TraceError::new(
+                    line_no,
+                    "rate_mbps",
+                    &format!(
+                        "{rate_mbps} is not a PHY rate: must be Mb/s above 0 (1, 2, 5.5, 11 …)"
+                    ),
+                ));
+            }
+            EventKind::Tof(TofEcho {
+                anchor: need_str(line_no, "anchor", raw.anchor)?,
+                rate_mbps,
+                cycles: need(line_no, "cycles", raw.cycles)?,
+            })
+        }
         "range" => {
             let std_m = need(line_no, "std_m", raw.std_m)?;
             if std_m < 0.0 {
                 return Err(TraceError::new(line_no, "std_m", "negative"));
             }
+            if std_m > MAX_RANGE_M {
+                return Err(TraceError::new(
+                    line_no,
+                    "std_m",
+                    &format!("{std_m} m is implausible: must be at most {MAX_RANGE_M} m"),
+                ));
+            }
+            let distance_m = need(line_no, "distance_m", raw.distance_m)?;
+            if !(MIN_RANGE_M..=MAX_RANGE_M).contains(&distance_m) {
+                return Err(TraceError::new(
+                    line_no,
+                    "distance_m",
+                    &format!("{distance_m} m is implausible: must be {MIN_RANGE_M} to {MAX_RANGE_M} m (another unit?)"),
+                ));
+            }
             EventKind::Range(RangeMeasurement {
                 anchor: need_str(line_no, "anchor", raw.anchor)?,
-                distance_m: need(line_no, "distance_m", raw.distance_m)?,
+                distance_m,
                 std_m,
                 device: raw.device.filter(|d| !d.is_empty()),
             })
@@ -290,6 +356,18 @@ pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
                         ),
                     });
                 }
+            }
+            if let Some((last_line, last_t)) = last.filter(|&(_, lt)| ev.t - lt > MAX_GAP_S) {
+                return Err(TraceError::new(
+                    i + 1,
+                    "t",
+                    &format!(
+                        "jumps forward by {} s (to {} s from {last_t} s on line {last_line}): \
+                         a gap of more than {MAX_GAP_S} s is a clock jump (split the recording)",
+                        short(ev.t - last_t),
+                        short(ev.t)
+                    ),
+                ));
             }
             before_last = last;
             last = Some((i + 1, ev.t));
@@ -474,11 +552,56 @@ mod tests {
         let mut lines: Vec<String> = (0..40)
             .map(|i| format!("{{\"t\":{},\"type\":\"step\"}}", i as f64 * 0.1))
             .collect();
-        lines[32] = "{\"t\":1e12,\"type\":\"step\"}".into();
+        lines[32] = "{\"t\":1000,\"type\":\"step\"}".into();
         let e = parse_trace(&lines.join("\n")).unwrap_err();
         assert_eq!((e.line, e.field.as_str()), (33, "t"), "{e}");
         assert!(e.to_string().contains("jumps forward"), "{e}");
         assert!(e.to_string().contains("line 34"), "{e}");
+        // A jump of more than an hour is a clock jump even if the clock never comes back.
+        lines[32] = "{\"t\":1e12,\"type\":\"step\"}".into();
+        let e = parse_trace(&lines[..33].join("\n")).unwrap_err();
+        assert_eq!((e.line, e.field.as_str()), (33, "t"), "{e}");
+        assert!(
+            e.to_string().contains("1.000e12 s") && e.to_string().contains("clock jump"),
+            "{e}"
+        );
+        // Samples in another unit, and impossible ranges or rates.
+        for (line, field) in [
+            (
+                "{\"t\":1,\"type\":\"accel\",\"x\":9810,\"y\":0,\"z\":0}",
+                "x",
+            ),
+            ("{\"t\":1,\"type\":\"gyro\",\"x\":0,\"y\":0,\"z\":180}", "x"),
+            (
+                "{\"t\":1,\"type\":\"mag\",\"x\":30000,\"y\":0,\"z\":0}",
+                "x",
+            ),
+            (
+                "{\"t\":1,\"type\":\"range\",\"anchor\":\"A\",\"distance_m\":4500000,\"std_m\":1}",
+                "distance_m",
+            ),
+            (
+                "{\"t\":1,\"type\":\"range\",\"anchor\":\"A\",\"distance_m\":-500,\"std_m\":1}",
+                "distance_m",
+            ),
+            (
+                "{\"t\":1,\"type\":\"range\",\"anchor\":\"A\",\"distance_m\":4,\"std_m\":1e300}",
+                "std_m",
+            ),
+            (
+                "{\"t\":1,\"type\":\"tof\",\"anchor\":\"A\",\"rate_mbps\":-11,\"cycles\":3000}",
+                "rate_mbps",
+            ),
+        ] {
+            let e = parse_line(5, line).unwrap_err();
+            assert_eq!((e.line, e.field.as_str()), (5, field), "{line}: {e}");
+        }
+        // Android RTT's slightly negative ranges next to an access point stay.
+        assert!(parse_line(
+            1,
+            "{\"t\":1,\"type\":\"range\",\"anchor\":\"A\",\"distance_m\":-0.4,\"std_m\":0.1}"
+        )
+        .is_ok());
         // A clock that really goes back: the line that went back, naming the one before.
         lines[32] = "{\"t\":3.2,\"type\":\"step\"}".into();
         lines[33] = "{\"t\":0.5,\"type\":\"step\"}".into();

@@ -615,3 +615,80 @@ fn an_import_writes_its_trace_and_site_together() {
         .contains("truth"));
     assert!(p.join("site.json").is_file());
 }
+
+/// Ranging data the site cannot use, and a track that stops long before its truth, are
+/// named on standard error instead of passing silently.
+#[test]
+fn unusable_ranging_and_a_cut_track_are_warned_about() {
+    let (_d, p) = fixture();
+    let text = std::fs::read_to_string(p.join("t.jsonl")).unwrap();
+    std::fs::write(
+        p.join("renamed.jsonl"),
+        text.replace("\"anchor\":\"A3\"", "\"anchor\":\"0Q\""),
+    )
+    .unwrap();
+    let mut site: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p.join("s.json")).unwrap()).unwrap();
+    site["tof"]["ref0_cycles"]
+        .as_object_mut()
+        .unwrap()
+        .remove("2");
+    site["anchors"].as_array_mut().unwrap().truncate(2);
+    std::fs::write(p.join("small.json"), site.to_string()).unwrap();
+    let out = tofu(
+        &p,
+        &[
+            "replay",
+            "--site",
+            "small.json",
+            "--trace",
+            "renamed.jsonl",
+            "--mode",
+            "tof",
+            "--out",
+            "k.csv",
+            "--summary",
+            "k.json",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("ranging events name anchor `0Q`, which small.json does not list"),
+        "{err}"
+    );
+    assert!(err.contains("anchor `A4`"), "{err}");
+    assert!(
+        err.contains("echoes at 2 Mb/s have no tof.ref0_cycles entry"),
+        "{err}"
+    );
+    assert!(
+        err.contains("small.json lists 2 anchors; a position fix needs at least 3"),
+        "{err}"
+    );
+    // The full trace's replay says nothing of the kind.
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "fused", "--out", "f.csv", "--summary", "f.json"]);
+    let out = tofu(&p, &args);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"));
+    // A track of the first 10 s scored against the 30 s walk.
+    let track = std::fs::read_to_string(p.join("f.csv")).unwrap();
+    let cut: String = track
+        .lines()
+        .enumerate()
+        .filter(|(i, l)| *i == 0 || l.split(',').next().unwrap().parse::<f64>().unwrap() < 10.0)
+        .map(|(_, l)| format!("{l}\n"))
+        .collect();
+    std::fs::write(p.join("cut.csv"), cut).unwrap();
+    let out = tofu(
+        &p,
+        &["evaluate", "--trace", "t.jsonl", "--track", "cut.csv"],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && err.contains("warning: the track ends at"),
+        "{err}"
+    );
+    let out = tofu(&p, &["evaluate", "--trace", "t.jsonl", "--track", "f.csv"]);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"));
+}

@@ -234,7 +234,12 @@ mod tests {
         let text = r#"{"t":0.5,"type":"range","anchor":"A","distance_m":4.0,"std_m":0.2}
 {"t":1e300,"type":"range","anchor":"A","distance_m":4.0,"std_m":0.2}
 {"t":2e300,"type":"range","anchor":"A","distance_m":4.0,"std_m":0.2}"#;
-        let events = parse_trace(text).unwrap();
+        // (parse_trace refuses such clock jumps; the windows must not rely on that.)
+        let events: Vec<Event> = text
+            .lines()
+            .enumerate()
+            .filter_map(|(i, l)| crate::trace::parse_line(i + 1, l).unwrap())
+            .collect();
         let w = windows(&events, 0.25);
         assert_eq!(w.len(), 1);
         assert_eq!(w[0].k, 2);

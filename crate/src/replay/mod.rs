@@ -182,6 +182,44 @@ pub struct Summary {
     pub distance_walked_m: f64,
 }
 
+/// Ranging events of a trace that a site cannot use, by anchor id and by PHY rate key.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct UnusableRanging {
+    /// Echoes and ranges from anchors the site does not list.
+    pub unknown_anchors: std::collections::BTreeMap<String, u64>,
+    /// Echoes of known anchors at PHY rates without a `tof.ref0_cycles` entry.
+    pub rates_without_ref0: std::collections::BTreeMap<String, u64>,
+}
+
+impl UnusableRanging {
+    /// Nothing to report.
+    pub fn is_empty(&self) -> bool {
+        self.unknown_anchors.is_empty() && self.rates_without_ref0.is_empty()
+    }
+}
+
+/// Counts the ranging events of `events` that `site` cannot use (a replay drops them).
+pub fn unusable_ranging(events: &[Event], site: &Site) -> UnusableRanging {
+    let mut u = UnusableRanging::default();
+    for e in events {
+        let anchor = match &e.kind {
+            EventKind::Tof(echo) => &echo.anchor,
+            EventKind::Range(r) => &r.anchor,
+            _ => continue,
+        };
+        if site.anchor(anchor).is_none() {
+            *u.unknown_anchors.entry(anchor.clone()).or_default() += 1;
+        } else if let EventKind::Tof(echo) = &e.kind {
+            if site.tof.ref0_for(echo.rate_mbps).is_none() {
+                *u.rates_without_ref0
+                    .entry(crate::site::rate_key(echo.rate_mbps))
+                    .or_default() += 1;
+            }
+        }
+    }
+    u
+}
+
 /// What a replay produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReplayOutput {

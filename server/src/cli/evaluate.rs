@@ -108,6 +108,7 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
             a.trace.display()
         )
     })?;
+    warn_partial_track(&events, &rows);
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&e.to_json())?);
     } else {
@@ -138,6 +139,27 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
         draw_map(p, &title, &events, &rows, site.as_ref(), a.ellipse_every_s)?;
     }
     Ok(())
+}
+
+/// Warns on standard error when the track stops well before the truth does (a track of
+/// another or a cut trace): the truth rows past its end are scored against its last row.
+fn warn_partial_track(events: &[tofu_core::Event], rows: &[TrackRow]) {
+    let truth = truth_positions(events);
+    let (Some(first), Some(last), Some(end)) = (truth.first(), truth.last(), rows.last()) else {
+        return;
+    };
+    let span_s = last.0 - first.0;
+    let uncovered_s = last.0 - end.t;
+    // A track ends at its last step or fix, so a few seconds of standing still are normal.
+    if uncovered_s > (0.1 * span_s).max(10.0) {
+        let held = truth.iter().filter(|p| p.0 > end.t).count();
+        eprintln!(
+            "warning: the track ends at {:.1} s, {uncovered_s:.1} s before the truth does \
+             ({:.1} s): its last row is scored against the {held} truth rows after it \
+             (is the track from this trace?)",
+            end.t, last.0
+        );
+    }
 }
 
 /// The map of `tofu evaluate --map-png`: ellipses at the first row at or after every

@@ -54,6 +54,40 @@ pub fn range_bias_std_m(v: f64) -> Result<f64> {
     }
 }
 
+/// Warns on standard error about ranging events that the site cannot use (the replay
+/// drops them), and about a site with too few anchors for a position fix.
+pub fn warn_unusable(
+    site_path: &std::path::Path,
+    events: &[tofu_core::Event],
+    site: &tofu_core::Site,
+    mode: Mode,
+) {
+    let u = tofu_core::replay::unusable_ranging(events, site);
+    let site_name = site_path.display();
+    const SHOWN: usize = 5;
+    for (id, n) in u.unknown_anchors.iter().take(SHOWN) {
+        eprintln!("warning: {n} ranging events name anchor `{id}`, which {site_name} does not list: ignored");
+    }
+    if u.unknown_anchors.len() > SHOWN {
+        eprintln!(
+            "warning: and {} more anchors that {site_name} does not list",
+            u.unknown_anchors.len() - SHOWN
+        );
+    }
+    for (rate, n) in &u.rates_without_ref0 {
+        eprintln!("warning: {n} echoes at {rate} Mb/s have no tof.ref0_cycles entry in {site_name}: ignored");
+    }
+    // A 2D fix needs dim + 1 = 3 anchors (`ranging::multilat`); the range-level EKF of the
+    // other modes uses one or two as well.
+    const MIN_FIX_ANCHORS: usize = 3;
+    if mode == Mode::Tof && site.anchors.len() < MIN_FIX_ANCHORS {
+        eprintln!(
+            "warning: {site_name} lists {} anchors; a position fix needs at least {MIN_FIX_ANCHORS}",
+            site.anchors.len()
+        );
+    }
+}
+
 /// Runs `tofu replay`.
 pub fn run(a: ReplayArgs) -> Result<()> {
     let outputs: Vec<&std::path::Path> = [&a.out, &a.summary]
@@ -73,6 +107,9 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         ..Default::default()
     };
     opts.set_range_bias_std_m(range_bias_std_m(a.range_bias_std_m)?);
+    if a.mode != Mode::Pdr {
+        warn_unusable(&a.site, &events, &site, a.mode);
+    }
     let out = replay(&events, &site, &opts)?;
     let csv = tofu_core::replay::track_csv(&out.rows);
     let summary = tofu_core::replay::summary_json(&out.summary);

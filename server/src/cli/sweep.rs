@@ -64,6 +64,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
     }
     let site = read_site(&a.site)?;
     let events = read_trace(&a.trace)?;
+    super::replay::warn_unusable(&a.site, &events, &site, tofu_core::replay::Mode::Fused);
     if a.thresholds.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
         bail!("--thresholds must be positive numbers of metres");
     }
