@@ -287,11 +287,18 @@ pub fn evaluate_checked(events: &[Event], rows: &[TrackRow]) -> Result<Evaluatio
         return Ok(ev);
     }
     let truth = truth_positions(events);
+    // A step-count recording (the Oxford set) has step truth only: its score is the step
+    // error, the position errors are n/a.
+    if truth.is_empty() && ev.step_err_pct.is_some() && !rows.is_empty() {
+        return Ok(ev);
+    }
     let why = match (truth.first(), truth.last(), rows.first()) {
-        (None, _, _) | (_, None, _) => "the trace has no truth positions".to_string(),
         (_, _, None) => "the track has no rows (a `fused` or `tof` replay of a trace without \
                          ranging gives none)"
             .to_string(),
+        (None, _, _) | (_, None, _) => {
+            "the trace has no truth positions (nor truth steps to score the step count)".to_string()
+        }
         (Some(first), Some(last), Some(r)) => format!(
             "every truth position (t {} ..= {} s) comes before the track's first row \
              (t {} s): the track and the trace do not overlap in time",
@@ -540,6 +547,18 @@ mod tests {
         assert!(why(&late, &events).contains("do not overlap in time"));
         assert!(why(&[], &events).contains("no rows"));
         assert!(why(&late, &[]).contains("no truth positions"));
+        // Step truth only: the step error is the score.
+        let steps_only = vec![Event {
+            t: 4.0,
+            kind: EventKind::TruthSteps(10),
+        }];
+        let ev = evaluate_checked(&steps_only, &[row(1.0, 0.0, 0.0, 9)]).unwrap();
+        assert_eq!(
+            (ev.scored, ev.steps, ev.truth_steps),
+            (0, Some(9), Some(10))
+        );
+        assert!((ev.step_err_pct.unwrap() + 10.0).abs() < 1e-9);
+        assert!(why(&[], &steps_only).contains("no rows"));
         assert_eq!(
             evaluate_checked(&events, &[row(0.5, 3.0, 4.0, 0)])
                 .unwrap()

@@ -671,6 +671,32 @@ fn unusable_ranging_and_a_cut_track_are_warned_about() {
     args.extend(["--mode", "fused", "--out", "f.csv", "--summary", "f.json"]);
     let out = tofu(&p, &args);
     assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"));
+    // Times in milliseconds.
+    let ms: String = text
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["t"] = serde_json::json!(v["t"].as_f64().unwrap() * 1000.0);
+            format!("{v}\n")
+        })
+        .collect();
+    std::fs::write(p.join("ms.jsonl"), ms).unwrap();
+    let out = tofu(
+        &p,
+        &[
+            "replay",
+            "--site",
+            "s.json",
+            "--trace",
+            "ms.jsonl",
+            "--out",
+            "m.csv",
+            "--summary",
+            "m.json",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("are its times in seconds?"), "{err}");
     // A track of the first 10 s scored against the 30 s walk.
     let track = std::fs::read_to_string(p.join("f.csv")).unwrap();
     let cut: String = track

@@ -44,6 +44,16 @@ pub struct EvaluateArgs {
 
 /// Formats the scores as a human-readable table.
 pub fn table(e: &Evaluation) -> String {
+    if e.scored == 0 {
+        // Step truth only (evaluate_checked lets nothing else through).
+        let mut s = String::from("no truth positions: position errors n/a\n");
+        if let (Some(st), Some(ts), Some(p)) = (e.steps, e.truth_steps, e.step_err_pct) {
+            s.push_str(&format!(
+                "steps: {st} detected, {ts} true, error {p:+.2} %\n"
+            ));
+        }
+        return s;
+    }
     let mut s = format!(
         "scored {} truth rows ({} before the first estimate)\n\
          error (m): mean {:.3}  median {:.3}  p75 {:.3}  p90 {:.3}  rmse {:.3}  max {:.3}\n\

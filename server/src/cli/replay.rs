@@ -54,6 +54,39 @@ pub fn range_bias_std_m(v: f64) -> Result<f64> {
     }
 }
 
+/// Accelerometer rates a phone delivers, Hz: outside them the trace's times are likely
+/// not in seconds (milliseconds give 0.05 Hz).
+const PLAUSIBLE_IMU_HZ: (f64, f64) = (2.0, 5000.0);
+
+/// Warns on standard error when the accelerometer's median sample interval is outside
+/// [`PLAUSIBLE_IMU_HZ`].
+pub fn warn_sample_rate(trace_path: &std::path::Path, events: &[tofu_core::Event]) {
+    let times: Vec<f64> = events
+        .iter()
+        .filter(|e| matches!(e.kind, tofu_core::EventKind::Accel(_)))
+        .map(|e| e.t)
+        .collect();
+    let mut dt: Vec<f64> = times
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|d| *d > 0.0)
+        .collect();
+    if dt.len() < 10 {
+        return;
+    }
+    dt.sort_by(f64::total_cmp);
+    let hz = 1.0 / dt[dt.len() / 2];
+    if !(PLAUSIBLE_IMU_HZ.0..=PLAUSIBLE_IMU_HZ.1).contains(&hz) {
+        eprintln!(
+            "warning: the accelerometer of {} samples at {hz:.3} Hz (median), outside the \
+             {}–{} Hz of phones: are its times in seconds?",
+            trace_path.display(),
+            PLAUSIBLE_IMU_HZ.0,
+            PLAUSIBLE_IMU_HZ.1
+        );
+    }
+}
+
 /// Warns on standard error about ranging events that the site cannot use (the replay
 /// drops them), and about a site with too few anchors for a position fix.
 pub fn warn_unusable(
@@ -107,6 +140,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         ..Default::default()
     };
     opts.set_range_bias_std_m(range_bias_std_m(a.range_bias_std_m)?);
+    warn_sample_rate(&a.trace, &events);
     if a.mode != Mode::Pdr {
         warn_unusable(&a.site, &events, &site, a.mode);
     }
