@@ -580,36 +580,29 @@ fn an_import_writes_its_trace_and_site_together() {
     .unwrap();
     std::fs::write(p.join("keep.jsonl"), "PRECIOUS").unwrap();
     std::fs::create_dir(p.join("adir")).unwrap();
-    let w = "floor/path_data_files/w.txt";
-    let e = fails(
-        &p,
-        &[
-            "import",
-            "ilc",
-            w,
-            "--out",
-            "keep.jsonl",
-            "--site-out",
-            "adir",
-        ],
-    );
-    assert!(e.contains("adir"), "{e}");
+    let import = |site_out| {
+        let w = "floor/path_data_files/w.txt";
+        tofu(
+            &p,
+            &[
+                "import",
+                "ilc",
+                w,
+                "--out",
+                "keep.jsonl",
+                "--site-out",
+                site_out,
+            ],
+        )
+    };
+    let out = import("adir");
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && e.contains("adir"), "{e}");
     assert_eq!(
         std::fs::read_to_string(p.join("keep.jsonl")).unwrap(),
         "PRECIOUS"
     );
-    succeeds(
-        &p,
-        &[
-            "import",
-            "ilc",
-            w,
-            "--out",
-            "keep.jsonl",
-            "--site-out",
-            "site.json",
-        ],
-    );
+    assert!(import("site.json").status.success());
     assert!(std::fs::read_to_string(p.join("keep.jsonl"))
         .unwrap()
         .contains("truth"));
