@@ -184,6 +184,32 @@ pub fn rate_key(rate_mbps: f64) -> String {
     }
 }
 
+/// The key `rate_key` writes for the positive decimal number `key` spells ("11.0" → "11",
+/// "05.50" → "5.5"); None when it is not one. Plain string work: parsing a float would pull
+/// the float parser into the phone's wasm build (≈ 20 KB) for this one check.
+fn canonical_rate_key(key: &str) -> Option<String> {
+    let (int, frac) = key.split_once('.').unwrap_or((key, ""));
+    let all_digits = |s: &str| s.bytes().all(|b| b.is_ascii_digit());
+    if int.is_empty()
+        || !all_digits(int)
+        || !all_digits(frac)
+        || (key.contains('.') && frac.is_empty())
+    {
+        return None;
+    }
+    let int = int.trim_start_matches('0');
+    let frac = frac.trim_end_matches('0');
+    if int.is_empty() && frac.is_empty() {
+        return None; // zero
+    }
+    let int = if int.is_empty() { "0" } else { int };
+    Some(if frac.is_empty() {
+        int.to_string()
+    } else {
+        format!("{int}.{frac}")
+    })
+}
+
 /// Multipath percentile model: median ToF y = intercept + slope·x, x the optimal
 /// percentile (thesis eq. 1.5).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -391,11 +417,7 @@ impl Site {
         for (rate, v) in &self.tof.ref0_cycles {
             // Echoes find their reference by `rate_key`: a key written otherwise ("11.0")
             // would silently match no echo.
-            let canonical = rate
-                .parse::<f64>()
-                .ok()
-                .filter(|r| r.is_finite() && *r > 0.0)
-                .map(rate_key);
+            let canonical = canonical_rate_key(rate);
             if canonical.as_deref() != Some(rate.as_str()) {
                 return bad(
                     format!("tof.ref0_cycles.{rate}"),
@@ -456,6 +478,21 @@ impl Site {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rate_keys_are_checked_as_rate_key_writes_them() {
+        for r in [1.0, 2.0, 5.5, 11.0, 6.0, 54.0, 0.5, 866.7] {
+            assert_eq!(canonical_rate_key(&rate_key(r)), Some(rate_key(r)), "{r}");
+        }
+        assert_eq!(canonical_rate_key("11.0").as_deref(), Some("11"));
+        assert_eq!(canonical_rate_key("05.50").as_deref(), Some("5.5"));
+        assert_eq!(canonical_rate_key("0.50").as_deref(), Some("0.5"));
+        for bad in [
+            "", ".5", "5.", "0", "0.0", "fast", "1e3", "-1", "1.2.3", " 1",
+        ] {
+            assert_eq!(canonical_rate_key(bad), None, "{bad:?}");
+        }
+    }
 
     #[test]
     fn reads_design_example_and_defaults() {

@@ -156,7 +156,7 @@ fn short(v: f64) -> String {
     if v.abs() < 1e9 {
         format!("{v}")
     } else {
-        format!("{v:.3e}")
+        format!("{v:e}")
     }
 }
 
@@ -168,7 +168,7 @@ fn bounded3(line: usize, r: &RawLine, max: f64, unit: &str) -> Result<[f64; 3], 
         return Err(TraceError::new(
             line,
             "x",
-            &format!("the sample's magnitude {n:.4e} is implausible: must be at most {max} {unit} (another unit?)"),
+            &format!("the sample's magnitude {n:e} is implausible: must be at most {max} {unit} (another unit?)"),
         ));
     }
     Ok(v)
@@ -562,7 +562,7 @@ mod tests {
         let e = parse_trace(&lines[..33].join("\n")).unwrap_err();
         assert_eq!((e.line, e.field.as_str()), (33, "t"), "{e}");
         assert!(
-            e.to_string().contains("1.000e12 s") && e.to_string().contains("clock jump"),
+            e.to_string().contains("1e12 s") && e.to_string().contains("clock jump"),
             "{e}"
         );
         // Samples in another unit, and impossible ranges or rates.
