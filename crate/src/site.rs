@@ -184,30 +184,20 @@ pub fn rate_key(rate_mbps: f64) -> String {
     }
 }
 
-/// The key `rate_key` writes for the positive decimal number `key` spells ("11.0" → "11",
-/// "05.50" → "5.5"); None when it is not one. Plain string work: parsing a float would pull
-/// the float parser into the phone's wasm build (≈ 20 KB) for this one check.
-fn canonical_rate_key(key: &str) -> Option<String> {
+/// True when `key` is how `rate_key` writes a positive rate: digits, no leading zero
+/// (except "0.5"), and a fraction, if any, that does not end in 0 ("11", "5.5"; not "11.0").
+/// Plain byte checks: parsing a float would pull the float parser into the phone's wasm
+/// build (≈ 16 KB) for this one check.
+fn is_rate_key(key: &str) -> bool {
     let (int, frac) = key.split_once('.').unwrap_or((key, ""));
-    let all_digits = |s: &str| s.bytes().all(|b| b.is_ascii_digit());
-    if int.is_empty()
-        || !all_digits(int)
-        || !all_digits(frac)
-        || (key.contains('.') && frac.is_empty())
-    {
-        return None;
-    }
-    let int = int.trim_start_matches('0');
-    let frac = frac.trim_end_matches('0');
-    if int.is_empty() && frac.is_empty() {
-        return None; // zero
-    }
-    let int = if int.is_empty() { "0" } else { int };
-    Some(if frac.is_empty() {
-        int.to_string()
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+    let int_ok = digits(int) && (int == "0" || !int.starts_with('0'));
+    let frac_ok = if key.contains('.') {
+        digits(frac) && !frac.ends_with('0')
     } else {
-        format!("{int}.{frac}")
-    })
+        int != "0"
+    };
+    int_ok && frac_ok
 }
 
 /// Multipath percentile model: median ToF y = intercept + slope·x, x the optimal
@@ -417,19 +407,10 @@ impl Site {
         for (rate, v) in &self.tof.ref0_cycles {
             // Echoes find their reference by `rate_key`: a key written otherwise ("11.0")
             // would silently match no echo.
-            let canonical = canonical_rate_key(rate);
-            if canonical.as_deref() != Some(rate.as_str()) {
+            if !is_rate_key(rate) {
                 return bad(
                     format!("tof.ref0_cycles.{rate}"),
-                    &match canonical {
-                        Some(k) => {
-                            format!("write the PHY rate key as \"{k}\" (Mb/s, no trailing .0)")
-                        }
-                        None => {
-                            "the key must be a PHY rate in Mb/s, such as \"1\", \"5.5\" or \"11\""
-                                .into()
-                        }
-                    },
+                    "the key must be a PHY rate in Mb/s as written by rate_key: \"1\", \"5.5\", \"11\" (no trailing .0, no leading zero)",
                 );
             }
             if !(0.0..=MAX_REF0_CYCLES).contains(v) {
@@ -482,15 +463,12 @@ mod tests {
     #[test]
     fn rate_keys_are_checked_as_rate_key_writes_them() {
         for r in [1.0, 2.0, 5.5, 11.0, 6.0, 54.0, 0.5, 866.7] {
-            assert_eq!(canonical_rate_key(&rate_key(r)), Some(rate_key(r)), "{r}");
+            assert!(is_rate_key(&rate_key(r)), "{r}");
         }
-        assert_eq!(canonical_rate_key("11.0").as_deref(), Some("11"));
-        assert_eq!(canonical_rate_key("05.50").as_deref(), Some("5.5"));
-        assert_eq!(canonical_rate_key("0.50").as_deref(), Some("0.5"));
         for bad in [
-            "", ".5", "5.", "0", "0.0", "fast", "1e3", "-1", "1.2.3", " 1",
+            "", ".5", "5.", "0", "0.0", "11.0", "5.50", "05.5", "fast", "1e3", "-1", "1.2.3", " 1",
         ] {
-            assert_eq!(canonical_rate_key(bad), None, "{bad:?}");
+            assert!(!is_rate_key(bad), "{bad:?}");
         }
     }
 

@@ -143,20 +143,30 @@ const MAX_GYRO_RAD_S: f64 = 100.0;
 const MAX_MAG_UT: f64 = 5000.0;
 /// Largest plausible range, m, and range std, m (the ranges of one building).
 const MAX_RANGE_M: f64 = 10_000.0;
-/// Most negative range accepted, m: Android RTT reports slightly negative distances next to
-/// an access point, from its calibration offset.
-const MIN_RANGE_M: f64 = -100.0;
-/// Largest PHY rate, Mb/s (802.11be tops out near 46 Gb/s).
-const MAX_RATE_MBPS: f64 = 100_000.0;
+/// Plausible ranges, m: Android RTT reports slightly negative distances next to an access
+/// point, from its calibration offset.
+const RANGE_M: (f64, f64) = (-100.0, MAX_RANGE_M);
+/// Plausible PHY rates, Mb/s (802.11b's lowest is 1; 802.11be tops out near 46 Gb/s).
+const RATE_MBPS: (f64, f64) = (0.1, 100_000.0);
 /// Longest gap between two events of one trace, s: longer is a clock jump.
 pub const MAX_GAP_S: f64 = 3600.0;
 
-/// A number for a message: plain below a billion, else in e-notation.
-fn short(v: f64) -> String {
-    if v.abs() < 1e9 {
-        format!("{v}")
+/// `v` if it lies in `lo..=hi` (in `unit`), else an error naming the field.
+fn within(
+    line: usize,
+    field: &str,
+    v: f64,
+    (lo, hi): (f64, f64),
+    unit: &str,
+) -> Result<f64, TraceError> {
+    if (lo..=hi).contains(&v) {
+        Ok(v)
     } else {
-        format!("{v:e}")
+        Err(TraceError::new(
+            line,
+            field,
+            &format!("{v} {unit} is implausible: must be {lo} to {hi} {unit} (another unit?)"),
+        ))
     }
 }
 
@@ -168,7 +178,7 @@ fn bounded3(line: usize, r: &RawLine, max: f64, unit: &str) -> Result<[f64; 3], 
         return Err(TraceError::new(
             line,
             "x",
-            &format!("the sample's magnitude {n:e} is implausible: must be at most {max} {unit} (another unit?)"),
+            &format!("the sample's magnitude {n} is implausible: must be at most {max} {unit} (another unit?)"),
         ));
     }
     Ok(v)
@@ -243,15 +253,7 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
         }
         "tof" => {
             let rate_mbps = need(line_no, "rate_mbps", raw.rate_mbps)?;
-            if !(rate_mbps > 0.0 && rate_mbps <= MAX_RATE_MBPS) {
-                return Err(TraceError::new(
-                    line_no,
-                    "rate_mbps",
-                    &format!(
-                        "{rate_mbps} is not a PHY rate: must be Mb/s above 0 (1, 2, 5.5, 11 …)"
-                    ),
-                ));
-            }
+            let rate_mbps = within(line_no, "rate_mbps", rate_mbps, RATE_MBPS, "Mb/s")?;
             EventKind::Tof(TofEcho {
                 anchor: need_str(line_no, "anchor", raw.anchor)?,
                 rate_mbps,
@@ -263,21 +265,9 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
             if std_m < 0.0 {
                 return Err(TraceError::new(line_no, "std_m", "negative"));
             }
-            if std_m > MAX_RANGE_M {
-                return Err(TraceError::new(
-                    line_no,
-                    "std_m",
-                    &format!("{std_m} m is implausible: must be at most {MAX_RANGE_M} m"),
-                ));
-            }
+            let std_m = within(line_no, "std_m", std_m, (0.0, MAX_RANGE_M), "m")?;
             let distance_m = need(line_no, "distance_m", raw.distance_m)?;
-            if !(MIN_RANGE_M..=MAX_RANGE_M).contains(&distance_m) {
-                return Err(TraceError::new(
-                    line_no,
-                    "distance_m",
-                    &format!("{distance_m} m is implausible: must be {MIN_RANGE_M} to {MAX_RANGE_M} m (another unit?)"),
-                ));
-            }
+            let distance_m = within(line_no, "distance_m", distance_m, RANGE_M, "m")?;
             EventKind::Range(RangeMeasurement {
                 anchor: need_str(line_no, "anchor", raw.anchor)?,
                 distance_m,
@@ -364,8 +354,8 @@ pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
                     &format!(
                         "jumps forward by {} s (to {} s from {last_t} s on line {last_line}): \
                          a gap of more than {MAX_GAP_S} s is a clock jump (split the recording)",
-                        short(ev.t - last_t),
-                        short(ev.t)
+                        ev.t - last_t,
+                        ev.t
                     ),
                 ));
             }
@@ -562,7 +552,7 @@ mod tests {
         let e = parse_trace(&lines[..33].join("\n")).unwrap_err();
         assert_eq!((e.line, e.field.as_str()), (33, "t"), "{e}");
         assert!(
-            e.to_string().contains("1e12 s") && e.to_string().contains("clock jump"),
+            e.to_string().contains("999999999996.9 s") && e.to_string().contains("clock jump"),
             "{e}"
         );
         // Samples in another unit, and impossible ranges or rates.
