@@ -1499,3 +1499,92 @@ async fn a_device_forgotten_during_its_fix_stays_forgotten() {
     assert!(t.fixes.is_empty() && t.echoes_requested == 0);
     assert!(s.state.store.echoes(None).unwrap().is_empty());
 }
+
+/// hyper drops a handler's future when its client hangs up. An edit dropped while its
+/// write is in flight still commits (the write was queued), so what it changes in memory
+/// (tokens, site, registry, admin stream) must follow: the repros cancel_anchor.py and
+/// cancel_forget.py.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_edit_whose_client_hangs_up_is_applied_whole() {
+    use tofu::serve::auth::hash_token;
+    use tofu::serve::store::Store;
+    let (s, store) = server_slow(Config::for_tests(false, ADMIN));
+    let settle = || tokio::time::sleep(std::time::Duration::from_millis(500));
+    // An anchor re-keyed and moved.
+    let old = anchor(&s.app, "A1").await;
+    store.delay_next(300);
+    let body = json!({"id": "A1", "x": 50.0, "y": 50.0, "z": 3.0});
+    call_and_hang_up(
+        &s.app,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(body),
+        50,
+    )
+    .await;
+    settle().await;
+    let row = store.anchors().unwrap().into_iter().find(|a| a.id == "A1");
+    let row = row.unwrap();
+    assert_eq!(row.xyz, Some((50.0, 50.0, 3.0)));
+    assert_ne!(row.token_hash, hash_token(&old), "the re-key was stored");
+    assert_eq!(
+        s.state.tokens.lookup(&old),
+        None,
+        "the old token still works"
+    );
+    let a1 = s.state.site().anchor("A1").map(|a| (a.x, a.y, a.z));
+    assert_eq!(
+        a1,
+        Some((50.0, 50.0, 3.0)),
+        "the move was stored, not applied"
+    );
+    // A site put that drops a registered anchor.
+    let a2 = anchor(&s.app, "A2").await;
+    let mut site = serde_json::to_value(s.state.site()).unwrap();
+    site["anchors"]
+        .as_array_mut()
+        .unwrap()
+        .retain(|a| a["id"] != "A2");
+    store.delay_next(300);
+    call_and_hang_up(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site), 50).await;
+    settle().await;
+    assert!(store.site().unwrap().is_some(), "the site was stored");
+    assert!(
+        s.state.site().anchor("A2").is_none(),
+        "the stored site is not served"
+    );
+    assert_eq!(
+        s.state.tokens.lookup(&a2),
+        None,
+        "the dropped anchor's token works"
+    );
+    // A device registration and a forget.
+    let (d, dt) = device(&s.app).await;
+    store.delay_next(300);
+    call_and_hang_up(&s.app, "POST", "/api/v1/devices", None, None, 50).await;
+    settle().await;
+    let registry = s.state.devices.read().unwrap().len();
+    assert_eq!(
+        store.devices().unwrap().len(),
+        registry,
+        "a stored device is unknown"
+    );
+    let mut feed = s.state.feed.subscribe();
+    store.delay_next(300);
+    let url = format!("/api/v1/devices/{d}");
+    call_and_hang_up(&s.app, "DELETE", &url, Some(&dt), None, 50).await;
+    settle().await;
+    assert!(
+        store.devices().unwrap().iter().all(|r| r.id != d),
+        "forgotten in the database"
+    );
+    assert_eq!(
+        s.state.tokens.lookup(&dt),
+        None,
+        "the forgotten device's token works"
+    );
+    assert!(s.state.forgotten.contains(&d));
+    let removed = feed.try_recv().expect("the stream was not told");
+    assert!(removed.contains("\"removed\":true"), "{removed}");
+}

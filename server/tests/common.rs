@@ -10,7 +10,10 @@ use serde_json::Value;
 use tofu::serve::app::{app, AppState, Shared};
 use tofu::serve::clock::{Clock, ManualClock, SystemClock};
 use tofu::serve::config::Config;
-use tofu::serve::store::SqliteStore;
+use tofu::serve::store::{
+    AnchorRow, DeviceRow, EchoRow, SqliteStore, Store, StoreError, Track, WriteOp,
+};
+use tokio::sync::oneshot;
 use tower::ServiceExt;
 
 pub const ADMIN: &str = "test-admin-token";
@@ -43,6 +46,92 @@ pub fn server_on(cfg: Config, real_clock: bool, db: &str) -> TestServer {
         state,
         clock: manual,
     }
+}
+
+/// A SQLite store whose write acknowledgements come late: each write commits at once (in
+/// queue order, as the real one does), and its acknowledgement is held back by the next
+/// delay queued with [`SlowStore::delay_next`] (none: at once). It stands for a busy writer
+/// thread, so tests can drop or interleave requests while their writes are in flight.
+pub struct SlowStore {
+    inner: SqliteStore,
+    delays_ms: std::sync::Mutex<std::collections::VecDeque<u64>>,
+}
+
+impl SlowStore {
+    /// The next write's acknowledgement comes `ms` after its commit.
+    pub fn delay_next(&self, ms: u64) {
+        self.delays_ms.lock().unwrap().push_back(ms);
+    }
+}
+
+impl Store for SlowStore {
+    fn write(&self, op: WriteOp) -> oneshot::Receiver<Result<(), StoreError>> {
+        let committed = self.inner.write(op);
+        let Some(ms) = self.delays_ms.lock().unwrap().pop_front() else {
+            return committed;
+        };
+        let (tx, rx) = oneshot::channel();
+        std::thread::spawn(move || {
+            let r = committed
+                .blocking_recv()
+                .unwrap_or_else(|e| Err(e.to_string()));
+            std::thread::sleep(std::time::Duration::from_millis(ms));
+            let _ = tx.send(r);
+        });
+        rx
+    }
+    fn devices(&self) -> Result<Vec<DeviceRow>, StoreError> {
+        self.inner.devices()
+    }
+    fn anchors(&self) -> Result<Vec<AnchorRow>, StoreError> {
+        self.inner.anchors()
+    }
+    fn track(&self, device: &str, since_t: f64, limit: usize) -> Result<Track, StoreError> {
+        self.inner.track(device, since_t, limit)
+    }
+    fn echoes(&self, anchor: Option<&str>) -> Result<Vec<EchoRow>, StoreError> {
+        self.inner.echoes(anchor)
+    }
+    fn max_cycle(&self) -> Result<u64, StoreError> {
+        self.inner.max_cycle()
+    }
+    fn site(&self) -> Result<Option<(String, f64)>, StoreError> {
+        self.inner.site()
+    }
+}
+
+/// A server (manual clock) on an in-memory [`SlowStore`].
+pub fn server_slow(cfg: Config) -> (TestServer, Arc<SlowStore>) {
+    let store = Arc::new(SlowStore {
+        inner: SqliteStore::open(":memory:").unwrap(),
+        delays_ms: Default::default(),
+    });
+    let clock = Arc::new(ManualClock::new(T0));
+    let state = AppState::with_store(cfg, store.clone(), clock.clone()).unwrap();
+    let s = TestServer {
+        app: app(state.clone()),
+        state,
+        clock: Some(clock),
+    };
+    (s, store)
+}
+
+/// Sends a request and drops it after `ms` (a client hanging up mid-request); panics if it
+/// was answered by then.
+pub async fn call_and_hang_up(
+    app: &Router,
+    method: &str,
+    uri: &str,
+    token: Option<&str>,
+    body: Option<Value>,
+    ms: u64,
+) {
+    let r = tokio::time::timeout(
+        std::time::Duration::from_millis(ms),
+        call(app, method, uri, token, body),
+    )
+    .await;
+    assert!(r.is_err(), "answered before the hang-up");
 }
 
 pub fn server(demo: bool) -> TestServer {

@@ -9,7 +9,7 @@ use axum::response::IntoResponse;
 use axum::Json;
 use serde_json::{json, Value};
 
-use super::{authenticate, opt_num, ApiError, ApiResult, JsonBody};
+use super::{authenticate, opt_num, uncancelled, ApiError, ApiResult, JsonBody};
 use crate::serve::app::{set_anchor, Shared};
 use crate::serve::auth::{hash_token, new_token, Principal};
 use crate::serve::store::{AnchorRow, WriteOp};
@@ -87,26 +87,31 @@ pub async fn register(
         xyz,
         created_t: s.clock.now(),
     };
-    s.store
-        .write(WriteOp::Anchor(row.clone()))
-        .await
-        .map_err(ApiError::store)?
-        .map_err(ApiError::store)?;
-    if let Some((x, y, z)) = xyz {
-        set_anchor(
-            &mut s.site.write().unwrap_or_else(|e| e.into_inner()),
-            &id,
-            x,
-            y,
-            z,
-        );
-    }
-    s.tokens
-        .insert(row.token_hash, Principal::Anchor(id.clone()));
-    s.anchors
-        .write()
-        .unwrap_or_else(|e| e.into_inner())
-        .insert(id.clone());
+    let id2 = id.clone();
+    uncancelled(async move {
+        s.store
+            .write(WriteOp::Anchor(row.clone()))
+            .await
+            .map_err(ApiError::store)?
+            .map_err(ApiError::store)?;
+        if let Some((x, y, z)) = xyz {
+            set_anchor(
+                &mut s.site.write().unwrap_or_else(|e| e.into_inner()),
+                &id2,
+                x,
+                y,
+                z,
+            );
+        }
+        s.tokens
+            .insert(row.token_hash, Principal::Anchor(id2.clone()));
+        s.anchors
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(id2);
+        Ok(())
+    })
+    .await?;
     Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
 }
 

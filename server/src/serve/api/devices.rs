@@ -11,7 +11,7 @@ use axum::{Extension, Json};
 use serde_json::{json, Value};
 
 use super::anchors::MAX_COORD_M;
-use super::{authenticate, known_device, ApiError, ApiResult, Item, JsonBody};
+use super::{authenticate, known_device, uncancelled, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
 use crate::serve::auth::{bearer, hash_token, new_id, new_token, Principal};
 use crate::serve::store::{DeviceRow, MotionRow, PositionRow, WriteOp};
@@ -51,30 +51,35 @@ pub async fn register(
             ),
         ));
     }
-    let _slot = if admin {
-        None
-    } else {
-        Some(DeviceSlot::take(&s)?)
-    };
-    let id = new_id("d");
-    let token = new_token("device");
-    let row = DeviceRow {
-        id: id.clone(),
-        token_hash: hash_token(&token),
-        created_t: s.clock.now(),
-    };
-    s.store
-        .write(WriteOp::Device(row.clone()))
-        .await
-        .map_err(ApiError::store)?
-        .map_err(ApiError::store)?;
-    s.tokens
-        .insert(row.token_hash, Principal::Device(id.clone()));
-    s.devices
-        .write()
-        .unwrap_or_else(|e| e.into_inner())
-        .insert(id.clone());
-    Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
+    // The place, the write and the registry's update run as one task that outlives the
+    // request (see `uncancelled`).
+    uncancelled(async move {
+        let _slot = if admin {
+            None
+        } else {
+            Some(DeviceSlot::take(&s)?)
+        };
+        let id = new_id("d");
+        let token = new_token("device");
+        let row = DeviceRow {
+            id: id.clone(),
+            token_hash: hash_token(&token),
+            created_t: s.clock.now(),
+        };
+        s.store
+            .write(WriteOp::Device(row.clone()))
+            .await
+            .map_err(ApiError::store)?
+            .map_err(ApiError::store)?;
+        s.tokens
+            .insert(row.token_hash, Principal::Device(id.clone()));
+        s.devices
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(id.clone());
+        Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
+    })
+    .await
 }
 
 /// Forgets a device (the admin, or the device itself): its token stops working, everything
@@ -90,47 +95,52 @@ pub async fn forget(
     headers: HeaderMap,
 ) -> ApiResult<StatusCode> {
     device_auth(&s, &headers, q.get("token").map(String::as_str), &id)?;
-    // Its place under --max-devices stays taken until the forget ends (it may fail and put
-    // the device back).
-    let _place = DeviceSlot::hold(&s);
-    // Out of the registry first: from here on its requests answer 404 and no upload names it.
-    let removed = s
-        .devices
-        .write()
-        .unwrap_or_else(|e| e.into_inner())
-        .remove(&id);
-    if !removed {
-        return Err(ApiError::not_found(format!("unknown device `{id}`"))); // forgotten meanwhile
-    }
-    let deleted = match s.store.write(WriteOp::ForgetDevice(id.clone())).await {
-        Ok(r) => r,
-        Err(e) => Err(e.to_string()),
-    };
-    if let Err(e) = deleted {
-        s.devices
+    // Everything from here runs as one task that outlives the request (see `uncancelled`):
+    // the registry, the delete and the tokens never disagree.
+    uncancelled(async move {
+        // Its place under --max-devices stays taken until the forget ends (it may fail and put
+        // the device back).
+        let _place = DeviceSlot::hold(&s);
+        // Out of the registry first: from here on its requests answer 404 and no upload names it.
+        let removed = s
+            .devices
             .write()
             .unwrap_or_else(|e| e.into_inner())
-            .insert(id);
-        return Err(ApiError::store(e));
-    }
-    s.tokens.remove(&Principal::Device(id.clone()));
-    s.forgotten.remember(&id);
-    if let Some(demo) = &s.demo {
-        demo.forget(&id);
-    }
-    {
-        // Under the `latest` lock, as in `publish`: nothing of it is remembered or sent after.
-        let mut latest = s.latest.lock().unwrap_or_else(|e| e.into_inner());
-        latest.remove(&id);
-        s.last_fix
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
             .remove(&id);
-        let _ = s
-            .feed
-            .send(json!({"device": id, "removed": true}).to_string());
-    }
-    Ok(StatusCode::NO_CONTENT)
+        if !removed {
+            return Err(ApiError::not_found(format!("unknown device `{id}`"))); // forgotten meanwhile
+        }
+        let deleted = match s.store.write(WriteOp::ForgetDevice(id.clone())).await {
+            Ok(r) => r,
+            Err(e) => Err(e.to_string()),
+        };
+        if let Err(e) = deleted {
+            s.devices
+                .write()
+                .unwrap_or_else(|e| e.into_inner())
+                .insert(id);
+            return Err(ApiError::store(e));
+        }
+        s.tokens.remove(&Principal::Device(id.clone()));
+        s.forgotten.remember(&id);
+        if let Some(demo) = &s.demo {
+            demo.forget(&id);
+        }
+        {
+            // Under the `latest` lock, as in `publish`: nothing of it is remembered or sent after.
+            let mut latest = s.latest.lock().unwrap_or_else(|e| e.into_inner());
+            latest.remove(&id);
+            s.last_fix
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .remove(&id);
+            let _ = s
+                .feed
+                .send(json!({"device": id, "removed": true}).to_string());
+        }
+        Ok(StatusCode::NO_CONTENT)
+    })
+    .await
 }
 
 /// A place under `--max-devices` held by one open registration until it ends (stored and
@@ -329,16 +339,21 @@ pub async fn positions(
     })?;
     let n = rows.len();
     let last = rows.iter().copied().max_by(|a, b| a.t.total_cmp(&b.t));
-    s.store
-        .write(WriteOp::Positions(id.clone(), rows))
-        .await
-        .map_err(ApiError::store)?
-        .map_err(ApiError::store)?;
-    // Forgotten while the write was queued: the writer dropped it, or the forget deleted it.
-    known_device(&s, &id)?;
-    if let Some(p) = last {
-        publish(&s, &id, p, "phone");
-    }
+    // The write and the stream's update as one task that outlives the request.
+    uncancelled(async move {
+        s.store
+            .write(WriteOp::Positions(id.clone(), rows))
+            .await
+            .map_err(ApiError::store)?
+            .map_err(ApiError::store)?;
+        // Forgotten while the write was queued: the writer dropped it, or the forget deleted it.
+        known_device(&s, &id)?;
+        if let Some(p) = last {
+            publish(&s, &id, p, "phone");
+        }
+        Ok(())
+    })
+    .await?;
     Ok(Json(json!({"stored": n})))
 }
 

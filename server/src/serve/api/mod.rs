@@ -121,6 +121,20 @@ impl<S: Send + Sync> FromRequest<S> for JsonBody {
     }
 }
 
+/// Runs `work` to its end even when the request is dropped: hyper drops a handler's future
+/// when its client hangs up, and a handler dropped between its store write (queued, so it
+/// commits anyway) and the change to memory would leave the two disagreeing. A handler that
+/// writes and then applies runs both in here (a spawned task), so either both happen or
+/// neither.
+pub async fn uncancelled<T: Send + 'static>(
+    work: impl std::future::Future<Output = ApiResult<T>> + Send + 'static,
+) -> ApiResult<T> {
+    tokio::spawn(work).await.map_err(|e| {
+        tracing::error!("a request's store-and-apply task failed: {e}");
+        ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal error")
+    })?
+}
+
 /// Resolves the bearer token (header, else `?token=`) and applies the rate limit.
 pub fn authenticate(
     s: &Shared,

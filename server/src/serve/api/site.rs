@@ -8,7 +8,7 @@ use tofu_core::error::CoreError;
 use tofu_core::site::Site;
 
 use super::anchors::valid_id;
-use super::{authenticate, ApiError, ApiResult, JsonBody};
+use super::{authenticate, uncancelled, ApiError, ApiResult, JsonBody};
 use crate::serve::app::Shared;
 use crate::serve::auth::Principal;
 use crate::serve::store::WriteOp;
@@ -50,22 +50,25 @@ pub async fn put_site(
         .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("not a site file: {e}")))?;
     let ids: Vec<String> = site.anchors.iter().map(|a| a.id.clone()).collect();
     // Stored first: a 200 survives a restart.
-    s.store
-        .write(WriteOp::Site {
-            json,
-            t: s.clock.now(),
-            anchors: ids.clone(),
-        })
-        .await
-        .map_err(ApiError::store)?
-        .map_err(ApiError::store)?;
-    *s.site.write().unwrap_or_else(|e| e.into_inner()) = site;
-    // Registered anchors the site no longer has lose their tokens.
-    let mut anchors = s.anchors.write().unwrap_or_else(|e| e.into_inner());
-    for gone in anchors.iter().filter(|a| !ids.contains(a)) {
-        s.tokens.remove(&Principal::Anchor(gone.clone()));
-    }
-    anchors.retain(|a| ids.contains(a));
-    drop(anchors);
-    Ok(Json(serde_json::to_value(s.site()).unwrap_or_default()))
+    uncancelled(async move {
+        s.store
+            .write(WriteOp::Site {
+                json,
+                t: s.clock.now(),
+                anchors: ids.clone(),
+            })
+            .await
+            .map_err(ApiError::store)?
+            .map_err(ApiError::store)?;
+        *s.site.write().unwrap_or_else(|e| e.into_inner()) = site;
+        // Registered anchors the site no longer has lose their tokens.
+        let mut anchors = s.anchors.write().unwrap_or_else(|e| e.into_inner());
+        for gone in anchors.iter().filter(|a| !ids.contains(a)) {
+            s.tokens.remove(&Principal::Anchor(gone.clone()));
+        }
+        anchors.retain(|a| ids.contains(a));
+        drop(anchors);
+        Ok(Json(serde_json::to_value(s.site()).unwrap_or_default()))
+    })
+    .await
 }
