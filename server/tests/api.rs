@@ -1588,3 +1588,69 @@ async fn an_edit_whose_client_hangs_up_is_applied_whole() {
     let removed = feed.try_recv().expect("the stream was not told");
     assert!(removed.contains("\"removed\":true"), "{removed}");
 }
+
+/// Concurrent admin edits of the site commit in one order; memory must change in the same
+/// one (race_anchor.py: after 16 parallel re-keys of an anchor, the token it accepted was
+/// not the one stored, which is the one that works after a restart). A slow acknowledgement
+/// of the first edit lets the second one overtake it in memory unless they take turns.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_site_edits_end_in_memory_as_in_the_database() {
+    use tofu::serve::auth::hash_token;
+    use tofu::serve::store::Store;
+    let (s, store) = server_slow(Config::for_tests(false, ADMIN));
+    let app = s.app.clone();
+    let later = |method: &'static str, uri: &'static str, body: Value| {
+        let app = app.clone();
+        tokio::spawn(async move { call(&app, method, uri, Some(ADMIN), Some(body)).await })
+    };
+    let pause = || tokio::time::sleep(std::time::Duration::from_millis(50));
+    // Two re-keys of one anchor.
+    anchor(&s.app, "A1").await;
+    store.delay_next(300);
+    let first = later("POST", "/api/v1/anchors", json!({"id": "A1"}));
+    pause().await;
+    let second = later("POST", "/api/v1/anchors", json!({"id": "A1"}));
+    let tokens: Vec<String> = [first.await.unwrap(), second.await.unwrap()]
+        .iter()
+        .map(|r| {
+            assert_eq!(r.status, 201, "{}", r.text);
+            r.body["token"].as_str().unwrap().to_string()
+        })
+        .collect();
+    let stored = store.anchors().unwrap().into_iter().find(|a| a.id == "A1");
+    let stored = stored.unwrap().token_hash;
+    let live: Vec<&String> = tokens
+        .iter()
+        .filter(|t| s.state.tokens.lookup(t).is_some())
+        .collect();
+    let in_db: Vec<&String> = tokens.iter().filter(|t| hash_token(t) == stored).collect();
+    assert_eq!(live, in_db, "the token accepted is not the one stored");
+    // A new anchor, then a site without it.
+    let mut site = serde_json::to_value(s.state.site()).unwrap();
+    site["anchors"]
+        .as_array_mut()
+        .unwrap()
+        .retain(|a| a["id"] != "A9");
+    store.delay_next(300);
+    let add = later(
+        "POST",
+        "/api/v1/anchors",
+        json!({"id": "A9", "x": 1.0, "y": 2.0}),
+    );
+    pause().await;
+    let put = later("PUT", "/api/v1/site", site);
+    let (add, put) = (add.await.unwrap(), put.await.unwrap());
+    assert_eq!(
+        (add.status.as_u16(), put.status.as_u16()),
+        (201, 200),
+        "{}",
+        add.text
+    );
+    let a9 = add.body["token"].as_str().unwrap();
+    assert!(
+        store.anchors().unwrap().iter().all(|a| a.id != "A9"),
+        "the put dropped A9"
+    );
+    assert!(s.state.site().anchor("A9").is_none(), "A9 is served");
+    assert_eq!(s.state.tokens.lookup(a9), None, "A9's token works");
+}

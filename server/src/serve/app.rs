@@ -69,6 +69,10 @@ pub struct AppState {
     pub feed: broadcast::Sender<String>,
     /// Set once the server is shutting down: open streams end.
     pub stop: watch::Sender<bool>,
+    /// Admin edits of the site and its anchors (`POST /api/v1/anchors`, `PUT /api/v1/site`)
+    /// take turns: each holds it from before its write is queued until its change is in
+    /// memory, so memory changes in the order the writes commit and ends as the database.
+    pub site_edits: tokio::sync::Mutex<()>,
 }
 
 /// A shared state handle.
@@ -138,6 +142,7 @@ impl AppState {
             latest: Mutex::new(HashMap::new()),
             feed,
             stop: watch::channel(false).0,
+            site_edits: tokio::sync::Mutex::new(()),
             config,
         }))
     }

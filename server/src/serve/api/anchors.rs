@@ -56,39 +56,44 @@ pub async fn register(
     let x = opt_num(&v, "x", &f("x"))?;
     let y = opt_num(&v, "y", &f("y"))?;
     let z = opt_num(&v, "z", &f("z"))?;
-    let known = s.site().anchor(&id).map(|a| (a.x, a.y, a.z));
-    let xyz = match (x, y, known) {
-        (Some(x), Some(y), _) => Some((x, y, z.or(known.map(|k| k.2)).unwrap_or(0.0))),
-        // Re-key only, or a new height for a site anchor.
-        (None, None, Some((kx, ky, _))) => z.map(|z| (kx, ky, z)),
-        (None, None, None) => {
-            return Err(ApiError::field(
-                "x",
-                format!("anchor `{id}` is not in the site: give its x and y"),
-            ))
-        }
-        (None, _, _) => return Err(ApiError::field("x", "missing `x` (give both x and y)")),
-        (_, None, _) => return Err(ApiError::field("y", "missing `y` (give both x and y)")),
-    };
-    if let Some((x, y, z)) = xyz {
-        for (name, c) in [("x", x), ("y", y), ("z", z)] {
-            if c.abs() > MAX_COORD_M {
+    // The site read, the write and the change in memory take their turn among the site's
+    // edits: memory then changes in commit order (and the position is checked against the
+    // site that the write follows).
+    let id2 = id.clone();
+    let token = uncancelled(async move {
+        let id = id2;
+        let _turn = s.site_edits.lock().await;
+        let known = s.site().anchor(&id).map(|a| (a.x, a.y, a.z));
+        let xyz = match (x, y, known) {
+            (Some(x), Some(y), _) => Some((x, y, z.or(known.map(|k| k.2)).unwrap_or(0.0))),
+            // Re-key only, or a new height for a site anchor.
+            (None, None, Some((kx, ky, _))) => z.map(|z| (kx, ky, z)),
+            (None, None, None) => {
                 return Err(ApiError::field(
-                    name,
-                    "coordinate beyond 100 km of the site origin",
-                ));
+                    "x",
+                    format!("anchor `{id}` is not in the site: give its x and y"),
+                ))
+            }
+            (None, _, _) => return Err(ApiError::field("x", "missing `x` (give both x and y)")),
+            (_, None, _) => return Err(ApiError::field("y", "missing `y` (give both x and y)")),
+        };
+        if let Some((x, y, z)) = xyz {
+            for (name, c) in [("x", x), ("y", y), ("z", z)] {
+                if c.abs() > MAX_COORD_M {
+                    return Err(ApiError::field(
+                        name,
+                        "coordinate beyond 100 km of the site origin",
+                    ));
+                }
             }
         }
-    }
-    let token = new_token("anchor");
-    let row = AnchorRow {
-        id: id.clone(),
-        token_hash: hash_token(&token),
-        xyz,
-        created_t: s.clock.now(),
-    };
-    let id2 = id.clone();
-    uncancelled(async move {
+        let token = new_token("anchor");
+        let row = AnchorRow {
+            id: id.clone(),
+            token_hash: hash_token(&token),
+            xyz,
+            created_t: s.clock.now(),
+        };
         s.store
             .write(WriteOp::Anchor(row.clone()))
             .await
@@ -97,19 +102,19 @@ pub async fn register(
         if let Some((x, y, z)) = xyz {
             set_anchor(
                 &mut s.site.write().unwrap_or_else(|e| e.into_inner()),
-                &id2,
+                &id,
                 x,
                 y,
                 z,
             );
         }
         s.tokens
-            .insert(row.token_hash, Principal::Anchor(id2.clone()));
+            .insert(row.token_hash, Principal::Anchor(id.clone()));
         s.anchors
             .write()
             .unwrap_or_else(|e| e.into_inner())
-            .insert(id2);
-        Ok(())
+            .insert(id);
+        Ok(token)
     })
     .await?;
     Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))

@@ -50,7 +50,10 @@ pub async fn put_site(
         .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("not a site file: {e}")))?;
     let ids: Vec<String> = site.anchors.iter().map(|a| a.id.clone()).collect();
     // Stored first: a 200 survives a restart.
+    // In turn with the site's other edits (`AppState::site_edits`): memory changes in
+    // commit order.
     uncancelled(async move {
+        let _turn = s.site_edits.lock().await;
         s.store
             .write(WriteOp::Site {
                 json,
