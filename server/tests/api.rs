@@ -1654,3 +1654,29 @@ async fn concurrent_site_edits_end_in_memory_as_in_the_database() {
     assert!(s.state.site().anchor("A9").is_none(), "A9 is served");
     assert_eq!(s.state.tokens.lookup(a9), None, "A9's token works");
 }
+
+/// An anchor's height is bounded as the site format bounds it (`MAX_ANCHOR_HEIGHT_M`), so
+/// the site that POST /api/v1/anchors leaves is one PUT /api/v1/site and `tofu replay` take
+/// back; x and y stay within `MAX_SITE_COORD_M`.
+#[tokio::test]
+async fn an_anchor_height_beyond_the_site_format_is_refused() {
+    use tofu_core::site::{MAX_ANCHOR_HEIGHT_M, MAX_SITE_COORD_M};
+    let s = server(false);
+    let post = |body: Value| call(&s.app, "POST", "/api/v1/anchors", Some(ADMIN), Some(body));
+    let too_high = 2.0 * MAX_ANCHOR_HEIGHT_M;
+    post(json!({"id": "A1", "z": too_high}))
+        .await
+        .assert_error(400, Some("z"), None);
+    post(json!({"id": "N1", "x": 1.0, "y": 2.0, "z": -too_high}))
+        .await
+        .assert_error(400, Some("z"), None);
+    post(json!({"id": "N2", "x": 2.0 * MAX_SITE_COORD_M, "y": 0.0}))
+        .await
+        .assert_error(400, Some("x"), None);
+    assert!(s.state.site().anchor("N1").is_none());
+    let r = post(json!({"id": "A1", "z": MAX_ANCHOR_HEIGHT_M})).await;
+    assert_eq!(r.status, 201, "{}", r.text);
+    let site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
+    assert_eq!(r.status, 200, "the served site is refused: {}", r.text);
+}

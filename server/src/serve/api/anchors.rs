@@ -8,6 +8,7 @@ use axum::http::{HeaderMap, StatusCode};
 use axum::response::IntoResponse;
 use axum::Json;
 use serde_json::{json, Value};
+use tofu_core::error::CoreError;
 
 use super::{authenticate, opt_num, uncancelled, ApiError, ApiResult, JsonBody};
 use crate::serve::app::{set_anchor, Shared};
@@ -78,14 +79,19 @@ pub async fn register(
             (_, None, _) => return Err(ApiError::field("y", "missing `y` (give both x and y)")),
         };
         if let Some((x, y, z)) = xyz {
-            for (name, c) in [("x", x), ("y", y), ("z", z)] {
-                if c.abs() > MAX_COORD_M {
-                    return Err(ApiError::field(
-                        name,
-                        "coordinate beyond 100 km of the site origin",
-                    ));
+            // The site's own check of the changed anchor (x, y within MAX_SITE_COORD_M, z within
+            // MAX_ANCHOR_HEIGHT_M): what is accepted here, GET /api/v1/site serves, and PUT
+            // /api/v1/site and `tofu replay` must take back.
+            let mut alone = s.site();
+            alone.anchors.retain(|a| a.id == id);
+            set_anchor(&mut alone, &id, x, y, z);
+            alone.validate().map_err(|e| match e {
+                CoreError::SiteField { field, message } => {
+                    let name = field.strip_prefix("anchors[0].").unwrap_or(&field);
+                    ApiError::field(name, message)
                 }
-            }
+                other => ApiError::new(StatusCode::BAD_REQUEST, other.to_string()),
+            })?;
         }
         let token = new_token("anchor");
         let row = AnchorRow {
