@@ -1680,3 +1680,26 @@ async fn an_anchor_height_beyond_the_site_format_is_refused() {
     let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
     assert_eq!(r.status, 200, "the served site is refused: {}", r.text);
 }
+
+/// A long-poll ends as soon as the server is stopping (`AppState::stop`, set on SIGTERM),
+/// with the usual empty answer, instead of holding the graceful shutdown until it cuts the
+/// connection.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_long_poll_ends_when_the_server_stops() {
+    let s = server_with(Config::for_tests(false, ADMIN), true);
+    let tok = anchor(&s.app, "A1").await;
+    let app = s.app.clone();
+    let poll = tokio::spawn(async move {
+        let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=60";
+        call(&app, "GET", url, Some(&tok), None).await
+    });
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    assert!(!poll.is_finished());
+    let _ = s.state.stop.send(true);
+    let r = tokio::time::timeout(std::time::Duration::from_secs(2), poll)
+        .await
+        .expect("the long-poll outlived the shutdown")
+        .unwrap();
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.body, json!({"requests": []}));
+}

@@ -159,13 +159,21 @@ pub async fn ranging_requests(
         None => 20.0,
     };
     let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(timeout_s);
+    // A stopping server ends the poll at once with the usual answer, as the streams end on
+    // `stopping()`: a graceful shutdown then need not wait out the poll and cut it.
+    let stopping = s.stopping();
+    tokio::pin!(stopping);
     loop {
         let (reqs, notify) = s.cycles.poll(&id, s.clock.now());
         if !reqs.is_empty() {
             return Ok(Json(json!({"requests": reqs})));
         }
         let notified = notify.notified();
-        if tokio::time::timeout_at(deadline, notified).await.is_err() {
+        let woken = tokio::select! {
+            r = tokio::time::timeout_at(deadline, notified) => r.is_ok(),
+            () = &mut stopping => false,
+        };
+        if !woken {
             let (reqs, _) = s.cycles.poll(&id, s.clock.now());
             return Ok(Json(json!({"requests": reqs})));
         }
