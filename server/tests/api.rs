@@ -1703,3 +1703,39 @@ async fn a_long_poll_ends_when_the_server_stops() {
     assert_eq!(r.status, 200, "{}", r.text);
     assert_eq!(r.body, json!({"requests": []}));
 }
+
+/// A phone report stamped in the future (accepted up to `T_FUTURE_S` ahead, as clock skew)
+/// must not hide the device's later reports and server fixes from the admin stream
+/// (clockjump.py: for up to 5 minutes nothing more of the device was sent).
+#[tokio::test]
+async fn a_future_dated_report_does_not_hold_back_later_positions() {
+    use tofu::serve::api::devices::publish;
+    use tofu::serve::store::PositionRow;
+    let s = server(false);
+    let (d, dt) = device(&s.app).await;
+    let mut feed = s.state.feed.subscribe();
+    let url = format!("/api/v1/devices/{d}/positions");
+    let report =
+        |t: f64| json!({"positions": [{"t": t, "x": 1.0, "y": 2.0, "cov_xx": 0.5, "cov_yy": 0.5}]});
+    let post = |t: f64| call(&s.app, "POST", &url, Some(&dt), Some(report(t)));
+    assert_eq!(post(T0 + 299.0).await.status, 200);
+    assert!(feed.try_recv().is_ok());
+    s.clock.as_ref().unwrap().advance_to(T0 + 2.0);
+    // A server fix measured after that report arrived.
+    let fix = PositionRow {
+        t: T0 + 1.5,
+        x: 3.0,
+        y: 4.0,
+        cov_xx: 0.2,
+        cov_xy: 0.0,
+        cov_yy: 0.2,
+    };
+    assert!(publish(&s.state, &d, fix, "fix"));
+    let sent = feed.try_recv().expect("the fix was not sent");
+    assert!(sent.contains("\"source\":\"fix\""), "{sent}");
+    assert_eq!(post(T0 + 2.0).await.status, 200);
+    assert!(feed.try_recv().is_ok(), "a later report was not sent");
+    // An older report uploaded late is still stored, not shown.
+    assert_eq!(post(T0 + 1.0).await.status, 200);
+    assert!(feed.try_recv().is_err());
+}

@@ -358,7 +358,10 @@ pub async fn positions(
 }
 
 /// Sends a position to the admin stream and remembers it as the device's latest, unless
-/// the device already has a later one (an old batch uploaded late is stored, not shown); a
+/// the device already has a later one (an old batch uploaded late is stored, not shown).
+/// "Later" compares the position's time with the latest's, the latter taken as no later
+/// than the server's clock when it arrived: a report stamped in the future cannot hold
+/// back what comes after it. A
 /// server fix (`source` "fix") also becomes the solver's next initial guess. False, and
 /// nothing remembered or sent, when the device was forgotten meanwhile.
 ///
@@ -382,7 +385,11 @@ pub fn publish(s: &Shared, device: &str, p: PositionRow, source: &str) -> bool {
     if latest.get(device).is_some_and(|(t, _)| *t > p.t) {
         return true;
     }
-    latest.insert(device.to_string(), (p.t, msg.clone()));
+    // Remembered at most as of the server's now: a report stamped ahead of its clock (up to
+    // T_FUTURE_S is accepted as skew) counts as stamped on arrival. Kept as stamped, it would
+    // hide every later report and server fix of the device for minutes.
+    let t_kept = p.t.min(s.clock.now());
+    latest.insert(device.to_string(), (t_kept, msg.clone()));
     let _ = s.feed.send(msg);
     true
 }
