@@ -1739,3 +1739,75 @@ async fn a_future_dated_report_does_not_hold_back_later_positions() {
     assert_eq!(post(T0 + 1.0).await.status, 200);
     assert!(feed.try_recv().is_err());
 }
+
+/// An echo repeated in a batch, or sent again into the same open ranging cycle (a batch
+/// retried after a lost answer), is one measurement: stored once, used once, and counted in
+/// the answer's `duplicates` (dup_batch.py: one echo per anchor sent 3× made a fix whose
+/// std sat at the floor).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn repeated_echoes_are_stored_and_used_once() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cycle_s = 2.0;
+    let s = server_with(cfg, true);
+    let (d, dt) = device(&s.app).await;
+    let (other, _) = device(&s.app).await;
+    let upload = |tok: String, m: Vec<Value>| {
+        let app = s.app.clone();
+        async move {
+            let body = json!({"anchor": "A1", "measurements": m});
+            let r = call(&app, "POST", "/api/v1/measurements", Some(&tok), Some(body)).await;
+            assert_eq!(r.status, 200, "{}", r.text);
+            r.body
+        }
+    };
+    // Out of any cycle.
+    let a1 = anchor(&s.app, "A1").await;
+    let now = s.state.clock.now();
+    let e = echo(&other, now, 11.0, 19047.0);
+    let r = upload(
+        a1.clone(),
+        vec![e.clone(), e.clone(), echo(&other, now, 11.0, 19048.0)],
+    )
+    .await;
+    assert_eq!(r, json!({"stored": 2, "joined": 0, "duplicates": 1}));
+    // Into an open cycle; A2 polls too but never answers, so the cycle stays open.
+    let a2 = anchor(&s.app, "A2").await;
+    for (id, tok) in [("A1", &a1), ("A2", &a2)] {
+        let url = format!("/api/v1/anchors/{id}/ranging-requests?timeout_s=0");
+        assert_eq!(call(&s.app, "GET", &url, Some(tok), None).await.status, 200);
+    }
+    let app = s.app.clone();
+    let fix = tokio::spawn(async move {
+        let url = format!("/api/v1/devices/{d}/fixes");
+        call(&app, "POST", &url, Some(&dt), None).await
+    });
+    let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=5";
+    let r = call(&s.app, "GET", url, Some(&a1), None).await;
+    let t0 = r.body["requests"][0]["t_start"].as_f64().expect(&r.text);
+    let d = r.body["requests"][0]["device"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let e = echo(&d, t0 + 0.01, 11.0, 19047.0);
+    let r = upload(a1.clone(), vec![e.clone(), e.clone(), e.clone()]).await;
+    assert_eq!(r, json!({"stored": 1, "joined": 1, "duplicates": 2}));
+    let r = upload(a1.clone(), vec![e.clone()]).await;
+    assert_eq!(
+        r,
+        json!({"stored": 0, "joined": 0, "duplicates": 1}),
+        "the retry"
+    );
+    let f = fix.await.unwrap();
+    assert_eq!(f.status, 503, "{}", f.text);
+    let rows = s.state.store.echoes(None).unwrap();
+    assert_eq!(rows.iter().filter(|r| r.device == d).count(), 1);
+    let r = call(
+        &s.app,
+        "GET",
+        &format!("/api/v1/devices/{d}/track"),
+        Some(ADMIN),
+        None,
+    )
+    .await;
+    assert_eq!(r.body["fixes"][0]["echoes"], 1, "{}", r.text);
+}

@@ -101,6 +101,19 @@ pub struct Upload {
     cycles: HashSet<(String, u64)>,
 }
 
+/// What became of one uploaded echo ([`Cycles::add_uploaded`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Joined {
+    /// It joined the open cycle of this id.
+    Cycle(u64),
+    /// No cycle of its device is open, or the echo is stamped more than [`JOIN_SLACK_S`]
+    /// outside the cycle's span.
+    No,
+    /// The open cycle already holds the same echo (anchor, time, rate and cycles alike),
+    /// stored or pending: a batch sent again, not a new measurement. It is skipped.
+    Duplicate,
+}
+
 /// A cycle for this device is already open.
 #[derive(Debug)]
 pub struct AlreadyOpen;
@@ -181,12 +194,12 @@ impl Cycles {
     }
 
     /// Adds uploaded echoes to the open cycles of their devices, as pending; returns the
-    /// upload (its id and the cycles it joined) and the cycle id each echo joined (None: no
-    /// cycle open for its device, or the echo is stamped more than [`JOIN_SLACK_S`] outside
-    /// the cycle's span). Once the echoes are stored, [`Cycles::confirm`] hands them to the
-    /// fix and counts the anchor as answered; if they could not be, [`Cycles::withdraw`]
-    /// drops them. An upload that is neither (its request went away) is never used.
-    pub fn add_uploaded(&self, echoes: &[(String, f64, TofEcho)]) -> (Upload, Vec<Option<u64>>) {
+    /// upload (its id and the cycles it joined) and what became of each echo ([`Joined`]:
+    /// the cycle it joined, none, or a duplicate of one the cycle already holds, which is
+    /// not added). Once the echoes are stored, [`Cycles::confirm`] hands them to the fix and
+    /// counts the anchor as answered; if they could not be, [`Cycles::withdraw`] drops them.
+    /// An upload that is neither (its request went away) is never used.
+    pub fn add_uploaded(&self, echoes: &[(String, f64, TofEcho)]) -> (Upload, Vec<Joined>) {
         let id = 1 + self
             .next_upload
             .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -196,11 +209,16 @@ impl Cycles {
             .iter()
             .map(|(dev, t, e)| match open.get_mut(dev) {
                 Some(c) if (c.t_start - JOIN_SLACK_S..=c.t_end + JOIN_SLACK_S).contains(t) => {
+                    let held = c.echoes.iter().any(|(t0, e0)| t0 == t && e0 == e)
+                        || c.pending.iter().any(|(_, t0, e0)| t0 == t && e0 == e);
+                    if held {
+                        return Joined::Duplicate;
+                    }
                     c.pending.push((id, *t, e.clone()));
                     cycles.insert((dev.clone(), c.id));
-                    Some(c.id)
+                    Joined::Cycle(c.id)
                 }
-                _ => None,
+                _ => Joined::No,
             })
             .collect();
         (Upload { id, cycles }, joined)
@@ -294,7 +312,7 @@ mod tests {
         };
         let up = [("d".into(), 100.7, e.clone()), ("x".into(), 1.0, e)];
         let (u, j) = c.add_uploaded(&up);
-        assert_eq!(j, vec![Some(1), None]);
+        assert_eq!(j, vec![Joined::Cycle(1), Joined::No]);
         c.confirm("A1", &u);
         // Echoes stamped outside the cycle's span (another cycle's, or a wrong clock) do
         // not join it, and do not count as an answer.
@@ -304,7 +322,7 @@ mod tests {
             ("d".into(), 101.3 + JOIN_SLACK_S + 0.01, e2),
         ];
         let (u, stale) = c.add_uploaded(&up);
-        assert_eq!(stale, vec![None, None, None]);
+        assert_eq!(stale, vec![Joined::No, Joined::No, Joined::No]);
         c.confirm("A2", &u);
         let cy = c.close("d").unwrap();
         assert_eq!(cy.answered.len(), 1);
@@ -325,17 +343,17 @@ mod tests {
         };
         let kept = [("d".to_string(), 100.6, echo("A2", 19050.0))];
         let (u_kept, j) = c.add_uploaded(&kept);
-        assert_eq!(j, vec![Some(id)]);
+        assert_eq!(j, vec![Joined::Cycle(id)]);
         c.confirm("A2", &u_kept);
         // Two uploads of A1 in flight at once: one refused, one still being written when
         // the cycle closes. Neither reaches the fix, nor answers for A1.
         let failed = [
             ("d".to_string(), 100.7, echo("A1", 19050.0)),
-            ("d".to_string(), 100.7, echo("A1", 19050.0)),
+            ("d".to_string(), 100.71, echo("A1", 19050.0)),
         ];
         let (u_failed, joined) = c.add_uploaded(&failed);
-        assert_eq!(joined, vec![Some(id), Some(id)]);
-        let in_flight = [("d".to_string(), 100.7, echo("A1", 19050.0))];
+        assert_eq!(joined, vec![Joined::Cycle(id), Joined::Cycle(id)]);
+        let in_flight = [("d".to_string(), 100.72, echo("A1", 19050.0))];
         let (u_flight, _) = c.add_uploaded(&in_flight);
         c.withdraw(&u_failed);
         let cy = c.close("d").unwrap();
@@ -348,5 +366,39 @@ mod tests {
         c.confirm("A1", &u_flight);
         let cy = c.close("d").unwrap();
         assert_eq!((cy.id, cy.echoes.len(), cy.answered.len()), (id2, 0, 0));
+    }
+
+    /// An echo the open cycle already holds (stored or pending) is a repeat: a retried batch
+    /// adds nothing and does not answer again; once withdrawn it may come again.
+    #[test]
+    fn an_echo_the_cycle_holds_is_a_duplicate() {
+        let c = Cycles::new(0);
+        c.poll("A1", 100.0);
+        let (id, ..) = c.open("d", 100.5, 0.8).unwrap();
+        let e = TofEcho {
+            anchor: "A1".into(),
+            rate_mbps: 11.0,
+            cycles: 19050.0,
+        };
+        let one = [("d".to_string(), 100.6, e.clone())];
+        let (u1, j) = c.add_uploaded(&one);
+        assert_eq!(j, vec![Joined::Cycle(id)]);
+        let (_, j) = c.add_uploaded(&one);
+        assert_eq!(j, vec![Joined::Duplicate], "pending");
+        c.withdraw(&u1);
+        let (u2, j) = c.add_uploaded(&one);
+        assert_eq!(j, vec![Joined::Cycle(id)], "withdrawn, so new");
+        c.confirm("A1", &u2);
+        let other = [(
+            "d".to_string(),
+            100.6,
+            TofEcho {
+                cycles: 19051.0,
+                ..e
+            },
+        )];
+        let (_, j) = c.add_uploaded(&[one[0].clone(), other[0].clone()]);
+        assert_eq!(j, vec![Joined::Duplicate, Joined::Cycle(id)], "stored");
+        assert_eq!(c.close("d").unwrap().echoes.len(), 1);
     }
 }

@@ -1,6 +1,8 @@
 //! `POST /api/v1/measurements`: anchors upload raw ToF echoes in batches, validated field by
 //! field and stored in one transaction (all or nothing).
 
+use std::collections::HashSet;
+
 use axum::extract::State;
 use axum::http::HeaderMap;
 use axum::response::IntoResponse;
@@ -10,6 +12,7 @@ use tofu_core::trace::TofEcho;
 
 use super::{authenticate, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
+use crate::serve::ranging::Joined;
 use crate::serve::store::{EchoRow, WriteOp};
 
 /// Largest batch.
@@ -26,7 +29,10 @@ pub const CYCLES_ABOVE_REF0: f64 = 6_000.0;
 /// `200 {"stored": n, "joined": k}` (k of them joined an open ranging cycle of their
 /// device); any bad element → 4xx `{error, field, index}` and nothing stored. Echoes for a
 /// device forgotten since its ranging request (`DELETE /api/v1/devices/{id}`) are not
-/// stored and not an error: the answer then also has `"forgotten": m`, their number.
+/// stored and not an error: the answer then also has `"forgotten": m`, their number. An
+/// echo repeated exactly (same device, t, rate and cycles) in the batch, or one its device's
+/// open ranging cycle already holds (a retried batch), is stored and used once: the answer
+/// then has `"duplicates": r`, the repeats skipped.
 #[utoipa::path(post, path = "/api/v1/measurements", responses((status = 200, description = "{\"stored\": n, \"joined\": k}"), (status = 400), (status = 401), (status = 403), (status = 413)))]
 pub async fn upload(
     State(s): State<Shared>,
@@ -68,10 +74,14 @@ pub async fn upload(
     let now = s.clock.now();
     // The registry stays read-locked until the write is queued: a device forgotten after
     // this check has its ForgetDevice queued after these echoes, so it deletes them too.
-    let (upload, n, n_joined, n_forgotten, pending) = {
+    let (upload, n, n_joined, n_forgotten, n_duplicates, pending) = {
         let devices = s.devices.read().unwrap_or_else(|e| e.into_inner());
         let mut rows = Vec::with_capacity(list.len());
         let mut n_forgotten = 0;
+        // An echo is its anchor's measurement of (device, t, rate, cycles): the same one twice
+        // in a batch is a repeat, not a second measurement (the anchor is the batch's).
+        let mut seen = HashSet::with_capacity(list.len());
+        let mut n_duplicates = 0;
         for (i, m) in list.iter().enumerate() {
             let it = Item {
                 list: "measurements",
@@ -118,6 +128,15 @@ pub async fn upload(
                     ),
                 ));
             }
+            if !seen.insert((
+                device.clone(),
+                t.to_bits(),
+                rate.to_bits(),
+                cycles.to_bits(),
+            )) {
+                n_duplicates += 1;
+                continue;
+            }
             rows.push(EchoRow {
                 anchor: anchor.clone(),
                 device,
@@ -144,14 +163,28 @@ pub async fn upload(
                 (r.device.clone(), r.t, echo)
             })
             .collect();
+        // One its device's open cycle already holds (a batch sent again after a lost answer)
+        // is a repeat too, and is not stored.
         let (upload, joined) = s.cycles.add_uploaded(&echoes);
-        let n_joined = joined.iter().filter(|c| c.is_some()).count();
-        for (r, c) in rows.iter_mut().zip(joined) {
-            r.cycle = c;
+        let mut n_joined = 0;
+        let mut kept = Vec::with_capacity(rows.len());
+        for (mut r, j) in rows.into_iter().zip(joined) {
+            match j {
+                Joined::Cycle(c) => {
+                    r.cycle = Some(c);
+                    n_joined += 1;
+                }
+                Joined::No => {}
+                Joined::Duplicate => {
+                    n_duplicates += 1;
+                    continue;
+                }
+            }
+            kept.push(r);
         }
-        let n = rows.len();
-        let pending = s.store.write(WriteOp::Echoes(rows));
-        (upload, n, n_joined, n_forgotten, pending)
+        let n = kept.len();
+        let pending = s.store.write(WriteOp::Echoes(kept));
+        (upload, n, n_joined, n_forgotten, n_duplicates, pending)
     };
     let stored = pending
         .await
@@ -168,6 +201,9 @@ pub async fn upload(
     let mut answer = json!({"stored": n, "joined": n_joined});
     if n_forgotten > 0 {
         answer["forgotten"] = json!(n_forgotten);
+    }
+    if n_duplicates > 0 {
+        answer["duplicates"] = json!(n_duplicates);
     }
     Ok(Json(answer))
 }
