@@ -75,6 +75,27 @@ fn parse_args() -> Result<Args> {
     Ok(a)
 }
 
+/// PHY rates of the uploaded echoes, Mb/s (802.11b).
+const RATES_MBPS: [f64; 4] = [1.0, 2.0, 5.5, 11.0];
+/// Range the uploaded echoes stand for, m (a room's width).
+const UPLOAD_DISTANCE_M: f64 = 10.0;
+
+/// Round trip of an echo at each of [`RATES_MBPS`] over `distance_m`, cycles: the rate's
+/// ref0 from the site's calibration (`GET /api/v1/site`; the default calibration's where the
+/// site has none) plus the distance at the site's metres per cycle (eq. 1.4).
+fn echo_base_cycles(site: &serde_json::Value, distance_m: f64) -> [f64; 4] {
+    use tofu_core::site::TofCalibration;
+    let default = TofCalibration::default();
+    let cal: TofCalibration = serde_json::from_value(site["tof"].clone()).unwrap_or_default();
+    RATES_MBPS.map(|rate| {
+        let ref0 = cal
+            .ref0_for(rate)
+            .or_else(|| default.ref0_for(rate))
+            .unwrap_or(f64::NAN);
+        (ref0 + distance_m / cal.metres_per_cycle()).round()
+    })
+}
+
 fn pct(v: &mut [f64], p: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -236,6 +257,9 @@ async fn main() -> Result<()> {
             .await?;
         recorded.push(r.json()["id"].as_str().unwrap_or("").to_string());
     }
+    // Each rate's echoes are sent near its own zero-distance round trip: the server refuses
+    // cycles far from the rate's ref0 as implausible.
+    let base_cycles = Arc::new(echo_base_cycles(&site, UPLOAD_DISTANCE_M));
     let mut anchors = Vec::new();
     for i in 0..a.anchors {
         let id = anchor_ids[i % anchor_ids.len()].clone();
@@ -275,6 +299,7 @@ async fn main() -> Result<()> {
             device_ids.clone(),
         );
         let per_batch = (a.echoes_per_s / 10).max(1);
+        let base_cycles = base_cycles.clone();
         tasks.push(tokio::spawn(async move {
             let mut c = HttpClient::new(addr);
             let mut tick = tokio::time::interval(Duration::from_millis(100));
@@ -286,8 +311,9 @@ async fn main() -> Result<()> {
                     .map(|i| {
                         n += 1;
                         let dev = &device_ids[(n as usize + k) % device_ids.len()];
-                        let rate = [1.0, 2.0, 5.5, 11.0][i % 4];
-                        json!({"device": dev, "t": t - 0.001 * i as f64, "rate_mbps": rate, "cycles": 19050 + (n % 7)})
+                        let rate = RATES_MBPS[i % 4];
+                        let cycles = base_cycles[i % 4] + (n % 7) as f64;
+                        json!({"device": dev, "t": t - 0.001 * i as f64, "rate_mbps": rate, "cycles": cycles})
                     })
                     .collect();
                 let body = json!({"anchor": id, "measurements": m}).to_string();
@@ -401,4 +427,36 @@ async fn main() -> Result<()> {
         bail!("{e} errors");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tofu::serve::api::measurements::{CYCLES_ABOVE_REF0, CYCLES_BELOW_REF0};
+    use tofu_core::site::Site;
+
+    /// Every rate's echoes, jitter included, fall in the window the server accepts for
+    /// that rate, for the default site and for one with its own calibration.
+    #[test]
+    fn every_rate_is_sent_cycles_the_server_accepts() {
+        let mut own = Site::default();
+        for r in own.tof.ref0_cycles.values_mut() {
+            *r += 1500.0;
+        }
+        for site in [Site::default(), own] {
+            let json = serde_json::to_value(&site).unwrap();
+            let base = echo_base_cycles(&json, UPLOAD_DISTANCE_M);
+            for (rate, b) in RATES_MBPS.iter().zip(base) {
+                let ref0 = site.tof.ref0_for(*rate).unwrap();
+                for jitter in 0..7 {
+                    let c = b + f64::from(jitter);
+                    assert!(
+                        (ref0 - CYCLES_BELOW_REF0..=ref0 + CYCLES_ABOVE_REF0).contains(&c),
+                        "{c} cycles at {rate} Mb/s, ref0 {ref0}"
+                    );
+                    assert!(c > ref0, "a positive distance");
+                }
+            }
+        }
+    }
 }
