@@ -1811,3 +1811,32 @@ async fn repeated_echoes_are_stored_and_used_once() {
     .await;
     assert_eq!(r.body["fixes"][0]["echoes"], 1, "{}", r.text);
 }
+
+/// The per-token 429 names its limit and flag and says when to retry; an unknown path under
+/// /api/ answers 404 with the usual error body (not the static files' bodiless 405); a
+/// track's `limit=0` is refused as its message says.
+#[tokio::test]
+async fn rate_limit_unknown_endpoint_and_track_limit_answers() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.rate_limit_per_s = 0.5;
+    let s = server_with(cfg, false);
+    let (d, dt) = device(&s.app).await;
+    let url = format!("/api/v1/devices/{d}/track");
+    call(&s.app, "GET", &format!("{url}?limit=0"), Some(&dt), None)
+        .await
+        .assert_error(400, Some("limit"), None);
+    let r = call(&s.app, "GET", &url, Some(&dt), None).await;
+    r.assert_error(429, None, None);
+    let e = r.body["error"].as_str().unwrap();
+    assert!(e.contains("0.5") && e.contains("--rate-limit"), "{e}");
+    let retry = r.headers.get("retry-after").expect("no Retry-After");
+    assert_eq!(retry.to_str().unwrap(), "2");
+    for method in ["POST", "GET", "DELETE"] {
+        let r = call(&s.app, method, "/api/v1/nonexist", Some(ADMIN), None).await;
+        r.assert_error(404, None, None);
+        assert!(r.body["error"]
+            .as_str()
+            .unwrap()
+            .contains("/api/v1/nonexist"));
+    }
+}

@@ -9,7 +9,7 @@ use std::time::Instant;
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
 use axum::middleware::{self, Next};
 use axum::response::Response;
-use axum::routing::{delete, get, post};
+use axum::routing::{any, delete, get, post};
 use axum::Router;
 use tofu_core::replay::cycles::RangingConfig;
 use tofu_core::site::{Anchor, Site};
@@ -224,7 +224,8 @@ pub fn app(state: Shared) -> Router {
         .route("/api/v1/demo/walk", get(api::demo::walk))
         .route("/healthz", get(api::healthz))
         .route("/metrics", get(api::metrics))
-        .route("/openapi.json", get(super::openapi::openapi_json));
+        .route("/openapi.json", get(super::openapi::openapi_json))
+        .route("/api/{*rest}", any(api::no_such_endpoint));
     let static_files = tower_http::services::ServeDir::new(&state.config.web_dir);
     let mut r = Router::new()
         .merge(api)

@@ -458,7 +458,9 @@ pub async fn track(
     let limit = match q.get("limit") {
         Some(v) => v
             .parse::<usize>()
-            .map_err(|_| ApiError::field("limit", "`limit` must be a positive integer"))?,
+            .ok()
+            .filter(|n| *n > 0)
+            .ok_or_else(|| ApiError::field("limit", "`limit` must be a positive integer"))?,
         None => 10_000,
     };
     // Fix rows are written without waiting (fixes.rs): let every queued write land first.

@@ -30,6 +30,8 @@ pub struct ApiError {
     pub field: Option<String>,
     /// Index of the offending batch element, if any.
     pub index: Option<usize>,
+    /// Seconds after which a retry may succeed (`Retry-After`), for a 429.
+    pub retry_after_s: Option<u64>,
 }
 
 impl ApiError {
@@ -40,6 +42,7 @@ impl ApiError {
             error: error.into(),
             field: None,
             index: None,
+            retry_after_s: None,
         }
     }
     /// 400 naming a field.
@@ -49,6 +52,7 @@ impl ApiError {
             error: error.into(),
             field: Some(field.into()),
             index: None,
+            retry_after_s: None,
         }
     }
     /// 400 naming an element of a batch: field `{list}[{i}].{name}`.
@@ -63,6 +67,7 @@ impl ApiError {
             error: error.into(),
             field: Some(field),
             index: Some(i),
+            retry_after_s: None,
         }
     }
     /// 401.
@@ -88,12 +93,23 @@ impl ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        (
+        let mut resp = (
             self.status,
             Json(json!({"error": self.error, "field": self.field, "index": self.index})),
         )
-            .into_response()
+            .into_response();
+        if let Some(s) = self.retry_after_s {
+            resp.headers_mut()
+                .insert(axum::http::header::RETRY_AFTER, s.into());
+        }
+        resp
     }
+}
+
+/// Any other path under `/api/`: `404` with the usual error body (the static files'
+/// fallback would answer other methods `405` with no body).
+pub async fn no_such_endpoint(method: axum::http::Method, uri: axum::http::Uri) -> ApiError {
+    ApiError::not_found(format!("no API endpoint {method} {}", uri.path()))
 }
 
 /// Result of a handler.
@@ -144,10 +160,18 @@ pub fn authenticate(
     let token = bearer(headers, query_token).ok_or_else(ApiError::unauthorized)?;
     let p = s.tokens.lookup(&token).ok_or_else(ApiError::unauthorized)?;
     if p != Principal::Admin && !s.limiter.allow(&hash_token(&token), s.clock.now()) {
-        return Err(ApiError::new(
+        let rate = s.config.rate_limit_per_s;
+        let mut e = ApiError::new(
             StatusCode::TOO_MANY_REQUESTS,
-            "rate limit exceeded for this token",
-        ));
+            format!(
+                "rate limit exceeded for this token: at most {rate} requests a second after a \
+                 burst of {} (--rate-limit)",
+                2.0 * rate
+            ),
+        );
+        // One request's worth refills in 1/rate s; Retry-After counts whole seconds.
+        e.retry_after_s = Some((1.0 / rate).ceil().max(1.0) as u64);
+        return Err(e);
     }
     Ok(p)
 }
