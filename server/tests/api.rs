@@ -1499,3 +1499,344 @@ async fn a_device_forgotten_during_its_fix_stays_forgotten() {
     assert!(t.fixes.is_empty() && t.echoes_requested == 0);
     assert!(s.state.store.echoes(None).unwrap().is_empty());
 }
+
+/// hyper drops a handler's future when its client hangs up. An edit dropped while its
+/// write is in flight still commits (the write was queued), so what it changes in memory
+/// (tokens, site, registry, admin stream) must follow: the repros cancel_anchor.py and
+/// cancel_forget.py.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_edit_whose_client_hangs_up_is_applied_whole() {
+    use tofu::serve::auth::hash_token;
+    use tofu::serve::store::Store;
+    let (s, store) = server_slow(Config::for_tests(false, ADMIN));
+    let settle = || tokio::time::sleep(std::time::Duration::from_millis(500));
+    // An anchor re-keyed and moved.
+    let old = anchor(&s.app, "A1").await;
+    store.delay_next(300);
+    let body = json!({"id": "A1", "x": 50.0, "y": 50.0, "z": 3.0});
+    call_and_hang_up(
+        &s.app,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(body),
+        50,
+    )
+    .await;
+    settle().await;
+    let row = store.anchors().unwrap().into_iter().find(|a| a.id == "A1");
+    let row = row.unwrap();
+    assert_eq!(row.xyz, Some((50.0, 50.0, 3.0)));
+    assert_ne!(row.token_hash, hash_token(&old), "the re-key was stored");
+    assert_eq!(
+        s.state.tokens.lookup(&old),
+        None,
+        "the old token still works"
+    );
+    let a1 = s.state.site().anchor("A1").map(|a| (a.x, a.y, a.z));
+    assert_eq!(
+        a1,
+        Some((50.0, 50.0, 3.0)),
+        "the move was stored, not applied"
+    );
+    // A site put that drops a registered anchor.
+    let a2 = anchor(&s.app, "A2").await;
+    let mut site = serde_json::to_value(s.state.site()).unwrap();
+    site["anchors"]
+        .as_array_mut()
+        .unwrap()
+        .retain(|a| a["id"] != "A2");
+    store.delay_next(300);
+    call_and_hang_up(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site), 50).await;
+    settle().await;
+    assert!(store.site().unwrap().is_some(), "the site was stored");
+    assert!(
+        s.state.site().anchor("A2").is_none(),
+        "the stored site is not served"
+    );
+    assert_eq!(
+        s.state.tokens.lookup(&a2),
+        None,
+        "the dropped anchor's token works"
+    );
+    // A device registration and a forget.
+    let (d, dt) = device(&s.app).await;
+    store.delay_next(300);
+    call_and_hang_up(&s.app, "POST", "/api/v1/devices", None, None, 50).await;
+    settle().await;
+    let registry = s.state.devices.read().unwrap().len();
+    assert_eq!(
+        store.devices().unwrap().len(),
+        registry,
+        "a stored device is unknown"
+    );
+    let mut feed = s.state.feed.subscribe();
+    store.delay_next(300);
+    let url = format!("/api/v1/devices/{d}");
+    call_and_hang_up(&s.app, "DELETE", &url, Some(&dt), None, 50).await;
+    settle().await;
+    assert!(
+        store.devices().unwrap().iter().all(|r| r.id != d),
+        "forgotten in the database"
+    );
+    assert_eq!(
+        s.state.tokens.lookup(&dt),
+        None,
+        "the forgotten device's token works"
+    );
+    assert!(s.state.forgotten.contains(&d));
+    let removed = feed.try_recv().expect("the stream was not told");
+    assert!(removed.contains("\"removed\":true"), "{removed}");
+}
+
+/// Concurrent admin edits of the site commit in one order; memory must change in the same
+/// one (race_anchor.py: after 16 parallel re-keys of an anchor, the token it accepted was
+/// not the one stored, which is the one that works after a restart). A slow acknowledgement
+/// of the first edit lets the second one overtake it in memory unless they take turns.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn concurrent_site_edits_end_in_memory_as_in_the_database() {
+    use tofu::serve::auth::hash_token;
+    use tofu::serve::store::Store;
+    let (s, store) = server_slow(Config::for_tests(false, ADMIN));
+    let app = s.app.clone();
+    let later = |method: &'static str, uri: &'static str, body: Value| {
+        let app = app.clone();
+        tokio::spawn(async move { call(&app, method, uri, Some(ADMIN), Some(body)).await })
+    };
+    let pause = || tokio::time::sleep(std::time::Duration::from_millis(50));
+    // Two re-keys of one anchor.
+    anchor(&s.app, "A1").await;
+    store.delay_next(300);
+    let first = later("POST", "/api/v1/anchors", json!({"id": "A1"}));
+    pause().await;
+    let second = later("POST", "/api/v1/anchors", json!({"id": "A1"}));
+    let tokens: Vec<String> = [first.await.unwrap(), second.await.unwrap()]
+        .iter()
+        .map(|r| {
+            assert_eq!(r.status, 201, "{}", r.text);
+            r.body["token"].as_str().unwrap().to_string()
+        })
+        .collect();
+    let stored = store.anchors().unwrap().into_iter().find(|a| a.id == "A1");
+    let stored = stored.unwrap().token_hash;
+    let live: Vec<&String> = tokens
+        .iter()
+        .filter(|t| s.state.tokens.lookup(t).is_some())
+        .collect();
+    let in_db: Vec<&String> = tokens.iter().filter(|t| hash_token(t) == stored).collect();
+    assert_eq!(live, in_db, "the token accepted is not the one stored");
+    // A new anchor, then a site without it.
+    let mut site = serde_json::to_value(s.state.site()).unwrap();
+    site["anchors"]
+        .as_array_mut()
+        .unwrap()
+        .retain(|a| a["id"] != "A9");
+    store.delay_next(300);
+    let add = later(
+        "POST",
+        "/api/v1/anchors",
+        json!({"id": "A9", "x": 1.0, "y": 2.0}),
+    );
+    pause().await;
+    let put = later("PUT", "/api/v1/site", site);
+    let (add, put) = (add.await.unwrap(), put.await.unwrap());
+    assert_eq!(
+        (add.status.as_u16(), put.status.as_u16()),
+        (201, 200),
+        "{}",
+        add.text
+    );
+    let a9 = add.body["token"].as_str().unwrap();
+    assert!(
+        store.anchors().unwrap().iter().all(|a| a.id != "A9"),
+        "the put dropped A9"
+    );
+    assert!(s.state.site().anchor("A9").is_none(), "A9 is served");
+    assert_eq!(s.state.tokens.lookup(a9), None, "A9's token works");
+}
+
+/// An anchor's height is bounded as the site format bounds it (`MAX_ANCHOR_HEIGHT_M`), so
+/// the site that POST /api/v1/anchors leaves is one PUT /api/v1/site and `tofu replay` take
+/// back; x and y stay within `MAX_SITE_COORD_M`.
+#[tokio::test]
+async fn an_anchor_height_beyond_the_site_format_is_refused() {
+    use tofu_core::site::{MAX_ANCHOR_HEIGHT_M, MAX_SITE_COORD_M};
+    let s = server(false);
+    let post = |body: Value| call(&s.app, "POST", "/api/v1/anchors", Some(ADMIN), Some(body));
+    let too_high = 2.0 * MAX_ANCHOR_HEIGHT_M;
+    post(json!({"id": "A1", "z": too_high}))
+        .await
+        .assert_error(400, Some("z"), None);
+    post(json!({"id": "N1", "x": 1.0, "y": 2.0, "z": -too_high}))
+        .await
+        .assert_error(400, Some("z"), None);
+    post(json!({"id": "N2", "x": 2.0 * MAX_SITE_COORD_M, "y": 0.0}))
+        .await
+        .assert_error(400, Some("x"), None);
+    assert!(s.state.site().anchor("N1").is_none());
+    let r = post(json!({"id": "A1", "z": MAX_ANCHOR_HEIGHT_M})).await;
+    assert_eq!(r.status, 201, "{}", r.text);
+    let site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
+    assert_eq!(r.status, 200, "the served site is refused: {}", r.text);
+}
+
+/// A long-poll ends as soon as the server is stopping (`AppState::stop`, set on SIGTERM),
+/// with the usual empty answer, instead of holding the graceful shutdown until it cuts the
+/// connection.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_long_poll_ends_when_the_server_stops() {
+    let s = server_with(Config::for_tests(false, ADMIN), true);
+    let tok = anchor(&s.app, "A1").await;
+    let app = s.app.clone();
+    let poll = tokio::spawn(async move {
+        let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=60";
+        call(&app, "GET", url, Some(&tok), None).await
+    });
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    assert!(!poll.is_finished());
+    let _ = s.state.stop.send(true);
+    let r = tokio::time::timeout(std::time::Duration::from_secs(2), poll)
+        .await
+        .expect("the long-poll outlived the shutdown")
+        .unwrap();
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.body, json!({"requests": []}));
+}
+
+/// A phone report stamped in the future (accepted up to `T_FUTURE_S` ahead, as clock skew)
+/// must not hide the device's later reports and server fixes from the admin stream
+/// (clockjump.py: for up to 5 minutes nothing more of the device was sent).
+#[tokio::test]
+async fn a_future_dated_report_does_not_hold_back_later_positions() {
+    use tofu::serve::api::devices::publish;
+    use tofu::serve::store::PositionRow;
+    let s = server(false);
+    let (d, dt) = device(&s.app).await;
+    let mut feed = s.state.feed.subscribe();
+    let url = format!("/api/v1/devices/{d}/positions");
+    let report =
+        |t: f64| json!({"positions": [{"t": t, "x": 1.0, "y": 2.0, "cov_xx": 0.5, "cov_yy": 0.5}]});
+    let post = |t: f64| call(&s.app, "POST", &url, Some(&dt), Some(report(t)));
+    assert_eq!(post(T0 + 299.0).await.status, 200);
+    assert!(feed.try_recv().is_ok());
+    s.clock.as_ref().unwrap().advance_to(T0 + 2.0);
+    // A server fix measured after that report arrived.
+    let fix = PositionRow {
+        t: T0 + 1.5,
+        x: 3.0,
+        y: 4.0,
+        cov_xx: 0.2,
+        cov_xy: 0.0,
+        cov_yy: 0.2,
+    };
+    assert!(publish(&s.state, &d, fix, "fix"));
+    let sent = feed.try_recv().expect("the fix was not sent");
+    assert!(sent.contains("\"source\":\"fix\""), "{sent}");
+    assert_eq!(post(T0 + 2.0).await.status, 200);
+    assert!(feed.try_recv().is_ok(), "a later report was not sent");
+    // An older report uploaded late is still stored, not shown.
+    assert_eq!(post(T0 + 1.0).await.status, 200);
+    assert!(feed.try_recv().is_err());
+}
+
+/// An echo repeated in a batch, or sent again into the same open ranging cycle (a batch
+/// retried after a lost answer), is one measurement: stored once, used once, and counted in
+/// the answer's `duplicates` (dup_batch.py: one echo per anchor sent 3× made a fix whose
+/// std sat at the floor).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn repeated_echoes_are_stored_and_used_once() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cycle_s = 2.0;
+    let s = server_with(cfg, true);
+    let (d, dt) = device(&s.app).await;
+    let (other, _) = device(&s.app).await;
+    let upload = |tok: String, m: Vec<Value>| {
+        let app = s.app.clone();
+        async move {
+            let body = json!({"anchor": "A1", "measurements": m});
+            let r = call(&app, "POST", "/api/v1/measurements", Some(&tok), Some(body)).await;
+            assert_eq!(r.status, 200, "{}", r.text);
+            r.body
+        }
+    };
+    // Out of any cycle.
+    let a1 = anchor(&s.app, "A1").await;
+    let now = s.state.clock.now();
+    let e = echo(&other, now, 11.0, 19047.0);
+    let r = upload(
+        a1.clone(),
+        vec![e.clone(), e.clone(), echo(&other, now, 11.0, 19048.0)],
+    )
+    .await;
+    assert_eq!(r, json!({"stored": 2, "joined": 0, "duplicates": 1}));
+    // Into an open cycle; A2 polls too but never answers, so the cycle stays open.
+    let a2 = anchor(&s.app, "A2").await;
+    for (id, tok) in [("A1", &a1), ("A2", &a2)] {
+        let url = format!("/api/v1/anchors/{id}/ranging-requests?timeout_s=0");
+        assert_eq!(call(&s.app, "GET", &url, Some(tok), None).await.status, 200);
+    }
+    let app = s.app.clone();
+    let fix = tokio::spawn(async move {
+        let url = format!("/api/v1/devices/{d}/fixes");
+        call(&app, "POST", &url, Some(&dt), None).await
+    });
+    let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=5";
+    let r = call(&s.app, "GET", url, Some(&a1), None).await;
+    let t0 = r.body["requests"][0]["t_start"].as_f64().expect(&r.text);
+    let d = r.body["requests"][0]["device"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let e = echo(&d, t0 + 0.01, 11.0, 19047.0);
+    let r = upload(a1.clone(), vec![e.clone(), e.clone(), e.clone()]).await;
+    assert_eq!(r, json!({"stored": 1, "joined": 1, "duplicates": 2}));
+    let r = upload(a1.clone(), vec![e.clone()]).await;
+    assert_eq!(
+        r,
+        json!({"stored": 0, "joined": 0, "duplicates": 1}),
+        "the retry"
+    );
+    let f = fix.await.unwrap();
+    assert_eq!(f.status, 503, "{}", f.text);
+    let rows = s.state.store.echoes(None).unwrap();
+    assert_eq!(rows.iter().filter(|r| r.device == d).count(), 1);
+    let r = call(
+        &s.app,
+        "GET",
+        &format!("/api/v1/devices/{d}/track"),
+        Some(ADMIN),
+        None,
+    )
+    .await;
+    assert_eq!(r.body["fixes"][0]["echoes"], 1, "{}", r.text);
+}
+
+/// The per-token 429 names its limit and flag and says when to retry; an unknown path under
+/// /api/ answers 404 with the usual error body (not the static files' bodiless 405); a
+/// track's `limit=0` is refused as its message says.
+#[tokio::test]
+async fn rate_limit_unknown_endpoint_and_track_limit_answers() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.rate_limit_per_s = 0.5;
+    let s = server_with(cfg, false);
+    let (d, dt) = device(&s.app).await;
+    let url = format!("/api/v1/devices/{d}/track");
+    call(&s.app, "GET", &format!("{url}?limit=0"), Some(&dt), None)
+        .await
+        .assert_error(400, Some("limit"), None);
+    let r = call(&s.app, "GET", &url, Some(&dt), None).await;
+    r.assert_error(429, None, None);
+    let e = r.body["error"].as_str().unwrap();
+    assert!(e.contains("0.5") && e.contains("--rate-limit"), "{e}");
+    let retry = r.headers.get("retry-after").expect("no Retry-After");
+    assert_eq!(retry.to_str().unwrap(), "2");
+    for method in ["POST", "GET", "DELETE"] {
+        let r = call(&s.app, method, "/api/v1/nonexist", Some(ADMIN), None).await;
+        r.assert_error(404, None, None);
+        assert!(r.body["error"]
+            .as_str()
+            .unwrap()
+            .contains("/api/v1/nonexist"));
+    }
+}

@@ -9,7 +9,7 @@ use std::time::Instant;
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
 use axum::middleware::{self, Next};
 use axum::response::Response;
-use axum::routing::{delete, get, post};
+use axum::routing::{any, delete, get, post};
 use axum::Router;
 use tofu_core::replay::cycles::RangingConfig;
 use tofu_core::site::{Anchor, Site};
@@ -69,6 +69,10 @@ pub struct AppState {
     pub feed: broadcast::Sender<String>,
     /// Set once the server is shutting down: open streams end.
     pub stop: watch::Sender<bool>,
+    /// Admin edits of the site and its anchors (`POST /api/v1/anchors`, `PUT /api/v1/site`)
+    /// take turns: each holds it from before its write is queued until its change is in
+    /// memory, so memory changes in the order the writes commit and ends as the database.
+    pub site_edits: tokio::sync::Mutex<()>,
 }
 
 /// A shared state handle.
@@ -138,6 +142,7 @@ impl AppState {
             latest: Mutex::new(HashMap::new()),
             feed,
             stop: watch::channel(false).0,
+            site_edits: tokio::sync::Mutex::new(()),
             config,
         }))
     }
@@ -219,7 +224,8 @@ pub fn app(state: Shared) -> Router {
         .route("/api/v1/demo/walk", get(api::demo::walk))
         .route("/healthz", get(api::healthz))
         .route("/metrics", get(api::metrics))
-        .route("/openapi.json", get(super::openapi::openapi_json));
+        .route("/openapi.json", get(super::openapi::openapi_json))
+        .route("/api/{*rest}", any(api::no_such_endpoint));
     let static_files = tower_http::services::ServeDir::new(&state.config.web_dir);
     let mut r = Router::new()
         .merge(api)

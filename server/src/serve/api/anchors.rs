@@ -8,8 +8,9 @@ use axum::http::{HeaderMap, StatusCode};
 use axum::response::IntoResponse;
 use axum::Json;
 use serde_json::{json, Value};
+use tofu_core::error::CoreError;
 
-use super::{authenticate, opt_num, ApiError, ApiResult, JsonBody};
+use super::{authenticate, opt_num, uncancelled, ApiError, ApiResult, JsonBody};
 use crate::serve::app::{set_anchor, Shared};
 use crate::serve::auth::{hash_token, new_token, Principal};
 use crate::serve::store::{AnchorRow, WriteOp};
@@ -56,57 +57,72 @@ pub async fn register(
     let x = opt_num(&v, "x", &f("x"))?;
     let y = opt_num(&v, "y", &f("y"))?;
     let z = opt_num(&v, "z", &f("z"))?;
-    let known = s.site().anchor(&id).map(|a| (a.x, a.y, a.z));
-    let xyz = match (x, y, known) {
-        (Some(x), Some(y), _) => Some((x, y, z.or(known.map(|k| k.2)).unwrap_or(0.0))),
-        // Re-key only, or a new height for a site anchor.
-        (None, None, Some((kx, ky, _))) => z.map(|z| (kx, ky, z)),
-        (None, None, None) => {
-            return Err(ApiError::field(
-                "x",
-                format!("anchor `{id}` is not in the site: give its x and y"),
-            ))
-        }
-        (None, _, _) => return Err(ApiError::field("x", "missing `x` (give both x and y)")),
-        (_, None, _) => return Err(ApiError::field("y", "missing `y` (give both x and y)")),
-    };
-    if let Some((x, y, z)) = xyz {
-        for (name, c) in [("x", x), ("y", y), ("z", z)] {
-            if c.abs() > MAX_COORD_M {
+    // The site read, the write and the change in memory take their turn among the site's
+    // edits: memory then changes in commit order (and the position is checked against the
+    // site that the write follows).
+    let id2 = id.clone();
+    let token = uncancelled(async move {
+        let id = id2;
+        let _turn = s.site_edits.lock().await;
+        let known = s.site().anchor(&id).map(|a| (a.x, a.y, a.z));
+        let xyz = match (x, y, known) {
+            (Some(x), Some(y), _) => Some((x, y, z.or(known.map(|k| k.2)).unwrap_or(0.0))),
+            // Re-key only, or a new height for a site anchor.
+            (None, None, Some((kx, ky, _))) => z.map(|z| (kx, ky, z)),
+            (None, None, None) => {
                 return Err(ApiError::field(
-                    name,
-                    "coordinate beyond 100 km of the site origin",
-                ));
+                    "x",
+                    format!("anchor `{id}` is not in the site: give its x and y"),
+                ))
             }
+            (None, _, _) => return Err(ApiError::field("x", "missing `x` (give both x and y)")),
+            (_, None, _) => return Err(ApiError::field("y", "missing `y` (give both x and y)")),
+        };
+        if let Some((x, y, z)) = xyz {
+            // The site's own check of the changed anchor (x, y within MAX_SITE_COORD_M, z within
+            // MAX_ANCHOR_HEIGHT_M): what is accepted here, GET /api/v1/site serves, and PUT
+            // /api/v1/site and `tofu replay` must take back.
+            let mut alone = s.site();
+            alone.anchors.retain(|a| a.id == id);
+            set_anchor(&mut alone, &id, x, y, z);
+            alone.validate().map_err(|e| match e {
+                CoreError::SiteField { field, message } => {
+                    let name = field.strip_prefix("anchors[0].").unwrap_or(&field);
+                    ApiError::field(name, message)
+                }
+                other => ApiError::new(StatusCode::BAD_REQUEST, other.to_string()),
+            })?;
         }
-    }
-    let token = new_token("anchor");
-    let row = AnchorRow {
-        id: id.clone(),
-        token_hash: hash_token(&token),
-        xyz,
-        created_t: s.clock.now(),
-    };
-    s.store
-        .write(WriteOp::Anchor(row.clone()))
-        .await
-        .map_err(ApiError::store)?
-        .map_err(ApiError::store)?;
-    if let Some((x, y, z)) = xyz {
-        set_anchor(
-            &mut s.site.write().unwrap_or_else(|e| e.into_inner()),
-            &id,
-            x,
-            y,
-            z,
-        );
-    }
-    s.tokens
-        .insert(row.token_hash, Principal::Anchor(id.clone()));
-    s.anchors
-        .write()
-        .unwrap_or_else(|e| e.into_inner())
-        .insert(id.clone());
+        let token = new_token("anchor");
+        let row = AnchorRow {
+            id: id.clone(),
+            token_hash: hash_token(&token),
+            xyz,
+            created_t: s.clock.now(),
+        };
+        s.store
+            .write(WriteOp::Anchor(row.clone()))
+            .await
+            .map_err(ApiError::store)?
+            .map_err(ApiError::store)?;
+        if let Some((x, y, z)) = xyz {
+            set_anchor(
+                &mut s.site.write().unwrap_or_else(|e| e.into_inner()),
+                &id,
+                x,
+                y,
+                z,
+            );
+        }
+        s.tokens
+            .insert(row.token_hash, Principal::Anchor(id.clone()));
+        s.anchors
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(id);
+        Ok(token)
+    })
+    .await?;
     Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
 }
 
@@ -143,13 +159,21 @@ pub async fn ranging_requests(
         None => 20.0,
     };
     let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(timeout_s);
+    // A stopping server ends the poll at once with the usual answer, as the streams end on
+    // `stopping()`: a graceful shutdown then need not wait out the poll and cut it.
+    let stopping = s.stopping();
+    tokio::pin!(stopping);
     loop {
         let (reqs, notify) = s.cycles.poll(&id, s.clock.now());
         if !reqs.is_empty() {
             return Ok(Json(json!({"requests": reqs})));
         }
         let notified = notify.notified();
-        if tokio::time::timeout_at(deadline, notified).await.is_err() {
+        let woken = tokio::select! {
+            r = tokio::time::timeout_at(deadline, notified) => r.is_ok(),
+            () = &mut stopping => false,
+        };
+        if !woken {
             let (reqs, _) = s.cycles.poll(&id, s.clock.now());
             return Ok(Json(json!({"requests": reqs})));
         }

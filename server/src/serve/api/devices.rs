@@ -11,7 +11,7 @@ use axum::{Extension, Json};
 use serde_json::{json, Value};
 
 use super::anchors::MAX_COORD_M;
-use super::{authenticate, known_device, ApiError, ApiResult, Item, JsonBody};
+use super::{authenticate, known_device, uncancelled, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
 use crate::serve::auth::{bearer, hash_token, new_id, new_token, Principal};
 use crate::serve::store::{DeviceRow, MotionRow, PositionRow, WriteOp};
@@ -51,30 +51,35 @@ pub async fn register(
             ),
         ));
     }
-    let _slot = if admin {
-        None
-    } else {
-        Some(DeviceSlot::take(&s)?)
-    };
-    let id = new_id("d");
-    let token = new_token("device");
-    let row = DeviceRow {
-        id: id.clone(),
-        token_hash: hash_token(&token),
-        created_t: s.clock.now(),
-    };
-    s.store
-        .write(WriteOp::Device(row.clone()))
-        .await
-        .map_err(ApiError::store)?
-        .map_err(ApiError::store)?;
-    s.tokens
-        .insert(row.token_hash, Principal::Device(id.clone()));
-    s.devices
-        .write()
-        .unwrap_or_else(|e| e.into_inner())
-        .insert(id.clone());
-    Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
+    // The place, the write and the registry's update run as one task that outlives the
+    // request (see `uncancelled`).
+    uncancelled(async move {
+        let _slot = if admin {
+            None
+        } else {
+            Some(DeviceSlot::take(&s)?)
+        };
+        let id = new_id("d");
+        let token = new_token("device");
+        let row = DeviceRow {
+            id: id.clone(),
+            token_hash: hash_token(&token),
+            created_t: s.clock.now(),
+        };
+        s.store
+            .write(WriteOp::Device(row.clone()))
+            .await
+            .map_err(ApiError::store)?
+            .map_err(ApiError::store)?;
+        s.tokens
+            .insert(row.token_hash, Principal::Device(id.clone()));
+        s.devices
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(id.clone());
+        Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
+    })
+    .await
 }
 
 /// Forgets a device (the admin, or the device itself): its token stops working, everything
@@ -90,47 +95,52 @@ pub async fn forget(
     headers: HeaderMap,
 ) -> ApiResult<StatusCode> {
     device_auth(&s, &headers, q.get("token").map(String::as_str), &id)?;
-    // Its place under --max-devices stays taken until the forget ends (it may fail and put
-    // the device back).
-    let _place = DeviceSlot::hold(&s);
-    // Out of the registry first: from here on its requests answer 404 and no upload names it.
-    let removed = s
-        .devices
-        .write()
-        .unwrap_or_else(|e| e.into_inner())
-        .remove(&id);
-    if !removed {
-        return Err(ApiError::not_found(format!("unknown device `{id}`"))); // forgotten meanwhile
-    }
-    let deleted = match s.store.write(WriteOp::ForgetDevice(id.clone())).await {
-        Ok(r) => r,
-        Err(e) => Err(e.to_string()),
-    };
-    if let Err(e) = deleted {
-        s.devices
+    // Everything from here runs as one task that outlives the request (see `uncancelled`):
+    // the registry, the delete and the tokens never disagree.
+    uncancelled(async move {
+        // Its place under --max-devices stays taken until the forget ends (it may fail and put
+        // the device back).
+        let _place = DeviceSlot::hold(&s);
+        // Out of the registry first: from here on its requests answer 404 and no upload names it.
+        let removed = s
+            .devices
             .write()
             .unwrap_or_else(|e| e.into_inner())
-            .insert(id);
-        return Err(ApiError::store(e));
-    }
-    s.tokens.remove(&Principal::Device(id.clone()));
-    s.forgotten.remember(&id);
-    if let Some(demo) = &s.demo {
-        demo.forget(&id);
-    }
-    {
-        // Under the `latest` lock, as in `publish`: nothing of it is remembered or sent after.
-        let mut latest = s.latest.lock().unwrap_or_else(|e| e.into_inner());
-        latest.remove(&id);
-        s.last_fix
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
             .remove(&id);
-        let _ = s
-            .feed
-            .send(json!({"device": id, "removed": true}).to_string());
-    }
-    Ok(StatusCode::NO_CONTENT)
+        if !removed {
+            return Err(ApiError::not_found(format!("unknown device `{id}`"))); // forgotten meanwhile
+        }
+        let deleted = match s.store.write(WriteOp::ForgetDevice(id.clone())).await {
+            Ok(r) => r,
+            Err(e) => Err(e.to_string()),
+        };
+        if let Err(e) = deleted {
+            s.devices
+                .write()
+                .unwrap_or_else(|e| e.into_inner())
+                .insert(id);
+            return Err(ApiError::store(e));
+        }
+        s.tokens.remove(&Principal::Device(id.clone()));
+        s.forgotten.remember(&id);
+        if let Some(demo) = &s.demo {
+            demo.forget(&id);
+        }
+        {
+            // Under the `latest` lock, as in `publish`: nothing of it is remembered or sent after.
+            let mut latest = s.latest.lock().unwrap_or_else(|e| e.into_inner());
+            latest.remove(&id);
+            s.last_fix
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .remove(&id);
+            let _ = s
+                .feed
+                .send(json!({"device": id, "removed": true}).to_string());
+        }
+        Ok(StatusCode::NO_CONTENT)
+    })
+    .await
 }
 
 /// A place under `--max-devices` held by one open registration until it ends (stored and
@@ -329,21 +339,29 @@ pub async fn positions(
     })?;
     let n = rows.len();
     let last = rows.iter().copied().max_by(|a, b| a.t.total_cmp(&b.t));
-    s.store
-        .write(WriteOp::Positions(id.clone(), rows))
-        .await
-        .map_err(ApiError::store)?
-        .map_err(ApiError::store)?;
-    // Forgotten while the write was queued: the writer dropped it, or the forget deleted it.
-    known_device(&s, &id)?;
-    if let Some(p) = last {
-        publish(&s, &id, p, "phone");
-    }
+    // The write and the stream's update as one task that outlives the request.
+    uncancelled(async move {
+        s.store
+            .write(WriteOp::Positions(id.clone(), rows))
+            .await
+            .map_err(ApiError::store)?
+            .map_err(ApiError::store)?;
+        // Forgotten while the write was queued: the writer dropped it, or the forget deleted it.
+        known_device(&s, &id)?;
+        if let Some(p) = last {
+            publish(&s, &id, p, "phone");
+        }
+        Ok(())
+    })
+    .await?;
     Ok(Json(json!({"stored": n})))
 }
 
 /// Sends a position to the admin stream and remembers it as the device's latest, unless
-/// the device already has a later one (an old batch uploaded late is stored, not shown); a
+/// the device already has a later one (an old batch uploaded late is stored, not shown).
+/// "Later" compares the position's time with the latest's, the latter taken as no later
+/// than the server's clock when it arrived: a report stamped in the future cannot hold
+/// back what comes after it. A
 /// server fix (`source` "fix") also becomes the solver's next initial guess. False, and
 /// nothing remembered or sent, when the device was forgotten meanwhile.
 ///
@@ -367,7 +385,11 @@ pub fn publish(s: &Shared, device: &str, p: PositionRow, source: &str) -> bool {
     if latest.get(device).is_some_and(|(t, _)| *t > p.t) {
         return true;
     }
-    latest.insert(device.to_string(), (p.t, msg.clone()));
+    // Remembered at most as of the server's now: a report stamped ahead of its clock (up to
+    // T_FUTURE_S is accepted as skew) counts as stamped on arrival. Kept as stamped, it would
+    // hide every later report and server fix of the device for minutes.
+    let t_kept = p.t.min(s.clock.now());
+    latest.insert(device.to_string(), (t_kept, msg.clone()));
     let _ = s.feed.send(msg);
     true
 }
@@ -436,7 +458,9 @@ pub async fn track(
     let limit = match q.get("limit") {
         Some(v) => v
             .parse::<usize>()
-            .map_err(|_| ApiError::field("limit", "`limit` must be a positive integer"))?,
+            .ok()
+            .filter(|n| *n > 0)
+            .ok_or_else(|| ApiError::field("limit", "`limit` must be a positive integer"))?,
         None => 10_000,
     };
     // Fix rows are written without waiting (fixes.rs): let every queued write land first.
