@@ -908,8 +908,8 @@ async fn reported_positions_and_motion_are_checked() {
         assert_eq!(r.status, 200, "{}", r.text);
     }
     let latest = s.state.latest.lock().unwrap().get(&d).cloned().unwrap();
-    assert_eq!(latest.0, T0);
-    assert!(latest.1.contains("\"x\":5.0"), "{}", latest.1);
+    assert_eq!(latest.t_stamped_s, T0);
+    assert!(latest.json.contains("\"x\":5.0"), "{}", latest.json);
 
     let murl = format!("/api/v1/devices/{d}/motion");
     let r = call(
@@ -1738,6 +1738,23 @@ async fn a_future_dated_report_does_not_hold_back_later_positions() {
     // An older report uploaded late is still stored, not shown.
     assert_eq!(post(T0 + 1.0).await.status, 200);
     assert!(feed.try_recv().is_err());
+    // Reports alone: one from a clock minutes ahead does not hide those after it…
+    assert_eq!(post(T0 + 290.0).await.status, 200);
+    assert!(feed.try_recv().is_ok());
+    assert_eq!(post(T0 + 2.5).await.status, 200);
+    assert!(
+        feed.try_recv().is_ok(),
+        "a report after a future-dated one was not sent"
+    );
+    // …while a clock half a second fast keeps its reports in order: an older one sent
+    // concurrently and delivered later is not shown over the newer.
+    assert_eq!(post(T0 + 2.9).await.status, 200);
+    assert!(feed.try_recv().is_ok());
+    assert_eq!(post(T0 + 2.7).await.status, 200);
+    assert!(
+        feed.try_recv().is_err(),
+        "an older report replaced a newer one"
+    );
 }
 
 /// An echo repeated in a batch, or sent again into the same open ranging cycle (a batch

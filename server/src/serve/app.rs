@@ -27,6 +27,19 @@ use super::store::{SqliteStore, Store};
 /// Largest request body, bytes (1 MiB).
 pub const BODY_LIMIT_BYTES: usize = 1 << 20;
 
+/// A device's latest position on the admin stream (see `api::devices::publish`).
+#[derive(Debug, Clone)]
+pub struct Latest {
+    /// Its time as stamped (the phone's clock for a report, the server's for a fix), Unix s.
+    pub t_stamped_s: f64,
+    /// That time, at most the server's clock when it arrived, Unix s.
+    pub t_kept_s: f64,
+    /// A server fix (else a phone's report).
+    pub from_fix: bool,
+    /// The stream message (JSON).
+    pub json: String,
+}
+
 /// Everything the handlers share.
 pub struct AppState {
     /// Configuration.
@@ -63,8 +76,8 @@ pub struct AppState {
     pub ranging: RangingConfig,
     /// Last fix per device (the solver's initial guess).
     pub last_fix: Mutex<HashMap<String, (f64, f64)>>,
-    /// Latest position per device (its time, Unix s, and JSON), for new stream subscribers.
-    pub latest: Mutex<HashMap<String, (f64, String)>>,
+    /// Latest position per device, for new stream subscribers.
+    pub latest: Mutex<HashMap<String, Latest>>,
     /// Position updates for the admin stream (JSON).
     pub feed: broadcast::Sender<String>,
     /// Set once the server is shutting down: open streams end.

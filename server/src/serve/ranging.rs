@@ -56,8 +56,24 @@ pub struct OpenCycle {
     pub pending: Vec<(u64, f64, TofEcho)>,
     /// Converted ranges (Unix time).
     pub ranges: Vec<(f64, RangeMeasurement)>,
+    /// Keys ([`echo_key`]) of the uploaded echoes in `echoes`: one already there is a
+    /// duplicate (a retried batch), found without scanning the cycle.
+    pub stored_keys: HashSet<EchoKey>,
     /// Woken when every expected anchor answered.
     pub done: Arc<Notify>,
+}
+
+/// An echo's identity: anchor, and the bits of its time, rate and cycles.
+pub type EchoKey = (String, u64, u64, u64);
+
+/// The key of an echo at Unix time `t`.
+fn echo_key(t: f64, e: &TofEcho) -> EchoKey {
+    (
+        e.anchor.clone(),
+        t.to_bits(),
+        e.rate_mbps.to_bits(),
+        e.cycles.to_bits(),
+    )
 }
 
 impl OpenCycle {
@@ -173,6 +189,7 @@ impl Cycles {
                 echoes: Vec::new(),
                 pending: Vec::new(),
                 ranges: Vec::new(),
+                stored_keys: HashSet::new(),
                 done: done.clone(),
             },
         );
@@ -209,9 +226,10 @@ impl Cycles {
             .iter()
             .map(|(dev, t, e)| match open.get_mut(dev) {
                 Some(c) if (c.t_start - JOIN_SLACK_S..=c.t_end + JOIN_SLACK_S).contains(t) => {
-                    let held = c.echoes.iter().any(|(t0, e0)| t0 == t && e0 == e)
-                        || c.pending.iter().any(|(_, t0, e0)| t0 == t && e0 == e);
-                    if held {
+                    // Only stored echoes count: a pending one may belong to a request that
+                    // went away and will never be confirmed, and its retry must be used.
+                    // Two uploads in flight at once are deduplicated when they settle.
+                    if c.stored_keys.contains(&echo_key(*t, e)) {
                         return Joined::Duplicate;
                     }
                     c.pending.push((id, *t, e.clone()));
@@ -248,7 +266,11 @@ impl Cycles {
             let Some(anchor) = stored_by else {
                 continue;
             };
-            c.echoes.extend(mine.into_iter().map(|(_, t, e)| (t, e)));
+            for (_, t, e) in mine {
+                if c.stored_keys.insert(echo_key(t, &e)) {
+                    c.echoes.push((t, e));
+                }
+            }
             if c.expected.contains(anchor)
                 && c.answered.insert(anchor.to_string())
                 && c.answered.len() >= c.expected.len()
@@ -381,14 +403,16 @@ mod tests {
             cycles: 19050.0,
         };
         let one = [("d".to_string(), 100.6, e.clone())];
-        let (u1, j) = c.add_uploaded(&one);
+        // The first upload's request goes away before it settles: its retry is used.
+        let (_gone, j) = c.add_uploaded(&one);
         assert_eq!(j, vec![Joined::Cycle(id)]);
-        let (_, j) = c.add_uploaded(&one);
-        assert_eq!(j, vec![Joined::Duplicate], "pending");
-        c.withdraw(&u1);
-        let (u2, j) = c.add_uploaded(&one);
-        assert_eq!(j, vec![Joined::Cycle(id)], "withdrawn, so new");
-        c.confirm("A1", &u2);
+        let (retry, j) = c.add_uploaded(&one);
+        assert_eq!(j, vec![Joined::Cycle(id)], "a pending echo is no duplicate");
+        // Another copy in flight at the same time, confirmed after it: kept once.
+        let (twin, _) = c.add_uploaded(&one);
+        c.confirm("A1", &retry);
+        c.confirm("A1", &twin);
+        // Once stored, the same echo again is a duplicate; a different one is not.
         let other = [(
             "d".to_string(),
             100.6,

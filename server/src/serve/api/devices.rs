@@ -357,11 +357,15 @@ pub async fn positions(
     Ok(Json(json!({"stored": n})))
 }
 
+/// How far a phone's clock may run ahead of the server's and its reports still keep their
+/// order on the admin stream, s (see [`publish`]).
+const CLOCK_SKEW_S: f64 = 5.0;
+
 /// Sends a position to the admin stream and remembers it as the device's latest, unless
 /// the device already has a later one (an old batch uploaded late is stored, not shown).
-/// "Later" compares the position's time with the latest's, the latter taken as no later
-/// than the server's clock when it arrived: a report stamped in the future cannot hold
-/// back what comes after it. A
+/// "Later" compares the stamped times of two positions from one clock (two reports, or two
+/// fixes), and otherwise each time taken as no later than the server's clock when it
+/// arrived: a report stamped in the future cannot hold back a fix. A
 /// server fix (`source` "fix") also becomes the solver's next initial guess. False, and
 /// nothing remembered or sent, when the device was forgotten meanwhile.
 ///
@@ -382,14 +386,35 @@ pub fn publish(s: &Shared, device: &str, p: PositionRow, source: &str) -> bool {
             .unwrap_or_else(|e| e.into_inner())
             .insert(device.to_string(), (p.x, p.y));
     }
-    if latest.get(device).is_some_and(|(t, _)| *t > p.t) {
-        return true;
+    // A report stamped ahead of the server's clock (up to T_FUTURE_S is accepted as skew)
+    // counts as stamped on arrival against a server fix: compared as stamped, it would hide
+    // every fix of the device for minutes. Two positions from one clock (the phone's reports,
+    // or the server's fixes) compare as stamped, so an older report delivered late never
+    // replaces a newer one; unless the latest is stamped further ahead of the server's clock
+    // than a clock's usual skew: then the phone's clock has been corrected since, and its
+    // reports would be hidden for minutes.
+    let from_fix = source == "fix";
+    let now = s.clock.now();
+    let t_kept_s = p.t.min(now);
+    if let Some(l) = latest.get(device) {
+        let newer = if l.from_fix == from_fix {
+            l.t_stamped_s > p.t && l.t_stamped_s <= now + CLOCK_SKEW_S
+        } else {
+            l.t_kept_s > t_kept_s
+        };
+        if newer {
+            return true;
+        }
     }
-    // Remembered at most as of the server's now: a report stamped ahead of its clock (up to
-    // T_FUTURE_S is accepted as skew) counts as stamped on arrival. Kept as stamped, it would
-    // hide every later report and server fix of the device for minutes.
-    let t_kept = p.t.min(s.clock.now());
-    latest.insert(device.to_string(), (t_kept, msg.clone()));
+    latest.insert(
+        device.to_string(),
+        crate::serve::app::Latest {
+            t_stamped_s: p.t,
+            t_kept_s,
+            from_fix,
+            json: msg.clone(),
+        },
+    );
     let _ = s.feed.send(msg);
     true
 }

@@ -166,11 +166,12 @@ pub fn authenticate(
             format!(
                 "rate limit exceeded for this token: at most {rate} requests a second after a \
                  burst of {} (--rate-limit)",
-                2.0 * rate
+                (2.0 * rate).max(1.0)
             ),
         );
-        // One request's worth refills in 1/rate s; Retry-After counts whole seconds.
-        e.retry_after_s = Some((1.0 / rate).ceil().max(1.0) as u64);
+        // One request's worth refills in 1/rate s; Retry-After counts whole seconds, at most
+        // an hour (a tiny --rate-limit would otherwise give an absurd number).
+        e.retry_after_s = Some((1.0 / rate).ceil().clamp(1.0, 3600.0) as u64);
         return Err(e);
     }
     Ok(p)

@@ -36,7 +36,7 @@ pub async fn stream(
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .values()
-        .map(|(_, json)| json.clone())
+        .map(|l| l.json.clone())
         .collect();
     let live = BroadcastStream::new(rx).filter_map(|m| async move { m.ok() });
     let all = stream::iter(snapshot)
