@@ -494,26 +494,41 @@ pub async fn track(
         .await
         .map_err(ApiError::store)?
         .map_err(ApiError::store)?;
-    let t = s.store.track(&id, since, limit).map_err(ApiError::store)?;
-    let fixes: Vec<Value> = t
-        .fixes
-        .iter()
-        .map(|f| {
-            let ranges: Value = serde_json::from_str(&f.ranges_json).unwrap_or(json!([]));
-            match f.fix {
-                Some((x, y, cov)) => json!({"t": f.t_response, "t_measured": f.t_measured, "cycle": f.cycle,
-                    "x": x, "y": y, "cov": cov, "anchors_used": f.anchors_used, "ranges": ranges, "echoes": f.echoes}),
-                None => json!({"t": f.t_response, "t_measured": f.t_measured, "cycle": f.cycle,
-                    "error": f.error, "ranges": ranges, "echoes": f.echoes}),
-            }
-        })
-        .collect();
-    let positions: Vec<Value> = t
-        .positions
-        .iter()
-        .map(|p| json!({"t": p.t, "x": p.x, "y": p.y, "cov": [[p.cov_xx, p.cov_xy], [p.cov_xy, p.cov_yy]]}))
-        .collect();
-    Ok(Json(
-        json!({"device": id, "fixes": fixes, "positions": positions, "echoes_requested": t.echoes_requested}),
+    // A long read and its JSON (up to 2 × 100,000 rows) block: both run off the async
+    // workers, so that other requests are served meanwhile (the read does hold the store's
+    // connection, so writes wait).
+    let store = s.store.clone();
+    let body = tokio::task::spawn_blocking(move || -> Result<Vec<u8>, crate::serve::store::StoreError> {
+        let t = store.track(&id, since, limit)?;
+        let fixes: Vec<Value> = t
+            .fixes
+            .iter()
+            .map(|f| {
+                let ranges: Value = serde_json::from_str(&f.ranges_json).unwrap_or(json!([]));
+                match f.fix {
+                    Some((x, y, cov)) => json!({"t": f.t_response, "t_measured": f.t_measured, "cycle": f.cycle,
+                        "x": x, "y": y, "cov": cov, "anchors_used": f.anchors_used, "ranges": ranges, "echoes": f.echoes}),
+                    None => json!({"t": f.t_response, "t_measured": f.t_measured, "cycle": f.cycle,
+                        "error": f.error, "ranges": ranges, "echoes": f.echoes}),
+                }
+            })
+            .collect();
+        let positions: Vec<Value> = t
+            .positions
+            .iter()
+            .map(|p| json!({"t": p.t, "x": p.x, "y": p.y, "cov": [[p.cov_xx, p.cov_xy], [p.cov_xy, p.cov_yy]]}))
+            .collect();
+        let v = json!({"device": id, "fixes": fixes, "positions": positions, "echoes_requested": t.echoes_requested});
+        Ok(serde_json::to_vec(&v).unwrap_or_default())
+    })
+    .await
+    .map_err(|e| {
+        tracing::error!("a track read failed: {e}");
+        ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal error")
+    })?
+    .map_err(ApiError::store)?;
+    Ok((
+        [(axum::http::header::CONTENT_TYPE, "application/json")],
+        body,
     ))
 }
