@@ -191,13 +191,6 @@ pub struct UnusableRanging {
     pub rates_without_ref0: std::collections::BTreeMap<String, u64>,
 }
 
-impl UnusableRanging {
-    /// Nothing to report.
-    pub fn is_empty(&self) -> bool {
-        self.unknown_anchors.is_empty() && self.rates_without_ref0.is_empty()
-    }
-}
-
 /// Counts the ranging events of `events` that `site` cannot use (a replay drops them).
 pub fn unusable_ranging(events: &[Event], site: &Site) -> UnusableRanging {
     let mut u = UnusableRanging::default();

@@ -87,6 +87,12 @@ pub fn table(e: &Evaluation) -> String {
 
 /// Runs `tofu evaluate`.
 pub fn run(a: EvaluateArgs) -> Result<()> {
+    if !(a.ellipse_every_s.is_finite() && a.ellipse_every_s >= 0.0) {
+        anyhow::bail!(
+            "--ellipse-every-s must be a number of seconds ≥ 0 (0 draws no ellipses), not {}",
+            a.ellipse_every_s
+        );
+    }
     let outputs: Vec<&std::path::Path> = [&a.ecdf_csv, &a.ecdf_png, &a.map_png]
         .into_iter()
         .flatten()
@@ -105,12 +111,6 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
     let rows = read_track(&a.track)?;
     // Read before anything is written, so that a bad site file leaves no partial outputs.
     let site = a.site.as_deref().map(read_site).transpose()?;
-    if !(a.ellipse_every_s.is_finite() && a.ellipse_every_s >= 0.0) {
-        anyhow::bail!(
-            "--ellipse-every-s must be a number of seconds ≥ 0 (0 draws no ellipses), not {}",
-            a.ellipse_every_s
-        );
-    }
     let e = evaluate_checked(&events, &rows).with_context(|| {
         format!(
             "scoring {} against {}",
@@ -118,7 +118,8 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
             a.trace.display()
         )
     })?;
-    warn_partial_track(&events, &rows);
+    let truth = truth_positions(&events);
+    warn_partial_track(&truth, &rows);
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&e.to_json())?);
     } else {
@@ -146,15 +147,14 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
             a.track.display(),
             a.trace.display()
         );
-        draw_map(p, &title, &events, &rows, site.as_ref(), a.ellipse_every_s)?;
+        draw_map(p, &title, &truth, &rows, site.as_ref(), a.ellipse_every_s)?;
     }
     Ok(())
 }
 
 /// Warns on standard error when the track stops well before the truth does (a track of
 /// another or a cut trace): the truth rows past its end are scored against its last row.
-fn warn_partial_track(events: &[tofu_core::Event], rows: &[TrackRow]) {
-    let truth = truth_positions(events);
+fn warn_partial_track(truth: &[(f64, f64, f64)], rows: &[TrackRow]) {
     let (Some(first), Some(last), Some(end)) = (truth.first(), truth.last(), rows.last()) else {
         return;
     };
@@ -177,15 +177,12 @@ fn warn_partial_track(events: &[tofu_core::Event], rows: &[TrackRow]) {
 fn draw_map(
     path: &std::path::Path,
     title: &str,
-    events: &[tofu_core::Event],
+    truth: &[(f64, f64, f64)],
     rows: &[TrackRow],
     site: Option<&tofu_core::Site>,
     ellipse_every_s: f64,
 ) -> Result<()> {
-    let truth: Vec<(f64, f64)> = truth_positions(events)
-        .iter()
-        .map(|&(_, x, y)| (x, y))
-        .collect();
+    let truth: Vec<(f64, f64)> = truth.iter().map(|&(_, x, y)| (x, y)).collect();
     let track: Vec<(f64, f64)> = rows.iter().map(|r| (r.x, r.y)).collect();
     let fixes: Vec<(f64, f64)> = rows
         .iter()

@@ -49,8 +49,7 @@ pub fn write_all(outputs: &[(&Path, &str)]) -> Result<()> {
         .iter()
         .map(|&(path, text)| plan(path).map(|dest| (path, dest, text)))
         .collect::<Result<Vec<_>>>()?;
-    let paths: Vec<&Path> = outputs.iter().map(|&(p, _)| p).collect();
-    refuse_shared_outputs(&paths)?;
+    refuse_shared(plans.iter().map(|(path, dest, _)| (*path, dest)))?;
     let mut staged = Staged(Vec::new());
     for &(path, ref dest, text) in &plans {
         if let Dest::Replace(target) = dest {
@@ -75,7 +74,11 @@ pub fn write_all(outputs: &[(&Path, &str)]) -> Result<()> {
 /// (`--out` naming the trace) or each other (`--out` and `--summary` naming one file).
 /// Open files and devices (`/dev/stdout`, `/dev/null`) may be named more than once.
 pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
-    refuse_shared_outputs(outputs)?;
+    let plans = outputs
+        .iter()
+        .map(|p| plan(p).map(|dest| (*p, dest)))
+        .collect::<Result<Vec<_>>>()?;
+    refuse_shared(plans.iter().map(|(p, dest)| (*p, dest)))?;
     for out in outputs {
         let Ok(o) = std::fs::metadata(out) else {
             continue;
@@ -93,26 +96,21 @@ pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
-/// Refuses two outputs that resolve to the same regular file (or new file).
-fn refuse_shared_outputs(outputs: &[&Path]) -> Result<()> {
-    let targets = outputs
-        .iter()
-        .map(|p| {
-            Ok(match plan(p)? {
-                Dest::Replace(t) => Some(identity(&t)),
-                Dest::Direct(_) => None,
-            })
+/// Refuses two planned outputs that resolve to the same regular file (or new file).
+fn refuse_shared<'a>(planned: impl Iterator<Item = (&'a Path, &'a Dest)>) -> Result<()> {
+    let targets: Vec<(&Path, PathBuf)> = planned
+        .filter_map(|(path, dest)| match dest {
+            Dest::Replace(t) => Some((path, identity(t))),
+            Dest::Direct(_) => None,
         })
-        .collect::<Result<Vec<_>>>()?;
-    for (i, a) in targets.iter().enumerate() {
-        for (j, b) in targets.iter().enumerate().skip(i + 1) {
-            if a.is_some() && a == b {
-                bail!(
-                    "{} and {} name the same file: each output needs its own",
-                    outputs[i].display(),
-                    outputs[j].display()
-                );
-            }
+        .collect();
+    for (i, (a, ta)) in targets.iter().enumerate() {
+        if let Some((b, _)) = targets[i + 1..].iter().find(|(_, tb)| tb == ta) {
+            bail!(
+                "{} and {} name the same file: each output needs its own",
+                a.display(),
+                b.display()
+            );
         }
     }
     Ok(())

@@ -125,8 +125,8 @@ pub enum Joined {
     /// No cycle of its device is open, or the echo is stamped more than [`JOIN_SLACK_S`]
     /// outside the cycle's span.
     No,
-    /// The open cycle already holds the same echo (anchor, time, rate and cycles alike),
-    /// stored or pending: a batch sent again, not a new measurement. It is skipped.
+    /// The open cycle already holds the same echo stored (anchor, time, rate and cycles
+    /// alike): a batch sent again, not a new measurement. It is skipped.
     Duplicate,
 }
 
@@ -390,8 +390,9 @@ mod tests {
         assert_eq!((cy.id, cy.echoes.len(), cy.answered.len()), (id2, 0, 0));
     }
 
-    /// An echo the open cycle already holds (stored or pending) is a repeat: a retried batch
-    /// adds nothing and does not answer again; once withdrawn it may come again.
+    /// An echo the open cycle already holds stored is a repeat: a retried batch adds nothing.
+    /// A pending one is not (its request may have gone away), and twin uploads in flight
+    /// keep one copy when they settle.
     #[test]
     fn an_echo_the_cycle_holds_is_a_duplicate() {
         let c = Cycles::new(0);
