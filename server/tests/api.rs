@@ -1857,3 +1857,54 @@ async fn rate_limit_unknown_endpoint_and_track_limit_answers() {
             .contains("/api/v1/nonexist"));
     }
 }
+
+#[tokio::test]
+async fn a_body_must_be_sent_as_json() {
+    let s = server_with(Config::for_tests(false, ADMIN), false);
+    let (d, dt) = device(&s.app).await;
+    let url = format!("/api/v1/devices/{d}/positions");
+    let body = json!({"positions": [{"t": T0, "x": 1.0, "y": 2.0, "cov_xx": 0.5, "cov_yy": 0.5}]})
+        .to_string();
+    let stored = || s.state.store.track(&d, 0.0, 100).unwrap().positions.len();
+    let mut expected = 0;
+    for (media_type, status) in [
+        (Some("text/plain"), 415),
+        (Some("application/x-www-form-urlencoded"), 415),
+        (None, 415),
+        (Some("application/json; charset=utf-8"), 200),
+        (Some("Application/JSON"), 200),
+        (Some("application/merge-patch+json"), 200),
+    ] {
+        let r = call_typed(&s.app, "POST", &url, Some(&dt), media_type, Body::from(body.clone()))
+            .await;
+        assert_eq!(r.status.as_u16(), status, "{media_type:?}: {}", r.text);
+        if status == 415 {
+            let e = r.body["error"].as_str().unwrap();
+            assert!(e.contains("application/json"), "{e}");
+            assert!(e.contains(media_type.unwrap_or("none")), "{e}");
+        } else {
+            expected += 1;
+        }
+        assert_eq!(stored(), expected, "{media_type:?}");
+    }
+    // An empty body needs no type (the fix request takes `{}` or nothing).
+    let r = call_typed(&s.app, "POST", &url, Some(&dt), None, Body::empty()).await;
+    assert_ne!(r.status.as_u16(), 415, "{}", r.text);
+    // A site edit sent as text changes nothing.
+    let before = call(&s.app, "GET", "/api/v1/site", None, None).await;
+    let mut edited = before.body.clone();
+    edited["anchors"].as_array_mut().unwrap().truncate(3);
+    let r = call_typed(
+        &s.app,
+        "PUT",
+        "/api/v1/site",
+        Some(ADMIN),
+        Some("text/plain"),
+        Body::from(edited.to_string()),
+    )
+    .await;
+    assert_eq!(r.status.as_u16(), 415, "{}", r.text);
+    let after = call(&s.app, "GET", "/api/v1/site", None, None).await;
+    assert!(before.body["anchors"].as_array().unwrap().len() > 3);
+    assert_eq!(before.body, after.body);
+}

@@ -183,6 +183,14 @@ fn evaluate_names_the_file_and_line_of_a_bad_track() {
 #[test]
 fn aggregate_tables_show_n_a_for_nothing_scored() {
     let (_d, p) = fixture();
+    // The walk without its ranging: tof mode scores nothing.
+    let text = std::fs::read_to_string(p.join("t.jsonl")).unwrap();
+    let quiet: String = text
+        .lines()
+        .filter(|l| !l.contains(r#""type":"tof""#))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(p.join("quiet.jsonl"), quiet).unwrap();
     let out = succeeds(
         &p,
         &[
@@ -190,9 +198,7 @@ fn aggregate_tables_show_n_a_for_nothing_scored() {
             "--site",
             "s.json",
             "--trace",
-            "t.jsonl",
-            "--cycle-s",
-            "1e300",
+            "quiet.jsonl",
             "--thresholds",
             "1",
             "--every-kth",
@@ -242,6 +248,10 @@ fn bad_numbers_are_refused_with_the_flag() {
     args.extend(["--mode", "tof", "--cycle-s", "1e-300"]);
     let e = fails(&p, &args);
     assert!(e.contains("cycle_s") && e.contains("0.01"), "{e}");
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "ondemand", "--network-delay-s", "1e20"]);
+    let e = fails(&p, &args);
+    assert!(e.contains("network_delay_s") && e.contains("history"), "{e}");
     let e = fails(
         &p,
         &["simulate", "--seed", "18446744073709551615", "--runs", "2"],
@@ -710,4 +720,63 @@ fn unusable_ranging_and_a_cut_track_are_warned_about() {
     );
     let out = tofu(&p, &["evaluate", "--trace", "t.jsonl", "--track", "f.csv"]);
     assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"));
+}
+
+#[test]
+fn a_site_in_the_wrong_unit_is_warned_about() {
+    let (_d, p) = fixture();
+    let site: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p.join("s.json")).unwrap()).unwrap();
+    // Millimetres without heights (heights in mm are refused as implausible), centimetres.
+    for (name, scale, keep_z) in [("mm.json", 1000.0, false), ("cm.json", 100.0, true)] {
+        let mut s = site.clone();
+        for a in s["anchors"].as_array_mut().unwrap() {
+            for k in ["x", "y", "z"] {
+                let v = a[k].as_f64().unwrap();
+                a[k] = serde_json::json!(v * scale);
+            }
+            if !keep_z {
+                a.as_object_mut().unwrap().remove("z");
+            }
+        }
+        std::fs::write(p.join(name), s.to_string()).unwrap();
+        for mode in ["tof", "fused"] {
+            let out = tofu(
+                &p,
+                &[
+                    "replay", "--site", name, "--trace", "t.jsonl", "--mode", mode, "--out",
+                    "u.csv", "--summary", "u.json",
+                ],
+            );
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(out.status.success(), "{err}");
+            assert!(err.contains("fixes that arrived were not applied"), "{name} {mode}: {err}");
+            assert!(
+                err.contains(&format!("do not fit the anchor positions of {name}"))
+                    && err.contains("in metres"),
+                "{name} {mode}: {err}"
+            );
+            let summary: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(p.join("u.json")).unwrap())
+                    .unwrap();
+            let f = &summary["fix_failures"];
+            let solver = f["not_converged"].as_u64().unwrap() + f["inconsistent"].as_u64().unwrap();
+            assert!(solver > 0 && summary["fixes_applied"] == 0, "{summary}");
+        }
+    }
+    // The site in metres: every fix applied, no failures, no warning.
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "tof", "--out", "u.csv", "--summary", "u.json"]);
+    let out = tofu(&p, &args);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p.join("u.json")).unwrap()).unwrap();
+    let failures: u64 = summary["fix_failures"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert!(failures <= 1, "{summary}");
+    assert!(summary["fixes_applied"].as_u64().unwrap() > 30, "{summary}");
 }

@@ -152,10 +152,22 @@ pub async fn call_raw(
     token: Option<&str>,
     body: Body,
 ) -> Resp {
-    let mut b = Request::builder()
-        .method(method)
-        .uri(uri)
-        .header("content-type", "application/json");
+    call_typed(app, method, uri, token, Some("application/json"), body).await
+}
+
+/// A request with the given `Content-Type` (None: no such header).
+pub async fn call_typed(
+    app: &Router,
+    method: &str,
+    uri: &str,
+    token: Option<&str>,
+    content_type: Option<&str>,
+    body: Body,
+) -> Resp {
+    let mut b = Request::builder().method(method).uri(uri);
+    if let Some(c) = content_type {
+        b = b.header("content-type", c);
+    }
     if let Some(t) = token {
         b = b.header("authorization", format!("Bearer {t}"));
     }

@@ -72,6 +72,16 @@ pub struct MultilatConfig {
     /// a first fix from such ranges does not claim more than they can tell.
     #[serde(default = "default_unknown_bias_std_m")]
     pub unknown_bias_std_m: f64,
+    /// A fit whose RMS range residual (outliers dropped) exceeds this is refused as
+    /// [`MultilatError::Inconsistent`], m: the ranges do not fit the anchor positions. The
+    /// real canteen walks reach 18.7 m at worst (p99 3.9 m); a site in millimetres or
+    /// centimetres with ranges in metres gives hundreds to thousands.
+    #[serde(default = "default_max_rms_residual_m")]
+    pub max_rms_residual_m: f64,
+}
+
+fn default_max_rms_residual_m() -> f64 {
+    30.0
 }
 
 fn default_unknown_bias_std_m() -> f64 {
@@ -93,6 +103,7 @@ impl Default for MultilatConfig {
             max_range_m: 1000.0,
             min_std_m: 0.01,
             unknown_bias_std_m: default_unknown_bias_std_m(),
+            max_rms_residual_m: default_max_rms_residual_m(),
         }
     }
 }
@@ -157,10 +168,23 @@ pub enum MultilatError {
         condition: f64,
     },
     /// The solver did not converge within its iteration budget.
-    #[error("no convergence in {iterations} iterations: ranges inconsistent")]
+    #[error(
+        "no convergence in {iterations} iterations: the ranges do not fit the anchor positions \
+         (site coordinates in metres, in the ranges' frame?)"
+    )]
     NotConverged {
         /// Iterations spent.
         iterations: usize,
+    },
+    /// The best fit leaves residuals no range error explains
+    /// ([`MultilatConfig::max_rms_residual_m`]).
+    #[error(
+        "the ranges do not fit the anchor positions (RMS residual {rms_residual_m:.0} m): \
+         site coordinates in metres, in the ranges' frame?"
+    )]
+    Inconsistent {
+        /// RMS of the residuals of the ranges used, m.
+        rms_residual_m: f64,
     },
 }
 
@@ -634,6 +658,11 @@ fn finish(
             huber_w(u, k) * u * u
         })
         .sum();
+    let rms_residual_m =
+        (residuals_m.iter().map(|r| r * r).sum::<f64>() / residuals_m.len().max(1) as f64).sqrt();
+    if !at_least(cfg.max_rms_residual_m, rms_residual_m) {
+        return Err(MultilatError::Inconsistent { rms_residual_m });
+    }
     let dof = obs.len() as f64 - dim as f64;
     let scale = if dof > 0.0 {
         (chi2 / dof).max(1.0)
@@ -809,6 +838,37 @@ mod tests {
             (f.x - 3.0).abs() < 0.01 && (f.y - 4.0).abs() < 0.01,
             "{f:?}"
         );
+    }
+
+    #[test]
+    fn ranges_that_do_not_fit_the_anchors_are_refused() {
+        let cfg = MultilatConfig::default();
+        // The corridor's anchors in millimetres (no heights), ranges in metres.
+        let mm: Vec<(f64, f64, f64)> = CORRIDOR.iter().map(|a| (a.0 * 1e3, a.1 * 1e3, 0.0)).collect();
+        let metres = ranges_to(&anchors(&CORRIDOR), (5.0, -15.0, 1.2), 0.3);
+        match solve_fix(&anchors(&mm), &metres, None, &cfg) {
+            Err(MultilatError::Inconsistent { rms_residual_m }) => {
+                assert!(rms_residual_m > 1000.0, "{rms_residual_m}")
+            }
+            Err(MultilatError::NotConverged { .. }) => {}
+            other => panic!("{other:?}"),
+        }
+        // Residuals over the bound are refused, under it pass: every range 50 m long fits
+        // no point when the anchors are 4 m apart (the best, the middle, leaves 47 m).
+        let a = anchors(&[(0.0, 0.0, 0.0), (4.0, 0.0, 0.0), (0.0, 4.0, 0.0), (4.0, 4.0, 0.0)]);
+        let mut r = ranges_to(&a, (2.0, 2.0, 1.2), 0.3);
+        let long = |r: &mut Vec<AnchorRange>, d: f64| r.iter_mut().for_each(|x| x.distance_m = d);
+        long(&mut r, 50.0);
+        let e = solve_fix(&a, &r, None, &cfg).unwrap_err();
+        assert!(matches!(e, MultilatError::Inconsistent { .. }), "{e:?}");
+        assert!(e.to_string().contains("in metres"), "{e}");
+        let lenient = MultilatConfig {
+            max_rms_residual_m: f64::INFINITY,
+            ..cfg
+        };
+        assert!(solve_fix(&a, &r, None, &lenient).is_ok());
+        long(&mut r, 3.0);
+        assert!(solve_fix(&a, &r, None, &cfg).is_ok());
     }
 
     #[test]

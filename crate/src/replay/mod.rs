@@ -9,6 +9,7 @@ pub mod thesis;
 
 use crate::error::CoreError;
 use crate::filter::ekf::RangeObs;
+use crate::ranging::multilat::MultilatError;
 use crate::site::Site;
 use crate::trace::{Event, EventKind};
 use crate::tracker::{Source, TrackRow, Tracker, TrackerConfig};
@@ -143,6 +144,15 @@ impl ReplayOptions {
                 "must be a non-negative number of seconds",
             );
         }
+        // A fix reaches the phone a cycle plus the delay after it was measured, and the
+        // filter can apply it only at a time its history still holds.
+        if self.cycle_s + self.network_delay_s >= self.tracker.history_s {
+            return bad(
+                "network_delay_s",
+                "plus cycle_s must stay under the filter's history (tracker.history_s, 30 s \
+                 by default): a fix arriving later after its measurement could not be applied",
+            );
+        }
         let sb = self.tracker.noise.range_bias_std_m;
         if !(sb.is_finite() && (0.0..=crate::filter::ekf::MAX_RANGE_BIAS_STD_M).contains(&sb)) {
             return bad(
@@ -180,6 +190,60 @@ pub struct Summary {
     pub steps: u64,
     /// Distance walked by the step model, m.
     pub distance_walked_m: f64,
+    /// Why the fixes that were not applied failed.
+    pub fix_failures: FixFailures,
+}
+
+/// Why fixes (or range sets) that arrived were not applied, by cause (SUMMARY.json
+/// `fix_failures`, an extension of DESIGN.md's fields).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FixFailures {
+    /// The requested cycle measured nothing.
+    pub no_measurements: u64,
+    /// Fewer usable anchors than the solve needs.
+    pub too_few_anchors: u64,
+    /// Anchors (nearly) on a line, or on a plane in 3D.
+    pub collinear_anchors: u64,
+    /// Geometry too poor at the solution.
+    pub ill_conditioned: u64,
+    /// The solver did not converge.
+    pub not_converged: u64,
+    /// The fit left residuals that no range error explains.
+    pub inconsistent: u64,
+    /// The filter refused the fix or every range (its gate), or they came too late.
+    pub refused_by_filter: u64,
+}
+
+impl FixFailures {
+    /// Counts a failed solve.
+    pub fn count(&mut self, e: &MultilatError) {
+        let n = match e {
+            MultilatError::TooFewAnchors { .. } => &mut self.too_few_anchors,
+            MultilatError::CollinearAnchors { .. } => &mut self.collinear_anchors,
+            MultilatError::IllConditioned { .. } => &mut self.ill_conditioned,
+            MultilatError::NotConverged { .. } => &mut self.not_converged,
+            MultilatError::Inconsistent { .. } => &mut self.inconsistent,
+        };
+        *n += 1;
+    }
+
+    /// Each cause with its SUMMARY.json name.
+    pub fn by_cause(&self) -> [(&'static str, u64); 7] {
+        [
+            ("no_measurements", self.no_measurements),
+            ("too_few_anchors", self.too_few_anchors),
+            ("collinear_anchors", self.collinear_anchors),
+            ("ill_conditioned", self.ill_conditioned),
+            ("not_converged", self.not_converged),
+            ("inconsistent", self.inconsistent),
+            ("refused_by_filter", self.refused_by_filter),
+        ]
+    }
+
+    /// All failures.
+    pub fn total(&self) -> u64 {
+        self.by_cause().iter().map(|c| c.1).sum()
+    }
 }
 
 /// Ranging events of a trace that a site cannot use, by anchor id and by PHY rate key.
@@ -285,7 +349,14 @@ impl Fusion {
     }
     /// Applies what a window measured: ranges directly (EKF, once it has a position) or a
     /// multilateration fix.
-    fn deliver(&mut self, site: &Site, w: &CycleWindow, cfg: &RangingConfig) -> Option<TrackRow> {
+    /// Failures are counted in `failures`.
+    fn deliver(
+        &mut self,
+        site: &Site,
+        w: &CycleWindow,
+        cfg: &RangingConfig,
+        failures: &mut FixFailures,
+    ) -> Option<TrackRow> {
         let ranges = window_ranges(site, w, cfg);
         let t_m = w.measured_at_s();
         let guess = self.position();
@@ -301,20 +372,31 @@ impl Fusion {
                     .collect();
                 let row = tr.apply_timed_ranges(&timed);
                 if row.is_none() {
+                    failures.refused_by_filter += 1;
                     tr.fix_failed();
                 }
                 row
             }
             Fusion::Ekf(tr) => match window_fix(site, &ranges, guess, cfg) {
-                Ok(fix) => tr.apply_fix(t_m, fix.x, fix.y, fix.cov),
-                Err(_) => {
+                Ok(fix) => {
+                    let row = tr.apply_fix(t_m, fix.x, fix.y, fix.cov);
+                    failures.refused_by_filter += u64::from(row.is_none());
+                    row
+                }
+                Err(e) => {
+                    failures.count(&e);
                     tr.fix_failed();
                     None
                 }
             },
             Fusion::Thesis(d) => match window_fix(site, &ranges, guess, cfg) {
-                Ok(fix) => d.apply_fix(fix.x, fix.y),
-                Err(_) => {
+                Ok(fix) => {
+                    let row = d.apply_fix(fix.x, fix.y);
+                    failures.refused_by_filter += u64::from(row.is_none());
+                    row
+                }
+                Err(e) => {
+                    failures.count(&e);
                     d.fix_failed();
                     None
                 }
@@ -411,6 +493,7 @@ pub fn replay(
             let a = arrivals.pop_front().expect("checked");
             pending = false;
             let Some(i) = a.window else {
+                summary.fix_failures.no_measurements += 1;
                 fusion.fix_failed();
                 continue;
             };
@@ -418,7 +501,11 @@ pub fn replay(
             used[i] = true;
             if opts.mode == Mode::Tof {
                 let ranges = window_ranges(site, w, &rcfg);
-                if let Ok(fix) = window_fix(site, &ranges, last_fix, &rcfg) {
+                let fix = window_fix(site, &ranges, last_fix, &rcfg);
+                if let Err(e) = &fix {
+                    summary.fix_failures.count(e);
+                }
+                if let Ok(fix) = fix {
                     last_fix = Some((fix.x, fix.y));
                     summary.fixes_applied += 1;
                     rows.push(TrackRow {
@@ -433,7 +520,7 @@ pub fn replay(
                     });
                 }
             } else {
-                rows.extend(fusion.deliver(site, w, &rcfg));
+                rows.extend(fusion.deliver(site, w, &rcfg, &mut summary.fix_failures));
             }
         }
         if opts.mode == Mode::Tof {
@@ -512,6 +599,12 @@ pub fn summary_json(s: &Summary) -> String {
         "cycles_available": s.cycles_available,
         "steps": s.steps,
         "distance_walked_m": s.distance_walked_m,
+        "fix_failures": s
+            .fix_failures
+            .by_cause()
+            .iter()
+            .map(|&(cause, n)| (cause.to_string(), serde_json::Value::from(n)))
+            .collect::<serde_json::Map<_, _>>(),
     });
     serde_json::to_string_pretty(&v).unwrap_or_default()
 }
@@ -530,6 +623,20 @@ mod tests {
         for c in [1e-300, 0.001, 0.0, -1.0, f64::NAN, f64::INFINITY] {
             let e = with(c).validate().unwrap_err().to_string();
             assert!(e.contains("cycle_s") && e.contains("0.01"), "{c}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_fix_must_arrive_within_the_filter_history() {
+        let with = |cycle_s, network_delay_s| ReplayOptions {
+            cycle_s,
+            network_delay_s,
+            ..Default::default()
+        };
+        assert!(with(0.8, 29.0).validate().is_ok());
+        for (c, d) in [(0.8, 29.2), (0.8, 1e20), (30.0, 0.0), (1e300, 0.0)] {
+            let e = with(c, d).validate().unwrap_err().to_string();
+            assert!(e.contains("network_delay_s") && e.contains("history"), "{c} {d}: {e}");
         }
     }
 }

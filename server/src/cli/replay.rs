@@ -121,6 +121,33 @@ pub fn warn_unusable(
     }
 }
 
+/// Warns when many of the fixes that arrived were not applied, with their causes
+/// (SUMMARY.json `fix_failures`): most often a site whose anchor positions do not match
+/// the ranges (millimetres, another frame).
+pub fn warn_failed_fixes(site_path: &std::path::Path, summary: &tofu_core::replay::Summary) {
+    let f = &summary.fix_failures;
+    let failed = f.total();
+    let arrived = failed + summary.fixes_applied;
+    // A few failures are normal (a cycle that heard two anchors); a quarter is not.
+    if failed < 5 || 4 * failed < arrived {
+        return;
+    }
+    let mut causes: Vec<(&str, u64)> = f.by_cause().into_iter().filter(|c| c.1 > 0).collect();
+    causes.sort_by_key(|c| std::cmp::Reverse(c.1));
+    let list: Vec<String> = causes.iter().map(|(c, n)| format!("{c} {n}")).collect();
+    eprintln!(
+        "warning: {failed} of the {arrived} fixes that arrived were not applied ({})",
+        list.join(", ")
+    );
+    if 2 * (f.not_converged + f.inconsistent) > failed {
+        eprintln!(
+            "warning: the ranges do not fit the anchor positions of {}: are its coordinates in \
+             metres, in the frame the ranges were measured in?",
+            site_path.display()
+        );
+    }
+}
+
 /// Runs `tofu replay`.
 pub fn run(a: ReplayArgs) -> Result<()> {
     let outputs: Vec<&std::path::Path> = [&a.out, &a.summary]
@@ -145,6 +172,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         warn_unusable(&a.site, &events, &site, a.mode);
     }
     let out = replay(&events, &site, &opts)?;
+    warn_failed_fixes(&a.site, &out.summary);
     let csv = tofu_core::replay::track_csv(&out.rows);
     let summary = tofu_core::replay::summary_json(&out.summary);
     // Both files or neither: a failed summary must not leave a fresh track beside it.

@@ -80,6 +80,10 @@ pub fn run(a: SweepArgs) -> Result<()> {
     // (fraction of cycles used, mean error in m; NaN when the replay scored nothing)
     let point = |opts: &ReplayOptions| -> Result<(f64, f64)> {
         let out = replay(&events, &site, opts)?;
+        if opts.mode == Mode::Tof {
+            // Once, on the run that solves every cycle.
+            super::replay::warn_failed_fixes(&a.site, &out.summary);
+        }
         let e = evaluate(&events, &out.rows);
         let frac = out.summary.cycles_used as f64 / out.summary.cycles_available.max(1) as f64;
         Ok((frac, e.mean_m))

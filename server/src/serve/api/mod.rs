@@ -115,12 +115,26 @@ pub async fn no_such_endpoint(method: axum::http::Method, uri: axum::http::Uri) 
 /// Result of a handler.
 pub type ApiResult<T> = Result<T, ApiError>;
 
-/// A JSON body as a `Value` (empty body = `{}`), with size and syntax errors as [`ApiError`].
+/// A JSON body as a `Value` (empty body = `{}`), with size, media type and syntax errors as
+/// [`ApiError`]. A body that is not empty must be sent as `Content-Type: application/json`
+/// (or a `+json` type): anything else, a form post included, gets `415`.
 pub struct JsonBody(pub Value);
+
+/// Whether a `Content-Type` value names JSON: `application/json` or `application/…+json`,
+/// parameters (`; charset=utf-8`) allowed, case-insensitive.
+pub fn is_json_media_type(value: &str) -> bool {
+    let essence = value.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    essence == "application/json"
+        || (essence.starts_with("application/") && essence.ends_with("+json"))
+}
 
 impl<S: Send + Sync> FromRequest<S> for JsonBody {
     type Rejection = ApiError;
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        let media_type = req
+            .headers()
+            .get(axum::http::header::CONTENT_TYPE)
+            .map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned());
         let bytes = Bytes::from_request(req, state).await.map_err(|e| {
             if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
                 ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body exceeds 1 MiB")
@@ -130,6 +144,16 @@ impl<S: Send + Sync> FromRequest<S> for JsonBody {
         })?;
         if bytes.iter().all(|b| b.is_ascii_whitespace()) {
             return Ok(JsonBody(json!({})));
+        }
+        match media_type {
+            Some(m) if is_json_media_type(&m) => {}
+            other => {
+                let got = other.map_or("none".to_string(), |m| format!("`{m}`"));
+                return Err(ApiError::new(
+                    StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                    format!("the body must be sent as `Content-Type: application/json` (got {got})"),
+                ));
+            }
         }
         serde_json::from_slice(&bytes)
             .map(JsonBody)
