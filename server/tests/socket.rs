@@ -392,3 +392,99 @@ async fn sigterm_ends_streams_and_keeps_every_answered_fix() {
         "answered fixes missing after SIGTERM"
     );
 }
+
+/// Reads from `s` until EOF or `limit`; the bytes read and whether the server closed.
+async fn read_until_closed(s: &mut tokio::net::TcpStream, limit: Duration) -> (String, bool) {
+    use tokio::io::AsyncReadExt;
+    let mut got = Vec::new();
+    let mut buf = [0u8; 4096];
+    let deadline = Instant::now() + limit;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match tokio::time::timeout(left, s.read(&mut buf)).await {
+            Ok(Ok(0)) | Ok(Err(_)) => return (String::from_utf8_lossy(&got).into_owned(), true),
+            Ok(Ok(n)) => got.extend_from_slice(&buf[..n]),
+            Err(_) => return (String::from_utf8_lossy(&got).into_owned(), false),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_and_idle_clients_are_timed_out() {
+    use tokio::io::AsyncWriteExt;
+    use tokio::net::TcpStream;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("slow.db");
+    let args = ["--demo", "--header-timeout-s", "0.5", "--body-timeout-s", "0.5"];
+    let (mut child, addr) = start(db.to_str().unwrap(), &args);
+    // Headers that never end: closed after the header timeout.
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    s.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\n").await.unwrap();
+    let t0 = Instant::now();
+    let (_, closed) = read_until_closed(&mut s, Duration::from_secs(5)).await;
+    let slow_headers = (closed, t0.elapsed());
+    // A kept-alive connection answered once, then idle: closed too.
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    s.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\n\r\n").await.unwrap();
+    let t0 = Instant::now();
+    let (answer, closed) = read_until_closed(&mut s, Duration::from_secs(5)).await;
+    let idle = (answer, closed, t0.elapsed());
+    // A body that stops short: 408, naming the flag.
+    let mut c = HttpClient::new(addr);
+    let (_, dev) = req(&mut c, "POST", "/api/v1/devices", None, None).await;
+    let (id, token) = (dev["id"].as_str().unwrap(), dev["token"].as_str().unwrap());
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    let head = format!(
+        "POST /api/v1/devices/{id}/positions HTTP/1.1\r\nhost: x\r\nauthorization: Bearer \
+         {token}\r\ncontent-type: application/json\r\ncontent-length: 100\r\n\r\n{{\"posit"
+    );
+    s.write_all(head.as_bytes()).await.unwrap();
+    let (slow_body, _) = read_until_closed(&mut s, Duration::from_secs(5)).await;
+    // A request that takes longer than the header timeout (a fix waits for its 0.8 s
+    // cycle) is answered: only waiting for a request is timed.
+    let t0 = Instant::now();
+    let (fix_status, fix) = req(&mut c, "POST", &format!("/api/v1/devices/{id}/fixes"), Some(token), None).await;
+    let fix_took = t0.elapsed();
+    child.kill().unwrap();
+    let _ = child.wait();
+    assert!(slow_headers.0, "a client that never ends its headers was not closed");
+    assert!(slow_headers.1 < Duration::from_secs(4), "{:?}", slow_headers.1);
+    assert!(idle.0.starts_with("HTTP/1.1 200"), "{}", idle.0);
+    assert!(idle.1, "an idle kept-alive connection was not closed");
+    assert!(slow_body.starts_with("HTTP/1.1 408"), "{slow_body}");
+    assert!(slow_body.contains("--body-timeout-s"), "{slow_body}");
+    assert_eq!(fix_status, 200, "{fix}");
+    assert!(fix_took > Duration::from_millis(500), "{fix_took:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn connections_per_address_are_bounded() {
+    use tokio::io::AsyncWriteExt;
+    use tokio::net::TcpStream;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("conns.db");
+    let args = ["--max-connections-per-address", "3", "--header-timeout-s", "30"];
+    let (mut child, addr) = start(db.to_str().unwrap(), &args);
+    let mut open = Vec::new();
+    for _ in 0..3 {
+        open.push(TcpStream::connect(addr).await.unwrap());
+    }
+    // Let the server accept all three before the fourth arrives.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let mut fourth = TcpStream::connect(addr).await.unwrap();
+    let _ = fourth.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\n\r\n").await;
+    let (refused, refused_closed) = read_until_closed(&mut fourth, Duration::from_secs(5)).await;
+    // One of the three still answers; once one closes, a new connection is served.
+    open[0].write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\nconnection: close\r\n\r\n").await.unwrap();
+    let (first, _) = read_until_closed(&mut open[0], Duration::from_secs(5)).await;
+    drop(open.remove(0));
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let mut later = TcpStream::connect(addr).await.unwrap();
+    later.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\nconnection: close\r\n\r\n").await.unwrap();
+    let (again, _) = read_until_closed(&mut later, Duration::from_secs(5)).await;
+    child.kill().unwrap();
+    let _ = child.wait();
+    assert!(refused_closed && refused.is_empty(), "the fourth connection got {refused:?}");
+    assert!(first.starts_with("HTTP/1.1 200"), "{first}");
+    assert!(again.starts_with("HTTP/1.1 200"), "{again}");
+}

@@ -64,6 +64,23 @@ pub struct ServeArgs {
     /// or `normal` (WAL written: survives a crash or SIGKILL of the server, not power loss).
     #[arg(long, env = "TOFU_SYNC", default_value = "full")]
     pub sync: crate::serve::store::Durability,
+    /// Time a client has to send a request's headers, counted from when its connection is
+    /// ready for the next request (so also how long a kept-alive connection may idle),
+    /// seconds; a request in progress (a fix's cycle, a long-poll, a stream) is not timed.
+    #[arg(long, env = "TOFU_HEADER_TIMEOUT_S", default_value_t = 10.0)]
+    pub header_timeout_s: f64,
+    /// Time a request's body may take to arrive in full, seconds (the answer is then 408).
+    #[arg(long, env = "TOFU_BODY_TIMEOUT_S", default_value_t = 30.0)]
+    pub body_timeout_s: f64,
+    /// Open connections in all; at the bound the server stops accepting until one closes
+    /// (the kernel queues new ones); 0: no bound.
+    #[arg(long, env = "TOFU_MAX_CONNECTIONS", default_value_t = 10_000)]
+    pub max_connections: usize,
+    /// Open connections from one client address (an IPv6 /64); past it a new connection is
+    /// closed at once; 0: no bound. Not applied with `--trust-forwarded-for` (every
+    /// connection is then the proxy's).
+    #[arg(long, env = "TOFU_MAX_CONNECTIONS_PER_ADDRESS", default_value_t = 1024)]
+    pub max_connections_per_address: usize,
     /// Allow this origin cross-origin (CORS is closed by default); may be repeated.
     #[arg(long, env = "TOFU_CORS_ORIGIN")]
     pub cors_origin: Vec<String>,

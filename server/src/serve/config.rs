@@ -9,6 +9,11 @@ use tofu_core::site::Site;
 
 use crate::cli::serve::ServeArgs;
 
+/// Shortest `--header-timeout-s` / `--body-timeout-s`, s.
+pub const MIN_TIMEOUT_S: f64 = 0.1;
+/// Longest `--header-timeout-s` / `--body-timeout-s`, s (an hour).
+pub const MAX_TIMEOUT_S: f64 = 3600.0;
+
 /// Everything the server needs to start.
 #[derive(Debug, Clone)]
 pub struct Config {
@@ -48,6 +53,14 @@ pub struct Config {
     pub trust_forwarded_for: bool,
     /// Allowed CORS origins (empty: closed).
     pub cors_origins: Vec<String>,
+    /// Time a request's headers may take, and a kept-alive connection may idle, s.
+    pub header_timeout_s: f64,
+    /// Time a request's body may take to arrive, s.
+    pub body_timeout_s: f64,
+    /// Open connections in all (0: no bound).
+    pub max_connections: usize,
+    /// Open connections per client address (0: no bound).
+    pub max_connections_per_address: usize,
 }
 
 impl Config {
@@ -64,6 +77,14 @@ impl Config {
                 "--registration-rate must be ≥ 0 registrations/min, got {}",
                 a.registration_rate
             );
+        }
+        for (flag, v) in [
+            ("--header-timeout-s", a.header_timeout_s),
+            ("--body-timeout-s", a.body_timeout_s),
+        ] {
+            if !(v.is_finite() && (MIN_TIMEOUT_S..=MAX_TIMEOUT_S).contains(&v)) {
+                bail!("{flag} must be within {MIN_TIMEOUT_S}..{MAX_TIMEOUT_S} s, got {v}");
+            }
         }
         if a.registration_burst == 0 {
             bail!("--registration-burst must be ≥ 1 (--registration-rate 0 turns the limit off)");
@@ -99,6 +120,10 @@ impl Config {
             max_devices: a.max_devices,
             trust_forwarded_for: a.trust_forwarded_for,
             cors_origins: a.cors_origin.clone(),
+            header_timeout_s: a.header_timeout_s,
+            body_timeout_s: a.body_timeout_s,
+            max_connections: a.max_connections,
+            max_connections_per_address: a.max_connections_per_address,
         })
     }
 
@@ -123,6 +148,10 @@ impl Config {
             max_devices: 0,
             trust_forwarded_for: false,
             cors_origins: Vec::new(),
+            header_timeout_s: 10.0,
+            body_timeout_s: 30.0,
+            max_connections: 0,
+            max_connections_per_address: 0,
         }
     }
 }

@@ -12,12 +12,12 @@ pub mod client;
 pub mod clock;
 pub mod config;
 pub mod demo;
+pub mod listen;
 pub mod metrics;
 pub mod openapi;
 pub mod ranging;
 pub mod store;
 
-use std::future::IntoFuture;
 use std::io::Write;
 
 use anyhow::{Context, Result};
@@ -57,24 +57,28 @@ pub async fn run(config: config::Config) -> Result<()> {
     let local = listener.local_addr()?;
     let _ = writeln!(std::io::stdout(), "listening on http://{local}");
     let _ = std::io::stdout().flush();
-    // The peer address is kept for the per-client registration limit.
-    let make = app::app(state).into_make_service_with_connect_info::<std::net::SocketAddr>();
-    let server = axum::serve(listener, make)
-        .with_graceful_shutdown({
-            let s = stopping.clone();
-            async move {
-                shutdown().await;
-                // Streams end; requests in flight finish.
-                let _ = s.stop.send(true);
-            }
-        })
-        .into_future();
+    let limits = listen::Limits {
+        header_timeout: std::time::Duration::from_secs_f64(state.config.header_timeout_s),
+        max_connections: (state.config.max_connections > 0).then_some(state.config.max_connections),
+        // Behind a trusted proxy every connection is the proxy's.
+        max_per_address: (state.config.max_connections_per_address > 0
+            && !state.config.trust_forwarded_for)
+            .then_some(state.config.max_connections_per_address),
+    };
+    let server = listen::serve(listener, app::app(state), limits, {
+        let s = stopping.clone();
+        async move {
+            shutdown().await;
+            // Streams end; requests in flight finish.
+            let _ = s.stop.send(true);
+        }
+    });
     let grace = async {
         stopping.stopping().await;
         tokio::time::sleep(SHUTDOWN_GRACE).await;
     };
     tokio::select! {
-        r = server => r?,
+        () = server => {}
         () = grace => eprintln!(
             "shutdown: connections still open after {} s, closing them",
             SHUTDOWN_GRACE.as_secs()

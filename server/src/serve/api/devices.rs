@@ -212,7 +212,7 @@ fn client_address(s: &Shared, peer: Option<SocketAddr>, headers: &HeaderMap) -> 
 }
 
 /// An IPv4 address as is (also when it came as `::ffff:a.b.c.d`), an IPv6 one as its /64.
-fn client_key(ip: IpAddr) -> String {
+pub fn client_key(ip: IpAddr) -> String {
     match ip.to_canonical() {
         IpAddr::V4(a) => a.to_string(),
         IpAddr::V6(a) => {

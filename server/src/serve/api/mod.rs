@@ -128,20 +128,32 @@ pub fn is_json_media_type(value: &str) -> bool {
         || (essence.starts_with("application/") && essence.ends_with("+json"))
 }
 
-impl<S: Send + Sync> FromRequest<S> for JsonBody {
+impl FromRequest<Shared> for JsonBody {
     type Rejection = ApiError;
-    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+    async fn from_request(req: Request, state: &Shared) -> Result<Self, Self::Rejection> {
         let media_type = req
             .headers()
             .get(axum::http::header::CONTENT_TYPE)
             .map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned());
-        let bytes = Bytes::from_request(req, state).await.map_err(|e| {
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body exceeds 1 MiB")
-            } else {
-                ApiError::new(StatusCode::BAD_REQUEST, format!("unreadable body: {e}"))
-            }
-        })?;
+        // The whole body within `--body-timeout-s`: a client that trickles it would hold
+        // its connection and task for as long as it liked.
+        let timeout_s = state.config.body_timeout_s;
+        let read = Bytes::from_request(req, state);
+        let bytes = tokio::time::timeout(std::time::Duration::from_secs_f64(timeout_s), read)
+            .await
+            .map_err(|_| {
+                ApiError::new(
+                    StatusCode::REQUEST_TIMEOUT,
+                    format!("the request body did not arrive within {timeout_s} s (--body-timeout-s)"),
+                )
+            })?
+            .map_err(|e| {
+                if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                    ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body exceeds 1 MiB")
+                } else {
+                    ApiError::new(StatusCode::BAD_REQUEST, format!("unreadable body: {e}"))
+                }
+            })?;
         if bytes.iter().all(|b| b.is_ascii_whitespace()) {
             return Ok(JsonBody(json!({})));
         }
