@@ -12,8 +12,11 @@
 //!   walked (by the step model, so the window choice does not depend on GPS noise), weighted by
 //!   1/(σ₁² + σ₂²) from the fixes' `accuracy_m`, skipping fixes worse than
 //!   [`MAX_GPS_ACCURACY_M`]. Never instantaneous GPS speed: the thesis showed that fails
-//!   (§4.4). A window's distance is the straight-line displacement, so windows assume the
-//!   walk between the two fixes is roughly straight; curved windows make the fit short.
+//!   (§4.4). The fixes measure a window's straight-line displacement, the gait model its
+//!   path length: the displacement is divided by the straightness of the walk the step
+//!   bearings trace ([`straightness`]; a corner in a 20 m window would otherwise make the
+//!   fit short, by half on the simulated testbed's corridors), and windows straighter than
+//!   [`MIN_GPS_STRAIGHTNESS`] only are used.
 
 use crate::angle::wrap_pi;
 use crate::error::CoreError;
@@ -25,6 +28,9 @@ use crate::tracker::TrackerConfig;
 
 /// Shortest GPS window, m (issue: "windows of at least 20 m").
 pub const MIN_GPS_WINDOW_M: f64 = 20.0;
+/// GPS windows whose steps trace a less straight walk are skipped ([`straightness`]): past a
+/// U-turn the displacement tells little of the path.
+pub const MIN_GPS_STRAIGHTNESS: f64 = 0.5;
 /// GPS fixes with a worse accuracy are skipped, m.
 pub const MAX_GPS_ACCURACY_M: f64 = 10.0;
 /// Truth segments shorter than this do not vote on the heading offset, m.
@@ -333,6 +339,21 @@ fn usable(g: &Gps) -> bool {
     g.accuracy_m <= MAX_GPS_ACCURACY_M
 }
 
+/// How straight the steps walk: |Σ sₖ·u(ψₖ)| / Σ sₖ over their profile strides sₖ and
+/// bearings ψₖ (1 on a straight line, less round a corner, 0 back at the start), so that
+/// displacement ≈ straightness × path length. The phone's hand offset turns every bearing
+/// alike and cancels. None when a step has no bearing.
+pub fn straightness(steps: &[StepMotion]) -> Option<f64> {
+    let (mut e, mut n, mut len) = (0.0, 0.0, 0.0);
+    for m in steps {
+        let b = m.bearing_rad?;
+        e += m.stride_m * libm::sin(b);
+        n += m.stride_m * libm::cos(b);
+        len += m.stride_m;
+    }
+    (len > 0.0).then(|| libm::hypot(e, n) / len)
+}
+
 /// Gait segments from GPS displacement windows.
 pub fn segments_from_gps(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSegment> {
     let fixes: Vec<(f64, f64, f64, f64)> = events
@@ -372,13 +393,18 @@ pub fn segments_from_gps(events: &[Event], steps: &[StepMotion]) -> Vec<GaitSegm
         }
         let Some((j, s)) = found else { break };
         let aj = fixes[j].3;
-        // E|p_j − p_i|² = d² + σ_i² + σ_j² for independent fix errors: remove the noise term.
-        let d2 = dist(pts[i], pts[j]).powi(2) - (ai * ai + aj * aj) / 2.0;
-        out.push(GaitSegment {
-            distance_m: d2.max(0.0).sqrt(),
-            step_freqs_hz: s.iter().map(|m| m.freq_hz).collect(),
-            weight: 1.0 / (ai * ai + aj * aj),
-        });
+        // Steps without a bearing (no heading yet): taken as straight, as a window was before.
+        let straight = straightness(s).unwrap_or(1.0);
+        if straight >= MIN_GPS_STRAIGHTNESS {
+            // E|p_j − p_i|² = d² + σ_i² + σ_j² for independent fix errors: remove the noise
+            // term. The path is the displacement ÷ straightness, and so is its error.
+            let d2 = dist(pts[i], pts[j]).powi(2) - (ai * ai + aj * aj) / 2.0;
+            out.push(GaitSegment {
+                distance_m: d2.max(0.0).sqrt() / straight,
+                step_freqs_hz: s.iter().map(|m| m.freq_hz).collect(),
+                weight: straight * straight / (ai * ai + aj * aj),
+            });
+        }
         i = j;
     }
     out
@@ -631,6 +657,74 @@ mod tests {
             assert!(rel.abs() < 0.03, "f={f}: {rel:+.3} {fit:?}");
         }
         assert!(fit.slope_se.is_finite() && fit.slope_se < 0.1, "{fit:?}");
+    }
+
+    #[test]
+    fn gps_windows_round_corners_give_the_path_length() {
+        // A staircase walk: 8 m north, 8 m east, over and over, 0.7 m strides at 2 steps/s,
+        // exact GPS every second. Its 20 m windows hold corners: the displacement is ~0.75
+        // of the path, and the straightness of the step bearings restores it.
+        let stride_m = 0.7;
+        let (mut e, mut n, mut t) = (0.0, 0.0, 0.0);
+        let mut steps = Vec::new();
+        let mut events = Vec::new();
+        let mut next_gps = 0.0;
+        let gps = |t: f64, e: f64, n: f64| Event {
+            t,
+            kind: EventKind::Gps(Gps {
+                lat: 46.75 + (n / EARTH_RADIUS_M).to_degrees(),
+                lon: 7.63 + (e / (EARTH_RADIUS_M * libm::cos(46.75f64.to_radians()))).to_degrees(),
+                accuracy_m: 0.5,
+                speed_mps: None,
+            }),
+        };
+        for k in 0..400 {
+            let bearing = if (k / 11) % 2 == 0 { 0.0 } else { core::f64::consts::FRAC_PI_2 };
+            t += 0.5;
+            e += stride_m * libm::sin(bearing);
+            n += stride_m * libm::cos(bearing);
+            steps.push(StepMotion {
+                t,
+                freq_hz: 2.0,
+                stride_m: 0.6,
+                bearing_rad: Some(bearing + 0.1), // a hand offset: turns every bearing alike
+                heading_std_rad: 0.05,
+            });
+            while next_gps <= t {
+                events.push(gps(next_gps, e, n));
+                next_gps += 1.0;
+            }
+        }
+        let segs = segments_from_gps(&events, &steps);
+        assert!(segs.len() > 10, "{} segments", segs.len());
+        let walked: f64 = segs.iter().map(|s| s.distance_m).sum();
+        let counted: f64 = segs.iter().map(|s| stride_m * s.step_freqs_hz.len() as f64).sum();
+        assert!((walked / counted - 1.0).abs() < 0.03, "{walked} m for {counted} m of steps");
+        // Without bearings, the displacement alone is short by a quarter.
+        let blind: Vec<StepMotion> = steps
+            .iter()
+            .map(|m| StepMotion {
+                bearing_rad: None,
+                ..*m
+            })
+            .collect();
+        let short: f64 = segments_from_gps(&events, &blind).iter().map(|s| s.distance_m).sum();
+        let counted_blind: f64 = segments_from_gps(&events, &blind)
+            .iter()
+            .map(|s| stride_m * s.step_freqs_hz.len() as f64)
+            .sum();
+        assert!(short / counted_blind < 0.85, "{short} m for {counted_blind} m");
+        // A walk out and straight back is no window at all.
+        let back: Vec<StepMotion> = (0..40)
+            .map(|k| StepMotion {
+                t: k as f64 * 0.5,
+                freq_hz: 2.0,
+                stride_m: 0.7,
+                bearing_rad: Some(if k < 20 { 0.0 } else { core::f64::consts::PI }),
+                heading_std_rad: 0.05,
+            })
+            .collect();
+        assert!(straightness(&back).unwrap() < 1e-9);
     }
 
     const WALK_TRUTH: GaitParams = GaitParams {
