@@ -175,9 +175,18 @@ fn bounded3(line: usize, r: &RawLine, max: f64, unit: &str) -> Result<[f64; 3], 
     let v = vec3(line, r)?;
     let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
     if n > max {
+        // Name the largest component: the one in another unit, most likely.
+        let (x, y, z) = (libm::fabs(v[0]), libm::fabs(v[1]), libm::fabs(v[2]));
+        let field = if x >= y && x >= z {
+            "x"
+        } else if y >= z {
+            "y"
+        } else {
+            "z"
+        };
         return Err(TraceError::new(
             line,
-            "x",
+            field,
             &format!("the sample's magnitude {n} is implausible: must be at most {max} {unit} (another unit?)"),
         ));
     }

@@ -35,6 +35,9 @@ async fn health_metrics_openapi_site() {
             "{p} missing in the OpenAPI document"
         );
     }
+    let bearer = &r.body["components"]["securitySchemes"]["bearer"];
+    assert_eq!(bearer["type"], "http", "{}", r.body["components"]);
+    assert_eq!(bearer["scheme"], "bearer");
     let r = call(&s.app, "GET", "/metrics", None, None).await;
     assert_eq!(r.status, 200);
     for m in [

@@ -617,6 +617,30 @@ fn an_import_writes_its_trace_and_site_together() {
         .unwrap()
         .contains("truth"));
     assert!(p.join("site.json").is_file());
+    // The floor plan is named relative to the site file, wherever that is written.
+    assert!(import("sites/deep/site.json").status.success());
+    let site: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p.join("sites/deep/site.json")).unwrap())
+            .unwrap();
+    let image = site["floorplan"]["image"].as_str().unwrap();
+    assert_eq!(image, "../../floor/floor_image.png");
+}
+
+#[test]
+fn a_step_count_trace_replays_without_a_site() {
+    let (_d, p) = fixture();
+    let out = succeeds(&p, &["replay", "--trace", "t.jsonl"]);
+    assert!(out.starts_with("t,x,y,"), "{out}");
+    let e = fails(&p, &["replay", "--trace", "t.jsonl", "--mode", "fused"]);
+    assert!(e.contains("--site is required"), "{e}");
+    // A sample in another unit names its largest component.
+    std::fs::write(
+        p.join("mg.jsonl"),
+        "{\"t\":0,\"type\":\"accel\",\"x\":0.1,\"y\":0.2,\"z\":9810}\n",
+    )
+    .unwrap();
+    let e = fails(&p, &["replay", "--trace", "mg.jsonl"]);
+    assert!(e.contains("field `z`"), "{e}");
 }
 
 /// Ranging data the site cannot use, and a track that stops long before its truth, are

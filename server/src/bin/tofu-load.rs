@@ -22,55 +22,52 @@ use serde_json::json;
 use tofu::serve::client::HttpClient;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
+/// Load test of `tofu serve` on loopback: anchors uploading raw echoes and devices asking
+/// for fixes, both at once; prints throughput, errors and latency percentiles.
+#[derive(Debug, clap::Parser)]
+#[command(name = "tofu-load")]
 struct Args {
+    /// Server to load, HOST:PORT [default: a server started in-process on 127.0.0.1:0
+    /// with a fresh SQLite file and the virtual testbed].
+    #[arg(long, env = "TOFU_LOAD_ADDR")]
     addr: Option<SocketAddr>,
+    /// Admin token of the server (registers the anchors and devices).
+    #[arg(long, env = "TOFU_ADMIN_TOKEN", default_value = "load-admin")]
     admin_token: String,
+    /// Anchors uploading echoes (at most 64).
+    #[arg(long, default_value_t = 8)]
     anchors: usize,
+    /// Raw echoes each anchor uploads per second, in batches every 100 ms (at most 100,000).
+    #[arg(long, default_value_t = 400)]
     echoes_per_s: usize,
+    /// Devices asking for fixes (at most 10,000).
+    #[arg(long, default_value_t = 200)]
     devices: usize,
+    /// Seconds between one device's fix requests.
+    #[arg(long, default_value_t = 2.0)]
     fix_every_s: f64,
+    /// Length of the load, seconds (0–600).
+    #[arg(long, default_value_t = 20.0)]
     duration_s: f64,
+    /// Instead of a load: how soon `PATH/TO/tofu serve --demo` answers `/healthz` after
+    /// being spawned.
+    #[arg(long, value_name = "PATH/TO/tofu")]
     startup: Option<String>,
+    /// Durability of the in-process server's database: full or normal.
+    #[arg(long, default_value = "full")]
     sync: tofu::serve::store::Durability,
 }
 
 fn parse_args() -> Result<Args> {
-    let mut a = Args {
-        addr: None,
-        admin_token: std::env::var("TOFU_ADMIN_TOKEN").unwrap_or_else(|_| "load-admin".into()),
-        anchors: 8,
-        echoes_per_s: 400,
-        devices: 200,
-        fix_every_s: 2.0,
-        duration_s: 20.0,
-        startup: None,
-        sync: Default::default(),
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(k) = it.next() {
-        let mut v = || it.next().with_context(|| format!("{k} needs a value"));
-        match k.as_str() {
-            "--addr" => a.addr = Some(v()?.parse()?),
-            "--admin-token" => a.admin_token = v()?,
-            "--anchors" => a.anchors = v()?.parse()?,
-            "--echoes-per-s" => a.echoes_per_s = v()?.parse()?,
-            "--devices" => a.devices = v()?.parse()?,
-            "--fix-every-s" => a.fix_every_s = v()?.parse()?,
-            "--duration-s" => a.duration_s = v()?.parse()?,
-            "--startup" => a.startup = Some(v()?),
-            "--sync" => a.sync = v()?.parse().map_err(anyhow::Error::msg)?,
-            "-h" | "--help" => {
-                println!("tofu-load [--addr HOST:PORT --admin-token T] [--anchors 8] [--echoes-per-s 400] [--devices 200] [--fix-every-s 2] [--duration-s 20] [--sync full|normal] | --startup PATH/TO/tofu");
-                std::process::exit(0);
-            }
-            _ => bail!("unknown argument {k}"),
-        }
-    }
+    let a = <Args as clap::Parser>::parse();
     if !(a.duration_s > 0.0 && a.duration_s <= 600.0) {
-        bail!("--duration-s must be within (0, 600]");
+        bail!("--duration-s must be within (0, 600] seconds, got {}", a.duration_s);
+    }
+    if !(a.fix_every_s.is_finite() && a.fix_every_s > 0.0) {
+        bail!("--fix-every-s must be a positive number of seconds, got {}", a.fix_every_s);
     }
     if a.anchors > 64 || a.devices > 10_000 || a.echoes_per_s > 100_000 {
-        bail!("loads are bounded: ≤ 64 anchors, ≤ 10000 devices, ≤ 100000 echoes/s per anchor");
+        bail!("loads are bounded: --anchors ≤ 64, --devices ≤ 10000, --echoes-per-s ≤ 100000");
     }
     Ok(a)
 }

@@ -57,10 +57,19 @@ pub fn run(c: ImportCommand) -> Result<()> {
             let events = crate::import::ilc::import(&read_text(&path)?)
                 .with_context(|| format!("importing {}", path.display()))?;
             // The site first: a missing floor_info.json must fail before anything is written.
-            let site = site_out
+            let mut site = site_out
                 .as_ref()
                 .map(|_| crate::import::ilc::site_for(&path))
                 .transpose()?;
+            // The floor plan as a path relative to the site file, as DESIGN.md writes it,
+            // so that the data and the site can move together.
+            if let (Some(site), Some(dest)) = (site.as_mut(), site_out.as_deref()) {
+                if let Some(fp) = site.floorplan.as_mut() {
+                    fp.image = relative_to_file(Path::new(&fp.image), dest)
+                        .to_string_lossy()
+                        .into_owned();
+                }
+            }
             write_trace_and_site(&out, &events, site_out.as_deref().zip(site.as_ref()))?;
             eprintln!("wrote {} events to {}", events.len(), out.display());
         }
@@ -124,6 +133,31 @@ fn write_trace_and_site(
 }
 
 /// The trace and, when asked, the site output.
+/// `target` (absolute) as a path relative to the directory of the file `file` (which may
+/// not exist yet); `target` itself when they share no root.
+fn relative_to_file(target: &Path, file: &Path) -> PathBuf {
+    let dir = file.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let Ok(dir) = std::path::absolute(dir) else {
+        return target.to_path_buf();
+    };
+    // Resolve symlinks where the directory exists (the target is canonical already).
+    let dir = dir.canonicalize().unwrap_or(dir);
+    let t: Vec<_> = target.components().collect();
+    let d: Vec<_> = dir.components().collect();
+    let common = t.iter().zip(&d).take_while(|(a, b)| a == b).count();
+    if common == 0 {
+        return target.to_path_buf();
+    }
+    let mut rel = PathBuf::new();
+    for _ in common..d.len() {
+        rel.push("..");
+    }
+    for c in &t[common..] {
+        rel.push(c);
+    }
+    rel
+}
+
 fn outputs<'a>(out: &'a Path, site_out: Option<&'a Path>) -> Vec<&'a Path> {
     std::iter::once(out).chain(site_out).collect()
 }

@@ -11,9 +11,11 @@ use super::files::{read_site, read_trace, write_all};
 /// `tofu replay --site SITE.json --trace TRACE.jsonl --mode MODE ...`
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
-    /// Site file (JSON).
+    /// Site file (JSON). Optional in `pdr` mode, which then uses a site without anchors,
+    /// the default gait profile and a frame with no rotation or declination (a step-count
+    /// trace such as the Oxford set needs no more).
     #[arg(long, env = "TOFU_SITE")]
-    pub site: PathBuf,
+    pub site: Option<PathBuf>,
     /// Trace file (JSON Lines).
     #[arg(long, env = "TOFU_TRACE")]
     pub trace: PathBuf,
@@ -155,8 +157,17 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         .flatten()
         .map(PathBuf::as_path)
         .collect();
-    super::files::check_outputs(&[&a.site, &a.trace], &outputs)?;
-    let site = read_site(&a.site)?;
+    let inputs: Vec<&std::path::Path> =
+        a.site.iter().chain([&a.trace]).map(PathBuf::as_path).collect();
+    super::files::check_outputs(&inputs, &outputs)?;
+    let site = match &a.site {
+        Some(p) => read_site(p)?,
+        None if a.mode == Mode::Pdr => tofu_core::Site::default(),
+        None => anyhow::bail!(
+            "--site is required in tof, fused and ondemand modes: the fixes need the \
+             anchors' positions"
+        ),
+    };
     let events = read_trace(&a.trace)?;
     let mut opts = ReplayOptions {
         mode: a.mode,
@@ -168,11 +179,13 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     };
     opts.set_range_bias_std_m(range_bias_std_m(a.range_bias_std_m)?);
     warn_sample_rate(&a.trace, &events);
-    if a.mode != Mode::Pdr {
-        warn_unusable(&a.site, &events, &site, a.mode);
+    if let (Some(path), true) = (&a.site, a.mode != Mode::Pdr) {
+        warn_unusable(path, &events, &site, a.mode);
     }
     let out = replay(&events, &site, &opts)?;
-    warn_failed_fixes(&a.site, &out.summary);
+    if let Some(path) = &a.site {
+        warn_failed_fixes(path, &out.summary);
+    }
     let csv = tofu_core::replay::track_csv(&out.rows);
     let summary = tofu_core::replay::summary_json(&out.summary);
     // Both files or neither: a failed summary must not leave a fresh track beside it.

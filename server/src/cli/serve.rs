@@ -10,6 +10,11 @@ use tofu_core::sim::Scenario;
 
 /// `tofu serve [--demo] [--seed N] [--scenario NAME] [--addr 127.0.0.1:8080] [--db PATH] ...`
 #[derive(Debug, Clone, Args)]
+#[command(after_help = "Authentication: every client sends `Authorization: Bearer TOKEN` (or \
+`?token=TOKEN`, for EventSource). The admin token is TOFU_ADMIN_TOKEN from the environment; \
+when it is unset, one is generated and printed at start. Devices get theirs from \
+POST /api/v1/devices, anchors from the admin's POST /api/v1/anchors. The API is described \
+at /openapi.json; Prometheus metrics at /metrics.")]
 pub struct ServeArgs {
     /// Run the virtual testbed: the built-in site, simulated walkers and in-process virtual
     /// anchors that answer ranging cycles.

@@ -173,14 +173,19 @@ pub fn events_from_rows(rows: &[Row]) -> Result<Vec<Event>> {
             truth = Some(r.truth_steps);
         }
     }
-    for (lines, what) in [
-        (&zero, "all-zero accelerometer sample"),
-        (&repeated, "sample with a repeated timestamp"),
+    for (lines, one, many) in [
+        (&zero, "all-zero accelerometer sample", "all-zero accelerometer samples"),
+        (
+            &repeated,
+            "sample with a repeated timestamp",
+            "samples with a repeated timestamp",
+        ),
     ] {
         if !lines.is_empty() {
             eprintln!(
-                "warning: dropped {} {what}{} (line {})",
+                "warning: dropped {} {} (line{} {})",
                 lines.len(),
+                if lines.len() == 1 { one } else { many },
                 if lines.len() == 1 { "" } else { "s" },
                 line_list(lines)
             );

@@ -28,9 +28,34 @@ use super::api;
         api::stream::stream,
         api::demo::walk,
     ),
-    components(schemas(super::ranging::RangingRequest))
+    components(schemas(super::ranging::RangingRequest)),
+    modifiers(&BearerAuth),
+    // Some endpoints are open (GET /site, an open POST /devices), the rest need a token.
+    security((), ("bearer" = []))
 )]
 pub struct ApiDoc;
+
+/// The `bearer` security scheme: `Authorization: Bearer TOKEN` (or `?token=`), the admin's
+/// from TOFU_ADMIN_TOKEN, a device's from `POST /api/v1/devices`, an anchor's from the
+/// admin's `POST /api/v1/anchors`.
+struct BearerAuth;
+
+impl utoipa::Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+        let scheme = HttpBuilder::new()
+            .scheme(HttpAuthScheme::Bearer)
+            .description(Some(
+                "The admin token (TOFU_ADMIN_TOKEN), a device's (POST /api/v1/devices) or an \
+                 anchor's (POST /api/v1/anchors); also accepted as ?token=",
+            ))
+            .build();
+        openapi
+            .components
+            .get_or_insert_with(Default::default)
+            .add_security_scheme("bearer", SecurityScheme::Http(scheme));
+    }
+}
 
 /// The document as JSON.
 pub async fn openapi_json() -> impl IntoResponse {

@@ -21,7 +21,10 @@ use crate::serve::app::Shared;
 /// Lines are sent every this many seconds.
 const TICK_S: f64 = 0.05;
 
-/// See the module doc. Needs the device's token (header or `?token=`).
+/// Starts the device's virtual walker (`--demo` only) and streams its trace lines in real
+/// time (JSON Lines, truth included; `t` = seconds since the start): chunked
+/// `application/x-ndjson`, or Server-Sent Events when the request accepts
+/// `text/event-stream`. Needs the device's token (header or `?token=`).
 #[utoipa::path(get, path = "/api/v1/demo/walk", params(("device" = String, Query, description = "device id")), responses((status = 200, description = "trace JSON Lines"), (status = 400), (status = 401), (status = 403), (status = 404)))]
 pub async fn walk(
     State(s): State<Shared>,
