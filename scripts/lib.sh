@@ -227,7 +227,10 @@ build_web() {
         # values in a JS-side table instead of a Wasm externref table, which Binaryen 108
         # (Debian's) does not round-trip (the page fails at Table.set), and the module is
         # smaller (298.7 KB against 300.0 KB before wasm-opt).
-        flags="$flags -Zunstable-options -Cpanic=immediate-abort -Ctarget-feature=-reference-types"
+        # -Zlocation-detail=none drops the file/line/column records that #[track_caller]
+        # code keeps for panic messages nobody formats here: 297,950 -> 297,452 B,
+        # 120,227 -> 119,962 B gzipped (December 2026, after that month's input checks).
+        flags="$flags -Zunstable-options -Cpanic=immediate-abort -Ctarget-feature=-reference-types -Zlocation-detail=none"
     fi
     (cd "$REPO_ROOT" && RUSTFLAGS="$flags" wasm_cargo build --profile "$WASM_PROFILE" -p tofu-core --lib)
     wasm="$(wasm_target_dir)/$WASM_TARGET/$WASM_PROFILE/tofu_core.wasm"

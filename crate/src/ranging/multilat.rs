@@ -168,20 +168,14 @@ pub enum MultilatError {
         condition: f64,
     },
     /// The solver did not converge within its iteration budget.
-    #[error(
-        "no convergence in {iterations} iterations: the ranges do not fit the anchor positions \
-         (site coordinates in metres, in the ranges' frame?)"
-    )]
+    #[error("no convergence in {iterations} iterations: ranges inconsistent (site in metres?)")]
     NotConverged {
         /// Iterations spent.
         iterations: usize,
     },
     /// The best fit leaves residuals no range error explains
     /// ([`MultilatConfig::max_rms_residual_m`]).
-    #[error(
-        "the ranges do not fit the anchor positions (RMS residual {rms_residual_m:.0} m): \
-         site coordinates in metres, in the ranges' frame?"
-    )]
+    #[error("ranges do not fit the anchors (RMS residual {rms_residual_m:.0} m): site in metres?")]
     Inconsistent {
         /// RMS of the residuals of the ranges used, m.
         rms_residual_m: f64,

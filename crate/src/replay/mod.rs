@@ -149,8 +149,7 @@ impl ReplayOptions {
         if self.cycle_s + self.network_delay_s >= self.tracker.history_s {
             return bad(
                 "network_delay_s",
-                "plus cycle_s must stay under the filter's history (tracker.history_s, 30 s \
-                 by default): a fix arriving later after its measurement could not be applied",
+                "plus cycle_s must stay under the filter's history (30 s by default)",
             );
         }
         let sb = self.tracker.noise.range_bias_std_m;
