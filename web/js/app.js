@@ -13,16 +13,58 @@ const FIX_TIMEOUT_MS = 5000;
 /** Empty ranging cycles in a row retried at the policy's pace before backing off. */
 const EMPTY_CYCLES_AT_PACE = 5;
 const POSITIONS_EVERY_MS = 2000;
+/** Memory bounds of a long session (`window.tofu.limits`; tests lower them). `log_lines`:
+ * lines of the session log kept for the trace export (~100 lines/s with four sensors at
+ * 25 Hz, so about 50 min; older lines are dropped and the export says so); `fix_log`:
+ * fix requests kept for `window.tofu.fixLog()`; `queue`: positions kept for the server while
+ * offline (the oldest dropped and counted); `chunk`: positions per upload (the server takes
+ * at most 10,000 per POST, server/src/serve/api/devices.rs MAX_REPORTS). */
+const LIMITS_RT = { log_lines: 300000, fix_log: 2000, queue: 30000, chunk: 5000 };
 
-const settings = Object.assign({ threshold_m: 1.5, hz: 25, site: 'api/v1/site', cal_m: 20 },
-  JSON.parse(localStorage.getItem('tofu.settings') || '{}'));
+/** The core's default gait profile (crate/src/pdr/gait.rs, thesis eq. 3.3). */
+const DEFAULT_GAIT = { slope: 0.5254, intercept: -0.0967 };
+const DEFAULT_SETTINGS = { threshold_m: 1.5, hz: 25, site: 'api/v1/site', cal_m: 20 };
+/** Bounds of the numeric settings: the core's (threshold_m a positive number of metres) and
+ * the Settings inputs' min/max (index.html). `cal_m` 0 (empty) means GPS. */
+const LIMITS = {
+  threshold_m: { min: 0.1, max: 50, what: 'Fix threshold', unit: 'm' },
+  hz: { min: 5, max: 100, what: 'Sensor frequency', unit: 'Hz' },
+  cal_m: { min: 1, max: 10000, what: 'Calibration distance', unit: 'm', zero: true },
+};
+/** Why `v` is not a valid value of setting `key` (null: it is). */
+function badSetting(key, v) {
+  if (key === 'site') return typeof v === 'string' && v.trim() ? null : 'Site URL: must not be empty';
+  const L = LIMITS[key];
+  if (!L) return null;
+  if (L.zero && v === 0) return null;
+  if (typeof v !== 'number' || !Number.isFinite(v) || v < L.min || v > L.max) {
+    return `${L.what} must be a number from ${L.min} to ${L.max} ${L.unit}${L.zero ? ' (empty: GPS)' : ''}`;
+  }
+  return null;
+}
+/** The stored settings, each bad one (an older version accepted any) replaced by its default
+ * and named in `settingsNote`. */
+function loadSettings() {
+  let stored = {};
+  try { stored = JSON.parse(localStorage.getItem('tofu.settings') || '{}') || {}; } catch { stored = {}; }
+  const out = { ...DEFAULT_SETTINGS }, bad = [];
+  for (const k of Object.keys(DEFAULT_SETTINGS)) {
+    if (!(k in stored)) continue;
+    if (badSetting(k, stored[k])) bad.push(`${k} ${JSON.stringify(stored[k])} → ${DEFAULT_SETTINGS[k]}`);
+    else out[k] = stored[k];
+  }
+  if (bad.length) localStorage.setItem('tofu.settings', JSON.stringify(out));
+  return { out, note: bad.length ? `Saved settings out of range were reset to the defaults (${bad.join('; ')}). Check Settings.` : null };
+}
+const loaded = loadSettings();
+const settings = loaded.out;
 
 const app = {
   site: null, siteText: '{"anchors": []}', tracker: null, map: new MapView($('map')), api: new Api(),
   running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, wakeLockPending: false, geo: null, cal: null,
-  log: [], trail: [], truth: null, errors: [], lastFix: null, fixStatus: 'no fix',
-  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], demoAbort: null, timers: [], registerError: null, noServerNote: false, session: 0, siteFallback: false, emptyCycles: 0,
-  armed: false, fixLog: [],
+  log: [], logDropped: 0, trail: [], truth: null, errSum: 0, errN: 0, lastFix: null, fixStatus: 'no fix',
+  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], batchDropped: 0, uploading: false, demoAbort: null, timers: [], registerError: null, noServerNote: false, session: 0, siteFallback: false, emptyCycles: 0,
+  armed: false, statusBeforeMark: null, fixLog: [], settingsNote: loaded.note, releaseLock: null,
 };
 
 function status(text) { $('status').textContent = text; }
@@ -36,7 +78,17 @@ function message(text, offerDemo) {
 const tOf = (ms) => (ms - app.t0_ms) / 1000;
 const now = () => tOf(performance.now());
 
-function logLine(obj) { app.log.push(JSON.stringify(obj)); }
+/** Appends a line to the session log (the trace export). Past `limits.log_lines` the
+ * oldest tenth is dropped at once (cheap on average) and counted in `logDropped`. */
+function logLine(obj) {
+  app.log.push(JSON.stringify(obj));
+  const max = LIMITS_RT.log_lines;
+  if (app.log.length > max) {
+    const drop = app.log.length - max + Math.floor(max / 10);
+    app.log.splice(0, drop);
+    app.logDropped += drop;
+  }
+}
 
 /** The site from Settings' URL (the server's by default), else the bundled illustrative one
  * (`fallback`: its anchors are not the server's, so no fix is asked for on it). */
@@ -75,7 +127,7 @@ async function adoptServerSite() {
 /** A tracker on `siteText`, with the gait profile last calibrated on this phone. */
 function makeTracker(siteText) {
   const tracker = new Tracker(siteText, { threshold_m: settings.threshold_m, mode: 'ondemand' });
-  const gait = JSON.parse(localStorage.getItem('tofu.gait') || 'null');
+  const gait = storedGait();
   if (gait) tracker.set_gait(gait.slope, gait.intercept);
   return tracker;
 }
@@ -144,6 +196,7 @@ async function policy() {
   const a = app.tracker.semi_major_at(t);
   const entry = { t, semi_major_m: Number.isFinite(a) ? a : null, threshold_m: settings.threshold_m };
   app.fixLog.push(entry);
+  if (app.fixLog.length > LIMITS_RT.fix_log) app.fixLog.splice(0, app.fixLog.length - LIMITS_RT.fix_log);
   app.tracker.fix_requested(t);
   app.pending = true;
   const session = app.session;
@@ -196,21 +249,38 @@ async function policy() {
   app.fixStatus = used ? (byRanges ? `ranges (${ranges.length})` : 'fix') : 'fix rejected';
 }
 
-function reportPositions() {
-  if (!app.api.device || !app.batch.length || !navigator.onLine) return;
-  const batch = app.batch.splice(0, app.batch.length);
-  app.api.positions(batch).catch(() => { /* best effort: the admin map misses these */ });
+/** Uploads the queued positions in chunks of at most `limits.chunk`, one request at a
+ * time. A chunk the network lost (or the server failed, 5xx) goes back to the queue's front;
+ * one the server refused (4xx) is dropped, as retrying it would fail the same way. */
+async function reportPositions() {
+  if (app.uploading || !app.api.device || !app.batch.length || !navigator.onLine) return;
+  app.uploading = true;
+  try {
+    while (app.api.device && app.batch.length && navigator.onLine) {
+      const chunk = app.batch.splice(0, LIMITS_RT.chunk);
+      let r;
+      try { r = await app.api.positions(chunk); } catch { r = null; }
+      if (!r || r.status >= 500) { app.batch.unshift(...chunk); trimQueue(); break; }
+    }
+  } finally { app.uploading = false; }
+}
+
+/** Keeps the offline queue within `limits.queue`: the oldest positions go, and are counted. */
+function trimQueue() {
+  const over = app.batch.length - LIMITS_RT.queue;
+  if (over > 0) { app.batch.splice(0, over); app.batchDropped += over; }
 }
 
 function collectRows() {
   for (const r of app.tracker.take_rows()) {
-    app.trail.push([r.x, r.y]);
+    app.trail.push([r.x, r.y, r.t]);
     if (app.trail.length > 2000) app.trail.shift();
     // Unix time from the wall clock now, not from the page's start: performance.now() may
     // not advance while the phone sleeps, and the server keeps only a device's latest.
     app.batch.push({ t: Date.now() / 1000 - (now() - r.t), x: r.x, y: r.y,
       cov: [[r.cov_xx, r.cov_xy], [r.cov_xy, r.cov_yy]], source: r.source, steps: r.steps });
   }
+  trimQueue();
 }
 
 // ------------------------------------------------------------------ start / stop
@@ -224,38 +294,93 @@ async function ensureDevice() {
   }
 }
 
+/** Holds the Web Lock "tofu.measuring" while this tab measures, so that a second tab of
+ * this phone (same device registration, same server-side ranging) refuses to run beside it.
+ * Resolves to a release function, or null when another tab holds the lock. Without the Web
+ * Locks API (older browsers) nothing is detected. */
+function measuringLock() {
+  if (!navigator.locks?.request) return Promise.resolve(() => {});
+  return new Promise((resolve) => {
+    navigator.locks.request('tofu.measuring', { ifAvailable: true }, (lock) => {
+      if (!lock) { resolve(null); return undefined; }
+      return new Promise((release) => resolve(release));
+    }).catch(() => resolve(() => {}));
+  });
+}
+
+/** Starts a session. Never rejects: a failure is shown in the status and message and
+ * answered as {ok: false, reason, message}. Safe against stop(): every await is followed by
+ * a check of the session token (stop() and a newer start() change it), and a start that
+ * lost it undoes what it acquired (sensors, demo stream, wake lock, the measuring lock). */
 async function start(opts = {}) {
-  if (app.running) return;
+  if (app.running) return { ok: false, reason: 'running', message: 'already measuring' };
   const demo = opts.demo ?? params.has('demo');
-  message(''); app.noServerNote = false;
-  app.session += 1;
-  newTracker();
-  app.log = []; app.trail = []; app.errors = []; app.fixLog = []; app.truth = null;
+  message(app.settingsNote || ''); app.settingsNote = null; app.noServerNote = false;
+  const session = ++app.session;
+  const stale = () => app.session !== session;
+  const aborted = { ok: false, reason: 'stopped', message: 'stopped while starting' };
+  try {
+    newTracker();
+  } catch (e) {
+    // A site or setting the core refuses: say so rather than throw from the Start tap.
+    status(`cannot start: ${e.message}`);
+    message(`Cannot start: ${e.message}. Check Settings.`, false);
+    return { ok: false, reason: 'error', message: e.message };
+  }
+  app.log = []; app.logDropped = 0; app.trail = []; app.errSum = 0; app.errN = 0; app.fixLog = []; app.truth = null;
+  app.map.resetView();
   app.t0_ms = performance.now();
   app.running = true;
   app.mode = demo ? 'demo' : 'sensors';
   $('r-sensors').textContent = demo ? 'demo walk' : 'starting…';
   $('start').textContent = 'Stop';
+  // The sensors are started before the first await: iOS asks for motion permission only
+  // inside the Start tap. The lock is asked for meanwhile.
+  const sensorsP = demo ? null : startSensors({ hz: settings.hz, onSample: (k, t, v) => { if (!stale()) onSample(k, t, v); } });
+  sensorsP?.catch(() => { /* handled below */ });
+  const release = await measuringLock();
+  if (stale()) { release?.(); sensorsP?.then((h) => h.stop(), () => {}); return aborted; }
+  if (!release) {
+    sensorsP?.then((h) => h.stop(), () => {});
+    app.running = false; app.session += 1;
+    $('start').textContent = 'Start'; $('r-sensors').textContent = '–';
+    const text = 'Another tab of Tofu is measuring on this phone. Two tabs would share one device on the server and spoil each other\'s fixes: measure in the other tab, or stop it there first.';
+    status('another tab is measuring');
+    message(text, false);
+    return { ok: false, reason: 'other-tab', message: text };
+  }
+  app.releaseLock = release;
   try {
-    if (demo) await startDemo();
+    if (demo) await startDemo(session);
     else {
-      app.sensors = await startSensors({ hz: settings.hz, onSample });
-      const missing = app.sensors.notes.filter((n) => !n.startsWith('Generic'));
-      status(`measuring (${app.sensors.api})`);
-      $('r-sensors').textContent = app.sensors.readout();
-      if (missing.length) message(`Some sensors are missing: ${missing.join('; ')}. Heading may be poorer.`, false);
+      const handle = await sensorsP;
+      if (stale()) { handle.stop(); return aborted; }
+      app.sensors = handle;
+      const missing = handle.notes.filter((n) => !n.startsWith('Generic'));
+      status(`measuring (${handle.api})`);
+      $('r-sensors').textContent = handle.readout();
+      if (missing.length) {
+        const heading = handle.heading === 'none' ? 'The heading is unavailable: steps are counted, but the direction walked is not measured.'
+          : handle.heading === 'relative' ? 'No compass: the heading is relative to the direction at Start.'
+            : 'Heading may be poorer.';
+        message(`Some sensors are missing: ${missing.join('; ')}. ${heading}`, false);
+      }
     }
   } catch (e) {
-    app.running = false;
+    if (stale()) return aborted;
+    endSession();
     $('start').textContent = 'Start';
-    status(e.reason === 'denied' ? 'sensors denied' : 'no sensors');
+    status(e.reason === 'denied' ? 'sensors denied' : e.reason ? 'no sensors' : `start failed: ${e.message}`);
     $('r-sensors').textContent = e.reason === 'denied' ? 'denied' : 'none';
     message(e.message, e.reason === 'denied' || e.reason === 'missing');
     document.body.dataset.sensorError = e.reason || 'error';
     return { ok: false, reason: e.reason || 'error', message: e.message };
   }
+  if (stale()) return aborted;
   await holdScreen();
+  if (stale()) return aborted;
   const online = await ensureDevice();
+  if (stale()) return aborted;
   if (!online && app.tracker.state().x === null) {
     // No server: dead reckoning from a guessed start (the anchors' centroid); tap the map to set it.
     const a = app.site.anchors;
@@ -272,6 +397,18 @@ async function start(opts = {}) {
   return { ok: true, mode: app.mode };
 }
 
+/** Ends the session's resources (synchronously, so that a start() right after finds none). */
+function endSession() {
+  app.running = false;
+  app.session += 1;
+  app.timers.forEach(clearInterval); app.timers = [];
+  app.sensors?.stop(); app.sensors = null;
+  app.demoAbort?.abort(); app.demoAbort = null;
+  app.releaseLock?.(); app.releaseLock = null;
+  endGps();
+  if (app.cal) { app.cal = null; app.tracker.calibration_cancel(); calibrateButton('Calibrate gait', false); }
+}
+
 /** Keeps the screen on while measuring (a sleeping phone stops its sensors). A refused or
  * missing wake lock is only a note in the Screen readout: measuring goes on. The browser
  * releases the lock whenever the page is hidden (W3C Screen Wake Lock, "handle a
@@ -281,9 +418,10 @@ async function holdScreen() {
   if (!navigator.wakeLock) { note('may turn off (no Wake Lock API)'); return; }
   if (app.wakeLockPending) return;
   app.wakeLockPending = true;
+  const session = app.session;
   try {
     const lock = await navigator.wakeLock.request('screen');
-    if (!app.running) { lock.release().catch(() => { /* already released */ }); return; } // stopped meanwhile
+    if (!app.running || app.session !== session) { lock.release().catch(() => { /* already released */ }); return; } // stopped meanwhile
     app.wakeLock = lock;
     note('kept on');
     lock.addEventListener('release', () => {
@@ -303,34 +441,41 @@ document.addEventListener('visibilitychange', () => {
 
 async function stop() {
   if (!app.running) return;
-  app.running = false;
-  app.timers.forEach(clearInterval); app.timers = [];
-  app.sensors?.stop(); app.sensors = null;
-  app.demoAbort?.abort(); app.demoAbort = null;
-  endGps();
-  if (app.cal) { app.cal = null; app.tracker.calibration_cancel(); calibrateButton('Calibrate gait', false); }
+  endSession();
+  const session = app.session;
+  $('start').textContent = 'Start';
+  document.body.dataset.running = 'false';
+  status('stopped');
   const lock = app.wakeLock;
   app.wakeLock = null;
   try { await lock?.release(); } catch { /* already released */ }
+  if (app.session !== session) return; // started again meanwhile
   $('r-screen').textContent = '–';
   reportPositions();
-  $('start').textContent = 'Start';
-  status('stopped');
-  document.body.dataset.running = 'false';
 }
 
 // ------------------------------------------------------------------ demo walk
 
-async function startDemo() {
+async function startDemo(session) {
+  const stale = () => app.session !== session;
   status('demo: connecting…');
   if (!(await ensureDevice())) {
     const msg = app.registerError?.status ? `The demo could not register this phone: ${app.registerError.message}.`
       : 'The demo needs the Tofu server (tofu serve --demo), which is not reachable.';
     throw Object.assign(new Error(msg), { reason: 'no-server' });
   }
-  app.demoAbort = new AbortController();
-  const res = await fetch(app.api.url(`api/v1/demo/walk?device=${encodeURIComponent(app.api.device.id)}&token=${encodeURIComponent(app.api.device.token)}`),
-    { headers: { authorization: `Bearer ${app.api.device.token}` }, signal: app.demoAbort.signal });
+  if (stale()) return;
+  const abort = new AbortController();
+  app.demoAbort = abort;
+  let res;
+  try {
+    res = await fetch(app.api.url(`api/v1/demo/walk?device=${encodeURIComponent(app.api.device.id)}&token=${encodeURIComponent(app.api.device.token)}`),
+      { headers: { authorization: `Bearer ${app.api.device.token}` }, signal: abort.signal });
+  } catch (e) {
+    if (stale()) return;
+    throw Object.assign(new Error(`The demo walk is not available (${e.message}).`), { reason: 'no-server' });
+  }
+  if (stale()) { abort.abort(); return; }
   if (!res.ok || !res.body) throw Object.assign(new Error(`The demo walk is not available (HTTP ${res.status}).`), { reason: 'no-server' });
   status('demo walk');
   let offset = null, buf = '';
@@ -339,7 +484,7 @@ async function startDemo() {
     try {
       for (;;) {
         const { value, done } = await reader.read();
-        if (done || !app.running) break;
+        if (done || stale()) break;
         buf += value;
         const lines = buf.split('\n');
         buf = lines.pop();
@@ -363,13 +508,14 @@ async function startDemo() {
         if (feed.length) app.tracker.push_jsonl(feed.join('\n'), offset);
       }
     } catch { /* aborted */ }
-    if (app.running && app.mode === 'demo') status('demo walk ended');
+    reader.cancel().catch(() => { /* done */ });
+    if (!stale() && app.running && app.mode === 'demo') status('demo walk ended');
   })();
 }
 
 function scoreTruth() {
   const s = app.tracker.state();
-  if (s.x !== null && app.truth) app.errors.push(Math.hypot(s.x - app.truth.x, s.y - app.truth.y));
+  if (s.x !== null && app.truth) { app.errSum += Math.hypot(s.x - app.truth.x, s.y - app.truth.y); app.errN += 1; }
 }
 
 // ------------------------------------------------------------------ UI
@@ -379,6 +525,14 @@ function fmt(v, d, unit) { return Number.isFinite(v) ? `${v.toFixed(d)}${unit}` 
 function render() {
   const s = app.tracker ? app.tracker.state() : null;
   if (s && app.tracker) collectRows();
+  // The view: the site's anchors plus where the phone is and was over the last 20 s.
+  const recent = [];
+  if (s && s.x !== null) {
+    recent.push([s.x, s.y]);
+    for (let i = app.trail.length - 1; i >= 0 && !(app.trail[i][2] < s.t - 20); i--) recent.push(app.trail[i]);
+  }
+  if (app.truth) recent.push([app.truth.x, app.truth.y]);
+  app.map.fit(recent);
   app.map.draw(s && s.x !== null ? [{ ...s, trail: app.trail }] : [], app.truth);
   if (s) {
     $('r-steps').textContent = s.steps;
@@ -393,12 +547,14 @@ function render() {
     $('r-saved').textContent = cycles ? `${Math.max(0, 100 * (1 - s.fixes_requested / cycles)).toFixed(0)} %` : '–';
     const age = app.lastFix ? now() - app.lastFix.t : Infinity;
     $('r-fix').textContent = app.lastFix && age < 30 ? `${app.fixStatus}, ${age.toFixed(0)} s ago` : app.fixStatus;
-    const mean = app.errors.length ? app.errors.reduce((a, b) => a + b, 0) / app.errors.length : NaN;
+    const mean = app.errN ? app.errSum / app.errN : NaN;
     $('r-err').textContent = fmt(mean, 2, ' m mean');
   }
   // The heading source of the DeviceMotion path may appear (or change) after Start.
   if (app.running && app.sensors) $('r-sensors').textContent = app.sensors.readout();
-  $('r-req').textContent = `${app.api.requests} (${(app.api.bytes / 1024).toFixed(1)} kB)`;
+  const queued = app.batch.length > 100 || app.batchDropped
+    ? `, ${app.batch.length} positions queued${app.batchDropped ? `, ${app.batchDropped} oldest dropped while offline` : ''}` : '';
+  $('r-req').textContent = `${app.api.requests} (${(app.api.bytes / 1024).toFixed(1)} kB)${queued}`;
   requestAnimationFrame(render);
 }
 
@@ -411,6 +567,9 @@ function exportTrace() {
   a.download = `tofu-${new Date().toISOString().replace(/[:.]/g, '-')}.jsonl`;
   a.click();
   setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+  if (app.logDropped) {
+    status(`trace exported: the last ${lines.length} lines; the session's first ${app.logDropped} lines were dropped to bound memory`);
+  }
   return lines.length;
 }
 
@@ -440,7 +599,7 @@ function calibrate() {
 function calibrationStart() {
   const gps = !(settings.cal_m > 0);
   if (gps && !navigator.geolocation) { message('No GPS in this browser: enter the calibration distance in Settings and walk it.', false); return; }
-  app.cal = { gps, last_acc_m: null };
+  app.cal = { gps, last_acc_m: null, t0: now() };
   app.tracker.calibration_start(now());
   if (!gps) { calibrateButton(`Stop after ${settings.cal_m} m`, true); return; }
   calibrateButton('Stop (GPS)', true);
@@ -493,31 +652,72 @@ function gpsProgress(note) {
   }
 }
 
+/** Plausibility of a gait calibration: a person's stride at a typical walking cadence
+ * (1.6–2.2 steps/s) lies within STRIDE_RANGE_M; a walk shorter than CAL_MIN_STEPS steps or
+ * CAL_MIN_S seconds says too little to fit on. */
+const STRIDE_RANGE_M = [0.3, 1.2];
+const CAL_CADENCES_HZ = [1.6, 2.2];
+const CAL_MIN_STEPS = 10;
+const CAL_MIN_S = 8;
+
 function calibrationStop() {
   const cal = app.cal;
   app.cal = null;
   endGps();
   calibrateButton('Calibrate gait', false);
-  try {
-    const r = app.tracker.calibration_stop(now(), cal.gps ? NaN : settings.cal_m);
-    const sign = (v) => (v >= 0 ? '+' : '−');
-    const how = r.source === 'gps'
-      ? ` ${r.windows} GPS ${r.windows === 1 ? 'window' : 'windows'}, ${r.good_fixes} of ${r.fixes} fixes used.`
-      : '';
-    // The fit is cumulative over the calibration walks since Start; one segment fits
-    // exactly and has no standard error yet.
-    const quality = r.segments >= 2
-      ? ` Residual ${r.residual_rms_m.toFixed(2)} m, slope ± ${r.slope_se.toFixed(3)}, intercept ± ${r.intercept_se.toFixed(3)} m over ${r.segments} segments.`
-      : ' One segment so far: calibrate again for a standard error.';
-    message(`Gait calibrated (${r.model}, ${r.steps} steps over ${r.distance_m.toFixed(1)} m): stride = ${r.slope.toFixed(3)}·f ${sign(r.intercept)} ${Math.abs(r.intercept).toFixed(3)} m.${how}${quality}`, false);
-    localStorage.setItem('tofu.gait', JSON.stringify({ slope: r.slope, intercept: r.intercept }));
-  } catch (e) { message(`Calibration failed: ${e.message}`, false); }
+  const refuse = (why) => { message(`Calibration refused: ${why} The gait profile is unchanged.`, false); return { ok: false, message: why }; };
+  // A known distance: the walk must be long enough, and its mean stride plausible, before
+  // the core adds it to the cumulative fit (a segment once added stays in it).
+  if (!cal.gps) {
+    const p = app.tracker.calibration_progress();
+    const steps = p ? p.steps : 0, secs = now() - cal.t0;
+    if (steps === 0 || secs < CAL_MIN_S || steps < CAL_MIN_STEPS) {
+      app.tracker.calibration_cancel();
+      if (steps === 0) return refuse('calibration: no steps were detected during the walk.');
+      return refuse(`the walk was too short (${steps} steps in ${secs.toFixed(0)} s; at least ${CAL_MIN_STEPS} steps and ${CAL_MIN_S} s). Walk the whole ${settings.cal_m} m, then tap Stop.`);
+    }
+    const stride = settings.cal_m / steps;
+    if (stride < STRIDE_RANGE_M[0] || stride > STRIDE_RANGE_M[1]) {
+      app.tracker.calibration_cancel();
+      return refuse(`${steps} steps over ${settings.cal_m} m make a stride of ${stride.toFixed(2)} m, outside ${STRIDE_RANGE_M[0]}–${STRIDE_RANGE_M[1]} m. Check the calibration distance in Settings and walk it whole.`);
+    }
+  }
+  let r;
+  try { r = app.tracker.calibration_stop(now(), cal.gps ? NaN : settings.cal_m); } catch (e) {
+    message(`Calibration failed: ${e.message}`, false);
+    return { ok: false, message: e.message };
+  }
+  const strides = CAL_CADENCES_HZ.map((f) => r.slope * f + r.intercept);
+  if (!strides.every((x) => Number.isFinite(x) && x >= STRIDE_RANGE_M[0] && x <= STRIDE_RANGE_M[1])) {
+    // The core has applied the fit: take the profile this session started with back.
+    const g = storedGait();
+    if (g) app.tracker.set_gait(g.slope, g.intercept);
+    else { const d = app.site?.gait ?? DEFAULT_GAIT; app.tracker.set_gait(d.slope, d.intercept); }
+    return refuse(`the fit (stride = ${r.slope.toFixed(3)}·f ${r.intercept >= 0 ? '+' : '−'} ${Math.abs(r.intercept).toFixed(3)} m) gives ${strides.map((x) => x.toFixed(2)).join('–')} m at ${CAL_CADENCES_HZ.join('–')} steps/s, outside ${STRIDE_RANGE_M[0]}–${STRIDE_RANGE_M[1]} m. Calibrate again after Stop and Start.`);
+  }
+  const sign = (v) => (v >= 0 ? '+' : '−');
+  const how = r.source === 'gps'
+    ? ` ${r.windows} GPS ${r.windows === 1 ? 'window' : 'windows'}, ${r.good_fixes} of ${r.fixes} fixes used.`
+    : '';
+  // The fit is cumulative over the calibration walks since Start; one segment fits
+  // exactly and has no standard error yet.
+  const quality = r.segments >= 2
+    ? ` Residual ${r.residual_rms_m.toFixed(2)} m, slope ± ${r.slope_se.toFixed(3)}, intercept ± ${r.intercept_se.toFixed(3)} m over ${r.segments} segments.`
+    : ' One segment so far: calibrate again for a standard error.';
+  message(`Gait calibrated (${r.model}, ${r.steps} steps over ${r.distance_m.toFixed(1)} m): stride = ${r.slope.toFixed(3)}·f ${sign(r.intercept)} ${Math.abs(r.intercept).toFixed(3)} m.${how}${quality}`, false);
+  localStorage.setItem('tofu.gait', JSON.stringify({ slope: r.slope, intercept: r.intercept }));
+  showGait();
+  return { ok: true, ...r };
 }
 
 function bindUi() {
   $('start').onclick = () => (app.running ? stop() : start());
   $('message-demo').onclick = () => { stop(); start({ demo: true }); };
-  $('mark').onclick = () => { app.armed = !app.armed; $('mark').classList.toggle('armed', app.armed); status(app.armed ? 'tap your true position on the map' : status.textContent); };
+  $('mark').onclick = () => {
+    app.armed = !app.armed;
+    $('mark').classList.toggle('armed', app.armed);
+    if (app.armed) { app.statusBeforeMark = $('status').textContent; status('tap your true position on the map'); } else disarm();
+  };
   $('map').addEventListener('click', (ev) => {
     if (!app.running) return;
     const p = app.map.toSite(ev);
@@ -526,22 +726,64 @@ function bindUi() {
     // A waypoint tap: ground truth for `tofu evaluate` (like the thesis's stopwatch).
     logLine({ t: now(), type: 'truth', x: p.x, y: p.y });
     app.truth = { t: now(), x: p.x, y: p.y }; scoreTruth();
-    app.armed = false; $('mark').classList.remove('armed');
+    disarm();
   });
   $('calibrate').onclick = calibrate;
   $('export').onclick = exportTrace;
   $('s-threshold').value = settings.threshold_m; $('s-hz').value = settings.hz;
   $('s-site').value = settings.site; $('s-caldist').value = settings.cal_m || '';
   $('s-forget').onclick = forgetPhone;
+  $('s-gait-reset').onclick = resetGait;
+  showGait();
   $('s-save').onclick = () => {
-    settings.threshold_m = Number($('s-threshold').value) || 1.5;
-    settings.hz = Math.min(100, Math.max(5, Number($('s-hz').value) || 25));
-    settings.site = $('s-site').value || 'api/v1/site';
-    settings.cal_m = Number($('s-caldist').value) || 0;
+    // Every field is checked against the bounds the core and the inputs set; one bad field
+    // saves nothing, and the message names it.
+    const num = (id) => { const v = $(id).value.trim(); return v === '' ? NaN : Number(v); };
+    const cal = $('s-caldist').value.trim();
+    const next = { threshold_m: num('s-threshold'), hz: num('s-hz'), site: $('s-site').value.trim(), cal_m: cal === '' ? 0 : Number(cal) };
+    const bad = Object.keys(next).map((k) => badSetting(k, next[k])).filter(Boolean);
+    if (bad.length) {
+      status('settings not saved');
+      message(`Settings not saved: ${bad.join('; ')}.`, false);
+      return false;
+    }
+    Object.assign(settings, next);
     localStorage.setItem('tofu.settings', JSON.stringify(settings));
     app.tracker?.set_threshold_m(settings.threshold_m);
+    if (!app.cal && !app.noServerNote) message('');
     status('settings saved (frequency and site apply at the next start / reload)');
+    return true;
   };
+}
+
+/** Ends a waypoint mark: the status says again what it said before. */
+function disarm() {
+  app.armed = false;
+  $('mark').classList.remove('armed');
+  if (app.statusBeforeMark !== null && $('status').textContent === 'tap your true position on the map') status(app.statusBeforeMark);
+  app.statusBeforeMark = null;
+}
+
+/** The gait profile in use, in Settings. */
+function showGait() {
+  const g = storedGait();
+  $('s-gait').textContent = g ? `calibrated: stride ${(g.slope * 1.8 + g.intercept).toFixed(2)} m at 1.8 steps/s` : 'default';
+}
+
+/** The gait profile saved by a calibration, or null (bad or none: the default). */
+function storedGait() {
+  try {
+    const g = JSON.parse(localStorage.getItem('tofu.gait') || 'null');
+    return g && Number.isFinite(g.slope) && Number.isFinite(g.intercept) ? g : null;
+  } catch { return null; }
+}
+
+/** Settings → "Reset gait profile": forgets the calibrated profile; the tracker takes the
+ * site's (or the core's default) at once when idle, else at the next Start. */
+function resetGait() {
+  localStorage.removeItem('tofu.gait');
+  showGait();
+  if (!app.running) { try { newTracker(); } catch { /* shown at Start */ } status('gait profile reset to the default'); } else status('gait profile reset to the default (applies at the next Start)');
 }
 
 /** Stops measuring and asks the server to delete this phone and everything it stored about
@@ -575,11 +817,19 @@ window.tofu = {
   /** Wall-clock time (ms since the Unix epoch, as `Date.now()`) of tracker time `t_s`. */
   epochMs: (t_s) => performance.timeOrigin + app.t0_ms + t_s * 1000,
   traceText: () => app.log.join('\n'),
+  /** Memory bounds of a session (see LIMITS_RT); tests lower them. */
+  limits: LIMITS_RT,
+  /** Positions waiting for the server and those dropped from the queue while offline. */
+  queue: () => ({ queued: app.batch.length, dropped: app.batchDropped }),
+  logDropped: () => app.logDropped,
+  /** The map's view box, site metres {x0, x1, y0, y1}. */
+  view: () => ({ ...app.map.box }),
   Tracker: () => Tracker,
 };
 
 const ready = (async () => {
   bindUi();
+  if (app.settingsNote) message(app.settingsNote, false);
   await init();
   const { site, text, base, fallback } = await loadSite();
   app.site = site; app.siteText = text; app.siteFallback = fallback;

@@ -14,6 +14,7 @@ export class MapView {
     this.ctx = canvas.getContext('2d');
     this.site = { anchors: [] };
     this.image = null;
+    this.siteBox = null;
     this.box = { x0: -10, x1: 10, y0: -10, y1: 10 };
   }
 
@@ -29,10 +30,37 @@ export class MapView {
       img.onload = () => { this.image = img; };
       img.src = new URL(fp.image, base || location.href).href;
     }
-    if (xs.length) {
-      const pad = 2;
-      this.box = { x0: Math.min(...xs) - pad, x1: Math.max(...xs) + pad, y0: Math.min(...ys) - pad, y1: Math.max(...ys) + pad };
+    const pad = 2;
+    this.siteBox = xs.length ? { x0: Math.min(...xs) - pad, x1: Math.max(...xs) + pad, y0: Math.min(...ys) - pad, y1: Math.max(...ys) + pad }
+      : { x0: -10, x1: 10, y0: -10, y1: 10 };
+    this.resetView();
+  }
+
+  /** The view back to the site's box (anchors and floor plan). */
+  resetView() { this.box = { ...(this.siteBox || { x0: -10, x1: 10, y0: -10, y1: 10 }) }; }
+
+  /** Fits the view to the site's box plus `points` ([[x, y], …]: the current and recent
+   * positions), both ways: it grows when a point leaves the view and shrinks back when the
+   * view is more than twice as wide or high as needed. With hysteresis: a new view gets a
+   * margin of 15 % of the needed size, so that small moves change nothing. */
+  fit(points) {
+    const need = { ...(this.siteBox || this.box) };
+    for (const [x, y] of points) {
+      if (!Number.isFinite(x) || !Number.isFinite(y)) continue;
+      need.x0 = Math.min(need.x0, x - 1); need.x1 = Math.max(need.x1, x + 1);
+      need.y0 = Math.min(need.y0, y - 1); need.y1 = Math.max(need.y1, y + 1);
     }
+    const b = this.box, w = need.x1 - need.x0, h = need.y1 - need.y0;
+    const inside = b.x0 <= need.x0 && b.x1 >= need.x1 && b.y0 <= need.y0 && b.y1 >= need.y1;
+    const tooBig = b.x1 - b.x0 > 2 * w + 1e-9 || b.y1 - b.y0 > 2 * h + 1e-9;
+    if (inside && !tooBig) return;
+    const site = this.siteBox;
+    const mx = 0.15 * w, my = 0.15 * h;
+    // The margin never goes past the site's own box on a side where that box is the limit.
+    this.box = {
+      x0: site && need.x0 >= site.x0 ? need.x0 : need.x0 - mx, x1: site && need.x1 <= site.x1 ? need.x1 : need.x1 + mx,
+      y0: site && need.y0 >= site.y0 ? need.y0 : need.y0 - my, y1: site && need.y1 <= site.y1 ? need.y1 : need.y1 + my,
+    };
   }
 
   /** Keeps the canvas bitmap at its CSS size × devicePixelRatio; returns the scale. */
@@ -58,12 +86,7 @@ export class MapView {
 
   /** Draws everything: `devices` = [{x, y, cov_xx, cov_xy, cov_yy, trail, label, color}], `truth` = {x, y}. */
   draw(devices, truth) {
-    // Grow the view to keep every device and trail point on it.
-    const b0 = this.box;
-    for (const d of devices) for (const [x, y] of [[d.x, d.y], ...(d.trail || []).slice(-1)]) {
-      if (!Number.isFinite(x) || !Number.isFinite(y)) continue;
-      b0.x0 = Math.min(b0.x0, x - 1); b0.x1 = Math.max(b0.x1, x + 1); b0.y0 = Math.min(b0.y0, y - 1); b0.y1 = Math.max(b0.y1, y + 1);
-    }
+    // The view is the caller's (fit()); the trail may reach past it.
     this.layout();
     const g = this.ctx, s = this.scale, px = this.px;
     g.fillStyle = '#fff'; g.fillRect(0, 0, this.canvas.width, this.canvas.height);

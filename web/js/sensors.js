@@ -49,7 +49,7 @@ export async function startSensors({ hz, onSample }) {
     const answers = Object.fromEntries(await Promise.all(asks));
     if (answers.motion && answers.motion !== 'granted') {
       throw fail('denied', answers.motion === 'denied'
-        ? 'Motion sensors: permission denied. To be asked again, close the browser, reopen this page and tap Start; or use the demo walk.'
+        ? 'Motion sensors: permission denied. Allow motion and orientation for this site in the browser\'s site settings (on iPhone/iPad, Safari asks again once you close it, reopen this page and tap Start); or use the demo walk.'
         : 'Motion sensors: permission was not granted (tap Start to be asked), or use the demo walk.');
     }
     if (answers.orientation && answers.orientation !== 'granted') notes.push('Orientation: permission denied');
@@ -88,7 +88,16 @@ async function startGeneric(hz, onSample, notes) {
   }
   await until(() => got.accel !== undefined, 2000);
   if (got.accel !== true) { running.forEach((s) => s.stop()); return null; }
-  return { api: 'Generic Sensor API', notes, readout: () => 'Generic Sensor API', stop: () => running.forEach((s) => s.stop()) };
+  // The other sensors answer (a reading or an error) within a moment of the accelerometer.
+  await until(() => ['gyro', 'mag', 'orientation'].every((k) => got[k] !== undefined || !window[classes.find((c) => c[0] === k)[1]]), 1000);
+  const compass = () => got.mag === true || got.orientation === true;
+  return {
+    api: 'Generic Sensor API', notes,
+    /** 'absolute' (a compass), 'relative' (gyroscope only) or 'none' (accelerometer only). */
+    heading: compass() ? 'absolute' : got.gyro === true ? 'relative' : 'none',
+    readout: () => `Generic Sensor API${compass() ? '' : ', no compass'}`,
+    stop: () => running.forEach((s) => s.stop()),
+  };
 }
 
 /** Compass heading sources of the DeviceMotion fallback, in the order they are preferred. */
@@ -99,7 +108,7 @@ const HEADING_SOURCES = {
 
 async function startDeviceMotion(onSample, notes) {
   if (typeof DeviceMotionEvent === 'undefined') { notes.push('DeviceMotion: not supported'); return null; }
-  let seen = false, heading = null; // heading: which of HEADING_SOURCES gave the last orientation
+  let seen = false, gyro = false, heading = null; // heading: which of HEADING_SOURCES gave the last orientation
   const motion = (e) => {
     const a = e.accelerationIncludingGravity, r = e.rotationRate;
     if (a && [a.x, a.y, a.z].every(Number.isFinite)) { seen = true; onSample('accel', e.timeStamp, [a.x, a.y, a.z]); }
@@ -107,7 +116,7 @@ async function startDeviceMotion(onSample, notes) {
     // what Chrome, Firefox and Safari deliver, and what the spec was changed to say
     // (w3c/deviceorientation issue #44, PR #43) — not the z-x-y order of the orientation
     // angles. Chromium's own events (driven by the CDP gyroscope override) confirm it.
-    if (r && [r.alpha, r.beta, r.gamma].every(Number.isFinite)) onSample('gyro', e.timeStamp, [r.alpha * DEG, r.beta * DEG, r.gamma * DEG]);
+    if (r && [r.alpha, r.beta, r.gamma].every(Number.isFinite)) { gyro = true; onSample('gyro', e.timeStamp, [r.alpha * DEG, r.beta * DEG, r.gamma * DEG]); }
   };
   // iOS Safari fires no deviceorientationabsolute: its deviceorientation alpha turns from
   // an arbitrary start, and the compass is webkitCompassHeading, degrees clockwise from
@@ -150,6 +159,7 @@ async function startDeviceMotion(onSample, notes) {
   const api = 'DeviceMotion/DeviceOrientation';
   return {
     api, notes, stop,
+    heading: heading ? 'absolute' : gyro ? 'relative' : 'none',
     /** The Sensors readout: the path, and where the heading comes from (or that none does). */
     readout: () => `${api}, ${heading ? `heading from ${HEADING_SOURCES[heading]}` : 'no compass heading'}`,
   };
