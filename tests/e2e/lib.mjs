@@ -9,7 +9,9 @@ import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
 
 export const REPO = path.resolve(path.dirname(fileURLToPath(import.meta.url)), '../..');
-export const WEB = path.join(REPO, 'web');
+// TOFU_E2E_WEB: another web/ tree (with its pkg/) to run the specs against, e.g. an older
+// commit's, to see a new spec fail there.
+export const WEB = process.env.TOFU_E2E_WEB ? path.resolve(process.env.TOFU_E2E_WEB) : path.join(REPO, 'web');
 export const ARTIFACTS = path.join(REPO, 'artifacts');
 export const SENSORS = ['accelerometer', 'gyroscope', 'magnetometer', 'absolute-orientation'];
 

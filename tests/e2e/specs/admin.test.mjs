@@ -96,3 +96,72 @@ test('a phone that forgets itself leaves the admin map', async () => {
     stop();
   }
 });
+
+/** A stand-in server: web/ files, and a stream that answers 401 to any token but `good`;
+ * its first stream sends a snapshot of A (an hour old) and B (now), then ends (a server
+ * restart), and every later one only B, then an update of B after `updateMs`. */
+async function fakeStreamServer({ updateMs = 1500 } = {}) {
+  const { WEB } = await import('../lib.mjs');
+  const fs = await import('node:fs'), path = await import('node:path'), http = await import('node:http');
+  let streams = 0;
+  const pos = (device, t, x) => `event: position\ndata: ${JSON.stringify({ device, t, x, y: 1, cov: [[0.25, 0], [0, 0.25]], source: 'phone' })}\n\n`;
+  const server = http.createServer((req, res) => {
+    const u = new URL(req.url, 'http://x');
+    if (u.pathname === '/api/v1/stream') {
+      if (u.searchParams.get('token') !== 'good') { res.writeHead(401, { 'content-type': 'application/json' }); res.end('{"error":"unauthorized"}'); return; }
+      streams += 1;
+      res.writeHead(200, { 'content-type': 'text/event-stream', 'cache-control': 'no-store' });
+      const now = Date.now() / 1000;
+      res.write('retry: 300\n\n');
+      if (streams === 1) { res.write(pos('dev-A', now - 3600, 2) + pos('dev-B', now, 3)); setTimeout(() => res.end(), 1500); } else {
+        res.write(pos('dev-B', now, 3));
+        setTimeout(() => res.write(pos('dev-B', Date.now() / 1000, 4)), updateMs);
+      }
+      return;
+    }
+    if (u.pathname.startsWith('/api/')) { res.writeHead(404); res.end(); return; }
+    const file = path.join(WEB, u.pathname === '/' ? 'index.html' : u.pathname);
+    if (!file.startsWith(WEB) || !fs.existsSync(file) || fs.statSync(file).isDirectory()) { res.writeHead(404); res.end(); return; }
+    res.writeHead(200, { 'content-type': file.endsWith('.js') ? 'text/javascript' : file.endsWith('.css') ? 'text/css' : 'text/html' });
+    fs.createReadStream(file).pipe(res);
+  });
+  const sockets = new Set();
+  server.on('connection', (s) => { sockets.add(s); s.on('close', () => sockets.delete(s)); });
+  await new Promise((r) => server.listen(0, '127.0.0.1', r));
+  return { url: `http://127.0.0.1:${server.address().port}/`, close: () => new Promise((r) => { for (const s of sockets) s.destroy(); server.close(r); }) };
+}
+
+test('admin view: seen from the position time, a restart reconciles the table, a refused token is told, ?token= wins', async () => {
+  const srv = await fakeStreamServer();
+  let br;
+  try {
+    br = await launch();
+    const page = await br.context.newPage();
+    // A wrong token saved earlier: the stream is refused for good, and the page says why.
+    await page.goto(new URL('admin.html', srv.url).href);
+    await page.evaluate(() => localStorage.setItem('tofu.admin', 'stale-token'));
+    await page.reload();
+    await page.waitForFunction(() => /refused the admin token \(HTTP 401\)/.test(document.getElementById('status').textContent), null, { timeout: 10000 });
+    assert.doesNotMatch(await page.textContent('#status'), /retrying/);
+    // ?token= wins over the saved one.
+    await page.goto(new URL('admin.html?token=good', srv.url).href);
+    await page.waitForFunction(() => document.querySelectorAll('#devices tr').length === 2, null, { timeout: 10000 });
+    const seen = await page.$$eval('#devices tr', (trs) => Object.fromEntries(trs.map((tr) => [tr.children[0].textContent, tr.children[4].textContent])));
+    assert.match(seen['dev-A'], /^60 min ago$/, JSON.stringify(seen));
+    assert.match(seen['dev-B'], /^[0-3] s ago$/, JSON.stringify(seen));
+    // The stream ends and reconnects (a restart): its snapshot no longer has A.
+    await page.waitForFunction(() => document.querySelectorAll('#devices tr').length === 1, null, { timeout: 10000 });
+    assert.equal(await page.textContent('#devices tr td'), 'dev-B');
+    // Rows are updated in place.
+    await page.evaluate(() => { window.__row = document.querySelector('#devices tr'); });
+    await page.waitForFunction(() => document.querySelector('#devices tr td:nth-child(2)').textContent === '4.00', null, { timeout: 10000 });
+    assert.equal(await page.evaluate(() => window.__row.isConnected && window.__row === document.querySelector('#devices tr')), true);
+    // 320 px wide: nothing sticks out sideways.
+    await page.setViewportSize({ width: 320, height: 640 });
+    await page.waitForTimeout(300);
+    assert.ok(await page.evaluate(() => document.documentElement.scrollWidth <= 320), 'no horizontal overflow at 320 px');
+  } finally {
+    await br?.close();
+    await srv.close();
+  }
+});

@@ -1,0 +1,207 @@
+// The phone view under misuse and long use, without a server (web/ served statically, so
+// no device registers and the tracker dead-reckons): Settings refuse out-of-range values and
+// an older version's stored bad value falls back to its default instead of bricking Start;
+// an implausible gait calibration is refused and the profile can be reset; Stop during
+// Start leaves nothing running; a second tab does not measure beside the first; the map
+// zooms back in after a wild position; the session log stays bounded; and the status and
+// sensor messages say what happened.
+import test from 'node:test';
+import assert from 'node:assert/strict';
+import { staticServer, launch, openPhone, feedTrace, walkLines, removeGenericSensors, watchSensors } from '../lib.mjs';
+
+let srv, br;
+test.before(async () => { srv = await staticServer(); br = await launch(); });
+test.after(async () => { await br?.close(); await srv?.close(); });
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+/** Page errors (uncaught exceptions and rejections) of `page`. */
+function pageErrors(page) { const errs = []; page.on('pageerror', (e) => errs.push(e.message)); return errs; }
+const still = (cdp) => cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
+const text = (page, sel) => page.locator(sel).textContent();
+
+test('settings: out-of-range values are refused; a stored bad value falls back to the default', async () => {
+  const { page, cdp } = await openPhone(br, srv.url);
+  const errs = pageErrors(page);
+  await still(cdp);
+  await page.click('details.settings summary');
+  for (const [thr, hz, why] of [['-1', '25', /Fix threshold/], ['0.01', '25', /Fix threshold/], ['', '25', /Fix threshold/], ['1.5', '1000', /Sensor frequency/], ['1.5', '3', /Sensor frequency/]]) {
+    await page.fill('#s-threshold', thr); await page.fill('#s-hz', hz);
+    await page.click('#s-save');
+    assert.equal(await text(page, '#status'), 'settings not saved', `${thr} / ${hz}`);
+    assert.match(await text(page, '#message-text'), why);
+    assert.equal(await page.evaluate(() => localStorage.getItem('tofu.settings')), null, `${thr} / ${hz} not stored`);
+  }
+  await page.fill('#s-threshold', '2'); await page.fill('#s-hz', '30');
+  await page.click('#s-save');
+  assert.match(await text(page, '#status'), /settings saved/);
+  assert.deepEqual(JSON.parse(await page.evaluate(() => localStorage.getItem('tofu.settings'))), { threshold_m: 2, hz: 30, site: 'api/v1/site', cal_m: 20 });
+  // An older version stored -1: the app starts on the default and says so.
+  await page.evaluate(() => localStorage.setItem('tofu.settings', JSON.stringify({ threshold_m: -1, hz: 25, site: 'api/v1/site', cal_m: 20 })));
+  await page.reload();
+  await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+  assert.match(await text(page, '#message-text'), /reset to the defaults.*threshold_m -1 → 1\.5/);
+  const r = await page.evaluate(() => window.tofu.start());
+  assert.equal(r.ok, true, JSON.stringify(r));
+  assert.equal(await page.inputValue('#s-threshold'), '1.5');
+  await page.evaluate(() => window.tofu.stop());
+  assert.deepEqual(errs, []);
+  // ?demo with the stored bad value: no uncaught error either (the demo itself needs the
+  // server, which a static server is not: that is said in the message).
+  const p2 = await br.context.newPage();
+  const errs2 = pageErrors(p2);
+  await p2.addInitScript(() => localStorage.setItem('tofu.settings', JSON.stringify({ threshold_m: 0, hz: 25 })));
+  await p2.goto(`${srv.url}?demo`);
+  await p2.waitForFunction(() => document.body.dataset.sensorError, null, { timeout: 30000 });
+  assert.match(await text(p2, '#message-text'), /demo needs the Tofu server/);
+  assert.deepEqual(errs2, []);
+  await p2.close(); await page.close();
+});
+
+test('gait calibration: a 3 s walk is refused and not saved; Settings resets the profile', async () => {
+  const { page, cdp } = await openPhone(br, srv.url);
+  await still(cdp);
+  assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+  await page.click('#calibrate');
+  await feedTrace(cdp, walkLines(), { maxS: 3 });
+  await page.click('#calibrate');
+  assert.match(await text(page, '#message-text'), /Calibration refused: the walk was too short/);
+  assert.equal(await page.evaluate(() => localStorage.getItem('tofu.gait')), null, 'nothing saved');
+  await page.evaluate(() => window.tofu.stop());
+  // A bad profile saved by an older version: Settings shows it and resets it.
+  await page.evaluate(() => localStorage.setItem('tofu.gait', JSON.stringify({ slope: 4.689, intercept: -0.863 })));
+  await page.reload();
+  await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+  await page.click('details.settings summary');
+  assert.match(await text(page, '#s-gait'), /calibrated: stride 7\.58 m/);
+  await page.click('#s-gait-reset');
+  assert.equal(await page.evaluate(() => localStorage.getItem('tofu.gait')), null);
+  assert.equal(await text(page, '#s-gait'), 'default');
+  await page.close();
+});
+
+test('Stop while Start is starting leaves nothing running; the next Start feeds each sample once', async () => {
+  const { page, cdp } = await openPhone(br, srv.url, { overrides: ['accelerometer', 'gyroscope'], initScripts: [removeGenericSensors, watchSensors] });
+  const errs = pageErrors(page);
+  await still(cdp);
+  await cdp.send('Emulation.setSensorOverrideReadings', { type: 'gyroscope', reading: { xyz: { x: 0, y: 0, z: 0 } } });
+  await page.click('#start');
+  await sleep(400); // DeviceMotion is up, the heading wait (1 s) is not over
+  assert.equal(await text(page, '#start'), 'Stop');
+  await page.click('#start');
+  await sleep(2500);
+  assert.equal(await text(page, '#start'), 'Start');
+  assert.equal(await text(page, '#status'), 'stopped');
+  assert.equal(await page.evaluate(() => document.body.dataset.running), 'false');
+  const l = await page.evaluate(() => window.__sensors.listeners);
+  assert.equal(l.devicemotion || 0, 0, JSON.stringify(l));
+  // Start again: one listener, no sample twice.
+  await page.click('#start');
+  await page.waitForFunction(() => document.body.dataset.running === 'true', null, { timeout: 10000 });
+  await sleep(1500);
+  assert.equal((await page.evaluate(() => window.__sensors.listeners)).devicemotion, 1);
+  const dup = await page.evaluate(() => {
+    const ts = window.tofu.traceText().split('\n').filter((x) => x.includes('"accel"')).map((x) => JSON.parse(x).t);
+    return { n: ts.length, same: ts.filter((t, i) => i && t === ts[i - 1]).length };
+  });
+  assert.ok(dup.n > 10 && dup.same === 0, JSON.stringify(dup));
+  await page.click('#start');
+  assert.deepEqual(errs, []);
+  await page.close();
+});
+
+test('a second tab does not measure beside the first', async () => {
+  const a = await openPhone(br, srv.url), b = await openPhone(br, srv.url);
+  await still(a.cdp); await still(b.cdp);
+  assert.equal((await a.page.evaluate(() => window.tofu.start())).ok, true);
+  const r = await b.page.evaluate(() => window.tofu.start());
+  assert.equal(r.ok, false, JSON.stringify(r));
+  assert.equal(r.reason, 'other-tab');
+  assert.match(await text(b.page, '#message-text'), /Another tab of Tofu is measuring/);
+  assert.equal(await b.page.evaluate(() => document.body.dataset.running), undefined);
+  // Once the first stops, the second may.
+  await a.page.evaluate(() => window.tofu.stop());
+  assert.equal((await b.page.evaluate(() => window.tofu.start())).ok, true);
+  await b.page.evaluate(() => window.tofu.stop());
+  await a.page.close(); await b.page.close();
+});
+
+/** Metres per 100 CSS px of the map, measured the way a user would: two taps on the map,
+ * each placing the phone (no server: a tap sets the position). */
+async function metresPer100px(page) {
+  const box = await page.locator('#map').boundingBox();
+  const at = async (dx) => {
+    await page.mouse.click(box.x + box.width / 2 + dx, box.y + box.height / 2);
+    return page.evaluate(() => window.tofu.state().x);
+  };
+  const x0 = await at(-50), x1 = await at(50);
+  return x1 - x0;
+}
+
+test('the map zooms back in after a wild position', async () => {
+  const { page, cdp } = await openPhone(br, srv.url);
+  await still(cdp);
+  assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+  const normal = await metresPer100px(page);
+  await page.evaluate(() => window.tofu.place(400, 400));
+  await sleep(1000);
+  const wild = await metresPer100px(page); // the taps bring the phone back
+  assert.ok(wild > 5 * normal, `zoomed out for the wild position: ${wild} vs ${normal} m/100 px`);
+  await sleep(22000); // the wild point leaves the last 20 s of the trail
+  const back = await metresPer100px(page);
+  assert.ok(Math.abs(back - normal) < 0.5 * normal, `zoomed back in: ${back} vs ${normal} m/100 px`);
+  await page.evaluate(() => window.tofu.stop());
+  await page.close();
+});
+
+test('the session log is bounded and the export says what it dropped', async () => {
+  const { page, cdp } = await openPhone(br, srv.url);
+  await still(cdp);
+  await page.evaluate(() => { window.tofu.limits.log_lines = 300; });
+  assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+  await feedTrace(cdp, walkLines(), { maxS: 6 });
+  const n = await page.evaluate(() => window.tofu.traceText().split('\n').length);
+  const dropped = await page.evaluate(() => window.tofu.logDropped());
+  assert.ok(n <= 300 && dropped > 0, `${n} lines kept, ${dropped} dropped`);
+  await page.evaluate(() => window.tofu.stop());
+  await page.click('#export');
+  assert.match(await text(page, '#status'), /first \d+ lines were dropped/);
+  await page.close();
+});
+
+test('messages: the waypoint toggle keeps the status; no compass is said; permission advice fits Android too', async () => {
+  {
+    const { page, cdp } = await openPhone(br, srv.url);
+    await still(cdp);
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    const before = await text(page, '#status');
+    assert.ok(before.length > 0);
+    await page.click('#mark');
+    assert.equal(await text(page, '#status'), 'tap your true position on the map');
+    await page.click('#mark');
+    assert.equal(await text(page, '#status'), before);
+    await page.evaluate(() => window.tofu.stop());
+    await page.close();
+  }
+  {
+    // An accelerometer only (the other sensors are not readable without an override).
+    const { page, cdp } = await openPhone(br, srv.url, { overrides: ['accelerometer'] });
+    await still(cdp);
+    const r = await page.evaluate(() => window.tofu.start());
+    assert.equal(r.ok, true, JSON.stringify(r));
+    assert.match(await text(page, '#message-text'), /heading is unavailable/);
+    assert.match(await text(page, '#r-sensors'), /no compass/);
+    await page.evaluate(() => window.tofu.stop());
+    await page.close();
+  }
+  {
+    // A Chromium with DeviceMotionEvent.requestPermission that answers 'denied'.
+    const deny = () => { DeviceMotionEvent.requestPermission = () => Promise.resolve('denied'); };
+    const { page } = await openPhone(br, srv.url, { initScripts: [deny] });
+    await page.click('#start');
+    await page.waitForFunction(() => document.body.dataset.sensorError, null, { timeout: 10000 });
+    const msg = await text(page, '#message-text');
+    assert.match(msg, /permission denied/);
+    assert.match(msg, /site settings/, msg);
+    await page.close();
+  }
+});
