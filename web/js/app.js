@@ -298,21 +298,36 @@ async function ensureDevice() {
  * this phone (same device registration, same server-side ranging) refuses to run beside it.
  * Resolves to a release function, or null when another tab holds the lock. Without the Web
  * Locks API (older browsers) nothing is detected. */
-function measuringLock() {
-  if (!navigator.locks?.request) return Promise.resolve(() => {});
-  return new Promise((resolve) => {
+async function measuringLock() {
+  if (!navigator.locks?.request) return () => {};
+  const ask = () => new Promise((resolve) => {
     navigator.locks.request('tofu.measuring', { ifAvailable: true }, (lock) => {
       if (!lock) { resolve(null); return undefined; }
       return new Promise((release) => resolve(release));
     }).catch(() => resolve(() => {}));
   });
+  // This tab's own lock, released by a Stop just before (the demo button: Stop, then
+  // Start), may still be held for a moment: ask once more before blaming another tab.
+  return (await ask()) ?? (await new Promise((r) => setTimeout(r, 300)), await ask());
 }
 
 /** Starts a session. Never rejects: a failure is shown in the status and message and
  * answered as {ok: false, reason, message}. Safe against stop(): every await is followed by
  * a check of the session token (stop() and a newer start() change it), and a start that
  * lost it undoes what it acquired (sensors, demo stream, wake lock, the measuring lock). */
-async function start(opts = {}) {
+function start(opts = {}) {
+  return startSession(opts).catch((e) => {
+    // Nothing expected throws here; whatever does ends the session and is said.
+    endSession();
+    $('start').textContent = 'Start';
+    document.body.dataset.running = 'false';
+    status(`start failed: ${e.message}`);
+    message(`Start failed: ${e.message}`, false);
+    return { ok: false, reason: 'error', message: e.message };
+  });
+}
+
+async function startSession(opts) {
   if (app.running) return { ok: false, reason: 'running', message: 'already measuring' };
   const demo = opts.demo ?? params.has('demo');
   message(app.settingsNote || ''); app.settingsNote = null; app.noServerNote = false;
