@@ -365,6 +365,7 @@ async function startSession(opts) {
     return { ok: false, reason: 'other-tab', message: text };
   }
   app.releaseLock = release;
+  let sensorNote = '';
   try {
     if (demo) await startDemo(session);
     else {
@@ -378,7 +379,8 @@ async function startSession(opts) {
         const heading = handle.heading === 'none' ? 'The heading is unavailable: steps are counted, but the direction walked is not measured.'
           : handle.heading === 'relative' ? 'No compass: the heading is relative to the direction at Start.'
             : 'Heading may be poorer.';
-        message(`Some sensors are missing: ${missing.join('; ')}. ${heading}`, false);
+        sensorNote = `Some sensors are missing: ${missing.join('; ')}. ${heading}`;
+        message(sensorNote, false);
       }
     }
   } catch (e) {
@@ -401,7 +403,7 @@ async function startSession(opts) {
     const a = app.site.anchors;
     const cx = a.length ? a.reduce((s, p) => s + p.x, 0) / a.length : 0, cy = a.length ? a.reduce((s, p) => s + p.y, 0) / a.length : 0;
     app.tracker.init(now(), cx, cy, 5.0);
-    message('No server: dead reckoning only, from a guessed start. Tap the map where you stand.', false);
+    message(`${sensorNote ? `${sensorNote} ` : ''}No server: dead reckoning only, from a guessed start. Tap the map where you stand.`, false);
     app.noServerNote = true;
   }
   // Registration is retried by the policy loop, the first time 2 s from now.
@@ -544,7 +546,9 @@ function render() {
   const recent = [];
   if (s && s.x !== null) {
     recent.push([s.x, s.y]);
-    for (let i = app.trail.length - 1; i >= 0 && !(app.trail[i][2] < s.t - 20); i--) recent.push(app.trail[i]);
+    // Tracker time now, not the last sample's (a phone held still may send none).
+    const t = now();
+    for (let i = app.trail.length - 1; i >= 0 && !(app.trail[i][2] < t - 20); i--) recent.push(app.trail[i]);
   }
   if (app.truth) recent.push([app.truth.x, app.truth.y]);
   app.map.fit(recent);

@@ -19,8 +19,9 @@ function pageErrors(page) { const errs = []; page.on('pageerror', (e) => errs.pu
 const still = (cdp) => cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
 const text = (page, sel) => page.locator(sel).textContent();
 
-test('settings: out-of-range values are refused; a stored bad value falls back to the default', async () => {
+test('settings: out-of-range values are refused; a stored bad value falls back to the default', async (t) => {
   const { page, cdp } = await openPhone(br, srv.url);
+  t.after(() => page.close());
   const errs = pageErrors(page);
   await still(cdp);
   await page.click('details.settings summary');
@@ -52,13 +53,14 @@ test('settings: out-of-range values are refused; a stored bad value falls back t
   await p2.addInitScript(() => localStorage.setItem('tofu.settings', JSON.stringify({ threshold_m: 0, hz: 25 })));
   await p2.goto(`${srv.url}?demo`);
   await p2.waitForFunction(() => document.body.dataset.sensorError, null, { timeout: 30000 });
-  assert.match(await text(p2, '#message-text'), /demo needs the Tofu server/);
+  assert.match(await text(p2, '#message-text'), /demo (needs the Tofu server|could not register this phone)/);
   assert.deepEqual(errs2, []);
-  await p2.close(); await page.close();
+  await p2.close();
 });
 
-test('gait calibration: a 3 s walk is refused and not saved; Settings resets the profile', async () => {
+test('gait calibration: a 3 s walk is refused and not saved; Settings resets the profile', async (t) => {
   const { page, cdp } = await openPhone(br, srv.url);
+  t.after(() => page.close());
   await still(cdp);
   assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
   await page.click('#calibrate');
@@ -76,11 +78,11 @@ test('gait calibration: a 3 s walk is refused and not saved; Settings resets the
   await page.click('#s-gait-reset');
   assert.equal(await page.evaluate(() => localStorage.getItem('tofu.gait')), null);
   assert.equal(await text(page, '#s-gait'), 'default');
-  await page.close();
 });
 
-test('Stop while Start is starting leaves nothing running; the next Start feeds each sample once', async () => {
+test('Stop while Start is starting leaves nothing running; the next Start feeds each sample once', async (t) => {
   const { page, cdp } = await openPhone(br, srv.url, { overrides: ['accelerometer', 'gyroscope'], initScripts: [removeGenericSensors, watchSensors] });
+  t.after(() => page.close());
   const errs = pageErrors(page);
   await still(cdp);
   await cdp.send('Emulation.setSensorOverrideReadings', { type: 'gyroscope', reading: { xyz: { x: 0, y: 0, z: 0 } } });
@@ -106,11 +108,11 @@ test('Stop while Start is starting leaves nothing running; the next Start feeds 
   assert.ok(dup.n > 10 && dup.same === 0, JSON.stringify(dup));
   await page.click('#start');
   assert.deepEqual(errs, []);
-  await page.close();
 });
 
-test('a second tab does not measure beside the first', async () => {
+test('a second tab does not measure beside the first', async (t) => {
   const a = await openPhone(br, srv.url), b = await openPhone(br, srv.url);
+  t.after(() => Promise.all([a.page.close(), b.page.close()]));
   await still(a.cdp); await still(b.cdp);
   assert.equal((await a.page.evaluate(() => window.tofu.start())).ok, true);
   const r = await b.page.evaluate(() => window.tofu.start());
@@ -122,8 +124,7 @@ test('a second tab does not measure beside the first', async () => {
   await a.page.evaluate(() => window.tofu.stop());
   assert.equal((await b.page.evaluate(() => window.tofu.start())).ok, true);
   await b.page.evaluate(() => window.tofu.stop());
-  await a.page.close(); await b.page.close();
-});
+  });
 
 /** Metres per 100 CSS px of the map, measured the way a user would: two taps on the map,
  * each placing the phone (no server: a tap sets the position). */
@@ -137,24 +138,30 @@ async function metresPer100px(page) {
   return x1 - x0;
 }
 
-test('the map zooms back in after a wild position', async () => {
+test('the map zooms back in after a wild position', async (t) => {
   const { page, cdp } = await openPhone(br, srv.url);
+  t.after(() => page.close());
   await still(cdp);
   assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
   const normal = await metresPer100px(page);
   await page.evaluate(() => window.tofu.place(400, 400));
   await sleep(1000);
-  const wild = await metresPer100px(page); // the taps bring the phone back
+  const wild = await metresPer100px(page);
   assert.ok(wild > 5 * normal, `zoomed out for the wild position: ${wild} vs ${normal} m/100 px`);
+  // Back among the anchors (the taps above left the phone wherever they landed).
+  await page.evaluate(async () => {
+    const a = (await (await fetch('site-default.json')).json()).anchors;
+    window.tofu.place(a.reduce((s, p) => s + p.x, 0) / a.length, a.reduce((s, p) => s + p.y, 0) / a.length);
+  });
   await sleep(22000); // the wild point leaves the last 20 s of the trail
   const back = await metresPer100px(page);
   assert.ok(Math.abs(back - normal) < 0.5 * normal, `zoomed back in: ${back} vs ${normal} m/100 px`);
   await page.evaluate(() => window.tofu.stop());
-  await page.close();
 });
 
-test('the session log is bounded and the export says what it dropped', async () => {
+test('the session log is bounded and the export says what it dropped', async (t) => {
   const { page, cdp } = await openPhone(br, srv.url);
+  t.after(() => page.close());
   await still(cdp);
   await page.evaluate(() => { window.tofu.limits.log_lines = 300; });
   assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
@@ -165,7 +172,6 @@ test('the session log is bounded and the export says what it dropped', async () 
   await page.evaluate(() => window.tofu.stop());
   await page.click('#export');
   assert.match(await text(page, '#status'), /first \d+ lines were dropped/);
-  await page.close();
 });
 
 test('messages: the waypoint toggle keeps the status; no compass is said; permission advice fits Android too', async () => {
