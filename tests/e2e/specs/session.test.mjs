@@ -3,7 +3,7 @@
 // counted) and go up in chunks within the server's batch limit once online again.
 import test from 'node:test';
 import assert from 'node:assert/strict';
-import { launch, openPhone, serveDemo } from '../lib.mjs';
+import { launch, openPhone, serveDemo, feedTrace, walkLines } from '../lib.mjs';
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
@@ -47,19 +47,22 @@ test('offline positions: a bounded queue, uploaded in chunks within the limit', 
     await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
     const posts = [];
     page.on('request', (r) => { if (r.method() === 'POST' && r.url().endsWith('/positions')) posts.push(JSON.parse(r.postData()).positions.length); });
-    await page.evaluate(() => { Object.assign(window.tofu.limits, { queue: 40, chunk: 15 }); });
+    await page.evaluate(() => { Object.assign(window.tofu.limits, { queue: 10, chunk: 4 }); });
     assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
     await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
     await br.context.setOffline(true);
-    await page.waitForFunction(() => window.tofu.queue().dropped > 0, null, { timeout: 60000, polling: 200 });
+    assert.equal(await page.evaluate(() => navigator.onLine), false);
+    // Walking: the tracker makes rows (positions) as samples come.
+    await feedTrace(cdp, walkLines(), { maxS: 15 });
+    await page.waitForFunction(() => window.tofu.queue().dropped > 0, null, { timeout: 5000, polling: 200 });
     const q = await page.evaluate(() => window.tofu.queue());
-    assert.ok(q.queued <= 40, JSON.stringify(q));
+    assert.ok(q.queued <= 10, JSON.stringify(q));
     assert.match(await page.textContent('#r-req'), /oldest dropped while offline/);
     const before = posts.length;
     await br.context.setOffline(false);
-    await page.waitForFunction(() => window.tofu.queue().queued < 15, null, { timeout: 20000 });
+    await page.waitForFunction(() => window.tofu.queue().queued === 0, null, { timeout: 20000 });
     const sent = posts.slice(before);
-    assert.ok(sent.length >= 2 && sent.every((n) => n <= 15), JSON.stringify(sent));
+    assert.ok(sent.length >= 2 && sent.every((n) => n <= 4), JSON.stringify(sent));
     await page.evaluate(() => window.tofu.stop());
   } finally {
     await br?.close();
