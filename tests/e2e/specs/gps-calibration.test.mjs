@@ -25,6 +25,11 @@ const PROGRESS = /Calibrating with GPS: (\d+) of (\d+) GPS fixes usable \(last Â
 let srv, br;
 test.before(async () => { srv = await staticServer(); br = await launch(); });
 test.after(async () => { await br?.close(); await srv?.close(); });
+// Pages a test opened are closed after it even when it fails: a page left measuring holds
+// the app's one-measuring-tab lock (Web Lock tofu.measuring) and the next test's Start is
+// refused.
+const opened = [];
+test.afterEach(async () => { for (const p of opened.splice(0)) await p.close().catch(() => {}); });
 
 /** Grants geolocation to the page's origin on the browser context and changes nothing else:
  * context.grantPermissions(['geolocation']) would deny every permission it does not list
@@ -36,6 +41,7 @@ function grantGeolocation(cdp) {
 /** Opens the phone view with GPS calibration selected in Settings, and starts measuring. */
 async function openForGps() {
   const o = await openPhone(br, srv.url);
+  opened.push(o.page);
   await o.page.click('details.settings summary');
   await o.page.fill('#s-caldist', '');
   await o.page.click('#s-save');
@@ -214,6 +220,7 @@ test('GPS gait calibration with the location permission denied: a clear message,
 
 test('gait calibration over a known distance (Settings) still works beside the GPS one', async () => {
   const { page, cdp } = await openPhone(br, srv.url);
+  opened.push(page);
   const lines = walkLines();
   const truth = truthOf(lines);
   const known = Number(truth.length.toFixed(1)); // the distance the walk really covers
