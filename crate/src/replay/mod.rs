@@ -500,23 +500,22 @@ pub fn replay(
             used[i] = true;
             if opts.mode == Mode::Tof {
                 let ranges = window_ranges(site, w, &rcfg);
-                let fix = window_fix(site, &ranges, last_fix, &rcfg);
-                if let Err(e) = &fix {
-                    summary.fix_failures.count(e);
-                }
-                if let Ok(fix) = fix {
-                    last_fix = Some((fix.x, fix.y));
-                    summary.fixes_applied += 1;
-                    rows.push(TrackRow {
-                        t: a.t,
-                        x: fix.x,
-                        y: fix.y,
-                        cov_xx: fix.cov[0][0],
-                        cov_xy: fix.cov[0][1],
-                        cov_yy: fix.cov[1][1],
-                        source: Source::Fix,
-                        steps: step_counter.steps(),
-                    });
+                match window_fix(site, &ranges, last_fix, &rcfg) {
+                    Ok(fix) => {
+                        last_fix = Some((fix.x, fix.y));
+                        summary.fixes_applied += 1;
+                        rows.push(TrackRow {
+                            t: a.t,
+                            x: fix.x,
+                            y: fix.y,
+                            cov_xx: fix.cov[0][0],
+                            cov_xy: fix.cov[0][1],
+                            cov_yy: fix.cov[1][1],
+                            source: Source::Fix,
+                            steps: step_counter.steps(),
+                        });
+                    }
+                    Err(e) => summary.fix_failures.count(&e),
                 }
             } else {
                 rows.extend(fusion.deliver(site, w, &rcfg, &mut summary.fix_failures));
