@@ -4,7 +4,7 @@ use thiserror::Error;
 
 /// A trace line that could not be read.
 #[derive(Debug, Clone, PartialEq, Error)]
-#[error("trace line {line}: field `{field}`: {message}")]
+#[error("trace line {line}: {}{message}", field_label(.field))]
 pub struct TraceError {
     /// 1-based line number in the trace file.
     pub line: usize,
@@ -12,6 +12,15 @@ pub struct TraceError {
     pub field: String,
     /// What is wrong with it.
     pub message: String,
+}
+
+/// "field `x`: ", or nothing for a line malformed as a whole.
+fn field_label(field: &str) -> String {
+    if field.is_empty() {
+        String::new()
+    } else {
+        format!("field `{field}`: ")
+    }
 }
 
 impl TraceError {

@@ -355,6 +355,11 @@ impl Evaluation {
     }
 }
 
+/// Largest coordinate of a track row, m, from the site origin: the Earth's quarter
+/// circumference; a row beyond it is no position in a site frame (and its squared error
+/// overflows the scores).
+pub const MAX_TRACK_COORD_M: f64 = 1e7;
+
 /// Parses TRACK.csv (header `t,x,y,cov_xx,cov_xy,cov_yy,source,steps`, more columns allowed;
 /// rows in time order).
 pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
@@ -442,10 +447,17 @@ pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
                 format!("the covariance (cov_xx {cov_xx}, cov_xy {cov_xy}, cov_yy {cov_yy}) is not positive semi-definite"),
             ));
         }
+        let (x, y) = (get(ix, "x")?, get(iy, "y")?);
+        if x.abs() > MAX_TRACK_COORD_M || y.abs() > MAX_TRACK_COORD_M {
+            return Err(bad(
+                line_no,
+                format!("the position ({x}, {y}) m is beyond ±{MAX_TRACK_COORD_M} m of the site origin: not a position in a site frame"),
+            ));
+        }
         rows.push(TrackRow {
             t,
-            x: get(ix, "x")?,
-            y: get(iy, "y")?,
+            x,
+            y,
             cov_xx,
             cov_xy,
             cov_yy,
@@ -612,6 +624,8 @@ mod tests {
             ("1,0,0,-5,0,1,step,0", "not positive semi-definite"),
             ("1,0,0,1,0,-5,step,0", "not positive semi-definite"),
             ("1,0,0,1,2,1,step,0", "not positive semi-definite"),
+            ("1,1e300,0,1,0,1,step,0", "beyond ±10000000 m"),
+            ("1,0,-2e7,1,0,1,step,0", "beyond ±10000000 m"),
             (
                 "1,0,0,1,0,1,walk,0",
                 "`source` must be init, step or fix, not `walk`",

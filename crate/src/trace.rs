@@ -266,7 +266,12 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
             EventKind::Tof(TofEcho {
                 anchor: need_str(line_no, "anchor", raw.anchor)?,
                 rate_mbps,
-                cycles: need(line_no, "cycles", raw.cycles)?,
+                // Huge echoes are the pipeline's to reject (the thesis saw 6 km); a round
+                // trip of negative length is no echo at all.
+                cycles: match need(line_no, "cycles", raw.cycles)? {
+                    c if c < 0.0 => return Err(TraceError::new(line_no, "cycles", "negative")),
+                    c => c,
+                },
             })
         }
         "range" => {
@@ -326,6 +331,8 @@ pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
     let mut last: Option<(usize, f64)> = None;
     let mut before_last: Option<(usize, f64)> = None;
     let mut lines = 0;
+    // A byte-order mark (some Windows editors write one) is not part of the first line.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     for (i, line) in text.lines().enumerate() {
         lines = i + 1;
         if let Some(ev) = parse_line(i + 1, line)? {

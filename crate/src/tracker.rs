@@ -279,6 +279,8 @@ impl Tracker {
                 }
             }
         }
+        // On to now (a late fix), so that the row shown at now has now's uncertainty.
+        self.propagate_to(self.t_last);
         self.touch(t);
         self.row(Source::Init)
     }
@@ -323,6 +325,14 @@ impl Tracker {
                 .push(e, t, input, &self.cfg.noise, &self.cfg.gates);
         }
         self.t_filter = t;
+    }
+
+    /// The clock reads `t` between sensor samples (a fix that arrives then): the estimate
+    /// moves on to `t`, its random walks grown, so that what is applied next is shown at `t`,
+    /// not at the last sample before it. Times that go back are ignored.
+    pub fn advance_to(&mut self, t: f64) {
+        self.touch(t);
+        self.propagate_to(t);
     }
 
     fn tick(&mut self, t: f64) {

@@ -296,6 +296,9 @@ pub struct WasmTracker {
     gravity: Option<(f64, [f64; 3])>,
     calibrator: GaitCalibrator,
     walk: Option<CalibrationWalk>,
+    /// The cumulative fit and the gait profile from before the last calibration that
+    /// applied one, for [`Self::calibration_undo`].
+    undo: Option<(GaitCalibrator, GaitParams)>,
 }
 
 /// Keep at most this many untaken rows (a page that never calls `take_rows`).
@@ -341,6 +344,7 @@ impl WasmTracker {
             gravity: None,
             calibrator: GaitCalibrator::new(),
             walk: None,
+            undo: None,
         })
     }
 
@@ -671,6 +675,18 @@ impl WasmTracker {
         self.walk = Some(CalibrationWalk::new());
     }
 
+    /// Takes back the last [`Self::calibration_stop`] that applied a fit (the page refuses
+    /// an implausible one): its walk leaves the cumulative fit, and the gait profile from
+    /// before it is applied again. True when there was one to take back.
+    pub fn calibration_undo(&mut self) -> bool {
+        let Some((calibrator, gait)) = self.undo.take() else {
+            return false;
+        };
+        self.calibrator = calibrator;
+        self.tracker.set_gait(gait);
+        true
+    }
+
     /// Ends a calibration walk without fitting anything. True when one was in progress.
     pub fn calibration_cancel(&mut self) -> bool {
         self.walk.take().is_some()
@@ -755,13 +771,14 @@ impl WasmTracker {
                 weight: 1.0 / (sigma_m * sigma_m),
             }]
         };
+        // The walk joins the cumulative fit only when the fit succeeds.
+        let mut trial = self.calibrator.clone();
         for s in &segs {
-            self.calibrator.add(s);
+            trial.add(s);
         }
-        let fit = self
-            .calibrator
-            .fit()
-            .map_err(|e| js_error(&e.to_string()))?;
+        let fit = trial.fit().map_err(|e| js_error(&e.to_string()))?;
+        let before = core::mem::replace(&mut self.calibrator, trial);
+        self.undo = Some((before, self.tracker.pdr().gait()));
         self.tracker.set_gait(fit.params);
         let progress = w.progress();
         #[derive(Serialize)]

@@ -109,6 +109,31 @@ fn batches_count_steps_and_reject_bad_shapes() {
         tr.calibration_stop(41.0, 30.0).is_err(),
         "no walk in progress"
     );
+    // A second walk the page refuses (a fifth of the distance): undone, it leaves neither
+    // the gait nor the cumulative fit, so a third walk fits as if it had never been.
+    let first_slope = num(&fit, "slope");
+    tr.calibration_start(40.0);
+    let (a, _, _) = walk_rows(40.0, 20.0);
+    tr.push_batch("accel", &a).unwrap();
+    let refused = tr.calibration_stop(60.0, 6.0).unwrap();
+    assert_eq!(num(&refused, "segments"), 2.0);
+    assert!(num(&tr.state().unwrap(), "gait_slope") < first_slope);
+    assert!(tr.calibration_undo(), "the refused walk is taken back");
+    assert_eq!(num(&tr.state().unwrap(), "gait_slope"), first_slope);
+    assert!(
+        !tr.calibration_undo(),
+        "only the last calibration can be taken back"
+    );
+    tr.calibration_start(60.0);
+    let (a, _, _) = walk_rows(60.0, 20.0);
+    tr.push_batch("accel", &a).unwrap();
+    let again = tr.calibration_stop(80.0, 30.0).unwrap();
+    assert_eq!(
+        num(&again, "segments"),
+        2.0,
+        "the refused walk left the fit"
+    );
+    assert!((num(&again, "slope") - first_slope).abs() < 0.05 * first_slope);
 }
 
 #[wasm_bindgen_test]

@@ -322,7 +322,7 @@ async fn demo_fix_has_the_stable_shape_and_devices_are_isolated() {
         .assert_error(400, Some("t"), None);
     call(&s.app, "POST", &url, Some(&dt), Some(json!([1])))
         .await
-        .assert_error(400, Some(""), None);
+        .assert_error(400, None, None);
     let r = call(&s.app, "POST", &url, Some(&dt), Some(json!({"t": T0}))).await;
     assert_eq!(r.status, 200, "{}", r.text);
     let fix = r.body["fix"].as_object().unwrap();
@@ -1866,20 +1866,33 @@ async fn a_body_must_be_sent_as_json() {
     let s = server_with(Config::for_tests(false, ADMIN), false);
     let (d, dt) = device(&s.app).await;
     let url = format!("/api/v1/devices/{d}/positions");
-    let body = json!({"positions": [{"t": T0, "x": 1.0, "y": 2.0, "cov_xx": 0.5, "cov_yy": 0.5}]})
-        .to_string();
+    // Each at its own time: a position at a time already stored is stored once.
+    let body = |i: usize| {
+        json!({"positions": [{"t": T0 + i as f64, "x": 1.0, "y": 2.0, "cov_xx": 0.5, "cov_yy": 0.5}]})
+            .to_string()
+    };
     let stored = || s.state.store.track(&d, 0.0, 100).unwrap().positions.len();
     let mut expected = 0;
-    for (media_type, status) in [
+    for (i, (media_type, status)) in [
         (Some("text/plain"), 415),
         (Some("application/x-www-form-urlencoded"), 415),
         (None, 415),
         (Some("application/json; charset=utf-8"), 200),
         (Some("Application/JSON"), 200),
         (Some("application/merge-patch+json"), 200),
-    ] {
-        let r = call_typed(&s.app, "POST", &url, Some(&dt), media_type, Body::from(body.clone()))
-            .await;
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let r = call_typed(
+            &s.app,
+            "POST",
+            &url,
+            Some(&dt),
+            media_type,
+            Body::from(body(i)),
+        )
+        .await;
         assert_eq!(r.status.as_u16(), status, "{media_type:?}: {}", r.text);
         if status == 415 {
             let e = r.body["error"].as_str().unwrap();
@@ -1910,4 +1923,133 @@ async fn a_body_must_be_sent_as_json() {
     let after = call(&s.app, "GET", "/api/v1/site", None, None).await;
     assert!(before.body["anchors"].as_array().unwrap().len() > 3);
     assert_eq!(before.body, after.body);
+}
+
+#[tokio::test]
+async fn answers_are_json_and_positions_are_stored_once() {
+    let s = server_with(Config::for_tests(false, ADMIN), false);
+    let (d, dt) = device(&s.app).await;
+    // A known path asked with another method: 405 with the error body.
+    let r = call(&s.app, "DELETE", "/api/v1/site", Some(ADMIN), None).await;
+    assert_eq!(r.status.as_u16(), 405, "{}", r.text);
+    assert!(
+        r.body["error"]
+            .as_str()
+            .unwrap()
+            .contains("does not take DELETE"),
+        "{}",
+        r.text
+    );
+    // A body that is not an object is refused as such, and stores nothing.
+    let url = format!("/api/v1/devices/{d}/positions");
+    for body in ["[]", "null", "3", "\"positions\""] {
+        let r = call_raw(&s.app, "POST", &url, Some(&dt), Body::from(body)).await;
+        assert_eq!(r.status.as_u16(), 400, "{body}: {}", r.text);
+        assert!(
+            r.body["error"].as_str().unwrap().contains("JSON object"),
+            "{}",
+            r.text
+        );
+        assert!(r.body["field"].is_null(), "{}", r.text);
+    }
+    // A long id is not echoed back whole.
+    let long = "x".repeat(20_000);
+    let r = call(
+        &s.app,
+        "DELETE",
+        &format!("/api/v1/devices/{long}"),
+        Some(ADMIN),
+        None,
+    )
+    .await;
+    assert!(r.status.is_client_error(), "{}", r.status);
+    assert!(
+        r.text.len() < 1000 && r.text.contains("characters more"),
+        "{}",
+        &r.text[..200.min(r.text.len())]
+    );
+    // The same batch twice (its answer lost, the phone sends it again): stored once.
+    let batch = json!({"positions": (0..10).map(|i| json!({"t": T0 + i as f64, "x": i as f64, "y": 0.0,
+        "cov_xx": 0.5, "cov_xy": 0.0, "cov_yy": 0.5})).collect::<Vec<_>>()});
+    for _ in 0..3 {
+        let r = call(&s.app, "POST", &url, Some(&dt), Some(batch.clone())).await;
+        assert_eq!(r.status.as_u16(), 200, "{}", r.text);
+    }
+    let track = |q: &str| {
+        let app = s.app.clone();
+        let (d, dt) = (d.clone(), dt.clone());
+        let q = q.to_string();
+        async move {
+            call(
+                &app,
+                "GET",
+                &format!("/api/v1/devices/{d}/track{q}"),
+                Some(&dt),
+                None,
+            )
+            .await
+        }
+    };
+    let r = track("").await;
+    assert_eq!(
+        r.body["positions"].as_array().unwrap().len(),
+        10,
+        "{}",
+        r.text
+    );
+    assert_eq!(r.body["complete"], true);
+    // A limit that leaves rows out says so: the newest, in time order.
+    let r = track(&format!("?since={}&limit=3", T0 + 4.0)).await;
+    let xs: Vec<f64> = r.body["positions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["x"].as_f64().unwrap())
+        .collect();
+    assert_eq!(xs, [7.0, 8.0, 9.0]);
+    assert_eq!(r.body["complete"], false, "{}", r.text);
+    let r = track(&format!("?since={}&limit=6", T0 + 4.0)).await;
+    assert_eq!(r.body["positions"].as_array().unwrap().len(), 6);
+    assert_eq!(r.body["complete"], true, "{}", r.text);
+}
+
+#[tokio::test]
+async fn a_put_site_must_be_one_the_server_can_range_in() {
+    let s = server_with(Config::for_tests(false, ADMIN), false);
+    let site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    let bad = |edit: &dyn Fn(&mut Value)| {
+        let mut v = site.clone();
+        edit(&mut v);
+        v
+    };
+    for (body, field, says) in [
+        (
+            bad(&|v| v["anchors"] = json!([])),
+            "anchors",
+            "at least 3 anchors",
+        ),
+        (
+            bad(&|v| {
+                for a in v["anchors"].as_array_mut().unwrap() {
+                    a["x"] = json!(a["x"].as_f64().unwrap() * 1000.0);
+                    a["y"] = json!(a["y"].as_f64().unwrap() * 1000.0);
+                }
+            }),
+            "anchors",
+            "in metres",
+        ),
+        (
+            bad(&|v| v["gait"] = json!({"slope": -5.0, "intercept": 0.1})),
+            "gait",
+            "plausible",
+        ),
+    ] {
+        let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(body)).await;
+        r.assert_error(400, Some(field), None);
+        assert!(r.text.contains(says), "{}", r.text);
+    }
+    assert_eq!(
+        call(&s.app, "GET", "/api/v1/site", None, None).await.body,
+        site
+    );
 }

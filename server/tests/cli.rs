@@ -251,7 +251,10 @@ fn bad_numbers_are_refused_with_the_flag() {
     let mut args = REPLAY.to_vec();
     args.extend(["--mode", "ondemand", "--network-delay-s", "1e20"]);
     let e = fails(&p, &args);
-    assert!(e.contains("network_delay_s") && e.contains("history"), "{e}");
+    assert!(
+        e.contains("network_delay_s") && e.contains("history"),
+        "{e}"
+    );
     let e = fails(
         &p,
         &["simulate", "--seed", "18446744073709551615", "--runs", "2"],
@@ -357,8 +360,9 @@ fn evaluate_draws_a_map_of_the_track_over_the_truth() {
     assert_eq!(px.iter().filter(|&&c| c == [20, 130, 60]).count(), 0);
 
     // Bad flags and a bad site are refused before anything is written.
-    let e = fails(&p, &with(&["--site", "s.json"]));
-    assert!(e.contains("--map-png"), "{e}");
+    // --site alone is not read (evaluate reads a site only for its map), so that a
+    // TOFU_SITE set for replay does no harm: a site that is no file does not matter.
+    succeeds(&p, &with(&["--site", "no-such-site.json"]));
     for bad in [
         "--ellipse-every-s=-1",
         "--ellipse-every-s=NaN",
@@ -540,14 +544,13 @@ fn outputs_never_overwrite_inputs_or_each_other() {
 fn an_implausible_calibration_keeps_the_old_site() {
     let (_d, p) = fixture();
     let text = std::fs::read_to_string(p.join("t.jsonl")).unwrap();
-    // Every echo 30,000 cycles early: ref0 would become negative.
+    // Every echo at 0 cycles, the walker metres from the anchors: ref0 would be negative.
     let shifted: String = text
         .lines()
         .map(|l| {
             let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
             if v["type"] == "tof" {
-                let c = v["cycles"].as_f64().unwrap();
-                v["cycles"] = serde_json::json!(c - 30000.0);
+                v["cycles"] = serde_json::json!(0);
             }
             format!("{v}\n")
         })
@@ -768,21 +771,32 @@ fn a_site_in_the_wrong_unit_is_warned_about() {
             let out = tofu(
                 &p,
                 &[
-                    "replay", "--site", name, "--trace", "t.jsonl", "--mode", mode, "--out",
-                    "u.csv", "--summary", "u.json",
+                    "replay",
+                    "--site",
+                    name,
+                    "--trace",
+                    "t.jsonl",
+                    "--mode",
+                    mode,
+                    "--out",
+                    "u.csv",
+                    "--summary",
+                    "u.json",
                 ],
             );
             let err = String::from_utf8_lossy(&out.stderr);
             assert!(out.status.success(), "{err}");
-            assert!(err.contains("fixes that arrived were not applied"), "{name} {mode}: {err}");
+            assert!(
+                err.contains("fixes that arrived were not applied"),
+                "{name} {mode}: {err}"
+            );
             assert!(
                 err.contains(&format!("do not fit the anchor positions of {name}"))
                     && err.contains("in metres"),
                 "{name} {mode}: {err}"
             );
             let summary: serde_json::Value =
-                serde_json::from_str(&std::fs::read_to_string(p.join("u.json")).unwrap())
-                    .unwrap();
+                serde_json::from_str(&std::fs::read_to_string(p.join("u.json")).unwrap()).unwrap();
             let f = &summary["fix_failures"];
             let solver = f["not_converged"].as_u64().unwrap() + f["inconsistent"].as_u64().unwrap();
             assert!(solver > 0 && summary["fixes_applied"] == 0, "{summary}");
@@ -803,4 +817,229 @@ fn a_site_in_the_wrong_unit_is_warned_about() {
         .sum();
     assert!(failures <= 1, "{summary}");
     assert!(summary["fixes_applied"].as_u64().unwrap() > 30, "{summary}");
+}
+
+/// The lines of `t.jsonl` that `keep` keeps, mapped by `map`, written to `name`.
+fn rewrite(
+    p: &Path,
+    name: &str,
+    keep: impl Fn(&serde_json::Value) -> bool,
+    map: impl Fn(&mut serde_json::Value),
+) {
+    let text = std::fs::read_to_string(p.join("t.jsonl")).unwrap();
+    let out: String = text
+        .lines()
+        .filter_map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            keep(&v).then(|| {
+                map(&mut v);
+                format!("{v}\n")
+            })
+        })
+        .collect();
+    std::fs::write(p.join(name), out).unwrap();
+}
+
+#[test]
+fn a_gait_fit_from_a_few_steps_or_a_repeated_trace_is_refused() {
+    let (_d, p) = fixture();
+    let gait = |trace: &str, more: &[&str]| {
+        let mut a = vec!["calibrate", "gait", "--site", "s.json", trace];
+        a.extend(more);
+        a.extend(["--out", "g.json"]);
+        a.into_iter().map(String::from).collect::<Vec<_>>()
+    };
+    let run = |args: Vec<String>| {
+        let a: Vec<&str> = args.iter().map(String::as_str).collect();
+        tofu(&p, &a)
+    };
+    // The whole 30 s walk calibrates.
+    let ok = run(gait("t.jsonl", &[]));
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    std::fs::remove_file(p.join("g.json")).unwrap();
+    // Its first 5 s hold a handful of steps: too few for a fit, and nothing is written.
+    rewrite(
+        &p,
+        "short.jsonl",
+        |v| v["t"].as_f64().unwrap() < 5.0,
+        |_| {},
+    );
+    let out = run(gait("short.jsonl", &[]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("gait calibration refused, g.json not written")
+            && err.contains("at least 10 steps"),
+        "{err}"
+    );
+    // Truth in millimetres: a stride of hundreds of metres is no stride.
+    rewrite(
+        &p,
+        "mm.jsonl",
+        |_| true,
+        |v| {
+            if v["type"] == "truth" && v.get("x").is_some() {
+                v["x"] = serde_json::json!(v["x"].as_f64().unwrap() * 1000.0);
+                v["y"] = serde_json::json!(v["y"].as_f64().unwrap() * 1000.0);
+            }
+        },
+    );
+    let out = run(gait("mm.jsonl", &[]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("outside the plausible 0.3–1.2 m"), "{err}");
+    // One walk named twice would count twice.
+    let out = run(gait("t.jsonl", &["./t.jsonl"]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("are the same recording"), "{err}");
+    assert!(!p.join("g.json").exists());
+}
+
+#[test]
+fn sensor_units_byte_order_marks_and_flag_variables() {
+    let (_d, p) = fixture();
+    // An accelerometer in g: warned about.
+    rewrite(
+        &p,
+        "g.jsonl",
+        |_| true,
+        |v| {
+            if v["type"] == "accel" {
+                for k in ["x", "y", "z"] {
+                    v[k] = serde_json::json!(v[k].as_f64().unwrap() / 9.81);
+                }
+            }
+        },
+    );
+    let out = tofu(
+        &p,
+        &[
+            "replay", "--trace", "g.jsonl", "--mode", "pdr", "--out", "g.csv",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && err.contains("is it in g"), "{err}");
+    // A negative echo is refused, naming the line and field.
+    rewrite(
+        &p,
+        "neg.jsonl",
+        |_| true,
+        |v| {
+            if v["type"] == "tof" {
+                v["cycles"] = serde_json::json!(-5);
+            }
+        },
+    );
+    let mut args = vec!["replay", "--site", "s.json", "--trace", "neg.jsonl"];
+    args.extend(["--out", "n.csv"]);
+    let err = fails(&p, &args);
+    assert!(err.contains("field `cycles`: negative"), "{err}");
+    // A byte-order mark before the first line is not part of it.
+    let text = std::fs::read_to_string(p.join("t.jsonl")).unwrap();
+    std::fs::write(p.join("bom.jsonl"), format!("\u{feff}{text}")).unwrap();
+    succeeds(
+        &p,
+        &[
+            "replay",
+            "--trace",
+            "bom.jsonl",
+            "--mode",
+            "pdr",
+            "--out",
+            "b.csv",
+        ],
+    );
+    // A line that is not JSON has no field to name.
+    std::fs::write(p.join("bad.jsonl"), "{\"t\": \"soon\"}\n").unwrap();
+    let err = fails(
+        &p,
+        &[
+            "replay",
+            "--trace",
+            "bad.jsonl",
+            "--mode",
+            "pdr",
+            "--out",
+            "x.csv",
+        ],
+    );
+    assert!(
+        err.contains("trace line 1: malformed JSON") && !err.contains("field ``"),
+        "{err}"
+    );
+    // Flags from the environment: 1/0/yes/no, and TOFU_SITE (set for replay) does not
+    // trouble evaluate, which reads a site only for its map.
+    let run_env = |vars: &[(&str, &str)], args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_tofu"))
+            .args(args)
+            .current_dir(&p)
+            .env_clear()
+            .envs(vars.iter().copied())
+            .output()
+            .unwrap()
+    };
+    let eval = ["evaluate", "--trace", "t.jsonl", "--track", "b.csv"];
+    let out = run_env(&[("TOFU_JSON", "1"), ("TOFU_SITE", "s.json")], &eval);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.trim_start().starts_with('{'), "{text}");
+    let out = run_env(&[("TOFU_JSON", "no")], &eval);
+    assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).contains("scored"));
+    let out = run_env(&[("TOFU_JSON", "maybe")], &eval);
+    assert!(!out.status.success());
+    // --laps and --duration-s say two different things.
+    let err = fails(
+        &p,
+        &[
+            "simulate",
+            "--laps",
+            "2",
+            "--duration-s",
+            "10",
+            "--out",
+            "l.jsonl",
+        ],
+    );
+    assert!(err.contains("cannot be used with"), "{err}");
+}
+
+#[test]
+fn each_sweep_run_warns_of_its_failed_fixes() {
+    let (_d, p) = fixture();
+    // No echo after 10 s: the ondemand requests after it measure nothing.
+    rewrite(
+        &p,
+        "gap.jsonl",
+        |v| v["type"] != "tof" || v["t"].as_f64().unwrap() < 10.0,
+        |_| {},
+    );
+    let out = tofu(
+        &p,
+        &[
+            "sweep",
+            "--site",
+            "s.json",
+            "--trace",
+            "gap.jsonl",
+            "--thresholds",
+            "0.5",
+            "--every-kth",
+            "1",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("warning: ondemand at 0.5 m: ") && err.contains("no_measurements"),
+        "{err}"
+    );
 }

@@ -415,17 +415,27 @@ async fn slow_and_idle_clients_are_timed_out() {
     use tokio::net::TcpStream;
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("slow.db");
-    let args = ["--demo", "--header-timeout-s", "0.5", "--body-timeout-s", "0.5"];
+    let args = [
+        "--demo",
+        "--header-timeout-s",
+        "0.5",
+        "--body-timeout-s",
+        "0.5",
+    ];
     let (mut child, addr) = start(db.to_str().unwrap(), &args);
     // Headers that never end: closed after the header timeout.
     let mut s = TcpStream::connect(addr).await.unwrap();
-    s.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\n").await.unwrap();
+    s.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\n")
+        .await
+        .unwrap();
     let t0 = Instant::now();
     let (_, closed) = read_until_closed(&mut s, Duration::from_secs(5)).await;
     let slow_headers = (closed, t0.elapsed());
     // A kept-alive connection answered once, then idle: closed too.
     let mut s = TcpStream::connect(addr).await.unwrap();
-    s.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\n\r\n").await.unwrap();
+    s.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\n\r\n")
+        .await
+        .unwrap();
     let t0 = Instant::now();
     let (answer, closed) = read_until_closed(&mut s, Duration::from_secs(5)).await;
     let idle = (answer, closed, t0.elapsed());
@@ -443,12 +453,26 @@ async fn slow_and_idle_clients_are_timed_out() {
     // A request that takes longer than the header timeout (a fix waits for its 0.8 s
     // cycle) is answered: only waiting for a request is timed.
     let t0 = Instant::now();
-    let (fix_status, fix) = req(&mut c, "POST", &format!("/api/v1/devices/{id}/fixes"), Some(token), None).await;
+    let (fix_status, fix) = req(
+        &mut c,
+        "POST",
+        &format!("/api/v1/devices/{id}/fixes"),
+        Some(token),
+        None,
+    )
+    .await;
     let fix_took = t0.elapsed();
     child.kill().unwrap();
     let _ = child.wait();
-    assert!(slow_headers.0, "a client that never ends its headers was not closed");
-    assert!(slow_headers.1 < Duration::from_secs(4), "{:?}", slow_headers.1);
+    assert!(
+        slow_headers.0,
+        "a client that never ends its headers was not closed"
+    );
+    assert!(
+        slow_headers.1 < Duration::from_secs(4),
+        "{:?}",
+        slow_headers.1
+    );
     assert!(idle.0.starts_with("HTTP/1.1 200"), "{}", idle.0);
     assert!(idle.1, "an idle kept-alive connection was not closed");
     assert!(slow_body.starts_with("HTTP/1.1 408"), "{slow_body}");
@@ -463,7 +487,12 @@ async fn connections_per_address_are_bounded() {
     use tokio::net::TcpStream;
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("conns.db");
-    let args = ["--max-connections-per-address", "3", "--header-timeout-s", "30"];
+    let args = [
+        "--max-connections-per-address",
+        "3",
+        "--header-timeout-s",
+        "30",
+    ];
     let (mut child, addr) = start(db.to_str().unwrap(), &args);
     let mut open = Vec::new();
     for _ in 0..3 {
@@ -472,19 +501,128 @@ async fn connections_per_address_are_bounded() {
     // Let the server accept all three before the fourth arrives.
     tokio::time::sleep(Duration::from_millis(200)).await;
     let mut fourth = TcpStream::connect(addr).await.unwrap();
-    let _ = fourth.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\n\r\n").await;
+    let _ = fourth
+        .write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\n\r\n")
+        .await;
     let (refused, refused_closed) = read_until_closed(&mut fourth, Duration::from_secs(5)).await;
     // One of the three still answers; once one closes, a new connection is served.
-    open[0].write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\nconnection: close\r\n\r\n").await.unwrap();
+    open[0]
+        .write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\nconnection: close\r\n\r\n")
+        .await
+        .unwrap();
     let (first, _) = read_until_closed(&mut open[0], Duration::from_secs(5)).await;
     drop(open.remove(0));
     tokio::time::sleep(Duration::from_millis(200)).await;
     let mut later = TcpStream::connect(addr).await.unwrap();
-    later.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\nconnection: close\r\n\r\n").await.unwrap();
+    later
+        .write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\nconnection: close\r\n\r\n")
+        .await
+        .unwrap();
     let (again, _) = read_until_closed(&mut later, Duration::from_secs(5)).await;
     child.kill().unwrap();
     let _ = child.wait();
-    assert!(refused_closed && refused.is_empty(), "the fourth connection got {refused:?}");
+    assert!(
+        refused_closed && refused.is_empty(),
+        "the fourth connection got {refused:?}"
+    );
     assert!(first.starts_with("HTTP/1.1 200"), "{first}");
     assert!(again.starts_with("HTTP/1.1 200"), "{again}");
+}
+
+/// Reads until the answer's head has come (or `limit`): its status line and headers.
+async fn read_head(s: &mut tokio::net::TcpStream, limit: Duration) -> String {
+    use tokio::io::AsyncReadExt;
+    let mut got = Vec::new();
+    let mut buf = [0u8; 4096];
+    let deadline = Instant::now() + limit;
+    while !got.windows(4).any(|w| w == b"\r\n\r\n") {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match tokio::time::timeout(left, s.read(&mut buf)).await {
+            Ok(Ok(n)) if n > 0 => got.extend_from_slice(&buf[..n]),
+            _ => break,
+        }
+    }
+    String::from_utf8_lossy(&got).into_owned()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bodies_are_judged_by_their_headers_first_and_share_a_memory_budget() {
+    use tokio::io::AsyncWriteExt;
+    use tokio::net::TcpStream;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("bodies.db");
+    // The default 30 s body timeout: every answer below comes long before it.
+    let (mut child, addr) = start(db.to_str().unwrap(), &[]);
+    let mut c = HttpClient::new(addr);
+    let (_, dev) = req(&mut c, "POST", "/api/v1/devices", None, None).await;
+    let (id, token) = (
+        dev["id"].as_str().unwrap().to_string(),
+        dev["token"].as_str().unwrap().to_string(),
+    );
+    let positions = format!("/api/v1/devices/{id}/positions");
+    // Headers that tell enough are answered before the body comes, without `100 Continue`.
+    let head = |auth: &str, ctype: &str, len: usize| {
+        format!(
+            "POST {positions} HTTP/1.1\r\nhost: x\r\nauthorization: Bearer {auth}\r\n\
+             content-type: {ctype}\r\ncontent-length: {len}\r\nexpect: 100-continue\r\n\r\n"
+        )
+    };
+    let mut early = Vec::new();
+    for (auth, ctype, len) in [
+        ("no-such-token", "application/json", 1000),
+        (token.as_str(), "text/plain", 1000),
+        (token.as_str(), "application/json", 5_000_000),
+    ] {
+        let mut s = TcpStream::connect(addr).await.unwrap();
+        s.write_all(head(auth, ctype, len).as_bytes())
+            .await
+            .unwrap();
+        let t0 = Instant::now();
+        early.push((
+            read_head(&mut s, Duration::from_secs(10)).await,
+            t0.elapsed(),
+        ));
+    }
+    // A client that sends its request and shuts its side of the socket gets the answer.
+    let mut s = TcpStream::connect(addr).await.unwrap();
+    s.write_all(b"GET /healthz HTTP/1.1\r\nhost: x\r\n\r\n")
+        .await
+        .unwrap();
+    s.shutdown().await.unwrap();
+    let (half_closed, _) = read_until_closed(&mut s, Duration::from_secs(5)).await;
+    // 64 bodies of a MiB on their way fill the budget: the next is told to retry, and once
+    // they are gone a body is read again.
+    let mut stalled = Vec::new();
+    for _ in 0..64 {
+        let mut s = TcpStream::connect(addr).await.unwrap();
+        let h = head(&token, "application/json", 1 << 20).replace("expect: 100-continue\r\n", "");
+        s.write_all(h.as_bytes()).await.unwrap();
+        s.write_all(b"{\"positions\": [").await.unwrap();
+        stalled.push(s);
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let one = json!({"positions": [{"t": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64(), "x": 1.0, "y": 2.0, "cov_xx": 0.5, "cov_yy": 0.5}]});
+    let mut c2 = HttpClient::new(addr);
+    let (busy, busy_body) = req(&mut c2, "POST", &positions, Some(&token), Some(one.clone())).await;
+    drop(stalled);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let mut c3 = HttpClient::new(addr);
+    let (after, after_body) = req(&mut c3, "POST", &positions, Some(&token), Some(one)).await;
+    child.kill().unwrap();
+    let _ = child.wait();
+    for ((answer, took), status) in early.iter().zip(["401", "415", "413"]) {
+        assert!(
+            answer.starts_with(&format!("HTTP/1.1 {status}")),
+            "{status}: {answer}"
+        );
+        assert!(!answer.contains("100 Continue"), "{answer}");
+        assert!(*took < Duration::from_secs(5), "{status} took {took:?}");
+    }
+    assert!(half_closed.starts_with("HTTP/1.1 200"), "{half_closed}");
+    assert_eq!(busy, 503, "{busy_body}");
+    assert!(
+        busy_body["error"].as_str().unwrap().contains("MiB"),
+        "{busy_body}"
+    );
+    assert_eq!(after, 200, "{after_body}");
 }

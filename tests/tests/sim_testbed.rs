@@ -154,3 +154,60 @@ fn pcrb_is_valid_and_attained_by_the_ekf_with_ideal_inputs() {
         "EKF estimating the drawn offset and scale at {ratio:.3}× the gait-unknown bound"
     );
 }
+
+/// A fix (or range set) arrives a cycle and the network delay after its window opened: the
+/// row it gives must be shown at that arrival, never earlier (a row stamped at the last
+/// sensor sample before the arrival scores the track against a truth it could not have
+/// known yet). With the IMU on (100 Hz) and off (ranging alone, where the last event before
+/// an arrival is an echo up to a cycle earlier), in every mode that fuses.
+#[test]
+fn rows_after_fixes_are_shown_at_their_arrival() {
+    let sim = tofu_core::sim::simulate(3, Scenario::ThesisTestbed, &SimOptions::default());
+    let ranging_only: Vec<tofu_core::Event> = sim
+        .events
+        .iter()
+        .filter(|e| {
+            matches!(
+                e.kind,
+                tofu_core::EventKind::Tof(_) | tofu_core::EventKind::TruthPosition { .. }
+            )
+        })
+        .cloned()
+        .collect();
+    for (what, events) in [
+        ("with the IMU", &sim.events),
+        ("ranging only", &ranging_only),
+    ] {
+        for mode in [Mode::Fused, Mode::Ondemand] {
+            for filter in [FilterKind::Ekf, FilterKind::ThesisKf] {
+                let opts = ReplayOptions {
+                    mode,
+                    filter,
+                    network_delay_s: 0.3,
+                    ..Default::default()
+                };
+                let out = tofu_core::replay::replay(events, &sim.site, &opts).unwrap();
+                let fixes: Vec<f64> = out
+                    .rows
+                    .iter()
+                    .filter(|r| r.source == tofu_core::tracker::Source::Fix)
+                    .map(|r| r.t)
+                    .collect();
+                assert!(
+                    fixes.len() > 5,
+                    "{what} {mode:?} {filter:?}: {} fixes",
+                    fixes.len()
+                );
+                for t in fixes {
+                    // Arrivals are at k·cycle + delay, k ≥ 1 (the end of window k − 1).
+                    let k = ((t - opts.network_delay_s) / opts.cycle_s).round();
+                    let arrival = k * opts.cycle_s + opts.network_delay_s;
+                    assert!(
+                        k >= 1.0 && (t - arrival).abs() < 1e-9,
+                        "{what} {mode:?} {filter:?}: a fix row at {t} s, not at an arrival (nearest {arrival} s)"
+                    );
+                }
+            }
+        }
+    }
+}

@@ -18,8 +18,10 @@ const POSITIONS_EVERY_MS = 2000;
  * 25 Hz, so about 50 min; older lines are dropped and the export says so); `fix_log`:
  * fix requests kept for `window.tofu.fixLog()`; `queue`: positions kept for the server while
  * offline (the oldest dropped and counted); `chunk`: positions per upload (the server takes
- * at most 10,000 per POST, server/src/serve/api/devices.rs MAX_REPORTS). */
-const LIMITS_RT = { log_lines: 300000, fix_log: 2000, queue: 30000, chunk: 5000 };
+ * at most 10,000 per POST, server/src/serve/api/devices.rs MAX_REPORTS, in a body of at most
+ * 1 MiB, and a position with its covariance is ~190 B of JSON: 2000 stay well under; a
+ * chunk re-sent after a lost answer is stored once). */
+const LIMITS_RT = { log_lines: 300000, fix_log: 2000, queue: 30000, chunk: 2000 };
 
 /** The core's default gait profile (crate/src/pdr/gait.rs, thesis eq. 3.3). */
 const DEFAULT_GAIT = { slope: 0.5254, intercept: -0.0967 };
@@ -708,11 +710,9 @@ function calibrationStop() {
   }
   const strides = CAL_CADENCES_HZ.map((f) => r.slope * f + r.intercept);
   if (!strides.every((x) => Number.isFinite(x) && x >= STRIDE_RANGE_M[0] && x <= STRIDE_RANGE_M[1])) {
-    // The core has applied the fit: take the profile this session started with back.
-    const g = storedGait();
-    if (g) app.tracker.set_gait(g.slope, g.intercept);
-    else { const d = app.site?.gait ?? DEFAULT_GAIT; app.tracker.set_gait(d.slope, d.intercept); }
-    return refuse(`the fit (stride = ${r.slope.toFixed(3)}·f ${r.intercept >= 0 ? '+' : '−'} ${Math.abs(r.intercept).toFixed(3)} m) gives ${strides.map((x) => x.toFixed(2)).join('–')} m at ${CAL_CADENCES_HZ.join('–')} steps/s, outside ${STRIDE_RANGE_M[0]}–${STRIDE_RANGE_M[1]} m. Calibrate again after Stop and Start.`);
+    // The core has applied the fit and added this walk to its cumulative fit: take both back.
+    app.tracker.calibration_undo();
+    return refuse(`the fit (stride = ${r.slope.toFixed(3)}·f ${r.intercept >= 0 ? '+' : '−'} ${Math.abs(r.intercept).toFixed(3)} m) gives ${strides.map((x) => x.toFixed(2)).join('–')} m at ${CAL_CADENCES_HZ.join('–')} steps/s, outside ${STRIDE_RANGE_M[0]}–${STRIDE_RANGE_M[1]} m. Calibrate again.`);
   }
   const sign = (v) => (v >= 0 ? '+' : '−');
   const how = r.source === 'gps'

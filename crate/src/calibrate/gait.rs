@@ -239,6 +239,7 @@ pub fn calibrate_walks(
         samples.push(sample);
     }
     let fit = cal.fit()?;
+    check_plausible(&fit)?;
     let mut site = base.clone();
     site.gait = fit.params;
     let votes: Vec<f64> = samples
@@ -246,7 +247,7 @@ pub fn calibrate_walks(
         .flat_map(|s| s.heading_offsets_rad.iter().copied())
         .collect();
     let heading_offset = circular_mean(votes.iter().copied())
-        .filter(|_| fit_heading)
+        .filter(|_| fit_heading && votes.len() >= MIN_HEADING_VOTES)
         .map(|off| (off, votes.len()));
     let off = heading_offset.map_or(0.0, |(o, _)| o);
     site.frame.declination_deg -= off.to_degrees();
@@ -265,6 +266,46 @@ pub fn calibrate_walks(
         spread,
         per_walk,
     })
+}
+
+/// Fewest steps a gait fit may rest on (the phone's known-distance walk asks the same):
+/// a handful of steps, spurious ones from a still phone among them, fits nothing.
+pub const MIN_FIT_STEPS: usize = 10;
+/// A plausible adult stride, m, at every cadence of [`PLAUSIBLE_CADENCES_HZ`] (the phone's
+/// check too): a fit outside it is a walk that was not measured as it was walked (a
+/// distance in the wrong unit, truth scaled, steps missed or spurious).
+pub const PLAUSIBLE_STRIDE_M: (f64, f64) = (0.3, 1.2);
+/// The cadences, steps/s, at which a fitted profile must give a plausible stride.
+pub const PLAUSIBLE_CADENCES_HZ: (f64, f64) = (1.6, 2.2);
+/// Fewest step votes for a site heading offset; with fewer, frame.declination_deg is kept.
+pub const MIN_HEADING_VOTES: usize = 10;
+
+/// Refuses a gait fit that rests on fewer than [`MIN_FIT_STEPS`] steps or gives a stride
+/// outside [`PLAUSIBLE_STRIDE_M`] at the cadences of [`PLAUSIBLE_CADENCES_HZ`].
+///
+/// # Errors
+/// [`CoreError::NotEnoughData`] or [`CoreError::BadMeasurement`], saying what was seen.
+pub fn check_plausible(fit: &GaitFit) -> Result<(), CoreError> {
+    if fit.steps < MIN_FIT_STEPS {
+        return Err(CoreError::NotEnoughData(format!(
+            "the fit rests on {} steps in {} segments; a gait fit needs at least {MIN_FIT_STEPS} steps over known distances",
+            fit.steps, fit.segments
+        )));
+    }
+    let (lo, hi) = PLAUSIBLE_STRIDE_M;
+    for f in [PLAUSIBLE_CADENCES_HZ.0, PLAUSIBLE_CADENCES_HZ.1] {
+        let stride_m = fit.params.stride_m(f);
+        if !(lo..=hi).contains(&stride_m) {
+            return Err(CoreError::BadMeasurement {
+                field: "gait fit".into(),
+                message: format!(
+                    "step size = {:.3}·f {:+.3} m gives a stride of {stride_m:.2} m at {f} steps/s, outside the plausible {lo}–{hi} m: are the distances (truth, GPS) in metres, and were the steps detected ({} steps in {} segments)?",
+                    fit.params.slope, fit.params.intercept, fit.steps, fit.segments
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Fewest calibration walks for a walk-to-walk spread ([`dead_reckoning_spread`]).
@@ -679,7 +720,11 @@ mod tests {
             }),
         };
         for k in 0..400 {
-            let bearing = if (k / 11) % 2 == 0 { 0.0 } else { core::f64::consts::FRAC_PI_2 };
+            let bearing = if (k / 11) % 2 == 0 {
+                0.0
+            } else {
+                core::f64::consts::FRAC_PI_2
+            };
             t += 0.5;
             e += stride_m * libm::sin(bearing);
             n += stride_m * libm::cos(bearing);
@@ -698,8 +743,14 @@ mod tests {
         let segs = segments_from_gps(&events, &steps);
         assert!(segs.len() > 10, "{} segments", segs.len());
         let walked: f64 = segs.iter().map(|s| s.distance_m).sum();
-        let counted: f64 = segs.iter().map(|s| stride_m * s.step_freqs_hz.len() as f64).sum();
-        assert!((walked / counted - 1.0).abs() < 0.03, "{walked} m for {counted} m of steps");
+        let counted: f64 = segs
+            .iter()
+            .map(|s| stride_m * s.step_freqs_hz.len() as f64)
+            .sum();
+        assert!(
+            (walked / counted - 1.0).abs() < 0.03,
+            "{walked} m for {counted} m of steps"
+        );
         // Without bearings, the displacement alone is short by a quarter.
         let blind: Vec<StepMotion> = steps
             .iter()
@@ -708,12 +759,18 @@ mod tests {
                 ..*m
             })
             .collect();
-        let short: f64 = segments_from_gps(&events, &blind).iter().map(|s| s.distance_m).sum();
+        let short: f64 = segments_from_gps(&events, &blind)
+            .iter()
+            .map(|s| s.distance_m)
+            .sum();
         let counted_blind: f64 = segments_from_gps(&events, &blind)
             .iter()
             .map(|s| stride_m * s.step_freqs_hz.len() as f64)
             .sum();
-        assert!(short / counted_blind < 0.85, "{short} m for {counted_blind} m");
+        assert!(
+            short / counted_blind < 0.85,
+            "{short} m for {counted_blind} m"
+        );
         // A walk out and straight back is no window at all.
         let back: Vec<StepMotion> = (0..40)
             .map(|k| StepMotion {

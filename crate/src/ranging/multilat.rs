@@ -838,7 +838,10 @@ mod tests {
     fn ranges_that_do_not_fit_the_anchors_are_refused() {
         let cfg = MultilatConfig::default();
         // The corridor's anchors in millimetres (no heights), ranges in metres.
-        let mm: Vec<(f64, f64, f64)> = CORRIDOR.iter().map(|a| (a.0 * 1e3, a.1 * 1e3, 0.0)).collect();
+        let mm: Vec<(f64, f64, f64)> = CORRIDOR
+            .iter()
+            .map(|a| (a.0 * 1e3, a.1 * 1e3, 0.0))
+            .collect();
         let metres = ranges_to(&anchors(&CORRIDOR), (5.0, -15.0, 1.2), 0.3);
         match solve_fix(&anchors(&mm), &metres, None, &cfg) {
             Err(MultilatError::Inconsistent { rms_residual_m }) => {
@@ -849,7 +852,12 @@ mod tests {
         }
         // Residuals over the bound are refused, under it pass: every range 50 m long fits
         // no point when the anchors are 4 m apart (the best, the middle, leaves 47 m).
-        let a = anchors(&[(0.0, 0.0, 0.0), (4.0, 0.0, 0.0), (0.0, 4.0, 0.0), (4.0, 4.0, 0.0)]);
+        let a = anchors(&[
+            (0.0, 0.0, 0.0),
+            (4.0, 0.0, 0.0),
+            (0.0, 4.0, 0.0),
+            (4.0, 4.0, 0.0),
+        ]);
         let mut r = ranges_to(&a, (2.0, 2.0, 1.2), 0.3);
         let long = |r: &mut Vec<AnchorRange>, d: f64| r.iter_mut().for_each(|x| x.distance_m = d);
         long(&mut r, 50.0);

@@ -346,16 +346,22 @@ impl Fusion {
             Fusion::Thesis(_) => None,
         }
     }
-    /// Applies what a window measured: ranges directly (EKF, once it has a position) or a
-    /// multilateration fix.
+    /// Applies what a window measured, on its arrival at `t_arrival`: ranges directly (EKF,
+    /// once it has a position) or a multilateration fix, each at its measurement time; the
+    /// row is the estimate at the arrival (nothing is shown before it could be known).
     /// Failures are counted in `failures`.
     fn deliver(
         &mut self,
         site: &Site,
         w: &CycleWindow,
+        t_arrival: f64,
         cfg: &RangingConfig,
         failures: &mut FixFailures,
     ) -> Option<TrackRow> {
+        match self {
+            Fusion::Ekf(tr) => tr.advance_to(t_arrival),
+            Fusion::Thesis(d) => d.advance_to(t_arrival),
+        }
         let ranges = window_ranges(site, w, cfg);
         let t_m = w.measured_at_s();
         let guess = self.position();
@@ -518,7 +524,7 @@ pub fn replay(
                     Err(e) => summary.fix_failures.count(&e),
                 }
             } else {
-                rows.extend(fusion.deliver(site, w, &rcfg, &mut summary.fix_failures));
+                rows.extend(fusion.deliver(site, w, a.t, &rcfg, &mut summary.fix_failures));
             }
         }
         if opts.mode == Mode::Tof {
@@ -634,7 +640,10 @@ mod tests {
         assert!(with(0.8, 29.0).validate().is_ok());
         for (c, d) in [(0.8, 29.2), (0.8, 1e20), (30.0, 0.0), (1e300, 0.0)] {
             let e = with(c, d).validate().unwrap_err().to_string();
-            assert!(e.contains("network_delay_s") && e.contains("history"), "{c} {d}: {e}");
+            assert!(
+                e.contains("network_delay_s") && e.contains("history"),
+                "{c} {d}: {e}"
+            );
         }
     }
 }

@@ -58,6 +58,14 @@ impl ThesisDriver {
         })
     }
 
+    /// The clock reads `t` between sensor samples (a fix that arrives then); see
+    /// `Tracker::advance_to`.
+    pub fn advance_to(&mut self, t: f64) {
+        if t.is_finite() && t > self.t_last {
+            self.t_last = t;
+        }
+    }
+
     /// Feeds one sensor event.
     pub fn feed(&mut self, ev: &Event) -> Option<TrackRow> {
         if ev.t.is_finite() && ev.t > self.t_last {

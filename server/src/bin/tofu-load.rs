@@ -61,10 +61,16 @@ struct Args {
 fn parse_args() -> Result<Args> {
     let a = <Args as clap::Parser>::parse();
     if !(a.duration_s > 0.0 && a.duration_s <= 600.0) {
-        bail!("--duration-s must be within (0, 600] seconds, got {}", a.duration_s);
+        bail!(
+            "--duration-s must be within (0, 600] seconds, got {}",
+            a.duration_s
+        );
     }
     if !(a.fix_every_s.is_finite() && a.fix_every_s > 0.0) {
-        bail!("--fix-every-s must be a positive number of seconds, got {}", a.fix_every_s);
+        bail!(
+            "--fix-every-s must be a positive number of seconds, got {}",
+            a.fix_every_s
+        );
     }
     if a.anchors > 64 || a.devices > 10_000 || a.echoes_per_s > 100_000 {
         bail!("loads are bounded: --anchors ≤ 64, --devices ≤ 10000, --echoes-per-s ≤ 100000");

@@ -1,14 +1,17 @@
 //! `tofu calibrate ...`: fit site parameters from recordings with ground truth.
 
+use clap::builder::BoolishValueParser;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Result};
 use clap::{Subcommand, ValueEnum};
-use tofu_core::calibrate::gait::{calibrate_walks, DistanceSources, MIN_SPREAD_WALKS};
+use tofu_core::calibrate::gait::{
+    calibrate_walks, DistanceSources, MIN_HEADING_VOTES, MIN_SPREAD_WALKS,
+};
 use tofu_core::tracker::TrackerConfig;
 use tofu_core::CoreError;
 
-use super::files::{check_outputs, read_site, read_trace, write_text};
+use super::files::{check_outputs, read_site, read_trace, refuse_repeated_inputs, write_text};
 
 /// Where a gait fit takes its known distances from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -42,7 +45,7 @@ pub enum CalibrateCommand {
         #[arg(long, env = "TOFU_SOURCE", value_enum, default_value_t = GaitSource::Auto)]
         source: GaitSource,
         /// Do not fit the site heading offset (keep frame.declination_deg).
-        #[arg(long, env = "TOFU_NO_HEADING")]
+        #[arg(long, env = "TOFU_NO_HEADING", value_parser = BoolishValueParser::new())]
         no_heading: bool,
     },
     /// Range bias per anchor (bias_m) and per anchor and device (bias_by_device_m):
@@ -101,6 +104,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             no_heading,
         } => {
             check_outputs(&paths(&traces), &[&out])?;
+            refuse_repeated_inputs(&paths(&traces))?;
             let site = read_site(&site)?;
             let cfg = TrackerConfig::default();
             let mut walks = Vec::with_capacity(traces.len());
@@ -114,24 +118,30 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             };
             let c = match calibrate_walks(&site, &refs, &cfg, sources, !no_heading) {
                 Ok(c) => c,
-                Err(CoreError::NotEnoughData(_)) => bail!(
-                    "no usable segments: the traces need steps and truth positions or GPS fixes ≤ 10 m accuracy"
+                Err(CoreError::NotEnoughData(m)) => bail!(
+                    "gait calibration refused, {} not written: {m} (the traces need steps, and truth positions or GPS fixes of ≤ 10 m accuracy)",
+                    out.display()
                 ),
-                Err(e) => return Err(e.into()),
+                Err(e) => bail!("gait calibration refused, {} not written: {e}", out.display()),
             };
             for (path, (steps, segments)) in traces.iter().zip(&c.per_walk) {
                 eprintln!("{}: {steps} steps, {segments} segments", path.display());
             }
             let fit = &c.fit;
+            // One segment fits exactly: it has no standard error (and no residual).
+            let se = if fit.segments >= 2 {
+                format!(
+                    "slope SE {:.4}, intercept SE {:.4}; residual RMS {:.3} m",
+                    fit.slope_se, fit.intercept_se, fit.residual_rms_m
+                )
+            } else {
+                "no standard error from one segment: calibrate on more walks".to_string()
+            };
             outln!(
-                "gait ({:?} fit): step size = {:.4}·f {:+.4} m  (slope SE {:.4}, intercept SE {:.4}; \
-                 residual RMS {:.3} m over {} segments, {} steps)",
+                "gait ({:?} fit): step size = {:.4}·f {:+.4} m  ({se}; over {} segments, {} steps)",
                 fit.model,
                 fit.params.slope,
                 fit.params.intercept,
-                fit.slope_se,
-                fit.intercept_se,
-                fit.residual_rms_m,
                 fit.segments,
                 fit.steps
             );
@@ -141,6 +151,11 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                      frame.declination_deg is now {:.2}",
                     off.to_degrees(),
                     c.site.frame.declination_deg
+                );
+            } else if !no_heading {
+                outln!(
+                    "heading: fewer than {MIN_HEADING_VOTES} steps on straight truth stretches \
+                     vote; frame.declination_deg left as it was"
                 );
             }
             match c.spread {
@@ -161,6 +176,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
         CalibrateCommand::RangeBias(a) => {
             a.validate()?;
             check_outputs(&paths(&a.traces), &[&a.out])?;
+            refuse_repeated_inputs(&paths(&a.traces))?;
             let mut site = read_site(&a.site)?;
             let mut samples = Vec::new();
             for p in &a.traces {
@@ -177,7 +193,24 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             if samples.is_empty() {
                 bail!("no range events with truth positions and known anchors in the traces");
             }
-            let est = tofu_core::ranging::range::estimate_biases(&samples, a.min_samples.max(1));
+            let min = a.min_samples.max(1);
+            let est = tofu_core::ranging::range::estimate_biases(&samples, min);
+            let mut per_anchor: std::collections::BTreeMap<&str, usize> = Default::default();
+            for s in &samples {
+                *per_anchor.entry(s.anchor.as_str()).or_default() += 1;
+            }
+            for (anchor, n) in per_anchor.iter().filter(|(_, n)| **n < min) {
+                eprintln!(
+                    "anchor {anchor}: only {n} samples (--min-samples {min}), kept as it was"
+                );
+            }
+            if est.per_anchor.is_empty() {
+                bail!(
+                    "no anchor has --min-samples {min} range samples inside the truth (most: {}); {} not written",
+                    per_anchor.values().max().copied().unwrap_or(0),
+                    a.out.display()
+                );
+            }
             outln!("anchor  device  bias_m  spread_m  n");
             for (anchor, st) in &est.per_anchor {
                 outln!(
@@ -202,6 +235,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
         CalibrateCommand::Tof(a) => {
             a.validate()?;
             check_outputs(&paths(&a.traces), &[&a.out])?;
+            refuse_repeated_inputs(&paths(&a.traces))?;
             let mut site = read_site(&a.site)?;
             let mut all: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
             for p in &a.traces {
@@ -215,10 +249,21 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             if all.is_empty() {
                 bail!("no tof echoes with truth positions and known anchors in the traces");
             }
+            let min = a.min_samples.max(1);
+            if all.values().all(|v| v.len() < min) {
+                bail!(
+                    "no PHY rate has --min-samples {min} tof echoes inside the truth (most: {}); {} not written",
+                    all.values().map(Vec::len).max().unwrap_or(0),
+                    a.out.display()
+                );
+            }
             outln!("rate_mbps  ref0_before  ref0_after  n");
             for (rate, mut v) in all {
-                if v.len() < a.min_samples.max(1) {
-                    eprintln!("rate {rate}: only {} echoes, kept as it was", v.len());
+                if v.len() < min {
+                    eprintln!(
+                        "rate {rate}: only {} echoes (--min-samples {min}), kept as it was",
+                        v.len()
+                    );
                     continue;
                 }
                 let n = v.len();

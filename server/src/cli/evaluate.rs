@@ -1,5 +1,6 @@
 //! `tofu evaluate` (DESIGN.md, stable interface).
 
+use clap::builder::BoolishValueParser;
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
@@ -22,7 +23,7 @@ pub struct EvaluateArgs {
     #[arg(long, env = "TOFU_TRACK")]
     pub track: PathBuf,
     /// Print the scores as one JSON object instead of a table.
-    #[arg(long, env = "TOFU_JSON")]
+    #[arg(long, env = "TOFU_JSON", value_parser = BoolishValueParser::new())]
     pub json: bool,
     /// Write the error ECDF as a PNG plot.
     #[arg(long, env = "TOFU_ECDF_PNG")]
@@ -34,8 +35,9 @@ pub struct EvaluateArgs {
     /// path, the track, the rows after fixes, 2-sigma ellipses, and the anchors of --site.
     #[arg(long, env = "TOFU_MAP_PNG")]
     pub map_png: Option<PathBuf>,
-    /// Site file whose anchors the map shows (only with --map-png).
-    #[arg(long, env = "TOFU_SITE", requires = "map_png")]
+    /// Site file whose anchors the map shows (used by --map-png only; without it the site is
+    /// not read, so a TOFU_SITE set for `tofu replay` does no harm here).
+    #[arg(long, env = "TOFU_SITE")]
     pub site: Option<PathBuf>,
     /// Seconds between the 2-sigma ellipses on the map (0: none).
     #[arg(long, env = "TOFU_ELLIPSE_EVERY_S", default_value_t = 5.0)]
@@ -110,7 +112,12 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
     let events = read_trace(&a.trace)?;
     let rows = read_track(&a.track)?;
     // Read before anything is written, so that a bad site file leaves no partial outputs.
-    let site = a.site.as_deref().map(read_site).transpose()?;
+    let site = a
+        .map_png
+        .as_ref()
+        .and(a.site.as_deref())
+        .map(read_site)
+        .transpose()?;
     let e = evaluate_checked(&events, &rows).with_context(|| {
         format!(
             "scoring {} against {}",

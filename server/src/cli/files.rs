@@ -96,6 +96,26 @@ pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Refuses a recording given twice (by any name: a link, `./`), which a calibration would
+/// count twice.
+pub fn refuse_repeated_inputs(inputs: &[&Path]) -> Result<()> {
+    let meta: Vec<_> = inputs.iter().map(|p| std::fs::metadata(p).ok()).collect();
+    for (i, a) in meta.iter().enumerate() {
+        let Some(a) = a else { continue };
+        if let Some(j) = meta[i + 1..]
+            .iter()
+            .position(|b| b.as_ref().is_some_and(|b| same_file(a, b)))
+        {
+            bail!(
+                "{} and {} are the same recording: give each trace once",
+                inputs[i].display(),
+                inputs[i + 1 + j].display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Refuses two planned outputs that resolve to the same regular file (or new file).
 fn refuse_shared<'a>(planned: impl Iterator<Item = (&'a Path, &'a Dest)>) -> Result<()> {
     let targets: Vec<(&Path, PathBuf)> = planned

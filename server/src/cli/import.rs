@@ -136,7 +136,10 @@ fn write_trace_and_site(
 /// `target` (absolute) as a path relative to the directory of the file `file` (which may
 /// not exist yet); `target` itself when they share no root.
 fn relative_to_file(target: &Path, file: &Path) -> PathBuf {
-    let dir = file.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = file
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     let Ok(dir) = std::path::absolute(dir) else {
         return target.to_path_buf();
     };

@@ -63,11 +63,25 @@ const PLAUSIBLE_IMU_HZ: (f64, f64) = (2.0, 5000.0);
 /// Warns on standard error when the accelerometer's median sample interval is outside
 /// [`PLAUSIBLE_IMU_HZ`].
 pub fn warn_sample_rate(trace_path: &std::path::Path, events: &[tofu_core::Event]) {
-    let times: Vec<f64> = events
+    let accel: Vec<(f64, [f64; 3])> = events
         .iter()
-        .filter(|e| matches!(e.kind, tofu_core::EventKind::Accel(_)))
-        .map(|e| e.t)
+        .filter_map(|e| match e.kind {
+            tofu_core::EventKind::Accel(a) => Some((e.t, a)),
+            _ => None,
+        })
         .collect();
+    warn_accel_unit(trace_path, &accel);
+    let times: Vec<f64> = accel.iter().map(|(t, _)| *t).collect();
+    if times.len() >= 10 && times.first() == times.last() {
+        eprintln!(
+            "warning: all {} accelerometer samples of {} have the same time, {} s: no step can be \
+             detected",
+            times.len(),
+            trace_path.display(),
+            times[0]
+        );
+        return;
+    }
     let mut dt: Vec<f64> = times
         .windows(2)
         .map(|w| w[1] - w[0])
@@ -85,6 +99,33 @@ pub fn warn_sample_rate(trace_path: &std::path::Path, events: &[tofu_core::Event
             trace_path.display(),
             PLAUSIBLE_IMU_HZ.0,
             PLAUSIBLE_IMU_HZ.1
+        );
+    }
+}
+
+/// Plausible median magnitude of the accelerometer with gravity, m/s²: a phone carried by a
+/// walker reads about 9.8; a trace in g reads about 1, one without gravity about 1–3.
+const PLAUSIBLE_ACCEL_MEDIAN_MPS2: (f64, f64) = (5.0, 15.0);
+
+/// Warns when the accelerometer's median magnitude is not gravity's (a trace in g, or
+/// with gravity removed: no step is then detected).
+fn warn_accel_unit(trace_path: &std::path::Path, accel: &[(f64, [f64; 3])]) {
+    if accel.len() < 10 {
+        return;
+    }
+    let mut n: Vec<f64> = accel
+        .iter()
+        .map(|(_, a)| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt())
+        .collect();
+    n.sort_by(f64::total_cmp);
+    let median = n[n.len() / 2];
+    let (lo, hi) = PLAUSIBLE_ACCEL_MEDIAN_MPS2;
+    if !(lo..=hi).contains(&median) {
+        eprintln!(
+            "warning: the accelerometer of {} reads {median:.2} (median magnitude), where a phone \
+             reads gravity, 9.81 m/s²: is it in g, or without gravity? The trace format wants m/s² \
+             with gravity",
+            trace_path.display()
         );
     }
 }
@@ -126,19 +167,26 @@ pub fn warn_unusable(
 /// Warns when many of the fixes that arrived were not applied, with their causes
 /// (SUMMARY.json `fix_failures`): most often a site whose anchor positions do not match
 /// the ranges (millimetres, another frame).
-pub fn warn_failed_fixes(site_path: &std::path::Path, summary: &tofu_core::replay::Summary) {
+/// `run` names the replay (sweep runs several), or is empty.
+pub fn warn_failed_fixes(
+    site_path: &std::path::Path,
+    summary: &tofu_core::replay::Summary,
+    run: &str,
+) {
     let f = &summary.fix_failures;
     let failed = f.total();
     let arrived = failed + summary.fixes_applied;
-    // A few failures are normal (a cycle that heard two anchors); a quarter is not.
-    if failed < 5 || 4 * failed < arrived {
+    // One failure is normal (a cycle that heard two anchors); a quarter of them is not, nor
+    // is a replay in which none applied.
+    let none_applied = failed > 0 && summary.fixes_applied == 0;
+    if !none_applied && (failed < 2 || 4 * failed < arrived) {
         return;
     }
     let mut causes: Vec<(&str, u64)> = f.by_cause().into_iter().filter(|c| c.1 > 0).collect();
     causes.sort_by_key(|c| std::cmp::Reverse(c.1));
     let list: Vec<String> = causes.iter().map(|(c, n)| format!("{c} {n}")).collect();
     eprintln!(
-        "warning: {failed} of the {arrived} fixes that arrived were not applied ({})",
+        "warning: {run}{failed} of the {arrived} fixes that arrived were not applied ({})",
         list.join(", ")
     );
     if 2 * (f.not_converged + f.inconsistent) > failed {
@@ -157,8 +205,12 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         .flatten()
         .map(PathBuf::as_path)
         .collect();
-    let inputs: Vec<&std::path::Path> =
-        a.site.iter().chain([&a.trace]).map(PathBuf::as_path).collect();
+    let inputs: Vec<&std::path::Path> = a
+        .site
+        .iter()
+        .chain([&a.trace])
+        .map(PathBuf::as_path)
+        .collect();
     super::files::check_outputs(&inputs, &outputs)?;
     let site = match &a.site {
         Some(p) => read_site(p)?,
@@ -184,7 +236,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     }
     let out = replay(&events, &site, &opts)?;
     if let Some(path) = &a.site {
-        warn_failed_fixes(path, &out.summary);
+        warn_failed_fixes(path, &out.summary, "");
     }
     let csv = tofu_core::replay::track_csv(&out.rows);
     let summary = tofu_core::replay::summary_json(&out.summary);

@@ -1,6 +1,7 @@
 //! `tofu serve`: the REST server (DESIGN.md, "REST API"). Flags are parsed here; the server
 //! itself lives in [`crate::serve`].
 
+use clap::builder::BoolishValueParser;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -10,15 +11,17 @@ use tofu_core::sim::Scenario;
 
 /// `tofu serve [--demo] [--seed N] [--scenario NAME] [--addr 127.0.0.1:8080] [--db PATH] ...`
 #[derive(Debug, Clone, Args)]
-#[command(after_help = "Authentication: every client sends `Authorization: Bearer TOKEN` (or \
+#[command(
+    after_help = "Authentication: every client sends `Authorization: Bearer TOKEN` (or \
 `?token=TOKEN`, for EventSource). The admin token is TOFU_ADMIN_TOKEN from the environment; \
 when it is unset, one is generated and printed at start. Devices get theirs from \
 POST /api/v1/devices, anchors from the admin's POST /api/v1/anchors. The API is described \
-at /openapi.json; Prometheus metrics at /metrics.")]
+at /openapi.json; Prometheus metrics at /metrics."
+)]
 pub struct ServeArgs {
     /// Run the virtual testbed: the built-in site, simulated walkers and in-process virtual
     /// anchors that answer ranging cycles.
-    #[arg(long, env = "TOFU_DEMO")]
+    #[arg(long, env = "TOFU_DEMO", value_parser = BoolishValueParser::new())]
     pub demo: bool,
     /// Seed of the demo walkers (same walk as `tofu simulate --seed N`).
     #[arg(long, env = "TOFU_SEED", default_value_t = 0)]
@@ -42,7 +45,7 @@ pub struct ServeArgs {
     #[arg(long, env = "TOFU_CYCLE_S", default_value_t = 0.8)]
     pub cycle_s: f64,
     /// Only the admin may register devices.
-    #[arg(long, env = "TOFU_CLOSED_REGISTRATION")]
+    #[arg(long, env = "TOFU_CLOSED_REGISTRATION", value_parser = BoolishValueParser::new())]
     pub closed_registration: bool,
     /// Requests per second allowed per token (token bucket; burst twice this); 0 disables.
     #[arg(long, env = "TOFU_RATE_LIMIT", default_value_t = 100.0)]
@@ -63,7 +66,7 @@ pub struct ServeArgs {
     /// Behind a reverse proxy: take the client address from the last `X-Forwarded-For`
     /// entry (the one the proxy appended) instead of the connection's peer. Only set it when
     /// a proxy you run fronts the server: clients can write the header themselves.
-    #[arg(long, env = "TOFU_TRUST_FORWARDED_FOR")]
+    #[arg(long, env = "TOFU_TRUST_FORWARDED_FOR", value_parser = BoolishValueParser::new())]
     pub trust_forwarded_for: bool,
     /// Durability of a 2xx: `full` (WAL fsynced at every group commit: survives power loss)
     /// or `normal` (WAL written: survives a crash or SIGKILL of the server, not power loss).

@@ -2,6 +2,7 @@
 //! of what was injected and the posterior Cramér–Rao bound. The generator is the core's
 //! (`tofu_core::sim`), so the server's demo walkers and the browser run the same code.
 
+use clap::builder::BoolishValueParser;
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
@@ -24,13 +25,13 @@ pub struct SimulateArgs {
     #[arg(long, env = "TOFU_SCENARIO", default_value = "thesis-testbed")]
     pub scenario: Scenario,
     /// Also emit GPS fixes (1 Hz, accuracy 3–8 m, occasional fixes > 10 m off).
-    #[arg(long, env = "TOFU_GPS")]
+    #[arg(long, env = "TOFU_GPS", value_parser = BoolishValueParser::new())]
     pub gps: bool,
     /// Laps of the route [default: 3 for the testbed, 1 for a random floor].
     #[arg(long, env = "TOFU_LAPS")]
     pub laps: Option<u32>,
     /// Walk for this long instead of a number of laps, seconds.
-    #[arg(long, env = "TOFU_DURATION_S")]
+    #[arg(long, env = "TOFU_DURATION_S", conflicts_with = "laps")]
     pub duration_s: Option<f64>,
     /// Accelerometer, gyroscope and magnetometer rate, Hz.
     #[arg(long, env = "TOFU_SAMPLE_HZ", default_value_t = 100.0)]
@@ -64,7 +65,7 @@ pub struct SimulateArgs {
     #[arg(long, env = "TOFU_ECDF_PNG")]
     pub ecdf_png: Option<PathBuf>,
     /// Print the summary as JSON instead of text.
-    #[arg(long, env = "TOFU_JSON")]
+    #[arg(long, env = "TOFU_JSON", value_parser = BoolishValueParser::new())]
     pub json: bool,
 }
 

@@ -3,6 +3,7 @@
 //! k-th cycle, the thesis's Fig. 5.10), and prints and plots the mean error against the
 //! fraction of ranging cycles used.
 
+use clap::builder::BoolishValueParser;
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
@@ -52,7 +53,7 @@ pub struct SweepArgs {
     #[arg(long, env = "TOFU_PNG")]
     pub png: Option<PathBuf>,
     /// Print JSON instead of a table.
-    #[arg(long, env = "TOFU_JSON")]
+    #[arg(long, env = "TOFU_JSON", value_parser = BoolishValueParser::new())]
     pub json: bool,
 }
 
@@ -64,7 +65,9 @@ pub fn run(a: SweepArgs) -> Result<()> {
     }
     let site = read_site(&a.site)?;
     let events = read_trace(&a.trace)?;
-    super::replay::warn_unusable(&a.site, &events, &site, tofu_core::replay::Mode::Fused);
+    super::replay::warn_sample_rate(&a.trace, &events);
+    // Tof: the sweep's first run solves every cycle, so a site without enough anchors warns.
+    super::replay::warn_unusable(&a.site, &events, &site, Mode::Tof);
     if a.thresholds.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
         bail!("--thresholds must be positive numbers of metres");
     }
@@ -80,10 +83,12 @@ pub fn run(a: SweepArgs) -> Result<()> {
     // (fraction of cycles used, mean error in m; NaN when the replay scored nothing)
     let point = |opts: &ReplayOptions| -> Result<(f64, f64)> {
         let out = replay(&events, &site, opts)?;
-        if opts.mode == Mode::Tof {
-            // Once, on the run that solves every cycle.
-            super::replay::warn_failed_fixes(&a.site, &out.summary);
-        }
+        let run = match opts.mode {
+            Mode::Tof => "tof: ".to_string(),
+            Mode::Ondemand => format!("ondemand at {} m: ", opts.threshold_m),
+            _ => format!("fused every {}: ", opts.every_kth),
+        };
+        super::replay::warn_failed_fixes(&a.site, &out.summary, &run);
         let e = evaluate(&events, &out.rows);
         let frac = out.summary.cycles_used as f64 / out.summary.cycles_available.max(1) as f64;
         Ok((frac, e.mean_m))

@@ -174,7 +174,11 @@ pub fn events_from_rows(rows: &[Row]) -> Result<Vec<Event>> {
         }
     }
     for (lines, one, many) in [
-        (&zero, "all-zero accelerometer sample", "all-zero accelerometer samples"),
+        (
+            &zero,
+            "all-zero accelerometer sample",
+            "all-zero accelerometer samples",
+        ),
         (
             &repeated,
             "sample with a repeated timestamp",

@@ -86,6 +86,8 @@ pub struct AppState {
     /// take turns: each holds it from before its write is queued until its change is in
     /// memory, so memory changes in the order the writes commit and ends as the database.
     pub site_edits: tokio::sync::Mutex<()>,
+    /// KiB of request bodies that may be read at once ([`api::BODY_BUDGET_MIB`]).
+    pub body_budget: tokio::sync::Semaphore,
 }
 
 /// A shared state handle.
@@ -156,6 +158,7 @@ impl AppState {
             feed,
             stop: watch::channel(false).0,
             site_edits: tokio::sync::Mutex::new(()),
+            body_budget: tokio::sync::Semaphore::new(api::BODY_BUDGET_MIB as usize * 1024),
             config,
         }))
     }
@@ -238,7 +241,9 @@ pub fn app(state: Shared) -> Router {
         .route("/healthz", get(api::healthz))
         .route("/metrics", get(api::metrics))
         .route("/openapi.json", get(super::openapi::openapi_json))
-        .route("/api/{*rest}", any(api::no_such_endpoint));
+        .route("/api/{*rest}", any(api::no_such_endpoint))
+        // A known path with another method: 405 with the usual error body (axum's has none).
+        .method_not_allowed_fallback(api::method_not_allowed);
     let static_files = tower_http::services::ServeDir::new(&state.config.web_dir);
     let mut r = Router::new()
         .merge(api)

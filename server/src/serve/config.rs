@@ -63,6 +63,19 @@ pub struct Config {
     pub max_connections_per_address: usize,
 }
 
+/// Whether `o` is a web origin as browsers send it: `http(s)://host[:port]`, no path.
+fn is_origin(o: &str) -> bool {
+    let Some(rest) = o
+        .strip_prefix("https://")
+        .or_else(|| o.strip_prefix("http://"))
+    else {
+        return false;
+    };
+    !rest.is_empty()
+        && !rest.contains(['/', '?', '#', ' ', '@'])
+        && axum::http::HeaderValue::from_str(o).is_ok()
+}
+
 impl Config {
     /// Resolves flags: reads the site file, takes or generates the admin token.
     pub fn from_args(a: &ServeArgs) -> Result<Self> {
@@ -84,6 +97,14 @@ impl Config {
         ] {
             if !(v.is_finite() && (MIN_TIMEOUT_S..=MAX_TIMEOUT_S).contains(&v)) {
                 bail!("{flag} must be within {MIN_TIMEOUT_S}..{MAX_TIMEOUT_S} s, got {v}");
+            }
+        }
+        for o in &a.cors_origin {
+            if !is_origin(o) {
+                bail!(
+                    "--cors-origin `{o}` is not an origin: give a scheme and host (and port), \
+                     like https://app.example.org or http://localhost:5173, with no path"
+                );
             }
         }
         if a.registration_burst == 0 {

@@ -79,6 +79,31 @@ impl Drop for AddressSlot {
     }
 }
 
+/// A warning that may repeat thousands of times a second (a client that reconnects in a
+/// loop): written at most once a second, with the number of times left unsaid.
+#[derive(Default)]
+struct Throttled {
+    last: Option<std::time::Instant>,
+    unsaid: u64,
+}
+
+impl Throttled {
+    /// Calls `say(unsaid)` unless it was called less than a second ago.
+    fn note(&mut self, say: impl FnOnce(u64)) {
+        let now = std::time::Instant::now();
+        if self
+            .last
+            .is_some_and(|t| now.duration_since(t) < Duration::from_secs(1))
+        {
+            self.unsaid += 1;
+            return;
+        }
+        say(self.unsaid);
+        self.last = Some(now);
+        self.unsaid = 0;
+    }
+}
+
 /// Serves `app` on `listener` until `stop` resolves; then stops accepting, lets each
 /// connection finish its request in flight (graceful shutdown) and returns once all have
 /// closed. The peer address reaches handlers as `ConnectInfo<SocketAddr>`.
@@ -94,6 +119,7 @@ pub async fn serve(
     let (close_tx, close_rx) = watch::channel(());
     let total = limits.max_connections.map(|n| Arc::new(Semaphore::new(n)));
     let per_address = Arc::new(PerAddress::default());
+    let (mut refused, mut accept_failed) = (Throttled::default(), Throttled::default());
     tokio::pin!(stop);
     loop {
         let permit = match &total {
@@ -112,7 +138,9 @@ pub async fn serve(
                 Err(e) => {
                     // Out of file descriptors and the like: wait, as axum does, instead
                     // of spinning.
-                    tracing::warn!("accepting a connection failed: {e}");
+                    accept_failed.note(|more| {
+                        tracing::warn!("accepting a connection failed: {e} (and {more} more times since the last such line)");
+                    });
                     tokio::time::sleep(Duration::from_millis(50)).await;
                     continue;
                 }
@@ -125,10 +153,14 @@ pub async fn serve(
                 match PerAddress::take(&per_address, key, max) {
                     Some(s) => Some(s),
                     None => {
-                        tracing::warn!(
-                            "{peer}: too many open connections from its address \
-                             (--max-connections-per-address {max}); closed"
-                        );
+                        // One line a second at most, however many are refused.
+                        refused.note(|more| {
+                            tracing::warn!(
+                                "{peer}: too many open connections from its address \
+                                 (--max-connections-per-address {max}); closed (and {more} \
+                                 more connections refused so since the last such line)"
+                            );
+                        });
                         continue;
                     }
                 }
@@ -150,8 +182,12 @@ pub async fn serve(
             let mut builder = hyper::server::conn::http1::Builder::new();
             builder
                 .timer(TokioTimer::new())
-                .header_read_timeout(header_timeout);
-            let conn = builder.serve_connection(TokioIo::new(stream), TowerToHyperService::new(service));
+                .header_read_timeout(header_timeout)
+                // A client that sends its request and then shuts its side of the socket
+                // (`shutdown(SHUT_WR)`) still gets the answer.
+                .half_close(true);
+            let conn =
+                builder.serve_connection(TokioIo::new(stream), TowerToHyperService::new(service));
             tokio::pin!(conn);
             let stopping = signal.closed();
             tokio::pin!(stopping);

@@ -22,6 +22,30 @@ use std::io::Write;
 
 use anyhow::{Context, Result};
 
+/// File descriptors the server needs besides its connections: the database and its
+/// journal, the web files being served, the listener, the runtime.
+const RESERVED_FDS: u64 = 64;
+
+/// Raises the open-file limit to its hard bound, and warns when `--max-connections` still
+/// exceeds it: connections past the limit fail (and a web file read among them answers 500),
+/// whatever the flag says.
+fn open_file_headroom(max_connections: usize) {
+    match rlimit::increase_nofile_limit(u64::MAX) {
+        Ok(limit) => {
+            let wanted = max_connections as u64 + RESERVED_FDS;
+            if max_connections > 0 && wanted > limit {
+                eprintln!(
+                    "warning: the open-file limit is {limit}: about {} connections fit beside \
+                     the server's own files, fewer than --max-connections {max_connections} \
+                     allows; lower it, or raise the limit (ulimit -n)",
+                    limit.saturating_sub(RESERVED_FDS)
+                );
+            }
+        }
+        Err(e) => eprintln!("warning: the open-file limit could not be read: {e}"),
+    }
+}
+
 /// Starts the server and runs until Ctrl-C or SIGTERM. Prints `listening on http://ADDR`
 /// (the resolved address) once it accepts connections.
 pub async fn run(config: config::Config) -> Result<()> {
@@ -49,6 +73,7 @@ pub async fn run(config: config::Config) -> Result<()> {
             web_dir.display()
         );
     }
+    open_file_headroom(state.config.max_connections);
     let stopping = state.clone();
     let store = state.store.clone();
     let listener = tokio::net::TcpListener::bind(addr)

@@ -117,6 +117,9 @@ pub struct Track {
     pub positions: Vec<PositionRow>,
     /// Echoes requested for this device over all cycles.
     pub echoes_requested: u64,
+    /// True when older rows at or after `since` were left out by the limit (of fixes, or of
+    /// positions).
+    pub truncated: bool,
 }
 
 /// A write, acknowledged once committed.
@@ -489,9 +492,14 @@ fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<()> {
             ])?;
         }
         WriteOp::Positions(dev, rows) => {
+            // A batch sent again (the phone re-sends one whose answer it did not get) is
+            // stored once: a position the device already has, at the same time and place,
+            // is skipped.
             let mut st = c.prepare_cached(
                 "INSERT INTO positions (device, t, x, y, cov_xx, cov_xy, cov_yy)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                 SELECT ?1, ?2, ?3, ?4, ?5, ?6, ?7
+                 WHERE NOT EXISTS (SELECT 1 FROM positions
+                                   WHERE device = ?1 AND t = ?2 AND x = ?3 AND y = ?4)",
             )?;
             for p in rows {
                 st.execute(params![dev, p.t, p.x, p.y, p.cov_xx, p.cov_xy, p.cov_yy])?;
@@ -560,7 +568,9 @@ impl Store for SqliteStore {
 
     fn track(&self, device: &str, since_t: f64, limit: usize) -> Result<Track, StoreError> {
         let c = self.lock();
-        let lim = limit.min(100_000) as i64;
+        let lim = limit.min(100_000);
+        // One row more than asked for tells whether the limit left any out.
+        let ask = lim as i64 + 1;
         let mut st = c
             .prepare(
                 "SELECT * FROM (SELECT cycle, t_request, t_measured, t_response, x, y, cov_xx,
@@ -569,8 +579,8 @@ impl Store for SqliteStore {
                  ORDER BY t_response",
             )
             .map_err(e2s)?;
-        let fixes = st
-            .query_map(params![device, since_t, lim], |r| {
+        let mut fixes = st
+            .query_map(params![device, since_t, ask], |r| {
                 let x: Option<f64> = r.get(4)?;
                 let y: Option<f64> = r.get(5)?;
                 let cxx: Option<f64> = r.get(6)?;
@@ -607,8 +617,8 @@ impl Store for SqliteStore {
                  WHERE device = ?1 AND t >= ?2 ORDER BY t DESC LIMIT ?3) ORDER BY t",
             )
             .map_err(e2s)?;
-        let positions = st
-            .query_map(params![device, since_t, lim], |r| {
+        let mut positions = st
+            .query_map(params![device, since_t, ask], |r| {
                 Ok(PositionRow {
                     t: r.get(0)?,
                     x: r.get(1)?,
@@ -628,10 +638,19 @@ impl Store for SqliteStore {
                 |r| r.get(0),
             )
             .map_err(e2s)?;
+        let truncated = fixes.len() > lim || positions.len() > lim;
+        // The newest `lim` of each, in time order: the extra row is the oldest.
+        if fixes.len() > lim {
+            fixes.remove(0);
+        }
+        if positions.len() > lim {
+            positions.remove(0);
+        }
         Ok(Track {
             fixes,
             positions,
             echoes_requested: echoes_requested.max(0) as u64,
+            truncated,
         })
     }
 

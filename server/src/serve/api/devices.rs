@@ -42,14 +42,18 @@ pub async fn register(
     }
     let client = client_address(&s, peer.map(|Extension(ConnectInfo(a))| a), &headers);
     if !admin && !s.registrations.allow(&client, s.clock.now()) {
-        return Err(ApiError::new(
+        let mut e = ApiError::new(
             StatusCode::TOO_MANY_REQUESTS,
             format!(
                 "too many device registrations from {client} (at most {} a minute after a \
                  burst of {}: --registration-rate, --registration-burst)",
                 s.config.registration_per_min, s.config.registration_burst
             ),
-        ));
+        );
+        // One registration's worth of the rate refills in this long.
+        let per_min = s.config.registration_per_min;
+        e.retry_after_s = Some((60.0 / per_min).ceil().clamp(1.0, 3600.0) as u64);
+        return Err(e);
     }
     // The place, the write and the registry's update run as one task that outlives the
     // request (see `uncancelled`).
@@ -269,7 +273,9 @@ fn parse_batch<R>(
 }
 
 /// The phone's fused positions (batched): `{"positions": [{"t", "x", "y", "cov": [[..],[..]]}]}`
-/// (or `cov_xx`, `cov_xy`, `cov_yy`); `200 {"stored": n}`.
+/// (or `cov_xx`, `cov_xy`, `cov_yy`); `200 {"stored": n}`, n the positions accepted. A
+/// position the device already has stored, at the same time and place, is not stored
+/// again (a batch re-sent after its answer was lost).
 #[utoipa::path(post, path = "/api/v1/devices/{id}/positions", responses((status = 200), (status = 400), (status = 401), (status = 403), (status = 404)))]
 pub async fn positions(
     State(s): State<Shared>,
@@ -463,7 +469,10 @@ pub async fn motion(
     Ok(Json(json!({"stored": n})))
 }
 
-/// The device's stored fixes and reported positions: `?since=<Unix s>&limit=<n>`.
+/// The device's stored fixes and reported positions: `?since=<Unix s>&limit=<n>`, the
+/// newest `limit` of each (default 10,000, at most 100,000) at or after `since`, in time
+/// order; `complete` is false when the limit left older ones out (ask again with a later
+/// `since`, or a larger `limit`).
 #[utoipa::path(get, path = "/api/v1/devices/{id}/track", responses((status = 200), (status = 401), (status = 403), (status = 404)))]
 pub async fn track(
     State(s): State<Shared>,
@@ -518,7 +527,8 @@ pub async fn track(
             .iter()
             .map(|p| json!({"t": p.t, "x": p.x, "y": p.y, "cov": [[p.cov_xx, p.cov_xy], [p.cov_xy, p.cov_yy]]}))
             .collect();
-        let v = json!({"device": id, "fixes": fixes, "positions": positions, "echoes_requested": t.echoes_requested});
+        let v = json!({"device": id, "fixes": fixes, "positions": positions, "echoes_requested": t.echoes_requested,
+            "complete": !t.truncated});
         Ok(serde_json::to_vec(&v).unwrap_or_default())
     })
     .await

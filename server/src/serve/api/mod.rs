@@ -16,7 +16,7 @@ use axum::response::{IntoResponse, Response};
 use axum::Json;
 use serde_json::{json, Value};
 
-use super::app::Shared;
+use super::app::{Shared, BODY_LIMIT_BYTES};
 use super::auth::{bearer, hash_token, Principal};
 
 /// A 4xx/5xx answer: `{"error": "...", "field": "measurements[3].rate_mbps", "index": 3}`.
@@ -91,11 +91,27 @@ impl ApiError {
     }
 }
 
+/// Longest error text answered, characters: an error that quotes a 100 KB id or a 300-digit
+/// number is cut, and says by how much.
+const MAX_ERROR_CHARS: usize = 300;
+
+/// `text`, cut after [`MAX_ERROR_CHARS`] characters.
+fn shortened(text: String) -> String {
+    match text.char_indices().nth(MAX_ERROR_CHARS) {
+        Some((cut, _)) => {
+            let more = text[cut..].chars().count();
+            format!("{}… ({more} characters more)", &text[..cut])
+        }
+        None => text,
+    }
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
+        let field = self.field.filter(|f| !f.is_empty()).map(shortened);
         let mut resp = (
             self.status,
-            Json(json!({"error": self.error, "field": self.field, "index": self.index})),
+            Json(json!({"error": shortened(self.error), "field": field, "index": self.index})),
         )
             .into_response();
         if let Some(s) = self.retry_after_s {
@@ -112,6 +128,14 @@ pub async fn no_such_endpoint(method: axum::http::Method, uri: axum::http::Uri) 
     ApiError::not_found(format!("no API endpoint {method} {}", uri.path()))
 }
 
+/// A known endpoint asked with a method it does not take: `405` with the usual error body.
+pub async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> ApiError {
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        format!("{} does not take {method}", uri.path()),
+    )
+}
+
 /// Result of a handler.
 pub type ApiResult<T> = Result<T, ApiError>;
 
@@ -123,7 +147,12 @@ pub struct JsonBody(pub Value);
 /// Whether a `Content-Type` value names JSON: `application/json` or `application/…+json`,
 /// parameters (`; charset=utf-8`) allowed, case-insensitive.
 pub fn is_json_media_type(value: &str) -> bool {
-    let essence = value.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+    let essence = value
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
     essence == "application/json"
         || (essence.starts_with("application/") && essence.ends_with("+json"))
 }
@@ -131,10 +160,42 @@ pub fn is_json_media_type(value: &str) -> bool {
 impl FromRequest<Shared> for JsonBody {
     type Rejection = ApiError;
     async fn from_request(req: Request, state: &Shared) -> Result<Self, Self::Rejection> {
-        let media_type = req
-            .headers()
-            .get(axum::http::header::CONTENT_TYPE)
+        use axum::http::header::{AUTHORIZATION, CONTENT_LENGTH, CONTENT_TYPE, TRANSFER_ENCODING};
+        let headers = req.headers();
+        let media_type = headers
+            .get(CONTENT_TYPE)
             .map(|v| String::from_utf8_lossy(v.as_bytes()).into_owned());
+        // What the headers alone tell is answered before a byte of the body is read (nor is
+        // `100 Continue` sent): an unknown token, a body that is not JSON, or one declared
+        // over the limit.
+        if headers.contains_key(AUTHORIZATION)
+            && bearer(headers, None).is_none_or(|t| state.tokens.lookup(&t).is_none())
+        {
+            return Err(ApiError::unauthorized());
+        }
+        let declared = headers
+            .get(CONTENT_LENGTH)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.trim().parse::<u64>().ok());
+        let has_body = declared.map_or(headers.contains_key(TRANSFER_ENCODING), |n| n > 0);
+        if has_body && !media_type.as_deref().is_some_and(is_json_media_type) {
+            return Err(not_json(media_type));
+        }
+        if declared.is_some_and(|n| n > BODY_LIMIT_BYTES as u64) {
+            return Err(too_large());
+        }
+        // Bodies in flight share a memory budget: without it, clients that each send most of
+        // a 1 MiB body and then stall would hold a MiB each for `--body-timeout-s`.
+        let want_kib = declared.map_or(BODY_LIMIT_BYTES as u64, |n| n.min(BODY_LIMIT_BYTES as u64));
+        let want_kib = u32::try_from(want_kib.div_ceil(1024)).unwrap_or(u32::MAX);
+        let _budget = state.body_budget.try_acquire_many(want_kib).map_err(|_| {
+            let mut e = ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                format!("the server is reading {BODY_BUDGET_MIB} MiB of request bodies already: retry in a second"),
+            );
+            e.retry_after_s = Some(1);
+            e
+        })?;
         // The whole body within `--body-timeout-s`: a client that trickles it would hold
         // its connection and task for as long as it liked.
         let timeout_s = state.config.body_timeout_s;
@@ -144,12 +205,14 @@ impl FromRequest<Shared> for JsonBody {
             .map_err(|_| {
                 ApiError::new(
                     StatusCode::REQUEST_TIMEOUT,
-                    format!("the request body did not arrive within {timeout_s} s (--body-timeout-s)"),
+                    format!(
+                        "the request body did not arrive within {timeout_s} s (--body-timeout-s)"
+                    ),
                 )
             })?
             .map_err(|e| {
                 if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                    ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, "request body exceeds 1 MiB")
+                    too_large()
                 } else {
                     ApiError::new(StatusCode::BAD_REQUEST, format!("unreadable body: {e}"))
                 }
@@ -157,20 +220,41 @@ impl FromRequest<Shared> for JsonBody {
         if bytes.iter().all(|b| b.is_ascii_whitespace()) {
             return Ok(JsonBody(json!({})));
         }
-        match media_type {
-            Some(m) if is_json_media_type(&m) => {}
-            other => {
-                let got = other.map_or("none".to_string(), |m| format!("`{m}`"));
-                return Err(ApiError::new(
-                    StatusCode::UNSUPPORTED_MEDIA_TYPE,
-                    format!("the body must be sent as `Content-Type: application/json` (got {got})"),
-                ));
-            }
+        if !media_type.as_deref().is_some_and(is_json_media_type) {
+            return Err(not_json(media_type));
         }
-        serde_json::from_slice(&bytes)
-            .map(JsonBody)
-            .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("invalid JSON: {e}")))
+        let v: Value = serde_json::from_slice(&bytes)
+            .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("invalid JSON: {e}")))?;
+        // Every endpoint takes an object (an array's items go under a key: `measurements`,
+        // `positions`).
+        if !v.is_object() {
+            return Err(ApiError::new(
+                StatusCode::BAD_REQUEST,
+                "the body must be a JSON object ({...}), not an array or a bare value",
+            ));
+        }
+        Ok(JsonBody(v))
     }
+}
+
+/// Request bodies being read at once may hold this much memory, MiB, all requests together.
+pub const BODY_BUDGET_MIB: u32 = 64;
+
+/// `415` for a body sent as `media_type` (None: no `Content-Type`).
+fn not_json(media_type: Option<String>) -> ApiError {
+    let got = media_type.map_or("none".to_string(), |m| format!("`{m}`"));
+    ApiError::new(
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        format!("the body must be sent as `Content-Type: application/json` (got {got})"),
+    )
+}
+
+/// `413` for a body over [`BODY_LIMIT_BYTES`].
+fn too_large() -> ApiError {
+    ApiError::new(
+        StatusCode::PAYLOAD_TOO_LARGE,
+        "request body exceeds 1 MiB: send the items in smaller batches",
+    )
 }
 
 /// Runs `work` to its end even when the request is dropped: hyper drops a handler's future

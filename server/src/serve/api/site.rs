@@ -19,6 +19,49 @@ pub async fn get_site(State(s): State<Shared>) -> impl IntoResponse {
     Json(serde_json::to_value(s.site()).unwrap_or_default())
 }
 
+/// Fewest anchors a served site may have: a position fix needs three.
+pub const MIN_SERVED_ANCHORS: usize = 3;
+/// Widest a served site's anchors may spread, m: Wi-Fi ranges reach a hundred metres or so,
+/// and a site in millimetres spreads a few-metre room over kilometres.
+pub const MAX_ANCHOR_SPAN_M: f64 = 5000.0;
+
+/// What the core's site check leaves to the server: a site it can range in (anchors enough
+/// and in metres) and a gait profile that walks (a phone that takes the site's profile
+/// with a negative or huge stride would walk nowhere, or far).
+fn served_site_is_plausible(site: &Site) -> ApiResult<()> {
+    use tofu_core::calibrate::gait::{PLAUSIBLE_CADENCES_HZ, PLAUSIBLE_STRIDE_M};
+    let n = site.anchors.len();
+    if n < MIN_SERVED_ANCHORS {
+        return Err(ApiError::field(
+            "anchors",
+            format!("a site the server ranges in needs at least {MIN_SERVED_ANCHORS} anchors (a fix needs {MIN_SERVED_ANCHORS}); got {n}"),
+        ));
+    }
+    let mut span_m: f64 = 0.0;
+    for (i, a) in site.anchors.iter().enumerate() {
+        for b in &site.anchors[i + 1..] {
+            span_m = span_m.max((a.x - b.x).hypot(a.y - b.y));
+        }
+    }
+    if span_m > MAX_ANCHOR_SPAN_M {
+        return Err(ApiError::field(
+            "anchors",
+            format!("the anchors spread over {span_m:.0} m, more than {MAX_ANCHOR_SPAN_M} m: are the coordinates in metres?"),
+        ));
+    }
+    let (lo, hi) = PLAUSIBLE_STRIDE_M;
+    for f in [PLAUSIBLE_CADENCES_HZ.0, PLAUSIBLE_CADENCES_HZ.1] {
+        let stride_m = site.gait.stride_m(f);
+        if !(lo..=hi).contains(&stride_m) {
+            return Err(ApiError::field(
+                "gait",
+                format!("the gait profile gives a stride of {stride_m:.2} m at {f} steps/s, outside the plausible {lo}–{hi} m"),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Replaces the site (admin). It is stored: the server starts with it from then on (and says
 /// so), instead of the configured site file; registered anchors it no longer has lose their
 /// tokens.
@@ -37,6 +80,7 @@ pub async fn put_site(
         CoreError::SiteField { field, message } => ApiError::field(field, message),
         other => ApiError::new(StatusCode::BAD_REQUEST, other.to_string()),
     })?;
+    served_site_is_plausible(&site)?;
     // The core's check bounds the coordinates; ids are also URL path segments here.
     for (i, a) in site.anchors.iter().enumerate() {
         if !valid_id(&a.id) {
