@@ -34,6 +34,14 @@ fn succeeds(dir: &Path, args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// Standard error of a run that must succeed (its warnings).
+fn warns(dir: &Path, args: &[&str]) -> String {
+    let out = tofu(dir, args);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{args:?} failed: {err}");
+    err
+}
+
 /// The names in `dir`, sorted.
 fn names(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
@@ -665,7 +673,7 @@ fn unusable_ranging_and_a_cut_track_are_warned_about() {
         .remove("2");
     site["anchors"].as_array_mut().unwrap().truncate(2);
     std::fs::write(p.join("small.json"), site.to_string()).unwrap();
-    let out = tofu(
+    let err = warns(
         &p,
         &[
             "replay",
@@ -681,8 +689,6 @@ fn unusable_ranging_and_a_cut_track_are_warned_about() {
             "k.json",
         ],
     );
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
     assert!(
         err.contains("ranging events name anchor `0Q`, which small.json does not list"),
         "{err}"
@@ -768,7 +774,7 @@ fn a_site_in_the_wrong_unit_is_warned_about() {
         }
         std::fs::write(p.join(name), s.to_string()).unwrap();
         for mode in ["tof", "fused"] {
-            let out = tofu(
+            let err = warns(
                 &p,
                 &[
                     "replay",
@@ -784,8 +790,6 @@ fn a_site_in_the_wrong_unit_is_warned_about() {
                     "u.json",
                 ],
             );
-            let err = String::from_utf8_lossy(&out.stderr);
-            assert!(out.status.success(), "{err}");
             assert!(
                 err.contains("fixes that arrived were not applied"),
                 "{name} {mode}: {err}"
@@ -849,17 +853,16 @@ fn a_gait_fit_from_a_few_steps_or_a_repeated_trace_is_refused() {
         a.extend(["--out", "g.json"]);
         a.into_iter().map(String::from).collect::<Vec<_>>()
     };
-    let run = |args: Vec<String>| {
+    let run = |args: Vec<String>, ok: bool| {
         let a: Vec<&str> = args.iter().map(String::as_str).collect();
-        tofu(&p, &a)
+        if ok {
+            warns(&p, &a)
+        } else {
+            fails(&p, &a)
+        }
     };
     // The whole 30 s walk calibrates.
-    let ok = run(gait("t.jsonl", &[]));
-    assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
+    run(gait("t.jsonl", &[]), true);
     std::fs::remove_file(p.join("g.json")).unwrap();
     // Its first 5 s hold a handful of steps: too few for a fit, and nothing is written.
     rewrite(
@@ -868,9 +871,7 @@ fn a_gait_fit_from_a_few_steps_or_a_repeated_trace_is_refused() {
         |v| v["t"].as_f64().unwrap() < 5.0,
         |_| {},
     );
-    let out = run(gait("short.jsonl", &[]));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{err}");
+    let err = run(gait("short.jsonl", &[]), false);
     assert!(
         err.contains("gait calibration refused, g.json not written")
             && err.contains("at least 10 steps"),
@@ -888,14 +889,10 @@ fn a_gait_fit_from_a_few_steps_or_a_repeated_trace_is_refused() {
             }
         },
     );
-    let out = run(gait("mm.jsonl", &[]));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{err}");
+    let err = run(gait("mm.jsonl", &[]), false);
     assert!(err.contains("outside the plausible 0.3–1.2 m"), "{err}");
     // One walk named twice would count twice.
-    let out = run(gait("t.jsonl", &["./t.jsonl"]));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{err}");
+    let err = run(gait("t.jsonl", &["./t.jsonl"]), false);
     assert!(err.contains("are the same recording"), "{err}");
     assert!(!p.join("g.json").exists());
 }
@@ -916,14 +913,13 @@ fn sensor_units_byte_order_marks_and_flag_variables() {
             }
         },
     );
-    let out = tofu(
+    let err = warns(
         &p,
         &[
             "replay", "--trace", "g.jsonl", "--mode", "pdr", "--out", "g.csv",
         ],
     );
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success() && err.contains("is it in g"), "{err}");
+    assert!(err.contains("is it in g"), "{err}");
     // A negative echo is refused, naming the line and field.
     rewrite(
         &p,
@@ -1022,7 +1018,7 @@ fn each_sweep_run_warns_of_its_failed_fixes() {
         |v| v["type"] != "tof" || v["t"].as_f64().unwrap() < 10.0,
         |_| {},
     );
-    let out = tofu(
+    let err = warns(
         &p,
         &[
             "sweep",
@@ -1036,8 +1032,6 @@ fn each_sweep_run_warns_of_its_failed_fixes() {
             "1",
         ],
     );
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
     assert!(
         err.contains("warning: ondemand at 0.5 m: ") && err.contains("no_measurements"),
         "{err}"
