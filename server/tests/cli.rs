@@ -1037,3 +1037,48 @@ fn each_sweep_run_warns_of_its_failed_fixes() {
         "{err}"
     );
 }
+
+#[test]
+fn ranges_in_centimetres_are_warned_about() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path();
+    succeeds(
+        p,
+        &[
+            "simulate",
+            "--seed",
+            "2",
+            "--scenario",
+            "random-floor-ftm",
+            "--duration-s",
+            "20",
+            "--site-out",
+            "f.json",
+            "--out",
+            "f.jsonl",
+        ],
+    );
+    let text = std::fs::read_to_string(p.join("f.jsonl")).unwrap();
+    let cm: String = text
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            if v["type"] == "range" {
+                v["distance_m"] = serde_json::json!(v["distance_m"].as_f64().unwrap() * 100.0);
+            }
+            format!("{v}\n")
+        })
+        .collect();
+    std::fs::write(p.join("cm.jsonl"), cm).unwrap();
+    let replay = |trace: &str| {
+        warns(
+            p,
+            &[
+                "replay", "--site", "f.json", "--trace", trace, "--mode", "fused", "--out", "x.csv",
+            ],
+        )
+    };
+    let err = replay("cm.jsonl");
+    assert!(err.contains("are they in centimetres?"), "{err}");
+    assert!(!replay("f.jsonl").contains("centimetres"));
+}

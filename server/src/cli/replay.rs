@@ -150,6 +150,24 @@ pub fn warn_unusable(
             u.unknown_anchors.len() - SHOWN
         );
     }
+    // Ranges beyond the range filter's reach are dropped: when many are, they are likely in
+    // another unit (centimetres make a 5 m range 500).
+    let max_m = tofu_core::ranging::range::RangeFilterConfig::default().max_distance_m;
+    let ranges: Vec<f64> = events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            tofu_core::EventKind::Range(r) => Some(r.distance_m),
+            _ => None,
+        })
+        .collect();
+    let far = ranges.iter().filter(|d| **d > max_m).count();
+    if far > 0 && 10 * far >= ranges.len() {
+        eprintln!(
+            "warning: {far} of the {} ranges are beyond {max_m} m, which the range filter drops: \
+             are they in centimetres?",
+            ranges.len()
+        );
+    }
     for (rate, n) in &u.rates_without_ref0 {
         eprintln!("warning: {n} echoes at {rate} Mb/s have no tof.ref0_cycles entry in {site_name}: ignored");
     }
