@@ -1082,3 +1082,54 @@ fn ranges_in_centimetres_are_warned_about() {
     assert!(err.contains("are they in centimetres?"), "{err}");
     assert!(!replay("f.jsonl").contains("centimetres"));
 }
+
+#[test]
+fn per_device_biases_for_no_device_of_the_trace_are_warned_about() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path();
+    succeeds(
+        p,
+        &[
+            "simulate",
+            "--seed",
+            "2",
+            "--scenario",
+            "random-floor-ftm",
+            "--duration-s",
+            "10",
+            "--site-out",
+            "f.json",
+            "--out",
+            "f.jsonl",
+        ],
+    );
+    let text = std::fs::read_to_string(p.join("f.jsonl")).unwrap();
+    let tagged: String = text
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            if v["type"] == "range" {
+                v["device"] = serde_json::json!("M2");
+            }
+            format!("{v}\n")
+        })
+        .collect();
+    std::fs::write(p.join("m2.jsonl"), tagged).unwrap();
+    let mut site: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p.join("f.json")).unwrap()).unwrap();
+    site["anchors"][0]["bias_by_device_m"] = serde_json::json!({"m2": 1.5});
+    std::fs::write(p.join("m.json"), site.to_string()).unwrap();
+    let args = [
+        "replay", "--site", "m.json", "--trace", "m2.jsonl", "--mode", "fused", "--out", "x.csv",
+    ];
+    let err = warns(p, &args);
+    assert!(
+        err.contains("device `m2` in bias_by_device_m, the trace `M2`"),
+        "{err}"
+    );
+    assert!(err.contains("none applies"), "{err}");
+    // Named as the trace names it: nothing to say.
+    site["anchors"][0]["bias_by_device_m"] = serde_json::json!({"M2": 1.5, "M1": 0.5});
+    std::fs::write(p.join("m.json"), site.to_string()).unwrap();
+    assert!(!warns(p, &args).contains("bias_by_device_m"));
+}

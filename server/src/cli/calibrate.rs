@@ -181,6 +181,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             let mut samples = Vec::new();
             for p in &a.traces {
                 let ev = read_trace(p)?;
+                super::replay::warn_unusable(&a.site, &ev, &site, tofu_core::replay::Mode::Fused);
                 let s =
                     tofu_core::calibrate::range_bias::bias_samples(&ev, &site, a.device_height_m);
                 eprintln!(
@@ -240,6 +241,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             let mut all: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
             for p in &a.traces {
                 let ev = read_trace(p)?;
+                super::replay::warn_unusable(&a.site, &ev, &site, tofu_core::replay::Mode::Fused);
                 for (rate, v) in
                     tofu_core::calibrate::range_bias::ref0_samples(&ev, &site, a.device_height_m)
                 {

@@ -168,6 +168,43 @@ pub fn warn_unusable(
             ranges.len()
         );
     }
+    // A per-device bias names the device as the trace does ("M2", not "m2"). A site may
+    // list devices a trace lacks (calibrated on several phones); but when none of them is
+    // the trace's, or one differs from a trace's device only in case, the biases are
+    // never applied.
+    let devices: std::collections::BTreeSet<&str> = events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            tofu_core::EventKind::Range(r) => r.device.as_deref(),
+            _ => None,
+        })
+        .collect();
+    let keyed: std::collections::BTreeSet<&str> = site
+        .anchors
+        .iter()
+        .flat_map(|a| a.bias_by_device_m.keys().map(String::as_str))
+        .collect();
+    let list =
+        |s: &std::collections::BTreeSet<&str>| s.iter().copied().collect::<Vec<_>>().join(", ");
+    if !devices.is_empty() && !keyed.is_empty() && keyed.is_disjoint(&devices) {
+        eprintln!(
+            "warning: {site_name} has per-device biases (bias_by_device_m) for {}, and the \
+             trace's ranges come from {}: none applies",
+            list(&keyed),
+            list(&devices)
+        );
+    }
+    for k in &keyed {
+        if let Some(d) = devices
+            .iter()
+            .find(|d| d != &k && d.eq_ignore_ascii_case(k))
+        {
+            eprintln!(
+                "warning: {site_name} names device `{k}` in bias_by_device_m, the trace `{d}`: \
+                 device names are case-sensitive, so its biases do not apply"
+            );
+        }
+    }
     for (rate, n) in &u.rates_without_ref0 {
         eprintln!("warning: {n} echoes at {rate} Mb/s have no tof.ref0_cycles entry in {site_name}: ignored");
     }

@@ -68,8 +68,12 @@ pub fn run(a: SweepArgs) -> Result<()> {
     super::replay::warn_sample_rate(&a.trace, &events);
     // Tof: the sweep's first run solves every cycle, so a site without enough anchors warns.
     super::replay::warn_unusable(&a.site, &events, &site, Mode::Tof);
-    if a.thresholds.iter().any(|t| !(t.is_finite() && *t > 0.0)) {
-        bail!("--thresholds must be positive numbers of metres");
+    // Above a kilometre a threshold never asks for a fix in any building.
+    if a.thresholds
+        .iter()
+        .any(|t| !(t.is_finite() && *t > 0.0 && *t <= 1000.0))
+    {
+        bail!("--thresholds must be positive numbers of metres, at most 1000");
     }
     if a.every_kth.contains(&0) {
         bail!("--every-kth must be whole numbers of cycles of at least 1 (1 uses every cycle)");
