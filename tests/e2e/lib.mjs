@@ -148,14 +148,16 @@ export function removeGenericSensors() {
 }
 
 /** Opens the phone view: a new page with `initScripts` ([fn, arg] or fn) and the given CDP
- * sensor overrides enabled before the page's listeners attach; waits until it is ready. */
-export async function openPhone(br, url, { overrides = SENSORS, initScripts = [] } = {}) {
+ * sensor overrides enabled before the page's listeners attach; waits until it is ready.
+ * `resting`: the accelerometer then reads a phone lying still (gravity alone). */
+export async function openPhone(br, url, { overrides = SENSORS, initScripts = [], resting = false } = {}) {
   const page = await br.context.newPage();
   for (const s of initScripts) await (Array.isArray(s) ? page.addInitScript(s[0], s[1]) : page.addInitScript(s));
   const cdp = await br.context.newCDPSession(page);
   for (const type of overrides) await cdp.send('Emulation.setSensorOverrideEnabled', { enabled: true, type });
   await page.goto(url);
   await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+  if (resting) await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
   return { page, cdp };
 }
 

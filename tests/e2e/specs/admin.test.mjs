@@ -71,8 +71,7 @@ test('a phone that forgets itself leaves the admin map', async () => {
     await admin.waitForFunction(() => document.getElementById('status').textContent === 'connected', null, { timeout: 10000 });
     // The phone measures (sensors held still): the server's first fix places it, and its
     // fused positions reach the admin map.
-    const { page: phone, cdp } = await openPhone(br, base);
-    await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
+    const { page: phone } = await openPhone(br, base, { resting: true });
     const started = await phone.evaluate(() => window.tofu.start());
     assert.equal(started.ok, true, JSON.stringify(started));
     const dev = await phone.evaluate(() => window.tofu.device());

@@ -25,8 +25,7 @@ test('demo walk through CDP: steps, accuracy vs tofu replay, on-demand policy', 
   let br;
   try {
     br = await launch();
-    const { page, cdp } = await openPhone(br, base);
-    await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
+    const { page, cdp } = await openPhone(br, base, { resting: true });
     const started = await page.evaluate(() => window.tofu.start());
     assert.equal(started.ok, true, JSON.stringify(started));
     await page.waitForFunction(() => window.tofu.device() !== null, null, { timeout: 10000 });

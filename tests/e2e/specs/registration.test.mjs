@@ -14,8 +14,7 @@ test('a refused registration shows the server\'s reason', async () => {
   let br;
   try {
     br = await launch();
-    const { page, cdp } = await openPhone(br, base);
-    await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
+    const { page } = await openPhone(br, base, { resting: true });
 
     // The first phone registers and its demo walk starts.
     const first = await page.evaluate(() => window.tofu.demo());

@@ -43,8 +43,7 @@ test('offline positions: a bounded queue, uploaded in chunks within the limit', 
   let br;
   try {
     br = await launch();
-    const { page, cdp } = await openPhone(br, base);
-    await cdp.send('Emulation.setSensorOverrideReadings', { type: 'accelerometer', reading: { xyz: { x: 0, y: 0, z: 9.81 } } });
+    const { page, cdp } = await openPhone(br, base, { resting: true });
     const posts = [];
     page.on('request', (r) => { if (r.method() === 'POST' && r.url().endsWith('/positions')) posts.push(JSON.parse(r.postData()).positions.length); });
     await page.evaluate(() => { Object.assign(window.tofu.limits, { queue: 10, chunk: 4 }); });
