@@ -159,10 +159,8 @@ fn phone_errors_back(runs: u64) {
     );
     let head = "P .30 ×1  P .05 ×¼  P .05 ×½  P .05 ×1";
     println!(
-        "{:<16} | {:<40} | {}",
-        "phone errors on",
-        "strike, front end, none (the tracker's)",
-        "mid-step, last step, causal-now"
+        "{:<16} | {:<40} | mid-step, last step, causal-now",
+        "phone errors on", "strike, front end, none (the tracker's)",
     );
     println!("{:<16} | {head:<40} | {head}", "");
     let configs = [
