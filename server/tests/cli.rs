@@ -830,7 +830,18 @@ fn rewrite(
     keep: impl Fn(&serde_json::Value) -> bool,
     map: impl Fn(&mut serde_json::Value),
 ) {
-    let text = std::fs::read_to_string(p.join("t.jsonl")).unwrap();
+    rewrite_from(p, "t.jsonl", name, keep, map);
+}
+
+/// The same from the trace `src`.
+fn rewrite_from(
+    p: &Path,
+    src: &str,
+    name: &str,
+    keep: impl Fn(&serde_json::Value) -> bool,
+    map: impl Fn(&mut serde_json::Value),
+) {
+    let text = std::fs::read_to_string(p.join(src)).unwrap();
     let out: String = text
         .lines()
         .filter_map(|l| {
@@ -1038,12 +1049,14 @@ fn each_sweep_run_warns_of_its_failed_fixes() {
     );
 }
 
-#[test]
-fn ranges_in_centimetres_are_warned_about() {
+/// A temporary directory with `f.json` and `f.jsonl`: a random floor with FTM ranges (seed
+/// 2, `secs` long).
+fn ftm_fixture(secs: u32) -> (tempfile::TempDir, PathBuf) {
     let d = tempfile::tempdir().unwrap();
-    let p = d.path();
+    let p = d.path().to_path_buf();
+    let secs = secs.to_string();
     succeeds(
-        p,
+        &p,
         &[
             "simulate",
             "--seed",
@@ -1051,25 +1064,31 @@ fn ranges_in_centimetres_are_warned_about() {
             "--scenario",
             "random-floor-ftm",
             "--duration-s",
-            "20",
+            &secs,
             "--site-out",
             "f.json",
             "--out",
             "f.jsonl",
         ],
     );
-    let text = std::fs::read_to_string(p.join("f.jsonl")).unwrap();
-    let cm: String = text
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+    (d, p)
+}
+
+#[test]
+fn ranges_in_centimetres_are_warned_about() {
+    let (d, _) = ftm_fixture(20);
+    let p = d.path();
+    rewrite_from(
+        p,
+        "f.jsonl",
+        "cm.jsonl",
+        |_| true,
+        |v| {
             if v["type"] == "range" {
                 v["distance_m"] = serde_json::json!(v["distance_m"].as_f64().unwrap() * 100.0);
             }
-            format!("{v}\n")
-        })
-        .collect();
-    std::fs::write(p.join("cm.jsonl"), cm).unwrap();
+        },
+    );
     let replay = |trace: &str| {
         warns(
             p,
@@ -1085,36 +1104,19 @@ fn ranges_in_centimetres_are_warned_about() {
 
 #[test]
 fn per_device_biases_for_no_device_of_the_trace_are_warned_about() {
-    let d = tempfile::tempdir().unwrap();
+    let (d, _) = ftm_fixture(10);
     let p = d.path();
-    succeeds(
+    rewrite_from(
         p,
-        &[
-            "simulate",
-            "--seed",
-            "2",
-            "--scenario",
-            "random-floor-ftm",
-            "--duration-s",
-            "10",
-            "--site-out",
-            "f.json",
-            "--out",
-            "f.jsonl",
-        ],
-    );
-    let text = std::fs::read_to_string(p.join("f.jsonl")).unwrap();
-    let tagged: String = text
-        .lines()
-        .map(|l| {
-            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+        "f.jsonl",
+        "m2.jsonl",
+        |_| true,
+        |v| {
             if v["type"] == "range" {
                 v["device"] = serde_json::json!("M2");
             }
-            format!("{v}\n")
-        })
-        .collect();
-    std::fs::write(p.join("m2.jsonl"), tagged).unwrap();
+        },
+    );
     let mut site: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(p.join("f.json")).unwrap()).unwrap();
     site["anchors"][0]["bias_by_device_m"] = serde_json::json!({"m2": 1.5});
