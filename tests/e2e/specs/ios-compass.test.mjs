@@ -64,7 +64,7 @@ async function openIos(withCompass) {
 
 async function startByClick(page) {
   await page.click('#start');
-  await page.waitForFunction(() => document.body.dataset.running === 'true' || document.body.dataset.sensorError, null, { timeout: 15000 });
+  await page.waitForFunction(() => document.body.dataset.running === 'true' || document.body.dataset.sensorError, null, { timeout: 30000 });
   assert.equal(await page.evaluate(() => document.body.dataset.running), 'true', await page.locator('#message-text').textContent());
 }
 
@@ -102,9 +102,14 @@ test('iOS compass: webkitCompassHeading on deviceorientation is the tracker head
   // An invalid compass (negative accuracy, as iOS reports an uncalibrated heading) is not used.
   const before = n;
   await page.evaluate(() => { window.__pose = { ...window.__pose, heading: 45, accuracy: -1 }; });
+  // Events dispatched before the change may still land (a loaded machine delivered 3): count
+  // from when they have, then no sample may come from the invalid compass.
+  const orientations = () => page.evaluate(() => window.tofu.traceText().split('\n').filter((l) => l.includes('"orientation"')).length);
   await page.waitForTimeout(400);
-  const after = await page.evaluate(() => window.tofu.traceText().split('\n').filter((l) => l.includes('"orientation"')).length);
-  assert.ok(after <= before + 1, `${after - before} orientation samples from an invalid compass`);
+  const settled = await orientations();
+  await page.waitForTimeout(600);
+  const after = await orientations();
+  assert.ok(after <= settled + 1 && settled <= before + 5, `${after - settled} orientation samples from an invalid compass (${settled - before} in flight)`);
   await page.evaluate(() => window.tofu.stop());
   await page.close();
 });

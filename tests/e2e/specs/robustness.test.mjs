@@ -163,12 +163,14 @@ test('the session log is bounded and the export says what it dropped', async (t)
   const { page, cdp } = await openPhone(br, srv.url);
   t.after(() => page.close());
   await still(cdp);
-  await page.evaluate(() => { window.tofu.limits.log_lines = 300; });
+  // A cap well under what 6 s of the walk logs even on a slow machine (one CI run's page took
+  // only 293 lines in those 6 s): the mechanism is tested, not the real cap.
+  await page.evaluate(() => { window.tofu.limits.log_lines = 100; });
   assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
   await feedTrace(cdp, walkLines(), { maxS: 6 });
   const n = await page.evaluate(() => window.tofu.traceText().split('\n').length);
   const dropped = await page.evaluate(() => window.tofu.logDropped());
-  assert.ok(n <= 300 && dropped > 0, `${n} lines kept, ${dropped} dropped`);
+  assert.ok(n <= 100 && dropped > 0, `${n} lines kept, ${dropped} dropped`);
   await page.evaluate(() => window.tofu.stop());
   await page.click('#export');
   assert.match(await text(page, '#status'), /first \d+ lines were dropped/);
