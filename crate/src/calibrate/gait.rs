@@ -280,6 +280,16 @@ pub const PLAUSIBLE_CADENCES_HZ: (f64, f64) = (1.6, 2.2);
 /// Fewest step votes for a site heading offset; with fewer, frame.declination_deg is kept.
 pub const MIN_HEADING_VOTES: usize = 10;
 
+/// The first cadence of [`PLAUSIBLE_CADENCES_HZ`] at which `gait` gives a stride outside
+/// [`PLAUSIBLE_STRIDE_M`], with that stride (m); None when both are plausible.
+pub fn implausible_stride(gait: &GaitParams) -> Option<(f64, f64)> {
+    let (lo, hi) = PLAUSIBLE_STRIDE_M;
+    [PLAUSIBLE_CADENCES_HZ.0, PLAUSIBLE_CADENCES_HZ.1]
+        .into_iter()
+        .map(|f| (f, gait.stride_m(f)))
+        .find(|(_, stride_m)| !(lo..=hi).contains(stride_m))
+}
+
 /// Refuses a gait fit that rests on fewer than [`MIN_FIT_STEPS`] steps or gives a stride
 /// outside [`PLAUSIBLE_STRIDE_M`] at the cadences of [`PLAUSIBLE_CADENCES_HZ`].
 ///
@@ -293,17 +303,14 @@ pub fn check_plausible(fit: &GaitFit) -> Result<(), CoreError> {
         )));
     }
     let (lo, hi) = PLAUSIBLE_STRIDE_M;
-    for f in [PLAUSIBLE_CADENCES_HZ.0, PLAUSIBLE_CADENCES_HZ.1] {
-        let stride_m = fit.params.stride_m(f);
-        if !(lo..=hi).contains(&stride_m) {
-            return Err(CoreError::BadMeasurement {
-                field: "gait fit".into(),
-                message: format!(
-                    "step size = {:.3}·f {:+.3} m gives a stride of {stride_m:.2} m at {f} steps/s, outside the plausible {lo}–{hi} m: are the distances (truth, GPS) in metres, and were the steps detected ({} steps in {} segments)?",
-                    fit.params.slope, fit.params.intercept, fit.steps, fit.segments
-                ),
-            });
-        }
+    if let Some((f, stride_m)) = implausible_stride(&fit.params) {
+        return Err(CoreError::BadMeasurement {
+            field: "gait fit".into(),
+            message: format!(
+                "step size = {:.3}·f {:+.3} m gives a stride of {stride_m:.2} m at {f} steps/s, outside the plausible {lo}–{hi} m: are the distances (truth, GPS) in metres, and were the steps detected ({} steps in {} segments)?",
+                fit.params.slope, fit.params.intercept, fit.steps, fit.segments
+            ),
+        });
     }
     Ok(())
 }

@@ -29,7 +29,7 @@ pub const MAX_ANCHOR_SPAN_M: f64 = 5000.0;
 /// and in metres) and a gait profile that walks (a phone that takes the site's profile
 /// with a negative or huge stride would walk nowhere, or far).
 fn served_site_is_plausible(site: &Site) -> ApiResult<()> {
-    use tofu_core::calibrate::gait::{PLAUSIBLE_CADENCES_HZ, PLAUSIBLE_STRIDE_M};
+    use tofu_core::calibrate::gait::{implausible_stride, PLAUSIBLE_STRIDE_M};
     let n = site.anchors.len();
     if n < MIN_SERVED_ANCHORS {
         return Err(ApiError::field(
@@ -49,15 +49,12 @@ fn served_site_is_plausible(site: &Site) -> ApiResult<()> {
             format!("the anchors spread over {span_m:.0} m, more than {MAX_ANCHOR_SPAN_M} m: are the coordinates in metres?"),
         ));
     }
-    let (lo, hi) = PLAUSIBLE_STRIDE_M;
-    for f in [PLAUSIBLE_CADENCES_HZ.0, PLAUSIBLE_CADENCES_HZ.1] {
-        let stride_m = site.gait.stride_m(f);
-        if !(lo..=hi).contains(&stride_m) {
-            return Err(ApiError::field(
-                "gait",
-                format!("the gait profile gives a stride of {stride_m:.2} m at {f} steps/s, outside the plausible {lo}–{hi} m"),
-            ));
-        }
+    if let Some((f, stride_m)) = implausible_stride(&site.gait) {
+        let (lo, hi) = PLAUSIBLE_STRIDE_M;
+        return Err(ApiError::field(
+            "gait",
+            format!("the gait profile gives a stride of {stride_m:.2} m at {f} steps/s, outside the plausible {lo}–{hi} m"),
+        ));
     }
     Ok(())
 }
