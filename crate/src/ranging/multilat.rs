@@ -587,10 +587,24 @@ fn levenberg_marquardt(
             }
             lambda *= 10.0;
         }
-        let Some((p_new, c_new, step)) = accepted else {
+        let Some((mut p_new, mut c_new, mut step)) = accepted else {
             // No step lowers the cost: p is a (local) minimum.
             return Ok((p, it));
         };
+        // Where most residuals lie beyond the Huber threshold, the IRLS curvature (weight
+        // k/|u|, not the loss's own ρ'' = 0 there) is too high and the steps fall short by
+        // a steady factor: convergence turns linear, a centimetre per iteration (four
+        // anchors with a common 0.4 m bias used up the 50 iterations). Go on along the
+        // accepted step while that lowers the cost (doubling it each time).
+        let delta = p_new - p;
+        for m in [2.0, 4.0, 8.0, 16.0, 32.0, 64.0] {
+            let p_far = p + delta * m;
+            let c_far = cost(obs, &p_far, dim, k);
+            if !(c_far.is_finite() && c_far < c_new) {
+                break;
+            }
+            (p_new, c_new, step) = (p_far, c_far, delta.norm() * m);
+        }
         let dc = c - c_new;
         p = p_new;
         c = c_new;
@@ -776,6 +790,33 @@ mod tests {
         };
         let same = solve_fix(&a, &r, None, &off).unwrap();
         assert!((same.cov[0][0] - known.cov[0][0]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_bias_common_to_every_range_does_not_stall_the_solver() {
+        // A review's case: four anchors on a 10 m square, a still phone at (3, 4, 1.2), ten
+        // identical echoes per anchor (std at the 0.3 m floor) all 0.25 clock cycles long.
+        // The residuals sit about the Huber threshold, where the IRLS steps fell short: all
+        // 50 iterations went by at a centimetre each and the fix was refused as not
+        // converged. The minimum of the Huber cost, by a 1.25 cm grid search (numpy), is
+        // (2.86, 4.50).
+        let a = anchors(&[
+            (0.0, 0.0, 2.5),
+            (10.0, 0.0, 2.5),
+            (10.0, 10.0, 2.5),
+            (0.0, 10.0, 2.5),
+        ]);
+        let mpc = crate::site::SPEED_OF_LIGHT_MPS / (2.0 * 88e6);
+        let mut r = ranges_to(&a, (3.0, 4.0, 1.2), 0.3);
+        for x in &mut r {
+            x.distance_m = ((x.distance_m / mpc).round() + 0.25) * mpc;
+        }
+        let f = solve_fix(&a, &r, None, &MultilatConfig::default()).unwrap();
+        assert!(
+            (f.x - 2.86).abs() < 0.02 && (f.y - 4.50).abs() < 0.02,
+            "{f:?}"
+        );
+        assert!(f.iterations < 50, "{}", f.iterations);
     }
 
     #[test]
