@@ -409,13 +409,10 @@ pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
             Some("init") => Source::Init,
             Some("fix") => Source::Fix,
             Some("step") => Source::Step,
-            Some(other) => {
-                return Err(bad(
-                    line_no,
-                    format!("`source` must be init, step or fix, not `{other}`"),
-                ))
-            }
-            None => return Err(bad(line_no, "missing column `source`".into())),
+            // DESIGN.md's list of sources is open ("step, fix, init, ..."): a row of
+            // another source is a position like any other. An empty one is a broken row.
+            Some(other) if !other.trim().is_empty() => Source::Other,
+            _ => return Err(bad(line_no, "missing column `source`".into())),
         };
         let steps = get(isteps, "steps")?;
         if steps < 0.0 || steps.fract() != 0.0 || steps > u64::MAX as f64 {
@@ -626,10 +623,7 @@ mod tests {
             ("1,0,0,1,2,1,step,0", "not positive semi-definite"),
             ("1,1e300,0,1,0,1,step,0", "beyond ±10000000 m"),
             ("1,0,-2e7,1,0,1,step,0", "beyond ±10000000 m"),
-            (
-                "1,0,0,1,0,1,walk,0",
-                "`source` must be init, step or fix, not `walk`",
-            ),
+            ("1,0,0,1,0,1,,0", "missing column `source`"),
             ("1,0,0,1,0,1,step,-3", "`steps` must be a whole number"),
             ("1,0,0,1,0,1,step,2.5", "`steps` must be a whole number"),
         ] {
@@ -643,6 +637,9 @@ mod tests {
         }
         // A singular covariance (a line) is still one.
         assert!(parse_track_csv(&format!("{head}1,0,0,1,1,1,fix,0\n")).is_ok());
+        // DESIGN.md's sources are an open list: another tool's is scored like any row.
+        let other = parse_track_csv(&format!("{head}1,0,0,1,0,1,gps,0\n")).unwrap();
+        assert_eq!(other[0].source, Source::Other);
     }
 
     #[test]

@@ -292,6 +292,8 @@ impl Site {
     /// a missing `frame` is rotation 0, declination 0). So `[]`, `{}` or any JSON that is
     /// not a site is an error naming what is missing, not the thesis's default site.
     pub fn from_json(text: &str) -> Result<Self, CoreError> {
+        // A byte-order mark (Windows editors write one) is skipped, as in traces.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         // serde would read a JSON array as the struct's fields in order; a site file is an
         // object. (Checked on the text: a `serde_json::Value` pass costs the wasm build 5 KB.)
         if !text.trim_start().starts_with('{') {
@@ -491,6 +493,11 @@ mod tests {
         assert_eq!(a.bias_for(None), 1.0);
         let back = Site::from_json(&s.to_json()).unwrap();
         assert_eq!(back, s);
+        // A byte-order mark before the object is skipped, as in traces.
+        assert_eq!(
+            Site::from_json(&format!("\u{feff}{}", s.to_json())).unwrap(),
+            s
+        );
     }
 
     #[test]

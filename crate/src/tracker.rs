@@ -83,6 +83,9 @@ pub enum Source {
     Step,
     /// After a ranging fix (or range set) was applied.
     Fix,
+    /// A source named otherwise in a TRACK.csv another tool wrote (DESIGN.md leaves the list
+    /// open); never written by Tofu, scored like any other row.
+    Other,
 }
 
 impl Source {
@@ -92,6 +95,7 @@ impl Source {
             Source::Init => "init",
             Source::Step => "step",
             Source::Fix => "fix",
+            Source::Other => "other",
         }
     }
 }

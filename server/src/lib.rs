@@ -5,3 +5,4 @@ pub mod cli;
 pub mod import;
 pub mod plot;
 pub mod serve;
+pub mod site_fields;

@@ -856,7 +856,27 @@ async fn echoes_are_checked_against_their_own_rate() {
     )
     .await;
     r.assert_error(400, Some("measurements[0].rate_mbps"), Some(0));
-    assert!(r.text.contains("no ref0 for 11 Mb/s"), "{}", r.text);
+    assert!(
+        r.text
+            .contains("no ref0 for 11 Mb/s (tof.ref0_cycles has 1)"),
+        "{}",
+        r.text
+    );
+    // Any rate the site calibrates is taken, not only 802.11b's four (a review found 6 Mb/s
+    // echoes refused by the server while `tofu replay` of them gave a fix).
+    let mut site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    site["tof"]["ref0_cycles"] = json!({"1": 27915.0, "6": 19500.0});
+    let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        up(vec![echo(&d, t, 6.0, 19_505.0)]),
+    )
+    .await;
+    assert_eq!(r.body["stored"].as_u64(), Some(1), "{}", r.text);
 }
 
 #[tokio::test]
@@ -2052,4 +2072,26 @@ async fn a_put_site_must_be_one_the_server_can_range_in() {
         call(&s.app, "GET", "/api/v1/site", None, None).await.body,
         site
     );
+    // Fields Tofu does not know are served back, after an anchor moves too (DESIGN.md's
+    // formats are extended compatibly; a review found them dropped).
+    let mut extended = site.clone();
+    extended["vendor_note"] = json!({"by": "other tool"});
+    extended["anchors"][0]["mac"] = json!("aa:bb");
+    let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(extended)).await;
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.body["vendor_note"]["by"], "other tool", "{}", r.text);
+    let id = site["anchors"][0]["id"].as_str().unwrap().to_string();
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(json!({"id": id, "x": 1.0, "y": -5.0, "z": 2.5})),
+    )
+    .await;
+    assert!(r.status == 200 || r.status == 201, "{}", r.text);
+    let got = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    assert_eq!(got["vendor_note"]["by"], "other tool", "{got}");
+    assert_eq!(got["anchors"][0]["mac"], "aa:bb", "{got}");
+    assert_eq!(got["anchors"][0]["x"], 1.0, "{got}");
 }

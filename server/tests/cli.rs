@@ -549,6 +549,39 @@ fn outputs_never_overwrite_inputs_or_each_other() {
 /// A calibration whose estimate the site format refuses (ranges in the wrong unit) writes
 /// nothing, so the site file every other command reads stays valid.
 #[test]
+fn a_calibration_in_place_keeps_the_fields_tofu_does_not_know() {
+    // DESIGN.md's formats are extended compatibly: another tool's fields in a site file
+    // survive `tofu calibrate … --out` the same file (a review found them deleted).
+    let (_d, p) = fixture();
+    let mut site: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p.join("s.json")).unwrap()).unwrap();
+    site["vendor_note"] = serde_json::json!({"by": "other tool"});
+    site["frame"]["survey"] = serde_json::json!("2026-12");
+    site["anchors"][0]["mac"] = serde_json::json!("aa:bb:cc:dd:ee:ff");
+    std::fs::write(p.join("s.json"), format!("\u{feff}{site}")).unwrap();
+    for cal in ["tof", "gait"] {
+        succeeds(
+            &p,
+            &[
+                "calibrate",
+                cal,
+                "--site",
+                "s.json",
+                "t.jsonl",
+                "--out",
+                "s.json",
+            ],
+        );
+        let out: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p.join("s.json")).unwrap()).unwrap();
+        assert_eq!(out["vendor_note"]["by"], "other tool", "{cal}: {out}");
+        assert_eq!(out["frame"]["survey"], "2026-12", "{cal}");
+        assert_eq!(out["anchors"][0]["mac"], "aa:bb:cc:dd:ee:ff", "{cal}");
+        assert!(out["anchors"][1].get("mac").is_none(), "{cal}");
+    }
+}
+
+#[test]
 fn an_implausible_calibration_keeps_the_old_site() {
     let (_d, p) = fixture();
     let text = std::fs::read_to_string(p.join("t.jsonl")).unwrap();

@@ -3,7 +3,7 @@
 use clap::builder::BoolishValueParser;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Subcommand, ValueEnum};
 use tofu_core::calibrate::gait::{
     calibrate_walks, DistanceSources, MIN_HEADING_VOTES, MIN_SPREAD_WALKS,
@@ -11,7 +11,9 @@ use tofu_core::calibrate::gait::{
 use tofu_core::tracker::TrackerConfig;
 use tofu_core::CoreError;
 
-use super::files::{check_outputs, read_site, read_trace, refuse_repeated_inputs, write_text};
+use super::files::{
+    check_outputs, read_site, read_text, read_trace, refuse_repeated_inputs, write_text,
+};
 
 /// Where a gait fit takes its known distances from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -105,7 +107,8 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
         } => {
             check_outputs(&paths(&traces), &[&out])?;
             refuse_repeated_inputs(&paths(&traces))?;
-            let site = read_site(&site)?;
+            let site_path = site;
+            let site = read_site(&site_path)?;
             let cfg = TrackerConfig::default();
             let mut walks = Vec::with_capacity(traces.len());
             for path in &traces {
@@ -171,7 +174,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                      heading votes; dead_reckoning left as it was"
                 ),
             }
-            write_site(&out, &c.site)
+            write_site(&out, &c.site, &site_path)
         }
         CalibrateCommand::RangeBias(a) => {
             a.validate()?;
@@ -231,7 +234,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 }
             }
             est.apply_to(&mut site.anchors);
-            write_site(&a.out, &site)
+            write_site(&a.out, &site, &a.site)
         }
         CalibrateCommand::Tof(a) => {
             a.validate()?;
@@ -281,7 +284,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 );
                 site.tof.ref0_cycles.insert(rate, m);
             }
-            write_site(&a.out, &site)
+            write_site(&a.out, &site, &a.site)
         }
     }
 }
@@ -294,12 +297,18 @@ fn paths(v: &[PathBuf]) -> Vec<&Path> {
 /// Writes a calibrated site only if every other command will read it: an estimate outside
 /// the site format's plausible range (a bias of 150 m from ranges in the wrong unit) leaves
 /// the old file as it was.
-fn write_site(out: &Path, site: &tofu_core::Site) -> Result<()> {
+/// Fields of the `given` site file that Tofu does not know are kept (`site_fields`).
+fn write_site(out: &Path, site: &tofu_core::Site, given: &Path) -> Result<()> {
     site.validate().map_err(|e| {
         anyhow::anyhow!(
             "the calibration is implausible, so {} was not written: {e}",
             out.display()
         )
     })?;
-    write_text(out, &site.to_json())
+    let text = read_text(given)?;
+    let given: serde_json::Value =
+        serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(&text))
+            .with_context(|| format!("in {}", given.display()))?;
+    let json = crate::site_fields::keep_unknown_fields(&given, serde_json::to_value(site)?);
+    write_text(out, &(serde_json::to_string_pretty(&json)? + "\n"))
 }

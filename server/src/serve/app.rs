@@ -46,6 +46,9 @@ pub struct AppState {
     pub config: Config,
     /// Site (anchors may be added by the admin).
     pub site: RwLock<Site>,
+    /// The JSON the site was last given as (site file or `PUT /api/v1/site`), for the
+    /// fields Tofu does not know (`crate::site_fields`).
+    pub site_given: RwLock<serde_json::Value>,
     /// Storage.
     pub store: Arc<dyn Store>,
     /// Token hashes.
@@ -109,7 +112,9 @@ impl AppState {
         let tokens = TokenTable::default();
         tokens.insert(hash_token(&config.admin_token), Principal::Admin);
         let mut site = config.site.clone();
+        let mut site_given = config.site_given.clone();
         if let Some((json, t)) = store.site()? {
+            site_given = serde_json::from_str(&json).unwrap_or_default();
             site = serde_json::from_str::<Site>(&json)
                 .map_err(|e| e.to_string())
                 .and_then(|s| s.validate().map(|()| s).map_err(|e| e.to_string()))
@@ -145,6 +150,7 @@ impl AppState {
             forgotten: ForgottenDevices::default(),
             cycles: Cycles::new(store.max_cycle()?),
             site: RwLock::new(site),
+            site_given: RwLock::new(site_given),
             store,
             tokens,
             devices: RwLock::new(devices),
@@ -175,6 +181,14 @@ impl AppState {
     /// A snapshot of the site.
     pub fn site(&self) -> Site {
         self.site.read().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+
+    /// The site as served: [`Self::site`] with the fields of the JSON it was given that
+    /// Tofu does not know.
+    pub fn site_json(&self) -> serde_json::Value {
+        let computed = serde_json::to_value(self.site()).unwrap_or_default();
+        let given = self.site_given.read().unwrap_or_else(|e| e.into_inner());
+        crate::site_fields::keep_unknown_fields(&given, computed)
     }
 }
 

@@ -23,6 +23,9 @@ pub struct Config {
     pub db: String,
     /// The site served and used for fixes.
     pub site: Site,
+    /// The site file's JSON as given (`Null` for the built-in site): its fields Tofu does
+    /// not know are served back (`crate::site_fields`).
+    pub site_given: serde_json::Value,
     /// Web app directory.
     pub web_dir: PathBuf,
     /// Ranging cycle length, s.
@@ -110,13 +113,16 @@ impl Config {
         if a.registration_burst == 0 {
             bail!("--registration-burst must be ≥ 1 (--registration-rate 0 turns the limit off)");
         }
-        let site = match &a.site {
+        let (site, site_given) = match &a.site {
             Some(p) => {
                 let text = std::fs::read_to_string(p)
                     .with_context(|| format!("reading site file {}", p.display()))?;
-                Site::from_json(&text).with_context(|| format!("site file {}", p.display()))?
+                let site =
+                    Site::from_json(&text).with_context(|| format!("site file {}", p.display()))?;
+                let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+                (site, serde_json::from_str(text).unwrap_or_default())
             }
-            None => builtin_site(a.seed, a.scenario),
+            None => (builtin_site(a.seed, a.scenario), serde_json::Value::Null),
         };
         let (admin_token, generated) = match std::env::var("TOFU_ADMIN_TOKEN") {
             Ok(t) if !t.trim().is_empty() => (t.trim().to_string(), false),
@@ -126,6 +132,7 @@ impl Config {
             addr: a.addr,
             db: a.db.clone(),
             site,
+            site_given,
             web_dir: a.web_dir.clone(),
             cycle_s: a.cycle_s,
             demo: a.demo,
@@ -154,6 +161,7 @@ impl Config {
             addr: SocketAddr::from(([127, 0, 0, 1], 0)),
             db: ":memory:".into(),
             site: builtin_site(0, Scenario::ThesisTestbed),
+            site_given: serde_json::Value::Null,
             web_dir: PathBuf::from("web"),
             cycle_s: 0.8,
             demo,

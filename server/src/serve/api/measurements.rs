@@ -17,8 +17,6 @@ use crate::serve::store::{EchoRow, WriteOp};
 
 /// Largest batch.
 pub const MAX_BATCH: usize = 10_000;
-/// PHY rates of 802.11b, Mb/s (thesis Table 1.1).
-pub const RATES_MBPS: [f64; 4] = [1.0, 2.0, 5.5, 11.0];
 /// Plausible cycles: from this far below the echo's rate's ref0 …
 pub const CYCLES_BELOW_REF0: f64 = 5_000.0;
 /// … to this far above it (≈ 10 km of range at 1.70 m per cycle). Raw echoes are stored as
@@ -105,16 +103,20 @@ pub async fn upload(
             };
             let t = it.time(now)?;
             let rate = it.num("rate_mbps")?;
-            if !RATES_MBPS.contains(&rate) {
-                return Err(it.err(
-                    "rate_mbps",
-                    format!("rate {rate} Mb/s is not one of 1, 2, 5.5, 11"),
-                ));
-            }
+            // Any rate the site calibrates is accepted (DESIGN.md: ref0 per rate; the
+            // thesis's chipset had 1, 2, 5.5 and 11 Mb/s, a site may add others).
             let Some(ref0) = site.tof.ref0_for(rate).filter(|r| r.is_finite()) else {
+                let known: Vec<&str> = site.tof.ref0_cycles.keys().map(String::as_str).collect();
                 return Err(it.err(
                     "rate_mbps",
-                    format!("the site has no ref0 for {rate} Mb/s (tof.ref0_cycles)"),
+                    format!(
+                        "the site has no ref0 for {rate} Mb/s (tof.ref0_cycles has {})",
+                        if known.is_empty() {
+                            "none".to_string()
+                        } else {
+                            known.join(", ")
+                        }
+                    ),
                 ));
             };
             let cycles = it.num("cycles")?;

@@ -16,7 +16,7 @@ use crate::serve::store::WriteOp;
 /// The site: anchors, frame, floor plan, calibration (the site file format).
 #[utoipa::path(get, path = "/api/v1/site", responses((status = 200, description = "The site file (JSON)")))]
 pub async fn get_site(State(s): State<Shared>) -> impl IntoResponse {
-    Json(serde_json::to_value(s.site()).unwrap_or_default())
+    Json(s.site_json())
 }
 
 /// Fewest anchors a served site may have: a position fix needs three.
@@ -71,7 +71,7 @@ pub async fn put_site(
     if authenticate(&s, &headers, None)? != Principal::Admin {
         return Err(ApiError::forbidden("edit the site"));
     }
-    let site: Site = serde_json::from_value(v)
+    let site: Site = serde_json::from_value(v.clone())
         .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("not a site file: {e}")))?;
     site.validate().map_err(|e| match e {
         CoreError::SiteField { field, message } => ApiError::field(field, message),
@@ -87,7 +87,9 @@ pub async fn put_site(
             ));
         }
     }
-    let json = serde_json::to_string(&site)
+    // Stored with the fields Tofu does not know, so that they outlive a restart.
+    let json = serde_json::to_value(&site)
+        .map(|c| crate::site_fields::keep_unknown_fields(&v, c).to_string())
         .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, format!("not a site file: {e}")))?;
     let ids: Vec<String> = site.anchors.iter().map(|a| a.id.clone()).collect();
     // Stored first: a 200 survives a restart.
@@ -105,6 +107,7 @@ pub async fn put_site(
             .map_err(ApiError::store)?
             .map_err(ApiError::store)?;
         *s.site.write().unwrap_or_else(|e| e.into_inner()) = site;
+        *s.site_given.write().unwrap_or_else(|e| e.into_inner()) = v;
         // Registered anchors the site no longer has lose their tokens.
         let mut anchors = s.anchors.write().unwrap_or_else(|e| e.into_inner());
         for gone in anchors.iter().filter(|a| !ids.contains(a)) {
@@ -112,7 +115,7 @@ pub async fn put_site(
         }
         anchors.retain(|a| ids.contains(a));
         drop(anchors);
-        Ok(Json(serde_json::to_value(s.site()).unwrap_or_default()))
+        Ok(Json(s.site_json()))
     })
     .await
 }
