@@ -157,7 +157,7 @@ fn main() {
         let (mut errs, mut fix_sq, mut bound) = (Vec::new(), Vec::new(), 0.0);
         for seed in 1..=runs {
             let mut sim = simulate(seed, Scenario::ThesisTestbed, &sim_opts);
-            bound += pcrb(&sim, 0.8).mean_rmse_bound_m;
+            bound += pcrb(&sim, 0.8).pooled_rmse_bound_m;
             if i >= 3 {
                 true_steps(&mut sim);
             }

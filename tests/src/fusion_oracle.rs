@@ -286,8 +286,8 @@ pub fn prepare_with(seed: u64, ablate: Ablation) -> Run {
         ranges,
         fe,
         headings,
-        bound_m: bound.mean_rmse_bound_m,
-        bound_gait_unknown_m: bound.mean_rmse_bound_gait_unknown_m,
+        bound_m: bound.pooled_rmse_bound_m,
+        bound_gait_unknown_m: bound.pooled_rmse_bound_gait_unknown_m,
         unknown,
     }
 }

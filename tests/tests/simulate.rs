@@ -376,7 +376,7 @@ fn pcrb_is_finite_and_falls_with_more_anchors() {
         let sim = simulate(1, sc, &opts());
         let all = pcrb(&sim, 0.8);
         assert!(all.rmse_bound_m.iter().all(|v| v.is_finite() && *v > 0.0));
-        let mut prev = all.mean_rmse_bound_m;
+        let mut prev = all.pooled_rmse_bound_m;
         let mut line = format!(
             "pcrb {sc}: {} anchors {:.3} m",
             sim.site.anchors.len(),
@@ -386,13 +386,13 @@ fn pcrb_is_finite_and_falls_with_more_anchors() {
             let mut s = sim.clone();
             s.site.anchors.truncate(keep);
             let b = pcrb(&s, 0.8);
-            assert!(b.mean_rmse_bound_m > prev, "{sc}: {keep} anchors");
-            prev = b.mean_rmse_bound_m;
+            assert!(b.pooled_rmse_bound_m > prev, "{sc}: {keep} anchors");
+            prev = b.pooled_rmse_bound_m;
             line += &format!(", {keep}: {prev:.3} m");
         }
         println!(
             "{line}; without steps {:.3} m",
-            all.mean_rmse_bound_no_pdr_m
+            all.pooled_rmse_bound_no_pdr_m
         );
     }
 }

@@ -217,6 +217,16 @@ async function policy() {
       return;
     }
     app.fixStatus = res.error ? 'no fix (offline or timeout)' : `no fix (HTTP ${res.status})`;
+    if (!app.api.device && performance.now() - (app.reregistered_ms ?? -Infinity) > 30000) {
+      // The server is up but does not know this phone (it came back with a new database):
+      // register again at once, not after the backoff of the outage (up to 30 s, while the
+      // uncertainty grew past 50 m), but at most once in 30 s, so that a server refusing
+      // every new token still gets a registration no more often than that.
+      app.reregistered_ms = performance.now();
+      app.fixStatus = `no fix (HTTP ${res.status}): registering again`;
+      app.nextTry_ms = 0;
+      return;
+    }
     backOff();
     return;
   }
@@ -252,8 +262,12 @@ async function policy() {
 }
 
 /** Uploads the queued positions in chunks of at most `limits.chunk`, one request at a
- * time. A chunk the network lost (or the server failed, 5xx) goes back to the queue's front;
- * one the server refused (4xx) is dropped, as retrying it would fail the same way. */
+ * time. A chunk the network lost (or the server failed, 5xx) goes back to the queue's front,
+ * and so does one refused because the server does not know this phone (401, 403, 404: a
+ * server that came back with a new database): the phone registers again (`fix()` drops the
+ * device) and sends them then. One the server refused otherwise (4xx) is dropped, as
+ * retrying it would fail the same way. (A review saw an offline queue of 43 positions
+ * thrown away when the first upload after an outage met a 401.) */
 async function reportPositions() {
   if (app.uploading || !app.api.device || !app.batch.length || !navigator.onLine) return;
   app.uploading = true;
@@ -263,6 +277,11 @@ async function reportPositions() {
       let r;
       try { r = await app.api.positions(chunk); } catch { r = null; }
       if (!r || r.status >= 500) { app.batch.unshift(...chunk); trimQueue(); break; }
+      if (r.status === 401 || r.status === 403 || r.status === 404) {
+        app.batch.unshift(...chunk);
+        localStorage.removeItem('tofu.device'); app.api.device = null; // register anew
+        break;
+      }
     }
   } finally { app.uploading = false; }
 }
@@ -813,6 +832,9 @@ async function forgetPhone() {
   for (let i = 0; app.pending && i < 100; i++) await new Promise((r) => setTimeout(r, 100));
   let code;
   try { code = await app.api.forget(); } catch (e) { code = -1; }
+  // Positions still queued belong to the forgotten phone: they must not reach the server
+  // under the next registration (a review saw 13 of them come back that way).
+  if ([0, 204, 401, 404].includes(code)) { app.batch = []; app.batchDropped = 0; }
   const said = { 0: 'this phone is not registered with the server', 204: 'the server forgot this phone: its fixes and positions there are deleted',
     401: 'the server had already forgotten this phone', 404: 'the server had already forgotten this phone' }[code];
   status(said ?? (code === -1 ? 'forget failed: no server' : `forget failed (HTTP ${code}): try again`));

@@ -95,12 +95,18 @@ export class MapView {
       const [x, y] = this.toCanvas(fp.origin_x_m, fp.origin_y_m + fp.height_m);
       g.drawImage(this.image, x, y, fp.width_m * s, fp.height_m * s);
     }
-    // 1 m grid over the whole canvas (the site box is centred, the canvas may be wider).
-    g.strokeStyle = '#eef'; g.lineWidth = px;
+    // Grid over the whole canvas (the site box is centred, the canvas may be wider): 1 m, or
+    // the smallest of 2, 5, 10, 20, 50 m … whose lines stay 8 px apart, so that a view
+    // zoomed out to a device kilometres away draws a few hundred lines, not one a metre
+    // (which took a second a frame), in one path.
     const W = this.canvas.width, H = this.canvas.height;
+    let step = 1;
+    for (let i = 0; step * s < 8 * px && i < 30; i++) step *= [2, 2.5, 2][i % 3];
     const vx0 = -this.ox / s, vx1 = (W - this.ox) / s, vy0 = (this.oy - H) / s, vy1 = this.oy / s;
-    for (let x = Math.ceil(vx0); x <= vx1; x++) { const [cx] = this.toCanvas(x, 0); g.beginPath(); g.moveTo(cx, 0); g.lineTo(cx, H); g.stroke(); }
-    for (let y = Math.ceil(vy0); y <= vy1; y++) { const [, cy] = this.toCanvas(0, y); g.beginPath(); g.moveTo(0, cy); g.lineTo(W, cy); g.stroke(); }
+    g.strokeStyle = '#eef'; g.lineWidth = px; g.beginPath();
+    for (let x = Math.ceil(vx0 / step) * step; x <= vx1; x += step) { const [cx] = this.toCanvas(x, 0); g.moveTo(cx, 0); g.lineTo(cx, H); }
+    for (let y = Math.ceil(vy0 / step) * step; y <= vy1; y += step) { const [, cy] = this.toCanvas(0, y); g.moveTo(0, cy); g.lineTo(W, cy); }
+    g.stroke();
     // Scale bar, bottom left: the largest of 1, 2, 5, 10, 20, 50 m that fits in a fifth of the width.
     const bar = [50, 20, 10, 5, 2, 1].find((m) => m * s <= W / 5) || 1;
     const bx = 10 * px, by = H - 10 * px;

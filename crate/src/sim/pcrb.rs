@@ -16,11 +16,15 @@
 //!   filter could remove, so they are not in Q (the bound is for a calibrated system).
 //! - g_i = ∂d_i/∂(x, y): the horizontal projection of the 3D unit vector from anchor i to
 //!   the phone at the cycle's middle (norm d_h/d ≤ 1; it is exact for 3D ranges).
-//! - σ_i: the spread of the reference range estimator under the injected model at that
-//!   distance, by seeded Monte Carlo (bias about its own mean removed, as a filter knowing
-//!   the model would). ToF: per rate the median of its 10 echoes in cycles minus the true
-//!   ref0, in metres, then the mean of the 4 rates. FTM: the median of the cycle's n ranges,
-//!   the per-anchor bias taken as calibrated. Anchors that dropped out of a cycle give none.
+//! - σ_i: the range std after filtering (DESIGN.md), the spread of the pipeline's range
+//!   under the injected model at that distance, by seeded Monte Carlo (bias about its own
+//!   mean removed, as a filter knowing the model would). ToF: `ranging::tof` with its
+//!   default filter on a cycle's 4 rates × 10 echoes, the true ref0s. FTM: the median of
+//!   the cycle's n ranges, the per-anchor bias taken as calibrated. Anchors that dropped out
+//!   of a cycle give none. (This is the information the pipeline keeps, not all the echoes
+//!   hold: a review put the echoes' own Fisher information at σ 0.59–0.67 m against the
+//!   pipeline's 0.64–0.71 m, so a bound on any estimator of the raw echoes would be up to
+//!   8 % lower.)
 //! - Prior J_0 = I / (10 m)², a weak start.
 //! - A second bound, "no PDR", is for ranging with a motion model but no step information:
 //!   Q_k = (|Δp_k|²/2)·I, Δp_k the true displacement over the cycle (its energy spread over
@@ -73,8 +77,9 @@ use super::rng::{streams, SimRng};
 use super::scenario::{RangingTruth, TOF_RATES_MBPS};
 use super::walk::{TruthStep, WalkerGait, STRIDE_SHORTFALL_RANGE};
 use super::Simulation;
-use crate::site::rate_key;
-use crate::trace::EventKind;
+use crate::ranging::tof::{ranges_from_echoes, TofFilterConfig};
+use crate::site::TofCalibration;
+use crate::trace::{EventKind, TofEcho};
 
 /// The bound per cycle and its average.
 #[derive(Debug, Clone, PartialEq)]
@@ -87,22 +92,22 @@ pub struct PcrbResult {
     pub rmse_bound_m: Vec<f64>,
     /// Anchors that answered in each cycle.
     pub anchors_used: Vec<usize>,
-    /// Mean of `rmse_bound_m` over the cycles, m.
-    pub mean_rmse_bound_m: f64,
+    /// √(mean over the cycles of `rmse_bound_m`²): the bound on an RMSE pooled over them, m.
+    pub pooled_rmse_bound_m: f64,
     /// The bound without step information (see the module doc), per cycle, m.
     pub rmse_bound_no_pdr_m: Vec<f64>,
-    /// Mean of `rmse_bound_no_pdr_m`, m.
-    pub mean_rmse_bound_no_pdr_m: f64,
+    /// √(mean over the cycles of `rmse_bound_no_pdr_m`²): the bound on an RMSE pooled over them, m.
+    pub pooled_rmse_bound_no_pdr_m: f64,
     /// The bound with the stride scale and hand offset unknown (see the module doc), m.
     pub rmse_bound_gait_unknown_m: Vec<f64>,
-    /// Mean of `rmse_bound_gait_unknown_m`, m.
-    pub mean_rmse_bound_gait_unknown_m: f64,
+    /// √(mean over the cycles of `rmse_bound_gait_unknown_m`²): the bound on an RMSE pooled over them, m.
+    pub pooled_rmse_bound_gait_unknown_m: f64,
     /// The bound with the phone's heading known only through its gyro and compass as
     /// simulated, on top of the gait unknowns (see the module doc), m; empty for a walk of
     /// more than [`PHONE_BOUND_MAX_STEPS`] steps.
     pub rmse_bound_phone_m: Vec<f64>,
-    /// Mean of `rmse_bound_phone_m`, m; None when it was not computed.
-    pub mean_rmse_bound_phone_m: Option<f64>,
+    /// √(mean of `rmse_bound_phone_m`²), m; None when it was not computed.
+    pub pooled_rmse_bound_phone_m: Option<f64>,
 }
 
 /// Prior standard deviation of the start position per axis, m.
@@ -458,25 +463,38 @@ impl RangeStdModel {
         };
         match &sim.truth.ranging {
             RangingTruth::Tof(n) => {
-                let mpc = crate::site::SPEED_OF_LIGHT_MPS / (2.0 * n.clock_hz);
+                // The pipeline itself (`ranging::tof`, default filter) on a cycle's echoes
+                // of every rate, with the true ref0s: σ_i is "the range std after filtering"
+                // (DESIGN.md). Until December 2026 this was a stand-in (the mean of the
+                // rates' medians), 1.15× the pipeline's spread (a review's Monte Carlo:
+                // 0.72 against 0.64 m at 2 m, 0.82 against 0.71 m at 30 m).
+                let cal = TofCalibration {
+                    clock_hz: n.clock_hz,
+                    ref0_cycles: n.ref0_cycles_true.clone(),
+                    percentile_model: Default::default(),
+                };
+                let cfg = TofFilterConfig::default();
                 model.tof = (0..n_grid)
                     .map(|g| {
                         let d = g as f64 * GRID_STEP_M;
                         let est: Vec<f64> = (0..MC_TRIALS)
-                            .map(|_| {
-                                let mut sum = 0.0;
-                                for rate in TOF_RATES_MBPS {
-                                    let ref0 = n
-                                        .ref0_cycles_true
-                                        .get(&rate_key(rate))
-                                        .copied()
-                                        .unwrap_or(0.0);
-                                    let mut c: Vec<f64> = (0..n.echoes_per_rate)
-                                        .map(|_| tof_echo(&mut r, n, ref0, d).0 - ref0)
-                                        .collect();
-                                    sum += median(&mut c) * mpc;
-                                }
-                                sum / TOF_RATES_MBPS.len() as f64
+                            .filter_map(|_| {
+                                let echoes: Vec<TofEcho> = TOF_RATES_MBPS
+                                    .iter()
+                                    .flat_map(|&rate| {
+                                        let ref0 = cal.ref0_for(rate).unwrap_or(0.0);
+                                        (0..n.echoes_per_rate)
+                                            .map(|_| TofEcho {
+                                                anchor: String::new(),
+                                                rate_mbps: rate,
+                                                cycles: tof_echo(&mut r, n, ref0, d).0,
+                                            })
+                                            .collect::<Vec<_>>()
+                                    })
+                                    .collect();
+                                ranges_from_echoes(&echoes, &cal, &cfg)
+                                    .first()
+                                    .map(|a| a.distance_m)
                             })
                             .collect();
                         std_of(&est)
@@ -582,13 +600,13 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
         t_s: Vec::with_capacity(n_cycles),
         rmse_bound_m: Vec::with_capacity(n_cycles),
         anchors_used: Vec::with_capacity(n_cycles),
-        mean_rmse_bound_m: 0.0,
+        pooled_rmse_bound_m: 0.0,
         rmse_bound_no_pdr_m: Vec::with_capacity(n_cycles),
-        mean_rmse_bound_no_pdr_m: 0.0,
+        pooled_rmse_bound_no_pdr_m: 0.0,
         rmse_bound_gait_unknown_m: Vec::with_capacity(n_cycles),
-        mean_rmse_bound_gait_unknown_m: 0.0,
+        pooled_rmse_bound_gait_unknown_m: 0.0,
         rmse_bound_phone_m: Vec::with_capacity(n_cycles),
-        mean_rmse_bound_phone_m: None,
+        pooled_rmse_bound_phone_m: None,
     };
     let mut j_np = j;
     let mut unknown = GaitUnknown::new(PRIOR_STD_M, h_std_rad, c_std);
@@ -656,14 +674,21 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
             out.rmse_bound_phone_m.push(ph.rmse_bound_m());
         }
     }
-    let n = out.rmse_bound_m.len().max(1) as f64;
-    out.mean_rmse_bound_m = out.rmse_bound_m.iter().sum::<f64>() / n;
-    out.mean_rmse_bound_no_pdr_m = out.rmse_bound_no_pdr_m.iter().sum::<f64>() / n;
-    out.mean_rmse_bound_gait_unknown_m = out.rmse_bound_gait_unknown_m.iter().sum::<f64>() / n;
-    out.mean_rmse_bound_phone_m = phone
-        .is_some()
-        .then(|| out.rmse_bound_phone_m.iter().sum::<f64>() / n);
+    // MSE_k ≥ tr J_k⁻¹ at every cycle, so an RMSE pooled over the cycles is bounded by
+    // √(mean_k tr J_k⁻¹). (Until December 2026 this was the mean of √tr J_k⁻¹, by Jensen's
+    // inequality a lower and so looser figure, which a review pointed out.)
+    out.pooled_rmse_bound_m = pooled_rms(&out.rmse_bound_m);
+    out.pooled_rmse_bound_no_pdr_m = pooled_rms(&out.rmse_bound_no_pdr_m);
+    out.pooled_rmse_bound_gait_unknown_m = pooled_rms(&out.rmse_bound_gait_unknown_m);
+    out.pooled_rmse_bound_phone_m = phone.is_some().then(|| pooled_rms(&out.rmse_bound_phone_m));
     out
+}
+
+/// √(mean of the squares) of per-cycle RMSE bounds (0 for none): the bound on the RMSE
+/// pooled over those cycles.
+pub fn pooled_rms(bounds_m: &[f64]) -> f64 {
+    let n = bounds_m.len().max(1) as f64;
+    (bounds_m.iter().map(|b| b * b).sum::<f64>() / n).sqrt()
 }
 
 #[cfg(test)]
@@ -697,14 +722,14 @@ mod tests {
             let few = pcrb(&drop_anchors(&sim, 3), 0.8);
             let none = pcrb(&drop_anchors(&sim, 0), 0.8);
             assert!(
-                all.mean_rmse_bound_m < few.mean_rmse_bound_m
-                    && few.mean_rmse_bound_m < none.mean_rmse_bound_m,
+                all.pooled_rmse_bound_m < few.pooled_rmse_bound_m
+                    && few.pooled_rmse_bound_m < none.pooled_rmse_bound_m,
                 "{sc}: {} {} {}",
-                all.mean_rmse_bound_m,
-                few.mean_rmse_bound_m,
-                none.mean_rmse_bound_m
+                all.pooled_rmse_bound_m,
+                few.pooled_rmse_bound_m,
+                none.pooled_rmse_bound_m
             );
-            assert!(all.mean_rmse_bound_m < all.mean_rmse_bound_no_pdr_m);
+            assert!(all.pooled_rmse_bound_m < all.pooled_rmse_bound_no_pdr_m);
             // Without anchors the bound only grows.
             assert!(none.rmse_bound_m.windows(2).all(|w| w[1] >= w[0] - 1e-12));
         }
@@ -722,7 +747,7 @@ mod tests {
         for (u, c) in b.rmse_bound_gait_unknown_m.iter().zip(&b.rmse_bound_m) {
             assert!(u.is_finite() && *u >= c - 1e-9, "{u} < {c}");
         }
-        assert!(b.mean_rmse_bound_gait_unknown_m > 1.02 * b.mean_rmse_bound_m);
+        assert!(b.pooled_rmse_bound_gait_unknown_m > 1.02 * b.pooled_rmse_bound_m);
         // With both constants known (zero prior) the covariance recursion must give the
         // information recursion's bound, cycle by cycle (same steps, ranges and order).
         let known = pcrb_with(&sim, 0.8, (0.0, 0.0));
@@ -890,7 +915,7 @@ mod tests {
         {
             assert!(ph.is_finite() && *ph >= gu - 1e-9, "{ph} < {gu}");
         }
-        assert!(b.mean_rmse_bound_phone_m.unwrap() > b.mean_rmse_bound_gait_unknown_m);
+        assert!(b.pooled_rmse_bound_phone_m.unwrap() > b.pooled_rmse_bound_gait_unknown_m);
         assert_eq!(b.rmse_bound_phone_m.len(), b.rmse_bound_m.len());
         // A walk too long for it gets none, and the other bounds as before.
         let long = simulate(
@@ -903,8 +928,8 @@ mod tests {
         );
         assert!(long.truth.plan.steps.len() > PHONE_BOUND_MAX_STEPS);
         let lb = pcrb(&long, 0.8);
-        assert!(lb.mean_rmse_bound_phone_m.is_none() && lb.rmse_bound_phone_m.is_empty());
-        assert!(lb.mean_rmse_bound_gait_unknown_m.is_finite());
+        assert!(lb.pooled_rmse_bound_phone_m.is_none() && lb.rmse_bound_phone_m.is_empty());
+        assert!(lb.pooled_rmse_bound_gait_unknown_m.is_finite());
         // Without the disturbance there is no bend to learn.
         let mut ab = opts;
         ab.ablate.mag_disturbance = true;
@@ -923,6 +948,6 @@ mod tests {
         if let RangingTruth::Tof(n) = &mut noisy.truth.ranging {
             n.jitter_std_cycles *= 3.0;
         }
-        assert!(pcrb(&noisy, 0.8).mean_rmse_bound_m > pcrb(&sim, 0.8).mean_rmse_bound_m);
+        assert!(pcrb(&noisy, 0.8).pooled_rmse_bound_m > pcrb(&sim, 0.8).pooled_rmse_bound_m);
     }
 }

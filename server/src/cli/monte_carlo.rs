@@ -9,6 +9,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use tofu_core::evaluate::evaluate;
 use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
+use tofu_core::sim::pcrb::pooled_rms;
 use tofu_core::sim::{pcrb, simulate, Scenario, SimOptions};
 
 use crate::plot::{ecdf_points, line_plot, Series};
@@ -80,13 +81,13 @@ pub struct McReport {
     pub seeds: Vec<u64>,
     /// Per configuration.
     pub results: Vec<McResult>,
-    /// Mean PCRB RMSE bound over runs (with PDR), m.
+    /// PCRB RMSE bound pooled over runs and cycles (with PDR), m.
     pub pcrb_m: f64,
-    /// Mean PCRB RMSE bound without steps, m.
+    /// PCRB RMSE bound without steps, pooled, m.
     pub pcrb_no_pdr_m: f64,
-    /// Mean PCRB RMSE bound with the walker's stride scale and hand offset unknown, m.
+    /// PCRB RMSE bound with the walker's stride scale and hand offset unknown, pooled, m.
     pub pcrb_gait_unknown_m: f64,
-    /// Mean PCRB with the phone's heading known only through its gyro and compass, m; None
+    /// PCRB with the phone's heading known only through its gyro and compass, m; None
     /// when a run was too long for it (`sim::pcrb::PHONE_BOUND_MAX_STEPS`).
     pub pcrb_phone_m: Option<f64>,
 }
@@ -123,7 +124,9 @@ pub fn run(
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message(format!("simulate {}", scenario.name()));
-    let (mut pc, mut pc0, mut pcu, mut pch) = (0.0, 0.0, 0.0, Some(0.0));
+    // Per-cycle bounds of every run, pooled as the RMSEs are (`sim::pcrb::pooled_rms`).
+    let (mut pc, mut pc0, mut pcu, mut pch) =
+        (Vec::new(), Vec::new(), Vec::new(), Some(Vec::new()));
     let seeds: Vec<u64> = if runs == 0 {
         Vec::new()
     } else {
@@ -132,10 +135,15 @@ pub fn run(
     for &seed in &seeds {
         let sim = simulate(seed, scenario, sim_opts);
         let b = pcrb(&sim, sim_opts.cycle_s);
-        pc += b.mean_rmse_bound_m;
-        pc0 += b.mean_rmse_bound_no_pdr_m;
-        pcu += b.mean_rmse_bound_gait_unknown_m;
-        pch = pch.zip(b.mean_rmse_bound_phone_m).map(|(a, v)| a + v);
+        pc.extend(&b.rmse_bound_m);
+        pc0.extend(&b.rmse_bound_no_pdr_m);
+        pcu.extend(&b.rmse_bound_gait_unknown_m);
+        pch = pch
+            .filter(|_| b.pooled_rmse_bound_phone_m.is_some())
+            .map(|mut v| {
+                v.extend(&b.rmse_bound_phone_m);
+                v
+            });
         for (m, r) in modes.iter().zip(results.iter_mut()) {
             let out = replay(&sim.events, &sim.site, &m.opts)?;
             r.add(evaluate(&sim.events, &out.rows), &out.summary);
@@ -147,10 +155,10 @@ pub fn run(
         scenario,
         seeds,
         results,
-        pcrb_m: pc / runs.max(1) as f64,
-        pcrb_no_pdr_m: pc0 / runs.max(1) as f64,
-        pcrb_gait_unknown_m: pcu / runs.max(1) as f64,
-        pcrb_phone_m: pch.map(|v| v / runs.max(1) as f64),
+        pcrb_m: pooled_rms(&pc),
+        pcrb_no_pdr_m: pooled_rms(&pc0),
+        pcrb_gait_unknown_m: pooled_rms(&pcu),
+        pcrb_phone_m: pch.map(|v| pooled_rms(&v)),
     })
 }
 

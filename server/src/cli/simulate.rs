@@ -154,10 +154,10 @@ pub fn summary_json(sim: &Simulation, bound: &PcrbResult) -> serde_json::Value {
             "nlos": c.nlos, "range_outliers": c.range_outliers, "gps_fixes": c.gps_fixes,
             "gps_bad": c.gps_bad,
         },
-        "pcrb_mean_rmse_m": bound.mean_rmse_bound_m,
-        "pcrb_no_pdr_mean_rmse_m": bound.mean_rmse_bound_no_pdr_m,
-        "pcrb_gait_unknown_mean_rmse_m": bound.mean_rmse_bound_gait_unknown_m,
-        "pcrb_phone_mean_rmse_m": bound.mean_rmse_bound_phone_m,
+        "pcrb_rmse_m": bound.pooled_rmse_bound_m,
+        "pcrb_no_pdr_rmse_m": bound.pooled_rmse_bound_no_pdr_m,
+        "pcrb_gait_unknown_rmse_m": bound.pooled_rmse_bound_gait_unknown_m,
+        "pcrb_phone_rmse_m": bound.pooled_rmse_bound_phone_m,
     })
 }
 
@@ -258,9 +258,9 @@ pub fn run(a: SimulateArgs) -> Result<()> {
     }
     outln!(
         "PCRB: mean RMSE bound {:.3} m fused with PDR ({:.3} m with the walker's stride scale and hand offset unknown, {}), {:.3} m ranging without steps, over {} cycles of {} s",
-        bound.mean_rmse_bound_m,
-        bound.mean_rmse_bound_gait_unknown_m,
-        bound.mean_rmse_bound_phone_m.map_or_else(
+        bound.pooled_rmse_bound_m,
+        bound.pooled_rmse_bound_gait_unknown_m,
+        bound.pooled_rmse_bound_phone_m.map_or_else(
             || format!(
                 "none with the phone's heading unknown: more than {PHONE_BOUND_MAX_STEPS} steps"
             ),
@@ -268,7 +268,7 @@ pub fn run(a: SimulateArgs) -> Result<()> {
                 "{v:.3} m and the phone's heading known only from its gyro and compass"
             )
         ),
-        bound.mean_rmse_bound_no_pdr_m,
+        bound.pooled_rmse_bound_no_pdr_m,
         bound.rmse_bound_m.len(),
         bound.cycle_s
     );

@@ -77,10 +77,18 @@ test('a phone that forgets itself leaves the admin map', async () => {
     const dev = await phone.evaluate(() => window.tofu.device());
     assert.ok(dev?.id, JSON.stringify(dev));
     await admin.waitForFunction((id) => [...document.querySelectorAll('#devices tr')].some((tr) => tr.children[0].textContent === id), dev.id, { timeout: 20000 });
+    // Positions queued on the phone (it believes itself offline for 3 s, so it keeps them)
+    // belong to the phone it forgets: they must not reach the server under the next
+    // registration (a review saw them come back that way).
+    await phone.evaluate(() => Object.defineProperty(navigator, 'onLine', { get: () => false, configurable: true }));
+    await phone.waitForTimeout(3000);
+    assert.ok((await phone.evaluate(() => window.tofu.queue())).queued > 0, 'positions queued while offline');
     // Forget it: measuring stops, the server deletes it, the map drops it.
     await phone.click('details.settings summary');
     await phone.click('#s-forget');
     await phone.waitForFunction(() => /the server forgot this phone/.test(document.getElementById('status').textContent), null, { timeout: 10000 });
+    assert.equal((await phone.evaluate(() => window.tofu.queue())).queued, 0, 'the forgotten phone\'s queue is gone');
+    await phone.evaluate(() => delete navigator.onLine);
     assert.equal(await phone.evaluate(() => window.tofu.device()), null);
     assert.equal(await phone.evaluate(() => localStorage.getItem('tofu.device')), null);
     assert.equal(await phone.evaluate(() => document.body.dataset.running), 'false');
