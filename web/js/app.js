@@ -69,7 +69,12 @@ const app = {
   armed: false, statusBeforeMark: null, fixLog: [], settingsNote: loaded.note, releaseLock: null,
 };
 
-function status(text) { $('status').textContent = text; }
+/** The status line; with Settings open, also under its buttons (on a phone the status is a
+ * screen's height above them, and a Save or Forget seemed to do nothing). */
+function status(text) {
+  $('status').textContent = text;
+  if (document.querySelector('details.settings')?.open) $('s-note').textContent = text;
+}
 function message(text, offerDemo) {
   $('message').hidden = !text;
   $('message-text').textContent = text || '';
@@ -759,8 +764,13 @@ function bindUi() {
   $('map').addEventListener('click', (ev) => {
     if (!app.running) return;
     const p = app.map.toSite(ev);
-    if (app.tracker.state().x === null || app.mode === 'sensors' && !app.api.device) app.tracker.init(now(), p.x, p.y, 1.0);
-    if (!app.armed) return;
+    if (!app.armed) {
+      // Without a position, or offline (no server to fix it), a tap says where the phone is.
+      if (app.tracker.state().x === null || app.mode === 'sensors' && !app.api.device) app.tracker.init(now(), p.x, p.y, 1.0);
+      return;
+    }
+    // A waypoint tap is scored against the estimate as it is: it must not move it first (a
+    // review saw an offline mark 8 m off score 0.00 m, the estimate moved onto it).
     // A waypoint tap: ground truth for `tofu evaluate` (like the thesis's stopwatch).
     logLine({ t: now(), type: 'truth', x: p.x, y: p.y });
     app.truth = { t: now(), x: p.x, y: p.y }; scoreTruth();
@@ -783,6 +793,7 @@ function bindUi() {
     if (bad.length) {
       status('settings not saved');
       message(`Settings not saved: ${bad.join('; ')}.`, false);
+      $('s-note').textContent = `Not saved: ${bad.join('; ')}.`;
       return false;
     }
     Object.assign(settings, next);

@@ -30,11 +30,14 @@ test('settings: out-of-range values are refused; a stored bad value falls back t
     await page.click('#s-save');
     assert.equal(await text(page, '#status'), 'settings not saved', `${thr} / ${hz}`);
     assert.match(await text(page, '#message-text'), why);
+    // Said beside the buttons too: on a phone the status and message are a screen above.
+    assert.match(await text(page, '#s-note'), why);
     assert.equal(await page.evaluate(() => localStorage.getItem('tofu.settings')), null, `${thr} / ${hz} not stored`);
   }
   await page.fill('#s-threshold', '2'); await page.fill('#s-hz', '30');
   await page.click('#s-save');
   assert.match(await text(page, '#status'), /settings saved/);
+  assert.match(await text(page, '#s-note'), /settings saved/);
   assert.deepEqual(JSON.parse(await page.evaluate(() => localStorage.getItem('tofu.settings'))), { threshold_m: 2, hz: 30, site: 'api/v1/site', cal_m: 20 });
   // An older version stored -1: the app starts on the default and says so.
   await page.evaluate(() => localStorage.setItem('tofu.settings', JSON.stringify({ threshold_m: -1, hz: 25, site: 'api/v1/site', cal_m: 20 })));
@@ -174,6 +177,27 @@ test('the session log is bounded and the export says what it dropped', async (t)
   await page.evaluate(() => window.tofu.stop());
   await page.click('#export');
   assert.match(await text(page, '#status'), /first \d+ lines were dropped/);
+});
+
+test('offline, a tap places the phone, but a waypoint tap does not move it before it is scored', async (t) => {
+  const { page, cdp } = await openPhone(br, srv.url);
+  t.after(() => page.close());
+  await still(cdp);
+  assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+  const box = await page.locator('#map').boundingBox();
+  await page.mouse.click(box.x + box.width * 0.3, box.y + box.height * 0.5);
+  const placed = await page.evaluate(() => window.tofu.state());
+  assert.ok(Number.isFinite(placed.x), JSON.stringify(placed));
+  await page.click('#mark');
+  await page.mouse.click(box.x + box.width * 0.7, box.y + box.height * 0.5);
+  const after = await page.evaluate(() => window.tofu.state());
+  // A still phone: the estimate stays where the first tap put it (a review saw the mark
+  // move it, scoring an 8 m error as 0.00 m).
+  assert.ok(Math.hypot(after.x - placed.x, after.y - placed.y) < 0.5, `${JSON.stringify(placed)} → ${JSON.stringify(after)}`);
+  await page.waitForFunction(() => document.getElementById('r-err').textContent !== '–', null, { timeout: 5000 });
+  const err = Number.parseFloat(await text(page, '#r-err'));
+  assert.ok(err > 1, `error vs truth ${await text(page, '#r-err')}`);
+  await page.evaluate(() => window.tofu.stop());
 });
 
 test('messages: the waypoint toggle keeps the status; no compass is said; permission advice fits Android too', async () => {
