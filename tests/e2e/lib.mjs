@@ -84,7 +84,8 @@ export async function serveDemo(args = []) {
       server.stdout.on('data', (d) => { out += d; const m = /listening on (http:\/\/[^\s]+)/.exec(out); if (m) { clearTimeout(timer); resolve(m[1].replace(/\/?$/, '/')); } });
       server.on('exit', (c) => { clearTimeout(timer); reject(new Error(`tofu serve exited ${c}: ${out}`)); });
     });
-    return { base, stop };
+    // kill: the server dies at once (SIGKILL), its connections cut mid-answer.
+    return { base, stop, kill: () => { if (server.exitCode === null) server.kill('SIGKILL'); } };
   } catch (e) { stop(); throw e; }
 }
 

@@ -413,8 +413,9 @@ async function startSession(opts) {
     if (stale()) return aborted;
     endSession();
     $('start').textContent = 'Start';
-    status(e.reason === 'denied' ? 'sensors denied' : e.reason ? 'no sensors' : `start failed: ${e.message}`);
-    $('r-sensors').textContent = e.reason === 'denied' ? 'denied' : 'none';
+    // A demo that cannot reach its server is not a sensor problem (a review saw "no sensors").
+    status(e.reason === 'denied' ? 'sensors denied' : e.reason === 'no-server' ? 'no server' : e.reason ? 'no sensors' : `start failed: ${e.message}`);
+    $('r-sensors').textContent = e.reason === 'denied' ? 'denied' : e.reason === 'no-server' ? '–' : 'none';
     message(e.message, e.reason === 'denied' || e.reason === 'missing');
     document.body.dataset.sensorError = e.reason || 'error';
     return { ok: false, reason: e.reason || 'error', message: e.message };
@@ -550,7 +551,16 @@ async function startDemo(session) {
         }
         if (feed.length) app.tracker.push_jsonl(feed.join('\n'), offset);
       }
-    } catch { /* aborted */ }
+    } catch (e) {
+      // Stop aborts the stream (the session is then stale); anything else is the connection
+      // lost mid-walk (a review saw that called "demo walk ended", readouts frozen).
+      if (!stale() && app.running && app.mode === 'demo') {
+        status('demo walk interrupted: lost the server');
+        message(`The demo walk was interrupted: the connection to the server was lost (${e.message}). Start it again once the server is back.`, true);
+      }
+      reader.cancel().catch(() => { /* done */ });
+      return;
+    }
     reader.cancel().catch(() => { /* done */ });
     if (!stale() && app.running && app.mode === 'demo') status('demo walk ended');
   })();

@@ -47,6 +47,13 @@ impl CycleWindow {
         self.times_s.len()
     }
 
+    /// Measurements of anchors `site` lists (the others are ignored, so not used).
+    pub fn len_known(&self, site: &Site) -> usize {
+        let known = |id: &str| site.anchor(id).is_some();
+        self.echoes.iter().filter(|e| known(&e.anchor)).count()
+            + self.ranges.iter().filter(|r| known(&r.anchor)).count()
+    }
+
     /// True for a window without measurements.
     pub fn is_empty(&self) -> bool {
         self.times_s.is_empty()

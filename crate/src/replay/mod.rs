@@ -493,8 +493,11 @@ pub fn replay(
     };
     let mut pending = false;
     let mut used = vec![false; wins.len()];
-    for ev in events {
-        while arrivals.front().is_some_and(|a| a.t <= ev.t) {
+    // After the last event (`None`), what is still due arrives too: the last cycle's fix
+    // lands after the trace ends, and DESIGN.md has `tof` and `fused` use every available
+    // cycle (its row is past the last truth row, so it scores nothing).
+    for ev in events.iter().map(Some).chain([None]) {
+        while arrivals.front().is_some_and(|a| ev.is_none_or(|ev| a.t <= ev.t)) {
             let a = arrivals.pop_front().expect("checked");
             pending = false;
             let Some(i) = a.window else {
@@ -527,6 +530,7 @@ pub fn replay(
                 rows.extend(fusion.deliver(site, w, a.t, &rcfg, &mut summary.fix_failures));
             }
         }
+        let Some(ev) = ev else { break };
         if opts.mode == Mode::Tof {
             feed_sensor(&mut step_counter, ev);
             continue;
@@ -552,7 +556,7 @@ pub fn replay(
         .iter()
         .zip(&used)
         .filter(|(_, u)| **u)
-        .map(|(w, _)| w.len() as u64)
+        .map(|(w, _)| w.len_known(site) as u64)
         .sum();
     if opts.mode == Mode::Tof {
         summary.fixes_requested = summary.cycles_used;
@@ -627,6 +631,50 @@ mod tests {
         for c in [1e-300, 0.001, 0.0, -1.0, f64::NAN, f64::INFINITY] {
             let e = with(c).validate().unwrap_err().to_string();
             assert!(e.contains("cycle_s") && e.contains("0.01"), "{c}: {e}");
+        }
+    }
+
+    #[test]
+    fn tof_and_fused_use_every_available_cycle_the_last_one_too() {
+        // DESIGN.md: "`tof` and `fused` use every available cycle". The last cycle's fix
+        // arrives after the trace's last event (a review found 74 of 75 used): it is
+        // delivered all the same, and its row comes after the trace.
+        let opts = crate::sim::SimOptions {
+            duration_s: Some(20.0),
+            ..Default::default()
+        };
+        let sim = crate::sim::simulate(2, crate::sim::Scenario::ThesisTestbed, &opts);
+        let t_end = sim.events.iter().map(|e| e.t).fold(f64::MIN, f64::max);
+        for mode in [Mode::Tof, Mode::Fused] {
+            let o = ReplayOptions {
+                mode,
+                ..Default::default()
+            };
+            let out = replay(&sim.events, &sim.site, &o).unwrap();
+            let s = &out.summary;
+            assert!(s.cycles_available > 20, "{mode:?}: {s:?}");
+            assert_eq!(s.cycles_used, s.cycles_available, "{mode:?}");
+            assert_eq!(
+                s.ranging_measurements_used, s.ranging_measurements_available,
+                "{mode:?}"
+            );
+            let last = out.rows.last().unwrap();
+            assert!(last.source == Source::Fix && last.t > t_end, "{mode:?}: {last:?}");
+            // Measurements of an anchor the site does not list are ignored: not used.
+            let mut fewer = sim.site.clone();
+            let gone = fewer.anchors.pop().unwrap().id;
+            let n_gone = sim
+                .events
+                .iter()
+                .filter(|e| matches!(&e.kind, EventKind::Tof(t) if t.anchor == gone))
+                .count() as u64;
+            assert!(n_gone > 0);
+            let s2 = replay(&sim.events, &fewer, &o).unwrap().summary;
+            assert_eq!(
+                s2.ranging_measurements_used,
+                s2.ranging_measurements_available - n_gone,
+                "{mode:?}"
+            );
         }
     }
 

@@ -57,6 +57,8 @@ test('settings: out-of-range values are refused; a stored bad value falls back t
   await p2.goto(`${srv.url}?demo`);
   await p2.waitForFunction(() => document.body.dataset.sensorError, null, { timeout: 30000 });
   assert.match(await text(p2, '#message-text'), /demo (needs the Tofu server|could not register this phone)/);
+  // The header says the server is what is missing, not the sensors.
+  assert.equal(await text(p2, '#status'), 'no server');
   assert.deepEqual(errs2, []);
   await p2.close();
 });

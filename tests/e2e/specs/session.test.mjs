@@ -38,6 +38,27 @@ test('demo: Stop 30 ms after Start leaves nothing running', async () => {
   }
 });
 
+test('demo: a server lost mid-walk is said, not called the end of the walk', async () => {
+  const { base, stop, kill } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const { page } = await openPhone(br, base);
+    const r = await page.evaluate(() => window.tofu.demo());
+    assert.equal(r.ok, true, JSON.stringify(r));
+    await page.waitForFunction(() => window.tofu.state().steps > 0, null, { timeout: 20000 });
+    kill(); // the walk stream is cut mid-answer
+    await page.waitForFunction(() => /interrupted/.test(document.getElementById('status').textContent), null, { timeout: 15000 });
+    assert.equal(await page.textContent('#status'), 'demo walk interrupted: lost the server');
+    assert.match(await page.textContent('#message-text'), /connection to the server was lost/);
+    assert.equal(await page.isVisible('#message-demo'), true, 'the demo can be started again');
+    await page.evaluate(() => window.tofu.stop());
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
+
 test('offline positions: a bounded queue, uploaded in chunks within the limit', async () => {
   const { base, stop } = await serveDemo();
   let br;
