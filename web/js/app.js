@@ -450,7 +450,10 @@ function endSession() {
   app.demoAbort?.abort(); app.demoAbort = null;
   app.releaseLock?.(); app.releaseLock = null;
   endGps();
-  if (app.cal) { app.cal = null; app.tracker.calibration_cancel(); calibrateButton('Calibrate gait', false); }
+  if (app.cal) {
+    app.cal = null; app.tracker.calibration_cancel(); calibrateButton('Calibrate gait', false);
+    message('Gait calibration cancelled: measuring stopped before the walk was done. The profile is unchanged.', false);
+  }
 }
 
 /** Keeps the screen on while measuring (a sleeping phone stops its sensors). A refused or
@@ -656,7 +659,12 @@ function calibrationStart() {
   if (gps && !navigator.geolocation) { message('No GPS in this browser: enter the calibration distance in Settings and walk it.', false); return; }
   app.cal = { gps, last_acc_m: null, t0: now() };
   app.tracker.calibration_start(now());
-  if (!gps) { calibrateButton(`Stop after ${settings.cal_m} m`, true); return; }
+  if (!gps) {
+    calibrateButton(`Stop after ${settings.cal_m} m`, true);
+    // The previous attempt's refusal would read as this walk's (a review).
+    message(`Calibrating: walk ${settings.cal_m} m at your usual pace, then tap Stop after ${settings.cal_m} m.`, false);
+    return;
+  }
   calibrateButton('Stop (GPS)', true);
   gpsProgress();
   app.geo = navigator.geolocation.watchPosition(onGps, onGpsError, { enableHighAccuracy: true, maximumAge: 0 });

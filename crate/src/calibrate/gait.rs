@@ -613,7 +613,10 @@ impl CalibrationWalk {
                  better than ±{MAX_GPS_ACCURACY_M} m, this walk has {:.1} m between its first \
                  and last such fix ({} of {} fixes that good): walk further outdoors, straight \
                  on, and stop after {MIN_GPS_WINDOW_M} m or more",
-                p.covered_m, p.good_fixes, p.fixes
+                // + 0.0: one fix covers −0.0 m, printed "-0.0".
+                p.covered_m.max(0.0) + 0.0,
+                p.good_fixes,
+                p.fixes
             )
         }))
     }

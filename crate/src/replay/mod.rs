@@ -497,7 +497,10 @@ pub fn replay(
     // lands after the trace ends, and DESIGN.md has `tof` and `fused` use every available
     // cycle (its row is past the last truth row, so it scores nothing).
     for ev in events.iter().map(Some).chain([None]) {
-        while arrivals.front().is_some_and(|a| ev.is_none_or(|ev| a.t <= ev.t)) {
+        while arrivals
+            .front()
+            .is_some_and(|a| ev.is_none_or(|ev| a.t <= ev.t))
+        {
             let a = arrivals.pop_front().expect("checked");
             pending = false;
             let Some(i) = a.window else {
@@ -659,7 +662,10 @@ mod tests {
                 "{mode:?}"
             );
             let last = out.rows.last().unwrap();
-            assert!(last.source == Source::Fix && last.t > t_end, "{mode:?}: {last:?}");
+            assert!(
+                last.source == Source::Fix && last.t > t_end,
+                "{mode:?}: {last:?}"
+            );
             // Measurements of an anchor the site does not list are ignored: not used.
             let mut fewer = sim.site.clone();
             let gone = fewer.anchors.pop().unwrap().id;

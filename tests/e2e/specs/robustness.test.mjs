@@ -73,7 +73,12 @@ test('gait calibration: a 3 s walk is refused and not saved; Settings resets the
   await page.click('#calibrate');
   assert.match(await text(page, '#message-text'), /Calibration refused: the walk was too short/);
   assert.equal(await page.evaluate(() => localStorage.getItem('tofu.gait')), null, 'nothing saved');
+  // A new walk replaces that refusal with what to do; a Stop during it says it was cancelled.
+  await page.click('#calibrate');
+  assert.match(await text(page, '#message-text'), /^Calibrating: walk 20 m/);
   await page.evaluate(() => window.tofu.stop());
+  assert.match(await text(page, '#message-text'), /^Gait calibration cancelled/);
+  assert.equal(await page.evaluate(() => localStorage.getItem('tofu.gait')), null, 'nothing saved');
   // A bad profile saved by an older version: Settings shows it and resets it.
   await page.evaluate(() => localStorage.setItem('tofu.gait', JSON.stringify({ slope: 4.689, intercept: -0.863 })));
   await page.reload();
