@@ -57,7 +57,7 @@ pub struct Gps {
     pub lat: f64,
     /// Longitude, degrees.
     pub lon: f64,
-    /// Horizontal accuracy (1-sigma radius), m.
+    /// Horizontal accuracy (1-sigma radius), m; infinite when the trace gave none.
     pub accuracy_m: f64,
     /// Ground speed, m/s, when the receiver reports it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -233,7 +233,13 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
         }
         "step" => EventKind::Step,
         "gps" => {
-            let accuracy_m = need(line_no, "accuracy_m", raw.accuracy_m)?;
+            // A receiver that reports no accuracy (DESIGN.md's example has one, but a
+            // replay never needs it): unknown, so gait calibration never counts the fix as
+            // good (it used to make the whole trace unreadable).
+            let accuracy_m = match raw.accuracy_m {
+                None => f64::INFINITY,
+                Some(_) => need(line_no, "accuracy_m", raw.accuracy_m)?,
+            };
             if accuracy_m < 0.0 {
                 return Err(TraceError::new(line_no, "accuracy_m", "negative"));
             }
@@ -275,7 +281,12 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
             })
         }
         "range" => {
-            let std_m = need(line_no, "std_m", raw.std_m)?;
+            // No std reported: 0, which the range filter floors, as it does the real
+            // data's std 0 rows.
+            let std_m = match raw.std_m {
+                None => 0.0,
+                Some(_) => need(line_no, "std_m", raw.std_m)?,
+            };
             if std_m < 0.0 {
                 return Err(TraceError::new(line_no, "std_m", "negative"));
             }
@@ -428,11 +439,13 @@ pub fn to_line(ev: &Event) -> String {
         EventKind::Step => format!("{{\"t\":{t},\"type\":\"step\"}}"),
         EventKind::Gps(g) => {
             let mut s = format!(
-                "{{\"t\":{t},\"type\":\"gps\",\"lat\":{},\"lon\":{},\"accuracy_m\":{}",
+                "{{\"t\":{t},\"type\":\"gps\",\"lat\":{},\"lon\":{}",
                 fmt_f64(g.lat),
-                fmt_f64(g.lon),
-                fmt_f64(g.accuracy_m)
+                fmt_f64(g.lon)
             );
+            if g.accuracy_m.is_finite() {
+                s.push_str(&format!(",\"accuracy_m\":{}", fmt_f64(g.accuracy_m)));
+            }
             if let Some(v) = g.speed_mps {
                 s.push_str(&format!(",\"speed_mps\":{}", fmt_f64(v)));
             }
@@ -603,6 +616,24 @@ mod tests {
             let e = parse_line(5, line).unwrap_err();
             assert_eq!((e.line, e.field.as_str()), (5, field), "{line}: {e}");
         }
+        // A range without `std_m` (floored later, as std 0 is) and a GPS fix without
+        // `accuracy_m` (unknown: never a good fix) are read, and written back as read.
+        let r = parse_line(1, r#"{"t":1,"type":"range","anchor":"A","distance_m":4}"#)
+            .unwrap()
+            .unwrap();
+        assert!(
+            matches!(&r.kind, EventKind::Range(m) if m.std_m == 0.0),
+            "{r:?}"
+        );
+        let g = parse_line(1, r#"{"t":1,"type":"gps","lat":46,"lon":7}"#)
+            .unwrap()
+            .unwrap();
+        assert!(
+            matches!(&g.kind, EventKind::Gps(f) if f.accuracy_m == f64::INFINITY),
+            "{g:?}"
+        );
+        assert_eq!(parse_line(1, &to_line(&g)).unwrap(), Some(g.clone()));
+        assert!(!to_line(&g).contains("accuracy_m"), "{}", to_line(&g));
         // Android RTT's slightly negative ranges next to an access point stay.
         assert!(parse_line(
             1,
