@@ -842,41 +842,33 @@ async fn echoes_are_checked_against_their_own_rate() {
         "{}",
         r.text
     );
-    // A site without a ref0 for a rate names the rate, not an empty range.
-    let mut site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
-    site["tof"]["ref0_cycles"] = json!({"1": 27915.0});
-    let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
-    assert_eq!(r.status, 200, "{}", r.text);
-    let r = call(
-        &s.app,
-        "POST",
-        "/api/v1/measurements",
-        Some(&a1),
-        up(vec![echo(&d, t, 11.0, 19_050.0)]),
-    )
-    .await;
-    r.assert_error(400, Some("measurements[0].rate_mbps"), Some(0));
-    assert!(
-        r.text
-            .contains("no ref0 for 11 Mb/s (tof.ref0_cycles has 1)"),
-        "{}",
-        r.text
-    );
-    // Any rate the site calibrates is taken, not only 802.11b's four (a review found 6 Mb/s
-    // echoes refused by the server while `tofu replay` of them gave a fix).
-    let mut site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
-    site["tof"]["ref0_cycles"] = json!({"1": 27915.0, "6": 19500.0});
-    let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
-    assert_eq!(r.status, 200, "{}", r.text);
-    let r = call(
-        &s.app,
-        "POST",
-        "/api/v1/measurements",
-        Some(&a1),
-        up(vec![echo(&d, t, 6.0, 19_505.0)]),
-    )
-    .await;
-    assert_eq!(r.body["stored"].as_u64(), Some(1), "{}", r.text);
+    // A site without a ref0 for a rate names the rate, not an empty range; any rate the
+    // site calibrates is taken, not only 802.11b's four (a review found 6 Mb/s echoes
+    // refused by the server while `tofu replay` of them gave a fix).
+    for (ref0s, rate, cycles) in [
+        (json!({"1": 27915.0}), 11.0, 19_050.0),
+        (json!({"1": 27915.0, "6": 19500.0}), 6.0, 19_505.0),
+    ] {
+        let mut site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+        site["tof"]["ref0_cycles"] = ref0s;
+        let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
+        assert_eq!(r.status, 200, "{}", r.text);
+        let r = call(
+            &s.app,
+            "POST",
+            "/api/v1/measurements",
+            Some(&a1),
+            up(vec![echo(&d, t, rate, cycles)]),
+        )
+        .await;
+        if rate == 11.0 {
+            r.assert_error(400, Some("measurements[0].rate_mbps"), Some(0));
+            let says = "no ref0 for 11 Mb/s (tof.ref0_cycles has 1)";
+            assert!(r.text.contains(says), "{}", r.text);
+        } else {
+            assert_eq!(r.body["stored"].as_u64(), Some(1), "{}", r.text);
+        }
+    }
 }
 
 #[tokio::test]
