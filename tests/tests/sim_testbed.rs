@@ -119,9 +119,10 @@ fn uncalibrated_ftm_biases_are_estimated_as_states() {
 /// The posterior CRB is a valid and attainable bound for the core's EKF: fed what the bound
 /// assumes is known (true step bearings and strides, the true part of the stride in
 /// progress, noise = injected noise; `tests/src/fusion_oracle.rs`), the filter's RMSE lands
-/// on it (measured 1.01× over 20 seeds, 1.02× over seeds 1–5). Below 0.9× the bound would
+/// on it (measured 1.06× over 20 seeds; 1.01× against the bound before its December 2026
+/// correction, whose ranges were noisier than the pipeline's). Below 0.9× the bound would
 /// be wrong (no estimator beats it on average); above 1.2× it would not be the limit it is
-/// reported as. Without the in-step part the same filter is far off (2.2×), so the check
+/// reported as. Without the in-step part the same filter is far off (2.35×), so the check
 /// can tell.
 #[test]
 fn pcrb_is_valid_and_attained_by_the_ekf_with_ideal_inputs() {
@@ -135,15 +136,15 @@ fn pcrb_is_valid_and_attained_by_the_ekf_with_ideal_inputs() {
     let (_, held) = stage(&runs, Bearing::Truth, Stride::Truth, InStep::None);
     assert!(held > 1.8, "without the stride in progress: {held:.3}×");
     // Predicted causally (the last stride carried on, re-applied once the next step is
-    // known), the in-step part recovers some of it: 1.47× over 20 seeds.
+    // known), the in-step part recovers some of it: 1.55× over 20 seeds.
     let (_, causal) = stage(&runs, Bearing::Truth, Stride::Truth, InStep::Causal);
     assert!(
         ideal < causal && causal < 0.8 * held,
         "causal in-step part at {causal:.3}× (exact {ideal:.3}×, none {held:.3}×)"
     );
     // The bound with the walker's stride scale and hand offset unknown (`sim::pcrb`) is
-    // higher (0.174 against 0.156 m over 20 seeds) and attained by the same EKF estimating
-    // both, drawn as the simulator draws them (1.01× over 20 seeds).
+    // higher (0.164 against 0.148 m over 20 seeds) and attained by the same EKF estimating
+    // both, drawn as the simulator draws them (1.07× over 20 seeds).
     let (cal, unk) = runs.iter().fold((0.0, 0.0), |a, r| {
         (a.0 + r.bound_m, a.1 + r.bound_gait_unknown_m)
     });
