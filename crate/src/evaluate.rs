@@ -162,7 +162,8 @@ pub fn path_length_m(truth: &[(f64, f64, f64)]) -> f64 {
     truth
         .windows(2)
         .map(|w| ((w[1].1 - w[0].1).powi(2) + (w[1].2 - w[0].2).powi(2)).sqrt())
-        .sum()
+        // A fold from +0: an empty f64 sum is −0.0, which `--json` printed as "-0.0".
+        .fold(0.0, |a, d| a + d)
 }
 
 /// Truth position at `t` by linear interpolation, inside the truth's time span only.
@@ -640,6 +641,15 @@ mod tests {
         // DESIGN.md's sources are an open list: another tool's is scored like any row.
         let other = parse_track_csv(&format!("{head}1,0,0,1,0,1,gps,0\n")).unwrap();
         assert_eq!(other[0].source, Source::Other);
+    }
+
+    #[test]
+    fn a_truth_that_does_not_move_has_a_path_of_plus_zero() {
+        // An empty f64 sum is −0.0, which `evaluate --json` printed as "-0.0".
+        for truth in [vec![], vec![(0.0, 1.0, 2.0)]] {
+            let d = path_length_m(&truth);
+            assert!(d == 0.0 && d.is_sign_positive(), "{d}");
+        }
     }
 
     #[test]

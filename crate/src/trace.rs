@@ -200,6 +200,14 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
     if text.is_empty() {
         return Ok(None);
     }
+    if !text.starts_with('{') {
+        // `[1,2,3]` would otherwise be read as the fields in order ("expected a string").
+        return Err(TraceError::new(
+            line_no,
+            "",
+            "each line must be a JSON object",
+        ));
+    }
     let raw: RawLine = serde_json::from_str(text)
         .map_err(|e| TraceError::new(line_no, "", &format!("malformed JSON: {e}")))?;
     let t = need(line_no, "t", raw.t)?;
@@ -329,6 +337,16 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
     Ok(Some(Event { t, kind }))
 }
 
+/// A time in seconds for a message: as written below 1e15 s (sixteen digits at most), in
+/// exponent form above (a `t` of 1e300 printed its 300 digits).
+fn secs(x: f64) -> String {
+    if x.abs() < 1e15 {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
 /// Parses a whole trace. Times must be non-decreasing: a line that goes back in time is
 /// an error, and it names the line that made the jump. When the line before it jumped
 /// forward and this one is back in sequence with the line before that (one corrupted
@@ -354,21 +372,24 @@ pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
                             last_line,
                             "t",
                             &format!(
-                                "jumps forward by {} s (to {last_t} s from {prev_t} s on line \
+                                "jumps forward by {} s (to {} s from {} s on line \
                                  {prev_line}), and line {} is back at {} s",
-                                last_t - prev_t,
+                                secs(last_t - prev_t),
+                                secs(last_t),
+                                secs(prev_t),
                                 i + 1,
-                                ev.t
+                                secs(ev.t)
                             ),
                         ),
                         _ => TraceError::new(
                             i + 1,
                             "t",
                             &format!(
-                                "goes back in time by {} s (to {} s from {last_t} s on line \
+                                "goes back in time by {} s (to {} s from {} s on line \
                                  {last_line})",
-                                last_t - ev.t,
-                                ev.t
+                                secs(last_t - ev.t),
+                                secs(ev.t),
+                                secs(last_t)
                             ),
                         ),
                     });
@@ -379,10 +400,11 @@ pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
                     i + 1,
                     "t",
                     &format!(
-                        "jumps forward by {} s (to {} s from {last_t} s on line {last_line}): \
+                        "jumps forward by {} s (to {} s from {} s on line {last_line}): \
                          a gap of more than {MAX_GAP_S} s is a clock jump (split the recording)",
-                        ev.t - last_t,
-                        ev.t
+                        secs(ev.t - last_t),
+                        secs(ev.t),
+                        secs(last_t)
                     ),
                 ));
             }
@@ -634,6 +656,13 @@ mod tests {
         );
         assert_eq!(parse_line(1, &to_line(&g)).unwrap(), Some(g.clone()));
         assert!(!to_line(&g).contains("accuracy_m"), "{}", to_line(&g));
+        // A line that is JSON but no object says so; a huge time is written short.
+        let e = parse_line(3, "[1,2,3]").unwrap_err().to_string();
+        assert!(e.contains("must be a JSON object"), "{e}");
+        let e = parse_trace("{\"t\":1,\"type\":\"step\"}\n{\"t\":1e300,\"type\":\"step\"}\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("1e300") && e.len() < 300, "{e}");
         // Android RTT's slightly negative ranges next to an access point stay.
         assert!(parse_line(
             1,

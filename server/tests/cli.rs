@@ -228,6 +228,27 @@ fn aggregate_tables_show_n_a_for_nothing_scored() {
     }
     let text = succeeds(&p, &["simulate", "--runs", "1", "--duration-s", "0.5"]);
     assert!(!text.contains("NaN") && text.contains("n/a"), "{text}");
+    // A truth that never moves: no share of a path ("NaN %" before), a distance of 0, not −0.
+    std::fs::write(
+        p.join("still.jsonl"),
+        "{\"t\":0,\"type\":\"truth\",\"x\":1,\"y\":2}\n{\"t\":1,\"type\":\"truth\",\"x\":1,\"y\":2}\n",
+    )
+    .unwrap();
+    std::fs::write(
+        p.join("still.csv"),
+        "t,x,y,cov_xx,cov_xy,cov_yy,source,steps\n0,1.5,2,1,0,1,init,0\n",
+    )
+    .unwrap();
+    let args = ["evaluate", "--trace", "still.jsonl", "--track", "still.csv"];
+    let text = succeeds(&p, &args);
+    assert!(
+        text.contains("= n/a (no path)") && !text.contains("NaN"),
+        "{text}"
+    );
+    let mut json = args.to_vec();
+    json.push("--json");
+    let text = succeeds(&p, &json);
+    assert!(text.contains("\"distance_m\": 0.0"), "{text}");
 }
 
 #[test]

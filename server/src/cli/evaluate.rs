@@ -59,7 +59,7 @@ pub fn table(e: &Evaluation) -> String {
     let mut s = format!(
         "scored {} truth rows ({} before the first estimate)\n\
          error (m): mean {:.3}  median {:.3}  p75 {:.3}  p90 {:.3}  rmse {:.3}  max {:.3}\n\
-         end of walk: {:.3} m over a {:.1} m truth path = {:.2} %\n",
+         end of walk: {:.3} m over a {:.1} m truth path = {}\n",
         e.scored,
         e.unscored,
         e.mean_m,
@@ -70,7 +70,12 @@ pub fn table(e: &Evaluation) -> String {
         e.max_m,
         e.end_m,
         e.distance_m,
-        e.end_pct_of_distance
+        // A truth that does not move has no path to take a share of.
+        if e.end_pct_of_distance.is_finite() {
+            format!("{:.2} %", e.end_pct_of_distance)
+        } else {
+            "n/a (no path)".to_string()
+        }
     );
     if let (Some(st), Some(ts), Some(p)) = (e.steps, e.truth_steps, e.step_err_pct) {
         s.push_str(&format!(
