@@ -8,6 +8,11 @@
 
 use serde_json::Value;
 
+/// The JSON of a site file's text, a byte-order mark skipped (as `Site::from_json` does).
+pub fn given_json(text: &str) -> Result<Value, serde_json::Error> {
+    serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(text))
+}
+
 /// `computed` (a site as Tofu serialises it) with every field of `given` (the JSON it was
 /// read from) that `computed` lacks, at any depth. Objects are merged key by key; the
 /// `anchors` list element by element, matched by `id` (an anchor Tofu dropped stays

@@ -306,9 +306,8 @@ fn write_site(out: &Path, site: &tofu_core::Site, given: &Path) -> Result<()> {
         )
     })?;
     let text = read_text(given)?;
-    let given: serde_json::Value =
-        serde_json::from_str(text.strip_prefix('\u{feff}').unwrap_or(&text))
-            .with_context(|| format!("in {}", given.display()))?;
+    let given =
+        crate::site_fields::given_json(&text).with_context(|| format!("in {}", given.display()))?;
     let json = crate::site_fields::keep_unknown_fields(&given, serde_json::to_value(site)?);
     write_text(out, &(serde_json::to_string_pretty(&json)? + "\n"))
 }

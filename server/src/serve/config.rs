@@ -119,8 +119,10 @@ impl Config {
                     .with_context(|| format!("reading site file {}", p.display()))?;
                 let site =
                     Site::from_json(&text).with_context(|| format!("site file {}", p.display()))?;
-                let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
-                (site, serde_json::from_str(text).unwrap_or_default())
+                (
+                    site,
+                    crate::site_fields::given_json(&text).unwrap_or_default(),
+                )
             }
             None => (builtin_site(a.seed, a.scenario), serde_json::Value::Null),
         };
