@@ -284,7 +284,7 @@ async function reportPositions() {
       if (!r || r.status >= 500) { app.batch.unshift(...chunk); trimQueue(); break; }
       if (r.status === 401 || r.status === 403 || r.status === 404) {
         app.batch.unshift(...chunk);
-        localStorage.removeItem('tofu.device'); app.api.device = null; // register anew
+        app.api.dropDevice(); // register anew
         break;
       }
     }

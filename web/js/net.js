@@ -47,6 +47,9 @@ export class Api {
     return this.device;
   }
 
+  /** Drops the saved device, so that the next request registers anew. */
+  dropDevice() { localStorage.removeItem('tofu.device'); this.device = null; }
+
   /** Asks the server to forget this phone (DELETE /api/v1/devices/{id}): its token, fixes,
    * positions and echoes go there, and the saved device here. Resolves to the HTTP status
    * (0: no device registered; 401/404: the server had already forgotten it). */
@@ -54,7 +57,7 @@ export class Api {
     if (!this.device) { try { this.device = JSON.parse(localStorage.getItem('tofu.device')); } catch { /* none */ } }
     if (!this.device || !this.device.id) { this.device = null; return 0; }
     const r = await this.call(`api/v1/devices/${encodeURIComponent(this.device.id)}`, { method: 'DELETE' });
-    if (r.status === 204 || r.status === 401 || r.status === 404) { localStorage.removeItem('tofu.device'); this.device = null; }
+    if (r.status === 204 || r.status === 401 || r.status === 404) this.dropDevice();
     return r.status;
   }
 
@@ -67,7 +70,7 @@ export class Api {
     if (r.status === 200 && r.json && r.json.fix) return { kind: 'fix', body: r.json, sent_ms, received_ms };
     if (r.status === 503 && r.json && Array.isArray(r.json.ranges) && r.json.ranges.length) return { kind: 'ranges', body: r.json, sent_ms, received_ms };
     // The server no longer knows this device (forgotten, or another server): register anew.
-    if (r.status === 401 || r.status === 403 || r.status === 404) { localStorage.removeItem('tofu.device'); this.device = null; }
+    if (r.status === 401 || r.status === 403 || r.status === 404) this.dropDevice();
     return { kind: 'none', status: r.status, body: r.json, sent_ms, received_ms };
   }
 
