@@ -1189,3 +1189,60 @@ fn per_device_biases_for_no_device_of_the_trace_are_warned_about() {
     std::fs::write(p.join("m.json"), site.to_string()).unwrap();
     assert!(!warns(p, &args).contains("bias_by_device_m"));
 }
+
+#[test]
+fn sweep_takes_the_range_bias_prior_as_replay_does() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path();
+    // FTM anchors whose biases are not in the site file: the EKF's bias states matter.
+    succeeds(
+        p,
+        &[
+            "simulate",
+            "--seed",
+            "3",
+            "--scenario",
+            "random-floor-ftm",
+            "--duration-s",
+            "60",
+            "--site-out",
+            "s.json",
+            "--out",
+            "t.jsonl",
+        ],
+    );
+    let fused_mean = |bias: &str| -> f64 {
+        let out = succeeds(
+            p,
+            &[
+                "sweep",
+                "--site",
+                "s.json",
+                "--trace",
+                "t.jsonl",
+                "--thresholds",
+                "1",
+                "--every-kth",
+                "1",
+                "--json",
+                &format!("--range-bias-std-m={bias}"),
+            ],
+        );
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        v["fused_every_kth"][0]["mean_m"].as_f64().unwrap()
+    };
+    let (off, on) = (fused_mean("0"), fused_mean("1.5"));
+    assert!(on < 0.5 * off, "bias states on {on} m, off {off} m");
+    let e = fails(
+        p,
+        &[
+            "sweep",
+            "--site",
+            "s.json",
+            "--trace",
+            "t.jsonl",
+            "--range-bias-std-m=-1",
+        ],
+    );
+    assert!(e.contains("--range-bias-std-m must be"), "{e}");
+}

@@ -49,6 +49,11 @@ pub struct SweepArgs {
     /// Network delay, seconds.
     #[arg(long, env = "TOFU_NETWORK_DELAY_S", default_value_t = 0.2)]
     pub network_delay_s: f64,
+    /// Prior 1-sigma of the range bias of an anchor without a calibrated bias in the site
+    /// file, metres: the EKF estimates such biases as states (0 switches them off), as in
+    /// `tofu replay`.
+    #[arg(long, env = "TOFU_RANGE_BIAS_STD_M", default_value_t = tofu_core::filter::ekf::RANGE_BIAS_STD_M)]
+    pub range_bias_std_m: f64,
     /// Write the curve as a PNG plot.
     #[arg(long, env = "TOFU_PNG")]
     pub png: Option<PathBuf>,
@@ -78,12 +83,13 @@ pub fn run(a: SweepArgs) -> Result<()> {
     if a.every_kth.contains(&0) {
         bail!("--every-kth must be whole numbers of cycles of at least 1 (1 uses every cycle)");
     }
-    let base = ReplayOptions {
+    let mut base = ReplayOptions {
         filter: a.filter,
         cycle_s: a.cycle_s,
         network_delay_s: a.network_delay_s,
         ..Default::default()
     };
+    base.set_range_bias_std_m(super::replay::range_bias_std_m(a.range_bias_std_m)?);
     // (fraction of cycles used, mean error in m; NaN when the replay scored nothing)
     let point = |opts: &ReplayOptions| -> Result<(f64, f64)> {
         let out = replay(&events, &site, opts)?;
