@@ -221,7 +221,8 @@ async function policy() {
       app.fixStatus = 'no fix (no anchor answered the cycle)';
       return;
     }
-    app.fixStatus = res.error ? 'no fix (offline or timeout)' : `no fix (HTTP ${res.status})`;
+    app.fixStatus = res.error?.timeout ? `no fix (the server gave ${res.error.message})`
+      : res.error ? 'no fix (offline)' : `no fix (HTTP ${res.status})`;
     if (!app.api.device && performance.now() - (app.reregistered_ms ?? -Infinity) > 30000) {
       // The server is up but does not know this phone (it came back with a new database):
       // register again at once, not after the backoff of the outage (up to 30 s, while the
@@ -315,7 +316,7 @@ async function ensureDevice() {
   if (app.api.device) return true;
   try { await app.api.register(); app.registerError = null; return true; } catch (e) {
     app.registerError = e;
-    app.fixStatus = e.status ? `no fix (${e.message})` : 'no fix (no server)';
+    app.fixStatus = e.status ? `no fix (${e.message})` : e.timeout ? `no fix (the server gave ${e.message})` : 'no fix (no server)';
     return false;
   }
 }
@@ -414,8 +415,10 @@ async function startSession(opts) {
     endSession();
     $('start').textContent = 'Start';
     // A demo that cannot reach its server is not a sensor problem (a review saw "no sensors").
-    status(e.reason === 'denied' ? 'sensors denied' : e.reason === 'no-server' ? 'no server' : e.reason ? 'no sensors' : `start failed: ${e.message}`);
-    $('r-sensors').textContent = e.reason === 'denied' ? 'denied' : e.reason === 'no-server' ? '–' : 'none';
+    const server = e.reason === 'no-server' || e.reason === 'slow-server';
+    status(e.reason === 'denied' ? 'sensors denied' : e.reason === 'no-server' ? 'no server'
+      : e.reason === 'slow-server' ? 'server too slow' : e.reason ? 'no sensors' : `start failed: ${e.message}`);
+    $('r-sensors').textContent = e.reason === 'denied' ? 'denied' : server ? '–' : 'none';
     message(e.message, e.reason === 'denied' || e.reason === 'missing');
     document.body.dataset.sensorError = e.reason || 'error';
     return { ok: false, reason: e.reason || 'error', message: e.message };
@@ -507,9 +510,11 @@ async function startDemo(session) {
   const stale = () => app.session !== session;
   status('demo: connecting…');
   if (!(await ensureDevice())) {
-    const msg = app.registerError?.status ? `The demo could not register this phone: ${app.registerError.message}.`
+    const e = app.registerError;
+    const msg = e?.status ? `The demo could not register this phone: ${e.message}.`
+      : e?.timeout ? `The Tofu server gave ${e.message} to the demo's registration: it runs, but is slow or overloaded. Try again.`
       : 'The demo needs the Tofu server (tofu serve --demo), which is not reachable.';
-    throw Object.assign(new Error(msg), { reason: 'no-server' });
+    throw Object.assign(new Error(msg), { reason: e?.timeout ? 'slow-server' : 'no-server' });
   }
   if (stale()) return;
   const abort = new AbortController();

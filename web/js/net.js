@@ -1,6 +1,10 @@
 // The REST client (DESIGN.md "REST API"): device registration, on-demand fixes, position
 // reports. Counts requests and bytes both ways.
 
+/** How long a registration may take, ms: it is a phone's first request, often on a slow
+ * network or to a server just started (a review saw one answer in 6 s, past 5 s). */
+export const REGISTER_TIMEOUT_MS = 15000;
+
 export class Api {
   constructor(base) {
     this.base = base || new URL('./', location.href).href;
@@ -11,7 +15,9 @@ export class Api {
 
   url(path) { return new URL(path, this.base).href; }
 
-  /** fetch with a timeout, counting the request and both bodies (+ a rough header size). */
+  /** fetch with a timeout, counting the request and both bodies (+ a rough header size).
+   * A request that ran out of time rejects with an Error whose `timeout` is true (its
+   * message "no answer within N s"), so that callers can tell a slow server from none. */
   async call(path, { method = 'GET', body, timeout_ms = 5000, auth = true } = {}) {
     const ctl = new AbortController();
     const timer = setTimeout(() => ctl.abort(), timeout_ms);
@@ -27,6 +33,9 @@ export class Api {
       let json = null;
       try { json = reply ? JSON.parse(reply) : null; } catch { /* not JSON */ }
       return { status: res.status, ok: res.ok, json };
+    } catch (e) {
+      if (ctl.signal.aborted) throw Object.assign(new Error(`no answer within ${timeout_ms / 1000} s`), { timeout: true });
+      throw e;
     } finally { clearTimeout(timer); }
   }
 
@@ -35,7 +44,7 @@ export class Api {
     const saved = localStorage.getItem('tofu.device');
     if (saved) { try { this.device = JSON.parse(saved); } catch { /* re-register */ } }
     if (this.device && this.device.id) return this.device;
-    const r = await this.call('api/v1/devices', { method: 'POST', body: {}, auth: false });
+    const r = await this.call('api/v1/devices', { method: 'POST', body: {}, auth: false, timeout_ms: REGISTER_TIMEOUT_MS });
     if (r.status !== 201 && r.status !== 200) {
       // The server answered: say what it said (a 429 names the limit), not "no server".
       const why = r.json && typeof r.json.error === 'string' ? `: ${r.json.error}` : '';
