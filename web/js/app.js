@@ -5,6 +5,7 @@ import init, { Tracker, replay as coreReplay, core_version } from '../pkg/tofu_c
 import { MapView } from './map.js';
 import { startSensors } from './sensors.js';
 import { Api } from './net.js';
+import { SessionLog } from './log.js';
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -21,7 +22,7 @@ const POSITIONS_EVERY_MS = 2000;
  * at most 10,000 per POST, server/src/serve/api/devices.rs MAX_REPORTS, in a body of at most
  * 1 MiB, and a position with its covariance is ~190 B of JSON: 2000 stay well under; a
  * chunk re-sent after a lost answer is stored once). */
-const LIMITS_RT = { log_lines: 300000, fix_log: 2000, queue: 30000, chunk: 2000 };
+const LIMITS_RT = { log_lines: 800000, fix_log: 2000, queue: 30000, chunk: 2000 };
 
 /** The core's default gait profile (crate/src/pdr/gait.rs, thesis eq. 3.3). */
 const DEFAULT_GAIT = { slope: 0.5254, intercept: -0.0967 };
@@ -64,7 +65,7 @@ const settings = loaded.out;
 const app = {
   site: null, siteText: '{"anchors": []}', tracker: null, map: new MapView($('map')), api: new Api(),
   running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, wakeLockPending: false, geo: null, cal: null,
-  log: [], logDropped: 0, trail: [], truth: null, errSum: 0, errN: 0, lastFix: null, fixStatus: 'no fix',
+  log: new SessionLog(LIMITS_RT.log_lines), trail: [], truth: null, errSum: 0, errN: 0, lastFix: null, fixStatus: 'no fix',
   pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], batchDropped: 0, uploading: false, demoAbort: null, timers: [], registerError: null, noServerNote: false, session: 0, siteFallback: false, emptyCycles: 0,
   armed: false, statusBeforeMark: null, fixLog: [], settingsNote: loaded.note, releaseLock: null,
 };
@@ -85,16 +86,12 @@ function message(text, offerDemo) {
 const tOf = (ms) => (ms - app.t0_ms) / 1000;
 const now = () => tOf(performance.now());
 
-/** Appends a line to the session log (the trace export). Past `limits.log_lines` the
- * oldest tenth is dropped at once (cheap on average) and counted in `logDropped`. */
+/** Appends a line to the session log (the trace export, `log.js`: a motion sample takes
+ * 48 B). Past `limits.log_lines` (800,000: ~43 min of the demo walk, longer on most phones)
+ * the oldest tenth is dropped at once and counted. */
 function logLine(obj) {
-  app.log.push(JSON.stringify(obj));
-  const max = LIMITS_RT.log_lines;
-  if (app.log.length > max) {
-    const drop = app.log.length - max + Math.floor(max / 10);
-    app.log.splice(0, drop);
-    app.logDropped += drop;
-  }
+  app.log.maxLines = LIMITS_RT.log_lines;
+  app.log.push(obj);
 }
 
 /** The site from Settings' URL (the server's by default), else the bundled illustrative one
@@ -369,7 +366,7 @@ async function startSession(opts) {
     message(`Cannot start: ${e.message}. Check Settings.`, false);
     return { ok: false, reason: 'error', message: e.message };
   }
-  app.log = []; app.logDropped = 0; app.trail = []; app.errSum = 0; app.errN = 0; app.fixLog = []; app.truth = null;
+  app.log = new SessionLog(LIMITS_RT.log_lines); app.trail = []; app.errSum = 0; app.errN = 0; app.fixLog = []; app.truth = null;
   app.map.resetView();
   app.t0_ms = performance.now();
   app.running = true;
@@ -623,15 +620,18 @@ function render() {
 
 function exportTrace() {
   // The trace must be ordered by t: late range lines (placed at their measurement time) are sorted in.
-  const lines = app.log.map((l, i) => [JSON.parse(l).t, i, l]).sort((a, b) => a[0] - b[0] || a[1] - b[1]).map((x) => x[2]);
-  const blob = new Blob([lines.join('\n') + '\n'], { type: 'application/x-ndjson' });
+  const lines = app.log.sortedLines();
+  // In parts of 10,000 lines: one string of a long session's ~100 MB could fail on a phone.
+  const parts = [];
+  for (let i = 0; i < lines.length; i += 10000) parts.push(lines.slice(i, i + 10000).join('\n') + '\n');
+  const blob = new Blob(parts, { type: 'application/x-ndjson' });
   const a = document.createElement('a');
   a.href = URL.createObjectURL(blob);
   a.download = `tofu-${new Date().toISOString().replace(/[:.]/g, '-')}.jsonl`;
   a.click();
   setTimeout(() => URL.revokeObjectURL(a.href), 1000);
-  if (app.logDropped) {
-    status(`trace exported: the last ${lines.length} lines; the session's first ${app.logDropped} lines were dropped to bound memory`);
+  if (app.log.dropped) {
+    status(`trace exported: the last ${lines.length} lines; the session's first ${app.log.dropped} lines were dropped to bound memory`);
   }
   return lines.length;
 }
@@ -891,12 +891,12 @@ window.tofu = {
   fixLog: () => app.fixLog.slice(),
   /** Wall-clock time (ms since the Unix epoch, as `Date.now()`) of tracker time `t_s`. */
   epochMs: (t_s) => performance.timeOrigin + app.t0_ms + t_s * 1000,
-  traceText: () => app.log.join('\n'),
+  traceText: () => app.log.lines().join('\n'),
   /** Memory bounds of a session (see LIMITS_RT); tests lower them. */
   limits: LIMITS_RT,
   /** Positions waiting for the server and those dropped from the queue while offline. */
   queue: () => ({ queued: app.batch.length, dropped: app.batchDropped }),
-  logDropped: () => app.logDropped,
+  logDropped: () => app.log.dropped,
   /** The map's view box, site metres {x0, x1, y0, y1}. */
   view: () => ({ ...app.map.box }),
   Tracker: () => Tracker,
