@@ -592,6 +592,7 @@ function render() {
     for (let i = app.trail.length - 1; i >= 0 && !(app.trail[i][2] < t - 20); i--) recent.push(app.trail[i]);
   }
   if (app.truth) recent.push([app.truth.x, app.truth.y]);
+  if (app.map.cursor && app.map.showCursor) recent.push([app.map.cursor.x, app.map.cursor.y]);
   app.map.fit(recent);
   app.map.draw(s && s.x !== null ? [{ ...s, trail: app.trail }] : [], app.truth);
   if (s) {
@@ -779,26 +780,16 @@ function calibrationStop() {
 function bindUi() {
   $('start').onclick = () => (app.running ? stop() : start());
   $('message-demo').onclick = () => { stop(); start({ demo: true }); };
-  $('mark').onclick = () => {
+  $('mark').onclick = (ev) => {
     app.armed = !app.armed;
     $('mark').classList.toggle('armed', app.armed);
     if (app.armed) { app.statusBeforeMark = $('status').textContent; status('tap your true position on the map'); } else disarm();
+    // Pressed from the keyboard (a click of detail 0): the map takes the keys next.
+    if (app.armed && ev.detail === 0) $('map').focus();
   };
-  $('map').addEventListener('click', (ev) => {
-    if (!app.running) return;
-    const p = app.map.toSite(ev);
-    if (!app.armed) {
-      // Without a position, or offline (no server to fix it), a tap says where the phone is.
-      if (app.tracker.state().x === null || app.mode === 'sensors' && !app.api.device) app.tracker.init(now(), p.x, p.y, 1.0);
-      return;
-    }
-    // A waypoint tap is scored against the estimate as it is: it must not move it first (a
-    // review saw an offline mark 8 m off score 0.00 m, the estimate moved onto it).
-    // A waypoint tap: ground truth for `tofu evaluate` (like the thesis's stopwatch).
-    logLine({ t: now(), type: 'truth', x: p.x, y: p.y });
-    app.truth = { t: now(), x: p.x, y: p.y }; scoreTruth();
-    disarm();
-  });
+  $('map').addEventListener('click', (ev) => tapAt(app.map.toSite(ev)));
+  $('map').addEventListener('keydown', mapKey);
+  $('map').addEventListener('blur', () => { app.map.showCursor = false; });
   $('calibrate').onclick = calibrate;
   $('export').onclick = exportTrace;
   $('s-threshold').value = settings.threshold_m; $('s-hz').value = settings.hz;
@@ -829,6 +820,58 @@ function bindUi() {
 }
 
 /** Ends a waypoint mark: the status says again what it said before. */
+/** What a tap on the map at site point `p` (metres) does, or Enter on its keyboard cursor.
+ * Returns what it did: 'placed', 'marked', 'ignored' (a position the server's fixes keep) or
+ * null (not measuring). */
+function tapAt(p) {
+  if (!app.running) return null;
+  if (!app.armed) {
+    // Without a position, or offline (no server to fix it), a tap says where the phone is.
+    if (app.tracker.state().x === null || app.mode === 'sensors' && !app.api.device) {
+      app.tracker.init(now(), p.x, p.y, 1.0);
+      return 'placed';
+    }
+    return 'ignored';
+  }
+  // A waypoint tap is scored against the estimate as it is: it must not move it first (a
+  // review saw an offline mark 8 m off score 0.00 m, the estimate moved onto it).
+  // A waypoint tap: ground truth for `tofu evaluate` (like the thesis's stopwatch).
+  logLine({ t: now(), type: 'truth', x: p.x, y: p.y });
+  app.truth = { t: now(), x: p.x, y: p.y }; scoreTruth();
+  disarm();
+  return 'marked';
+}
+
+/** Map keys: arrows move a cursor (0.5 m, with Shift 5 m), Enter or Space taps at it,
+ * Escape drops a waypoint mark. The cursor starts at the estimate (else the last truth mark,
+ * else the view's centre) and is announced in metres, so that the map works without a
+ * pointer (a review found it could not be used from the keyboard). */
+function mapKey(ev) {
+  const moves = { ArrowLeft: [-1, 0], ArrowRight: [1, 0], ArrowUp: [0, 1], ArrowDown: [0, -1] };
+  const tap = ev.key === 'Enter' || ev.key === ' ';
+  if (ev.key === 'Escape') { if (app.armed) { disarm(); ev.preventDefault(); } return; }
+  if (!moves[ev.key] && !tap) return;
+  ev.preventDefault();
+  if (!app.map.cursor) {
+    const s = app.tracker?.state();
+    const b = app.map.box;
+    app.map.cursor = s && Number.isFinite(s.x) ? { x: s.x, y: s.y }
+      : app.truth ? { x: app.truth.x, y: app.truth.y } : { x: (b.x0 + b.x1) / 2, y: (b.y0 + b.y1) / 2 };
+  }
+  const c = app.map.cursor;
+  app.map.showCursor = true;
+  if (moves[ev.key]) {
+    const step_m = ev.shiftKey ? 5 : 0.5;
+    c.x += moves[ev.key][0] * step_m; c.y += moves[ev.key][1] * step_m;
+  }
+  const at = `x ${c.x.toFixed(1)} m, y ${c.y.toFixed(1)} m`;
+  if (!tap) { $('map-cursor').textContent = `cursor at ${at}`; return; }
+  const did = tapAt({ x: c.x, y: c.y });
+  $('map-cursor').textContent = did === 'placed' ? `position placed at ${at}` : did === 'marked' ? `waypoint marked at ${at}`
+    : did === 'ignored' ? `cursor at ${at}: the server's fixes place the phone; Mark waypoint first to mark one`
+      : 'press Start first: the map takes a position while measuring';
+}
+
 function disarm() {
   app.armed = false;
   $('mark').classList.remove('armed');

@@ -16,6 +16,10 @@ export class MapView {
     this.image = null;
     this.siteBox = null;
     this.box = { x0: -10, x1: 10, y0: -10, y1: 10 };
+    /** The keyboard cursor, site metres {x, y}, or null (app.js moves it); drawn while
+     * `showCursor`. */
+    this.cursor = null;
+    this.showCursor = false;
   }
 
   /** Sets the site (anchors, floor plan); `base` resolves the floor plan image path. */
@@ -148,6 +152,14 @@ export class MapView {
         g.lineTo(x + 16 * px * Math.sin(d.heading_rad), y - 16 * px * Math.cos(d.heading_rad)); g.stroke();
       }
       if (d.label) { g.fillStyle = '#111'; g.fillText(d.label, x + 7 * px, y - 7 * px); }
+    }
+    if (this.cursor && this.showCursor) {
+      // A crosshair with a gap at its centre, so that the spot it marks stays visible.
+      const [x, y] = this.toCanvas(this.cursor.x, this.cursor.y), r = 12 * px, gap = 3 * px;
+      g.strokeStyle = '#111'; g.lineWidth = 2 * px; g.beginPath();
+      g.moveTo(x - r, y); g.lineTo(x - gap, y); g.moveTo(x + gap, y); g.lineTo(x + r, y);
+      g.moveTo(x, y - r); g.lineTo(x, y - gap); g.moveTo(x, y + gap); g.lineTo(x, y + r);
+      g.stroke();
     }
   }
 }

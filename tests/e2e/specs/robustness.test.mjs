@@ -244,3 +244,45 @@ test('messages: the waypoint toggle keeps the status; no compass is said; permis
     await page.close();
   }
 });
+
+test('the map works from the keyboard: arrows move a cursor, Enter places the phone or marks the waypoint', async (t) => {
+  const { page, cdp } = await openPhone(br, srv.url);
+  t.after(() => page.close());
+  await still(cdp);
+  const said = () => text(page, '#map-cursor');
+  assert.equal(await page.getAttribute('#map', 'tabindex'), '0', 'the map takes focus');
+  await page.focus('#map');
+  await page.keyboard.press('Enter');
+  assert.match(await said(), /press Start first/);
+  assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+  await page.focus('#map');
+  // Offline with no position: Enter places the phone at the cursor, which starts at the view's centre.
+  const v = await page.evaluate(() => window.tofu.view());
+  const [cx, cy] = [(v.x0 + v.x1) / 2, (v.y0 + v.y1) / 2];
+  await page.keyboard.press('Enter');
+  assert.match(await said(), /^position placed at x -?\d+\.\d m, y -?\d+\.\d m$/);
+  const placed = await page.evaluate(() => window.tofu.state());
+  assert.ok(Math.hypot(placed.x - cx, placed.y - cy) < 0.3, `placed at ${placed.x}, ${placed.y}; centre ${cx}, ${cy}`);
+  const scrollY = await page.evaluate(() => window.scrollY);
+  for (let i = 0; i < 4; i++) await page.keyboard.press('ArrowRight');
+  await page.keyboard.press('Shift+ArrowUp');
+  assert.equal(await said(), `cursor at x ${(placed.x + 2).toFixed(1)} m, y ${(placed.y + 5).toFixed(1)} m`);
+  assert.equal(await page.evaluate(() => window.scrollY), scrollY, 'the arrows move the cursor, not the page');
+  // Mark waypoint from the keyboard: the map gets the focus, Enter marks the cursor's spot.
+  await page.focus('#mark');
+  await page.keyboard.press('Enter');
+  assert.equal(await text(page, '#status'), 'tap your true position on the map');
+  assert.equal(await page.evaluate(() => document.activeElement.id), 'map');
+  await page.keyboard.press('Escape');
+  assert.notEqual(await text(page, '#status'), 'tap your true position on the map', 'Escape cancels the mark');
+  await page.focus('#mark');
+  await page.keyboard.press('Enter');
+  await page.keyboard.press('Enter');
+  assert.match(await said(), /^waypoint marked at /);
+  const truth = (await page.evaluate(() => window.tofu.traceText())).split('\n').filter((l) => l.includes('"truth"')).map((l) => JSON.parse(l));
+  assert.equal(truth.length, 1, JSON.stringify(truth));
+  assert.ok(Math.abs(truth[0].x - (placed.x + 2)) < 1e-9 && Math.abs(truth[0].y - (placed.y + 5)) < 1e-9, JSON.stringify(truth[0]));
+  const after = await page.evaluate(() => window.tofu.state());
+  assert.ok(Math.hypot(after.x - placed.x, after.y - placed.y) < 0.5, 'the mark does not move the estimate');
+  await page.evaluate(() => window.tofu.stop());
+});
