@@ -18,9 +18,10 @@
 //!     filter's motion model, a position that jumps a stride at each heel strike while the
 //!     walker (and the bound's displacement) moves continuously between them.
 //!
-//! Beside the error of the track as scored (every truth row against the latest estimate),
-//! it prints the error of the estimates at the rows that follow a fix (`fix_rmse_m`): the
-//! instants the bound speaks of, the end of a ranging cycle.
+//! The error of the track as scored (every truth row against the latest estimate) is set
+//! against the bound at those rows, with the fixes' latency (`pcrb_m`, `ScoredBounds`); the
+//! error of the estimates at the rows that follow a fix (`fix_rmse_m`) against the bound at
+//! the cycles' ends (`end_pcrb_m`).
 //!
 //! `cargo run --release -p tofu-tests --example fusion_budget [RUNS]` (default 20 seeds).
 
@@ -28,6 +29,7 @@ use tofu_core::evaluate::evaluate;
 use tofu_core::replay::cycles::{window_ranges, windows, RangingConfig};
 use tofu_core::replay::{replay, Mode, ReplayOptions};
 use tofu_core::sim::echoes::distance_3d;
+use tofu_core::sim::pcrb::pooled_rms;
 use tofu_core::sim::rng::SimRng;
 use tofu_core::sim::{pcrb, simulate, Ablation, Scenario, SimOptions, Simulation};
 use tofu_core::trace::RangeMeasurement;
@@ -132,8 +134,8 @@ fn main() {
         "+ filter random walks ~off",
     ];
     println!(
-        "{:<32} {:>8} {:>8} {:>10} {:>8} {:>9} {:>9}",
-        "stage", "mean_m", "rmse_m", "fix_rmse_m", "pcrb_m", "rmse/pcrb", "fix/pcrb"
+        "{:<32} {:>8} {:>8} {:>10} {:>8} {:>10} {:>9} {:>9}",
+        "stage", "mean_m", "rmse_m", "fix_rmse_m", "pcrb_m", "end_pcrb_m", "rmse/pcrb", "fix/end"
     );
     for (i, name) in stages.iter().enumerate() {
         let mut opts = opts;
@@ -154,10 +156,13 @@ fn main() {
             ablate,
             ..SimOptions::default()
         };
-        let (mut errs, mut fix_sq, mut bound) = (Vec::new(), Vec::new(), 0.0);
+        let (mut errs, mut fix_sq, mut bound, mut end_bound) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for seed in 1..=runs {
             let mut sim = simulate(seed, Scenario::ThesisTestbed, &sim_opts);
-            bound += pcrb(&sim, 0.8).pooled_rmse_bound_m;
+            let b = pcrb(&sim, 0.8);
+            bound.extend(b.scored.rmse_bound_m);
+            end_bound.extend(b.rmse_bound_m);
             if i >= 3 {
                 true_steps(&mut sim);
             }
@@ -179,11 +184,11 @@ fn main() {
         let mean = errs.iter().sum::<f64>() / n;
         let rmse = (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
         let fix_rmse = (fix_sq.iter().sum::<f64>() / fix_sq.len().max(1) as f64).sqrt();
-        let bound = bound / runs as f64;
+        let (bound, end_bound) = (pooled_rms(&bound), pooled_rms(&end_bound));
         println!(
-            "{name:<32} {mean:>8.3} {rmse:>8.3} {fix_rmse:>10.3} {bound:>8.3} {:>9.2} {:>9.2}",
+            "{name:<32} {mean:>8.3} {rmse:>8.3} {fix_rmse:>10.3} {bound:>8.3} {end_bound:>10.3} {:>9.2} {:>9.2}",
             rmse / bound,
-            fix_rmse / bound
+            fix_rmse / end_bound
         );
     }
 }

@@ -41,7 +41,8 @@ fn main() {
             (0.0, 0.0, 0usize, 0usize, 0usize);
         for seed in 1..=20u64 {
             let mut sim = simulate(seed, Scenario::ThesisTestbed, &sim_opts);
-            b += pcrb(&sim, 0.8).pooled_rmse_bound_m;
+            // The bound where the track is scored (truth rows, the fixes' latency).
+            b += tofu_core::sim::pcrb::pooled_rms(&pcrb(&sim, 0.8).scored.rmse_bound_m);
             let mut fe = PdrFrontEnd::new(PdrConfig::default(), sim.site.frame, sim.site.gait);
             let pairs: Vec<(f64, f64)> = sim
                 .events

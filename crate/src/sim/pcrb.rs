@@ -108,6 +108,36 @@ pub struct PcrbResult {
     pub rmse_bound_phone_m: Vec<f64>,
     /// √(mean of `rmse_bound_phone_m`²), m; None when it was not computed.
     pub pooled_rmse_bound_phone_m: Option<f64>,
+    /// The same four bounds where a track is scored: at every truth row, from the cycles
+    /// that have arrived by then (see [`ScoredBounds`]). The per-cycle figures above are at
+    /// each cycle's end with no latency.
+    pub scored: ScoredBounds,
+}
+
+/// The bounds at the instants `tofu evaluate` scores a track: every truth row from the
+/// arrival of the first cycle (its end plus the network delay; the rows before have no
+/// estimate and are left unscored, as `evaluate` does). A row at t uses the cycles that have
+/// arrived by t, cycle k at (k + 1)·cycle + delay, and the steps until t: the recursion's
+/// state after the last arrived cycle, forked and carried on by the steps since. This is the
+/// like-for-like bound for an RMSE pooled over truth rows, as the simulator reports it.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ScoredBounds {
+    /// Truth-row times, s.
+    pub t_s: Vec<f64>,
+    /// Fused with PDR, m.
+    pub rmse_bound_m: Vec<f64>,
+    /// Ranging without steps, m.
+    pub no_pdr_m: Vec<f64>,
+    /// Stride scale and hand offset unknown, m.
+    pub gait_unknown_m: Vec<f64>,
+    /// And the phone's heading from its gyro and compass, m; empty when not computed.
+    pub phone_m: Vec<f64>,
+}
+
+impl ScoredBounds {
+    fn push_m2(v: &mut Vec<f64>, cov: M2) {
+        v.push((cov[0][0] + cov[1][1]).max(0.0).sqrt());
+    }
 }
 
 /// Prior standard deviation of the start position per axis, m.
@@ -181,6 +211,7 @@ fn step_scatter_cov(s: &TruthStep, w: &WalkerGait) -> Matrix2<f64> {
 }
 
 /// The covariance recursion of the "gait unknown" bound, state (x, y, h, c).
+#[derive(Clone)]
 struct GaitUnknown {
     p: Matrix4<f64>,
 }
@@ -233,6 +264,7 @@ impl GaitUnknown {
 /// (x, y, h, c, e, β, m_1 … m_N): position, hand offset, stride scale, the error of the
 /// gyro-integrated phone heading, the heading-rate bias of the gyro, and the compass bend
 /// at each of the walk's N steps.
+#[derive(Clone)]
 struct PhoneHeading {
     p: DMatrix<f64>,
     /// Variance growth of e from the gyro's white noise, rad²/s.
@@ -546,19 +578,41 @@ impl RangeStdModel {
     }
 }
 
-/// The posterior CRB of a run with ranging cycles of `cycle_s` (see the module doc).
+/// The posterior CRB of a run with ranging cycles of `cycle_s` (see the module doc), its
+/// scored form ([`ScoredBounds`]) with the replay's default network delay.
 /// Measurements of anchors the site does not list are ignored; a non-finite or
 /// non-positive `cycle_s` falls back to 0.8 s.
 pub fn pcrb(sim: &Simulation, cycle_s: f64) -> PcrbResult {
-    pcrb_with(sim, cycle_s, gait_unknown_prior_stds())
+    pcrb_delayed(
+        sim,
+        cycle_s,
+        crate::replay::ReplayOptions::default().network_delay_s,
+    )
 }
 
-/// [`pcrb`] with the priors (hand offset, rad; stride scale) of the "gait unknown" bound.
-fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> PcrbResult {
+/// [`pcrb`] with fixes arriving `delay_s` after their cycle's end (a negative or non-finite
+/// delay counts as 0).
+pub fn pcrb_delayed(sim: &Simulation, cycle_s: f64, delay_s: f64) -> PcrbResult {
+    pcrb_with(sim, cycle_s, delay_s, gait_unknown_prior_stds())
+}
+
+/// [`pcrb_delayed`] with the priors (hand offset, rad; stride scale) of the "gait unknown"
+/// bound.
+fn pcrb_with(
+    sim: &Simulation,
+    cycle_s: f64,
+    delay_s: f64,
+    (h_std_rad, c_std): (f64, f64),
+) -> PcrbResult {
     let cycle_s = if cycle_s.is_finite() && cycle_s > 0.0 {
         cycle_s
     } else {
         0.8
+    };
+    let delay_s = if delay_s.is_finite() {
+        delay_s.max(0.0)
+    } else {
+        0.0
     };
     let truth = &sim.truth;
     let plan = &truth.plan;
@@ -607,40 +661,60 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
         pooled_rmse_bound_gait_unknown_m: 0.0,
         rmse_bound_phone_m: Vec::with_capacity(n_cycles),
         pooled_rmse_bound_phone_m: None,
+        scored: ScoredBounds::default(),
     };
     let mut j_np = j;
     let mut unknown = GaitUnknown::new(PRIOR_STD_M, h_std_rad, c_std);
     let mut phone = phone_heading_bound(sim, (h_std_rad, c_std));
-    for (k, row) in counts.iter().enumerate() {
-        let t_end = (k + 1) as f64 * cycle_s;
-        // Q_k from the steps completed in this cycle.
+    // Truth rows, for the bounds where a track is scored.
+    let rows: Vec<f64> = sim
+        .events
+        .iter()
+        .filter(|e| matches!(e.kind, EventKind::TruthPosition { .. }))
+        .map(|e| e.t)
+        .collect();
+    let mut next_row = 0usize;
+    // The steps of [next_step, until) into Q and the augmented recursions.
+    let take_steps = |until_s: f64,
+                      next_step: &mut usize,
+                      unknown: &mut GaitUnknown,
+                      phone: &mut Option<PhoneHeading>|
+     -> M2 {
         let mut q: M2 = [[1e-12, 0.0], [0.0, 1e-12]];
-        while let Some(s) = plan.steps.get(next_step).filter(|s| s.t_s < t_end) {
+        while let Some(s) = plan.steps.get(*next_step).filter(|s| s.t_s < until_s) {
             let (u, var_along, var_across) = step_scatter(s, w);
             q = add2(q, outer(u, var_along));
             q = add2(q, outer([u[1], -u[0]], var_across));
             unknown.step(s, w);
-            if let Some(ph) = &mut phone {
+            if let Some(ph) = phone {
                 ph.step(s, w);
             }
-            next_step += 1;
+            *next_step += 1;
         }
-        // Prediction: (Q + J⁻¹)⁻¹.
-        let Some(jinv) = inv2(j) else { break };
-        let Some(jp) = inv2(add2(q, jinv)) else { break };
-        j = jp;
-        let (pa, pb) = (
-            plan.position_at(k as f64 * cycle_s),
-            plan.position_at(t_end.min(end)),
-        );
+        q
+    };
+    // Prediction of an information matrix: (Q + J⁻¹)⁻¹.
+    let predict = |j: M2, q: M2| inv2(j).and_then(|jinv| inv2(add2(q, jinv)));
+    // Q of the no-PDR bound between two times: the true displacement's energy over both axes.
+    let no_pdr_q = |ta: f64, tb: f64| -> M2 {
+        let (pa, pb) = (plan.position_at(ta.min(end)), plan.position_at(tb.min(end)));
         let half_d2 = 0.5 * ((pb[0] - pa[0]).powi(2) + (pb[1] - pa[1]).powi(2)) + 1e-12;
-        let Some(jinv) = inv2(j_np) else { break };
-        let Some(jp) = inv2(add2([[half_d2, 0.0], [0.0, half_d2]], jinv)) else {
+        [[half_d2, 0.0], [0.0, half_d2]]
+    };
+    for (k, row) in counts.iter().enumerate() {
+        let t_start = k as f64 * cycle_s;
+        let t_end = (k + 1) as f64 * cycle_s;
+        // The ranges are spread over the cycle: taken at its middle, the steps before it
+        // come first and those after it widen the state before the cycle's end (until
+        // December 2026 every step of the cycle came before its ranges).
+        let t_mid = ((k as f64 + 0.5) * cycle_s).min(end);
+        let q = take_steps(t_mid, &mut next_step, &mut unknown, &mut phone);
+        let (Some(jp), Some(jp_np)) = (predict(j, q), predict(j_np, no_pdr_q(t_start, t_mid)))
+        else {
             break;
         };
-        j_np = jp;
+        (j, j_np) = (jp, jp_np);
         // Measurement information at the cycle's middle.
-        let t_mid = ((k as f64 + 0.5) * cycle_s).min(end);
         let p = plan.position_at(t_mid);
         let mut used = 0;
         for (a, &c) in anchors.iter().zip(row) {
@@ -660,6 +734,11 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
             }
             used += 1;
         }
+        let q = take_steps(t_end, &mut next_step, &mut unknown, &mut phone);
+        let (Some(jp), Some(jp_np)) = (predict(j, q), predict(j_np, no_pdr_q(t_mid, t_end))) else {
+            break;
+        };
+        (j, j_np) = (jp, jp_np);
         let (Some(cov), Some(cov_np)) = (inv2(j), inv2(j_np)) else {
             break;
         };
@@ -672,6 +751,37 @@ fn pcrb_with(sim: &Simulation, cycle_s: f64, (h_std_rad, c_std): (f64, f64)) -> 
         out.rmse_bound_gait_unknown_m.push(unknown.rmse_bound_m());
         if let Some(ph) = &phone {
             out.rmse_bound_phone_m.push(ph.rmse_bound_m());
+        }
+        // The truth rows this cycle's arrival serves: until the next cycle arrives (or, for
+        // the last cycle, every row left). Fork the recursions and carry them on by the steps
+        // up to each row.
+        let arrive_s = t_end + delay_s;
+        let next_arrive_s = if k + 1 < n_cycles {
+            arrive_s + cycle_s
+        } else {
+            f64::INFINITY
+        };
+        while rows.get(next_row).is_some_and(|&t| t < arrive_s - 1e-9) {
+            next_row += 1; // before the first arrival: unscored
+        }
+        let (mut fork_step, mut fork_u, mut fork_ph) = (next_step, unknown.clone(), phone.clone());
+        let mut fork_q = [[0.0; 2]; 2];
+        while let Some(&t) = rows.get(next_row).filter(|&&t| t < next_arrive_s - 1e-9) {
+            let q = take_steps(t, &mut fork_step, &mut fork_u, &mut fork_ph);
+            fork_q = add2(fork_q, q);
+            // A row past the walk's end sees no steps; the no-PDR walk stops there too.
+            let sc = &mut out.scored;
+            sc.t_s.push(t);
+            ScoredBounds::push_m2(&mut sc.rmse_bound_m, add2(cov, fork_q));
+            ScoredBounds::push_m2(
+                &mut sc.no_pdr_m,
+                add2(cov_np, no_pdr_q(t_end, t.max(t_end))),
+            );
+            sc.gait_unknown_m.push(fork_u.rmse_bound_m());
+            if let Some(ph) = &fork_ph {
+                sc.phone_m.push(ph.rmse_bound_m());
+            }
+            next_row += 1;
         }
     }
     // MSE_k ≥ tr J_k⁻¹ at every cycle, so an RMSE pooled over the cycles is bounded by
@@ -750,7 +860,7 @@ mod tests {
         assert!(b.pooled_rmse_bound_gait_unknown_m > 1.02 * b.pooled_rmse_bound_m);
         // With both constants known (zero prior) the covariance recursion must give the
         // information recursion's bound, cycle by cycle (same steps, ranges and order).
-        let known = pcrb_with(&sim, 0.8, (0.0, 0.0));
+        let known = pcrb_with(&sim, 0.8, 0.2, (0.0, 0.0));
         for (k, (u, c)) in known
             .rmse_bound_gait_unknown_m
             .iter()
@@ -949,5 +1059,71 @@ mod tests {
             n.jitter_std_cycles *= 3.0;
         }
         assert!(pcrb(&noisy, 0.8).pooled_rmse_bound_m > pcrb(&sim, 0.8).pooled_rmse_bound_m);
+    }
+
+    #[test]
+    fn scored_bounds_are_at_the_truth_rows_after_the_first_arrival_and_never_below_their_cycle() {
+        let opts = SimOptions {
+            duration_s: Some(40.0),
+            ..SimOptions::default()
+        };
+        let sim = simulate(6, Scenario::ThesisTestbed, &opts);
+        let rows: Vec<f64> = sim
+            .events
+            .iter()
+            .filter(|e| matches!(e.kind, EventKind::TruthPosition { .. }))
+            .map(|e| e.t)
+            .collect();
+        let mut last = None;
+        for delay_s in [0.0, 0.2, 1.0] {
+            let b = pcrb_delayed(&sim, 0.8, delay_s);
+            let sc = &b.scored;
+            // Every truth row from the first cycle's arrival on, as `evaluate` scores a
+            // track whose first estimate is that fix.
+            let want: Vec<f64> = rows
+                .iter()
+                .copied()
+                .filter(|&t| t >= 0.8 + delay_s - 1e-9)
+                .collect();
+            assert_eq!(sc.t_s, want, "delay {delay_s}");
+            for v in [
+                &sc.rmse_bound_m,
+                &sc.no_pdr_m,
+                &sc.gait_unknown_m,
+                &sc.phone_m,
+            ] {
+                assert_eq!(v.len(), want.len());
+                assert!(v.iter().all(|x| x.is_finite() && *x > 0.0));
+            }
+            // A row is served by the last cycle that arrived before it, carried on by the
+            // steps since: in the random-walk bounds never tighter than that cycle's end.
+            // (In the augmented ones a step can tighten the position: its compass reading,
+            // or a position error correlated against the heading's.)
+            for (i, &t) in sc.t_s.iter().enumerate() {
+                let k = (((t - delay_s) / 0.8 + 1e-9).floor() as usize - 1)
+                    .min(b.rmse_bound_m.len() - 1);
+                for (scored, end) in [
+                    (sc.rmse_bound_m[i], b.rmse_bound_m[k]),
+                    (sc.no_pdr_m[i], b.rmse_bound_no_pdr_m[k]),
+                ] {
+                    assert!(
+                        scored >= end - 1e-12,
+                        "delay {delay_s}, row {t} s, cycle {k}: {scored} < {end}"
+                    );
+                }
+            }
+            for (scored, end) in [
+                (&sc.gait_unknown_m, &b.rmse_bound_gait_unknown_m),
+                (&sc.phone_m, &b.rmse_bound_phone_m),
+            ] {
+                assert!(pooled_rms(scored) > pooled_rms(end), "delay {delay_s}");
+            }
+            // Later fixes can only loosen the bound where it is scored.
+            let pooled = pooled_rms(&sc.rmse_bound_m);
+            if let Some(prev) = last {
+                assert!(pooled > prev, "delay {delay_s}: {pooled} vs {prev}");
+            }
+            last = Some(pooled);
+        }
     }
 }

@@ -9,8 +9,9 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use tofu_core::evaluate::evaluate;
 use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
+use tofu_core::sim::pcrb::pcrb_delayed;
 use tofu_core::sim::pcrb::pooled_rms;
-use tofu_core::sim::{pcrb, simulate, Scenario, SimOptions};
+use tofu_core::sim::{simulate, Scenario, SimOptions};
 
 use crate::plot::{ecdf_points, line_plot, Series};
 
@@ -81,7 +82,8 @@ pub struct McReport {
     pub seeds: Vec<u64>,
     /// Per configuration.
     pub results: Vec<McResult>,
-    /// PCRB RMSE bound pooled over runs and cycles (with PDR), m.
+    /// PCRB RMSE bound pooled over runs and the truth rows a track is scored at, with the
+    /// fixes' latency (with PDR; `sim::pcrb::ScoredBounds`), m. The three below likewise.
     pub pcrb_m: f64,
     /// PCRB RMSE bound without steps, pooled, m.
     pub pcrb_no_pdr_m: f64,
@@ -90,6 +92,9 @@ pub struct McReport {
     /// PCRB with the phone's heading known only through its gyro and compass, m; None
     /// when a run was too long for it (`sim::pcrb::PHONE_BOUND_MAX_STEPS`).
     pub pcrb_phone_m: Option<f64>,
+    /// The four bounds at the cycles' ends without latency, pooled over runs and cycles
+    /// (with PDR, without steps, gait unknown, phone), m: the form before December 2026.
+    pub pcrb_cycle_end_m: [Option<f64>; 4],
 }
 
 /// The last seed of `runs` runs from `seed0`; an error when it would pass `u64::MAX`.
@@ -124,8 +129,11 @@ pub fn run(
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message(format!("simulate {}", scenario.name()));
-    // Per-cycle bounds of every run, pooled as the RMSEs are (`sim::pcrb::pooled_rms`).
+    // Bounds at every scored truth row of every run, pooled as the RMSEs are
+    // (`sim::pcrb::pooled_rms`); and at every cycle's end.
     let (mut pc, mut pc0, mut pcu, mut pch) =
+        (Vec::new(), Vec::new(), Vec::new(), Some(Vec::new()));
+    let (mut ec, mut ec0, mut ecu, mut ech) =
         (Vec::new(), Vec::new(), Vec::new(), Some(Vec::new()));
     let seeds: Vec<u64> = if runs == 0 {
         Vec::new()
@@ -134,16 +142,23 @@ pub fn run(
     };
     for &seed in &seeds {
         let sim = simulate(seed, scenario, sim_opts);
-        let b = pcrb(&sim, sim_opts.cycle_s);
-        pc.extend(&b.rmse_bound_m);
-        pc0.extend(&b.rmse_bound_no_pdr_m);
-        pcu.extend(&b.rmse_bound_gait_unknown_m);
-        pch = pch
-            .filter(|_| b.pooled_rmse_bound_phone_m.is_some())
-            .map(|mut v| {
-                v.extend(&b.rmse_bound_phone_m);
-                v
-            });
+        let delay_s = modes.first().map_or(0.2, |m| m.opts.network_delay_s);
+        let b = pcrb_delayed(&sim, sim_opts.cycle_s, delay_s);
+        let phone = b.pooled_rmse_bound_phone_m.is_some();
+        pc.extend(&b.scored.rmse_bound_m);
+        pc0.extend(&b.scored.no_pdr_m);
+        pcu.extend(&b.scored.gait_unknown_m);
+        pch = pch.filter(|_| phone).map(|mut v| {
+            v.extend(&b.scored.phone_m);
+            v
+        });
+        ec.extend(&b.rmse_bound_m);
+        ec0.extend(&b.rmse_bound_no_pdr_m);
+        ecu.extend(&b.rmse_bound_gait_unknown_m);
+        ech = ech.filter(|_| phone).map(|mut v| {
+            v.extend(&b.rmse_bound_phone_m);
+            v
+        });
         for (m, r) in modes.iter().zip(results.iter_mut()) {
             let out = replay(&sim.events, &sim.site, &m.opts)?;
             r.add(evaluate(&sim.events, &out.rows), &out.summary);
@@ -159,6 +174,12 @@ pub fn run(
         pcrb_no_pdr_m: pooled_rms(&pc0),
         pcrb_gait_unknown_m: pooled_rms(&pcu),
         pcrb_phone_m: pch.map(|v| pooled_rms(&v)),
+        pcrb_cycle_end_m: [
+            Some(pooled_rms(&ec)),
+            Some(pooled_rms(&ec0)),
+            Some(pooled_rms(&ecu)),
+            ech.map(|v| pooled_rms(&v)),
+        ],
     })
 }
 
@@ -195,7 +216,7 @@ impl McReport {
     pub fn table(&self) -> String {
         let tof = self.get("tof").map_or(f64::NAN, |r| r.mean_m());
         let mut s = format!(
-            "{} Monte Carlo, {} runs (seeds {}..={}); PCRB RMSE bound {:.3} m (gait and hand offset unknown: {:.3} m; and the phone's heading from its gyro and compass: {}; no steps: {:.3} m)\n\
+            "{} Monte Carlo, {} runs (seeds {}..={}); PCRB RMSE bound at the scored truth rows, with the fixes' latency, {:.3} m (gait and hand offset unknown: {:.3} m; and the phone's heading from its gyro and compass: {}; no steps: {:.3} m; at the cycles' ends without latency: {})\n\
              mode                  mean_m  median  p90     rmse   ×tof   rmse×PCRB  (gait unknown)  (phone)  cycles used  2σ cover\n",
             self.scenario.name(),
             self.seeds.len(),
@@ -204,7 +225,13 @@ impl McReport {
             self.pcrb_m,
             self.pcrb_gait_unknown_m,
             fmt_m(self.pcrb_phone_m),
-            self.pcrb_no_pdr_m
+            self.pcrb_no_pdr_m,
+            self.pcrb_cycle_end_m
+                .iter()
+                .map(|v| v.map_or_else(|| "n/a".to_string(), |v| format!("{v:.3}")))
+                .collect::<Vec<_>>()
+                .join(" / ")
+                + " m"
         );
         for r in &self.results {
             s.push_str(&format!(
@@ -235,6 +262,12 @@ impl McReport {
             "pcrb_no_pdr_rmse_m": self.pcrb_no_pdr_m,
             "pcrb_gait_unknown_rmse_m": self.pcrb_gait_unknown_m,
             "pcrb_phone_rmse_m": self.pcrb_phone_m,
+            "pcrb_cycle_end": {
+                "rmse_m": self.pcrb_cycle_end_m[0],
+                "no_pdr_rmse_m": self.pcrb_cycle_end_m[1],
+                "gait_unknown_rmse_m": self.pcrb_cycle_end_m[2],
+                "phone_rmse_m": self.pcrb_cycle_end_m[3],
+            },
             "modes": self.results.iter().map(|r| serde_json::json!({
                 "name": r.name,
                 "mean_m": finite(r.mean_m()),
