@@ -808,6 +808,30 @@ async fn rate_limit_cors_and_static_files() {
 }
 
 #[tokio::test]
+async fn an_allowed_origin_may_read_the_date_and_retry_after() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cors_origins = vec!["https://app.example".to_string()];
+    let s = server_with(cfg, false);
+    let req = axum::http::Request::get("/healthz")
+        .header("origin", "https://app.example")
+        .body(Body::empty())
+        .unwrap();
+    let resp = tower::ServiceExt::oneshot(s.app.clone(), req)
+        .await
+        .unwrap();
+    let h = resp.headers();
+    assert_eq!(h["access-control-allow-origin"], "https://app.example");
+    let exposed = h["access-control-expose-headers"]
+        .to_str()
+        .unwrap()
+        .to_ascii_lowercase();
+    assert!(
+        exposed.contains("date") && exposed.contains("retry-after"),
+        "{exposed}"
+    );
+}
+
+#[tokio::test]
 async fn echoes_are_checked_against_their_own_rate() {
     let s = server(false);
     let (d, _) = device(&s.app).await;

@@ -5,12 +5,32 @@
  * network or to a server just started (a review saw one answer in 6 s, past 5 s). */
 export const REGISTER_TIMEOUT_MS = 15000;
 
+/** A phone clock this far off the server's is corrected, ms; one within CLOCK_SAME_MS is
+ * taken as right (the Date header has 1 s steps), and between the two the last choice stays. */
+const CLOCK_OFF_MS = 5000;
+const CLOCK_SAME_MS = 2000;
+
 export class Api {
   constructor(base) {
     this.base = base || new URL('./', location.href).href;
     this.device = null;
     this.requests = 0;
     this.bytes = 0;
+    /** Server clock − phone clock, ms, from the answers' Date headers (0 while the phone's
+     * clock is right): the server refuses position times more than 300 s ahead of its own,
+     * so a phone whose clock ran fast lost every report (a known limit until December 2026). */
+    this.clockOffset_ms = 0;
+  }
+
+  /** Learns the clock offset from an answer's Date header, read between `sent_ms` and now
+   * (phone clock): the header's second is taken at its middle, the answer at the round
+   * trip's. */
+  learnClock(date, sent_ms) {
+    const server_ms = Date.parse(date ?? '');
+    if (!Number.isFinite(server_ms)) return;
+    const off = server_ms + 500 - (sent_ms + Date.now()) / 2;
+    if (Math.abs(off) > CLOCK_OFF_MS) this.clockOffset_ms = off;
+    else if (Math.abs(off) < CLOCK_SAME_MS) this.clockOffset_ms = 0;
   }
 
   url(path) { return new URL(path, this.base).href; }
@@ -26,8 +46,10 @@ export class Api {
     const text = body === undefined ? undefined : JSON.stringify(body);
     this.requests++;
     this.bytes += (text ? text.length : 0) + 200;
+    const sent_ms = Date.now();
     try {
       const res = await fetch(this.url(path), { method, body: text, headers, signal: ctl.signal, cache: 'no-store' });
+      this.learnClock(res.headers.get('date'), sent_ms);
       const reply = await res.text();
       this.bytes += reply.length + 150;
       let json = null;
@@ -83,8 +105,11 @@ export class Api {
     return { kind: 'none', status: r.status, body: r.json, sent_ms, received_ms };
   }
 
-  /** Reports fused positions (batched) for the admin map. */
+  /** Reports fused positions (batched) for the admin map; their times (Unix s by the
+   * phone's clock) go out on the server's clock. */
   positions(batch) {
-    return this.call(`api/v1/devices/${encodeURIComponent(this.device.id)}/positions`, { method: 'POST', body: { positions: batch } });
+    const off_s = this.clockOffset_ms / 1000;
+    const positions = off_s ? batch.map((p) => ({ ...p, t: p.t + off_s })) : batch;
+    return this.call(`api/v1/devices/${encodeURIComponent(this.device.id)}/positions`, { method: 'POST', body: { positions } });
   }
 }

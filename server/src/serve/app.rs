@@ -276,7 +276,10 @@ pub fn app(state: Shared) -> Router {
             tower_http::cors::CorsLayer::new()
                 .allow_origin(origins)
                 .allow_methods([Method::GET, Method::POST, Method::PUT, Method::DELETE])
-                .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE]),
+                .allow_headers([header::AUTHORIZATION, header::CONTENT_TYPE])
+                // The web app sets its clock by Date (a phone clock minutes off loses its
+                // position reports otherwise) and backs off by Retry-After.
+                .expose_headers([header::DATE, header::RETRY_AFTER]),
         );
     }
     r.with_state(state)
