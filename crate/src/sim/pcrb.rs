@@ -667,12 +667,7 @@ fn pcrb_with(
     let mut unknown = GaitUnknown::new(PRIOR_STD_M, h_std_rad, c_std);
     let mut phone = phone_heading_bound(sim, (h_std_rad, c_std));
     // Truth rows, for the bounds where a track is scored.
-    let rows: Vec<f64> = sim
-        .events
-        .iter()
-        .filter(|e| matches!(e.kind, EventKind::TruthPosition { .. }))
-        .map(|e| e.t)
-        .collect();
+    let rows = truth_row_times(sim);
     let mut next_row = 0usize;
     // The steps of [next_step, until) into Q and the augmented recursions.
     let take_steps = |until_s: f64,
@@ -794,6 +789,15 @@ fn pcrb_with(
     out
 }
 
+/// Times of the run's truth rows (`truth` lines with a position), s.
+fn truth_row_times(sim: &Simulation) -> Vec<f64> {
+    sim.events
+        .iter()
+        .filter(|e| matches!(e.kind, EventKind::TruthPosition { .. }))
+        .map(|e| e.t)
+        .collect()
+}
+
 /// √(mean of the squares) of per-cycle RMSE bounds (0 for none): the bound on the RMSE
 /// pooled over those cycles.
 pub fn pooled_rms(bounds_m: &[f64]) -> f64 {
@@ -805,6 +809,18 @@ pub fn pooled_rms(bounds_m: &[f64]) -> f64 {
 mod tests {
     use super::*;
     use crate::sim::{simulate, Scenario, SimOptions};
+
+    /// The thesis testbed of `seed`, walked for `duration_s`.
+    fn testbed(seed: u64, duration_s: f64) -> Simulation {
+        simulate(
+            seed,
+            Scenario::ThesisTestbed,
+            &SimOptions {
+                duration_s: Some(duration_s),
+                ..SimOptions::default()
+            },
+        )
+    }
 
     fn drop_anchors(sim: &Simulation, keep: usize) -> Simulation {
         let mut s = sim.clone();
@@ -847,11 +863,7 @@ mod tests {
 
     #[test]
     fn gait_unknown_bound_is_higher_and_is_the_first_with_the_gait_known() {
-        let opts = SimOptions {
-            duration_s: Some(90.0),
-            ..SimOptions::default()
-        };
-        let sim = simulate(5, Scenario::ThesisTestbed, &opts);
+        let sim = testbed(5, 90.0);
         let b = pcrb(&sim, 0.8);
         assert_eq!(b.rmse_bound_gait_unknown_m.len(), b.rmse_bound_m.len());
         for (u, c) in b.rmse_bound_gait_unknown_m.iter().zip(&b.rmse_bound_m) {
@@ -1049,11 +1061,7 @@ mod tests {
 
     #[test]
     fn more_noise_gives_a_higher_bound() {
-        let opts = SimOptions {
-            duration_s: Some(30.0),
-            ..SimOptions::default()
-        };
-        let sim = simulate(4, Scenario::ThesisTestbed, &opts);
+        let sim = testbed(4, 30.0);
         let mut noisy = sim.clone();
         if let RangingTruth::Tof(n) = &mut noisy.truth.ranging {
             n.jitter_std_cycles *= 3.0;
@@ -1063,17 +1071,8 @@ mod tests {
 
     #[test]
     fn scored_bounds_are_at_the_truth_rows_after_the_first_arrival_and_never_below_their_cycle() {
-        let opts = SimOptions {
-            duration_s: Some(40.0),
-            ..SimOptions::default()
-        };
-        let sim = simulate(6, Scenario::ThesisTestbed, &opts);
-        let rows: Vec<f64> = sim
-            .events
-            .iter()
-            .filter(|e| matches!(e.kind, EventKind::TruthPosition { .. }))
-            .map(|e| e.t)
-            .collect();
+        let sim = testbed(6, 40.0);
+        let rows = truth_row_times(&sim);
         let mut last = None;
         for delay_s in [0.0, 0.2, 1.0] {
             let b = pcrb_delayed(&sim, 0.8, delay_s);
