@@ -36,6 +36,11 @@ impl FixRequests {
         self.pending_since = None;
     }
 
+    /// Seconds since the last request at `t` (infinite before the first).
+    pub fn since_last_s(&self, t: f64) -> f64 {
+        self.last_request_t.map_or(f64::INFINITY, |l| t - l)
+    }
+
     /// Requests sent so far.
     pub fn count(&self) -> u64 {
         self.requested

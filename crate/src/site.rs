@@ -265,6 +265,9 @@ pub const MAX_RANGE_BIAS_M: f64 = 100.0;
 pub const CLOCK_HZ_RANGE: (f64, f64) = (1e6, 1e11);
 /// Largest |slope| (m per step/s) and |intercept| (m) of a gait profile accepted.
 pub const MAX_GAIT_COEFF: f64 = 5.0;
+/// Strides a site's gait profile must give at the cadences of
+/// `calibrate::gait::PLAUSIBLE_CADENCES_HZ`, m.
+pub const SITE_STRIDE_RANGE_M: (f64, f64) = (0.1, 2.5);
 /// Largest |rotation| or |declination| accepted, degrees.
 pub const MAX_FRAME_DEG: f64 = 360.0;
 /// Largest ref0 accepted, cycles.
@@ -398,6 +401,20 @@ impl Site {
                     &format!("{v:?} is implausible: must be within ±{max} {unit}"),
                 );
             }
+        }
+        // A profile is a person's: at walking cadences its stride is a positive length of
+        // the order of a metre (looser than a fit's plausible 0.3–1.2 m: a site may be for
+        // a child or a runner). A negative slope passed the bounds above and gave every step
+        // a length of 0 m (the step model clamps), a distance of 0 without a word.
+        let (lo, hi) = SITE_STRIDE_RANGE_M;
+        if let Some((f, stride_m)) = crate::calibrate::gait::stride_outside(&self.gait, (lo, hi)) {
+            return bad(
+                "gait".into(),
+                &format!(
+                    "the profile gives a stride of {stride_m:?} m at {f:?} steps/s, outside the \
+                     plausible {lo:?}–{hi:?} m (slope and intercept swapped, or another unit?)"
+                ),
+            );
         }
         let clock = self.tof.clock_hz;
         if !(CLOCK_HZ_RANGE.0..=CLOCK_HZ_RANGE.1).contains(&clock) {
@@ -553,6 +570,9 @@ mod tests {
                 "tof.ref0_cycles.fast",
             ),
             (r#"{"anchors":[],"gait":{"slope":1e200,"intercept":0}}"#.into(), "gait.slope"),
+            // Within the coefficients' bounds, but no person's: 0 m steps, or 4 m ones.
+            (r#"{"anchors":[],"gait":{"slope":-1,"intercept":0}}"#.into(), "gait"),
+            (r#"{"anchors":[],"gait":{"slope":0,"intercept":4}}"#.into(), "gait"),
             (r#"{"anchors":[],"frame":{"rotation_deg":1e9}}"#.into(), "frame.rotation_deg"),
             (
                 r#"{"anchors":[],"floorplan":{"image":"f.png","origin_x_m":0,"origin_y_m":0,"width_m":0,"height_m":5}}"#
@@ -570,8 +590,9 @@ mod tests {
                 other => panic!("{text}: {other:?}"),
             }
         }
-        // Real values pass: the design example's 88 MHz, a 4.4 m RTT bias.
+        // Real values pass: the design example's 88 MHz, a 4.4 m RTT bias, a constant stride.
         assert!(Site::from_json(&anchor(r#","bias_m":4.4,"z":2.5"#)).is_ok());
+        assert!(Site::from_json(r#"{"anchors":[],"gait":{"slope":0,"intercept":0.7}}"#).is_ok());
     }
 
     #[test]

@@ -146,6 +146,11 @@ const MAX_RANGE_M: f64 = 10_000.0;
 /// Plausible ranges, m: Android RTT reports slightly negative distances next to an access
 /// point, from its calibration offset.
 const RANGE_M: (f64, f64) = (-100.0, MAX_RANGE_M);
+/// Plausible truth coordinates, m (as `evaluate::MAX_TRACK_COORD_M` for a track).
+const TRUTH_M: (f64, f64) = (
+    -crate::evaluate::MAX_TRACK_COORD_M,
+    crate::evaluate::MAX_TRACK_COORD_M,
+);
 /// Plausible PHY rates, Mb/s (802.11b's lowest is 1; 802.11be tops out near 46 Gb/s).
 const RATE_MBPS: (f64, f64) = (0.1, 100_000.0);
 /// Longest gap between two events of one trace, s: longer is a clock jump.
@@ -309,9 +314,11 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
             })
         }
         "truth" => match (raw.x, raw.y, raw.steps) {
+            // A truth 10,000 km away is a unit or a sentinel, not a position (it made
+            // `evaluate` print inf); TRACK.csv rows have the same bound.
             (Some(_), _, _) | (_, Some(_), _) => EventKind::TruthPosition {
-                x: need(line_no, "x", raw.x)?,
-                y: need(line_no, "y", raw.y)?,
+                x: within(line_no, "x", need(line_no, "x", raw.x)?, TRUTH_M, "m")?,
+                y: within(line_no, "y", need(line_no, "y", raw.y)?, TRUTH_M, "m")?,
             },
             (None, None, Some(_)) => {
                 let s = need(line_no, "steps", raw.steps)?;
@@ -356,6 +363,8 @@ fn secs(x: f64) -> String {
 /// error too: nothing could be replayed, evaluated or calibrated from it.
 pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
     let mut out: Vec<Event> = Vec::new();
+    // (line, count) of the last cumulative truth step count: it never goes down.
+    let mut last_steps: Option<(usize, u64)> = None;
     // (line, t) of the last two events.
     let mut last: Option<(usize, f64)> = None;
     let mut before_last: Option<(usize, f64)> = None;
@@ -407,6 +416,18 @@ pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
                         secs(last_t)
                     ),
                 ));
+            }
+            if let EventKind::TruthSteps(n) = ev.kind {
+                if let Some((l, m)) = last_steps.filter(|&(_, m)| n < m) {
+                    return Err(TraceError::new(
+                        i + 1,
+                        "steps",
+                        &format!(
+                            "the cumulative step count goes down, to {n} from {m} on line {l}"
+                        ),
+                    ));
+                }
+                last_steps = Some((i + 1, n));
             }
             before_last = last;
             last = Some((i + 1, ev.t));
@@ -704,5 +725,28 @@ mod tests {
         assert_eq!(e.line, 3, "{e}");
         assert!(e.to_string().contains("no events"), "{e}");
         assert_eq!(parse_trace("{\"t\":1,\"type\":\"step\"}").unwrap().len(), 1);
+    }
+
+    #[test]
+    fn truth_far_away_or_a_step_count_that_goes_down_is_refused_naming_the_line() {
+        let e = parse_trace("{\"t\":0,\"type\":\"truth\",\"x\":3e200,\"y\":0}").unwrap_err();
+        assert_eq!((e.line, e.field.as_str()), (1, "x"), "{e}");
+        assert!(e.to_string().contains("implausible"), "{e}");
+        let ok = "{\"t\":0,\"type\":\"truth\",\"x\":-9999999,\"y\":1e6}";
+        assert_eq!(parse_trace(ok).unwrap().len(), 1);
+        let steps = |a: u64, b: u64| {
+            format!(
+                "{{\"t\":0,\"type\":\"truth\",\"steps\":{a}}}\n{{\"t\":1,\"type\":\"step\"}}\n\
+                 {{\"t\":2,\"type\":\"truth\",\"steps\":{b}}}"
+            )
+        };
+        assert_eq!(parse_trace(&steps(5, 5)).unwrap().len(), 3);
+        let e = parse_trace(&steps(326, 100)).unwrap_err();
+        assert_eq!((e.line, e.field.as_str()), (3, "steps"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("goes down, to 100 from 326 on line 1"),
+            "{e}"
+        );
     }
 }

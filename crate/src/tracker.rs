@@ -43,6 +43,9 @@ pub struct TrackerConfig {
     pub min_request_interval_s: f64,
     /// A request with no answer after this long is dropped, s.
     pub request_timeout_s: f64,
+    /// While not walking, a fix is requested at least this often, s, whatever the
+    /// uncertainty says (a slow shuffle looks still; see `wants_fix`).
+    pub max_quiet_interval_s: f64,
     /// After this many fixes in a row are gated, the filter trusts the fix and resets its
     /// position (the estimate had drifted outside its own uncertainty).
     pub max_gated_fixes: u32,
@@ -69,6 +72,12 @@ impl Default for TrackerConfig {
             threshold_m: 1.5,
             min_request_interval_s: 1.0,
             request_timeout_s: 5.0,
+            // The shared canteen walks (real, calibrated leave-one-out) at the default
+            // 1.5 m threshold: ondemand 6.6 m mean with no such rule (1.3 % of cycles, the
+            // estimate drifted out of its ranges' gate for minutes), 1.4 m with 20 s
+            // (4.6 %), 2.8 m with 10 s (9.0 %): losing a walk is erratic at this threshold.
+            // A still user then costs 1 cycle in 25.
+            max_quiet_interval_s: 20.0,
             max_gated_fixes: 3,
         }
     }
@@ -418,6 +427,19 @@ impl Tracker {
         ) {
             return false;
         }
+        // A set that said the estimate is off (see `check_lost`) is checked by the next
+        // cycle, not when the uncertainty has grown past the threshold: between rare
+        // requests the restart never got its sets in a row (the canteen walks at the default
+        // 1.5 m threshold, a review: 6.6 m mean, lost for minutes).
+        if !self.lost_sets.is_empty() {
+            return true;
+        }
+        // Not walking, a fix at least every `max_quiet_interval_s`: a quiet accelerometer
+        // cannot tell a still user from a slow shuffle (the canteen walkers, ~0.05 m/s),
+        // whose estimate the slow "still" walk lets drift out of its ranges' gate.
+        if self.not_walking(t) && self.requests.since_last_s(t) >= self.cfg.max_quiet_interval_s {
+            return true;
+        }
         match self.semi_major_at(t) {
             None => true,
             Some(a) => a > self.cfg.threshold_m,
@@ -590,17 +612,28 @@ impl Tracker {
     /// gate mostly passed, ranges that disagree among themselves, offsets that jump, as
     /// blocked lines of sight give) starts the count again. Returns whether it restarted.
     fn check_lost(&mut self, timed: &[&(f64, RangeObs)], applied: usize, gated: usize) -> bool {
-        let fix = if gated >= 2 && gated > applied {
+        let _ = applied;
+        let fix = if gated >= 1 {
             self.set_fix(timed)
         } else {
             None
         };
+        let gate = self.cfg.gates.fix_nis;
+        // The set's own fix must also lie outside the estimate's gate: a few ranges let
+        // through can hide an estimate 10 m off (a canteen walk, 3 of 6 passing).
+        let fix = fix.filter(|(_, z, r)| {
+            self.est.as_ref().is_some_and(|e| {
+                let d = z - e.position();
+                (e.position_cov() + r)
+                    .try_inverse()
+                    .is_some_and(|s| (d.transpose() * s * d)[(0, 0)] > gate)
+            })
+        });
         let (Some((t, z, r)), Some(e)) = (fix, self.est.as_ref()) else {
             self.lost_sets.clear();
             return false;
         };
         let d = z - e.position();
-        let gate = self.cfg.gates.fix_nis;
         let agrees = self.lost_sets.iter().all(|s0| {
             let dd = d - s0.offset;
             (r + s0.r)

@@ -158,7 +158,8 @@ pub fn ecdf_points(errors: &[f64]) -> Vec<(f64, f64)> {
     pts
 }
 
-/// What a map shows, in site metres (x east, y north).
+/// What a map shows, in site metres (the site frame: x right, y up on the floor plan; east
+/// and north only when the site's `frame.rotation_deg` is 0).
 pub struct MapLayers<'a> {
     /// The ground-truth path.
     pub truth: &'a [(f64, f64)],
@@ -234,8 +235,8 @@ pub fn map_plot(path: &Path, title: &str, layers: &MapLayers) -> Result<()> {
         .map_err(|e| anyhow!("{e}"))?;
     chart
         .configure_mesh()
-        .x_desc("x east (m)")
-        .y_desc("y north (m)")
+        .x_desc("site x (m)")
+        .y_desc("site y (m)")
         .label_style(("sans-serif", 14))
         .light_line_style(TRANSPARENT)
         .draw()

@@ -1246,3 +1246,22 @@ fn sweep_takes_the_range_bias_prior_as_replay_does() {
     );
     assert!(e.contains("--range-bias-std-m must be"), "{e}");
 }
+
+#[test]
+fn a_dash_names_standard_output() {
+    let (_d, p) = fixture();
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "fused", "--out", "-", "--summary", "sum.json"]);
+    let out = succeeds(&p, &args);
+    assert!(
+        out.starts_with("t,x,y,cov_xx,cov_xy,cov_yy,source,steps"),
+        "{out}"
+    );
+    assert!(!p.join("-").exists(), "no file named -");
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "fused", "--out", "t.csv", "--summary", "-"]);
+    let out = succeeds(&p, &args);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["fixes_applied"].as_u64().unwrap() > 0, "{v}");
+    assert!(!p.join("-").exists());
+}

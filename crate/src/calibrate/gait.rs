@@ -190,7 +190,7 @@ pub fn circular_mean(angles: impl IntoIterator<Item = f64>) -> Option<f64> {
 pub struct DistanceSources {
     /// Truth positions (waypoints); they also give the heading offset votes.
     pub truth: bool,
-    /// GPS displacement windows.
+    /// GPS displacement windows (of a walk without truth segments when `truth` is set too).
     pub gps: bool,
 }
 
@@ -231,7 +231,10 @@ pub fn calibrate_walks(
             sample.segments.extend(segments_from_truth(ev, &steps));
             sample.heading_offsets_rad = heading_offsets_from_truth(ev, &steps);
         }
-        if sources.gps {
+        // GPS where the walk has no truth segments: the two measure the same steps, and a
+        // walk with both counted every step twice (a review: 427 steps of a 260-step walk),
+        // weighting it double and shrinking the standard errors.
+        if sources.gps && sample.segments.is_empty() {
             sample.segments.extend(segments_from_gps(ev, &steps));
         }
         sample.segments.retain(|s| cal.add(s));
@@ -283,7 +286,12 @@ pub const MIN_HEADING_VOTES: usize = 10;
 /// The first cadence of [`PLAUSIBLE_CADENCES_HZ`] at which `gait` gives a stride outside
 /// [`PLAUSIBLE_STRIDE_M`], with that stride (m); None when both are plausible.
 pub fn implausible_stride(gait: &GaitParams) -> Option<(f64, f64)> {
-    let (lo, hi) = PLAUSIBLE_STRIDE_M;
+    stride_outside(gait, PLAUSIBLE_STRIDE_M)
+}
+
+/// The first cadence of [`PLAUSIBLE_CADENCES_HZ`] at which `gait` gives a stride outside
+/// `lo..=hi` m, with that stride (m); None when both lie inside.
+pub fn stride_outside(gait: &GaitParams, (lo, hi): (f64, f64)) -> Option<(f64, f64)> {
     [PLAUSIBLE_CADENCES_HZ.0, PLAUSIBLE_CADENCES_HZ.1]
         .into_iter()
         .map(|f| (f, gait.stride_m(f)))
@@ -1086,6 +1094,44 @@ mod tests {
             (pdr_m / truth_m - 1.0).abs() < 0.03,
             "PDR {pdr_m:.1} m vs truth {truth_m:.1} m"
         );
+    }
+
+    /// `--source auto`: truth where a walk has it, else GPS; never both for one walk (they
+    /// measure the same steps).
+    #[test]
+    fn both_sources_take_truth_where_a_walk_has_it_else_gps() {
+        use crate::sim::{simulate, Scenario, SimOptions};
+        let sim = simulate(
+            3,
+            Scenario::ThesisTestbed,
+            &SimOptions {
+                gps: true,
+                ..SimOptions::default()
+            },
+        );
+        let cfg = TrackerConfig::default();
+        let fit = |walk: &[Event], truth: bool, gps: bool| {
+            calibrate_walks(
+                &sim.site,
+                &[walk],
+                &cfg,
+                DistanceSources { truth, gps },
+                false,
+            )
+            .unwrap()
+        };
+        let (auto, truth) = (fit(&sim.events, true, true), fit(&sim.events, true, false));
+        assert_eq!(auto.fit, truth.fit);
+        assert_eq!(auto.per_walk, truth.per_walk);
+        let no_truth: Vec<Event> = sim
+            .events
+            .iter()
+            .filter(|e| !matches!(e.kind, EventKind::TruthPosition { .. }))
+            .cloned()
+            .collect();
+        let (auto, gps) = (fit(&no_truth, true, true), fit(&no_truth, false, true));
+        assert_eq!(auto.fit, gps.fit);
+        assert!(gps.fit.segments > 0 && gps.fit.steps < truth.fit.steps + 1);
     }
 
     #[test]

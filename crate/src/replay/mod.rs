@@ -21,7 +21,8 @@ use thesis::ThesisDriver;
 /// What the replay uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
-    /// Dead reckoning only, from the first truth position ((0, 0) without one).
+    /// Dead reckoning only, from the first truth position, at its time ((0, 0) from the
+    /// first event without one).
     Pdr,
     /// Ranging fixes only, one per cycle.
     Tof,
@@ -74,6 +75,9 @@ impl std::str::FromStr for FilterKind {
 /// Shortest ranging cycle, s: 10 ms, well under the 0.8 s of the testbed (thesis §1.2.4) and
 /// the ≈ 0.2 s of an FTM burst; shorter cycles would split one anchor's echoes.
 pub const MIN_CYCLE_S: f64 = 0.01;
+/// Period of the on-demand policy's clock, s: the web app asks its tracker every 100 ms
+/// (`setInterval(policy, 100)` in `web/js/app.js`), and `replay` does the same.
+pub const POLICY_TICK_S: f64 = 0.1;
 
 /// Replay options (DESIGN.md defaults).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -148,8 +152,9 @@ impl ReplayOptions {
         // filter can apply it only at a time its history still holds.
         if self.cycle_s + self.network_delay_s >= self.tracker.history_s {
             return bad(
-                "network_delay_s",
-                "plus cycle_s must stay under the filter's history (30 s by default)",
+                "cycle_s + network_delay_s",
+                "must stay under the filter's history (30 s), the oldest time a late fix can \
+                 still be applied at",
             );
         }
         let sb = self.tracker.noise.range_bias_std_m;
@@ -453,16 +458,23 @@ pub fn replay(
     let mut rows = Vec::new();
     if opts.mode == Mode::Pdr {
         let mut tracker = Tracker::new(site, cfg);
-        let t0 = events.first().map_or(0.0, |e| e.t);
-        let (x0, y0) = events
+        // The run starts at the first truth position, at its own time (the estimate at t
+        // uses nothing after t: a review saw a truth from t = 50 s placed at t = 0); a
+        // trace without one starts at (0, 0) with its first event.
+        let has_truth = events
             .iter()
-            .find_map(|e| match e.kind {
-                EventKind::TruthPosition { x, y } => Some((x, y)),
-                _ => None,
-            })
-            .unwrap_or((0.0, 0.0));
-        rows.extend(tracker.init(t0, x0, y0, START_POS_STD_M));
+            .any(|e| matches!(e.kind, EventKind::TruthPosition { .. }));
+        let mut started = false;
+        if !has_truth {
+            let t0 = events.first().map_or(0.0, |e| e.t);
+            rows.extend(tracker.init(t0, 0.0, 0.0, START_POS_STD_M));
+            started = true;
+        }
         for ev in events {
+            if let (false, EventKind::TruthPosition { x, y }) = (started, &ev.kind) {
+                rows.extend(tracker.init(ev.t, *x, *y, START_POS_STD_M));
+                started = true;
+            }
             rows.extend(feed_sensor(&mut tracker, ev));
         }
         summary.steps = tracker.steps();
@@ -496,11 +508,44 @@ pub fn replay(
     // After the last event (`None`), what is still due arrives too: the last cycle's fix
     // lands after the trace ends, and DESIGN.md has `tof` and `fused` use every available
     // cycle (its row is past the last truth row, so it scores nothing).
+    // The on-demand policy runs on its own clock, every POLICY_TICK_S as the web app's loop
+    // does, not at the trace's events: checked at each event, the time of a request (so
+    // its cycle) depended on whether ranging measurements were there to be checked at, in
+    // cycles the phone never asked for (a review).
+    let mut tick: u64 = events
+        .first()
+        .map_or(0, |e| (e.t / POLICY_TICK_S).ceil().clamp(0.0, 1e15) as u64);
     for ev in events.iter().map(Some).chain([None]) {
-        while arrivals
-            .front()
-            .is_some_and(|a| ev.is_none_or(|ev| a.t <= ev.t))
-        {
+        loop {
+            let due_arrival = arrivals
+                .front()
+                .map(|a| a.t)
+                .filter(|&t| ev.is_none_or(|ev| t <= ev.t));
+            let t_tick = tick as f64 * POLICY_TICK_S;
+            let due_tick = (opts.mode == Mode::Ondemand)
+                .then_some(t_tick)
+                .filter(|&t| ev.is_some_and(|ev| t <= ev.t));
+            if let Some(t) = due_tick.filter(|&t| due_arrival.is_none_or(|a| t < a)) {
+                tick += 1;
+                if !pending && fusion.wants_fix(t) {
+                    // The request gets the first cycle window that starts at or after t.
+                    let Some(k) = window_index(t, opts.cycle_s, libm::ceil) else {
+                        continue;
+                    };
+                    let end = (k + 1) as f64 * opts.cycle_s;
+                    let window = wins.binary_search_by_key(&k, |w| w.k).ok();
+                    fusion.fix_requested(t);
+                    arrivals.push_back(Arrival {
+                        t: end + opts.network_delay_s,
+                        window,
+                    });
+                    pending = true;
+                }
+                continue;
+            }
+            if due_arrival.is_none() {
+                break;
+            }
             let a = arrivals.pop_front().expect("checked");
             pending = false;
             let Some(i) = a.window else {
@@ -539,20 +584,6 @@ pub fn replay(
             continue;
         }
         rows.extend(fusion.feed(ev));
-        if opts.mode == Mode::Ondemand && !pending && ev.t.is_finite() && fusion.wants_fix(ev.t) {
-            // The request gets the first cycle window that starts at or after t.
-            let Some(k) = window_index(ev.t, opts.cycle_s, libm::ceil) else {
-                continue;
-            };
-            let end = (k + 1) as f64 * opts.cycle_s;
-            let window = wins.binary_search_by_key(&k, |w| w.k).ok();
-            fusion.fix_requested(ev.t);
-            arrivals.push_back(Arrival {
-                t: end + opts.network_delay_s,
-                window,
-            });
-            pending = true;
-        }
     }
     summary.cycles_used = used.iter().filter(|u| **u).count() as u64;
     summary.ranging_measurements_used = wins
@@ -635,6 +666,84 @@ mod tests {
             let e = with(c).validate().unwrap_err().to_string();
             assert!(e.contains("cycle_s") && e.contains("0.01"), "{c}: {e}");
         }
+    }
+
+    #[test]
+    fn pdr_starts_at_the_first_truth_position_at_its_own_time() {
+        let opts = crate::sim::SimOptions {
+            duration_s: Some(60.0),
+            ..Default::default()
+        };
+        let sim = crate::sim::simulate(2, crate::sim::Scenario::ThesisTestbed, &opts);
+        let o = ReplayOptions::default();
+        assert_eq!(o.mode, Mode::Pdr);
+        // The truth of the first 30 s left out: the run starts at the first truth left, at
+        // its time (a review saw the truth of t = 50 s placed at t = 0.003 s).
+        let late: Vec<Event> = sim
+            .events
+            .iter()
+            .filter(|e| !(matches!(e.kind, EventKind::TruthPosition { .. }) && e.t < 30.0))
+            .cloned()
+            .collect();
+        let (t1, x1, y1) = late
+            .iter()
+            .find_map(|e| match e.kind {
+                EventKind::TruthPosition { x, y } => Some((e.t, x, y)),
+                _ => None,
+            })
+            .unwrap();
+        assert!(t1 >= 30.0);
+        let rows = replay(&late, &sim.site, &o).unwrap().rows;
+        let first = &rows[0];
+        assert_eq!(
+            (first.t, first.x, first.y, first.source),
+            (t1, x1, y1, Source::Init)
+        );
+        assert!(rows.iter().all(|r| r.t >= t1));
+        // With the truth from the start, the run starts at the first event as before.
+        let rows = replay(&sim.events, &sim.site, &o).unwrap().rows;
+        assert_eq!(rows[0].t, sim.events[0].t);
+    }
+
+    #[test]
+    fn ondemand_sees_nothing_of_the_cycles_it_did_not_ask_for() {
+        // DESIGN.md: only measurements inside requested cycles may be used. Whether a cycle
+        // it never asked for held measurements must not change when it asks either (the
+        // policy was checked at every event, ranging ones too: a review moved a fix by a
+        // cycle by deleting the ranges of a cycle before it).
+        let opts = crate::sim::SimOptions {
+            duration_s: Some(120.0),
+            ..Default::default()
+        };
+        let sim = crate::sim::simulate(3, crate::sim::Scenario::ThesisTestbed, &opts);
+        let o = ReplayOptions {
+            mode: Mode::Ondemand,
+            ..Default::default()
+        };
+        let out = replay(&sim.events, &sim.site, &o).unwrap();
+        let asked: Vec<i64> = out
+            .rows
+            .iter()
+            .filter(|r| r.source == Source::Fix)
+            .map(|r| ((r.t - o.network_delay_s) / o.cycle_s).round() as i64 - 1)
+            .collect();
+        assert!(asked.len() >= 3, "{asked:?}");
+        assert_eq!(out.summary.fixes_applied, out.summary.fixes_requested);
+        let ranging = |e: &Event| matches!(e.kind, EventKind::Tof(_) | EventKind::Range(_));
+        let only_asked: Vec<Event> = sim
+            .events
+            .iter()
+            .filter(|e| !ranging(e) || asked.contains(&((e.t / o.cycle_s).floor() as i64)))
+            .cloned()
+            .collect();
+        assert!(only_asked.len() < sim.events.len() / 2);
+        let again = replay(&only_asked, &sim.site, &o).unwrap();
+        assert_eq!(again.rows, out.rows);
+        assert_eq!(again.summary.fixes_requested, out.summary.fixes_requested);
+        assert_eq!(
+            again.summary.ranging_measurements_used,
+            out.summary.ranging_measurements_used
+        );
     }
 
     #[test]

@@ -22,7 +22,7 @@ pub enum GaitSource {
     Truth,
     /// GPS displacement windows of ≥ 20 m.
     Gps,
-    /// Both, where present.
+    /// Per trace: its truth positions where it has them, else its GPS.
     Auto,
 }
 

@@ -42,7 +42,8 @@ pub fn write_text(path: &Path, text: &str) -> Result<()> {
 /// temporary sibling first and renamed over the path once every output is written, so a
 /// failure never leaves half a file, nor one output of a command without the others; a
 /// symbolic link is followed (the file it points at is replaced, the link kept); a FIFO, a
-/// device (`/dev/null`) or an open file (`/dev/stdout`) is written straight to; a directory
+/// device (`/dev/null`) or an open file (`/dev/stdout`, also named `-`) is written straight
+/// to; a directory
 /// is refused before anything is written. Temporary files are removed on any error.
 pub fn write_all(outputs: &[(&Path, &str)]) -> Result<()> {
     let plans = outputs
@@ -197,6 +198,10 @@ const MAX_SYMLINKS: usize = 40;
 /// Resolves `path` through symbolic links and decides how to write it, with no side effect;
 /// refuses a directory, or a parent that exists and is not a directory.
 fn plan(path: &Path) -> Result<Dest> {
+    // `-`, the usual name of standard output (it wrote a file named `-`, a review found).
+    if path == Path::new("-") {
+        return Ok(Dest::Direct(PathBuf::from("/dev/stdout")));
+    }
     let cannot = || format!("cannot write {}", path.display());
     let mut target = path.to_path_buf();
     for _ in 0..=MAX_SYMLINKS {

@@ -42,8 +42,8 @@ pub struct ReplayArgs {
     /// Where to write TRACK.csv (default: standard output).
     #[arg(long, env = "TOFU_OUT")]
     pub out: Option<PathBuf>,
-    /// Where to write SUMMARY.json (default: standard error, after any warnings; give
-    /// /dev/stdout to read it apart from them, with --out naming the track's file).
+    /// Where to write SUMMARY.json (default: standard error, after any warnings; give `-`
+    /// for standard output to read it apart from them, with --out naming the track's file).
     #[arg(long, env = "TOFU_SUMMARY")]
     pub summary: Option<PathBuf>,
 }

@@ -53,6 +53,8 @@ fn count(line: usize, name: &str, s: &str) -> Result<u64> {
 /// Parses every non-blank line into a [`Row`], without dropping or reordering anything.
 /// Errors name the line and the column.
 pub fn parse_rows(text: &str) -> Result<Vec<Row>> {
+    // A byte-order mark (Windows editors write one) is not part of the first timestamp.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut rows = Vec::new();
     for (i, raw) in text.lines().enumerate() {
         let line = i + 1;
@@ -195,6 +197,20 @@ pub fn events_from_rows(rows: &[Row]) -> Result<Vec<Event>> {
             );
         }
     }
+    // Nanoseconds, as the data set's column says: a file in milliseconds imported as a
+    // 0.2 ms walk (a review); its samples would be 100 MHz apart.
+    let samples = out
+        .iter()
+        .filter(|e| matches!(e.kind, EventKind::Accel(_)))
+        .count();
+    if samples >= 10 && last_t > 0.0 && (samples - 1) as f64 / last_t > MAX_SAMPLE_HZ {
+        bail!(
+            "{samples} samples in {:.3e} s is {:.0} Hz: `timestamp_ns` must be in nanoseconds \
+             (are these milliseconds or microseconds?)",
+            last_t,
+            (samples - 1) as f64 / last_t
+        );
+    }
     if let Some(n) = truth {
         out.push(Event {
             t: last_t,
@@ -203,6 +219,9 @@ pub fn events_from_rows(rows: &[Row]) -> Result<Vec<Event>> {
     }
     Ok(out)
 }
+
+/// Highest plausible accelerometer rate of a phone, Hz (the data set's is 100 Hz).
+const MAX_SAMPLE_HZ: f64 = 10_000.0;
 
 /// The first few line numbers, comma-separated ("3, 7, 9, ...").
 fn line_list(lines: &[usize]) -> String {
@@ -250,6 +269,22 @@ mod tests {
         assert_eq!(tr[1].1, 1);
         assert!((tr[1].0 - 0.01).abs() < 1e-12);
         assert_eq!(tr[2], (a[2].0, 1));
+    }
+
+    #[test]
+    fn a_bom_is_skipped_and_milliseconds_are_refused() {
+        let ns: String = (0..20)
+            .map(|i| format!("{},0.1,0.2,9.8,0,0,0\n", 1_000_000_000 + i * 10_000_000))
+            .collect();
+        let evs = import(&format!("\u{feff}{ns}")).unwrap();
+        assert_eq!(accel(&evs).len(), 20);
+        assert!((accel(&evs)[19].0 - 0.19).abs() < 1e-9);
+        // The same walk in milliseconds: 100 MHz apart, refused.
+        let ms: String = (0..20)
+            .map(|i| format!("{},0.1,0.2,9.8,0,0,0\n", 1_000 + i * 10))
+            .collect();
+        let e = format!("{:#}", import(&ms).unwrap_err());
+        assert!(e.contains("must be in nanoseconds"), "{e}");
     }
 
     #[test]
