@@ -406,14 +406,10 @@ impl Site {
         // the order of a metre (looser than a fit's plausible 0.3–1.2 m: a site may be for
         // a child or a runner). A negative slope passed the bounds above and gave every step
         // a length of 0 m (the step model clamps), a distance of 0 without a word.
-        let (lo, hi) = SITE_STRIDE_RANGE_M;
-        if let Some((f, stride_m)) = crate::calibrate::gait::stride_outside(&self.gait, (lo, hi)) {
+        if crate::calibrate::gait::stride_outside(&self.gait, SITE_STRIDE_RANGE_M).is_some() {
             return bad(
                 "gait".into(),
-                &format!(
-                    "the profile gives a stride of {stride_m:?} m at {f:?} steps/s, outside the \
-                     plausible {lo:?}–{hi:?} m (slope and intercept swapped, or another unit?)"
-                ),
+                "implausible: its stride at 1.6 or 2.2 steps/s is outside 0.1–2.5 m",
             );
         }
         let clock = self.tof.clock_hz;

@@ -363,8 +363,8 @@ fn secs(x: f64) -> String {
 /// error too: nothing could be replayed, evaluated or calibrated from it.
 pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
     let mut out: Vec<Event> = Vec::new();
-    // (line, count) of the last cumulative truth step count: it never goes down.
-    let mut last_steps: Option<(usize, u64)> = None;
+    // The last cumulative truth step count: it never goes down.
+    let mut last_steps: Option<u64> = None;
     // (line, t) of the last two events.
     let mut last: Option<(usize, f64)> = None;
     let mut before_last: Option<(usize, f64)> = None;
@@ -418,16 +418,14 @@ pub fn parse_trace(text: &str) -> Result<Vec<Event>, TraceError> {
                 ));
             }
             if let EventKind::TruthSteps(n) = ev.kind {
-                if let Some((l, m)) = last_steps.filter(|&(_, m)| n < m) {
+                if last_steps.is_some_and(|m| n < m) {
                     return Err(TraceError::new(
                         i + 1,
                         "steps",
-                        &format!(
-                            "the cumulative step count goes down, to {n} from {m} on line {l}"
-                        ),
+                        "the cumulative step count goes down",
                     ));
                 }
-                last_steps = Some((i + 1, n));
+                last_steps = Some(n);
             }
             before_last = last;
             last = Some((i + 1, ev.t));
@@ -743,10 +741,6 @@ mod tests {
         assert_eq!(parse_trace(&steps(5, 5)).unwrap().len(), 3);
         let e = parse_trace(&steps(326, 100)).unwrap_err();
         assert_eq!((e.line, e.field.as_str()), (3, "steps"), "{e}");
-        assert!(
-            e.to_string()
-                .contains("goes down, to 100 from 326 on line 1"),
-            "{e}"
-        );
+        assert!(e.to_string().contains("goes down"), "{e}");
     }
 }
