@@ -591,7 +591,7 @@ impl Tracker {
                 gated += rep.gated;
             }
         }
-        if self.check_lost(&timed, applied, gated) {
+        if self.check_lost(&timed, gated) {
             applied += 1;
         }
         if applied > 0 {
@@ -602,44 +602,35 @@ impl Tracker {
         }
     }
 
-    /// The range-only twin of the fix path's restart (`max_gated_fixes`). A set whose
-    /// ranges the gate mostly rejected (at least 2, and more than it let through) is solved
-    /// on its own (robust multilateration, the estimate's range biases removed). If at least
-    /// 3 anchors fit within 3σ, its offset from the estimate, fix − estimate, is kept.
+    /// The range-only twin of the fix path's restart (`max_gated_fixes`). A set of which
+    /// the gate rejected at least one range is solved on its own (robust multilateration,
+    /// the estimate's range biases removed). If at least 3 anchors fit within 3σ and the fix
+    /// lies outside the estimate's gate (χ²₂ on their summed covariances), its offset from
+    /// the estimate, fix − estimate, is kept.
     /// `max_gated_fixes` such sets in a row whose offsets agree pairwise (χ²₂ gate on their
     /// summed covariances) mean the estimate is off by a steady vector, not that the ranges
     /// are: the position restarts at the last fix, at its time. Anything else (a set the
-    /// gate mostly passed, ranges that disagree among themselves, offsets that jump, as
+    /// gate passed whole or whose fix the estimate's gate holds, ranges that disagree
+    /// among themselves, offsets that jump, as
     /// blocked lines of sight give) starts the count again. Returns whether it restarted.
-    fn check_lost(&mut self, timed: &[&(f64, RangeObs)], applied: usize, gated: usize) -> bool {
-        let _ = applied;
-        let fix = if gated >= 1 {
-            self.set_fix(timed)
-        } else {
-            None
-        };
+    fn check_lost(&mut self, timed: &[&(f64, RangeObs)], gated: usize) -> bool {
         let gate = self.cfg.gates.fix_nis;
         // The set's own fix must also lie outside the estimate's gate: a few ranges let
         // through can hide an estimate 10 m off (a canteen walk, 3 of 6 passing).
-        let fix = fix.filter(|(_, z, r)| {
-            self.est.as_ref().is_some_and(|e| {
-                let d = z - e.position();
-                (e.position_cov() + r)
-                    .try_inverse()
-                    .is_some_and(|s| (d.transpose() * s * d)[(0, 0)] > gate)
-            })
-        });
-        let (Some((t, z, r)), Some(e)) = (fix, self.est.as_ref()) else {
+        let lost = (gated >= 1)
+            .then(|| self.set_fix(timed))
+            .flatten()
+            .zip(self.est.as_ref())
+            .map(|((t, z, r), e)| (t, z, r, z - e.position(), e.position_cov()))
+            .filter(|&(_, _, r, d, p)| nis(d, p + r).is_some_and(|n| n > gate));
+        let Some((t, z, r, d, _)) = lost else {
             self.lost_sets.clear();
             return false;
         };
-        let d = z - e.position();
-        let agrees = self.lost_sets.iter().all(|s0| {
-            let dd = d - s0.offset;
-            (r + s0.r)
-                .try_inverse()
-                .is_some_and(|s| (dd.transpose() * s * dd)[(0, 0)] <= gate)
-        });
+        let agrees = self
+            .lost_sets
+            .iter()
+            .all(|s0| nis(d - s0.offset, r + s0.r).is_some_and(|n| n <= gate));
         if !agrees {
             self.lost_sets.clear();
         }
@@ -779,6 +770,12 @@ impl Tracker {
             fixes_applied: self.fixes_applied,
         }
     }
+}
+
+/// The normalised innovation squared of a 2D offset `d` of covariance `s`, dᵀ s⁻¹ d; None
+/// when `s` is singular.
+fn nis(d: Vector2<f64>, s: Matrix2<f64>) -> Option<f64> {
+    s.try_inverse().map(|si| (d.transpose() * si * d)[(0, 0)])
 }
 
 #[cfg(test)]

@@ -461,19 +461,16 @@ pub fn replay(
         // The run starts at the first truth position, at its own time (the estimate at t
         // uses nothing after t: a review saw a truth from t = 50 s placed at t = 0); a
         // trace without one starts at (0, 0) with its first event.
-        let has_truth = events
+        let first_truth = events
             .iter()
-            .any(|e| matches!(e.kind, EventKind::TruthPosition { .. }));
-        let mut started = false;
-        if !has_truth {
+            .position(|e| matches!(e.kind, EventKind::TruthPosition { .. }));
+        if first_truth.is_none() {
             let t0 = events.first().map_or(0.0, |e| e.t);
             rows.extend(tracker.init(t0, 0.0, 0.0, START_POS_STD_M));
-            started = true;
         }
-        for ev in events {
-            if let (false, EventKind::TruthPosition { x, y }) = (started, &ev.kind) {
+        for (i, ev) in events.iter().enumerate() {
+            if let (true, EventKind::TruthPosition { x, y }) = (first_truth == Some(i), &ev.kind) {
                 rows.extend(tracker.init(ev.t, *x, *y, START_POS_STD_M));
-                started = true;
             }
             rows.extend(feed_sensor(&mut tracker, ev));
         }

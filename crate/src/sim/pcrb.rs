@@ -132,6 +132,14 @@ pub struct ScoredBounds {
     pub gait_unknown_m: Vec<f64>,
     /// And the phone's heading from its gyro and compass, m; empty when not computed.
     pub phone_m: Vec<f64>,
+    /// √(mean of `rmse_bound_m`²): the bound on the RMSE pooled over the rows, m.
+    pub pooled_rmse_bound_m: f64,
+    /// The same of `no_pdr_m`, m.
+    pub pooled_no_pdr_m: f64,
+    /// The same of `gait_unknown_m`, m.
+    pub pooled_gait_unknown_m: f64,
+    /// The same of `phone_m`, m; None when it was not computed.
+    pub pooled_phone_m: Option<f64>,
 }
 
 impl ScoredBounds {
@@ -786,6 +794,11 @@ fn pcrb_with(
     out.pooled_rmse_bound_no_pdr_m = pooled_rms(&out.rmse_bound_no_pdr_m);
     out.pooled_rmse_bound_gait_unknown_m = pooled_rms(&out.rmse_bound_gait_unknown_m);
     out.pooled_rmse_bound_phone_m = phone.is_some().then(|| pooled_rms(&out.rmse_bound_phone_m));
+    let sc = &mut out.scored;
+    sc.pooled_rmse_bound_m = pooled_rms(&sc.rmse_bound_m);
+    sc.pooled_no_pdr_m = pooled_rms(&sc.no_pdr_m);
+    sc.pooled_gait_unknown_m = pooled_rms(&sc.gait_unknown_m);
+    sc.pooled_phone_m = phone.is_some().then(|| pooled_rms(&sc.phone_m));
     out
 }
 

@@ -142,7 +142,10 @@ pub fn run(
     };
     for &seed in &seeds {
         let sim = simulate(seed, scenario, sim_opts);
-        let delay_s = modes.first().map_or(0.2, |m| m.opts.network_delay_s);
+        let delay_s = modes.first().map_or_else(
+            || tofu_core::replay::ReplayOptions::default().network_delay_s,
+            |m| m.opts.network_delay_s,
+        );
         let b = pcrb_delayed(&sim, sim_opts.cycle_s, delay_s);
         let phone = b.pooled_rmse_bound_phone_m.is_some();
         pc.extend(&b.scored.rmse_bound_m);

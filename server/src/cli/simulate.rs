@@ -14,7 +14,6 @@ use tofu_core::sim::{
 
 use super::files::write_all;
 use tofu_core::replay::ReplayOptions;
-use tofu_core::sim::pcrb::pooled_rms;
 
 /// `tofu simulate --seed N [--scenario NAME] [--gps] --site-out SITE.json --out TRACE.jsonl`
 #[derive(Debug, Args)]
@@ -158,10 +157,10 @@ pub fn summary_json(sim: &Simulation, bound: &PcrbResult) -> serde_json::Value {
         },
         // At the truth rows a replay is scored at, with the fixes' latency
         // (`sim::pcrb::ScoredBounds`); at the cycles' ends in `pcrb_cycle_end`.
-        "pcrb_rmse_m": pooled_rms(&bound.scored.rmse_bound_m),
-        "pcrb_no_pdr_rmse_m": pooled_rms(&bound.scored.no_pdr_m),
-        "pcrb_gait_unknown_rmse_m": pooled_rms(&bound.scored.gait_unknown_m),
-        "pcrb_phone_rmse_m": bound.pooled_rmse_bound_phone_m.map(|_| pooled_rms(&bound.scored.phone_m)),
+        "pcrb_rmse_m": bound.scored.pooled_rmse_bound_m,
+        "pcrb_no_pdr_rmse_m": bound.scored.pooled_no_pdr_m,
+        "pcrb_gait_unknown_rmse_m": bound.scored.pooled_gait_unknown_m,
+        "pcrb_phone_rmse_m": bound.scored.pooled_phone_m,
         "pcrb_cycle_end": {
             "rmse_m": bound.pooled_rmse_bound_m,
             "no_pdr_rmse_m": bound.pooled_rmse_bound_no_pdr_m,
@@ -268,9 +267,9 @@ pub fn run(a: SimulateArgs) -> Result<()> {
     }
     outln!(
         "PCRB: RMSE bound {:.3} m fused with PDR ({:.3} m with the walker's stride scale and hand offset unknown, {}), {:.3} m ranging without steps, over the {} truth rows a replay is scored at (fixes {} s late); {:.3} m fused at the ends of {} cycles of {} s",
-        pooled_rms(&bound.scored.rmse_bound_m),
-        pooled_rms(&bound.scored.gait_unknown_m),
-        bound.pooled_rmse_bound_phone_m.map(|_| pooled_rms(&bound.scored.phone_m)).map_or_else(
+        bound.scored.pooled_rmse_bound_m,
+        bound.scored.pooled_gait_unknown_m,
+        bound.scored.pooled_phone_m.map_or_else(
             || format!(
                 "none with the phone's heading unknown: more than {PHONE_BOUND_MAX_STEPS} steps"
             ),
@@ -278,7 +277,7 @@ pub fn run(a: SimulateArgs) -> Result<()> {
                 "{v:.3} m and the phone's heading known only from its gyro and compass"
             )
         ),
-        pooled_rms(&bound.scored.no_pdr_m),
+        bound.scored.pooled_no_pdr_m,
         bound.scored.t_s.len(),
         ReplayOptions::default().network_delay_s,
         bound.pooled_rmse_bound_m,
