@@ -78,7 +78,18 @@ mod tests {
                 assert_eq!(w.to_bits(), f.to_bits(), "{a}");
             }
         }
-        for a in [1e15, -1e15, 1e300, -1e300, f64::MAX, f64::MIN, PI, -PI, TAU, -TAU] {
+        for a in [
+            1e15,
+            -1e15,
+            1e300,
+            -1e300,
+            f64::MAX,
+            f64::MIN,
+            PI,
+            -PI,
+            TAU,
+            -TAU,
+        ] {
             let w = wrap_pi(a);
             assert!((-PI..PI).contains(&w), "{a} -> {w}");
         }

@@ -691,6 +691,30 @@ fn an_import_writes_its_trace_and_site_together() {
     assert_eq!(image, "../../floor/floor_image.png");
 }
 
+/// A recording's value that the trace checks refuse stops the import, naming the file and
+/// the event's time; it used to give a trace that `replay` then refused.
+#[test]
+fn an_import_refuses_values_no_trace_may_hold() {
+    let (_d, p) = fixture();
+    std::fs::create_dir_all(p.join("floor/path_data_files")).unwrap();
+    std::fs::write(
+        p.join("floor/path_data_files/w.txt"),
+        "1000\tTYPE_WAYPOINT\t1.0\t2.0\n1002\tTYPE_ACCELEROMETER\t0\t0\t9.8\t2\n1900\tTYPE_WAYPOINT\t1e39\t2.0\n",
+    )
+    .unwrap();
+    std::fs::write(p.join("keep.jsonl"), "PRECIOUS").unwrap();
+    let w = "floor/path_data_files/w.txt";
+    let e = fails(&p, &["import", "ilc", w, "--out", "keep.jsonl"]);
+    assert!(
+        e.contains("w.txt") && e.contains("at t = 0.900 s") && e.contains("nothing written"),
+        "{e}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(p.join("keep.jsonl")).unwrap(),
+        "PRECIOUS"
+    );
+}
+
 #[test]
 fn a_step_count_trace_replays_without_a_site() {
     let (_d, p) = fixture();

@@ -70,14 +70,18 @@ pub fn run(c: ImportCommand) -> Result<()> {
                         .into_owned();
                 }
             }
-            write_trace_and_site(&out, &events, site_out.as_deref().zip(site.as_ref()))?;
+            write_trace_and_site(
+                &out,
+                &replayable_trace(&events, &path)?,
+                site_out.as_deref().zip(site.as_ref()),
+            )?;
             eprintln!("wrote {} events to {}", events.len(), out.display());
         }
         ImportCommand::Oxford { file, out } => {
             check_outputs(&[&file], &[&out])?;
             let events = crate::import::oxford::import(&read_text(&file)?)
                 .with_context(|| format!("importing {}", file.display()))?;
-            write_text(&out, &tofu_core::trace::to_jsonl(&events))?;
+            write_text(&out, &replayable_trace(&events, &file)?)?;
             eprintln!("wrote {} events to {}", events.len(), out.display());
         }
         ImportCommand::RttHaiyaoyu {
@@ -104,7 +108,11 @@ pub fn run(c: ImportCommand) -> Result<()> {
                     }
                 }
             }
-            write_trace_and_site(&out, &events, site_out.as_deref().map(|s| (s, &site)))?;
+            write_trace_and_site(
+                &out,
+                &replayable_trace(&events, &walk)?,
+                site_out.as_deref().map(|s| (s, &site)),
+            )?;
             eprintln!(
                 "wrote {} events of phone {device} to {}",
                 events.len(),
@@ -115,20 +123,46 @@ pub fn run(c: ImportCommand) -> Result<()> {
     Ok(())
 }
 
+/// The imported events as trace text, read back as `tofu replay` reads it: an importer
+/// parses columns its own way, and a value the trace checks refuse (a distance of 1e39 m, a
+/// coordinate beyond 1e7 m) must stop the import, naming the recording and the event's
+/// time, rather than give a trace that no command reads.
+fn replayable_trace(events: &[tofu_core::Event], source: &Path) -> Result<String> {
+    let trace = tofu_core::trace::to_jsonl(events);
+    if let Err(e) = tofu_core::trace::parse_trace(&trace) {
+        let at = e
+            .line
+            .checked_sub(1)
+            .and_then(|i| events.get(i))
+            .map(|ev| format!(" at t = {:.3} s", ev.t))
+            .unwrap_or_default();
+        anyhow::bail!(
+            "{}: the recording has a value no trace may hold{at} (nothing written): {}{}",
+            source.display(),
+            if e.field.is_empty() {
+                String::new()
+            } else {
+                format!("field `{}`: ", e.field)
+            },
+            e.message
+        );
+    }
+    Ok(trace)
+}
+
 /// Writes the trace and, when asked, the site: both or neither.
 fn write_trace_and_site(
     out: &Path,
-    events: &[tofu_core::Event],
+    trace: &str,
     site: Option<(&Path, &tofu_core::Site)>,
 ) -> Result<()> {
-    let trace = tofu_core::trace::to_jsonl(events);
     match site {
         Some((path, site)) => {
-            write_all(&[(out, &trace), (path, &site.to_json())])?;
+            write_all(&[(out, trace), (path, &site.to_json())])?;
             eprintln!("wrote site {}", path.display());
             Ok(())
         }
-        None => write_text(out, &trace),
+        None => write_text(out, trace),
     }
 }
 
