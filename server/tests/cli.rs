@@ -831,6 +831,29 @@ fn unusable_ranging_and_a_cut_track_are_warned_about() {
     );
     let out = tofu(&p, &["evaluate", "--trace", "t.jsonl", "--track", "f.csv"]);
     assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"));
+    // A walker who stands still for 40 s after the track's end (a pdr track ends at its
+    // last step) is no cut track.
+    let last = text
+        .lines()
+        .filter(|l| l.contains("\"truth\""))
+        .last()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .unwrap();
+    let t_end = last["t"].as_f64().unwrap();
+    let mut standing = text.clone();
+    for k in 1..=400 {
+        let mut row = last.clone();
+        row["t"] = serde_json::json!(t_end + 0.1 * k as f64);
+        row["x"] = serde_json::json!(last["x"].as_f64().unwrap() + 0.001 * k as f64);
+        standing.push_str(&format!("{row}\n"));
+    }
+    std::fs::write(p.join("standing.jsonl"), standing).unwrap();
+    let out = tofu(
+        &p,
+        &["evaluate", "--trace", "standing.jsonl", "--track", "f.csv"],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && !err.contains("warning"), "{err}");
 }
 
 #[test]

@@ -164,6 +164,10 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
     Ok(())
 }
 
+/// How far the truth may move after a track's end without a warning, m: a walker standing
+/// still and shifting their feet (the canteen walkers drift ~0.05 m/s).
+const STILL_AFTER_TRACK_M: f64 = 2.0;
+
 /// Warns on standard error when the track stops well before the truth does (a track of
 /// another or a cut trace): the truth rows past its end are scored against its last row.
 fn warn_partial_track(truth: &[(f64, f64, f64)], rows: &[TrackRow]) {
@@ -172,13 +176,21 @@ fn warn_partial_track(truth: &[(f64, f64, f64)], rows: &[TrackRow]) {
     };
     let span_s = last.0 - first.0;
     let uncovered_s = last.0 - end.t;
-    // A track ends at its last step or fix, so a few seconds of standing still are normal.
-    if uncovered_s > (0.1 * span_s).max(10.0) {
+    // A track ends at its last step or fix, so standing still after it is normal: a pdr
+    // track of a walker who stands for the last minute ends a minute early. Only a truth
+    // that moves on after the track's end makes its last row a poor stand-in.
+    let at_end = truth.iter().rev().find(|p| p.0 <= end.t).unwrap_or(first);
+    let moved_m = truth
+        .iter()
+        .filter(|p| p.0 > end.t)
+        .map(|p| (p.1 - at_end.1).hypot(p.2 - at_end.2))
+        .fold(0.0, f64::max);
+    if uncovered_s > (0.1 * span_s).max(10.0) && moved_m > STILL_AFTER_TRACK_M {
         let held = truth.iter().filter(|p| p.0 > end.t).count();
         eprintln!(
             "warning: the track ends at {:.1} s, {uncovered_s:.1} s before the truth does \
-             ({:.1} s): its last row is scored against the {held} truth rows after it \
-             (is the track from this trace?)",
+             ({:.1} s), which moves {moved_m:.1} m after it: its last row is scored against \
+             the {held} truth rows after it (is the track from this trace?)",
             end.t, last.0
         );
     }
