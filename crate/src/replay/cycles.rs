@@ -90,6 +90,26 @@ impl CycleWindow {
     }
 }
 
+/// When the fix or range set of the window ending at `end_s` reaches the phone: the end
+/// plus the network delay, snapped to the microsecond grid when it lies within 1 ns of it. Computed as it stands, (k + 1)·cycle +
+/// delay carries the floating-point noise of the product (3 · 0.8 + 0.2 =
+/// 2.6000000000000005), and a 10 Hz truth row at 2.6 s was then scored against the estimate
+/// from before the fix: 36 of 75 fixes of a review's simulated walk were late by one truth
+/// row, which moved its `tof` mean by 4 % and put the replay out of step with the bound
+/// that `sim::pcrb` takes at the rows (a row at a fix's nominal arrival has it). Never
+/// before the window's last measurement, which it carries.
+pub fn arrival_s(w: &CycleWindow, delay_s: f64) -> f64 {
+    let t = w.end_s + delay_s;
+    let snapped = libm::round(t * 1e6) / 1e6;
+    let last = w.times_s.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    // Only noise is snapped off: a delay of 0.1234567 s stays as given.
+    if snapped.is_finite() && (snapped - t).abs() < 1e-9 {
+        snapped.max(last)
+    } else {
+        t
+    }
+}
+
 /// Largest window index magnitude, 2⁵³: up to here k and k + 1 are exact in an f64, and
 /// k·cycle_s stays finite for any finite cycle.
 const MAX_WINDOW_INDEX: f64 = 9_007_199_254_740_992.0;

@@ -14,7 +14,8 @@ use crate::site::Site;
 use crate::trace::{Event, EventKind};
 use crate::tracker::{Source, TrackRow, Tracker, TrackerConfig};
 use cycles::{
-    anchor_obs, window_fix, window_index, window_ranges, windows, CycleWindow, RangingConfig,
+    anchor_obs, arrival_s, window_fix, window_index, window_ranges, windows, CycleWindow,
+    RangingConfig,
 };
 use thesis::ThesisDriver;
 
@@ -494,7 +495,7 @@ pub fn replay(
                 opts.mode == Mode::Tof || (*i as u32).is_multiple_of(opts.every_kth.max(1))
             })
             .map(|(i, w)| Arrival {
-                t: w.end_s + opts.network_delay_s,
+                t: arrival_s(w, opts.network_delay_s),
                 window: Some(i),
             })
             .collect(),
@@ -529,11 +530,16 @@ pub fn replay(
                     let Some(k) = window_index(t, opts.cycle_s, libm::ceil) else {
                         continue;
                     };
-                    let end = (k + 1) as f64 * opts.cycle_s;
                     let window = wins.binary_search_by_key(&k, |w| w.k).ok();
+                    // A cycle with no measurements arrives (empty) when it would have.
+                    let empty = CycleWindow {
+                        end_s: (k + 1) as f64 * opts.cycle_s,
+                        ..Default::default()
+                    };
+                    let w = window.map_or(&empty, |i| &wins[i]);
                     fusion.fix_requested(t);
                     arrivals.push_back(Arrival {
-                        t: end + opts.network_delay_s,
+                        t: arrival_s(w, opts.network_delay_s),
                         window,
                     });
                     pending = true;
@@ -788,6 +794,51 @@ mod tests {
                 "{mode:?}"
             );
         }
+    }
+
+    #[test]
+    fn fixes_arrive_at_their_nominal_times_so_a_truth_row_there_has_them() {
+        // (k + 1)·0.8 + 0.2 in floating point is 2.6000000000000005 for k = 2: a truth row
+        // at 2.6 s was scored against the estimate before the fix (a review).
+        let opts = crate::sim::SimOptions {
+            duration_s: Some(20.0),
+            ..Default::default()
+        };
+        let sim = crate::sim::simulate(2, crate::sim::Scenario::ThesisTestbed, &opts);
+        for mode in [Mode::Tof, Mode::Fused, Mode::Ondemand] {
+            let o = ReplayOptions {
+                mode,
+                ..Default::default()
+            };
+            let out = replay(&sim.events, &sim.site, &o).unwrap();
+            let fixes: Vec<f64> = out
+                .rows
+                .iter()
+                .filter(|r| r.source == Source::Fix)
+                .map(|r| r.t)
+                .collect();
+            assert!(!fixes.is_empty(), "{mode:?}");
+            for t in fixes {
+                let k = ((t - o.network_delay_s) / o.cycle_s).round();
+                let nominal: f64 = format!("{:.1}", k * 0.8 + 0.2).parse().unwrap();
+                assert_eq!(t.to_bits(), nominal.to_bits(), "{mode:?}: {t} vs {nominal}");
+            }
+        }
+        let w = CycleWindow {
+            end_s: 3.0 * 0.8,
+            times_s: vec![2.0],
+            ..Default::default()
+        };
+        assert_ne!(w.end_s + 0.2, 2.6);
+        assert_eq!(arrival_s(&w, 0.2), 2.6);
+        // Never before the window's last measurement, nor snapped by more than noise.
+        let late = CycleWindow {
+            end_s: 1.0,
+            times_s: vec![1.000_000_000_1],
+            ..Default::default()
+        };
+        assert_eq!(arrival_s(&late, 0.0), 1.000_000_000_1);
+        assert_eq!(arrival_s(&w, 0.123_456_7), w.end_s + 0.123_456_7);
     }
 
     #[test]

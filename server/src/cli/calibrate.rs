@@ -12,7 +12,7 @@ use tofu_core::tracker::TrackerConfig;
 use tofu_core::CoreError;
 
 use super::files::{
-    check_outputs, read_site, read_text, read_trace, refuse_repeated_inputs, write_text,
+    check_outputs, read_site_and_text, read_trace, refuse_repeated_inputs, write_text,
 };
 
 /// Where a gait fit takes its known distances from.
@@ -108,7 +108,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             check_outputs(&paths(&traces), &[&out])?;
             refuse_repeated_inputs(&paths(&traces))?;
             let site_path = site;
-            let site = read_site(&site_path)?;
+            let (site, site_text) = read_site_and_text(&site_path)?;
             let cfg = TrackerConfig::default();
             let mut walks = Vec::with_capacity(traces.len());
             for path in &traces {
@@ -174,13 +174,13 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                      heading votes; dead_reckoning left as it was"
                 ),
             }
-            write_site(&out, &c.site, &site_path)
+            write_site(&out, &c.site, &site_path, &site_text)
         }
         CalibrateCommand::RangeBias(a) => {
             a.validate()?;
             check_outputs(&paths(&a.traces), &[&a.out])?;
             refuse_repeated_inputs(&paths(&a.traces))?;
-            let mut site = read_site(&a.site)?;
+            let (mut site, site_text) = read_site_and_text(&a.site)?;
             let mut samples = Vec::new();
             for p in &a.traces {
                 let ev = read_trace(p)?;
@@ -234,13 +234,13 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 }
             }
             est.apply_to(&mut site.anchors);
-            write_site(&a.out, &site, &a.site)
+            write_site(&a.out, &site, &a.site, &site_text)
         }
         CalibrateCommand::Tof(a) => {
             a.validate()?;
             check_outputs(&paths(&a.traces), &[&a.out])?;
             refuse_repeated_inputs(&paths(&a.traces))?;
-            let mut site = read_site(&a.site)?;
+            let (mut site, site_text) = read_site_and_text(&a.site)?;
             let mut all: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
             for p in &a.traces {
                 let ev = read_trace(p)?;
@@ -284,7 +284,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 );
                 site.tof.ref0_cycles.insert(rate, m);
             }
-            write_site(&a.out, &site, &a.site)
+            write_site(&a.out, &site, &a.site, &site_text)
         }
     }
 }
@@ -298,16 +298,15 @@ fn paths(v: &[PathBuf]) -> Vec<&Path> {
 /// the site format's plausible range (a bias of 150 m from ranges in the wrong unit) leaves
 /// the old file as it was.
 /// Fields of the `given` site file that Tofu does not know are kept (`site_fields`).
-fn write_site(out: &Path, site: &tofu_core::Site, given: &Path) -> Result<()> {
+fn write_site(out: &Path, site: &tofu_core::Site, given: &Path, given_text: &str) -> Result<()> {
     site.validate().map_err(|e| {
         anyhow::anyhow!(
             "the calibration is implausible, so {} was not written: {e}",
             out.display()
         )
     })?;
-    let text = read_text(given)?;
-    let given =
-        crate::site_fields::given_json(&text).with_context(|| format!("in {}", given.display()))?;
+    let given = crate::site_fields::given_json(given_text)
+        .with_context(|| format!("in {}", given.display()))?;
     let json = crate::site_fields::keep_unknown_fields(&given, serde_json::to_value(site)?);
     write_text(out, &(serde_json::to_string_pretty(&json)? + "\n"))
 }

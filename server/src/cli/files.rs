@@ -14,7 +14,15 @@ pub fn read_text(path: &Path) -> Result<String> {
 
 /// Reads and validates a site file.
 pub fn read_site(path: &Path) -> Result<Site> {
-    Site::from_json(&read_text(path)?).with_context(|| format!("in {}", path.display()))
+    Ok(read_site_and_text(path)?.0)
+}
+
+/// Reads a site file and keeps its text (for the fields Tofu does not know, which a
+/// rewrite of the file keeps): one read, so the two cannot come from different versions.
+pub fn read_site_and_text(path: &Path) -> Result<(Site, String)> {
+    let text = read_text(path)?;
+    let site = Site::from_json(&text).with_context(|| format!("in {}", path.display()))?;
+    Ok((site, text))
 }
 
 /// Reads a trace file (JSON Lines).
