@@ -370,7 +370,12 @@ pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
     let (_, header) = lines
         .next()
         .ok_or_else(|| bad(1, "empty track file".into()))?;
-    let cols: Vec<&str> = header.trim().split(',').collect();
+    // A byte-order mark (a spreadsheet's CSV export) is skipped, as before a trace.
+    let cols: Vec<&str> = header
+        .trim_start_matches('\u{feff}')
+        .trim()
+        .split(',')
+        .collect();
     let idx = |name: &str| {
         cols.iter()
             .position(|c| *c == name)
@@ -657,6 +662,8 @@ mod tests {
         let rows = vec![row(0.1, 1.0 / 3.0, -2.5e-7, 3)];
         let text = crate::replay::track_csv(&rows);
         assert_eq!(parse_track_csv(&text).unwrap(), rows);
+        // A byte-order mark before the header is skipped (it was "header lacks column `t`").
+        assert_eq!(parse_track_csv(&format!("\u{feff}{text}")).unwrap(), rows);
         assert!(parse_track_csv("t,x\n").is_err());
         assert!(
             parse_track_csv("t,x,y,cov_xx,cov_xy,cov_yy,source,steps\n1,2,x,1,0,1,step,0\n")

@@ -77,6 +77,43 @@ fn fixture() -> (tempfile::TempDir, PathBuf) {
 
 const REPLAY: [&str; 5] = ["replay", "--site", "s.json", "--trace", "t.jsonl"];
 
+/// `--summary -` without `--out`: the track and then the whole summary on standard output,
+/// each ending in a newline (the summary came first, glued to the track's header).
+#[test]
+fn the_summary_follows_the_track_on_standard_output() {
+    let (_d, p) = fixture();
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "tof", "--summary", "-"]);
+    let out = tofu(&p, &args);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.starts_with("t,x,y,"), "{text}");
+    let brace = text.find("\n{\n").expect("the summary after the track");
+    let summary: serde_json::Value = serde_json::from_str(&text[brace..]).unwrap();
+    assert!(summary["fixes_applied"].as_u64().unwrap() > 0, "{summary}");
+    assert!(text.ends_with("}\n"));
+    assert!(String::from_utf8_lossy(&out.stderr).trim().is_empty());
+}
+
+/// A closed standard error loses the messages; it does not end the command with a panic.
+#[test]
+fn a_closed_standard_error_is_no_panic() {
+    let (_d, p) = fixture();
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "tof", "--out", "k.csv"]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_tofu"))
+        .current_dir(&p)
+        .env_clear()
+        .args(&args)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stderr.take());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(0), "{status:?}");
+    assert!(p.join("k.csv").is_file());
+}
+
 #[test]
 fn a_failed_output_leaves_no_other_output() {
     let (_d, p) = fixture();
@@ -600,6 +637,42 @@ fn a_calibration_in_place_keeps_the_fields_tofu_does_not_know() {
         assert_eq!(out["anchors"][0]["mac"], "aa:bb:cc:dd:ee:ff", "{cal}");
         assert!(out["anchors"][1].get("mac").is_none(), "{cal}");
     }
+}
+
+/// A calibrated site written to another directory names its floor plan from there.
+#[test]
+fn a_calibrated_site_elsewhere_still_finds_its_floor_plan() {
+    let (_d, p) = fixture();
+    let mut site: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p.join("s.json")).unwrap()).unwrap();
+    site["floorplan"] = serde_json::json!({
+        "image": "plans/floor.png", "origin_x_m": 0.0, "origin_y_m": 0.0, "width_m": 10.0,
+        "height_m": 10.0
+    });
+    std::fs::write(p.join("s.json"), site.to_string()).unwrap();
+    let image_of = |path: &str| {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p.join(path)).unwrap()).unwrap();
+        v["floorplan"]["image"].as_str().unwrap().to_string()
+    };
+    let calibrate = |out: &str| {
+        succeeds(
+            &p,
+            &[
+                "calibrate",
+                "tof",
+                "--site",
+                "s.json",
+                "t.jsonl",
+                "--out",
+                out,
+            ],
+        )
+    };
+    calibrate("cal/deep/s.json");
+    assert_eq!(image_of("cal/deep/s.json"), "../../plans/floor.png");
+    calibrate("s2.json");
+    assert_eq!(image_of("s2.json"), "plans/floor.png");
 }
 
 #[test]

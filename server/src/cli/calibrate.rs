@@ -128,7 +128,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 Err(e) => bail!("gait calibration refused, {} not written: {e}", out.display()),
             };
             for (path, (steps, segments)) in traces.iter().zip(&c.per_walk) {
-                eprintln!("{}: {steps} steps, {segments} segments", path.display());
+                errln!("{}: {steps} steps, {segments} segments", path.display());
             }
             let fit = &c.fit;
             // One segment fits exactly: it has no standard error (and no residual).
@@ -187,7 +187,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 super::replay::warn_unusable(&a.site, &ev, &site, tofu_core::replay::Mode::Fused);
                 let s =
                     tofu_core::calibrate::range_bias::bias_samples(&ev, &site, a.device_height_m);
-                eprintln!(
+                errln!(
                     "{}: {} range samples inside the truth",
                     p.display(),
                     s.len()
@@ -204,9 +204,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 *per_anchor.entry(s.anchor.as_str()).or_default() += 1;
             }
             for (anchor, n) in per_anchor.iter().filter(|(_, n)| **n < min) {
-                eprintln!(
-                    "anchor {anchor}: only {n} samples (--min-samples {min}), kept as it was"
-                );
+                errln!("anchor {anchor}: only {n} samples (--min-samples {min}), kept as it was");
             }
             if est.per_anchor.is_empty() {
                 bail!(
@@ -265,7 +263,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             outln!("rate_mbps  ref0_before  ref0_after  n");
             for (rate, mut v) in all {
                 if v.len() < min {
-                    eprintln!(
+                    errln!(
                         "rate {rate}: only {} echoes (--min-samples {min}), kept as it was",
                         v.len()
                     );
@@ -305,8 +303,10 @@ fn write_site(out: &Path, site: &tofu_core::Site, given: &Path, given_text: &str
             out.display()
         )
     })?;
+    let mut site = site.clone();
+    super::files::rebase_floorplan(&mut site, given, out);
     let given = crate::site_fields::given_json(given_text)
         .with_context(|| format!("in {}", given.display()))?;
-    let json = crate::site_fields::keep_unknown_fields(&given, serde_json::to_value(site)?);
+    let json = crate::site_fields::keep_unknown_fields(&given, serde_json::to_value(&site)?);
     write_text(out, &(serde_json::to_string_pretty(&json)? + "\n"))
 }

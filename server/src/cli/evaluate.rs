@@ -187,11 +187,12 @@ fn warn_partial_track(truth: &[(f64, f64, f64)], rows: &[TrackRow]) {
         .fold(0.0, f64::max);
     if uncovered_s > (0.1 * span_s).max(10.0) && moved_m > STILL_AFTER_TRACK_M {
         let held = truth.iter().filter(|p| p.0 > end.t).count();
-        eprintln!(
+        errln!(
             "warning: the track ends at {:.1} s, {uncovered_s:.1} s before the truth does \
              ({:.1} s), which moves {moved_m:.1} m after it: its last row is scored against \
              the {held} truth rows after it (is the track from this trace?)",
-            end.t, last.0
+            end.t,
+            last.0
         );
     }
 }

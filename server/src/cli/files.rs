@@ -310,6 +310,63 @@ fn stage(path: &Path, target: &Path, text: &str) -> Result<PathBuf> {
     Ok(tmp)
 }
 
+/// `target` (absolute) as a path relative to the directory of the file `file` (which may
+/// not exist yet); `target` itself when they share no root.
+pub fn relative_to_file(target: &Path, file: &Path) -> PathBuf {
+    let dir = file
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let Ok(dir) = std::path::absolute(dir) else {
+        return target.to_path_buf();
+    };
+    // Resolve symlinks where the directory exists (the target is canonical already).
+    let dir = dir.canonicalize().unwrap_or(dir);
+    let t: Vec<_> = target.components().collect();
+    let d: Vec<_> = dir.components().collect();
+    let common = t.iter().zip(&d).take_while(|(a, b)| a == b).count();
+    if common == 0 {
+        return target.to_path_buf();
+    }
+    let mut rel = PathBuf::new();
+    for _ in common..d.len() {
+        rel.push("..");
+    }
+    for c in &t[common..] {
+        rel.push(c);
+    }
+    rel
+}
+
+/// A site's floor plan named as seen from `out`, when the site read from `given` is written
+/// to another directory: DESIGN.md names the image relative to the site file, so a copy
+/// elsewhere (`calibrate --out cal/site.json`) must name it anew. Absolute paths and URLs
+/// are left as they are.
+pub fn rebase_floorplan(site: &mut tofu_core::Site, given: &Path, out: &Path) {
+    let Some(fp) = site.floorplan.as_mut() else {
+        return;
+    };
+    let image = Path::new(&fp.image);
+    if image.is_absolute() || fp.image.contains("://") || out == Path::new("-") {
+        return;
+    }
+    let dir_of = |p: &Path| {
+        let d = p.parent().filter(|d| !d.as_os_str().is_empty());
+        std::path::absolute(d.unwrap_or(Path::new(".")))
+    };
+    let (Ok(from), Ok(to)) = (dir_of(given), dir_of(out)) else {
+        return;
+    };
+    let canonical = |d: PathBuf| d.canonicalize().unwrap_or(d);
+    if canonical(from.clone()) == canonical(to) {
+        return;
+    }
+    let target = canonical(from.join(image));
+    fp.image = relative_to_file(&target, out)
+        .to_string_lossy()
+        .into_owned();
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

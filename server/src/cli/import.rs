@@ -65,7 +65,7 @@ pub fn run(c: ImportCommand) -> Result<()> {
             // so that the data and the site can move together.
             if let (Some(site), Some(dest)) = (site.as_mut(), site_out.as_deref()) {
                 if let Some(fp) = site.floorplan.as_mut() {
-                    fp.image = relative_to_file(Path::new(&fp.image), dest)
+                    fp.image = super::files::relative_to_file(Path::new(&fp.image), dest)
                         .to_string_lossy()
                         .into_owned();
                 }
@@ -75,14 +75,14 @@ pub fn run(c: ImportCommand) -> Result<()> {
                 &replayable_trace(&events, &path)?,
                 site_out.as_deref().zip(site.as_ref()),
             )?;
-            eprintln!("wrote {} events to {}", events.len(), out.display());
+            errln!("wrote {} events to {}", events.len(), out.display());
         }
         ImportCommand::Oxford { file, out } => {
             check_outputs(&[&file], &[&out])?;
             let events = crate::import::oxford::import(&read_text(&file)?)
                 .with_context(|| format!("importing {}", file.display()))?;
             write_text(&out, &replayable_trace(&events, &file)?)?;
-            eprintln!("wrote {} events to {}", events.len(), out.display());
+            errln!("wrote {} events to {}", events.len(), out.display());
         }
         ImportCommand::RttHaiyaoyu {
             walk,
@@ -113,7 +113,7 @@ pub fn run(c: ImportCommand) -> Result<()> {
                 &replayable_trace(&events, &walk)?,
                 site_out.as_deref().map(|s| (s, &site)),
             )?;
-            eprintln!(
+            errln!(
                 "wrote {} events of phone {device} to {}",
                 events.len(),
                 out.display()
@@ -159,7 +159,7 @@ fn write_trace_and_site(
     match site {
         Some((path, site)) => {
             write_all(&[(out, trace), (path, &site.to_json())])?;
-            eprintln!("wrote site {}", path.display());
+            errln!("wrote site {}", path.display());
             Ok(())
         }
         None => write_text(out, trace),
@@ -167,34 +167,6 @@ fn write_trace_and_site(
 }
 
 /// The trace and, when asked, the site output.
-/// `target` (absolute) as a path relative to the directory of the file `file` (which may
-/// not exist yet); `target` itself when they share no root.
-fn relative_to_file(target: &Path, file: &Path) -> PathBuf {
-    let dir = file
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let Ok(dir) = std::path::absolute(dir) else {
-        return target.to_path_buf();
-    };
-    // Resolve symlinks where the directory exists (the target is canonical already).
-    let dir = dir.canonicalize().unwrap_or(dir);
-    let t: Vec<_> = target.components().collect();
-    let d: Vec<_> = dir.components().collect();
-    let common = t.iter().zip(&d).take_while(|(a, b)| a == b).count();
-    if common == 0 {
-        return target.to_path_buf();
-    }
-    let mut rel = PathBuf::new();
-    for _ in common..d.len() {
-        rel.push("..");
-    }
-    for c in &t[common..] {
-        rel.push(c);
-    }
-    rel
-}
-
 fn outputs<'a>(out: &'a Path, site_out: Option<&'a Path>) -> Vec<&'a Path> {
     std::iter::once(out).chain(site_out).collect()
 }

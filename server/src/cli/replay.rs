@@ -74,7 +74,7 @@ pub fn warn_sample_rate(trace_path: &std::path::Path, events: &[tofu_core::Event
     warn_accel_unit(trace_path, &accel);
     let times: Vec<f64> = accel.iter().map(|(t, _)| *t).collect();
     if times.len() >= 10 && times.first() == times.last() {
-        eprintln!(
+        errln!(
             "warning: all {} accelerometer samples of {} have the same time, {} s: no step can be \
              detected",
             times.len(),
@@ -94,7 +94,7 @@ pub fn warn_sample_rate(trace_path: &std::path::Path, events: &[tofu_core::Event
     dt.sort_by(f64::total_cmp);
     let hz = 1.0 / dt[dt.len() / 2];
     if !(PLAUSIBLE_IMU_HZ.0..=PLAUSIBLE_IMU_HZ.1).contains(&hz) {
-        eprintln!(
+        errln!(
             "warning: the accelerometer of {} samples at {hz:.3} Hz (median), outside the \
              {}–{} Hz of phones: are its times in seconds?",
             trace_path.display(),
@@ -122,7 +122,7 @@ fn warn_accel_unit(trace_path: &std::path::Path, accel: &[(f64, [f64; 3])]) {
     let median = n[n.len() / 2];
     let (lo, hi) = PLAUSIBLE_ACCEL_MEDIAN_MPS2;
     if !(lo..=hi).contains(&median) {
-        eprintln!(
+        errln!(
             "warning: the accelerometer of {} reads {median:.2} (median magnitude), where a phone \
              reads gravity, 9.81 m/s²: is it in g, or without gravity? The trace format wants m/s² \
              with gravity",
@@ -143,10 +143,10 @@ pub fn warn_unusable(
     let site_name = site_path.display();
     const SHOWN: usize = 5;
     for (id, n) in u.unknown_anchors.iter().take(SHOWN) {
-        eprintln!("warning: {n} ranging events name anchor `{id}`, which {site_name} does not list: ignored");
+        errln!("warning: {n} ranging events name anchor `{id}`, which {site_name} does not list: ignored");
     }
     if u.unknown_anchors.len() > SHOWN {
-        eprintln!(
+        errln!(
             "warning: and {} more anchors that {site_name} does not list",
             u.unknown_anchors.len() - SHOWN
         );
@@ -163,7 +163,7 @@ pub fn warn_unusable(
         .collect();
     let far = ranges.iter().filter(|d| **d > max_m).count();
     if far > 0 && 10 * far >= ranges.len() {
-        eprintln!(
+        errln!(
             "warning: {far} of the {} ranges are beyond {max_m} m, which the range filter drops: \
              are they in centimetres?",
             ranges.len()
@@ -188,7 +188,7 @@ pub fn warn_unusable(
     let list =
         |s: &std::collections::BTreeSet<&str>| s.iter().copied().collect::<Vec<_>>().join(", ");
     if !devices.is_empty() && !keyed.is_empty() && keyed.is_disjoint(&devices) {
-        eprintln!(
+        errln!(
             "warning: {site_name} has per-device biases (bias_by_device_m) for {}, and the \
              trace's ranges come from {}: none applies",
             list(&keyed),
@@ -200,20 +200,20 @@ pub fn warn_unusable(
             .iter()
             .find(|d| d != &k && d.eq_ignore_ascii_case(k))
         {
-            eprintln!(
+            errln!(
                 "warning: {site_name} names device `{k}` in bias_by_device_m, the trace `{d}`: \
                  device names are case-sensitive, so its biases do not apply"
             );
         }
     }
     for (rate, n) in &u.rates_without_ref0 {
-        eprintln!("warning: {n} echoes at {rate} Mb/s have no tof.ref0_cycles entry in {site_name}: ignored");
+        errln!("warning: {n} echoes at {rate} Mb/s have no tof.ref0_cycles entry in {site_name}: ignored");
     }
     // A 2D fix needs dim + 1 = 3 anchors (`ranging::multilat`); the range-level EKF of the
     // other modes uses one or two as well.
     const MIN_FIX_ANCHORS: usize = 3;
     if mode == Mode::Tof && site.anchors.len() < MIN_FIX_ANCHORS {
-        eprintln!(
+        errln!(
             "warning: {site_name} lists {} anchors; a position fix needs at least {MIN_FIX_ANCHORS}",
             site.anchors.len()
         );
@@ -241,12 +241,12 @@ pub fn warn_failed_fixes(
     let mut causes: Vec<(&str, u64)> = f.by_cause().into_iter().filter(|c| c.1 > 0).collect();
     causes.sort_by_key(|c| std::cmp::Reverse(c.1));
     let list: Vec<String> = causes.iter().map(|(c, n)| format!("{c} {n}")).collect();
-    eprintln!(
+    errln!(
         "warning: {run}{failed} of the {arrived} fixes that arrived were not applied ({})",
         list.join(", ")
     );
     if 2 * (f.not_converged + f.inconsistent) > failed {
-        eprintln!(
+        errln!(
             "warning: the ranges do not fit the anchor positions of {}: are its coordinates in \
              metres, in the frame the ranges were measured in?",
             site_path.display()
@@ -295,18 +295,21 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         warn_failed_fixes(path, &out.summary, "");
     }
     let csv = tofu_core::replay::track_csv(&out.rows);
-    let summary = tofu_core::replay::summary_json(&out.summary);
-    // Both files or neither: a failed summary must not leave a fresh track beside it.
-    let files: Vec<(&std::path::Path, &str)> = [(&a.out, &csv), (&a.summary, &summary)]
-        .into_iter()
-        .filter_map(|(p, text)| p.as_deref().map(|p| (p, text.as_str())))
-        .collect();
+    let summary = tofu_core::replay::summary_json(&out.summary) + "\n";
+    // Both files or neither: a failed summary must not leave a fresh track beside it. The
+    // track's default, standard output, goes through the same writer as `--out -`, so that
+    // `--summary -` follows it there whole (it was written first, and the track then
+    // overwrote it in a redirected file, or was glued to its closing brace in a pipe).
+    let stdout = PathBuf::from("-");
+    let track_to = a.out.as_ref().unwrap_or(&stdout);
+    let files: Vec<(&std::path::Path, &str)> =
+        [(Some(track_to), &csv), (a.summary.as_ref(), &summary)]
+            .into_iter()
+            .filter_map(|(p, text)| p.map(|p| (p.as_path(), text.as_str())))
+            .collect();
     write_all(&files)?;
-    if a.out.is_none() {
-        out!("{csv}");
-    }
     if a.summary.is_none() {
-        eprintln!("{summary}");
+        errprint!("{summary}");
     }
     Ok(())
 }

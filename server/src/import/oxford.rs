@@ -188,7 +188,7 @@ pub fn events_from_rows(rows: &[Row]) -> Result<Vec<Event>> {
         ),
     ] {
         if !lines.is_empty() {
-            eprintln!(
+            errln!(
                 "warning: dropped {} {} (line{} {})",
                 lines.len(),
                 if lines.len() == 1 { one } else { many },

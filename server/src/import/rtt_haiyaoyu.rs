@@ -108,7 +108,7 @@ pub fn import(text: &str) -> Result<(Vec<Event>, String)> {
         .map(|(n, _)| *n)
         .collect();
     if missing.len() == IMU_COLUMNS.len() {
-        eprintln!(
+        errln!(
             "warning: header has no IMU columns ({}): ranges and truth only",
             IMU_COLUMNS.join(", ")
         );

@@ -34,7 +34,7 @@ fn open_file_headroom(max_connections: usize) {
         Ok(limit) => {
             let wanted = max_connections as u64 + RESERVED_FDS;
             if max_connections > 0 && wanted > limit {
-                eprintln!(
+                errln!(
                     "warning: the open-file limit is {limit}: about {} connections fit beside \
                      the server's own files, fewer than --max-connections {max_connections} \
                      allows; lower it, or raise the limit (ulimit -n)",
@@ -42,7 +42,7 @@ fn open_file_headroom(max_connections: usize) {
                 );
             }
         }
-        Err(e) => eprintln!("warning: the open-file limit could not be read: {e}"),
+        Err(e) => errln!("warning: the open-file limit could not be read: {e}"),
     }
 }
 
@@ -68,7 +68,7 @@ pub async fn run(config: config::Config) -> Result<()> {
     let web_dir = config.web_dir.clone();
     let state = app::AppState::new(config).map_err(|e| anyhow::anyhow!("database: {e}"))?;
     if !web_dir.is_dir() {
-        eprintln!(
+        errln!(
             "warning: web directory {} not found: / serves nothing",
             web_dir.display()
         );
@@ -104,7 +104,7 @@ pub async fn run(config: config::Config) -> Result<()> {
     };
     tokio::select! {
         () = server => {}
-        () = grace => eprintln!(
+        () = grace => errln!(
             "shutdown: connections still open after {} s, closing them",
             SHUTDOWN_GRACE.as_secs()
         ),
