@@ -909,7 +909,7 @@ fn unusable_ranging_and_a_cut_track_are_warned_about() {
     let last = text
         .lines()
         .filter(|l| l.contains("\"truth\""))
-        .last()
+        .next_back()
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
         .unwrap();
     let t_end = last["t"].as_f64().unwrap();
