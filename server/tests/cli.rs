@@ -904,6 +904,30 @@ fn unusable_ranging_and_a_cut_track_are_warned_about() {
     );
     let out = tofu(&p, &["evaluate", "--trace", "t.jsonl", "--track", "f.csv"]);
     assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"));
+    // Every line written twice: each repeat would be used again.
+    let twice: String = text.lines().map(|l| format!("{l}\n{l}\n")).collect();
+    std::fs::write(p.join("twice.jsonl"), twice).unwrap();
+    let err = warns(
+        &p,
+        &[
+            "replay",
+            "--site",
+            "s.json",
+            "--trace",
+            "twice.jsonl",
+            "--out",
+            "w.csv",
+            "--summary",
+            "w.json",
+        ],
+    );
+    let n = text.lines().filter(|l| !l.trim().is_empty()).count();
+    assert!(
+        err.contains(&format!(
+            "warning: {n} events of twice.jsonl repeat the event before them"
+        )),
+        "{err}"
+    );
     // A walker who stands still for 40 s after the track's end (a pdr track ends at its
     // last step) is no cut track.
     let last = text

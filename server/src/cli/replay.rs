@@ -61,6 +61,23 @@ pub fn range_bias_std_m(v: f64) -> Result<f64> {
 /// not in seconds (milliseconds give 0.05 Hz).
 const PLAUSIBLE_IMU_HZ: (f64, f64) = (2.0, 5000.0);
 
+/// Warns on standard error about events that repeat the one before them exactly (a line
+/// written twice, a retried upload logged twice): each is used again, so a range is fused
+/// twice and an IMU sample counted twice. The server drops such repeats when it stores
+/// them; a trace file is replayed as it stands.
+pub fn warn_repeated_events(trace_path: &std::path::Path, events: &[tofu_core::Event]) {
+    let mut repeats = events.windows(2).filter(|w| w[0] == w[1]).map(|w| w[1].t);
+    let Some(first_t) = repeats.next() else {
+        return;
+    };
+    let n = 1 + repeats.count();
+    errln!(
+        "warning: {n} events of {} repeat the event before them exactly (the first at t = \
+         {first_t:.3} s): each is used again, a range fused twice; is a line written twice?",
+        trace_path.display()
+    );
+}
+
 /// Warns on standard error when the accelerometer's median sample interval is outside
 /// [`PLAUSIBLE_IMU_HZ`].
 pub fn warn_sample_rate(trace_path: &std::path::Path, events: &[tofu_core::Event]) {
@@ -287,6 +304,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     };
     opts.set_range_bias_std_m(range_bias_std_m(a.range_bias_std_m)?);
     warn_sample_rate(&a.trace, &events);
+    warn_repeated_events(&a.trace, &events);
     if let (Some(path), true) = (&a.site, a.mode != Mode::Pdr) {
         warn_unusable(path, &events, &site, a.mode);
     }

@@ -71,6 +71,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
     let site = read_site(&a.site)?;
     let events = read_trace(&a.trace)?;
     super::replay::warn_sample_rate(&a.trace, &events);
+    super::replay::warn_repeated_events(&a.trace, &events);
     // Tof: the sweep's first run solves every cycle, so a site without enough anchors warns.
     super::replay::warn_unusable(&a.site, &events, &site, Mode::Tof);
     // Above a kilometre a threshold never asks for a fix in any building.
