@@ -313,12 +313,15 @@ fn bad_numbers_are_refused_with_the_flag() {
     let mut args = REPLAY.to_vec();
     args.extend(["--mode", "tof", "--cycle-s", "1e-300"]);
     let e = fails(&p, &args);
-    assert!(e.contains("cycle_s") && e.contains("0.01"), "{e}");
+    assert!(
+        e.contains("--cycle-s (TOFU_CYCLE_S): must be") && e.contains("0.01"),
+        "{e}"
+    );
     let mut args = REPLAY.to_vec();
     args.extend(["--mode", "ondemand", "--network-delay-s", "1e20"]);
     let e = fails(&p, &args);
     assert!(
-        e.contains("network_delay_s") && e.contains("history"),
+        e.contains("--network-delay-s (TOFU_NETWORK_DELAY_S)") && e.contains("history"),
         "{e}"
     );
     let e = fails(

@@ -71,6 +71,36 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::Serve(a) => serve::run(a),
     }
+    .map_err(with_flag_names)
+}
+
+/// The core's options as this command line spells them (flag and environment variable).
+const FLAGS: [(&str, &str); 4] = [
+    ("threshold_m", "--threshold-m (TOFU_THRESHOLD_M)"),
+    ("cycle_s", "--cycle-s (TOFU_CYCLE_S)"),
+    (
+        "network_delay_s",
+        "--network-delay-s (TOFU_NETWORK_DELAY_S)",
+    ),
+    (
+        "range_bias_std_m",
+        "--range-bias-std-m (TOFU_RANGE_BIAS_STD_M)",
+    ),
+];
+
+/// A core option error names the core's field (`option cycle_s`); on the command line it
+/// names the flag to change.
+fn with_flag_names(e: anyhow::Error) -> anyhow::Error {
+    let Some(tofu_core::CoreError::BadOption { option, message }) =
+        e.downcast_ref::<tofu_core::CoreError>()
+    else {
+        return e;
+    };
+    let named: Vec<&str> = option
+        .split(" + ")
+        .map(|o| FLAGS.iter().find(|f| f.0 == o).map_or(o, |f| f.1))
+        .collect();
+    anyhow::anyhow!("{}: {message}", named.join(" + "))
 }
 
 /// Writes to standard output and flushes.
