@@ -95,6 +95,21 @@ fn the_summary_follows_the_track_on_standard_output() {
     assert!(String::from_utf8_lossy(&out.stderr).trim().is_empty());
 }
 
+/// A file that is not UTF-8 is named with the line and byte where it stops being so.
+#[test]
+fn a_file_that_is_not_utf8_names_the_line() {
+    let (_d, p) = fixture();
+    let mut bytes = std::fs::read(p.join("t.jsonl")).unwrap();
+    let second = bytes.iter().position(|&b| b == b'\n').unwrap() + 1;
+    bytes.insert(second + 3, 0xe9); // Latin-1 é, inside line 2
+    std::fs::write(p.join("latin1.jsonl"), bytes).unwrap();
+    let e = fails(&p, &["replay", "--trace", "latin1.jsonl"]);
+    assert!(
+        e.contains("latin1.jsonl: line 2, byte 4 of the line is not UTF-8"),
+        "{e}"
+    );
+}
+
 /// A closed standard error loses the messages; it does not end the command with a panic.
 #[test]
 fn a_closed_standard_error_is_no_panic() {

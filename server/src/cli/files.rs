@@ -9,7 +9,19 @@ use tofu_core::{CoreError, Event, Site};
 
 /// Reads a text file.
 pub fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    String::from_utf8(bytes).map_err(|e| {
+        // Name where: a stray Latin-1 byte in one line of a large trace is otherwise hard
+        // to find ("stream did not contain valid UTF-8").
+        let good = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        let line = 1 + good.iter().filter(|&&b| b == b'\n').count();
+        let column = 1 + good.iter().rev().take_while(|&&b| b != b'\n').count();
+        anyhow!(
+            "cannot read {}: line {line}, byte {column} of the line is not UTF-8 text (the \
+             files are UTF-8: is it in another encoding, or binary?)",
+            path.display()
+        )
+    })
 }
 
 /// Reads and validates a site file.
