@@ -294,8 +294,9 @@ pub fn evaluate_checked(events: &[Event], rows: &[TrackRow]) -> Result<Evaluatio
         return Ok(ev);
     }
     let why = match (truth.first(), truth.last(), rows.first()) {
-        (_, _, None) => "the track has no rows (a `fused` or `tof` replay of a trace without \
-                         ranging gives none)"
+        (_, _, None) => "the track has no rows (a `fused` or `tof` replay gives none when no \
+                         fix succeeds: a trace without ranging, or anchors that do not fit \
+                         the ranges; the replay's warnings say which)"
             .to_string(),
         (None, _, _) | (_, None, _) => {
             "the trace has no truth positions (nor truth steps to score the step count)".to_string()

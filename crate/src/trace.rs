@@ -285,11 +285,19 @@ pub fn parse_line(line_no: usize, text: &str) -> Result<Option<Event>, TraceErro
             EventKind::Tof(TofEcho {
                 anchor: need_str(line_no, "anchor", raw.anchor)?,
                 rate_mbps,
-                // Huge echoes are the pipeline's to reject (the thesis saw 6 km); a round
-                // trip of negative length is no echo at all.
+                // Huge echoes are the pipeline's to reject (the thesis saw 6 km, a few
+                // thousand cycles over ref0); a round trip of negative length is no echo at
+                // all, nor is one of more than a site's largest ref0 (a 1e12 read as an echo
+                // moved a fix by 6 cm).
                 cycles: match need(line_no, "cycles", raw.cycles)? {
                     c if c < 0.0 => return Err(TraceError::new(line_no, "cycles", "negative")),
-                    c => c,
+                    c => within(
+                        line_no,
+                        "cycles",
+                        c,
+                        (0.0, crate::site::MAX_REF0_CYCLES),
+                        "cycles",
+                    )?,
                 },
             })
         }
@@ -652,6 +660,10 @@ mod tests {
             (
                 "{\"t\":1,\"type\":\"tof\",\"anchor\":\"A\",\"rate_mbps\":-11,\"cycles\":3000}",
                 "rate_mbps",
+            ),
+            (
+                "{\"t\":1,\"type\":\"tof\",\"anchor\":\"A\",\"rate_mbps\":11,\"cycles\":1e12}",
+                "cycles",
             ),
         ] {
             let e = parse_line(5, line).unwrap_err();
