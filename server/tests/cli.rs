@@ -344,6 +344,10 @@ fn bad_numbers_are_refused_with_the_flag() {
         &["simulate", "--seed", "18446744073709551615", "--runs", "2"],
     );
     assert!(e.contains("--seed") && e.contains("--runs"), "{e}");
+    // A Monte Carlo writes no files, so a path given with it is refused, not ignored.
+    let e = fails(&p, &["simulate", "--runs", "2", "--out", "never.jsonl"]);
+    assert!(e.contains("--runs writes no trace"), "{e}");
+    assert!(!p.join("never.jsonl").exists());
     let e = fails(
         &p,
         &[

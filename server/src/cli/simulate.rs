@@ -177,6 +177,13 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         if runs == 0 {
             bail!("--runs must be at least 1");
         }
+        // A Monte Carlo writes no files: a path given with it would be silently ignored.
+        if a.out.is_some() || a.site_out.is_some() {
+            bail!(
+                "--runs writes no trace or site (a Monte Carlo of {runs} seeds): drop --out \
+                 and --site-out, or drop --runs to write one simulation"
+            );
+        }
         super::monte_carlo::last_seed(a.seed, runs)?;
         if let Some(p) = &a.ecdf_png {
             crate::plot::prepare_png(p)?;
