@@ -765,6 +765,58 @@ async fn demo_walk_streams_trace_lines() {
     assert_eq!(events, expect);
 }
 
+/// The next chunk of a streamed body (None: it ended); panics on a stream error.
+async fn next(b: &mut axum::body::BodyDataStream) -> Option<axum::body::Bytes> {
+    futures_util::StreamExt::next(b)
+        .await
+        .map(|c| c.expect("the stream failed"))
+}
+
+/// A second walk of a device takes its walker over, and the first stream ends (its fixes
+/// would range the new walk, metres off the old one's lines); the new one streams on.
+#[tokio::test]
+async fn a_second_demo_walk_ends_the_first_stream() {
+    let s = server(true);
+    let (d, dt) = device(&s.app).await;
+    let (e, et) = device(&s.app).await;
+    let open = |dev: &str, tok: &str| {
+        let req = axum::http::Request::get(format!("/api/v1/demo/walk?device={dev}&token={tok}"))
+            .body(Body::empty())
+            .unwrap();
+        let app = s.app.clone();
+        async move {
+            let resp = tower::ServiceExt::oneshot(app, req).await.unwrap();
+            assert_eq!(resp.status(), 200);
+            resp.into_body().into_data_stream()
+        }
+    };
+    let mut first = open(&d, &dt).await;
+    let mut other = open(&e, &et).await;
+    for _ in 0..5 {
+        assert!(next(&mut first).await.is_some());
+    }
+    let first_walker = s.state.demo.as_ref().unwrap().walker(&d, T0);
+    let mut second = open(&d, &dt).await;
+    assert!(next(&mut second).await.is_some());
+    assert!(
+        next(&mut first).await.is_none(),
+        "the first walk still streams after a second one took its walker"
+    );
+    let now = s.state.clock.now();
+    let demo = s.state.demo.as_ref().unwrap();
+    assert!(!std::sync::Arc::ptr_eq(
+        &demo.walker(&d, now),
+        &first_walker
+    ));
+    for _ in 0..5 {
+        assert!(next(&mut second).await.is_some(), "the second walk ended");
+        assert!(
+            next(&mut other).await.is_some(),
+            "another device's walk ended"
+        );
+    }
+}
+
 #[tokio::test]
 async fn rate_limit_cors_and_static_files() {
     let dir = tempfile::tempdir().unwrap();

@@ -104,6 +104,20 @@ impl Demo {
             .remove(device);
     }
 
+    /// True while `walk` is still `device`'s walker (no later `start` replaced it, nor was
+    /// it dropped), and marks it used at `now_unix`. A walk stream ends once this is false:
+    /// the fixes then range another walk, so its lines would no longer match them.
+    pub fn is_current(&self, device: &str, walk: &Arc<DemoWalker>, now_unix: f64) -> bool {
+        let mut walkers = self.walkers.lock().unwrap_or_else(|e| e.into_inner());
+        match walkers.get_mut(device) {
+            Some((w, used)) if Arc::ptr_eq(w, walk) => {
+                *used = used.max(now_unix);
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// `device`'s walker, started now if it has none.
     pub fn walker(&self, device: &str, now_unix: f64) -> Arc<DemoWalker> {
         let have = self

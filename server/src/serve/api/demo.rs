@@ -1,10 +1,12 @@
 //! `GET /api/v1/demo/walk?device={id}`: starts that device's virtual walker and streams its
 //! trace lines (JSON Lines, truth included) in real time; `t` = seconds since the start.
 //! Chunked `application/x-ndjson`, or Server-Sent Events (one line per event) when the
-//! request accepts `text/event-stream`.
+//! request accepts `text/event-stream`. A second walk of the same device ends the first
+//! stream (its body simply ends): the device has one walker, the one its fixes range.
 
 use std::collections::HashMap;
 use std::convert::Infallible;
+use std::sync::Arc;
 
 use axum::body::{Body, Bytes};
 use axum::extract::{Query, State};
@@ -17,6 +19,14 @@ use tofu_core::trace::to_line;
 use super::devices::device_auth;
 use super::{known_device, ApiError, ApiResult};
 use crate::serve::app::Shared;
+use crate::serve::demo::DemoWalker;
+
+/// True while `dw` is still the walker the device's fixes range (see [`crate::serve::demo::Demo::is_current`]).
+fn still_walking(s: &Shared, device: &str, dw: &Arc<DemoWalker>) -> bool {
+    s.demo
+        .as_ref()
+        .is_some_and(|d| d.is_current(device, dw, s.clock.now()))
+}
 
 /// Lines are sent every this many seconds.
 const TICK_S: f64 = 0.05;
@@ -24,7 +34,10 @@ const TICK_S: f64 = 0.05;
 /// Starts the device's virtual walker (`--demo` only) and streams its trace lines in real
 /// time (JSON Lines, truth included; `t` = seconds since the start): chunked
 /// `application/x-ndjson`, or Server-Sent Events when the request accepts
-/// `text/event-stream`. Needs the device's token (header or `?token=`).
+/// `text/event-stream`. Needs the device's token (header or `?token=`). Starting a walk
+/// while one of the same device streams ends that one's stream (a reload or a second tab
+/// takes the walker over; refusing it would lock out a page whose old stream is not yet
+/// noticed as gone).
 #[utoipa::path(get, path = "/api/v1/demo/walk", params(("device" = String, Query, description = "device id")), responses((status = 200, description = "trace JSON Lines"), (status = 400), (status = 401), (status = 403), (status = 404)))]
 pub async fn walk(
     State(s): State<Shared>,
@@ -43,14 +56,18 @@ pub async fn walk(
     let dw = demo.start(device, s.clock.now());
     let start = dw.start_unix;
     let end_s = dw.walker.duration_s();
-    let state = (dw.walker.clone(), s.clone(), start, false);
+    let walk = dw.walker.clone();
     let stopping = s.stopping();
     let id = device.clone();
+    let state = (walk, s.clone(), start, false);
     let chunks = stream::unfold(state, move |(mut w, s, start, finished)| {
         let id = id.clone();
+        let dw = dw.clone();
         async move {
-            // The walk ends with the walker's route, or when its device is forgotten.
-            if finished || known_device(&s, &id).is_err() {
+            // The walk ends with the walker's route, when its device is forgotten, or when
+            // another walk of the device took its walker over (a second tab, a reload): the
+            // fixes then range that walk, so this one's lines would be metres off them.
+            if finished || known_device(&s, &id).is_err() || !still_walking(&s, &id, &dw) {
                 return None;
             }
             let now = s.clock.now();
