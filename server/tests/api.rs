@@ -1920,6 +1920,65 @@ async fn repeated_echoes_are_stored_and_used_once() {
     assert_eq!(r.body["fixes"][0]["echoes"], 1, "{}", r.text);
 }
 
+/// The batch that closes a ranging cycle (its last active anchor answering), sent again after
+/// a lost answer, finds the cycle closed: it is still a repeat of stored echoes, counted in
+/// `duplicates` and not stored twice.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_batch_retried_after_its_cycle_closed_is_stored_once() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cycle_s = 5.0;
+    let s = server_with(cfg, true);
+    let (d, dt) = device(&s.app).await;
+    let a1 = anchor(&s.app, "A1").await;
+    let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=0";
+    assert_eq!(call(&s.app, "GET", url, Some(&a1), None).await.status, 200);
+    let app = s.app.clone();
+    let fix_url = format!("/api/v1/devices/{d}/fixes");
+    let fix = tokio::spawn(async move { call(&app, "POST", &fix_url, Some(&dt), None).await });
+    let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=5";
+    let r = call(&s.app, "GET", url, Some(&a1), None).await;
+    let t0 = r.body["requests"][0]["t_start"].as_f64().expect(&r.text);
+    let m: Vec<Value> = (0..40)
+        .map(|i| {
+            echo(
+                &d,
+                t0 + 0.001 * i as f64,
+                [1.0, 2.0, 5.5, 11.0][i % 4],
+                [27915.0, 23001.0, 19939.0, 19047.0][i % 4],
+            )
+        })
+        .collect();
+    let body = json!({"anchor": "A1", "measurements": m});
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        Some(body.clone()),
+    )
+    .await;
+    assert_eq!(r.body, json!({"stored": 40, "joined": 40}), "{}", r.text);
+    // Its only anchor answered: the cycle closes (a 503: one anchor gives no fix).
+    let f = fix.await.unwrap();
+    assert_eq!(f.status, 503, "{}", f.text);
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        Some(body),
+    )
+    .await;
+    assert_eq!(
+        r.body,
+        json!({"stored": 0, "joined": 0, "duplicates": 40}),
+        "the retry after the close: {}",
+        r.text
+    );
+    let rows = s.state.store.echoes(None).unwrap();
+    assert_eq!(rows.iter().filter(|r| r.device == d).count(), 40);
+}
+
 /// The per-token 429 names its limit and flag and says when to retry; an unknown path under
 /// /api/ answers 404 with the usual error body (not the static files' bodiless 405); a
 /// track's `limit=0` is refused as its message says.

@@ -11,7 +11,7 @@ use tofu::serve::app::{app, AppState, Shared};
 use tofu::serve::clock::{Clock, ManualClock, SystemClock};
 use tofu::serve::config::Config;
 use tofu::serve::store::{
-    AnchorRow, DeviceRow, EchoRow, SqliteStore, Store, StoreError, Track, WriteOp,
+    AnchorRow, DeviceRow, EchoRow, SqliteStore, Store, StoreError, Track, WriteOp, Written,
 };
 use tokio::sync::oneshot;
 use tower::ServiceExt;
@@ -65,7 +65,7 @@ impl SlowStore {
 }
 
 impl Store for SlowStore {
-    fn write(&self, op: WriteOp) -> oneshot::Receiver<Result<(), StoreError>> {
+    fn write(&self, op: WriteOp) -> oneshot::Receiver<Result<Written, StoreError>> {
         let committed = self.inner.write(op);
         let Some(ms) = self.delays_ms.lock().unwrap().pop_front() else {
             return committed;

@@ -161,10 +161,18 @@ pub enum WriteOp {
 /// Error text of a failed store call.
 pub type StoreError = String;
 
+/// What a committed write did that its op alone does not say.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Written {
+    /// Rows of a [`WriteOp::Echoes`] batch not inserted because the table already holds them
+    /// (a batch sent again after a lost answer, even once its ranging cycle closed).
+    pub already_stored: usize,
+}
+
 /// The storage the handlers use; SQLite now, another database later.
 pub trait Store: Send + Sync {
     /// Queues a write; the receiver resolves once it is committed (or failed).
-    fn write(&self, op: WriteOp) -> oneshot::Receiver<Result<(), StoreError>>;
+    fn write(&self, op: WriteOp) -> oneshot::Receiver<Result<Written, StoreError>>;
     /// All devices.
     fn devices(&self) -> Result<Vec<DeviceRow>, StoreError>;
     /// All registered anchors.
@@ -235,7 +243,7 @@ impl std::str::FromStr for Durability {
 
 struct Job {
     op: WriteOp,
-    done: oneshot::Sender<Result<(), StoreError>>,
+    done: oneshot::Sender<Result<Written, StoreError>>,
 }
 
 /// The embedded SQLite store.
@@ -341,13 +349,14 @@ fn writer(conn: Arc<Mutex<Connection>>, mut rx: mpsc::UnboundedReceiver<Job>) {
             }
         }
         let mut c = conn.lock().unwrap_or_else(|e| e.into_inner());
-        let results: Vec<Result<(), StoreError>> = match c.transaction() {
+        let results: Vec<Result<Written, StoreError>> = match c.transaction() {
             Ok(mut tx) => {
                 let mut res = Vec::with_capacity(jobs.len());
                 for j in &jobs {
                     let r = tx.savepoint_with_name("op").map_err(e2s).and_then(|sp| {
-                        apply(&sp, &j.op).map_err(e2s)?;
-                        sp.commit().map_err(e2s)
+                        let w = apply(&sp, &j.op).map_err(e2s)?;
+                        sp.commit().map_err(e2s)?;
+                        Ok(w)
                     });
                     res.push(r);
                 }
@@ -402,7 +411,35 @@ fn insert_echoes(c: &Connection, rows: &[EchoRow]) -> rusqlite::Result<()> {
     Ok(())
 }
 
-fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<()> {
+/// Inserts the uploaded echoes the table does not hold yet; returns how many it held.
+/// An echo is its anchor's measurement of (device, t, rate, cycles): the same one again is a
+/// retried batch, whether or not its ranging cycle is still open (the cycle's own check,
+/// `Cycles::add_uploaded`, only sees the echoes it holds). The check uses the (device, t)
+/// index, so it costs one index probe per echo.
+fn insert_new_echoes(c: &Connection, rows: &[EchoRow]) -> rusqlite::Result<usize> {
+    let mut st = c.prepare_cached(
+        "INSERT INTO tof_echoes (anchor, device, t, rate_mbps, cycles, source, cycle)
+         SELECT ?1, ?2, ?3, ?4, ?5, ?6, ?7
+         WHERE NOT EXISTS (SELECT 1 FROM tof_echoes WHERE device = ?2 AND t = ?3
+                           AND anchor = ?1 AND rate_mbps = ?4 AND cycles = ?5)",
+    )?;
+    let mut held = 0;
+    for r in rows {
+        let n = st.execute(params![
+            r.anchor,
+            r.device,
+            r.t,
+            r.rate_mbps,
+            r.cycles,
+            r.source,
+            r.cycle.map(|c| c as i64)
+        ])?;
+        held += usize::from(n == 0);
+    }
+    Ok(held)
+}
+
+fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<Written> {
     let about = match op {
         WriteOp::Fix(f, _) => Some(&f.device),
         WriteOp::Positions(d, _) | WriteOp::Motion(d, _) => Some(d),
@@ -413,9 +450,11 @@ fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<()> {
             .prepare_cached("SELECT 1 FROM devices WHERE id = ?1")?
             .exists(params![device])?;
         if !registered {
-            return Ok(()); // forgotten while its request was in flight (WriteOp::ForgetDevice)
+            // forgotten while its request was in flight (WriteOp::ForgetDevice)
+            return Ok(Written::default());
         }
     }
+    let mut written = Written::default();
     match op {
         WriteOp::ForgetDevice(id) => {
             for table in ["fixes", "positions", "motion", "tof_echoes"] {
@@ -446,7 +485,7 @@ fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<()> {
                 params![a.id, a.token_hash, x, y, z, a.created_t],
             )?;
         }
-        WriteOp::Echoes(rows) => insert_echoes(c, rows)?,
+        WriteOp::Echoes(rows) => written.already_stored = insert_new_echoes(c, rows)?,
         WriteOp::Barrier => {}
         WriteOp::Site { json, t, anchors } => {
             c.execute(
@@ -514,11 +553,11 @@ fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<()> {
             }
         }
     }
-    Ok(())
+    Ok(written)
 }
 
 impl Store for SqliteStore {
-    fn write(&self, op: WriteOp) -> oneshot::Receiver<Result<(), StoreError>> {
+    fn write(&self, op: WriteOp) -> oneshot::Receiver<Result<Written, StoreError>> {
         let (done, rx) = oneshot::channel();
         if let Err(e) = self.tx.send(Job { op, done }) {
             let _ = e.0.done.send(Err("the database writer stopped".into()));
@@ -751,6 +790,25 @@ mod tests {
         let s = SqliteStore::open(p.to_str().unwrap()).unwrap();
         assert_eq!(s.echoes(Some("A1")).unwrap().len(), 6);
         assert_eq!(s.devices().unwrap().len(), 1);
+    }
+
+    /// An echo the table holds (anchor, device, t, rate and cycles alike) is not inserted
+    /// again, and the write says how many it skipped; one that differs in any of them is.
+    #[tokio::test]
+    async fn an_echo_already_stored_is_not_stored_again() {
+        let s = SqliteStore::open(":memory:").unwrap();
+        let w = s.write(WriteOp::Echoes(vec![echo(1), echo(2)]));
+        assert_eq!(w.await.unwrap().unwrap().already_stored, 0);
+        let mut other_rate = echo(1);
+        other_rate.rate_mbps = 5.5;
+        let mut other_anchor = echo(1);
+        other_anchor.anchor = "A2".into();
+        let mut later_cycle = echo(2);
+        later_cycle.cycle = Some(9);
+        let again = vec![echo(1), other_rate, other_anchor, later_cycle, echo(3)];
+        let w = s.write(WriteOp::Echoes(again)).await.unwrap().unwrap();
+        assert_eq!(w.already_stored, 2, "echo(1) and echo(2) again");
+        assert_eq!(s.echoes(None).unwrap().len(), 5);
     }
 
     /// A cycle abandoned by its request leaves echoes with its id and no fix row: the next

@@ -164,7 +164,7 @@ pub async fn request_fix(
     let bg = s.clone();
     tokio::spawn(async move {
         let err = match pending.await {
-            Ok(Ok(())) => return,
+            Ok(Ok(_)) => return,
             Ok(Err(e)) => e,
             Err(_) => "the database writer stopped".to_string(),
         };

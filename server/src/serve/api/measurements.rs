@@ -28,9 +28,9 @@ pub const CYCLES_ABOVE_REF0: f64 = 6_000.0;
 /// device); any bad element → 4xx `{error, field, index}` and nothing stored. Echoes for a
 /// device forgotten since its ranging request (`DELETE /api/v1/devices/{id}`) are not
 /// stored and not an error: the answer then also has `"forgotten": m`, their number. An
-/// echo repeated exactly (same device, t, rate and cycles) in the batch, or one its device's
-/// open ranging cycle already holds (a retried batch), is stored and used once: the answer
-/// then has `"duplicates": r`, the repeats skipped.
+/// echo repeated exactly (same device, t, rate and cycles) in the batch, or one already
+/// stored (a retried batch, also after its ranging cycle closed), is stored and used once:
+/// the answer then has `"duplicates": r`, the repeats skipped, and `stored` counts new rows.
 #[utoipa::path(post, path = "/api/v1/measurements", responses((status = 200, description = "{\"stored\": n, \"joined\": k}"), (status = 400), (status = 401), (status = 403), (status = 413)))]
 pub async fn upload(
     State(s): State<Shared>,
@@ -188,14 +188,22 @@ pub async fn upload(
         let pending = s.store.write(WriteOp::Echoes(kept));
         (upload, n, n_joined, n_forgotten, n_duplicates, pending)
     };
-    let stored = pending
+    let written = match pending
         .await
         .map_err(ApiError::store)
-        .and_then(|r| r.map_err(ApiError::store));
-    if let Err(e) = stored {
-        s.cycles.withdraw(&upload);
-        return Err(e);
-    }
+        .and_then(|r| r.map_err(ApiError::store))
+    {
+        Ok(w) => w,
+        Err(e) => {
+            s.cycles.withdraw(&upload);
+            return Err(e);
+        }
+    };
+    // Echoes the table already held: a retry of a batch whose cycle has closed since (or that
+    // joined none). One that joined the open cycle is still used by it: it is stored, by a
+    // first upload whose request went away before it was confirmed.
+    let n = n - written.already_stored;
+    let n_duplicates = n_duplicates + written.already_stored;
     s.cycles.confirm(&anchor, &upload);
     s.metrics
         .echoes_ingested
