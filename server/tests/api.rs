@@ -556,6 +556,80 @@ async fn two_polling_anchors_give_503_with_two_ranges() {
     assert!(rows.iter().all(|r| r.cycle == Some(1)));
 }
 
+/// An anchor whose clock is 3 s ahead of the server's stamps its echoes outside the open
+/// cycle's window: its upload says how many and by how much, and the 503 of the fix that
+/// lacks it names it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn echoes_outside_the_cycle_window_are_reported_and_named() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cycle_s = 1.0;
+    let s = server_with(cfg, true);
+    let (d, dt) = device(&s.app).await;
+    let mut polls = Vec::new();
+    for (id, clock_ahead_s) in [("A1", 0.0), ("A2", 0.0), ("A3", 3.0)] {
+        let tok = anchor(&s.app, id).await;
+        let url = format!("/api/v1/anchors/{id}/ranging-requests?timeout_s=0");
+        assert_eq!(
+            call(&s.app, "GET", &url, Some(&tok), None).await.status,
+            200
+        );
+        let app = s.app.clone();
+        let d = d.clone();
+        polls.push(tokio::spawn(async move {
+            let url = format!("/api/v1/anchors/{id}/ranging-requests?timeout_s=30");
+            let r = call(&app, "GET", &url, Some(&tok), None).await;
+            let t0 = r.body["requests"][0]["t_start"].as_f64().expect(&r.text);
+            let m: Vec<Value> = (0..40)
+                .map(|i| {
+                    let t = t0 + clock_ahead_s + 0.001 * i as f64;
+                    echo(
+                        &d,
+                        t,
+                        [1.0, 2.0, 5.5, 11.0][i % 4],
+                        [27915.0, 23001.0, 19939.0, 19047.0][i % 4],
+                    )
+                })
+                .collect();
+            let body = json!({"anchor": id, "measurements": m});
+            let r = call(&app, "POST", "/api/v1/measurements", Some(&tok), Some(body)).await;
+            assert_eq!(r.status, 200, "{}", r.text);
+            (id, t0, r.body)
+        }));
+    }
+    let url = format!("/api/v1/devices/{d}/fixes");
+    let f = call(&s.app, "POST", &url, Some(&dt), None).await;
+    assert_eq!(f.status, 503, "{}", f.text);
+    let error = f.body["error"].as_str().unwrap();
+    assert!(error.contains("2 usable anchors"), "{error}");
+    assert!(
+        error.contains("echoes of A3 were stamped outside this cycle")
+            && error.contains("A3's clock is at least 2.00 s ahead of the server's"),
+        "the 503 does not name A3: {error}"
+    );
+    assert!(
+        !error.contains("A1 (") && !error.contains("A2 ("),
+        "{error}"
+    );
+    for p in polls {
+        let (id, t0, body) = p.await.unwrap();
+        if id != "A3" {
+            assert_eq!(body, json!({"stored": 40, "joined": 40}), "{id}");
+            continue;
+        }
+        assert_eq!(body["stored"], 40, "{body}");
+        assert_eq!(body["joined"], 0, "{body}");
+        assert_eq!(body["outside_cycle"], 40, "{body}");
+        let w = body["warning"].as_str().unwrap_or_default();
+        // The cycle ends 1 s after t0: the echoes lie 2.00 to 2.04 s after it.
+        assert!(
+            w.contains(&format!("{t0:.3} to {:.3} Unix s", t0 + 1.0)),
+            "{w}"
+        );
+        assert!(w.contains("2.00 to 2.04 s after its end"), "{w}");
+        assert!(w.contains("at least 2.00 s ahead of the server's"), "{w}");
+    }
+}
+
 #[tokio::test]
 async fn positions_motion_and_the_admin_stream() {
     let s = server(false);

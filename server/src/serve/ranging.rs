@@ -61,6 +61,11 @@ pub struct OpenCycle {
     pub stored_keys: HashSet<EchoKey>,
     /// Woken when every expected anchor answered.
     pub done: Arc<Notify>,
+    /// Anchors whose echoes for this device were stamped outside the cycle's window (more
+    /// than [`JOIN_SLACK_S`] outside its span), with the smallest and largest offset from the
+    /// span, s (negative: before its start): their clocks are off the server's, and a fix
+    /// that lacks them says so.
+    pub outside: HashMap<String, (f64, f64)>,
 }
 
 /// An echo's identity: anchor, and the bits of its time, rate and cycles.
@@ -118,13 +123,24 @@ pub struct Upload {
 }
 
 /// What became of one uploaded echo ([`Cycles::add_uploaded`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Joined {
     /// It joined the open cycle of this id.
     Cycle(u64),
-    /// No cycle of its device is open, or the echo is stamped more than [`JOIN_SLACK_S`]
-    /// outside the cycle's span.
+    /// No cycle of its device is open.
     No,
+    /// Its device's cycle is open, but the echo is stamped more than [`JOIN_SLACK_S`] outside
+    /// the cycle's span [`start_s`, `end_s`] (Unix s, the server's clock), by `by_s` s from the
+    /// span (negative: before its start). Measured in that cycle, its anchor's clock is at
+    /// least `|by_s|` off the server's.
+    Outside {
+        /// The cycle's start, Unix s.
+        start_s: f64,
+        /// The cycle's end, Unix s.
+        end_s: f64,
+        /// Signed distance of the echo's time from the span, s.
+        by_s: f64,
+    },
     /// The open cycle already holds the same echo stored (anchor, time, rate and cycles
     /// alike): a batch sent again, not a new measurement. It is skipped.
     Duplicate,
@@ -191,6 +207,7 @@ impl Cycles {
                 ranges: Vec::new(),
                 stored_keys: HashSet::new(),
                 done: done.clone(),
+                outside: HashMap::new(),
             },
         );
         Ok((id, t_end, done, n))
@@ -236,7 +253,21 @@ impl Cycles {
                     cycles.insert((dev.clone(), c.id));
                     Joined::Cycle(c.id)
                 }
-                _ => Joined::No,
+                Some(c) => {
+                    let by_s = if *t < c.t_start {
+                        t - c.t_start
+                    } else {
+                        t - c.t_end
+                    };
+                    let span = c.outside.entry(e.anchor.clone()).or_insert((by_s, by_s));
+                    *span = (span.0.min(by_s), span.1.max(by_s));
+                    Joined::Outside {
+                        start_s: c.t_start,
+                        end_s: c.t_end,
+                        by_s,
+                    }
+                }
+                None => Joined::No,
             })
             .collect();
         (Upload { id, cycles }, joined)
@@ -344,10 +375,28 @@ mod tests {
             ("d".into(), 101.3 + JOIN_SLACK_S + 0.01, e2),
         ];
         let (u, stale) = c.add_uploaded(&up);
-        assert_eq!(stale, vec![Joined::No, Joined::No, Joined::No]);
+        let by = |j: Joined| match j {
+            Joined::Outside {
+                start_s,
+                end_s,
+                by_s,
+            } => {
+                assert_eq!((start_s, end_s), (100.5, t_end));
+                by_s
+            }
+            other => panic!("{other:?}: not outside"),
+        };
+        let near = |a: f64, b: f64| (a - b).abs() < 1e-6;
+        assert!(near(by(stale[0]), 1e9 - t_end));
+        assert!(near(by(stale[1]), -JOIN_SLACK_S - 0.01));
+        assert!(near(by(stale[2]), JOIN_SLACK_S + 0.01));
         c.confirm("A2", &u);
         let cy = c.close("d").unwrap();
         assert_eq!(cy.answered.len(), 1);
+        // A2 is named as the anchor whose echoes missed the window, with their offsets.
+        let (lo, hi) = cy.outside["A2"];
+        assert!(near(lo, -JOIN_SLACK_S - 0.01) && near(hi, 1e9 - t_end));
+        assert!(!cy.outside.contains_key("A1"));
         assert_eq!(cy.window().len(), 1);
         assert!(c.close("d").is_none());
     }

@@ -13,6 +13,7 @@ use tofu_core::replay::cycles::{window_fix, window_ranges};
 use super::devices::{device_auth, publish};
 use super::{check_time, opt_num, ApiError, ApiResult, JsonBody};
 use crate::serve::app::Shared;
+use crate::serve::ranging::{OpenCycle, JOIN_SLACK_S};
 use crate::serve::store::{EchoRow, FixRow, PositionRow, WriteOp};
 
 /// Body `{}` or `{"t": <device Unix time>}`. Answers `200 {"fix": {...}}` or
@@ -214,9 +215,10 @@ pub async fn request_fix(
         }
         Err(e) => {
             s.metrics.fixes_failed.fetch_add(1, Ordering::Relaxed);
+            let missed = missed_window(&cycle, &ranges);
             (
                 StatusCode::SERVICE_UNAVAILABLE,
-                json!({"error": format!("no fix from this ranging cycle: {e}"), "ranges": ranges_json,
+                json!({"error": format!("no fix from this ranging cycle: {e}{missed}"), "ranges": ranges_json,
                     "measured_s_before_response": measured_before}),
             )
         }
@@ -237,6 +239,47 @@ pub async fn request_fix(
         resp.headers_mut().insert("server-timing", h);
     }
     Ok(resp)
+}
+
+/// Names the anchors whose echoes for this cycle were all stamped outside its window (their
+/// clocks off the server's, [`OpenCycle::outside`]), and by how much; empty when none. A fix
+/// short of anchors says so, since otherwise the anchor looks as if it never answered.
+fn missed_window(cycle: &OpenCycle, ranges: &[tofu_core::ranging::AnchorRange]) -> String {
+    let mut missed: Vec<(&String, f64, f64)> = cycle
+        .outside
+        .iter()
+        .filter(|(a, _)| !ranges.iter().any(|r| &r.anchor == *a))
+        .map(|(a, &(lo, hi))| (a, lo, hi))
+        .collect();
+    if missed.is_empty() {
+        return String::new();
+    }
+    missed.sort_by(|a, b| a.0.cmp(b.0));
+    let names: Vec<&str> = missed.iter().map(|m| m.0.as_str()).collect();
+    let clocks: Vec<String> = missed
+        .iter()
+        .map(|&(a, lo, hi)| {
+            if lo >= 0.0 {
+                format!("{a}'s clock is at least {lo:.2} s ahead of the server's")
+            } else if hi <= 0.0 {
+                format!("{a}'s clock is at least {:.2} s behind the server's", -hi)
+            } else {
+                format!(
+                    "{a}'s echoes lie from {:.2} s before it to {hi:.2} s after it",
+                    -lo
+                )
+            }
+        })
+        .collect();
+    format!(
+        "; echoes of {} were stamped outside this cycle ({:.3} to {:.3} Unix s on the server's \
+         clock, an echo joining within {JOIN_SLACK_S} s of it) and not used: {}; set those \
+         anchors' clocks (NTP)",
+        names.join(", "),
+        cycle.t_start,
+        cycle.t_end,
+        clocks.join(", ")
+    )
 }
 
 struct Abandon<'a>(&'a Shared, &'a str, u64);

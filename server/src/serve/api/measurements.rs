@@ -12,7 +12,7 @@ use tofu_core::trace::TofEcho;
 
 use super::{authenticate, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
-use crate::serve::ranging::Joined;
+use crate::serve::ranging::{Joined, JOIN_SLACK_S};
 use crate::serve::store::{EchoRow, WriteOp};
 
 /// Largest batch.
@@ -31,6 +31,9 @@ pub const CYCLES_ABOVE_REF0: f64 = 6_000.0;
 /// echo repeated exactly (same device, t, rate and cycles) in the batch, or one already
 /// stored (a retried batch, also after its ranging cycle closed), is stored and used once:
 /// the answer then has `"duplicates": r`, the repeats skipped, and `stored` counts new rows.
+/// Echoes stamped outside their device's open cycle (an anchor's clock off the server's) are
+/// stored but not joined: the answer then has `"outside_cycle": o` and a `"warning"` naming
+/// the cycle's window and the offset.
 #[utoipa::path(post, path = "/api/v1/measurements", responses((status = 200, description = "{\"stored\": n, \"joined\": k}"), (status = 400), (status = 401), (status = 403), (status = 413)))]
 pub async fn upload(
     State(s): State<Shared>,
@@ -72,7 +75,7 @@ pub async fn upload(
     let now = s.clock.now();
     // The registry stays read-locked until the write is queued: a device forgotten after
     // this check has its ForgetDevice queued after these echoes, so it deletes them too.
-    let (upload, n, n_joined, n_forgotten, n_duplicates, pending) = {
+    let (upload, n, n_joined, n_forgotten, n_duplicates, outside, pending) = {
         let devices = s.devices.read().unwrap_or_else(|e| e.into_inner());
         let mut rows = Vec::with_capacity(list.len());
         let mut n_forgotten = 0;
@@ -169,6 +172,7 @@ pub async fn upload(
         // is a repeat too, and is not stored.
         let (upload, joined) = s.cycles.add_uploaded(&echoes);
         let mut n_joined = 0;
+        let mut outside = Outside::default();
         let mut kept = Vec::with_capacity(rows.len());
         for (mut r, j) in rows.into_iter().zip(joined) {
             match j {
@@ -177,6 +181,11 @@ pub async fn upload(
                     n_joined += 1;
                 }
                 Joined::No => {}
+                Joined::Outside {
+                    start_s,
+                    end_s,
+                    by_s,
+                } => outside.add(start_s, end_s, by_s),
                 Joined::Duplicate => {
                     n_duplicates += 1;
                     continue;
@@ -186,7 +195,15 @@ pub async fn upload(
         }
         let n = kept.len();
         let pending = s.store.write(WriteOp::Echoes(kept));
-        (upload, n, n_joined, n_forgotten, n_duplicates, pending)
+        (
+            upload,
+            n,
+            n_joined,
+            n_forgotten,
+            n_duplicates,
+            outside,
+            pending,
+        )
     };
     let written = match pending
         .await
@@ -215,5 +232,77 @@ pub async fn upload(
     if n_duplicates > 0 {
         answer["duplicates"] = json!(n_duplicates);
     }
+    if outside.n > 0 {
+        answer["outside_cycle"] = json!(outside.n);
+        answer["warning"] = json!(outside.message());
+    }
     Ok(Json(answer))
+}
+
+/// The echoes of a batch stamped outside their device's open ranging cycle (more than
+/// [`JOIN_SLACK_S`] from its span): an anchor whose clock is seconds off the server's
+/// misses every cycle, and without this its uploads look accepted (`"joined": 0`) while the
+/// fixes lack it.
+#[derive(Debug, Default)]
+struct Outside {
+    /// How many.
+    n: usize,
+    /// Smallest and largest signed offset from the span, s (negative: before its start).
+    by_s: (f64, f64),
+    /// The first such cycle's span, Unix s (the server's clock).
+    span_s: (f64, f64),
+}
+
+impl Outside {
+    fn add(&mut self, start_s: f64, end_s: f64, by_s: f64) {
+        if self.n == 0 {
+            self.by_s = (by_s, by_s);
+            self.span_s = (start_s, end_s);
+        }
+        self.by_s = (self.by_s.0.min(by_s), self.by_s.1.max(by_s));
+        self.n += 1;
+    }
+
+    /// Names the window, how far outside it the echoes were, and what that says of the
+    /// anchor's clock.
+    fn message(&self) -> String {
+        let (lo, hi) = self.by_s;
+        let range = |a: f64, b: f64| {
+            if (a - b).abs() < 0.005 {
+                format!("{a:.2} s")
+            } else {
+                format!("{a:.2} to {b:.2} s")
+            }
+        };
+        let (offsets, clock) = if lo >= 0.0 {
+            (
+                format!("{} after its end", range(lo, hi)),
+                format!("at least {lo:.2} s ahead of the server's"),
+            )
+        } else if hi <= 0.0 {
+            (
+                format!("{} before its start", range(-hi, -lo)),
+                format!("at least {:.2} s behind the server's", -hi),
+            )
+        } else {
+            (
+                format!(
+                    "from {:.2} s before its start to {hi:.2} s after its end",
+                    -lo
+                ),
+                "off the server's, or they were measured in other cycles".to_string(),
+            )
+        };
+        let (start, end) = self.span_s;
+        format!(
+            "{n} echo{es} stamped outside the open ranging cycle of {their} device \
+             ({start:.3} to {end:.3} Unix s on the server's clock; an echo joins within \
+             {JOIN_SLACK_S} s of it), {offsets}: this anchor's clock is {clock}. Stored, but no \
+             fix uses {them}: set the anchor's clock (NTP)",
+            n = self.n,
+            es = if self.n == 1 { " was" } else { "es were" },
+            their = if self.n == 1 { "its" } else { "their" },
+            them = if self.n == 1 { "it" } else { "them" },
+        )
+    }
 }
