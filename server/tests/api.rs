@@ -1101,6 +1101,40 @@ async fn reported_positions_and_motion_are_checked() {
     assert_eq!(r.status, 200, "{}", r.text);
 }
 
+/// An anchor that would spread the site over more than PUT /api/v1/site accepts (a position
+/// in millimetres) is refused when added or moved, so the site GET serves can always be put
+/// back; nothing of it is stored.
+#[tokio::test]
+async fn an_added_anchor_keeps_the_site_one_put_site_accepts() {
+    let s = server(false);
+    let before = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    for (id, x) in [("Z9", 100_000.0), ("A1", -60_000.0)] {
+        let body = json!({"id": id, "x": x, "y": 0.0});
+        let r = call(&s.app, "POST", "/api/v1/anchors", Some(ADMIN), Some(body)).await;
+        r.assert_error(400, Some("x"), None);
+        let e = r.body["error"].as_str().unwrap();
+        assert!(
+            e.contains(&format!("`{id}`")) && e.contains("5000 m"),
+            "{e}"
+        );
+    }
+    let site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    assert_eq!(site, before, "a refused anchor changed the site");
+    assert_eq!(s.state.store.anchors().unwrap().len(), 0);
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(json!({"id": "Z9", "x": 40.0, "y": -3.0})),
+    )
+    .await;
+    assert_eq!(r.status, 201, "{}", r.text);
+    let site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
+    assert_eq!(r.status, 200, "GET site -> PUT site: {}", r.text);
+}
+
 #[tokio::test]
 async fn anchor_heights_are_kept_or_changed_as_asked() {
     let s = server(false);

@@ -9,7 +9,9 @@ use axum::response::IntoResponse;
 use axum::Json;
 use serde_json::{json, Value};
 use tofu_core::error::CoreError;
+use tofu_core::site::Site;
 
+use super::site::{anchor_span_m, MAX_ANCHOR_SPAN_M};
 use super::{authenticate, opt_num, uncancelled, ApiError, ApiResult, JsonBody};
 use crate::serve::app::{set_anchor, Shared};
 use crate::serve::auth::{hash_token, new_token, Principal};
@@ -92,6 +94,7 @@ pub async fn register(
                 }
                 other => ApiError::new(StatusCode::BAD_REQUEST, other.to_string()),
             })?;
+            check_spread(&s.site(), &id, (x, y, z))?;
         }
         let token = new_token("anchor");
         let row = AnchorRow {
@@ -124,6 +127,28 @@ pub async fn register(
     })
     .await?;
     Ok((StatusCode::CREATED, Json(json!({"id": id, "token": token}))))
+}
+
+/// Refuses to put anchor `id` at `xyz` (site m) when that spreads the site's anchors over
+/// more than [`MAX_ANCHOR_SPAN_M`]: `PUT /api/v1/site` refuses such a site, so the site
+/// `GET /api/v1/site` then served could not be put back. A site that spreads that far
+/// already (a site file the server started with) may still have an anchor moved inward.
+fn check_spread(site: &Site, id: &str, (x, y, z): (f64, f64, f64)) -> ApiResult<()> {
+    let before_m = anchor_span_m(site);
+    let mut after = site.clone();
+    set_anchor(&mut after, id, x, y, z);
+    let after_m = anchor_span_m(&after);
+    if after_m > MAX_ANCHOR_SPAN_M && after_m > before_m {
+        return Err(ApiError::field(
+            "x",
+            format!(
+                "anchor `{id}` at ({x}, {y}) would spread the site's anchors over {after_m:.0} m, \
+                 more than the {MAX_ANCHOR_SPAN_M} m PUT /api/v1/site accepts: are the \
+                 coordinates in metres?"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Long-poll: `200 {"requests": [{"cycle", "device", "t_start", "t_end"}]}` as soon as a

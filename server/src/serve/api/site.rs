@@ -25,6 +25,19 @@ pub const MIN_SERVED_ANCHORS: usize = 3;
 /// and a site in millimetres spreads a few-metre room over kilometres.
 pub const MAX_ANCHOR_SPAN_M: f64 = 5000.0;
 
+/// The widest horizontal distance between two of the site's anchors, m (0 with fewer than
+/// two). `PUT /api/v1/site` refuses a site over [`MAX_ANCHOR_SPAN_M`], so `POST
+/// /api/v1/anchors` checks an added or moved anchor against it too.
+pub fn anchor_span_m(site: &Site) -> f64 {
+    let mut span_m: f64 = 0.0;
+    for (i, a) in site.anchors.iter().enumerate() {
+        for b in &site.anchors[i + 1..] {
+            span_m = span_m.max((a.x - b.x).hypot(a.y - b.y));
+        }
+    }
+    span_m
+}
+
 /// What the core's site check leaves to the server: a site it can range in (anchors enough
 /// and in metres) and a gait profile that walks (a phone that takes the site's profile
 /// with a negative or huge stride would walk nowhere, or far).
@@ -37,12 +50,7 @@ fn served_site_is_plausible(site: &Site) -> ApiResult<()> {
             format!("a site the server ranges in needs at least {MIN_SERVED_ANCHORS} anchors (a fix needs {MIN_SERVED_ANCHORS}); got {n}"),
         ));
     }
-    let mut span_m: f64 = 0.0;
-    for (i, a) in site.anchors.iter().enumerate() {
-        for b in &site.anchors[i + 1..] {
-            span_m = span_m.max((a.x - b.x).hypot(a.y - b.y));
-        }
-    }
+    let span_m = anchor_span_m(site);
     if span_m > MAX_ANCHOR_SPAN_M {
         return Err(ApiError::field(
             "anchors",
