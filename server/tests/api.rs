@@ -108,6 +108,35 @@ async fn device_registration_open_and_closed() {
         .assert_error(403, None, None);
 }
 
+/// Registration takes no fields, but its body follows the API's rules: none, or a JSON
+/// object sent as JSON; anything else is refused and registers nothing.
+#[tokio::test]
+async fn a_registration_body_must_be_a_json_object() {
+    let s = server(false);
+    let post = |ct: Option<&'static str>, body: &'static str| {
+        let app = s.app.clone();
+        async move { call_typed(&app, "POST", "/api/v1/devices", None, ct, Body::from(body)).await }
+    };
+    post(Some("text/plain"), "garbage")
+        .await
+        .assert_error(415, None, None);
+    post(None, "garbage").await.assert_error(415, None, None);
+    post(Some("application/json"), "garbage")
+        .await
+        .assert_error(400, None, None);
+    post(Some("application/json"), "[1]")
+        .await
+        .assert_error(400, None, None);
+    assert_eq!(s.state.store.devices().unwrap().len(), 0);
+    assert_eq!(post(Some("application/json"), "{}").await.status, 201);
+    assert_eq!(
+        post(None, "").await.status,
+        201,
+        "an empty body needs no type"
+    );
+    assert_eq!(s.state.store.devices().unwrap().len(), 2);
+}
+
 #[tokio::test]
 async fn anchor_registration() {
     let s = server(false);

@@ -30,6 +30,10 @@ pub async fn register(
     State(s): State<Shared>,
     peer: Option<Extension<ConnectInfo<SocketAddr>>>,
     headers: HeaderMap,
+    // Registration takes no fields, but a body is held to the API's rules like any other
+    // (415 unless JSON, 400 unless an object; none at all is fine): a client posting
+    // something else is told so rather than registered as if it had been understood.
+    JsonBody(_): JsonBody,
 ) -> ApiResult<impl IntoResponse> {
     let admin =
         bearer(&headers, None).is_some_and(|t| s.tokens.lookup(&t) == Some(Principal::Admin));
