@@ -2255,9 +2255,12 @@ async fn answers_are_json_and_positions_are_stored_once() {
     // The same batch twice (its answer lost, the phone sends it again): stored once.
     let batch = json!({"positions": (0..10).map(|i| json!({"t": T0 + i as f64, "x": i as f64, "y": 0.0,
         "cov_xx": 0.5, "cov_xy": 0.0, "cov_yy": 0.5})).collect::<Vec<_>>()});
-    for _ in 0..3 {
+    let r = call(&s.app, "POST", &url, Some(&dt), Some(batch.clone())).await;
+    assert_eq!(r.body, json!({"stored": 10}), "{}", r.text);
+    // The answer says so, as /measurements does: `stored` counts new rows only.
+    for _ in 0..2 {
         let r = call(&s.app, "POST", &url, Some(&dt), Some(batch.clone())).await;
-        assert_eq!(r.status.as_u16(), 200, "{}", r.text);
+        assert_eq!(r.body, json!({"stored": 0, "duplicates": 10}), "{}", r.text);
     }
     let track = |q: &str| {
         let app = s.app.clone();
@@ -2295,6 +2298,13 @@ async fn answers_are_json_and_positions_are_stored_once() {
     let r = track(&format!("?since={}&limit=6", T0 + 4.0)).await;
     assert_eq!(r.body["positions"].as_array().unwrap().len(), 6);
     assert_eq!(r.body["complete"], true, "{}", r.text);
+    // One stored already, one new given twice: one row stored, two repeats.
+    let p = |i: f64| json!({"t": T0 + i, "x": i, "y": 0.0, "cov_xx": 0.5, "cov_yy": 0.5});
+    let mixed = json!({"positions": [p(9.0), p(20.0), p(20.0)]});
+    let r = call(&s.app, "POST", &url, Some(&dt), Some(mixed)).await;
+    assert_eq!(r.body, json!({"stored": 1, "duplicates": 2}), "{}", r.text);
+    let r = track("").await;
+    assert_eq!(r.body["positions"].as_array().unwrap().len(), 11);
 }
 
 #[tokio::test]

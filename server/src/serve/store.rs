@@ -164,8 +164,9 @@ pub type StoreError = String;
 /// What a committed write did that its op alone does not say.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Written {
-    /// Rows of a [`WriteOp::Echoes`] batch not inserted because the table already holds them
-    /// (a batch sent again after a lost answer, even once its ranging cycle closed).
+    /// Rows of a [`WriteOp::Echoes`] or [`WriteOp::Positions`] batch not inserted because the
+    /// table already holds them, or the batch held them twice (a batch sent again after a lost
+    /// answer, an echo's even once its ranging cycle closed).
     pub already_stored: usize,
 }
 
@@ -541,7 +542,8 @@ fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<Written> {
                                    WHERE device = ?1 AND t = ?2 AND x = ?3 AND y = ?4)",
             )?;
             for p in rows {
-                st.execute(params![dev, p.t, p.x, p.y, p.cov_xx, p.cov_xy, p.cov_yy])?;
+                let n = st.execute(params![dev, p.t, p.x, p.y, p.cov_xx, p.cov_xy, p.cov_yy])?;
+                written.already_stored += usize::from(n == 0);
             }
         }
         WriteOp::Motion(dev, rows) => {

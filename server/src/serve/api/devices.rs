@@ -277,9 +277,10 @@ fn parse_batch<R>(
 }
 
 /// The phone's fused positions (batched): `{"positions": [{"t", "x", "y", "cov": [[..],[..]]}]}`
-/// (or `cov_xx`, `cov_xy`, `cov_yy`); `200 {"stored": n}`, n the positions accepted. A
+/// (or `cov_xx`, `cov_xy`, `cov_yy`); `200 {"stored": n}`, n the positions stored. A
 /// position the device already has stored, at the same time and place, is not stored
-/// again (a batch re-sent after its answer was lost).
+/// again (a batch re-sent after its answer was lost): the answer then also has
+/// `"duplicates": r`, their number.
 #[utoipa::path(post, path = "/api/v1/devices/{id}/positions", responses((status = 200), (status = 400), (status = 401), (status = 403), (status = 404)))]
 pub async fn positions(
     State(s): State<Shared>,
@@ -350,8 +351,9 @@ pub async fn positions(
     let n = rows.len();
     let last = rows.iter().copied().max_by(|a, b| a.t.total_cmp(&b.t));
     // The write and the stream's update as one task that outlives the request.
-    uncancelled(async move {
-        s.store
+    let written = uncancelled(async move {
+        let written = s
+            .store
             .write(WriteOp::Positions(id.clone(), rows))
             .await
             .map_err(ApiError::store)?
@@ -361,10 +363,16 @@ pub async fn positions(
         if let Some(p) = last {
             publish(&s, &id, p, "phone");
         }
-        Ok(())
+        Ok(written)
     })
     .await?;
-    Ok(Json(json!({"stored": n})))
+    // As `/measurements` answers: `stored` counts new rows, the repeats (a batch sent again,
+    // a position given twice) are `duplicates`.
+    let mut answer = json!({"stored": n - written.already_stored});
+    if written.already_stored > 0 {
+        answer["duplicates"] = json!(written.already_stored);
+    }
+    Ok(Json(answer))
 }
 
 /// How far a phone's clock may run ahead of the server's and its reports still keep their
