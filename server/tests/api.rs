@@ -92,9 +92,13 @@ async fn device_registration_open_and_closed() {
     let mut cfg = Config::for_tests(false, ADMIN);
     cfg.closed_registration = true;
     let c = server_with(cfg, false);
-    call(&c.app, "POST", "/api/v1/devices", None, None)
-        .await
-        .assert_error(401, None, None);
+    let r = call(&c.app, "POST", "/api/v1/devices", None, None).await;
+    r.assert_error(401, None, None);
+    let e = r.body["error"].as_str().unwrap();
+    assert!(
+        e.contains("registration is closed") && e.contains("admin"),
+        "{e}"
+    );
     let (_, dt) = {
         let r = call(&c.app, "POST", "/api/v1/devices", Some(ADMIN), None).await;
         assert_eq!(r.status, StatusCode::CREATED);
@@ -323,6 +327,44 @@ async fn measurements_are_validated_and_all_or_nothing() {
     );
     let m = call(&s.app, "GET", "/metrics", None, None).await.text;
     assert!(m.contains("tofu_echoes_ingested_total 10"), "{m}");
+}
+
+/// Huge numbers in error texts print compactly (a `cycles` of 1e300 printed 301 digits and
+/// the cut hid the rest of the message), and a time too far ahead says the limit and whose
+/// clock it is measured on.
+#[tokio::test]
+async fn error_texts_print_huge_numbers_compactly_and_name_the_time_limit() {
+    let s = server(false);
+    let (d, _) = device(&s.app).await;
+    let a1 = anchor(&s.app, "A1").await;
+    let up = |m: Value| Some(json!({"anchor": "A1", "measurements": [m]}));
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        up(echo(&d, T0, 11.0, 1e300)),
+    )
+    .await;
+    r.assert_error(400, Some("measurements[0].cycles"), Some(0));
+    let e = r.body["error"].as_str().unwrap();
+    assert!(
+        e.starts_with("1e300 cycles is outside the plausible"),
+        "{e}"
+    );
+    assert!(e.ends_with("+ 6000)"), "the message was cut: {e}");
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        up(echo(&d, T0 + 301.0, 11.0, 19050.0)),
+    )
+    .await;
+    r.assert_error(400, Some("measurements[0].t"), Some(0));
+    let e = r.body["error"].as_str().unwrap();
+    assert!(e.contains("301 s ahead of the server's clock"), "{e}");
+    assert!(e.contains("at most 300 s ahead"), "{e}");
 }
 
 #[tokio::test]

@@ -11,7 +11,9 @@ use axum::{Extension, Json};
 use serde_json::{json, Value};
 
 use super::anchors::MAX_COORD_M;
-use super::{authenticate, known_device, uncancelled, ApiError, ApiResult, Item, JsonBody};
+use super::{
+    authenticate, compact, known_device, uncancelled, ApiError, ApiResult, Item, JsonBody,
+};
 use crate::serve::app::Shared;
 use crate::serve::auth::{bearer, hash_token, new_id, new_token, Principal};
 use crate::serve::store::{DeviceRow, MotionRow, PositionRow, WriteOp};
@@ -38,8 +40,18 @@ pub async fn register(
     let admin =
         bearer(&headers, None).is_some_and(|t| s.tokens.lookup(&t) == Some(Principal::Admin));
     if s.config.closed_registration && !admin {
-        // A wrong or missing token is told so; a device's or an anchor's is refused.
-        authenticate(&s, &headers, None)?;
+        // A wrong or missing token is told so, and why a token is wanted at all (open
+        // registration needs none); a device's or an anchor's is refused.
+        authenticate(&s, &headers, None).map_err(|e| {
+            if e.status != StatusCode::UNAUTHORIZED {
+                return e;
+            }
+            ApiError::new(
+                StatusCode::UNAUTHORIZED,
+                "registration is closed (--closed-registration): only the admin's bearer \
+                 token may register devices, and this request has no known token",
+            )
+        })?;
         return Err(ApiError::forbidden(
             "register devices (closed registration: admin only)",
         ));
@@ -311,7 +323,11 @@ pub async fn positions(
                         if (b - b2).abs() > 1e-9 * b.abs().max(b2.abs()).max(1e-12) {
                             return Err(it.err(
                                 "cov",
-                                format!("`cov` must be symmetric: xy {b} but yx {b2}"),
+                                format!(
+                                    "`cov` must be symmetric: xy {} but yx {}",
+                                    compact(b),
+                                    compact(b2)
+                                ),
                             ));
                         }
                         (a, b, d)

@@ -10,7 +10,7 @@ use axum::Json;
 use serde_json::{json, Value};
 use tofu_core::trace::TofEcho;
 
-use super::{authenticate, ApiError, ApiResult, Item, JsonBody};
+use super::{authenticate, compact, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
 use crate::serve::ranging::{Joined, JOIN_SLACK_S};
 use crate::serve::store::{EchoRow, WriteOp};
@@ -113,7 +113,8 @@ pub async fn upload(
                 return Err(it.err(
                     "rate_mbps",
                     format!(
-                        "the site has no ref0 for {rate} Mb/s (tof.ref0_cycles has {})",
+                        "the site has no ref0 for {} Mb/s (tof.ref0_cycles has {})",
+                        compact(rate),
                         if known.is_empty() {
                             "none".to_string()
                         } else {
@@ -128,8 +129,9 @@ pub async fn upload(
                 return Err(it.err(
                     "cycles",
                     format!(
-                        "{cycles} cycles is outside the plausible {lo}..{hi} for {rate} Mb/s \
-                         (ref0 {ref0} − {CYCLES_BELOW_REF0} to + {CYCLES_ABOVE_REF0})"
+                        "{} cycles is outside the plausible {lo}..{hi} for {rate} Mb/s \
+                         (ref0 {ref0} − {CYCLES_BELOW_REF0} to + {CYCLES_ABOVE_REF0})",
+                        compact(cycles)
                     ),
                 ));
             }

@@ -360,17 +360,36 @@ impl Item<'_> {
     }
 }
 
-/// Checks a Unix time: not before 2000, not more than [`T_FUTURE_S`] ahead of `now`.
+/// Checks a Unix time: not before 2000, not more than [`T_FUTURE_S`] ahead of `now` (the
+/// server's clock: the message says so, since it is the client's clock that is off).
 pub fn check_time(t: f64, now: f64) -> Result<(), String> {
     if t < T_MIN_UNIX {
         return Err(format!(
-            "`t` = {t} is not a Unix time in seconds (before 2000)"
+            "`t` = {} is not a Unix time in seconds (before 2000)",
+            compact(t)
         ));
     }
     if t > now + T_FUTURE_S {
-        return Err(format!("`t` = {t} is {:.0} s in the future", t - now));
+        return Err(format!(
+            "`t` = {} is {} s ahead of the server's clock ({now:.3} Unix s); at most \
+             {T_FUTURE_S} s ahead is taken as clock skew: is the client's clock set?",
+            compact(t),
+            compact((t - now).round())
+        ));
     }
     Ok(())
+}
+
+/// A number as an error message prints it: as Rust does (`19050`, `0.25`, `1765621234.5`)
+/// unless that would be long (`1e300` prints 301 digits, which the 300-character cut of
+/// error texts then hides the rest of the message behind): then in e-notation.
+pub fn compact(x: f64) -> String {
+    let plain = format!("{x}");
+    if plain.len() > 24 {
+        format!("{x:e}")
+    } else {
+        plain
+    }
 }
 
 /// `GET /healthz`.
