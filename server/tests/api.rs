@@ -92,9 +92,13 @@ async fn device_registration_open_and_closed() {
     let mut cfg = Config::for_tests(false, ADMIN);
     cfg.closed_registration = true;
     let c = server_with(cfg, false);
-    call(&c.app, "POST", "/api/v1/devices", None, None)
-        .await
-        .assert_error(401, None, None);
+    let r = call(&c.app, "POST", "/api/v1/devices", None, None).await;
+    r.assert_error(401, None, None);
+    let e = r.body["error"].as_str().unwrap();
+    assert!(
+        e.contains("registration is closed") && e.contains("admin"),
+        "{e}"
+    );
     let (_, dt) = {
         let r = call(&c.app, "POST", "/api/v1/devices", Some(ADMIN), None).await;
         assert_eq!(r.status, StatusCode::CREATED);
@@ -106,6 +110,35 @@ async fn device_registration_open_and_closed() {
     call(&c.app, "POST", "/api/v1/devices", Some(&dt), None)
         .await
         .assert_error(403, None, None);
+}
+
+/// Registration takes no fields, but its body follows the API's rules: none, or a JSON
+/// object sent as JSON; anything else is refused and registers nothing.
+#[tokio::test]
+async fn a_registration_body_must_be_a_json_object() {
+    let s = server(false);
+    let post = |ct: Option<&'static str>, body: &'static str| {
+        let app = s.app.clone();
+        async move { call_typed(&app, "POST", "/api/v1/devices", None, ct, Body::from(body)).await }
+    };
+    post(Some("text/plain"), "garbage")
+        .await
+        .assert_error(415, None, None);
+    post(None, "garbage").await.assert_error(415, None, None);
+    post(Some("application/json"), "garbage")
+        .await
+        .assert_error(400, None, None);
+    post(Some("application/json"), "[1]")
+        .await
+        .assert_error(400, None, None);
+    assert_eq!(s.state.store.devices().unwrap().len(), 0);
+    assert_eq!(post(Some("application/json"), "{}").await.status, 201);
+    assert_eq!(
+        post(None, "").await.status,
+        201,
+        "an empty body needs no type"
+    );
+    assert_eq!(s.state.store.devices().unwrap().len(), 2);
 }
 
 #[tokio::test]
@@ -294,6 +327,44 @@ async fn measurements_are_validated_and_all_or_nothing() {
     );
     let m = call(&s.app, "GET", "/metrics", None, None).await.text;
     assert!(m.contains("tofu_echoes_ingested_total 10"), "{m}");
+}
+
+/// Huge numbers in error texts print compactly (a `cycles` of 1e300 printed 301 digits and
+/// the cut hid the rest of the message), and a time too far ahead says the limit and whose
+/// clock it is measured on.
+#[tokio::test]
+async fn error_texts_print_huge_numbers_compactly_and_name_the_time_limit() {
+    let s = server(false);
+    let (d, _) = device(&s.app).await;
+    let a1 = anchor(&s.app, "A1").await;
+    let up = |m: Value| Some(json!({"anchor": "A1", "measurements": [m]}));
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        up(echo(&d, T0, 11.0, 1e300)),
+    )
+    .await;
+    r.assert_error(400, Some("measurements[0].cycles"), Some(0));
+    let e = r.body["error"].as_str().unwrap();
+    assert!(
+        e.starts_with("1e300 cycles is outside the plausible"),
+        "{e}"
+    );
+    assert!(e.ends_with("+ 6000)"), "the message was cut: {e}");
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        up(echo(&d, T0 + 301.0, 11.0, 19050.0)),
+    )
+    .await;
+    r.assert_error(400, Some("measurements[0].t"), Some(0));
+    let e = r.body["error"].as_str().unwrap();
+    assert!(e.contains("301 s ahead of the server's clock"), "{e}");
+    assert!(e.contains("at most 300 s ahead"), "{e}");
 }
 
 #[tokio::test]
@@ -556,6 +627,80 @@ async fn two_polling_anchors_give_503_with_two_ranges() {
     assert!(rows.iter().all(|r| r.cycle == Some(1)));
 }
 
+/// An anchor whose clock is 3 s ahead of the server's stamps its echoes outside the open
+/// cycle's window: its upload says how many and by how much, and the 503 of the fix that
+/// lacks it names it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn echoes_outside_the_cycle_window_are_reported_and_named() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cycle_s = 1.0;
+    let s = server_with(cfg, true);
+    let (d, dt) = device(&s.app).await;
+    let mut polls = Vec::new();
+    for (id, clock_ahead_s) in [("A1", 0.0), ("A2", 0.0), ("A3", 3.0)] {
+        let tok = anchor(&s.app, id).await;
+        let url = format!("/api/v1/anchors/{id}/ranging-requests?timeout_s=0");
+        assert_eq!(
+            call(&s.app, "GET", &url, Some(&tok), None).await.status,
+            200
+        );
+        let app = s.app.clone();
+        let d = d.clone();
+        polls.push(tokio::spawn(async move {
+            let url = format!("/api/v1/anchors/{id}/ranging-requests?timeout_s=30");
+            let r = call(&app, "GET", &url, Some(&tok), None).await;
+            let t0 = r.body["requests"][0]["t_start"].as_f64().expect(&r.text);
+            let m: Vec<Value> = (0..40)
+                .map(|i| {
+                    let t = t0 + clock_ahead_s + 0.001 * i as f64;
+                    echo(
+                        &d,
+                        t,
+                        [1.0, 2.0, 5.5, 11.0][i % 4],
+                        [27915.0, 23001.0, 19939.0, 19047.0][i % 4],
+                    )
+                })
+                .collect();
+            let body = json!({"anchor": id, "measurements": m});
+            let r = call(&app, "POST", "/api/v1/measurements", Some(&tok), Some(body)).await;
+            assert_eq!(r.status, 200, "{}", r.text);
+            (id, t0, r.body)
+        }));
+    }
+    let url = format!("/api/v1/devices/{d}/fixes");
+    let f = call(&s.app, "POST", &url, Some(&dt), None).await;
+    assert_eq!(f.status, 503, "{}", f.text);
+    let error = f.body["error"].as_str().unwrap();
+    assert!(error.contains("2 usable anchors"), "{error}");
+    assert!(
+        error.contains("echoes of A3 were stamped outside this cycle")
+            && error.contains("A3's clock is at least 2.00 s ahead of the server's"),
+        "the 503 does not name A3: {error}"
+    );
+    assert!(
+        !error.contains("A1 (") && !error.contains("A2 ("),
+        "{error}"
+    );
+    for p in polls {
+        let (id, t0, body) = p.await.unwrap();
+        if id != "A3" {
+            assert_eq!(body, json!({"stored": 40, "joined": 40}), "{id}");
+            continue;
+        }
+        assert_eq!(body["stored"], 40, "{body}");
+        assert_eq!(body["joined"], 0, "{body}");
+        assert_eq!(body["outside_cycle"], 40, "{body}");
+        let w = body["warning"].as_str().unwrap_or_default();
+        // The cycle ends 1 s after t0: the echoes lie 2.00 to 2.04 s after it.
+        assert!(
+            w.contains(&format!("{t0:.3} to {:.3} Unix s", t0 + 1.0)),
+            "{w}"
+        );
+        assert!(w.contains("2.00 to 2.04 s after its end"), "{w}");
+        assert!(w.contains("at least 2.00 s ahead of the server's"), "{w}");
+    }
+}
+
 #[tokio::test]
 async fn positions_motion_and_the_admin_stream() {
     let s = server(false);
@@ -763,6 +908,58 @@ async fn demo_walk_streams_trace_lines() {
         .cloned()
         .collect();
     assert_eq!(events, expect);
+}
+
+/// The next chunk of a streamed body (None: it ended); panics on a stream error.
+async fn next(b: &mut axum::body::BodyDataStream) -> Option<axum::body::Bytes> {
+    futures_util::StreamExt::next(b)
+        .await
+        .map(|c| c.expect("the stream failed"))
+}
+
+/// A second walk of a device takes its walker over, and the first stream ends (its fixes
+/// would range the new walk, metres off the old one's lines); the new one streams on.
+#[tokio::test]
+async fn a_second_demo_walk_ends_the_first_stream() {
+    let s = server(true);
+    let (d, dt) = device(&s.app).await;
+    let (e, et) = device(&s.app).await;
+    let open = |dev: &str, tok: &str| {
+        let req = axum::http::Request::get(format!("/api/v1/demo/walk?device={dev}&token={tok}"))
+            .body(Body::empty())
+            .unwrap();
+        let app = s.app.clone();
+        async move {
+            let resp = tower::ServiceExt::oneshot(app, req).await.unwrap();
+            assert_eq!(resp.status(), 200);
+            resp.into_body().into_data_stream()
+        }
+    };
+    let mut first = open(&d, &dt).await;
+    let mut other = open(&e, &et).await;
+    for _ in 0..5 {
+        assert!(next(&mut first).await.is_some());
+    }
+    let first_walker = s.state.demo.as_ref().unwrap().walker(&d, T0);
+    let mut second = open(&d, &dt).await;
+    assert!(next(&mut second).await.is_some());
+    assert!(
+        next(&mut first).await.is_none(),
+        "the first walk still streams after a second one took its walker"
+    );
+    let now = s.state.clock.now();
+    let demo = s.state.demo.as_ref().unwrap();
+    assert!(!std::sync::Arc::ptr_eq(
+        &demo.walker(&d, now),
+        &first_walker
+    ));
+    for _ in 0..5 {
+        assert!(next(&mut second).await.is_some(), "the second walk ended");
+        assert!(
+            next(&mut other).await.is_some(),
+            "another device's walk ended"
+        );
+    }
 }
 
 #[tokio::test]
@@ -973,6 +1170,40 @@ async fn reported_positions_and_motion_are_checked() {
     )
     .await;
     assert_eq!(r.status, 200, "{}", r.text);
+}
+
+/// An anchor that would spread the site over more than PUT /api/v1/site accepts (a position
+/// in millimetres) is refused when added or moved, so the site GET serves can always be put
+/// back; nothing of it is stored.
+#[tokio::test]
+async fn an_added_anchor_keeps_the_site_one_put_site_accepts() {
+    let s = server(false);
+    let before = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    for (id, x) in [("Z9", 100_000.0), ("A1", -60_000.0)] {
+        let body = json!({"id": id, "x": x, "y": 0.0});
+        let r = call(&s.app, "POST", "/api/v1/anchors", Some(ADMIN), Some(body)).await;
+        r.assert_error(400, Some("x"), None);
+        let e = r.body["error"].as_str().unwrap();
+        assert!(
+            e.contains(&format!("`{id}`")) && e.contains("5000 m"),
+            "{e}"
+        );
+    }
+    let site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    assert_eq!(site, before, "a refused anchor changed the site");
+    assert_eq!(s.state.store.anchors().unwrap().len(), 0);
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/anchors",
+        Some(ADMIN),
+        Some(json!({"id": "Z9", "x": 40.0, "y": -3.0})),
+    )
+    .await;
+    assert_eq!(r.status, 201, "{}", r.text);
+    let site = call(&s.app, "GET", "/api/v1/site", None, None).await.body;
+    let r = call(&s.app, "PUT", "/api/v1/site", Some(ADMIN), Some(site)).await;
+    assert_eq!(r.status, 200, "GET site -> PUT site: {}", r.text);
 }
 
 #[tokio::test]
@@ -1868,6 +2099,65 @@ async fn repeated_echoes_are_stored_and_used_once() {
     assert_eq!(r.body["fixes"][0]["echoes"], 1, "{}", r.text);
 }
 
+/// The batch that closes a ranging cycle (its last active anchor answering), sent again after
+/// a lost answer, finds the cycle closed: it is still a repeat of stored echoes, counted in
+/// `duplicates` and not stored twice.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_batch_retried_after_its_cycle_closed_is_stored_once() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cycle_s = 5.0;
+    let s = server_with(cfg, true);
+    let (d, dt) = device(&s.app).await;
+    let a1 = anchor(&s.app, "A1").await;
+    let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=0";
+    assert_eq!(call(&s.app, "GET", url, Some(&a1), None).await.status, 200);
+    let app = s.app.clone();
+    let fix_url = format!("/api/v1/devices/{d}/fixes");
+    let fix = tokio::spawn(async move { call(&app, "POST", &fix_url, Some(&dt), None).await });
+    let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=5";
+    let r = call(&s.app, "GET", url, Some(&a1), None).await;
+    let t0 = r.body["requests"][0]["t_start"].as_f64().expect(&r.text);
+    let m: Vec<Value> = (0..40)
+        .map(|i| {
+            echo(
+                &d,
+                t0 + 0.001 * i as f64,
+                [1.0, 2.0, 5.5, 11.0][i % 4],
+                [27915.0, 23001.0, 19939.0, 19047.0][i % 4],
+            )
+        })
+        .collect();
+    let body = json!({"anchor": "A1", "measurements": m});
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        Some(body.clone()),
+    )
+    .await;
+    assert_eq!(r.body, json!({"stored": 40, "joined": 40}), "{}", r.text);
+    // Its only anchor answered: the cycle closes (a 503: one anchor gives no fix).
+    let f = fix.await.unwrap();
+    assert_eq!(f.status, 503, "{}", f.text);
+    let r = call(
+        &s.app,
+        "POST",
+        "/api/v1/measurements",
+        Some(&a1),
+        Some(body),
+    )
+    .await;
+    assert_eq!(
+        r.body,
+        json!({"stored": 0, "joined": 0, "duplicates": 40}),
+        "the retry after the close: {}",
+        r.text
+    );
+    let rows = s.state.store.echoes(None).unwrap();
+    assert_eq!(rows.iter().filter(|r| r.device == d).count(), 40);
+}
+
 /// The per-token 429 names its limit and flag and says when to retry; an unknown path under
 /// /api/ answers 404 with the usual error body (not the static files' bodiless 405); a
 /// track's `limit=0` is refused as its message says.
@@ -2007,9 +2297,12 @@ async fn answers_are_json_and_positions_are_stored_once() {
     // The same batch twice (its answer lost, the phone sends it again): stored once.
     let batch = json!({"positions": (0..10).map(|i| json!({"t": T0 + i as f64, "x": i as f64, "y": 0.0,
         "cov_xx": 0.5, "cov_xy": 0.0, "cov_yy": 0.5})).collect::<Vec<_>>()});
-    for _ in 0..3 {
+    let r = call(&s.app, "POST", &url, Some(&dt), Some(batch.clone())).await;
+    assert_eq!(r.body, json!({"stored": 10}), "{}", r.text);
+    // The answer says so, as /measurements does: `stored` counts new rows only.
+    for _ in 0..2 {
         let r = call(&s.app, "POST", &url, Some(&dt), Some(batch.clone())).await;
-        assert_eq!(r.status.as_u16(), 200, "{}", r.text);
+        assert_eq!(r.body, json!({"stored": 0, "duplicates": 10}), "{}", r.text);
     }
     let track = |q: &str| {
         let app = s.app.clone();
@@ -2047,6 +2340,13 @@ async fn answers_are_json_and_positions_are_stored_once() {
     let r = track(&format!("?since={}&limit=6", T0 + 4.0)).await;
     assert_eq!(r.body["positions"].as_array().unwrap().len(), 6);
     assert_eq!(r.body["complete"], true, "{}", r.text);
+    // One stored already, one new given twice: one row stored, two repeats.
+    let p = |i: f64| json!({"t": T0 + i, "x": i, "y": 0.0, "cov_xx": 0.5, "cov_yy": 0.5});
+    let mixed = json!({"positions": [p(9.0), p(20.0), p(20.0)]});
+    let r = call(&s.app, "POST", &url, Some(&dt), Some(mixed)).await;
+    assert_eq!(r.body, json!({"stored": 1, "duplicates": 2}), "{}", r.text);
+    let r = track("").await;
+    assert_eq!(r.body["positions"].as_array().unwrap().len(), 11);
 }
 
 #[tokio::test]

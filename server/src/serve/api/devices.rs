@@ -11,7 +11,9 @@ use axum::{Extension, Json};
 use serde_json::{json, Value};
 
 use super::anchors::MAX_COORD_M;
-use super::{authenticate, known_device, uncancelled, ApiError, ApiResult, Item, JsonBody};
+use super::{
+    authenticate, compact, known_device, uncancelled, ApiError, ApiResult, Item, JsonBody,
+};
 use crate::serve::app::Shared;
 use crate::serve::auth::{bearer, hash_token, new_id, new_token, Principal};
 use crate::serve::store::{DeviceRow, MotionRow, PositionRow, WriteOp};
@@ -30,12 +32,26 @@ pub async fn register(
     State(s): State<Shared>,
     peer: Option<Extension<ConnectInfo<SocketAddr>>>,
     headers: HeaderMap,
+    // Registration takes no fields, but a body is held to the API's rules like any other
+    // (415 unless JSON, 400 unless an object; none at all is fine): a client posting
+    // something else is told so rather than registered as if it had been understood.
+    JsonBody(_): JsonBody,
 ) -> ApiResult<impl IntoResponse> {
     let admin =
         bearer(&headers, None).is_some_and(|t| s.tokens.lookup(&t) == Some(Principal::Admin));
     if s.config.closed_registration && !admin {
-        // A wrong or missing token is told so; a device's or an anchor's is refused.
-        authenticate(&s, &headers, None)?;
+        // A wrong or missing token is told so, and why a token is wanted at all (open
+        // registration needs none); a device's or an anchor's is refused.
+        authenticate(&s, &headers, None).map_err(|e| {
+            if e.status != StatusCode::UNAUTHORIZED {
+                return e;
+            }
+            ApiError::new(
+                StatusCode::UNAUTHORIZED,
+                "registration is closed (--closed-registration): only the admin's bearer \
+                 token may register devices, and this request has no known token",
+            )
+        })?;
         return Err(ApiError::forbidden(
             "register devices (closed registration: admin only)",
         ));
@@ -273,9 +289,10 @@ fn parse_batch<R>(
 }
 
 /// The phone's fused positions (batched): `{"positions": [{"t", "x", "y", "cov": [[..],[..]]}]}`
-/// (or `cov_xx`, `cov_xy`, `cov_yy`); `200 {"stored": n}`, n the positions accepted. A
+/// (or `cov_xx`, `cov_xy`, `cov_yy`); `200 {"stored": n}`, n the positions stored. A
 /// position the device already has stored, at the same time and place, is not stored
-/// again (a batch re-sent after its answer was lost).
+/// again (a batch re-sent after its answer was lost): the answer then also has
+/// `"duplicates": r`, their number.
 #[utoipa::path(post, path = "/api/v1/devices/{id}/positions", responses((status = 200), (status = 400), (status = 401), (status = 403), (status = 404)))]
 pub async fn positions(
     State(s): State<Shared>,
@@ -306,7 +323,11 @@ pub async fn positions(
                         if (b - b2).abs() > 1e-9 * b.abs().max(b2.abs()).max(1e-12) {
                             return Err(it.err(
                                 "cov",
-                                format!("`cov` must be symmetric: xy {b} but yx {b2}"),
+                                format!(
+                                    "`cov` must be symmetric: xy {} but yx {}",
+                                    compact(b),
+                                    compact(b2)
+                                ),
                             ));
                         }
                         (a, b, d)
@@ -346,8 +367,9 @@ pub async fn positions(
     let n = rows.len();
     let last = rows.iter().copied().max_by(|a, b| a.t.total_cmp(&b.t));
     // The write and the stream's update as one task that outlives the request.
-    uncancelled(async move {
-        s.store
+    let written = uncancelled(async move {
+        let written = s
+            .store
             .write(WriteOp::Positions(id.clone(), rows))
             .await
             .map_err(ApiError::store)?
@@ -357,10 +379,16 @@ pub async fn positions(
         if let Some(p) = last {
             publish(&s, &id, p, "phone");
         }
-        Ok(())
+        Ok(written)
     })
     .await?;
-    Ok(Json(json!({"stored": n})))
+    // As `/measurements` answers: `stored` counts new rows, the repeats (a batch sent again,
+    // a position given twice) are `duplicates`.
+    let mut answer = json!({"stored": n - written.already_stored});
+    if written.already_stored > 0 {
+        answer["duplicates"] = json!(written.already_stored);
+    }
+    Ok(Json(answer))
 }
 
 /// How far a phone's clock may run ahead of the server's and its reports still keep their

@@ -10,9 +10,9 @@ use axum::Json;
 use serde_json::{json, Value};
 use tofu_core::trace::TofEcho;
 
-use super::{authenticate, ApiError, ApiResult, Item, JsonBody};
+use super::{authenticate, compact, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
-use crate::serve::ranging::Joined;
+use crate::serve::ranging::{Joined, JOIN_SLACK_S};
 use crate::serve::store::{EchoRow, WriteOp};
 
 /// Largest batch.
@@ -28,9 +28,12 @@ pub const CYCLES_ABOVE_REF0: f64 = 6_000.0;
 /// device); any bad element → 4xx `{error, field, index}` and nothing stored. Echoes for a
 /// device forgotten since its ranging request (`DELETE /api/v1/devices/{id}`) are not
 /// stored and not an error: the answer then also has `"forgotten": m`, their number. An
-/// echo repeated exactly (same device, t, rate and cycles) in the batch, or one its device's
-/// open ranging cycle already holds (a retried batch), is stored and used once: the answer
-/// then has `"duplicates": r`, the repeats skipped.
+/// echo repeated exactly (same device, t, rate and cycles) in the batch, or one already
+/// stored (a retried batch, also after its ranging cycle closed), is stored and used once:
+/// the answer then has `"duplicates": r`, the repeats skipped, and `stored` counts new rows.
+/// Echoes stamped outside their device's open cycle (an anchor's clock off the server's) are
+/// stored but not joined: the answer then has `"outside_cycle": o` and a `"warning"` naming
+/// the cycle's window and the offset.
 #[utoipa::path(post, path = "/api/v1/measurements", responses((status = 200, description = "{\"stored\": n, \"joined\": k}"), (status = 400), (status = 401), (status = 403), (status = 413)))]
 pub async fn upload(
     State(s): State<Shared>,
@@ -72,7 +75,7 @@ pub async fn upload(
     let now = s.clock.now();
     // The registry stays read-locked until the write is queued: a device forgotten after
     // this check has its ForgetDevice queued after these echoes, so it deletes them too.
-    let (upload, n, n_joined, n_forgotten, n_duplicates, pending) = {
+    let (upload, n, n_joined, n_forgotten, n_duplicates, outside, pending) = {
         let devices = s.devices.read().unwrap_or_else(|e| e.into_inner());
         let mut rows = Vec::with_capacity(list.len());
         let mut n_forgotten = 0;
@@ -110,7 +113,8 @@ pub async fn upload(
                 return Err(it.err(
                     "rate_mbps",
                     format!(
-                        "the site has no ref0 for {rate} Mb/s (tof.ref0_cycles has {})",
+                        "the site has no ref0 for {} Mb/s (tof.ref0_cycles has {})",
+                        compact(rate),
                         if known.is_empty() {
                             "none".to_string()
                         } else {
@@ -125,8 +129,9 @@ pub async fn upload(
                 return Err(it.err(
                     "cycles",
                     format!(
-                        "{cycles} cycles is outside the plausible {lo}..{hi} for {rate} Mb/s \
-                         (ref0 {ref0} − {CYCLES_BELOW_REF0} to + {CYCLES_ABOVE_REF0})"
+                        "{} cycles is outside the plausible {lo}..{hi} for {rate} Mb/s \
+                         (ref0 {ref0} − {CYCLES_BELOW_REF0} to + {CYCLES_ABOVE_REF0})",
+                        compact(cycles)
                     ),
                 ));
             }
@@ -169,6 +174,7 @@ pub async fn upload(
         // is a repeat too, and is not stored.
         let (upload, joined) = s.cycles.add_uploaded(&echoes);
         let mut n_joined = 0;
+        let mut outside = Outside::default();
         let mut kept = Vec::with_capacity(rows.len());
         for (mut r, j) in rows.into_iter().zip(joined) {
             match j {
@@ -177,6 +183,11 @@ pub async fn upload(
                     n_joined += 1;
                 }
                 Joined::No => {}
+                Joined::Outside {
+                    start_s,
+                    end_s,
+                    by_s,
+                } => outside.add(start_s, end_s, by_s),
                 Joined::Duplicate => {
                     n_duplicates += 1;
                     continue;
@@ -186,16 +197,32 @@ pub async fn upload(
         }
         let n = kept.len();
         let pending = s.store.write(WriteOp::Echoes(kept));
-        (upload, n, n_joined, n_forgotten, n_duplicates, pending)
+        (
+            upload,
+            n,
+            n_joined,
+            n_forgotten,
+            n_duplicates,
+            outside,
+            pending,
+        )
     };
-    let stored = pending
+    let written = match pending
         .await
         .map_err(ApiError::store)
-        .and_then(|r| r.map_err(ApiError::store));
-    if let Err(e) = stored {
-        s.cycles.withdraw(&upload);
-        return Err(e);
-    }
+        .and_then(|r| r.map_err(ApiError::store))
+    {
+        Ok(w) => w,
+        Err(e) => {
+            s.cycles.withdraw(&upload);
+            return Err(e);
+        }
+    };
+    // Echoes the table already held: a retry of a batch whose cycle has closed since (or that
+    // joined none). One that joined the open cycle is still used by it: it is stored, by a
+    // first upload whose request went away before it was confirmed.
+    let n = n - written.already_stored;
+    let n_duplicates = n_duplicates + written.already_stored;
     s.cycles.confirm(&anchor, &upload);
     s.metrics
         .echoes_ingested
@@ -207,5 +234,77 @@ pub async fn upload(
     if n_duplicates > 0 {
         answer["duplicates"] = json!(n_duplicates);
     }
+    if outside.n > 0 {
+        answer["outside_cycle"] = json!(outside.n);
+        answer["warning"] = json!(outside.message());
+    }
     Ok(Json(answer))
+}
+
+/// The echoes of a batch stamped outside their device's open ranging cycle (more than
+/// [`JOIN_SLACK_S`] from its span): an anchor whose clock is seconds off the server's
+/// misses every cycle, and without this its uploads look accepted (`"joined": 0`) while the
+/// fixes lack it.
+#[derive(Debug, Default)]
+struct Outside {
+    /// How many.
+    n: usize,
+    /// Smallest and largest signed offset from the span, s (negative: before its start).
+    by_s: (f64, f64),
+    /// The first such cycle's span, Unix s (the server's clock).
+    span_s: (f64, f64),
+}
+
+impl Outside {
+    fn add(&mut self, start_s: f64, end_s: f64, by_s: f64) {
+        if self.n == 0 {
+            self.by_s = (by_s, by_s);
+            self.span_s = (start_s, end_s);
+        }
+        self.by_s = (self.by_s.0.min(by_s), self.by_s.1.max(by_s));
+        self.n += 1;
+    }
+
+    /// Names the window, how far outside it the echoes were, and what that says of the
+    /// anchor's clock.
+    fn message(&self) -> String {
+        let (lo, hi) = self.by_s;
+        let range = |a: f64, b: f64| {
+            if (a - b).abs() < 0.005 {
+                format!("{a:.2} s")
+            } else {
+                format!("{a:.2} to {b:.2} s")
+            }
+        };
+        let (offsets, clock) = if lo >= 0.0 {
+            (
+                format!("{} after its end", range(lo, hi)),
+                format!("at least {lo:.2} s ahead of the server's"),
+            )
+        } else if hi <= 0.0 {
+            (
+                format!("{} before its start", range(-hi, -lo)),
+                format!("at least {:.2} s behind the server's", -hi),
+            )
+        } else {
+            (
+                format!(
+                    "from {:.2} s before its start to {hi:.2} s after its end",
+                    -lo
+                ),
+                "off the server's, or they were measured in other cycles".to_string(),
+            )
+        };
+        let (start, end) = self.span_s;
+        format!(
+            "{n} echo{es} stamped outside the open ranging cycle of {their} device \
+             ({start:.3} to {end:.3} Unix s on the server's clock; an echo joins within \
+             {JOIN_SLACK_S} s of it), {offsets}: this anchor's clock is {clock}. Stored, but no \
+             fix uses {them}: set the anchor's clock (NTP)",
+            n = self.n,
+            es = if self.n == 1 { " was" } else { "es were" },
+            their = if self.n == 1 { "its" } else { "their" },
+            them = if self.n == 1 { "it" } else { "them" },
+        )
+    }
 }
