@@ -954,8 +954,7 @@ fn unusable_ranging_and_a_cut_track_are_warned_about() {
     // last step) is no cut track.
     let last = text
         .lines()
-        .filter(|l| l.contains("\"truth\""))
-        .next_back()
+        .rfind(|l| l.contains("\"truth\""))
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
         .unwrap();
     let t_end = last["t"].as_f64().unwrap();
