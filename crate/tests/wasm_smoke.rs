@@ -75,10 +75,12 @@ fn bad_trace_is_a_js_error_naming_the_line() {
 
 #[wasm_bindgen_test]
 fn angle_wrap_is_bit_identical_to_native() {
-    // Bits printed by a native build of the same calls.
+    // Bits printed by a native build of the same calls (since wrap_pi wraps by whole turns
+    // with a floor, December 2026; 1e6 rad, 159,155 turns, differs from the fmod wrap in
+    // its last bits: 0xbfd6e254d0ed6540 before).
     assert_eq!(wrap_pi(7.0).to_bits(), 0x3fe6f0255dde9740);
     assert_eq!(wrap_pi(-123.456).to_bits(), 0x4001a961d6af3ce8);
-    assert_eq!(wrap_pi(1e6).to_bits(), 0xbfd6e254d0ed6540);
+    assert_eq!(wrap_pi(1e6).to_bits(), 0xbfd6e254d0e168c0);
     assert!((wrap_pi(3.0 * core::f64::consts::PI) + core::f64::consts::PI).abs() < 1e-12);
     assert!(wrap_pi(f64::NAN).is_nan());
 }
