@@ -23,6 +23,20 @@ pub const ANCHOR_ACTIVE_S: f64 = 30.0;
 /// but does not join.
 pub const JOIN_SLACK_S: f64 = 1.0;
 
+/// What echoes stamped `lo_s..=hi_s` s from a cycle's span (negative: before its start) say
+/// of their anchor's clock: "at least x s ahead of the server's" (all after the span) or
+/// "… behind …" (all before it); None when they lie on both sides, which no single clock
+/// offset explains. The upload's warning and the failed fix's message both say it.
+pub fn clock_offset(lo_s: f64, hi_s: f64) -> Option<String> {
+    if lo_s >= 0.0 {
+        Some(format!("at least {lo_s:.2} s ahead of the server's"))
+    } else if hi_s <= 0.0 {
+        Some(format!("at least {:.2} s behind the server's", -hi_s))
+    } else {
+        None
+    }
+}
+
 /// What an anchor is asked to do.
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct RangingRequest {

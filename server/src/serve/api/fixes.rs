@@ -13,7 +13,7 @@ use tofu_core::replay::cycles::{window_fix, window_ranges};
 use super::devices::{device_auth, publish};
 use super::{check_time, opt_num, ApiError, ApiResult, JsonBody};
 use crate::serve::app::Shared;
-use crate::serve::ranging::{OpenCycle, JOIN_SLACK_S};
+use crate::serve::ranging::{clock_offset, OpenCycle, JOIN_SLACK_S};
 use crate::serve::store::{EchoRow, FixRow, PositionRow, WriteOp};
 
 /// Body `{}` or `{"t": <device Unix time>}`. Answers `200 {"fix": {...}}` or
@@ -258,17 +258,12 @@ fn missed_window(cycle: &OpenCycle, ranges: &[tofu_core::ranging::AnchorRange]) 
     let names: Vec<&str> = missed.iter().map(|m| m.0.as_str()).collect();
     let clocks: Vec<String> = missed
         .iter()
-        .map(|&(a, lo, hi)| {
-            if lo >= 0.0 {
-                format!("{a}'s clock is at least {lo:.2} s ahead of the server's")
-            } else if hi <= 0.0 {
-                format!("{a}'s clock is at least {:.2} s behind the server's", -hi)
-            } else {
-                format!(
-                    "{a}'s echoes lie from {:.2} s before it to {hi:.2} s after it",
-                    -lo
-                )
-            }
+        .map(|&(a, lo, hi)| match clock_offset(lo, hi) {
+            Some(clock) => format!("{a}'s clock is {clock}"),
+            None => format!(
+                "{a}'s echoes lie from {:.2} s before it to {hi:.2} s after it",
+                -lo
+            ),
         })
         .collect();
     format!(

@@ -12,7 +12,7 @@ use tofu_core::trace::TofEcho;
 
 use super::{authenticate, compact, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
-use crate::serve::ranging::{Joined, JOIN_SLACK_S};
+use crate::serve::ranging::{clock_offset, Joined, JOIN_SLACK_S};
 use crate::serve::store::{EchoRow, WriteOp};
 
 /// Largest batch.
@@ -276,25 +276,18 @@ impl Outside {
                 format!("{a:.2} to {b:.2} s")
             }
         };
-        let (offsets, clock) = if lo >= 0.0 {
-            (
-                format!("{} after its end", range(lo, hi)),
-                format!("at least {lo:.2} s ahead of the server's"),
-            )
+        let offsets = if lo >= 0.0 {
+            format!("{} after its end", range(lo, hi))
         } else if hi <= 0.0 {
-            (
-                format!("{} before its start", range(-hi, -lo)),
-                format!("at least {:.2} s behind the server's", -hi),
-            )
+            format!("{} before its start", range(-hi, -lo))
         } else {
-            (
-                format!(
-                    "from {:.2} s before its start to {hi:.2} s after its end",
-                    -lo
-                ),
-                "off the server's, or they were measured in other cycles".to_string(),
+            format!(
+                "from {:.2} s before its start to {hi:.2} s after its end",
+                -lo
             )
         };
+        let clock = clock_offset(lo, hi)
+            .unwrap_or_else(|| "off the server's, or they were measured in other cycles".into());
         let (start, end) = self.span_s;
         format!(
             "{n} echo{es} stamped outside the open ranging cycle of {their} device \
