@@ -12,6 +12,21 @@ fn echo(device: &str, t: f64, rate: f64, cycles: f64) -> Value {
     json!({"device": device, "t": t, "rate_mbps": rate, "cycles": cycles})
 }
 
+/// One anchor's answer to a ranging request from `t0` (Unix s): 40 echoes 1 ms apart, ten at
+/// each of the four rates, 7 cycles over the demo site's ref0s.
+fn echo_batch(device: &str, t0: f64) -> Vec<Value> {
+    (0..40)
+        .map(|i| {
+            echo(
+                device,
+                t0 + 0.001 * i as f64,
+                [1.0, 2.0, 5.5, 11.0][i % 4],
+                [27915.0, 23001.0, 19939.0, 19047.0][i % 4],
+            )
+        })
+        .collect()
+}
+
 #[tokio::test]
 async fn health_metrics_openapi_site() {
     let s = server(false);
@@ -574,16 +589,7 @@ async fn two_polling_anchors_give_503_with_two_ranges() {
             let req = &r.body["requests"][0];
             assert_eq!(req["device"].as_str(), Some(d.as_str()));
             let t0 = req["t_start"].as_f64().unwrap();
-            let m: Vec<Value> = (0..40)
-                .map(|i| {
-                    echo(
-                        &d,
-                        t0 + 0.001 * i as f64,
-                        [1.0, 2.0, 5.5, 11.0][i % 4],
-                        [27915.0, 23001.0, 19939.0, 19047.0][i % 4],
-                    )
-                })
-                .collect();
+            let m = echo_batch(&d, t0);
             let r = call(
                 &app,
                 "POST",
@@ -650,17 +656,7 @@ async fn echoes_outside_the_cycle_window_are_reported_and_named() {
             let url = format!("/api/v1/anchors/{id}/ranging-requests?timeout_s=30");
             let r = call(&app, "GET", &url, Some(&tok), None).await;
             let t0 = r.body["requests"][0]["t_start"].as_f64().expect(&r.text);
-            let m: Vec<Value> = (0..40)
-                .map(|i| {
-                    let t = t0 + clock_ahead_s + 0.001 * i as f64;
-                    echo(
-                        &d,
-                        t,
-                        [1.0, 2.0, 5.5, 11.0][i % 4],
-                        [27915.0, 23001.0, 19939.0, 19047.0][i % 4],
-                    )
-                })
-                .collect();
+            let m = echo_batch(&d, t0 + clock_ahead_s);
             let body = json!({"anchor": id, "measurements": m});
             let r = call(&app, "POST", "/api/v1/measurements", Some(&tok), Some(body)).await;
             assert_eq!(r.status, 200, "{}", r.text);
@@ -2117,16 +2113,7 @@ async fn a_batch_retried_after_its_cycle_closed_is_stored_once() {
     let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=5";
     let r = call(&s.app, "GET", url, Some(&a1), None).await;
     let t0 = r.body["requests"][0]["t_start"].as_f64().expect(&r.text);
-    let m: Vec<Value> = (0..40)
-        .map(|i| {
-            echo(
-                &d,
-                t0 + 0.001 * i as f64,
-                [1.0, 2.0, 5.5, 11.0][i % 4],
-                [27915.0, 23001.0, 19939.0, 19047.0][i % 4],
-            )
-        })
-        .collect();
+    let m = echo_batch(&d, t0);
     let body = json!({"anchor": "A1", "measurements": m});
     let r = call(
         &s.app,
