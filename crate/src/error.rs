@@ -32,6 +32,12 @@ impl TraceError {
             message: message.to_string(),
         }
     }
+
+    /// What is wrong, without the line: "field `x`: message" (the message alone for a line
+    /// malformed as a whole), for a caller that names the place its own way.
+    pub fn what(&self) -> String {
+        format!("{}{}", field_label(&self.field), self.message)
+    }
 }
 
 /// Errors of the core outside trace parsing.

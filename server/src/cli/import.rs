@@ -137,14 +137,9 @@ fn replayable_trace(events: &[tofu_core::Event], source: &Path) -> Result<String
             .map(|ev| format!(" at t = {:.3} s", ev.t))
             .unwrap_or_default();
         anyhow::bail!(
-            "{}: the recording has a value no trace may hold{at} (nothing written): {}{}",
+            "{}: the recording has a value no trace may hold{at} (nothing written): {}",
             source.display(),
-            if e.field.is_empty() {
-                String::new()
-            } else {
-                format!("field `{}`: ", e.field)
-            },
-            e.message
+            e.what()
         );
     }
     Ok(trace)
