@@ -1,9 +1,7 @@
 //! `tofu`: the command line (`tofu --help`).
 
-use clap::Parser;
-
 fn main() -> std::process::ExitCode {
-    let cli = tofu::cli::Cli::parse();
+    let cli = tofu::cli::parse();
     match tofu::cli::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         // The reader of a pipe has gone (`tofu sweep … | head -1`): what it wanted it got.

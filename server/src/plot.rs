@@ -180,6 +180,31 @@ const MAP_SHORT_SIDE_MIN_PX: f64 = 300.0;
 /// Height of the empty band at the top of a map that holds its legend, px.
 const MAP_LEGEND_BAND_PX: f64 = 120.0;
 
+/// The segments of a polyline that joins `points` in order, each at least `min_len` long
+/// (shorter steps are merged into the next, so that a walker standing still or a dense
+/// track does not become a run of zero-pixel segments). A non-finite point breaks the line.
+pub fn pixel_segments(
+    points: &[(f64, f64)],
+    min_len: f64,
+) -> impl Iterator<Item = [(f64, f64); 2]> + '_ {
+    let mut from: Option<(f64, f64)> = None;
+    points.iter().filter_map(move |&p| {
+        if !(p.0.is_finite() && p.1.is_finite()) {
+            from = None;
+            return None;
+        }
+        let Some(a) = from else {
+            from = Some(p);
+            return None;
+        };
+        if (p.0 - a.0).hypot(p.1 - a.1) < min_len {
+            return None;
+        }
+        from = Some(p);
+        Some([a, p])
+    })
+}
+
 /// Writes a map (PNG, metres on both axes at the same scale): truth in black, the track in
 /// blue, fixes as red dots, ellipses in light blue, anchors as green triangles with their ids.
 pub fn map_plot(path: &Path, title: &str, layers: &MapLayers) -> Result<()> {
@@ -263,11 +288,14 @@ pub fn map_plot(path: &Path, title: &str, layers: &MapLayers) -> Result<()> {
         if points.is_empty() {
             continue;
         }
+        // Segment by segment: plotters fills a wide polyline as one polygon, and where a
+        // path folds back on itself (a walk there and back) the overlapping parts cancel
+        // out, so a long track came out as scattered dots.
         chart
-            .draw_series(LineSeries::new(
-                points.iter().copied(),
-                color.stroke_width(2),
-            ))
+            .draw_series(
+                pixel_segments(points, 1.0 / px_per_m)
+                    .map(|s| PathElement::new(s.to_vec(), color.stroke_width(2))),
+            )
             .map_err(|e| anyhow!("{e}"))?
             .label(label)
             .legend(move |(x, y)| {
@@ -381,6 +409,67 @@ mod tests {
                 assert!((m - 4.0).abs() < 1e-9, "({a},{b},{c}): {m}");
             }
         }
+    }
+
+    /// Black pixels of a map that shows only `truth`.
+    fn truth_pixels(truth: &[(f64, f64)]) -> usize {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.png");
+        let layers = MapLayers {
+            truth,
+            track: &[],
+            fixes: &[],
+            ellipses: &[],
+            anchors: &[],
+        };
+        map_plot(&path, "t", &layers).unwrap();
+        let mut reader = png::Decoder::new(std::fs::File::open(&path).unwrap())
+            .read_info()
+            .unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        buf[..info.buffer_size()]
+            .chunks_exact(3)
+            .filter(|c| c == &[0, 0, 0])
+            .count()
+    }
+
+    /// A walk there and back, and the same walk sampled densely (10,000 points over 20 m,
+    /// 2 mm apart, standing still at its ends), draw the line a single pass draws. Drawn as
+    /// one wide polyline, the folded walk lost a seventh of the line; a real track, folding
+    /// many times, came out as dots.
+    #[test]
+    fn a_walk_there_and_back_draws_a_whole_line() {
+        let once = truth_pixels(&[(0.0, 0.0), (10.0, 0.0)]);
+        let folded = truth_pixels(&[(0.0, 0.0), (5.0, 0.0), (10.0, 0.0), (5.0, 0.0), (0.0, 0.0)]);
+        let dense: Vec<(f64, f64)> = (0..10_000)
+            .map(|i| {
+                let s = (i as f64 * 0.002).clamp(0.5, 19.5) - 0.5; // 0 … 19 m of walking
+                (if s <= 9.5 { s } else { 19.0 - s } + 0.25, 0.0)
+            })
+            .collect();
+        let dense = truth_pixels(&dense);
+        for n in [folded, dense] {
+            let ratio = n as f64 / once as f64;
+            assert!((0.97..1.03).contains(&ratio), "{n} vs {once}");
+        }
+    }
+
+    #[test]
+    fn pixel_segments_merge_short_steps_and_break_at_gaps() {
+        let pts = [
+            (0.0, 0.0),
+            (0.1, 0.0),
+            (1.0, 0.0),
+            (f64::NAN, 0.0),
+            (5.0, 0.0),
+            (5.0, 2.0),
+        ];
+        let segs: Vec<_> = pixel_segments(&pts, 0.5).collect();
+        assert_eq!(
+            segs,
+            vec![[(0.0, 0.0), (1.0, 0.0)], [(5.0, 0.0), (5.0, 2.0)]]
+        );
     }
 
     #[test]

@@ -77,6 +77,73 @@ fn fixture() -> (tempfile::TempDir, PathBuf) {
 
 const REPLAY: [&str; 5] = ["replay", "--site", "s.json", "--trace", "t.jsonl"];
 
+/// An option that the mode ignores is named in a warning (a `--threshold-m` sweep in fused
+/// mode read the same figure at every threshold, silently); one the mode uses, or the
+/// default of one it ignores, is not. The flag may come from the environment too.
+#[test]
+fn replay_warns_about_options_its_mode_ignores() {
+    let (_d, p) = fixture();
+    let stderr = |args: &[&str], env: &[(&str, &str)]| {
+        let mut a = REPLAY.to_vec();
+        a.extend(args);
+        a.extend(["--out", "k.csv", "--summary", "k.json"]);
+        let out = Command::new(env!("CARGO_BIN_EXE_tofu"))
+            .args(&a)
+            .current_dir(&p)
+            .env_clear()
+            .envs(env.iter().copied())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{a:?}: {err}");
+        err
+    };
+    let e = stderr(&["--mode", "fused", "--threshold-m", "0.5"], &[]);
+    assert!(
+        e.contains("warning: --threshold-m (TOFU_THRESHOLD_M) has no effect in fused mode"),
+        "{e}"
+    );
+    let e = stderr(
+        &["--mode", "pdr", "--network-delay-s", "0.3"],
+        &[("TOFU_FILTER", "thesis-kf")],
+    );
+    assert!(
+        e.contains("--filter (TOFU_FILTER) has no effect in pdr mode: "),
+        "{e}"
+    );
+    assert!(
+        e.contains("--network-delay-s (TOFU_NETWORK_DELAY_S) has no effect in pdr mode"),
+        "{e}"
+    );
+    let e = stderr(
+        &[
+            "--mode",
+            "fused",
+            "--filter",
+            "thesis-kf",
+            "--range-bias-std-m",
+            "1",
+        ],
+        &[],
+    );
+    assert!(e.contains("--range-bias-std-m (TOFU_RANGE_BIAS_STD_M) has no effect in fused mode with --filter thesis-kf"), "{e}");
+    for quiet in [
+        &[
+            "--mode",
+            "ondemand",
+            "--threshold-m",
+            "0.5",
+            "--range-bias-std-m",
+            "1",
+        ][..],
+        &["--mode", "tof", "--network-delay-s", "0.3"][..],
+        &["--mode", "pdr"][..],
+    ] {
+        let e = stderr(quiet, &[]);
+        assert!(!e.contains("has no effect"), "{quiet:?}: {e}");
+    }
+}
+
 /// `--summary -` without `--out`: the track and then the whole summary on standard output,
 /// each ending in a newline (the summary came first, glued to the track's header).
 #[test]

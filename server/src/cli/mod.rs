@@ -60,6 +60,28 @@ pub enum Command {
     Serve(serve::ServeArgs),
 }
 
+/// Parses the process's command line (exiting with clap's message on a bad one), and
+/// notes which of `replay`'s options were given, for its warnings about ignored ones.
+pub fn parse() -> Cli {
+    use clap::{CommandFactory, FromArgMatches};
+    let matches = Cli::command().get_matches();
+    let mut cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    if let (Command::Replay(a), Some(("replay", m))) = (&mut cli.command, matches.subcommand()) {
+        a.given = m
+            .ids()
+            .filter(|id| {
+                matches!(
+                    m.value_source(id.as_str()),
+                    Some(clap::parser::ValueSource::CommandLine)
+                        | Some(clap::parser::ValueSource::EnvVariable)
+                )
+            })
+            .map(|id| id.to_string())
+            .collect();
+    }
+    cli
+}
+
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
@@ -75,8 +97,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 /// The core's options as this command line spells them (flag and environment variable).
-const FLAGS: [(&str, &str); 4] = [
+const FLAGS: [(&str, &str); 5] = [
     ("threshold_m", "--threshold-m (TOFU_THRESHOLD_M)"),
+    ("filter", "--filter (TOFU_FILTER)"),
     ("cycle_s", "--cycle-s (TOFU_CYCLE_S)"),
     (
         "network_delay_s",
@@ -96,11 +119,14 @@ fn with_flag_names(e: anyhow::Error) -> anyhow::Error {
     else {
         return e;
     };
-    let named: Vec<&str> = option
-        .split(" + ")
-        .map(|o| FLAGS.iter().find(|f| f.0 == o).map_or(o, |f| f.1))
-        .collect();
+    let named: Vec<&str> = option.split(" + ").map(flag_name).collect();
     anyhow::anyhow!("{}: {message}", named.join(" + "))
+}
+
+/// The flag and environment variable of a core option's field name (the name itself when
+/// this command line has no such flag).
+pub fn flag_name(field: &str) -> &str {
+    FLAGS.iter().find(|f| f.0 == field).map_or(field, |f| f.1)
 }
 
 /// Writes to standard output and flushes.

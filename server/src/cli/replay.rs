@@ -46,6 +46,52 @@ pub struct ReplayArgs {
     /// for standard output to read it apart from them, with --out naming the track's file).
     #[arg(long, env = "TOFU_SUMMARY")]
     pub summary: Option<PathBuf>,
+    /// The options given on the command line or in the environment, by field name (filled
+    /// by [`super::parse`]; empty when parsed otherwise, which only skips the warnings of
+    /// [`warn_ignored_options`]).
+    #[arg(skip)]
+    pub given: Vec<String>,
+}
+
+/// The options that do nothing in a run of `mode` with `filter`: field name, flag, why.
+pub fn ignored_options(mode: Mode, filter: FilterKind) -> Vec<(&'static str, &'static str)> {
+    let mut ignored = Vec::new();
+    if mode != Mode::Ondemand {
+        ignored.push((
+            "threshold_m",
+            "only ondemand mode requests fixes on a threshold",
+        ));
+    }
+    if matches!(mode, Mode::Pdr | Mode::Tof) {
+        ignored.push(("filter", "pdr and tof modes run no fusion filter"));
+    }
+    if mode == Mode::Pdr {
+        ignored.push(("network_delay_s", "pdr mode receives no fixes"));
+    }
+    if matches!(mode, Mode::Pdr | Mode::Tof) || filter == FilterKind::ThesisKf {
+        ignored.push((
+            "range_bias_std_m",
+            "only the ekf filter estimates range biases (fused and ondemand modes)",
+        ));
+    }
+    ignored
+}
+
+/// Warns about each option given that the run ignores, so that a sweep by hand (say, of
+/// `--threshold-m` in fused mode) does not read the same figures as an effect.
+fn warn_ignored_options(a: &ReplayArgs) {
+    let mode = format!("{:?}", a.mode).to_lowercase();
+    // Only a fusion mode's filter can be why an option is ignored.
+    let filter = match (a.filter, a.mode) {
+        (FilterKind::ThesisKf, Mode::Fused | Mode::Ondemand) => " with --filter thesis-kf",
+        _ => "",
+    };
+    for (field, why) in ignored_options(a.mode, a.filter) {
+        if a.given.iter().any(|g| g == field) {
+            let flag = super::flag_name(field);
+            errln!("warning: {flag} has no effect in {mode} mode{filter}: {why}");
+        }
+    }
 }
 
 /// Checks `--range-bias-std-m`.
@@ -303,6 +349,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         ..Default::default()
     };
     opts.set_range_bias_std_m(range_bias_std_m(a.range_bias_std_m)?);
+    warn_ignored_options(&a);
     warn_sample_rate(&a.trace, &events);
     warn_repeated_events(&a.trace, &events);
     if let (Some(path), true) = (&a.site, a.mode != Mode::Pdr) {
