@@ -77,6 +77,29 @@ fn fixture() -> (tempfile::TempDir, PathBuf) {
 
 const REPLAY: [&str; 5] = ["replay", "--site", "s.json", "--trace", "t.jsonl"];
 
+/// An output that cannot be created is named as given, not by its temporary name, and the
+/// other output is not written either. (/proc takes no new files, even from root.)
+#[test]
+fn an_unwritable_output_is_named_as_given() {
+    let (_d, p) = fixture();
+    let mut a = REPLAY.to_vec();
+    a.extend([
+        "--mode",
+        "tof",
+        "--out",
+        "/proc/k.csv",
+        "--summary",
+        "k.json",
+    ]);
+    let e = fails(&p, &a);
+    assert!(
+        e.contains("cannot write /proc/k.csv (it is written to a new file in /proc and renamed)"),
+        "{e}"
+    );
+    assert!(!e.contains("tmp~"), "{e}");
+    assert!(!p.join("k.json").exists());
+}
+
 /// An option that the mode ignores is named in a warning (a `--threshold-m` sweep in fused
 /// mode read the same figure at every threshold, silently); one the mode uses, or the
 /// default of one it ignores, is not. The flag may come from the environment too.

@@ -317,7 +317,16 @@ fn stage(path: &Path, target: &Path, text: &str) -> Result<PathBuf> {
     });
     if let Err(e) = written {
         let _ = std::fs::remove_file(&tmp);
-        return Err(e).with_context(|| format!("cannot write {}", tmp.display()));
+        // Named by the path asked for: the temporary name (`k.csv.123.0.tmp~`) means nothing
+        // to the user, and the directory is what must be writable.
+        let dir = dir.unwrap_or(Path::new("."));
+        return Err(e).with_context(|| {
+            format!(
+                "cannot write {} (it is written to a new file in {} and renamed)",
+                path.display(),
+                dir.display()
+            )
+        });
     }
     Ok(tmp)
 }
