@@ -137,6 +137,16 @@ pub fn import(text: &str) -> Result<(Vec<Event>, String)> {
         if rec.iter().all(|f| f.trim().is_empty()) {
             continue;
         }
+        // A row cut short (a recording stopped mid-write) lacks whichever columns come
+        // last, often the ground truth: say so, rather than blame one missing column. (The
+        // cleaned files' rows carry one field more than their header, which is harmless.)
+        if rec.len() < headers.len() {
+            bail!(
+                "line {line}: {} fields where the header has {} (a row cut short?)",
+                rec.len(),
+                headers.len()
+            );
+        }
         let num = |c: usize, what: &str| -> Result<f64> {
             let s = rec
                 .get(c)
@@ -366,6 +376,18 @@ mod tests {
         );
         let bad = ONE_COLUMN.replace("\"[-2.5, -14.40]\"", "\"[-2.5]\"");
         assert!(import(&bad).unwrap_err().to_string().contains("line 3"));
+    }
+
+    /// A row cut off after its IMU columns is named as cut short (it was "missing ground
+    /// truth", which sent the reader to look for a truth column).
+    #[test]
+    fn a_row_cut_short_is_named_as_such() {
+        let cut = ONE_COLUMN.replace(",1.0,0.1,0.0,\"[-2.5, -14.40]\"", "");
+        let e = import(&cut).unwrap_err().to_string();
+        assert_eq!(
+            e, "line 3: 18 fields where the header has 22 (a row cut short?)",
+            "{e}"
+        );
     }
 
     #[test]
