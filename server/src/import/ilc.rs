@@ -53,11 +53,18 @@ fn vec3(fields: &[&str], line_no: usize, what: &str) -> anyhow::Result<[f64; 3]>
 
 /// Android rotation vector (x, y, z) = sin(θ/2)·axis → unit quaternion `[x, y, z, w]` with
 /// w = cos(θ/2) = √max(0, 1 − x² − y² − z²) (Android `SensorManager.getQuaternionFromVector`).
+///
+/// Within the unit ball the quaternion is unit up to rounding, and x, y, z are kept as the
+/// file gives them: dividing by a norm of 1 ± 1 ulp printed `0.32156545000000003` for the
+/// file's `0.32156545`. Only an over-unit vector (w = 0) is scaled back to the unit sphere.
 pub fn quat_from_rotation_vector(x: f64, y: f64, z: f64) -> [f64; 4] {
-    let w = (1.0 - x * x - y * y - z * z).max(0.0).sqrt();
-    let n = (x * x + y * y + z * z + w * w).sqrt();
-    if n > 0.0 && n.is_finite() {
-        [x / n, y / n, z / n, w / n]
+    let s = x * x + y * y + z * z;
+    if s <= 1.0 {
+        return [x, y, z, (1.0 - s).sqrt()];
+    }
+    let n = s.sqrt();
+    if n.is_finite() {
+        [x / n, y / n, z / n, 0.0]
     } else {
         [0.0, 0.0, 0.0, 1.0]
     }
@@ -282,6 +289,13 @@ mod tests {
         };
         assert!((q[2] - s).abs() < 1e-12);
         assert!((q[3] - s).abs() < 1e-9, "w from the unit norm: {q:?}");
+        // The file's digits are kept (the normalisation printed 0.32156545000000003).
+        let evs =
+            import("5\tTYPE_ROTATION_VECTOR\t0.0033697616\t0.058557022\t0.32156545\t3\n").unwrap();
+        let EventKind::Orientation(q) = evs[0].kind else {
+            panic!("{:?}", evs[0])
+        };
+        assert_eq!(q[..3], [0.0033697616, 0.058557022, 0.32156545]);
         // Slightly over-unit vectors (sensor rounding) give w = 0 and a unit quaternion.
         let q = quat_from_rotation_vector(0.6, 0.0, 0.8000001);
         assert_eq!(q[3], 0.0);
