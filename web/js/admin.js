@@ -1,15 +1,19 @@
 // Admin map: every device live from the server's SSE stream (GET /api/v1/stream?token=).
 // Each event is JSON; a position is read from {device|id|device_id, t, x, y, cov | cov_xx..}.
 // {device, removed: true} takes a forgotten device off the map. Every (re)connection
-// starts with the server's snapshot of the devices it knows, so the table is cleared when
-// the stream opens: a device the server no longer has (a restart) leaves it.
+// starts with the server's snapshot of the devices it knows: a device that the snapshot
+// does not name within SNAPSHOT_MS of the stream's opening (the server no longer has it:
+// a restart) leaves the table, and the others keep their trails and colours (EventSource
+// reconnects by itself after a network blip, which had wiped every trail).
 import { MapView, ellipse } from './map.js';
 
 const $ = (id) => document.getElementById(id);
 const map = new MapView($('map'));
 const devices = new Map();
 const COLORS = ['#dc2626', '#2563eb', '#16a34a', '#9333ea', '#ea580c', '#0891b2', '#be185d', '#4d7c0f'];
-let source = null, colorNext = 0;
+let source = null, colorNext = 0, siteLoaded = false;
+/** How long after the stream opens its snapshot may take to name every device, ms. */
+const SNAPSHOT_MS = 3000;
 /** Something to draw: set by every change of the devices, cleared by a redraw. */
 let dirty = true;
 
@@ -27,7 +31,7 @@ function read(ev) {
     // "Seen" is the position's own time (Unix s, the phone's or the server's clock), not
     // when this page received it: a snapshot of an hour-old position says an hour.
     const t = Number.isFinite(p.t) ? p.t * 1000 : Number.isFinite(pos.t) ? pos.t * 1000 : Date.now();
-    Object.assign(d, { x: pos.x, y: pos.y, ...cov, seen: t });
+    Object.assign(d, { x: pos.x, y: pos.y, ...cov, seen: t, stale: false });
     d.trail.push([pos.x, pos.y]); if (d.trail.length > 500) d.trail.shift();
     d.changed = true;
   }
@@ -49,15 +53,23 @@ function clearDevices() {
 function setStatus(text) { $('status').textContent = text; }
 
 function connect(token) {
+  // Another token (or the first): another view of the devices.
+  if (source) clearDevices();
   source?.close();
   const url = `api/v1/stream?token=${encodeURIComponent(token)}`;
   const es = new EventSource(url);
   source = es;
   es.onopen = () => {
     if (source !== es) return;
-    // The snapshot that follows lists every device the server has.
-    clearDevices();
+    // The snapshot that follows lists every device the server has: those it does not name
+    // go once it has had its time.
+    for (const d of devices.values()) d.stale = true;
+    setTimeout(() => {
+      if (source !== es) return;
+      for (const [id, d] of [...devices]) if (d.stale) drop(id);
+    }, SNAPSHOT_MS);
     setStatus('connected');
+    if (!siteLoaded) loadSite(); // the server was down when the page loaded
   };
   es.onerror = () => {
     if (source !== es) return;
@@ -125,11 +137,16 @@ function render() {
   setTimeout(() => requestAnimationFrame(render), 250);
 }
 
-(async () => {
+/** The site's anchors and floor plan on the map; tried again when the stream connects. */
+async function loadSite() {
   try {
-    const r = await fetch('api/v1/site');
-    if (r.ok) map.setSite(await r.json(), r.url);
-  } catch { /* map without the site */ }
+    const r = await fetch('api/v1/site', { cache: 'no-store' });
+    if (r.ok) { map.setSite(await r.json(), r.url); siteLoaded = true; dirty = true; }
+  } catch { /* map without the site, for now */ }
+}
+
+(async () => {
+  await loadSite();
   dirty = true;
   // A token in the URL wins over a saved one (which may be stale or wrong).
   $('token').value = new URLSearchParams(location.search).get('token') || localStorage.getItem('tofu.admin') || '';

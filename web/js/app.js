@@ -23,6 +23,20 @@ const POSITIONS_EVERY_MS = 2000;
  * 1 MiB, and a position with its covariance is ~190 B of JSON: 2000 stay well under; a
  * chunk re-sent after a lost answer is stored once). */
 const LIMITS_RT = { log_lines: 800000, fix_log: 2000, queue: 30000, chunk: 2000 };
+const LIMITS_DEFAULT = { ...LIMITS_RT };
+/** A memory bound of LIMITS_RT as a whole number ≥ 1 (Infinity allowed, but not for `chunk`).
+ * A value that is none (NaN, 0, a string that is no number) falls back to the default, once
+ * warned about: NaN had lifted the bound altogether, 0 kept one log line, and a `chunk` of 0
+ * sent empty uploads without end. */
+function limit(key) {
+  const v = Number(LIMITS_RT[key]);
+  if (v >= 1 && (Number.isFinite(v) || key !== 'chunk')) return Math.floor(v);
+  if (!limit.warned?.has(key)) {
+    (limit.warned ??= new Set()).add(key);
+    console.warn(`tofu.limits.${key} = ${JSON.stringify(LIMITS_RT[key])} is not a whole number ≥ 1: the default ${LIMITS_DEFAULT[key]} applies`);
+  }
+  return LIMITS_DEFAULT[key];
+}
 
 /** The core's default gait profile (crate/src/pdr/gait.rs, thesis eq. 3.3). */
 const DEFAULT_GAIT = { slope: 0.5254, intercept: -0.0967 };
@@ -50,14 +64,20 @@ function badSetting(key, v) {
 function loadSettings() {
   let stored = {};
   try { stored = JSON.parse(localStorage.getItem('tofu.settings') || '{}') || {}; } catch { stored = {}; }
+  // Valid JSON that is no object (`5`, `"x"`, a list) holds no setting: `k in 5` threw, and
+  // the page never loaded until the storage was cleared.
+  const garbled = typeof stored !== 'object' || Array.isArray(stored);
+  if (garbled) stored = {};
   const out = { ...DEFAULT_SETTINGS }, bad = [];
   for (const k of Object.keys(DEFAULT_SETTINGS)) {
     if (!(k in stored)) continue;
     if (badSetting(k, stored[k])) bad.push(`${k} ${JSON.stringify(stored[k])} → ${DEFAULT_SETTINGS[k]}`);
     else out[k] = stored[k];
   }
-  if (bad.length) localStorage.setItem('tofu.settings', JSON.stringify(out));
-  return { out, note: bad.length ? `Saved settings out of range were reset to the defaults (${bad.join('; ')}). Check Settings.` : null };
+  if (bad.length || garbled) localStorage.setItem('tofu.settings', JSON.stringify(out));
+  const note = bad.length ? `Saved settings out of range were reset to the defaults (${bad.join('; ')}). Check Settings.`
+    : garbled ? 'The saved settings were unreadable and were reset to the defaults. Check Settings.' : null;
+  return { out, note };
 }
 const loaded = loadSettings();
 const settings = loaded.out;
@@ -65,8 +85,8 @@ const settings = loaded.out;
 const app = {
   site: null, siteText: '{"anchors": []}', tracker: null, map: new MapView($('map')), api: new Api(),
   running: false, mode: null, t0_ms: 0, sensors: null, wakeLock: null, wakeLockPending: false, geo: null, cal: null,
-  log: new SessionLog(LIMITS_RT.log_lines), trail: [], truth: null, errSum: 0, errN: 0, lastFix: null, fixStatus: 'no fix',
-  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], batchDropped: 0, uploading: false, demoAbort: null, timers: [], registerError: null, noServerNote: false, session: 0, siteFallback: false, emptyCycles: 0,
+  log: new SessionLog(limit('log_lines')), trail: [], truth: null, errSum: 0, errN: 0, lastFix: null, fixStatus: 'no fix',
+  pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], batchDropped: 0, batchRefused: 0, uploadError: null, queueEpoch: 0, uploadNotBefore_ms: 0, chunkCap: Infinity, uploading: false, demoAbort: null, timers: [], registerError: null, noServerNote: false, session: 0, siteFallback: false, emptyCycles: 0,
   armed: false, statusBeforeMark: null, fixLog: [], settingsNote: loaded.note, releaseLock: null,
 };
 
@@ -90,13 +110,17 @@ const now = () => tOf(performance.now());
  * 48 B). Past `limits.log_lines` (800,000: ~43 min of the demo walk, longer on most phones)
  * the oldest tenth is dropped at once and counted. */
 function logLine(obj) {
-  app.log.maxLines = LIMITS_RT.log_lines;
+  app.log.maxLines = limit('log_lines');
   app.log.push(obj);
 }
 
 /** The site from Settings' URL (the server's by default), else the bundled illustrative one
- * (`fallback`: its anchors are not the server's, so no fix is asked for on it). */
+ * (`fallback`: its anchors are not the server's, so no fix is asked for on it). A site the
+ * core refuses (a duplicate anchor id) is passed over like one that did not load, and
+ * `refused` says why (it had left the page dead: every Start failed on it). Needs the core
+ * loaded (`init()`). */
 async function loadSite({ fallback = true } = {}) {
+  let refused = null;
   for (const url of fallback ? [settings.site, 'site-default.json'] : [settings.site]) {
     try {
       const r = await fetch(new URL(url, location.href), { cache: 'no-store', signal: AbortSignal.timeout(FIX_TIMEOUT_MS) });
@@ -104,10 +128,11 @@ async function loadSite({ fallback = true } = {}) {
       const text = await r.text();
       const site = JSON.parse(text);
       if (!Array.isArray(site.anchors)) continue;
-      return { site, text, base: r.url, fallback: url !== settings.site };
+      try { makeTracker(text).free(); } catch (e) { refused ??= `${url}: ${e.message}`; continue; }
+      return { site, text, base: r.url, fallback: url !== settings.site, refused };
     } catch { /* next */ }
   }
-  return fallback ? { site: { anchors: [] }, text: '{"anchors": []}', base: location.href, fallback: true } : null;
+  return fallback ? { site: { anchors: [] }, text: '{"anchors": []}', base: location.href, fallback: true, refused } : null;
 }
 
 /** Takes the server's site once it loads (the page started on the bundled one): the map
@@ -171,8 +196,11 @@ async function policy() {
   if (!app.api.device) {
     if (app.mode !== 'sensors' || performance.now() < app.nextTry_ms) return;
     app.pending = true;
+    const session = app.session;
     const ok = await ensureDevice();
     app.pending = false;
+    // A registration that outlived its session (Stop, then Start) says nothing to the next.
+    if (!app.running || app.session !== session) return;
     if (ok && app.noServerNote) { message(''); app.noServerNote = false; }
     // The backoff is reset only by a fix that succeeds: a server that refuses every new
     // token (another instance behind one proxy) gets a registration at most every 30 s.
@@ -200,7 +228,7 @@ async function policy() {
   const a = app.tracker.semi_major_at(t);
   const entry = { t, semi_major_m: Number.isFinite(a) ? a : null, threshold_m: settings.threshold_m };
   app.fixLog.push(entry);
-  if (app.fixLog.length > LIMITS_RT.fix_log) app.fixLog.splice(0, app.fixLog.length - LIMITS_RT.fix_log);
+  if (app.fixLog.length > limit('fix_log')) app.fixLog.splice(0, app.fixLog.length - limit('fix_log'));
   app.tracker.fix_requested(t);
   app.pending = true;
   const session = app.session;
@@ -265,25 +293,51 @@ async function policy() {
 }
 
 /** Uploads the queued positions in chunks of at most `limits.chunk`, one request at a
- * time. A chunk the network lost (or the server failed, 5xx) goes back to the queue's front,
- * and so does one refused because the server does not know this phone (401, 403, 404: a
- * server that came back with a new database): the phone registers again (`fix()` drops the
- * device) and sends them then. One the server refused otherwise (4xx) is dropped, as
- * retrying it would fail the same way. (A review saw an offline queue of 43 positions
- * thrown away when the first upload after an outage met a 401.) */
+ * time. A chunk the network lost (or the server failed, 5xx, or asked to wait: 408, 425,
+ * 429, honouring Retry-After) goes back to the queue's front, and so does one refused
+ * because the server does not know this phone (401, 403, 404: a server that came back with
+ * a new database): the phone registers again (`fix()` drops the device) and sends them then.
+ * A chunk too large (413) is split. One the server refused otherwise (4xx) is dropped, as
+ * retrying it would fail the same way, and counted (`queue().refused`). (A review saw an
+ * offline queue of 43 positions thrown away when the first upload after an outage met a
+ * 401, and a 429 throw away 2000 positions unsaid.) Positions queued before Settings →
+ * Forget are never sent: the queue's `epoch` changes there, and a chunk that comes back
+ * from a request sent before it is dropped, not re-queued under the next registration. */
 async function reportPositions() {
   if (app.uploading || !app.api.device || !app.batch.length || !navigator.onLine) return;
+  if (performance.now() < app.uploadNotBefore_ms) return;
   app.uploading = true;
+  const epoch = app.queueEpoch;
   try {
-    while (app.api.device && app.batch.length && navigator.onLine) {
-      const chunk = app.batch.splice(0, LIMITS_RT.chunk);
+    while (app.api.device && app.batch.length && navigator.onLine && app.queueEpoch === epoch) {
+      const chunk = app.batch.splice(0, Math.min(limit('chunk'), app.chunkCap));
       let r;
       try { r = await app.api.positions(chunk); } catch { r = null; }
-      if (!r || r.status >= 500) { app.batch.unshift(...chunk); trimQueue(); break; }
+      if (app.queueEpoch !== epoch) break; // forgotten meanwhile: these positions go
+      const wait = r && [408, 425, 429].includes(r.status);
+      if (!r || r.status >= 500 || wait) {
+        app.batch.unshift(...chunk); trimQueue();
+        if (wait) {
+          const after_s = Number.isFinite(r.retryAfter_s) && r.retryAfter_s > 0 ? Math.min(r.retryAfter_s, 300) : 10;
+          app.uploadNotBefore_ms = performance.now() + after_s * 1000;
+        }
+        break;
+      }
       if (r.status === 401 || r.status === 403 || r.status === 404) {
         app.batch.unshift(...chunk);
         app.api.dropDevice(); // register anew
         break;
+      }
+      if (r.status === 413 && chunk.length > 1) {
+        app.chunkCap = Math.ceil(chunk.length / 2);
+        app.batch.unshift(...chunk);
+        continue;
+      }
+      if (r.status >= 400) {
+        app.batchRefused += chunk.length;
+        const why = typeof r.json?.error === 'string' ? `: ${r.json.error}` : '';
+        app.uploadError = `the server refused ${chunk.length} positions (HTTP ${r.status}${why})`;
+        console.warn(`tofu: ${app.uploadError}`);
       }
     }
   } finally { app.uploading = false; }
@@ -291,7 +345,7 @@ async function reportPositions() {
 
 /** Keeps the offline queue within `limits.queue`: the oldest positions go, and are counted. */
 function trimQueue() {
-  const over = app.batch.length - LIMITS_RT.queue;
+  const over = app.batch.length - limit('queue');
   if (over > 0) { app.batch.splice(0, over); app.batchDropped += over; }
 }
 
@@ -366,7 +420,7 @@ async function startSession(opts) {
     message(`Cannot start: ${e.message}. Check Settings.`, false);
     return { ok: false, reason: 'error', message: e.message };
   }
-  app.log = new SessionLog(LIMITS_RT.log_lines); app.trail = []; app.errSum = 0; app.errN = 0; app.fixLog = []; app.truth = null;
+  app.log = new SessionLog(limit('log_lines')); app.trail = []; app.errSum = 0; app.errN = 0; app.fixLog = []; app.truth = null;
   app.map.resetView();
   app.t0_ms = performance.now();
   app.running = true;
@@ -375,7 +429,11 @@ async function startSession(opts) {
   $('start').textContent = 'Stop';
   // The sensors are started before the first await: iOS asks for motion permission only
   // inside the Start tap. The lock is asked for meanwhile.
-  const sensorsP = demo ? null : startSensors({ hz: settings.hz, onSample: (k, t, v) => { if (!stale()) onSample(k, t, v); } });
+  const sensorsP = demo ? null : startSensors({
+    hz: settings.hz,
+    onSample: (k, t, v) => { if (!stale()) onSample(k, t, v); },
+    onError: (k, text) => { if (!stale()) sensorFailed(k, text); },
+  });
   sensorsP?.catch(() => { /* handled below */ });
   const release = await measuringLock();
   if (stale()) { release?.(); sensorsP?.then((h) => h.stop(), () => {}); return aborted; }
@@ -441,6 +499,19 @@ async function startSession(opts) {
   return { ok: true, mode: app.mode };
 }
 
+/** A sensor that failed while measuring (permission revoked, not readable): said at once,
+ * not left in a list nobody reads while the status still says "measuring". Without the
+ * accelerometer no step is counted: the session ends. */
+function sensorFailed(kind, text) {
+  if (kind === 'accel') {
+    stop();
+    status('stopped: the accelerometer failed');
+    message(`Measuring stopped: ${text}. Without the accelerometer no step is counted; tap Start to try again.`, false);
+    return;
+  }
+  message(`A sensor failed while measuring: ${text}. Measuring goes on, but the heading may be poorer.`, false);
+}
+
 /** Ends the session's resources (synchronously, so that a start() right after finds none). */
 function endSession() {
   app.running = false;
@@ -481,6 +552,14 @@ async function holdScreen() {
     app.wakeLockPending = false;
   }
 }
+
+// Back online: ask for a fix and send the queue now, not after the outage's backoff (up to
+// 30 s), and also when stopped (the queue waited for the next Start, and was lost on reload).
+window.addEventListener('online', () => {
+  if (app.running) { app.backoff_ms = 0; app.nextTry_ms = 0; }
+  app.uploadNotBefore_ms = 0;
+  reportPositions();
+});
 
 document.addEventListener('visibilitychange', () => {
   if (document.visibilityState === 'visible' && app.running && !(app.wakeLock && !app.wakeLock.released)) holdScreen();
@@ -613,8 +692,9 @@ function render() {
   }
   // The heading source of the DeviceMotion path may appear (or change) after Start.
   if (app.running && app.sensors) $('r-sensors').textContent = app.sensors.readout();
-  const queued = app.batch.length > 100 || app.batchDropped
-    ? `, ${app.batch.length} positions queued${app.batchDropped ? `, ${app.batchDropped} oldest dropped while offline` : ''}` : '';
+  const queued = (app.batch.length > 100 || app.batchDropped
+    ? `, ${app.batch.length} positions queued${app.batchDropped ? `, ${app.batchDropped} oldest dropped while offline` : ''}` : '')
+    + (app.batchRefused ? `, ${app.batchRefused} refused by the server (last: ${app.uploadError})` : '');
   $('r-req').textContent = `${app.api.requests} (${(app.api.bytes / 1024).toFixed(1)} kB)${queued}`;
   requestAnimationFrame(render);
 }
@@ -663,7 +743,9 @@ function calibrate() {
 function calibrationStart() {
   const gps = !(settings.cal_m > 0);
   if (gps && !navigator.geolocation) { message('No GPS in this browser: enter the calibration distance in Settings and walk it.', false); return; }
-  app.cal = { gps, last_acc_m: null, t0: now() };
+  // The distance is the one this walk was started with: a Save during the walk must not
+  // change what it is fitted to (the button said 20 m, a later 200 m was fitted).
+  app.cal = { gps, cal_m: settings.cal_m, last_acc_m: null, t0: now() };
   app.tracker.calibration_start(now());
   if (!gps) {
     calibrateButton(`Stop after ${settings.cal_m} m`, true);
@@ -743,16 +825,16 @@ function calibrationStop() {
     if (steps === 0 || secs < CAL_MIN_S || steps < CAL_MIN_STEPS) {
       app.tracker.calibration_cancel();
       if (steps === 0) return refuse('calibration: no steps were detected during the walk.');
-      return refuse(`the walk was too short (${steps} steps in ${secs.toFixed(0)} s; at least ${CAL_MIN_STEPS} steps and ${CAL_MIN_S} s). Walk the whole ${settings.cal_m} m, then tap Stop.`);
+      return refuse(`the walk was too short (${steps} steps in ${secs.toFixed(0)} s; at least ${CAL_MIN_STEPS} steps and ${CAL_MIN_S} s). Walk the whole ${cal.cal_m} m, then tap Stop.`);
     }
-    const stride = settings.cal_m / steps;
+    const stride = cal.cal_m / steps;
     if (stride < STRIDE_RANGE_M[0] || stride > STRIDE_RANGE_M[1]) {
       app.tracker.calibration_cancel();
-      return refuse(`${steps} steps over ${settings.cal_m} m make a stride of ${stride.toFixed(2)} m, outside ${STRIDE_RANGE_M[0]}–${STRIDE_RANGE_M[1]} m. Check the calibration distance in Settings and walk it whole.`);
+      return refuse(`${steps} steps over ${cal.cal_m} m make a stride of ${stride.toFixed(2)} m, outside ${STRIDE_RANGE_M[0]}–${STRIDE_RANGE_M[1]} m. Check the calibration distance in Settings and walk it whole.`);
     }
   }
   let r;
-  try { r = app.tracker.calibration_stop(now(), cal.gps ? NaN : settings.cal_m); } catch (e) {
+  try { r = app.tracker.calibration_stop(now(), cal.gps ? NaN : cal.cal_m); } catch (e) {
     message(`Calibration failed: ${e.message}`, false);
     return { ok: false, message: e.message };
   }
@@ -800,9 +882,12 @@ function bindUi() {
   $('s-save').onclick = () => {
     // Every field is checked against the bounds the core and the inputs set; one bad field
     // saves nothing, and the message names it.
-    const num = (id) => { const v = $(id).value.trim(); return v === '' ? NaN : Number(v); };
+    // A number input holding what is no number ("1,5", "20m") reads as empty: `badInput`
+    // tells it from an empty field, which for the distance means GPS.
+    const num = (id) => { const v = $(id).value.trim(); return v === '' || $(id).validity?.badInput ? NaN : Number(v); };
     const cal = $('s-caldist').value.trim();
-    const next = { threshold_m: num('s-threshold'), hz: num('s-hz'), site: $('s-site').value.trim(), cal_m: cal === '' ? 0 : Number(cal) };
+    const next = { threshold_m: num('s-threshold'), hz: num('s-hz'), site: $('s-site').value.trim(),
+      cal_m: $('s-caldist').validity?.badInput ? NaN : cal === '' ? 0 : Number(cal) };
     const bad = Object.keys(next).map((k) => badSetting(k, next[k])).filter(Boolean);
     if (bad.length) {
       status('settings not saved');
@@ -905,13 +990,14 @@ function resetGait() {
  * it; the next start registers a new device. The gait profile stays on the phone. */
 async function forgetPhone() {
   if (app.running) await stop();
-  // A registration or fix request still in flight ends first, so none registers it again after.
-  for (let i = 0; app.pending && i < 100; i++) await new Promise((r) => setTimeout(r, 100));
+  // A registration, fix request or upload still in flight ends first, so that none
+  // registers the phone again after, nor puts its positions back in the queue.
+  for (let i = 0; (app.pending || app.uploading || app.api.registering) && i < 150; i++) await new Promise((r) => setTimeout(r, 100));
   let code;
   try { code = await app.api.forget(); } catch (e) { code = -1; }
   // Positions still queued belong to the forgotten phone: they must not reach the server
   // under the next registration (a review saw 13 of them come back that way).
-  if ([0, 204, 401, 404].includes(code)) { app.batch = []; app.batchDropped = 0; }
+  if ([0, 204, 401, 404].includes(code)) { app.batch = []; app.batchDropped = 0; app.batchRefused = 0; app.uploadError = null; app.queueEpoch += 1; }
   const said = { 0: 'this phone is not registered with the server', 204: 'the server forgot this phone: its fixes and positions there are deleted',
     401: 'the server had already forgotten this phone', 404: 'the server had already forgotten this phone' }[code];
   status(said ?? (code === -1 ? 'forget failed: no server' : `forget failed (HTTP ${code}): try again`));
@@ -920,7 +1006,7 @@ async function forgetPhone() {
 // ------------------------------------------------------------------ boot
 
 window.tofu = {
-  start: () => start(),
+  start: async () => { await ready; return start(); },
   stop: () => stop(),
   state: () => (app.tracker ? app.tracker.state() : null),
   replay: async (traceText, siteJson, opts = {}) => {
@@ -928,7 +1014,7 @@ window.tofu = {
     return coreReplay(traceText, typeof siteJson === 'string' ? siteJson : JSON.stringify(siteJson), opts);
   },
   // Extras for tests and debugging (not part of the DESIGN.md contract).
-  demo: () => start({ demo: true }),
+  demo: async () => { await ready; return start({ demo: true }); },
   place: (x, y, std_m = 1.0) => app.tracker.init(now(), x, y, std_m),
   device: () => app.api.device,
   fixLog: () => app.fixLog.slice(),
@@ -938,7 +1024,7 @@ window.tofu = {
   /** Memory bounds of a session (see LIMITS_RT); tests lower them. */
   limits: LIMITS_RT,
   /** Positions waiting for the server and those dropped from the queue while offline. */
-  queue: () => ({ queued: app.batch.length, dropped: app.batchDropped }),
+  queue: () => ({ queued: app.batch.length, dropped: app.batchDropped, refused: app.batchRefused, error: app.uploadError }),
   logDropped: () => app.log.dropped,
   /** The map's view box, site metres {x0, x1, y0, y1}. */
   view: () => ({ ...app.map.box }),
@@ -946,15 +1032,20 @@ window.tofu = {
 };
 
 const ready = (async () => {
+  // Start waits for the core and the site: tapped before, it failed on the core's missing
+  // memory, or ran on no site and was replaced by the tracker of the site that came after.
+  $('start').disabled = true;
   bindUi();
   if (app.settingsNote) message(app.settingsNote, false);
   await init();
-  const { site, text, base, fallback } = await loadSite();
+  const { site, text, base, fallback, refused } = await loadSite();
   app.site = site; app.siteText = text; app.siteFallback = fallback;
   app.map.setSite(site, base);
   newTracker();
   requestAnimationFrame(render);
   status(`ready (core ${core_version()}, ${site.anchors.length} anchors)`);
+  if (refused) message(`The site ${refused}. The bundled illustrative site is shown instead: check Settings → Site URL.`, false);
+  $('start').disabled = false;
   if ('serviceWorker' in navigator) navigator.serviceWorker.register('sw.js').catch(() => { /* no offline shell */ });
   window.tofu.ready_ms = performance.now();
   document.body.dataset.ready = 'true';

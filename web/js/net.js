@@ -14,6 +14,8 @@ export class Api {
   constructor(base) {
     this.base = base || new URL('./', location.href).href;
     this.device = null;
+    /** The registration in flight, if any (see `register`). */
+    this.registering = null;
     this.requests = 0;
     this.bytes = 0;
     /** Server clock − phone clock, ms, from the answers' Date headers (0 while the phone's
@@ -54,15 +56,26 @@ export class Api {
       this.bytes += reply.length + 150;
       let json = null;
       try { json = reply ? JSON.parse(reply) : null; } catch { /* not JSON */ }
-      return { status: res.status, ok: res.ok, json };
+      // Retry-After in seconds (a 429 or 503 names it); NaN when absent or a date.
+      const retryAfter_s = Number(res.headers.get('retry-after') ?? NaN);
+      return { status: res.status, ok: res.ok, json, retryAfter_s };
     } catch (e) {
       if (ctl.signal.aborted) throw Object.assign(new Error(`no answer within ${timeout_ms / 1000} s`), { timeout: true });
       throw e;
     } finally { clearTimeout(timer); }
   }
 
-  /** Registers this phone once (kept in localStorage): {id, token}. */
-  async register() {
+  /** Registers this phone once (kept in localStorage): {id, token}. Calls made while one
+   * registration is in flight share it: two would leave an orphaned device on the server
+   * (counted against its device limit) and the later answer would win. */
+  register() {
+    if (!this.registering) {
+      this.registering = this.registerOnce().finally(() => { this.registering = null; });
+    }
+    return this.registering;
+  }
+
+  async registerOnce() {
     const saved = localStorage.getItem('tofu.device');
     if (saved) { try { this.device = JSON.parse(saved); } catch { /* re-register */ } }
     if (this.device && this.device.id) return this.device;

@@ -37,7 +37,7 @@ function until(probe, ms) {
 
 /** Starts the sensors at `hz`. Resolves to {stop(), api, notes} once accelerometer samples flow,
  *  or rejects with an Error whose `.reason` is 'denied' or 'missing' and a user message. */
-export async function startSensors({ hz, onSample }) {
+export async function startSensors({ hz, onSample, onError }) {
   const notes = [];
   // iOS: DeviceMotionEvent.requestPermission() and DeviceOrientationEvent.requestPermission()
   // only prompt inside the user's gesture, so both are called before the first await
@@ -56,7 +56,7 @@ export async function startSensors({ hz, onSample }) {
   }
   if ((await permissionState('accelerometer')) === 'denied') throw fail('denied', 'Motion sensors: permission denied. Allow motion sensors for this site, or use the demo walk.');
 
-  const generic = await startGeneric(hz, onSample, notes);
+  const generic = await startGeneric(hz, onSample, notes, onError);
   if (generic) return generic;
   const dm = await startDeviceMotion(onSample, notes);
   if (dm) return dm;
@@ -66,7 +66,9 @@ export async function startSensors({ hz, onSample }) {
 
 function fail(reason, message) { const e = new Error(message); e.reason = reason; return e; }
 
-async function startGeneric(hz, onSample, notes) {
+/** `onError(kind, text)`: a sensor that fails once running (revoked, not readable); the
+ * failures at start are in `notes`. */
+async function startGeneric(hz, onSample, notes, onError) {
   if (!('Accelerometer' in window)) { notes.push('Generic Sensor API: not supported'); return null; }
   const classes = [['accel', 'Accelerometer'], ['gyro', 'Gyroscope'], ['mag', 'Magnetometer'], ['orientation', 'AbsoluteOrientationSensor']];
   const running = [];
@@ -81,7 +83,11 @@ async function startGeneric(hz, onSample, notes) {
         const v = kind === 'orientation' ? s.quaternion : [s.x, s.y, s.z];
         if (v && v.every(Number.isFinite)) onSample(kind, s.timestamp, v);
       };
-      s.onerror = (ev) => { got[kind] = false; notes.push(why(cls, ev)); };
+      s.onerror = (ev) => {
+        const text = why(cls, ev);
+        if (running.started) { onError?.(kind, text); return; }
+        got[kind] = false; notes.push(text);
+      };
       s.start();
       running.push(s);
     } catch (e) { notes.push(why(cls, e)); }
@@ -91,6 +97,14 @@ async function startGeneric(hz, onSample, notes) {
   // The other sensors answer (a reading or an error) within a moment of the accelerometer.
   await until(() => ['gyro', 'mag', 'orientation'].every((k) => got[k] !== undefined || !window[classes.find((c) => c[0] === k)[1]]), 1000);
   const compass = () => got.mag === true || got.orientation === true;
+  running.started = true;
+  // The platform's orientation is the heading the tracker takes (a tilt-compensated compass
+  // fused with the gyroscope): without a raw magnetometer nothing is missing. Chrome for
+  // Android lists no Magnetometer class unless a flag is set, and every Start said "Some
+  // sensors are missing: Magnetometer".
+  if (got.orientation === true) {
+    for (let i = notes.length - 1; i >= 0; i--) if (notes[i].startsWith('Magnetometer:')) notes.splice(i, 1);
+  }
   return {
     api: 'Generic Sensor API', notes,
     /** 'absolute' (a compass), 'relative' (gyroscope only) or 'none' (accelerometer only). */
