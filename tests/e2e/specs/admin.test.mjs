@@ -156,9 +156,12 @@ test('admin view: seen from the position time, a restart reconciles the table, a
     const seen = await page.$$eval('#devices tr', (trs) => Object.fromEntries(trs.map((tr) => [tr.children[0].textContent, tr.children[4].textContent])));
     assert.match(seen['dev-A'], /^60 min ago$/, JSON.stringify(seen));
     assert.match(seen['dev-B'], /^[0-3] s ago$/, JSON.stringify(seen));
-    // The stream ends and reconnects (a restart): its snapshot no longer has A.
+    await page.evaluate(() => { window.__rowB = [...document.querySelectorAll('#devices tr')].find((tr) => tr.children[0].textContent === 'dev-B'); });
+    // The stream ends and reconnects (a restart): its snapshot no longer has A, which
+    // leaves; B, which it has, keeps its row, colour and trail (a reconnect had wiped all).
     await page.waitForFunction(() => document.querySelectorAll('#devices tr').length === 1, null, { timeout: 10000 });
     assert.equal(await page.textContent('#devices tr td'), 'dev-B');
+    assert.equal(await page.evaluate(() => window.__rowB === document.querySelector('#devices tr')), true, 'B kept its row across the reconnect');
     // Rows are updated in place.
     await page.evaluate(() => { window.__row = document.querySelector('#devices tr'); });
     await page.waitForFunction(() => document.querySelector('#devices tr td:nth-child(2)').textContent === '4.00', null, { timeout: 10000 });

@@ -286,3 +286,68 @@ test('the map works from the keyboard: arrows move a cursor, Enter places the ph
   assert.ok(Math.hypot(after.x - placed.x, after.y - placed.y) < 0.5, 'the mark does not move the estimate');
   await page.evaluate(() => window.tofu.stop());
 });
+
+test('loading: Start waits for the core and the site; stored settings that are no object and a site the core refuses leave the page usable', async () => {
+  {
+    // The site answers after 1.5 s: Start is disabled until then (tapped, it had failed on
+    // the core or run on no site, to be replaced by the site's tracker when it came).
+    const page = await br.context.newPage();
+    const errs = pageErrors(page);
+    await page.route('**/api/v1/site', async (route) => { await sleep(1500); return route.continue(); });
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.getElementById('start').disabled === true, null, { timeout: 5000 });
+    assert.notEqual(await page.evaluate(() => document.body.dataset.ready), 'true');
+    await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+    assert.equal(await page.evaluate(() => document.getElementById('start').disabled), false);
+    assert.deepEqual(errs, []);
+    await page.close();
+  }
+  {
+    // Settings stored as `5`: `k in 5` threw, and the page stayed "loading…" on every reload.
+    const page = await br.context.newPage();
+    const errs = pageErrors(page);
+    await page.addInitScript(() => { if (!sessionStorage.getItem('seeded')) { sessionStorage.setItem('seeded', '1'); localStorage.setItem('tofu.settings', '5'); } });
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+    assert.match(await text(page, '#message-text'), /saved settings were unreadable and were reset to the defaults/);
+    assert.deepEqual(JSON.parse(await page.evaluate(() => localStorage.getItem('tofu.settings'))), { threshold_m: 1.5, hz: 25, site: 'api/v1/site', cal_m: 20 });
+    assert.deepEqual(errs, []);
+    await page.close();
+  }
+  {
+    // A site that parses but that the core refuses (two anchors of one id): the bundled
+    // site instead, and the refusal said; Start works (it failed on that site every time).
+    const bad = { name: 'dup', anchors: [{ id: 'A', x: 0, y: 0 }, { id: 'A', x: 5, y: 0 }, { id: 'C', x: 0, y: 5 }] };
+    const page = await br.context.newPage();
+    await page.route('**/api/v1/site', (route) => route.fulfill({ contentType: 'application/json', body: JSON.stringify(bad) }));
+    const cdp = await br.context.newCDPSession(page);
+    await cdp.send('Emulation.setSensorOverrideEnabled', { enabled: true, type: 'accelerometer' });
+    await page.goto(srv.url);
+    await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+    const msg = await text(page, '#message-text');
+    assert.match(msg, /The site api\/v1\/site: .*duplicate anchor id.*bundled illustrative site/, msg);
+    await still(cdp);
+    const r = await page.evaluate(() => window.tofu.start());
+    assert.equal(r.ok, true, JSON.stringify(r));
+    await page.evaluate(() => window.tofu.stop());
+    await page.close();
+  }
+});
+
+test('sensors: no "Magnetometer missing" when the platform orientation gives the heading; a sensor failing mid-session is said', async () => {
+  // Chrome for Android has no Magnetometer class without a flag.
+  const noMag = () => { delete window.Magnetometer; };
+  const { page, cdp } = await openPhone(br, srv.url, { initScripts: [noMag] });
+  await still(cdp);
+  await cdp.send('Emulation.setSensorOverrideReadings', { type: 'gyroscope', reading: { xyz: { x: 0, y: 0, z: 0 } } });
+  await cdp.send('Emulation.setSensorOverrideReadings', { type: 'absolute-orientation', reading: { quaternion: { x: 0, y: 0, z: 0, w: 1 } } });
+  const r = await page.evaluate(() => window.tofu.start());
+  assert.equal(r.ok, true, JSON.stringify(r));
+  assert.doesNotMatch(await text(page, '#message-text'), /Magnetometer/);
+  // The gyroscope stops being readable while measuring (its override removed): said.
+  await cdp.send('Emulation.setSensorOverrideEnabled', { enabled: false, type: 'gyroscope' });
+  await page.waitForFunction(() => /A sensor failed while measuring: Gyroscope/.test(document.getElementById('message-text').textContent), null, { timeout: 10000 });
+  assert.equal(await page.evaluate(() => document.body.dataset.running), 'true');
+  await page.evaluate(() => window.tofu.stop());
+  await page.close();
+});
