@@ -701,20 +701,20 @@ function render() {
 
 function exportTrace() {
   // The trace must be ordered by t: late range lines (placed at their measurement time) are sorted in.
-  const lines = app.log.sortedLines();
-  // In parts of 10,000 lines: one string of a long session's ~100 MB could fail on a phone.
-  const parts = [];
-  for (let i = 0; i < lines.length; i += 10000) parts.push(lines.slice(i, i + 10000).join('\n') + '\n');
-  const blob = new Blob(parts, { type: 'application/x-ndjson' });
+  const n = app.log.length;
+  // Part by part into the blob, which holds them outside the script's heap: only one part's
+  // text is alive at a time.
+  let blob = new Blob([], { type: 'application/x-ndjson' });
+  for (const part of app.log.sortedParts(10000)) blob = new Blob([blob, part], { type: 'application/x-ndjson' });
   const a = document.createElement('a');
   a.href = URL.createObjectURL(blob);
   a.download = `tofu-${new Date().toISOString().replace(/[:.]/g, '-')}.jsonl`;
   a.click();
   setTimeout(() => URL.revokeObjectURL(a.href), 1000);
   if (app.log.dropped) {
-    status(`trace exported: the last ${lines.length} lines; the session's first ${app.log.dropped} lines were dropped to bound memory`);
+    status(`trace exported: the last ${n} lines; the session's first ${app.log.dropped} lines were dropped to bound memory`);
   }
-  return lines.length;
+  return n;
 }
 
 // ------------------------------------------------------------------ gait calibration

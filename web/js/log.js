@@ -89,6 +89,28 @@ export class SessionLog {
     }
   }
 
+  /** The text of the row at offset `o` of block `b` (`string`: its string line). */
+  static text(b, o, string) {
+    const t = b[o], code = b[o + 1];
+    if (code === ORIENTATION) return JSON.stringify({ t, type: 'orientation', quat: [b[o + 2], b[o + 3], b[o + 4], b[o + 5]] });
+    if (code >= 0) return JSON.stringify({ t, type: VEC_TYPES[code], x: b[o + 2], y: b[o + 3], z: b[o + 4] });
+    return string;
+  }
+
+  /** Calls `f(block, rowOffset, blockIndex, row, stringIndex)` for every line, in the order
+   * logged (`stringIndex` −1 for a compact row). */
+  forEachRow(f) {
+    let s = this.stringHead;
+    for (let i = 0; i < this.blocks.length; i++) {
+      const b = this.blocks[i];
+      const end = i === this.blocks.length - 1 ? this.tail : BLOCK_ROWS;
+      for (let r = i === 0 ? this.head : 0; r < end; r++) {
+        const o = r * COLS;
+        f(b, o, i, r, b[o + 1] < 0 ? s++ : -1);
+      }
+    }
+  }
+
   /** The lines in the order they were logged: [t (NaN when absent), text]. */
   *entries() {
     let s = this.stringHead;
@@ -97,12 +119,7 @@ export class SessionLog {
       const end = i === this.blocks.length - 1 ? this.tail : BLOCK_ROWS;
       for (let r = i === 0 ? this.head : 0; r < end; r++) {
         const o = r * COLS;
-        const t = b[o], code = b[o + 1];
-        let text;
-        if (code === ORIENTATION) text = JSON.stringify({ t, type: 'orientation', quat: [b[o + 2], b[o + 3], b[o + 4], b[o + 5]] });
-        else if (code >= 0) text = JSON.stringify({ t, type: VEC_TYPES[code], x: b[o + 2], y: b[o + 3], z: b[o + 4] });
-        else text = this.strings[s++];
-        yield [t, text];
+        yield [b[o], SessionLog.text(b, o, b[o + 1] < 0 ? this.strings[s++] : undefined)];
       }
     }
   }
@@ -112,9 +129,38 @@ export class SessionLog {
 
   /** Every line sorted by t (stable: lines of one time keep their order; a late range line,
    * logged at its measurement time, is sorted in). A line without a finite t goes last. */
-  sortedLines() {
-    const all = Array.from(this.entries());
-    const key = (t) => (Number.isFinite(t) ? t : Infinity);
-    return all.map((e, i) => [key(e[0]), i, e[1]]).sort((a, b) => a[0] - b[0] || a[1] - b[1]).map((x) => x[2]);
+  sortedLines() { return Array.from(this.sortedTexts()); }
+
+  /** The lines of `sortedLines`, written one at a time: the sort holds 16 B a line (its time,
+   * where it is, its string's index), not every line's text at once (an export of the full
+   * 800,000-line log had built them all, ~9× the log's memory, and taken seconds). */
+  *sortedTexts() {
+    const n = this.length;
+    const t = new Float64Array(n), at = new Uint32Array(n), str = new Int32Array(n);
+    let k = 0;
+    this.forEachRow((b, o, i, r, s) => {
+      t[k] = Number.isFinite(b[o]) ? b[o] : Infinity; at[k] = i * BLOCK_ROWS + r; str[k] = s; k++;
+    });
+    const order = new Uint32Array(n);
+    let sorted = true;
+    for (let j = 0; j < n; j++) { order[j] = j; if (j > 0 && t[j] < t[j - 1]) sorted = false; }
+    // Mostly in order already (only late range lines are not); Infinity − Infinity is NaN,
+    // which falls through to the index, as equal times do.
+    if (!sorted) order.sort((a, b) => t[a] - t[b] || a - b);
+    for (const j of order) {
+      const b = this.blocks[Math.floor(at[j] / BLOCK_ROWS)];
+      yield SessionLog.text(b, (at[j] % BLOCK_ROWS) * COLS, str[j] >= 0 ? this.strings[str[j]] : undefined);
+    }
+  }
+
+  /** The export: `sortedTexts` joined in strings of at most `per` lines, each line ending in
+   * a newline (a single string of a long session's ~100 MB could fail on a phone). */
+  *sortedParts(per = 10000) {
+    let part = [];
+    for (const line of this.sortedTexts()) {
+      part.push(line);
+      if (part.length === per) { yield `${part.join('\n')}\n`; part = []; }
+    }
+    if (part.length) yield `${part.join('\n')}\n`;
   }
 }

@@ -7,6 +7,7 @@
 // sensor messages say what happened.
 import test from 'node:test';
 import assert from 'node:assert/strict';
+import fs from 'node:fs';
 import { staticServer, launch, openPhone, feedTrace, walkLines, removeGenericSensors, watchSensors } from '../lib.mjs';
 
 let srv, br;
@@ -182,8 +183,15 @@ test('the session log is bounded and the export says what it dropped', async (t)
   const dropped = await page.evaluate(() => window.tofu.logDropped());
   assert.ok(n <= 100 && dropped > 0, `${n} lines kept, ${dropped} dropped`);
   await page.evaluate(() => window.tofu.stop());
+  const download = page.waitForEvent('download');
   await page.click('#export');
   assert.match(await text(page, '#status'), /first \d+ lines were dropped/);
+  // The file is the lines kept, sorted by time (written part by part into the blob).
+  const file = await (await download).path();
+  const got = fs.readFileSync(file, 'utf8');
+  const kept = (await page.evaluate(() => window.tofu.traceText())).split('\n');
+  const byTime = kept.map((l, i) => [JSON.parse(l).t ?? Infinity, i, l]).sort((a, b) => a[0] - b[0] || a[1] - b[1]).map((x) => x[2]);
+  assert.equal(got, `${byTime.join('\n')}\n`);
 });
 
 test('offline, a tap places the phone, but a waypoint tap does not move it before it is scored', async (t) => {

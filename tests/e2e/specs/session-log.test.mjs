@@ -92,6 +92,30 @@ test('the export is sorted by time, stably, with lines without a finite time las
   assert.deepEqual(log.sortedLines(), order.map((i) => JSON.stringify(lines[i])));
 });
 
+test('the export part by part is the sorted lines, each ending in a newline', () => {
+  const log = new SessionLog(50000);
+  const r = rng(5);
+  let t = 0;
+  for (let i = 0; i < 30000; i++) {
+    t += 0.01;
+    log.push({ t, type: 'accel', x: r(), y: r(), z: 9.8 });
+    if (i % 97 === 0) log.push({ t: t - 0.3, type: 'range', anchor: 'AP2', distance_m: r() * 10, std_m: 0.4 });
+    if (i % 1000 === 0) log.push({ t: NaN, type: 'gyro', x: 0, y: 0, z: 0 });
+  }
+  const want = log.sortedLines();
+  for (const per of [1, 7, 10000, 100000]) {
+    const parts = Array.from(log.sortedParts(per));
+    assert.equal(parts.length, Math.ceil(want.length / per), `${per} lines a part`);
+    assert.ok(parts.every((p) => p.endsWith('\n')));
+    assert.equal(parts.join(''), `${want.join('\n')}\n`, `${per} lines a part`);
+  }
+  // Sorted by time, the late ranges in place, the lines without a time last.
+  const ts = want.map((l) => JSON.parse(l).t);
+  const firstNull = ts.indexOf(null);
+  assert.ok(firstNull > 0 && ts.slice(firstNull).every((x) => x === null));
+  assert.ok(ts.slice(0, firstNull).every((x, i, a) => i === 0 || a[i - 1] <= x));
+});
+
 test('a motion sample costs a fraction of its string', () => {
   v8.setFlagsFromString('--expose-gc');
   const gc = vm.runInNewContext('gc');
