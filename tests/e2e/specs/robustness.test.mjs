@@ -359,3 +359,23 @@ test('sensors: no "Magnetometer missing" when the platform orientation gives the
   await page.evaluate(() => window.tofu.stop());
   await page.close();
 });
+
+test('settings: a calibration distance that is no number is refused, not read as empty (GPS)', async (t) => {
+  const { page } = await openPhone(br, srv.url);
+  t.after(() => page.close());
+  await page.click('details.settings summary');
+  await page.fill('#s-caldist', '');
+  // "-" is what a number field holds as no number: its value reads '' (badInput).
+  await page.locator('#s-caldist').pressSequentially('-');
+  assert.equal(await page.evaluate(() => document.getElementById('s-caldist').validity.badInput), true);
+  await page.click('#s-save');
+  assert.equal(await text(page, '#status'), 'settings not saved');
+  assert.match(await text(page, '#message-text'), /Calibration distance must be a number/);
+  assert.equal(await page.evaluate(() => localStorage.getItem('tofu.settings')), null);
+  // Empty is GPS, and saves.
+  await page.fill('#s-caldist', '');
+  await page.click('#s-save');
+  assert.match(await text(page, '#status'), /settings saved/);
+  assert.equal(JSON.parse(await page.evaluate(() => localStorage.getItem('tofu.settings'))).cal_m, 0);
+  await page.evaluate(() => localStorage.removeItem('tofu.settings'));
+});
