@@ -97,31 +97,23 @@ export class SessionLog {
     return string;
   }
 
-  /** Calls `f(block, rowOffset, blockIndex, row, stringIndex)` for every line, in the order
-   * logged (`stringIndex` −1 for a compact row). */
-  forEachRow(f) {
+  /** Every line's place, in the order logged: [block, row offset in it, block index, row,
+   * index of its string line (−1 for a compact row)]. */
+  *rows() {
     let s = this.stringHead;
     for (let i = 0; i < this.blocks.length; i++) {
       const b = this.blocks[i];
       const end = i === this.blocks.length - 1 ? this.tail : BLOCK_ROWS;
       for (let r = i === 0 ? this.head : 0; r < end; r++) {
         const o = r * COLS;
-        f(b, o, i, r, b[o + 1] < 0 ? s++ : -1);
+        yield [b, o, i, r, b[o + 1] < 0 ? s++ : -1];
       }
     }
   }
 
   /** The lines in the order they were logged: [t (NaN when absent), text]. */
   *entries() {
-    let s = this.stringHead;
-    for (let i = 0; i < this.blocks.length; i++) {
-      const b = this.blocks[i];
-      const end = i === this.blocks.length - 1 ? this.tail : BLOCK_ROWS;
-      for (let r = i === 0 ? this.head : 0; r < end; r++) {
-        const o = r * COLS;
-        yield [b[o], SessionLog.text(b, o, b[o + 1] < 0 ? this.strings[s++] : undefined)];
-      }
-    }
+    for (const [b, o, , , s] of this.rows()) yield [b[o], SessionLog.text(b, o, this.strings[s])];
   }
 
   /** Every line, in the order logged. */
@@ -138,9 +130,9 @@ export class SessionLog {
     const n = this.length;
     const t = new Float64Array(n), at = new Uint32Array(n), str = new Int32Array(n);
     let k = 0;
-    this.forEachRow((b, o, i, r, s) => {
+    for (const [b, o, i, r, s] of this.rows()) {
       t[k] = Number.isFinite(b[o]) ? b[o] : Infinity; at[k] = i * BLOCK_ROWS + r; str[k] = s; k++;
-    });
+    }
     const order = new Uint32Array(n);
     let sorted = true;
     for (let j = 0; j < n; j++) { order[j] = j; if (j > 0 && t[j] < t[j - 1]) sorted = false; }
