@@ -138,19 +138,23 @@ fn replay_warns_about_options_its_mode_ignores() {
         e.contains("--network-delay-s (TOFU_NETWORK_DELAY_S) has no effect in pdr mode"),
         "{e}"
     );
-    let e = stderr(
+    let e = stderr(&["--mode", "pdr", "--range-bias-std-m", "1"], &[]);
+    assert!(
+        e.contains("--range-bias-std-m (TOFU_RANGE_BIAS_STD_M) has no effect in pdr mode"),
+        "{e}"
+    );
+    // The fixes' solver weighs uncalibrated anchors' ranges by the bias prior: it is used
+    // in tof mode and by the thesis KF too.
+    for quiet in [
+        &["--mode", "tof", "--range-bias-std-m", "0"][..],
         &[
             "--mode",
             "fused",
             "--filter",
             "thesis-kf",
             "--range-bias-std-m",
-            "1",
-        ],
-        &[],
-    );
-    assert!(e.contains("--range-bias-std-m (TOFU_RANGE_BIAS_STD_M) has no effect in fused mode with --filter thesis-kf"), "{e}");
-    for quiet in [
+            "0",
+        ][..],
         &[
             "--mode",
             "ondemand",

@@ -54,7 +54,7 @@ pub struct ReplayArgs {
 }
 
 /// The options that do nothing in a run of `mode` with `filter`: field name, flag, why.
-pub fn ignored_options(mode: Mode, filter: FilterKind) -> Vec<(&'static str, &'static str)> {
+pub fn ignored_options(mode: Mode) -> Vec<(&'static str, &'static str)> {
     let mut ignored = Vec::new();
     if mode != Mode::Ondemand {
         ignored.push((
@@ -68,11 +68,10 @@ pub fn ignored_options(mode: Mode, filter: FilterKind) -> Vec<(&'static str, &'s
     if mode == Mode::Pdr {
         ignored.push(("network_delay_s", "pdr mode receives no fixes"));
     }
-    if matches!(mode, Mode::Pdr | Mode::Tof) || filter == FilterKind::ThesisKf {
-        ignored.push((
-            "range_bias_std_m",
-            "only the ekf filter estimates range biases (fused and ondemand modes)",
-        ));
+    if mode == Mode::Pdr {
+        // Not the ekf's alone: the fixes' solver weighs ranges of uncalibrated anchors by
+        // it too, so it moves tof and thesis-kf figures (a review measured 2.115 → 1.989 m).
+        ignored.push(("range_bias_std_m", "pdr mode takes no ranges"));
     }
     ignored
 }
@@ -81,15 +80,10 @@ pub fn ignored_options(mode: Mode, filter: FilterKind) -> Vec<(&'static str, &'s
 /// `--threshold-m` in fused mode) does not read the same figures as an effect.
 fn warn_ignored_options(a: &ReplayArgs) {
     let mode = format!("{:?}", a.mode).to_lowercase();
-    // Only a fusion mode's filter can be why an option is ignored.
-    let filter = match (a.filter, a.mode) {
-        (FilterKind::ThesisKf, Mode::Fused | Mode::Ondemand) => " with --filter thesis-kf",
-        _ => "",
-    };
-    for (field, why) in ignored_options(a.mode, a.filter) {
+    for (field, why) in ignored_options(a.mode) {
         if a.given.iter().any(|g| g == field) {
             let flag = super::flag_name(field);
-            errln!("warning: {flag} has no effect in {mode} mode{filter}: {why}");
+            errln!("warning: {flag} has no effect in {mode} mode: {why}");
         }
     }
 }
