@@ -2398,3 +2398,93 @@ async fn a_put_site_must_be_one_the_server_can_range_in() {
     assert_eq!(got["anchors"][0]["mac"], "aa:bb", "{got}");
     assert_eq!(got["anchors"][0]["x"], 1.0, "{got}");
 }
+
+/// A bearer token the server does not know answers a 401 that says so and what to do (with
+/// `--closed-registration`: ask the operator; otherwise: register again without it), the
+/// same for every path, so it tells nothing of which device ids exist. A request without a
+/// token is told to send one.
+#[tokio::test]
+async fn an_unknown_token_is_told_so_and_what_to_do() {
+    let unknown = "tofu_device_0000000000000000000000000000000000000000000000000000000000000000";
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.closed_registration = true;
+    let c = server_with(cfg, false);
+    let r = call(&c.app, "POST", "/api/v1/devices", Some(ADMIN), None).await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+    let d = r.body["id"].as_str().unwrap().to_string();
+
+    let r = call(&c.app, "POST", "/api/v1/devices", Some(unknown), None).await;
+    r.assert_error(401, None, None);
+    let e = r.body["error"].as_str().unwrap();
+    assert!(
+        e.contains("not known to this server")
+            && e.contains("registration is closed")
+            && e.contains("operator"),
+        "{e}"
+    );
+    // The same answer for a device that exists and one that does not, with or without a body,
+    // and for `?token=`.
+    let body = || Some(json!({"positions": [{"t": T0, "x": 1, "y": 2, "cov_xx": 1, "cov_yy": 1}]}));
+    for (method, path, b) in [
+        ("GET", format!("/api/v1/devices/{d}/track"), None),
+        (
+            "GET",
+            "/api/v1/devices/d-000000000000/track".to_string(),
+            None,
+        ),
+        ("POST", format!("/api/v1/devices/{d}/positions"), body()),
+        (
+            "POST",
+            "/api/v1/devices/d-000000000000/positions".to_string(),
+            body(),
+        ),
+        ("POST", format!("/api/v1/devices/{d}/fixes"), None),
+    ] {
+        let r2 = call(&c.app, method, &path, Some(unknown), b).await;
+        assert_eq!(r2.body, r.body, "{method} {path}");
+    }
+    let q = call(
+        &c.app,
+        "GET",
+        &format!("/api/v1/stream?token={unknown}"),
+        None,
+        None,
+    )
+    .await;
+    assert_eq!(q.body, r.body, "?token=");
+    assert!(!r.text.contains(&d), "{}", r.text);
+
+    // Open registration: register again, without the token.
+    let o = server(false);
+    let r = call(
+        &o.app,
+        "GET",
+        "/api/v1/devices/d-000000000000/track",
+        Some(unknown),
+        None,
+    )
+    .await;
+    r.assert_error(401, None, None);
+    let e = r.body["error"].as_str().unwrap();
+    assert!(
+        e.contains("not known to this server") && e.contains("POST /api/v1/devices"),
+        "{e}"
+    );
+    let r = call(&o.app, "POST", "/api/v1/devices", Some(unknown), None).await;
+    assert_eq!(r.body["error"].as_str(), Some(e), "{}", r.text);
+    // No token at all.
+    let r = call(
+        &o.app,
+        "GET",
+        "/api/v1/devices/d-000000000000/track",
+        None,
+        None,
+    )
+    .await;
+    r.assert_error(401, None, None);
+    let e = r.body["error"].as_str().unwrap();
+    assert!(
+        e.contains("missing bearer token") && e.contains("Authorization: Bearer"),
+        "{e}"
+    );
+}

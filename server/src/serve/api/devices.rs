@@ -5,6 +5,7 @@ use std::net::{IpAddr, SocketAddr};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use axum::extract::{ConnectInfo, Path, Query, State};
+use axum::http::header::AUTHORIZATION;
 use axum::http::{HeaderMap, StatusCode};
 use axum::response::IntoResponse;
 use axum::{Extension, Json};
@@ -40,18 +41,17 @@ pub async fn register(
     let admin =
         bearer(&headers, None).is_some_and(|t| s.tokens.lookup(&t) == Some(Principal::Admin));
     if s.config.closed_registration && !admin {
-        // A wrong or missing token is told so, and why a token is wanted at all (open
-        // registration needs none); a device's or an anchor's is refused.
-        authenticate(&s, &headers, None).map_err(|e| {
-            if e.status != StatusCode::UNAUTHORIZED {
-                return e;
-            }
-            ApiError::new(
+        // A missing token is told why one is wanted at all (open registration needs none);
+        // an unknown one is told so (`ApiError::unknown_token`, which names the closed
+        // registration too); a device's or an anchor's is refused.
+        if !headers.contains_key(AUTHORIZATION) {
+            return Err(ApiError::new(
                 StatusCode::UNAUTHORIZED,
                 "registration is closed (--closed-registration): only the admin's bearer \
-                 token may register devices, and this request has no known token",
-            )
-        })?;
+                 token may register devices, and this request has no token",
+            ));
+        }
+        authenticate(&s, &headers, None)?;
         return Err(ApiError::forbidden(
             "register devices (closed registration: admin only)",
         ));

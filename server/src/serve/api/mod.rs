@@ -70,9 +70,32 @@ impl ApiError {
             retry_after_s: None,
         }
     }
-    /// 401.
+    /// 401 for a request without a token.
     pub fn unauthorized() -> Self {
-        Self::new(StatusCode::UNAUTHORIZED, "missing or unknown bearer token")
+        Self::new(
+            StatusCode::UNAUTHORIZED,
+            "missing bearer token: send `Authorization: Bearer TOKEN` (or `?token=TOKEN`)",
+        )
+    }
+    /// 401 for a token that is not a known one (also an `Authorization` header that is not
+    /// `Bearer …`), saying what to do: register again without it, or, with
+    /// `--closed-registration`, ask the server's operator. The same text whatever the path
+    /// names, so that it tells nothing of which devices exist.
+    pub fn unknown_token(closed_registration: bool) -> Self {
+        let remedy = if closed_registration {
+            "registration is closed (--closed-registration): ask the server's operator to \
+             register this device (or anchor) with the admin token"
+        } else {
+            "a device registers again with POST /api/v1/devices, sent without this token; an \
+             anchor's token comes from the admin (POST /api/v1/anchors)"
+        };
+        Self::new(
+            StatusCode::UNAUTHORIZED,
+            format!(
+                "this bearer token is not known to this server (forgotten, or the server's \
+                 database was replaced): {remedy}"
+            ),
+        )
     }
     /// 403.
     pub fn forbidden(what: &str) -> Self {
@@ -171,7 +194,7 @@ impl FromRequest<Shared> for JsonBody {
         if headers.contains_key(AUTHORIZATION)
             && bearer(headers, None).is_none_or(|t| state.tokens.lookup(&t).is_none())
         {
-            return Err(ApiError::unauthorized());
+            return Err(ApiError::unknown_token(state.config.closed_registration));
         }
         let declared = headers
             .get(CONTENT_LENGTH)
@@ -277,8 +300,18 @@ pub fn authenticate(
     headers: &HeaderMap,
     query_token: Option<&str>,
 ) -> ApiResult<Principal> {
-    let token = bearer(headers, query_token).ok_or_else(ApiError::unauthorized)?;
-    let p = s.tokens.lookup(&token).ok_or_else(ApiError::unauthorized)?;
+    let token = bearer(headers, query_token).ok_or_else(|| {
+        if headers.contains_key(axum::http::header::AUTHORIZATION) {
+            // An `Authorization` that is not `Bearer …` (an empty one included).
+            ApiError::unknown_token(s.config.closed_registration)
+        } else {
+            ApiError::unauthorized()
+        }
+    })?;
+    let p = s
+        .tokens
+        .lookup(&token)
+        .ok_or_else(|| ApiError::unknown_token(s.config.closed_registration))?;
     if p != Principal::Admin && !s.limiter.allow(&hash_token(&token), s.clock.now()) {
         let rate = s.config.rate_limit_per_s;
         let mut e = ApiError::new(
