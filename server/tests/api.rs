@@ -2488,3 +2488,106 @@ async fn an_unknown_token_is_told_so_and_what_to_do() {
         "{e}"
     );
 }
+
+/// An echo an anchor sent for one cycle, retried after that cycle closed and landing within
+/// `JOIN_SLACK_S` of the next cycle's start, is a repeat the store already holds: it neither
+/// enters the new cycle nor counts its anchor as answering there (it did: the anchor's next
+/// fix used old echoes, and a cycle could close on them without the anchor's new answer).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_old_echo_retried_into_the_next_cycle_is_not_used_by_it() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cycle_s = 3.0;
+    let s = server_with(cfg, true);
+    let (d, dt) = device(&s.app).await;
+    let a1 = anchor(&s.app, "A1").await;
+    let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=0";
+    assert_eq!(call(&s.app, "GET", url, Some(&a1), None).await.status, 200);
+    let open_fix = || {
+        let (app, url, dt) = (
+            s.app.clone(),
+            format!("/api/v1/devices/{d}/fixes"),
+            dt.clone(),
+        );
+        tokio::spawn(async move { call(&app, "POST", &url, Some(&dt), None).await })
+    };
+    let request = || async {
+        let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=5";
+        let r = call(&s.app, "GET", url, Some(&a1), None).await;
+        r.body["requests"][0]["t_start"].as_f64().expect(&r.text)
+    };
+    let upload = |m: Vec<Value>| {
+        let body = json!({"anchor": "A1", "measurements": m});
+        call(
+            &s.app,
+            "POST",
+            "/api/v1/measurements",
+            Some(&a1),
+            Some(body),
+        )
+    };
+    let fix = open_fix();
+    let t1 = request().await;
+    let old = echo_batch(&d, t1);
+    assert_eq!(
+        upload(old.clone()).await.body,
+        json!({"stored": 40, "joined": 40})
+    );
+    let f = fix.await.unwrap();
+    assert_eq!(f.status, 503, "{}", f.text);
+    // The next cycle opens at once: the old batch's times lie within 1 s of its start.
+    let t_open = std::time::Instant::now();
+    let fix = open_fix();
+    let t2 = request().await;
+    assert!(
+        t2 - t1 < 0.9,
+        "the second cycle opened {} s after the first",
+        t2 - t1
+    );
+    let r = upload(old).await;
+    assert_eq!(
+        r.body,
+        json!({"stored": 0, "joined": 0, "duplicates": 40}),
+        "the retry: {}",
+        r.text
+    );
+    // The retry did not answer for A1: the cycle is still open.
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    assert!(
+        !fix.is_finished(),
+        "the cycle closed on the retried old echoes"
+    );
+    // A1's own answer to this cycle (12 cycles further) closes it, and is all the fix uses.
+    let new: Vec<Value> = (0..40)
+        .map(|i| {
+            let rate = [1.0, 2.0, 5.5, 11.0][i % 4];
+            let cycles = [27915.0, 23001.0, 19939.0, 19047.0][i % 4] + 12.0;
+            echo(&d, t2 + 0.1 + 0.001 * i as f64, rate, cycles)
+        })
+        .collect();
+    assert_eq!(upload(new).await.body, json!({"stored": 40, "joined": 40}));
+    let f = fix.await.unwrap();
+    assert_eq!(f.status, 503, "{}", f.text);
+    assert!(
+        t_open.elapsed().as_secs_f64() < 2.5,
+        "the cycle waited for its end"
+    );
+    let r = call(
+        &s.app,
+        "GET",
+        &format!("/api/v1/devices/{d}/track"),
+        Some(ADMIN),
+        None,
+    )
+    .await;
+    let fixes = r.body["fixes"].as_array().unwrap();
+    assert_eq!(fixes.len(), 2, "{}", r.text);
+    assert_eq!(
+        fixes[1]["echoes"], 40,
+        "the second cycle used old echoes: {}",
+        r.text
+    );
+    let rows = s.state.store.echoes(None).unwrap();
+    assert_eq!(rows.len(), 80);
+    assert_eq!(rows.iter().filter(|r| r.cycle == Some(1)).count(), 40);
+    assert_eq!(rows.iter().filter(|r| r.cycle == Some(2)).count(), 40);
+}

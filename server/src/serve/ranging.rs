@@ -85,6 +85,16 @@ pub struct OpenCycle {
 /// An echo's identity: anchor, and the bits of its time, rate and cycles.
 pub type EchoKey = (String, u64, u64, u64);
 
+/// Uploaded echoes that the store already held under another cycle (or none): old
+/// measurements retried, by device and [`EchoKey`]. [`Cycles::confirm`] leaves them out of
+/// the cycle they landed in.
+pub type Retried = HashSet<(String, EchoKey)>;
+
+/// The [`Retried`] entry of an echo of `device` at Unix time `t`.
+pub fn retried_key(device: &str, t: f64, e: &TofEcho) -> (String, EchoKey) {
+    (device.to_string(), echo_key(t, e))
+}
+
 /// The key of an echo at Unix time `t`.
 fn echo_key(t: f64, e: &TofEcho) -> EchoKey {
     (
@@ -288,10 +298,12 @@ impl Cycles {
     }
 
     /// `upload` of `anchor` is stored: its echoes join the cycles still open that they were
-    /// added to, and the anchor answered them; a cycle every asked anchor answered is woken
-    /// to close.
-    pub fn confirm(&self, anchor: &str, upload: &Upload) {
-        self.settle(upload, Some(anchor));
+    /// added to, but for those in `retried` (the store already held them under another cycle:
+    /// an old echo sent again, stamped near enough to this cycle to land in it); the anchor
+    /// answered each cycle that one of its other echoes joined, and a cycle every asked
+    /// anchor answered is woken to close.
+    pub fn confirm(&self, anchor: &str, upload: &Upload, retried: &Retried) {
+        self.settle(upload, Some((anchor, retried)));
     }
 
     /// `upload` could not be stored: its pending echoes are dropped.
@@ -299,7 +311,7 @@ impl Cycles {
         self.settle(upload, None);
     }
 
-    fn settle(&self, upload: &Upload, stored_by: Option<&str>) {
+    fn settle(&self, upload: &Upload, stored: Option<(&str, &Retried)>) {
         let mut open = self.open.lock().unwrap_or_else(|e| e.into_inner());
         for (dev, id) in &upload.cycles {
             let Some(c) = open.get_mut(dev).filter(|c| c.id == *id) else {
@@ -308,15 +320,22 @@ impl Cycles {
             let (mine, rest): (Vec<_>, Vec<_>) =
                 c.pending.drain(..).partition(|(u, ..)| *u == upload.id);
             c.pending = rest;
-            let Some(anchor) = stored_by else {
+            let Some((anchor, retried)) = stored else {
                 continue;
             };
+            let mut answered = false;
             for (_, t, e) in mine {
-                if c.stored_keys.insert(echo_key(t, &e)) {
+                let key = echo_key(t, &e);
+                if retried.contains(&(dev.clone(), key.clone())) {
+                    continue;
+                }
+                answered = true;
+                if c.stored_keys.insert(key) {
                     c.echoes.push((t, e));
                 }
             }
-            if c.expected.contains(anchor)
+            if answered
+                && c.expected.contains(anchor)
                 && c.answered.insert(anchor.to_string())
                 && c.answered.len() >= c.expected.len()
             {
@@ -380,7 +399,7 @@ mod tests {
         let up = [("d".into(), 100.7, e.clone()), ("x".into(), 1.0, e)];
         let (u, j) = c.add_uploaded(&up);
         assert_eq!(j, vec![Joined::Cycle(1), Joined::No]);
-        c.confirm("A1", &u);
+        c.confirm("A1", &u, &Retried::new());
         // Echoes stamped outside the cycle's span (another cycle's, or a wrong clock) do
         // not join it, and do not count as an answer.
         let up = [
@@ -404,7 +423,7 @@ mod tests {
         assert!(near(by(stale[0]), 1e9 - t_end));
         assert!(near(by(stale[1]), -JOIN_SLACK_S - 0.01));
         assert!(near(by(stale[2]), JOIN_SLACK_S + 0.01));
-        c.confirm("A2", &u);
+        c.confirm("A2", &u, &Retried::new());
         let cy = c.close("d").unwrap();
         assert_eq!(cy.answered.len(), 1);
         // A2 is named as the anchor whose echoes missed the window, with their offsets.
@@ -429,7 +448,7 @@ mod tests {
         let kept = [("d".to_string(), 100.6, echo("A2", 19050.0))];
         let (u_kept, j) = c.add_uploaded(&kept);
         assert_eq!(j, vec![Joined::Cycle(id)]);
-        c.confirm("A2", &u_kept);
+        c.confirm("A2", &u_kept, &Retried::new());
         // Two uploads of A1 in flight at once: one refused, one still being written when
         // the cycle closes. Neither reaches the fix, nor answers for A1.
         let failed = [
@@ -448,7 +467,7 @@ mod tests {
         assert_eq!(cy.answered, HashSet::from(["A2".to_string()]));
         // Its write ends after the close, and another cycle of the device is left alone.
         let (id2, ..) = c.open("d", 102.0, 0.8).unwrap();
-        c.confirm("A1", &u_flight);
+        c.confirm("A1", &u_flight, &Retried::new());
         let cy = c.close("d").unwrap();
         assert_eq!((cy.id, cy.echoes.len(), cy.answered.len()), (id2, 0, 0));
     }
@@ -474,8 +493,8 @@ mod tests {
         assert_eq!(j, vec![Joined::Cycle(id)], "a pending echo is no duplicate");
         // Another copy in flight at the same time, confirmed after it: kept once.
         let (twin, _) = c.add_uploaded(&one);
-        c.confirm("A1", &retry);
-        c.confirm("A1", &twin);
+        c.confirm("A1", &retry, &Retried::new());
+        c.confirm("A1", &twin, &Retried::new());
         // Once stored, the same echo again is a duplicate; a different one is not.
         let other = [(
             "d".to_string(),
@@ -488,5 +507,38 @@ mod tests {
         let (_, j) = c.add_uploaded(&[one[0].clone(), other[0].clone()]);
         assert_eq!(j, vec![Joined::Duplicate, Joined::Cycle(id)], "stored");
         assert_eq!(c.close("d").unwrap().echoes.len(), 1);
+    }
+
+    /// An echo the store held under an earlier cycle, retried and stamped within
+    /// [`JOIN_SLACK_S`] of the next one, is left out of it and does not answer it for its
+    /// anchor; the anchor's own echoes in the same upload still do.
+    #[test]
+    fn a_retried_old_echo_neither_joins_nor_answers_the_cycle_it_lands_in() {
+        let c = Cycles::new(0);
+        c.poll("A1", 100.0);
+        let (id, ..) = c.open("d", 100.5, 0.8).unwrap();
+        let echo = |cycles: f64| TofEcho {
+            anchor: "A1".into(),
+            rate_mbps: 11.0,
+            cycles,
+        };
+        // Stamped in the previous cycle, 0.4 s before this one's start.
+        let old = ("d".to_string(), 100.1, echo(19050.0));
+        let (u, j) = c.add_uploaded(std::slice::from_ref(&old));
+        assert_eq!(j, vec![Joined::Cycle(id)], "it lands in the window");
+        let retried = Retried::from([retried_key(&old.0, old.1, &old.2)]);
+        c.confirm("A1", &u, &retried);
+        {
+            let open = c.open.lock().unwrap();
+            let cy = &open["d"];
+            assert!(cy.answered.is_empty() && cy.echoes.is_empty() && cy.pending.is_empty());
+        }
+        // With a new echo of this cycle in the same upload, only that one joins and answers.
+        let new = ("d".to_string(), 100.6, echo(19051.0));
+        let (u, _) = c.add_uploaded(&[old, new.clone()]);
+        c.confirm("A1", &u, &retried);
+        let cy = c.close("d").unwrap();
+        assert_eq!(cy.echoes, vec![(new.1, new.2)]);
+        assert_eq!(cy.answered, HashSet::from(["A1".to_string()]));
     }
 }

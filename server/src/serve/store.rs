@@ -162,12 +162,17 @@ pub enum WriteOp {
 pub type StoreError = String;
 
 /// What a committed write did that its op alone does not say.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Written {
     /// Rows of a [`WriteOp::Echoes`] or [`WriteOp::Positions`] batch not inserted because the
     /// table already holds them, or the batch held them twice (a batch sent again after a lost
     /// answer, an echo's even once its ranging cycle closed).
     pub already_stored: usize,
+    /// Of those, the echoes (indices into the [`WriteOp::Echoes`] batch) given a ranging
+    /// cycle that the table holds under another cycle or none: an old measurement retried
+    /// into a later cycle, which it must not join. One held under the same cycle is not
+    /// listed: a first upload whose request went away stored it, and the cycle may use it.
+    pub held_under_other_cycle: Vec<usize>,
 }
 
 /// The storage the handlers use; SQLite now, another database later.
@@ -412,20 +417,28 @@ fn insert_echoes(c: &Connection, rows: &[EchoRow]) -> rusqlite::Result<()> {
     Ok(())
 }
 
-/// Inserts the uploaded echoes the table does not hold yet; returns how many it held.
-/// An echo is its anchor's measurement of (device, t, rate, cycles): the same one again is a
-/// retried batch, whether or not its ranging cycle is still open (the cycle's own check,
-/// `Cycles::add_uploaded`, only sees the echoes it holds). The check uses the (device, t)
-/// index, so it costs one index probe per echo.
-fn insert_new_echoes(c: &Connection, rows: &[EchoRow]) -> rusqlite::Result<usize> {
+/// Inserts the uploaded echoes the table does not hold yet; returns how many it held, and
+/// which of those (indices into `rows`) were given a cycle that the held row does not have
+/// ([`Written::held_under_other_cycle`]). An echo is its anchor's measurement of (device, t,
+/// rate, cycles): the same one again is a retried batch, whether or not its ranging cycle is
+/// still open (the cycle's own check, `Cycles::add_uploaded`, only sees the echoes it holds).
+/// The checks use the (device, t) index, so they cost one index probe per echo (two for a
+/// held one that joined a cycle).
+fn insert_new_echoes(c: &Connection, rows: &[EchoRow]) -> rusqlite::Result<(usize, Vec<usize>)> {
     let mut st = c.prepare_cached(
         "INSERT INTO tof_echoes (anchor, device, t, rate_mbps, cycles, source, cycle)
          SELECT ?1, ?2, ?3, ?4, ?5, ?6, ?7
          WHERE NOT EXISTS (SELECT 1 FROM tof_echoes WHERE device = ?2 AND t = ?3
                            AND anchor = ?1 AND rate_mbps = ?4 AND cycles = ?5)",
     )?;
+    let mut same_cycle = c.prepare_cached(
+        "SELECT 1 FROM tof_echoes WHERE device = ?2 AND t = ?3 AND anchor = ?1
+           AND rate_mbps = ?4 AND cycles = ?5 AND cycle = ?6 LIMIT 1",
+    )?;
     let mut held = 0;
-    for r in rows {
+    let mut other_cycle = Vec::new();
+    for (i, r) in rows.iter().enumerate() {
+        let cycle = r.cycle.map(|c| c as i64);
         let n = st.execute(params![
             r.anchor,
             r.device,
@@ -433,11 +446,26 @@ fn insert_new_echoes(c: &Connection, rows: &[EchoRow]) -> rusqlite::Result<usize
             r.rate_mbps,
             r.cycles,
             r.source,
-            r.cycle.map(|c| c as i64)
+            cycle
         ])?;
-        held += usize::from(n == 0);
+        if n > 0 {
+            continue;
+        }
+        held += 1;
+        if cycle.is_some()
+            && !same_cycle.exists(params![
+                r.anchor,
+                r.device,
+                r.t,
+                r.rate_mbps,
+                r.cycles,
+                cycle
+            ])?
+        {
+            other_cycle.push(i);
+        }
     }
-    Ok(held)
+    Ok((held, other_cycle))
 }
 
 fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<Written> {
@@ -486,7 +514,9 @@ fn apply(c: &Connection, op: &WriteOp) -> rusqlite::Result<Written> {
                 params![a.id, a.token_hash, x, y, z, a.created_t],
             )?;
         }
-        WriteOp::Echoes(rows) => written.already_stored = insert_new_echoes(c, rows)?,
+        WriteOp::Echoes(rows) => {
+            (written.already_stored, written.held_under_other_cycle) = insert_new_echoes(c, rows)?;
+        }
         WriteOp::Barrier => {}
         WriteOp::Site { json, t, anchors } => {
             c.execute(
@@ -810,7 +840,24 @@ mod tests {
         let again = vec![echo(1), other_rate, other_anchor, later_cycle, echo(3)];
         let w = s.write(WriteOp::Echoes(again)).await.unwrap().unwrap();
         assert_eq!(w.already_stored, 2, "echo(1) and echo(2) again");
+        // echo(2) was stored under another cycle than the one it now came with.
+        assert_eq!(w.held_under_other_cycle, vec![3]);
         assert_eq!(s.echoes(None).unwrap().len(), 5);
+        // Held under the cycle it comes with again: not listed (its cycle may use it).
+        let mut cycled = echo(4);
+        cycled.cycle = Some(9);
+        let w = s
+            .write(WriteOp::Echoes(vec![cycled.clone()]))
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(w, Written::default());
+        let w = s
+            .write(WriteOp::Echoes(vec![cycled]))
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!((w.already_stored, w.held_under_other_cycle), (1, vec![]));
     }
 
     /// A cycle abandoned by its request leaves echoes with its id and no fix row: the next

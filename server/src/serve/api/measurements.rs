@@ -12,7 +12,7 @@ use tofu_core::trace::TofEcho;
 
 use super::{authenticate, compact, ApiError, ApiResult, Item, JsonBody};
 use crate::serve::app::Shared;
-use crate::serve::ranging::{clock_offset, Joined, JOIN_SLACK_S};
+use crate::serve::ranging::{clock_offset, retried_key, Joined, Retried, JOIN_SLACK_S};
 use crate::serve::store::{EchoRow, WriteOp};
 
 /// Largest batch.
@@ -75,7 +75,7 @@ pub async fn upload(
     let now = s.clock.now();
     // The registry stays read-locked until the write is queued: a device forgotten after
     // this check has its ForgetDevice queued after these echoes, so it deletes them too.
-    let (upload, n, n_joined, n_forgotten, n_duplicates, outside, pending) = {
+    let (upload, n, n_joined, n_forgotten, n_duplicates, outside, joined_keys, pending) = {
         let devices = s.devices.read().unwrap_or_else(|e| e.into_inner());
         let mut rows = Vec::with_capacity(list.len());
         let mut n_forgotten = 0;
@@ -173,14 +173,19 @@ pub async fn upload(
         // One its device's open cycle already holds (a batch sent again after a lost answer)
         // is a repeat too, and is not stored.
         let (upload, joined) = s.cycles.add_uploaded(&echoes);
-        let mut n_joined = 0;
+        let mut n_joined: usize = 0;
         let mut outside = Outside::default();
         let mut kept = Vec::with_capacity(rows.len());
-        for (mut r, j) in rows.into_iter().zip(joined) {
+        // The `Retried` key of each kept row that joined a cycle, should the store hold it
+        // under another.
+        let mut joined_keys = Vec::with_capacity(rows.len());
+        for ((mut r, j), (_, _, e)) in rows.into_iter().zip(joined).zip(&echoes) {
+            let mut key = None;
             match j {
                 Joined::Cycle(c) => {
                     r.cycle = Some(c);
                     n_joined += 1;
+                    key = Some(retried_key(&r.device, r.t, e));
                 }
                 Joined::No => {}
                 Joined::Outside {
@@ -194,6 +199,7 @@ pub async fn upload(
                 }
             }
             kept.push(r);
+            joined_keys.push(key);
         }
         let n = kept.len();
         let pending = s.store.write(WriteOp::Echoes(kept));
@@ -204,6 +210,7 @@ pub async fn upload(
             n_forgotten,
             n_duplicates,
             outside,
+            joined_keys,
             pending,
         )
     };
@@ -219,11 +226,19 @@ pub async fn upload(
         }
     };
     // Echoes the table already held: a retry of a batch whose cycle has closed since (or that
-    // joined none). One that joined the open cycle is still used by it: it is stored, by a
-    // first upload whose request went away before it was confirmed.
+    // joined none). One held under the open cycle it joined is still used by it: a first
+    // upload whose request went away before it was confirmed stored it. One held under
+    // another cycle (or none) is an old measurement retried within JOIN_SLACK_S of the open
+    // cycle: it neither joins that cycle nor answers it for this anchor.
     let n = n - written.already_stored;
     let n_duplicates = n_duplicates + written.already_stored;
-    s.cycles.confirm(&anchor, &upload);
+    let retried: Retried = written
+        .held_under_other_cycle
+        .iter()
+        .filter_map(|&i| joined_keys.get(i).cloned().flatten())
+        .collect();
+    let n_joined = n_joined.saturating_sub(retried.len());
+    s.cycles.confirm(&anchor, &upload, &retried);
     s.metrics
         .echoes_ingested
         .fetch_add(n as u64, std::sync::atomic::Ordering::Relaxed);
