@@ -884,6 +884,8 @@ async fn demo_walk_streams_trace_lines() {
         text.push_str(&String::from_utf8_lossy(&c));
     }
     let events = tofu_core::trace::parse_trace(&text).unwrap();
+    let last_t = events.last().unwrap().t;
+    assert!(last_t > 1.9, "40 chunks held only {last_t} s of walk");
     assert!(events
         .iter()
         .any(|e| matches!(e.kind, tofu_core::EventKind::TruthPosition { .. })));
@@ -896,7 +898,6 @@ async fn demo_walk_streams_trace_lines() {
         tofu_core::sim::Scenario::ThesisTestbed,
         &Default::default(),
     );
-    let last_t = events.last().unwrap().t;
     let expect: Vec<_> = sim
         .events
         .iter()
@@ -2590,4 +2591,183 @@ async fn an_old_echo_retried_into_the_next_cycle_is_not_used_by_it() {
     assert_eq!(rows.len(), 80);
     assert_eq!(rows.iter().filter(|r| r.cycle == Some(1)).count(), 40);
     assert_eq!(rows.iter().filter(|r| r.cycle == Some(2)).count(), 40);
+}
+
+/// One Server-Sent Event: its `event:` type and its `data:`.
+#[derive(Debug)]
+struct SseEvent {
+    event: String,
+    data: String,
+}
+
+/// Reads the next `n` events of an SSE body (comments skipped), fewer when the body ends or
+/// stays silent for 2 s first.
+async fn sse_events(
+    body: &mut axum::body::BodyDataStream,
+    buf: &mut String,
+    n: usize,
+) -> Vec<SseEvent> {
+    let mut out = Vec::new();
+    while out.len() < n {
+        if let Some(end) = buf.find("\n\n") {
+            let block: String = buf.drain(..end + 2).collect();
+            let mut e = SseEvent {
+                event: "message".into(),
+                data: String::new(),
+            };
+            let mut any = false;
+            for line in block.lines() {
+                if let Some(v) = line.strip_prefix("event:") {
+                    e.event = v.trim().to_string();
+                    any = true;
+                } else if let Some(v) = line.strip_prefix("data:") {
+                    e.data.push_str(v.trim_start());
+                    any = true;
+                }
+            }
+            if any {
+                out.push(e);
+            }
+            continue;
+        }
+        match tokio::time::timeout(std::time::Duration::from_secs(2), next(body)).await {
+            Ok(Some(chunk)) => buf.push_str(&String::from_utf8_lossy(&chunk)),
+            _ => break,
+        }
+    }
+    out
+}
+
+/// The admin stream (`GET /api/v1/stream`), not yet read.
+async fn admin_stream(s: &TestServer) -> axum::body::BodyDataStream {
+    let req = axum::http::Request::get(format!("/api/v1/stream?token={ADMIN}"))
+        .body(Body::empty())
+        .unwrap();
+    let resp = tower::ServiceExt::oneshot(s.app.clone(), req)
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 200);
+    resp.into_body().into_data_stream()
+}
+
+/// The admin stream of a reader that stalled (its socket full, so the server stopped
+/// reading the feed for it) and fell more than the feed's `FEED_CAPACITY` messages behind: it is told
+/// how many it missed (`event: lagged`, `{"skipped": n}`), gets every device's latest again,
+/// and the stream goes on. It skipped them silently, so a device's last move, or its
+/// removal, could stay missing from the map.
+#[tokio::test]
+async fn a_stalled_admin_stream_is_told_what_it_missed_and_goes_on() {
+    let s = server(false);
+    let (d, dt) = device(&s.app).await;
+    let url = format!("/api/v1/devices/{d}/positions");
+    let p = json!({"t": T0, "x": 1.5, "y": 2.5, "cov_xx": 0.5, "cov_yy": 0.5});
+    assert_eq!(
+        call(&s.app, "POST", &url, Some(&dt), Some(p)).await.status,
+        200
+    );
+    // Subscribed, and not read while 100 messages more than the feed holds are sent: the
+    // oldest 100 are dropped for this reader.
+    let capacity = tofu::serve::app::FEED_CAPACITY;
+    let mut stream = admin_stream(&s).await;
+    for i in 0..capacity + 100 {
+        s.state.feed.send(format!("{{\"n\":{i}}}")).unwrap();
+    }
+    let mut buf = String::new();
+    let got = sse_events(&mut stream, &mut buf, 3).await;
+    assert_eq!(got[0].event, "position", "{got:?}");
+    assert!(got[0].data.contains(&d), "the snapshot: {got:?}");
+    assert_eq!(
+        got[1].event, "lagged",
+        "no word of the skipped messages: {got:?}"
+    );
+    let lag: Value = serde_json::from_str(&got[1].data).unwrap();
+    assert_eq!(lag["skipped"], 100, "{lag}");
+    assert_eq!(got[2].event, "position", "{got:?}");
+    assert!(
+        got[2].data.contains(&d) && got[2].data.contains("1.5"),
+        "the latest again: {got:?}"
+    );
+    let rest = sse_events(&mut stream, &mut buf, capacity).await;
+    assert_eq!(rest.len(), capacity);
+    for (k, e) in rest.iter().enumerate() {
+        assert_eq!(e.data, format!("{{\"n\":{}}}", 100 + k), "{e:?}");
+    }
+    s.state.feed.send("{\"after\":1}".into()).unwrap();
+    let after = sse_events(&mut stream, &mut buf, 1).await;
+    assert_eq!(
+        after.first().map(|e| e.data.as_str()),
+        Some("{\"after\":1}"),
+        "the stream did not go on"
+    );
+}
+
+/// A demo walk whose reader stalls for a minute loses no line and goes on: the walk is
+/// generated as it is read (no channel to fall behind in). The minute it missed comes in
+/// pieces of at most `CATCH_UP_S` (1 s) of walk, not as one chunk of 60 s of lines (about
+/// 19,000, built at once on the server).
+#[tokio::test]
+async fn a_demo_walk_after_a_reader_stall_loses_nothing_and_comes_in_bounded_chunks() {
+    let s = server(true);
+    let clock = s.clock.clone().unwrap();
+    let (d, dt) = device(&s.app).await;
+    let req = axum::http::Request::get(format!("/api/v1/demo/walk?device={d}&token={dt}"))
+        .body(Body::empty())
+        .unwrap();
+    let resp = tower::ServiceExt::oneshot(s.app.clone(), req)
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 200);
+    let mut body = resp.into_body().into_data_stream();
+    let mut text = String::new();
+    for _ in 0..10 {
+        text.push_str(&String::from_utf8_lossy(&next(&mut body).await.unwrap()));
+    }
+    // The reader stalls for 60 s.
+    clock.advance_to(s.state.clock.now() + 60.0);
+    // 60 pieces of 1 s and some ticks; a bound, so that a stream spinning on empty chunks
+    // fails instead of hanging.
+    let mut last_t = 0.0;
+    for _ in 0..2000 {
+        if last_t >= 61.5 {
+            break;
+        }
+        let c = next(&mut body)
+            .await
+            .expect("the walk ended after the stall");
+        let c = String::from_utf8_lossy(&c);
+        if c.trim().is_empty() {
+            continue;
+        }
+        let lines = tofu_core::trace::parse_trace(&c).unwrap();
+        let (first, last) = (lines[0].t, lines[lines.len() - 1].t);
+        assert!(
+            last - first <= tofu::serve::api::demo::CATCH_UP_S + 1e-9,
+            "a chunk spans {first:.3} to {last:.3} s of walk ({} lines)",
+            lines.len()
+        );
+        last_t = last;
+        text.push_str(&c);
+    }
+    assert!(
+        last_t >= 61.5,
+        "2000 chunks reached only {last_t} s of walk"
+    );
+    let events = tofu_core::trace::parse_trace(&text).unwrap();
+    let sim = tofu_core::sim::simulate(
+        0,
+        tofu_core::sim::Scenario::ThesisTestbed,
+        &Default::default(),
+    );
+    let last_t = events.last().unwrap().t;
+    let expect: Vec<_> = sim
+        .events
+        .iter()
+        .filter(|e| e.t <= last_t)
+        .cloned()
+        .collect();
+    assert_eq!(events.len(), expect.len());
+    assert!(
+        events == expect,
+        "lines were lost or changed across the stall"
+    );
 }

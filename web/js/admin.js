@@ -72,6 +72,15 @@ function connect(token) {
   };
   es.onmessage = read;
   for (const type of ['position', 'fix', 'positions', 'device']) es.addEventListener(type, read);
+  // This page read the stream too slowly and the server skipped updates for it (a removal
+  // among them, perhaps): every device's latest follows, as after connecting.
+  es.addEventListener('lagged', (ev) => {
+    if (source !== es) return;
+    let n = '?';
+    try { n = JSON.parse(ev.data).skipped ?? '?'; } catch { /* the count is only for the note */ }
+    clearDevices();
+    setStatus(`connected (this page fell behind and missed ${n} updates: the map was reloaded)`);
+  });
 }
 
 /** Why the stream was refused, said with what to do. */

@@ -27,6 +27,10 @@ use super::store::{SqliteStore, Store};
 /// Largest request body, bytes (1 MiB).
 pub const BODY_LIMIT_BYTES: usize = 1 << 20;
 
+/// Messages the admin stream's feed holds for its slowest reader; one further behind skips
+/// the oldest and is told so (`api::stream`).
+pub const FEED_CAPACITY: usize = 4096;
+
 /// A device's latest position on the admin stream (see `api::devices::publish`).
 #[derive(Debug, Clone)]
 pub struct Latest {
@@ -139,7 +143,7 @@ impl AppState {
             anchors.insert(a.id);
         }
         let demo = config.demo.then(|| Demo::new(config.seed, config.scenario));
-        let (feed, _) = broadcast::channel(4096);
+        let (feed, _) = broadcast::channel(FEED_CAPACITY);
         Ok(Arc::new(Self {
             limiter: RateLimiter::new(config.rate_limit_per_s),
             registrations: RateLimiter::with_burst(

@@ -31,6 +31,12 @@ fn still_walking(s: &Shared, device: &str, dw: &Arc<DemoWalker>) -> bool {
 /// Lines are sent every this many seconds.
 const TICK_S: f64 = 0.05;
 
+/// Most walk time one chunk holds, s (about 690 lines of the demo walk): a reader that
+/// stalled gets what it missed in pieces this long, each as soon as it reads on, so that the
+/// server never builds a stall's worth of lines at once (a 60 s stall came as one chunk of
+/// 41,199 lines).
+pub const CATCH_UP_S: f64 = 1.0;
+
 /// Starts the device's virtual walker (`--demo` only) and streams its trace lines in real
 /// time (JSON Lines, truth included; `t` = seconds since the start): chunked
 /// `application/x-ndjson`, or Server-Sent Events when the request accepts
@@ -59,8 +65,10 @@ pub async fn walk(
     let walk = dw.walker.clone();
     let stopping = s.stopping();
     let id = device.clone();
-    let state = (walk, s.clone(), start, false);
-    let chunks = stream::unfold(state, move |(mut w, s, start, finished)| {
+    // The state: the walker, the walk time its lines were sent up to (s), and whether the
+    // walk is over.
+    let state = (walk, s.clone(), 0.0, false);
+    let chunks = stream::unfold(state, move |(mut w, s, sent_s, finished)| {
         let id = id.clone();
         let dw = dw.clone();
         async move {
@@ -70,13 +78,19 @@ pub async fn walk(
             if finished || known_device(&s, &id).is_err() || !still_walking(&s, &id, &dw) {
                 return None;
             }
-            let now = s.clock.now();
-            let next = start + ((now - start) / TICK_S).floor() * TICK_S + TICK_S;
-            s.clock.sleep_until(next).await;
-            let t = s.clock.now() - start;
+            // In step with the walk: wait for the next tick, counted from the sent time's
+            // nearest tick, so at least half a tick ahead of it (counted from `now`, a float
+            // rounding could put the next tick at `now` itself, and a clock that moves only
+            // when slept on, the tests' manual one, then never moved again: the stream spun
+            // on empty chunks). Behind it (the reader stalled): no wait, the next piece.
+            if s.clock.now() - start < sent_s + CATCH_UP_S {
+                let next_s = ((sent_s / TICK_S).round() + 1.0) * TICK_S;
+                s.clock.sleep_until(start + next_s).await;
+            }
+            let t = (s.clock.now() - start).min(sent_s + CATCH_UP_S).max(sent_s);
             let lines: Vec<String> = w.advance_to(t).iter().map(to_line).collect();
             let done = t > end_s;
-            Some((lines, (w, s, start, done)))
+            Some((lines, (w, s, t, done)))
         }
     })
     .take_until(stopping);
