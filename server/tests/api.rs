@@ -2650,6 +2650,73 @@ async fn admin_stream(s: &TestServer) -> axum::body::BodyDataStream {
     resp.into_body().into_data_stream()
 }
 
+/// A phone whose clock runs 600 s behind the server's: its report after a server fix is
+/// newer than the fix, and the admin stream shows it (it was hidden for 10 minutes: compared
+/// with the fix, its stamp looked 600 s older). The offset its reports show is used, not
+/// guessed: a report measured before a later fix (stamped after the phone's last report)
+/// and uploaded after that fix is still hidden.
+#[tokio::test]
+async fn a_phone_clock_behind_the_servers_keeps_its_reports_after_a_fix() {
+    const BEHIND_S: f64 = 600.0;
+    let s = server(true);
+    let clock = s.clock.clone().unwrap();
+    let (d, dt) = device(&s.app).await;
+    let mut stream = admin_stream(&s).await;
+    let mut buf = String::new();
+    let url = format!("/api/v1/devices/{d}/positions");
+    let report = |t: f64, x: f64| {
+        let body = json!({"positions": [{"t": t, "x": x, "y": 0.0, "cov_xx": 0.5, "cov_yy": 0.5}]});
+        call(&s.app, "POST", &url, Some(&dt), Some(body))
+    };
+    let phone_now = || s.state.clock.now() - BEHIND_S;
+    let fix_url = format!("/api/v1/devices/{d}/fixes");
+    let fix = || call(&s.app, "POST", &fix_url, Some(&dt), None);
+    let event = |e: &SseEvent| -> Value {
+        assert_eq!(e.event, "position", "{e:?}");
+        serde_json::from_str(&e.data).unwrap()
+    };
+
+    assert_eq!(report(phone_now(), 1.0).await.status, 200);
+    clock.advance_to(T0 + 1.0);
+    let f = fix().await;
+    assert_eq!(f.status, 200, "{}", f.text);
+    clock.advance_to(s.state.clock.now() + 0.5);
+    let t_report2 = phone_now();
+    assert_eq!(report(t_report2, 2.0).await.status, 200);
+    let got = sse_events(&mut stream, &mut buf, 3).await;
+    let got: Vec<Value> = got.iter().map(event).collect();
+    assert_eq!(
+        got.iter()
+            .map(|v| v["source"].as_str().unwrap())
+            .collect::<Vec<_>>(),
+        ["phone", "fix", "phone"],
+        "the report after the fix is not on the stream: {got:?}"
+    );
+    assert_eq!(got[2]["x"], 2.0, "{got:?}");
+
+    // Another fix; then a report the phone measured 0.3 s before it, uploaded after it.
+    clock.advance_to(s.state.clock.now() + 2.0);
+    let f = fix().await;
+    assert_eq!(f.status, 200, "{}", f.text);
+    let fix2 = sse_events(&mut stream, &mut buf, 1).await;
+    let fix2 = event(fix2.first().expect("the second fix is not on the stream"));
+    assert_eq!(fix2["source"], "fix", "{fix2}");
+    let t_fix2 = fix2["t"].as_f64().unwrap();
+    assert!(
+        t_fix2 - BEHIND_S - 0.3 > t_report2,
+        "stamped after the last report"
+    );
+    clock.advance_to(s.state.clock.now() + 0.5);
+    assert_eq!(report(t_fix2 - BEHIND_S - 0.3, 3.0).await.status, 200);
+    assert_eq!(report(phone_now(), 4.0).await.status, 200);
+    let next = sse_events(&mut stream, &mut buf, 1).await;
+    let next = event(next.first().expect("the newer report is not on the stream"));
+    assert_eq!(
+        next["x"], 4.0,
+        "a report older than the fix replaced it, or the newer one is missing: {next}"
+    );
+}
+
 /// The admin stream of a reader that stalled (its socket full, so the server stopped
 /// reading the feed for it) and fell more than the feed's `FEED_CAPACITY` messages behind: it is told
 /// how many it missed (`event: lagged`, `{"skipped": n}`), gets every device's latest again,

@@ -36,7 +36,8 @@ pub const FEED_CAPACITY: usize = 4096;
 pub struct Latest {
     /// Its time as stamped (the phone's clock for a report, the server's for a fix), Unix s.
     pub t_stamped_s: f64,
-    /// That time, at most the server's clock when it arrived, Unix s.
+    /// Its time on the server's clock, Unix s: a fix's as stamped, a report's stamp plus how
+    /// far the device's clock runs behind (`api::devices::ReportClock`), at most its arrival.
     pub t_kept_s: f64,
     /// A server fix (else a phone's report).
     pub from_fix: bool,
@@ -85,6 +86,8 @@ pub struct AppState {
     pub last_fix: Mutex<HashMap<String, (f64, f64)>>,
     /// Latest position per device, for new stream subscribers.
     pub latest: Mutex<HashMap<String, Latest>>,
+    /// What each device's report arrivals tell of its clock (locked under `latest`).
+    pub report_clocks: Mutex<HashMap<String, api::devices::ReportClock>>,
     /// Position updates for the admin stream (JSON).
     pub feed: broadcast::Sender<String>,
     /// Set once the server is shutting down: open streams end.
@@ -165,6 +168,7 @@ impl AppState {
             ranging: RangingConfig::default(),
             last_fix: Mutex::new(HashMap::new()),
             latest: Mutex::new(HashMap::new()),
+            report_clocks: Mutex::new(HashMap::new()),
             feed,
             stop: watch::channel(false).0,
             site_edits: tokio::sync::Mutex::new(()),

@@ -1,6 +1,6 @@
 //! Devices: registration, reported positions and motion, stored track.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::net::{IpAddr, SocketAddr};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -151,6 +151,10 @@ pub async fn forget(
             let mut latest = s.latest.lock().unwrap_or_else(|e| e.into_inner());
             latest.remove(&id);
             s.last_fix
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .remove(&id);
+            s.report_clocks
                 .lock()
                 .unwrap_or_else(|e| e.into_inner())
                 .remove(&id);
@@ -395,13 +399,77 @@ pub async fn positions(
 /// order on the admin stream, s (see [`publish`]).
 const CLOCK_SKEW_S: f64 = 5.0;
 
+/// How long a device's report arrivals count for its clock offset ([`ReportClock`]), s: a
+/// clock set back is followed after at most this long.
+const OFFSET_MEMORY_S: f64 = 60.0;
+/// Most report arrivals remembered per device for its clock offset.
+const OFFSET_ARRIVALS: usize = 16;
+/// Two arrivals whose (arrival − stamp) agree within this long confirm a clock offset, s:
+/// the web app uploads its positions every 2 s (`POSITIONS_EVERY_MS`, `web/js/app.js`), so
+/// the newest of a batch arrives up to about that late, plus the network's delay.
+const OFFSET_AGREE_S: f64 = 2.0;
+
+/// What the arrivals of a device's position reports tell of its clock: a batch whose newest
+/// report is stamped t (the phone's clock) and arrives at the server's `now` gives
+/// now − t = (server − phone clock) + how late it came. The smallest of those is the clock's
+/// offset plus the shortest delay; a stamp plus it is the latest server time the report can
+/// have been measured at, for a clock that kept its offset.
+#[derive(Debug, Default, Clone)]
+pub struct ReportClock {
+    /// (arrival Unix s, arrival − stamp s) of the last [`OFFSET_ARRIVALS`] batches within
+    /// [`OFFSET_MEMORY_S`], oldest first.
+    arrivals: VecDeque<(f64, f64)>,
+}
+
+impl ReportClock {
+    /// Remembers a batch whose newest report is stamped `t_s` (the device's clock) and arrived
+    /// at `now_s` (the server's), Unix s.
+    pub fn observe(&mut self, t_s: f64, now_s: f64) {
+        while self
+            .arrivals
+            .front()
+            .is_some_and(|(a, _)| now_s - a > OFFSET_MEMORY_S)
+            || self.arrivals.len() >= OFFSET_ARRIVALS
+        {
+            self.arrivals.pop_front();
+        }
+        self.arrivals.push_back((now_s, now_s - t_s));
+    }
+
+    /// How far behind the server's the device's clock runs, plus the shortest delay of its
+    /// reports, s: the smallest (arrival − stamp) that another arrival confirms within
+    /// [`OFFSET_AGREE_S`]. 0 when none is confirmed (one late batch, or the first of a
+    /// backlog uploaded after an outage, is no evidence of a slow clock: its stamps are taken
+    /// as they are), and 0 for a clock ahead of the server's (its reports count as measured
+    /// no later than they arrived, as the future-dated ones always have).
+    pub fn behind_s(&self) -> f64 {
+        let confirmed = |i: usize, o: f64| {
+            self.arrivals
+                .iter()
+                .enumerate()
+                .any(|(j, &(_, p))| j != i && (p - o).abs() <= OFFSET_AGREE_S)
+        };
+        self.arrivals
+            .iter()
+            .enumerate()
+            .filter(|&(i, &(_, o))| confirmed(i, o))
+            .map(|(_, &(_, o))| o)
+            .min_by(f64::total_cmp)
+            .unwrap_or(0.0)
+            .max(0.0)
+    }
+}
+
 /// Sends a position to the admin stream and remembers it as the device's latest, unless
 /// the device already has a later one (an old batch uploaded late is stored, not shown).
 /// "Later" compares the stamped times of two positions from one clock (two reports, or two
-/// fixes), and otherwise each time taken as no later than the server's clock when it
-/// arrived: a report stamped in the future cannot hold back a fix. A
-/// server fix (`source` "fix") also becomes the solver's next initial guess. False, and
-/// nothing remembered or sent, when the device was forgotten meanwhile.
+/// fixes). A report and a fix are compared on the server's clock: the report's stamp plus
+/// how far the device's clock runs behind, as its reports' arrivals show ([`ReportClock`]),
+/// and at most its arrival. So a phone whose clock is minutes behind keeps showing its
+/// reports after a fix, an old report uploaded after a later fix is still not shown, and a
+/// report stamped in the future cannot hold back a fix. A server fix (`source` "fix") also
+/// becomes the solver's next initial guess. False, and nothing remembered or sent, when the
+/// device was forgotten meanwhile.
 ///
 /// All of it happens under the `latest` lock, which `forget` takes to clear the device and
 /// send its `removed`: so a position is never remembered after the device is forgotten, nor
@@ -420,16 +488,24 @@ pub fn publish(s: &Shared, device: &str, p: PositionRow, source: &str) -> bool {
             .unwrap_or_else(|e| e.into_inner())
             .insert(device.to_string(), (p.x, p.y));
     }
-    // A report stamped ahead of the server's clock (up to T_FUTURE_S is accepted as skew)
-    // counts as stamped on arrival against a server fix: compared as stamped, it would hide
-    // every fix of the device for minutes. Two positions from one clock (the phone's reports,
-    // or the server's fixes) compare as stamped, so an older report delivered late never
-    // replaces a newer one; unless the latest is stamped further ahead of the server's clock
-    // than a clock's usual skew: then the phone's clock has been corrected since, and its
-    // reports would be hidden for minutes.
+    // A report and a fix compare on the server's clock (`t_kept_s`): the report's stamp moved
+    // by its clock's offset, at most its arrival. Compared as stamped, a clock 10 minutes
+    // behind hid every report after a fix for 10 minutes, and one ahead hid every fix. Two
+    // positions from one clock (the phone's reports, or the server's fixes) compare as
+    // stamped, so an older report delivered late never replaces a newer one; unless the
+    // latest is stamped further ahead of the server's clock than a clock's usual skew: then
+    // the phone's clock has been corrected since, and its reports would be hidden for
+    // minutes.
     let from_fix = source == "fix";
     let now = s.clock.now();
-    let t_kept_s = p.t.min(now);
+    let t_kept_s = if from_fix {
+        p.t.min(now)
+    } else {
+        let mut clocks = s.report_clocks.lock().unwrap_or_else(|e| e.into_inner());
+        let clock = clocks.entry(device.to_string()).or_default();
+        clock.observe(p.t, now);
+        (p.t + clock.behind_s()).min(now)
+    };
     if let Some(l) = latest.get(device) {
         let newer = if l.from_fix == from_fix {
             l.t_stamped_s > p.t && l.t_stamped_s <= now + CLOCK_SKEW_S
@@ -569,4 +645,66 @@ pub async fn track(
         [(axum::http::header::CONTENT_TYPE, "application/json")],
         body,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A clock 600 s behind shows as such once two arrivals agree; one late batch, or a
+    /// backlog whose batches come ever less late, shows nothing; a clock ahead counts as 0;
+    /// a clock set back is followed once the arrivals before it are past the memory.
+    #[test]
+    fn a_report_clock_is_read_from_agreeing_arrivals() {
+        let t0 = 1.7e9;
+        let mut c = ReportClock::default();
+        assert_eq!(c.behind_s(), 0.0);
+        c.observe(t0 - 600.0, t0);
+        assert_eq!(c.behind_s(), 0.0, "one arrival");
+        c.observe(t0 + 2.0 - 600.0, t0 + 2.5);
+        assert_eq!(c.behind_s(), 600.0);
+        // A batch uploaded 30 s late changes nothing.
+        c.observe(t0 + 4.0 - 630.0, t0 + 4.0);
+        assert_eq!(c.behind_s(), 600.0);
+
+        let mut backlog = ReportClock::default();
+        for (k, late_s) in [900.0, 600.0, 300.0].into_iter().enumerate() {
+            let now = t0 + k as f64;
+            backlog.observe(now - late_s, now);
+            assert_eq!(backlog.behind_s(), 0.0, "backlog batch {k}");
+        }
+        backlog.observe(t0 + 3.0 - 0.1, t0 + 3.0);
+        backlog.observe(t0 + 5.0 - 0.3, t0 + 5.0);
+        assert!(
+            (backlog.behind_s() - 0.1).abs() < 1e-6,
+            "{}",
+            backlog.behind_s()
+        );
+
+        let mut ahead = ReportClock::default();
+        ahead.observe(t0 + 299.0, t0);
+        ahead.observe(t0 + 301.0, t0 + 2.0);
+        assert_eq!(ahead.behind_s(), 0.0);
+
+        // Set back by 600 s at t0 + 10: followed once the earlier arrivals are forgotten.
+        let mut set_back = ReportClock::default();
+        for k in 0..5 {
+            let now = t0 + 2.0 * k as f64;
+            set_back.observe(now - 0.1, now);
+        }
+        let mut followed_at = None;
+        for k in 5..60 {
+            let now = t0 + 2.0 * k as f64;
+            set_back.observe(now - 600.1, now);
+            if followed_at.is_none() && set_back.behind_s() > 599.0 {
+                followed_at = Some(now - t0);
+            }
+        }
+        let at = followed_at.expect("never followed");
+        assert!(
+            at <= 10.0 + OFFSET_MEMORY_S,
+            "followed {at} s after the start"
+        );
+        assert!(set_back.arrivals.len() <= OFFSET_ARRIVALS);
+    }
 }
