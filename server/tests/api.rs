@@ -884,6 +884,8 @@ async fn demo_walk_streams_trace_lines() {
         text.push_str(&String::from_utf8_lossy(&c));
     }
     let events = tofu_core::trace::parse_trace(&text).unwrap();
+    let last_t = events.last().unwrap().t;
+    assert!(last_t > 1.9, "40 chunks held only {last_t} s of walk");
     assert!(events
         .iter()
         .any(|e| matches!(e.kind, tofu_core::EventKind::TruthPosition { .. })));
@@ -896,7 +898,6 @@ async fn demo_walk_streams_trace_lines() {
         tofu_core::sim::Scenario::ThesisTestbed,
         &Default::default(),
     );
-    let last_t = events.last().unwrap().t;
     let expect: Vec<_> = sim
         .events
         .iter()
@@ -2397,4 +2398,443 @@ async fn a_put_site_must_be_one_the_server_can_range_in() {
     assert_eq!(got["vendor_note"]["by"], "other tool", "{got}");
     assert_eq!(got["anchors"][0]["mac"], "aa:bb", "{got}");
     assert_eq!(got["anchors"][0]["x"], 1.0, "{got}");
+}
+
+/// A bearer token the server does not know answers a 401 that says so and what to do (with
+/// `--closed-registration`: ask the operator; otherwise: register again without it), the
+/// same for every path, so it tells nothing of which device ids exist. A request without a
+/// token is told to send one.
+#[tokio::test]
+async fn an_unknown_token_is_told_so_and_what_to_do() {
+    let unknown = "tofu_device_0000000000000000000000000000000000000000000000000000000000000000";
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.closed_registration = true;
+    let c = server_with(cfg, false);
+    let r = call(&c.app, "POST", "/api/v1/devices", Some(ADMIN), None).await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+    let d = r.body["id"].as_str().unwrap().to_string();
+
+    let r = call(&c.app, "POST", "/api/v1/devices", Some(unknown), None).await;
+    r.assert_error(401, None, None);
+    let e = r.body["error"].as_str().unwrap();
+    assert!(
+        e.contains("not known to this server")
+            && e.contains("registration is closed")
+            && e.contains("operator"),
+        "{e}"
+    );
+    // The same answer for a device that exists and one that does not, with or without a body,
+    // and for `?token=`.
+    let body = || Some(json!({"positions": [{"t": T0, "x": 1, "y": 2, "cov_xx": 1, "cov_yy": 1}]}));
+    for (method, path, b) in [
+        ("GET", format!("/api/v1/devices/{d}/track"), None),
+        (
+            "GET",
+            "/api/v1/devices/d-000000000000/track".to_string(),
+            None,
+        ),
+        ("POST", format!("/api/v1/devices/{d}/positions"), body()),
+        (
+            "POST",
+            "/api/v1/devices/d-000000000000/positions".to_string(),
+            body(),
+        ),
+        ("POST", format!("/api/v1/devices/{d}/fixes"), None),
+    ] {
+        let r2 = call(&c.app, method, &path, Some(unknown), b).await;
+        assert_eq!(r2.body, r.body, "{method} {path}");
+    }
+    let q = call(
+        &c.app,
+        "GET",
+        &format!("/api/v1/stream?token={unknown}"),
+        None,
+        None,
+    )
+    .await;
+    assert_eq!(q.body, r.body, "?token=");
+    assert!(!r.text.contains(&d), "{}", r.text);
+
+    // Open registration: register again, without the token.
+    let o = server(false);
+    let r = call(
+        &o.app,
+        "GET",
+        "/api/v1/devices/d-000000000000/track",
+        Some(unknown),
+        None,
+    )
+    .await;
+    r.assert_error(401, None, None);
+    let e = r.body["error"].as_str().unwrap();
+    assert!(
+        e.contains("not known to this server") && e.contains("POST /api/v1/devices"),
+        "{e}"
+    );
+    let r = call(&o.app, "POST", "/api/v1/devices", Some(unknown), None).await;
+    assert_eq!(r.body["error"].as_str(), Some(e), "{}", r.text);
+    // No token at all.
+    let r = call(
+        &o.app,
+        "GET",
+        "/api/v1/devices/d-000000000000/track",
+        None,
+        None,
+    )
+    .await;
+    r.assert_error(401, None, None);
+    let e = r.body["error"].as_str().unwrap();
+    assert!(
+        e.contains("missing bearer token") && e.contains("Authorization: Bearer"),
+        "{e}"
+    );
+}
+
+/// An echo an anchor sent for one cycle, retried after that cycle closed and landing within
+/// `JOIN_SLACK_S` of the next cycle's start, is a repeat the store already holds: it neither
+/// enters the new cycle nor counts its anchor as answering there (it did: the anchor's next
+/// fix used old echoes, and a cycle could close on them without the anchor's new answer).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_old_echo_retried_into_the_next_cycle_is_not_used_by_it() {
+    let mut cfg = Config::for_tests(false, ADMIN);
+    cfg.cycle_s = 3.0;
+    let s = server_with(cfg, true);
+    let (d, dt) = device(&s.app).await;
+    let a1 = anchor(&s.app, "A1").await;
+    let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=0";
+    assert_eq!(call(&s.app, "GET", url, Some(&a1), None).await.status, 200);
+    let open_fix = || {
+        let (app, url, dt) = (
+            s.app.clone(),
+            format!("/api/v1/devices/{d}/fixes"),
+            dt.clone(),
+        );
+        tokio::spawn(async move { call(&app, "POST", &url, Some(&dt), None).await })
+    };
+    let request = || async {
+        let url = "/api/v1/anchors/A1/ranging-requests?timeout_s=5";
+        let r = call(&s.app, "GET", url, Some(&a1), None).await;
+        r.body["requests"][0]["t_start"].as_f64().expect(&r.text)
+    };
+    let upload = |m: Vec<Value>| {
+        let body = json!({"anchor": "A1", "measurements": m});
+        call(
+            &s.app,
+            "POST",
+            "/api/v1/measurements",
+            Some(&a1),
+            Some(body),
+        )
+    };
+    let fix = open_fix();
+    let t1 = request().await;
+    let old = echo_batch(&d, t1);
+    assert_eq!(
+        upload(old.clone()).await.body,
+        json!({"stored": 40, "joined": 40})
+    );
+    let f = fix.await.unwrap();
+    assert_eq!(f.status, 503, "{}", f.text);
+    // The next cycle opens at once: the old batch's times lie within 1 s of its start.
+    let t_open = std::time::Instant::now();
+    let fix = open_fix();
+    let t2 = request().await;
+    assert!(
+        t2 - t1 < 0.9,
+        "the second cycle opened {} s after the first",
+        t2 - t1
+    );
+    let r = upload(old).await;
+    assert_eq!(
+        r.body,
+        json!({"stored": 0, "joined": 0, "duplicates": 40}),
+        "the retry: {}",
+        r.text
+    );
+    // The retry did not answer for A1: the cycle is still open.
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    assert!(
+        !fix.is_finished(),
+        "the cycle closed on the retried old echoes"
+    );
+    // A1's own answer to this cycle (12 cycles further) closes it, and is all the fix uses.
+    let new: Vec<Value> = (0..40)
+        .map(|i| {
+            let rate = [1.0, 2.0, 5.5, 11.0][i % 4];
+            let cycles = [27915.0, 23001.0, 19939.0, 19047.0][i % 4] + 12.0;
+            echo(&d, t2 + 0.1 + 0.001 * i as f64, rate, cycles)
+        })
+        .collect();
+    assert_eq!(upload(new).await.body, json!({"stored": 40, "joined": 40}));
+    let f = fix.await.unwrap();
+    assert_eq!(f.status, 503, "{}", f.text);
+    assert!(
+        t_open.elapsed().as_secs_f64() < 2.5,
+        "the cycle waited for its end"
+    );
+    let r = call(
+        &s.app,
+        "GET",
+        &format!("/api/v1/devices/{d}/track"),
+        Some(ADMIN),
+        None,
+    )
+    .await;
+    let fixes = r.body["fixes"].as_array().unwrap();
+    assert_eq!(fixes.len(), 2, "{}", r.text);
+    assert_eq!(
+        fixes[1]["echoes"], 40,
+        "the second cycle used old echoes: {}",
+        r.text
+    );
+    let rows = s.state.store.echoes(None).unwrap();
+    assert_eq!(rows.len(), 80);
+    assert_eq!(rows.iter().filter(|r| r.cycle == Some(1)).count(), 40);
+    assert_eq!(rows.iter().filter(|r| r.cycle == Some(2)).count(), 40);
+}
+
+/// One Server-Sent Event: its `event:` type and its `data:`.
+#[derive(Debug)]
+struct SseEvent {
+    event: String,
+    data: String,
+}
+
+/// Reads the next `n` events of an SSE body (comments skipped), fewer when the body ends or
+/// stays silent for 2 s first.
+async fn sse_events(
+    body: &mut axum::body::BodyDataStream,
+    buf: &mut String,
+    n: usize,
+) -> Vec<SseEvent> {
+    let mut out = Vec::new();
+    while out.len() < n {
+        if let Some(end) = buf.find("\n\n") {
+            let block: String = buf.drain(..end + 2).collect();
+            let mut e = SseEvent {
+                event: "message".into(),
+                data: String::new(),
+            };
+            let mut any = false;
+            for line in block.lines() {
+                if let Some(v) = line.strip_prefix("event:") {
+                    e.event = v.trim().to_string();
+                    any = true;
+                } else if let Some(v) = line.strip_prefix("data:") {
+                    e.data.push_str(v.trim_start());
+                    any = true;
+                }
+            }
+            if any {
+                out.push(e);
+            }
+            continue;
+        }
+        match tokio::time::timeout(std::time::Duration::from_secs(2), next(body)).await {
+            Ok(Some(chunk)) => buf.push_str(&String::from_utf8_lossy(&chunk)),
+            _ => break,
+        }
+    }
+    out
+}
+
+/// The admin stream (`GET /api/v1/stream`), not yet read.
+async fn admin_stream(s: &TestServer) -> axum::body::BodyDataStream {
+    let req = axum::http::Request::get(format!("/api/v1/stream?token={ADMIN}"))
+        .body(Body::empty())
+        .unwrap();
+    let resp = tower::ServiceExt::oneshot(s.app.clone(), req)
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 200);
+    resp.into_body().into_data_stream()
+}
+
+/// A phone whose clock runs 600 s behind the server's: its report after a server fix is
+/// newer than the fix, and the admin stream shows it (it was hidden for 10 minutes: compared
+/// with the fix, its stamp looked 600 s older). The offset its reports show is used, not
+/// guessed: a report measured before a later fix (stamped after the phone's last report)
+/// and uploaded after that fix is still hidden.
+#[tokio::test]
+async fn a_phone_clock_behind_the_servers_keeps_its_reports_after_a_fix() {
+    const BEHIND_S: f64 = 600.0;
+    let s = server(true);
+    let clock = s.clock.clone().unwrap();
+    let (d, dt) = device(&s.app).await;
+    let mut stream = admin_stream(&s).await;
+    let mut buf = String::new();
+    let url = format!("/api/v1/devices/{d}/positions");
+    let report = |t: f64, x: f64| {
+        let body = json!({"positions": [{"t": t, "x": x, "y": 0.0, "cov_xx": 0.5, "cov_yy": 0.5}]});
+        call(&s.app, "POST", &url, Some(&dt), Some(body))
+    };
+    let phone_now = || s.state.clock.now() - BEHIND_S;
+    let fix_url = format!("/api/v1/devices/{d}/fixes");
+    let fix = || call(&s.app, "POST", &fix_url, Some(&dt), None);
+    let event = |e: &SseEvent| -> Value {
+        assert_eq!(e.event, "position", "{e:?}");
+        serde_json::from_str(&e.data).unwrap()
+    };
+
+    assert_eq!(report(phone_now(), 1.0).await.status, 200);
+    clock.advance_to(T0 + 1.0);
+    let f = fix().await;
+    assert_eq!(f.status, 200, "{}", f.text);
+    clock.advance_to(s.state.clock.now() + 0.5);
+    let t_report2 = phone_now();
+    assert_eq!(report(t_report2, 2.0).await.status, 200);
+    let got = sse_events(&mut stream, &mut buf, 3).await;
+    let got: Vec<Value> = got.iter().map(event).collect();
+    assert_eq!(
+        got.iter()
+            .map(|v| v["source"].as_str().unwrap())
+            .collect::<Vec<_>>(),
+        ["phone", "fix", "phone"],
+        "the report after the fix is not on the stream: {got:?}"
+    );
+    assert_eq!(got[2]["x"], 2.0, "{got:?}");
+
+    // Another fix; then a report the phone measured 0.3 s before it, uploaded after it.
+    clock.advance_to(s.state.clock.now() + 2.0);
+    let f = fix().await;
+    assert_eq!(f.status, 200, "{}", f.text);
+    let fix2 = sse_events(&mut stream, &mut buf, 1).await;
+    let fix2 = event(fix2.first().expect("the second fix is not on the stream"));
+    assert_eq!(fix2["source"], "fix", "{fix2}");
+    let t_fix2 = fix2["t"].as_f64().unwrap();
+    assert!(
+        t_fix2 - BEHIND_S - 0.3 > t_report2,
+        "stamped after the last report"
+    );
+    clock.advance_to(s.state.clock.now() + 0.5);
+    assert_eq!(report(t_fix2 - BEHIND_S - 0.3, 3.0).await.status, 200);
+    assert_eq!(report(phone_now(), 4.0).await.status, 200);
+    let next = sse_events(&mut stream, &mut buf, 1).await;
+    let next = event(next.first().expect("the newer report is not on the stream"));
+    assert_eq!(
+        next["x"], 4.0,
+        "a report older than the fix replaced it, or the newer one is missing: {next}"
+    );
+}
+
+/// The admin stream of a reader that stalled (its socket full, so the server stopped
+/// reading the feed for it) and fell more than the feed's `FEED_CAPACITY` messages behind: it is told
+/// how many it missed (`event: lagged`, `{"skipped": n}`), gets every device's latest again,
+/// and the stream goes on. It skipped them silently, so a device's last move, or its
+/// removal, could stay missing from the map.
+#[tokio::test]
+async fn a_stalled_admin_stream_is_told_what_it_missed_and_goes_on() {
+    let s = server(false);
+    let (d, dt) = device(&s.app).await;
+    let url = format!("/api/v1/devices/{d}/positions");
+    let p = json!({"t": T0, "x": 1.5, "y": 2.5, "cov_xx": 0.5, "cov_yy": 0.5});
+    assert_eq!(
+        call(&s.app, "POST", &url, Some(&dt), Some(p)).await.status,
+        200
+    );
+    // Subscribed, and not read while 100 messages more than the feed holds are sent: the
+    // oldest 100 are dropped for this reader.
+    let capacity = tofu::serve::app::FEED_CAPACITY;
+    let mut stream = admin_stream(&s).await;
+    for i in 0..capacity + 100 {
+        s.state.feed.send(format!("{{\"n\":{i}}}")).unwrap();
+    }
+    let mut buf = String::new();
+    let got = sse_events(&mut stream, &mut buf, 3).await;
+    assert_eq!(got[0].event, "position", "{got:?}");
+    assert!(got[0].data.contains(&d), "the snapshot: {got:?}");
+    assert_eq!(
+        got[1].event, "lagged",
+        "no word of the skipped messages: {got:?}"
+    );
+    let lag: Value = serde_json::from_str(&got[1].data).unwrap();
+    assert_eq!(lag["skipped"], 100, "{lag}");
+    assert_eq!(got[2].event, "position", "{got:?}");
+    assert!(
+        got[2].data.contains(&d) && got[2].data.contains("1.5"),
+        "the latest again: {got:?}"
+    );
+    let rest = sse_events(&mut stream, &mut buf, capacity).await;
+    assert_eq!(rest.len(), capacity);
+    for (k, e) in rest.iter().enumerate() {
+        assert_eq!(e.data, format!("{{\"n\":{}}}", 100 + k), "{e:?}");
+    }
+    s.state.feed.send("{\"after\":1}".into()).unwrap();
+    let after = sse_events(&mut stream, &mut buf, 1).await;
+    assert_eq!(
+        after.first().map(|e| e.data.as_str()),
+        Some("{\"after\":1}"),
+        "the stream did not go on"
+    );
+}
+
+/// A demo walk whose reader stalls for a minute loses no line and goes on: the walk is
+/// generated as it is read (no channel to fall behind in). The minute it missed comes in
+/// pieces of at most `CATCH_UP_S` (1 s) of walk, not as one chunk of 60 s of lines (about
+/// 19,000, built at once on the server).
+#[tokio::test]
+async fn a_demo_walk_after_a_reader_stall_loses_nothing_and_comes_in_bounded_chunks() {
+    let s = server(true);
+    let clock = s.clock.clone().unwrap();
+    let (d, dt) = device(&s.app).await;
+    let req = axum::http::Request::get(format!("/api/v1/demo/walk?device={d}&token={dt}"))
+        .body(Body::empty())
+        .unwrap();
+    let resp = tower::ServiceExt::oneshot(s.app.clone(), req)
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 200);
+    let mut body = resp.into_body().into_data_stream();
+    let mut text = String::new();
+    for _ in 0..10 {
+        text.push_str(&String::from_utf8_lossy(&next(&mut body).await.unwrap()));
+    }
+    // The reader stalls for 60 s.
+    clock.advance_to(s.state.clock.now() + 60.0);
+    // 60 pieces of 1 s and some ticks; a bound, so that a stream spinning on empty chunks
+    // fails instead of hanging.
+    let mut last_t = 0.0;
+    for _ in 0..2000 {
+        if last_t >= 61.5 {
+            break;
+        }
+        let c = next(&mut body)
+            .await
+            .expect("the walk ended after the stall");
+        let c = String::from_utf8_lossy(&c);
+        if c.trim().is_empty() {
+            continue;
+        }
+        let lines = tofu_core::trace::parse_trace(&c).unwrap();
+        let (first, last) = (lines[0].t, lines[lines.len() - 1].t);
+        assert!(
+            last - first <= tofu::serve::api::demo::CATCH_UP_S + 1e-9,
+            "a chunk spans {first:.3} to {last:.3} s of walk ({} lines)",
+            lines.len()
+        );
+        last_t = last;
+        text.push_str(&c);
+    }
+    assert!(
+        last_t >= 61.5,
+        "2000 chunks reached only {last_t} s of walk"
+    );
+    let events = tofu_core::trace::parse_trace(&text).unwrap();
+    let sim = tofu_core::sim::simulate(
+        0,
+        tofu_core::sim::Scenario::ThesisTestbed,
+        &Default::default(),
+    );
+    let last_t = events.last().unwrap().t;
+    let expect: Vec<_> = sim
+        .events
+        .iter()
+        .filter(|e| e.t <= last_t)
+        .cloned()
+        .collect();
+    assert_eq!(events.len(), expect.len());
+    assert!(
+        events == expect,
+        "lines were lost or changed across the stall"
+    );
 }
