@@ -52,6 +52,17 @@ function clearDevices() {
 
 function setStatus(text) { $('status').textContent = text; }
 
+/** The server sends every device's latest next (after connecting, or after this page fell
+ * behind): the devices it does not name within SNAPSHOT_MS go, the others keep their rows,
+ * colours and trails. */
+function expectSnapshot(es) {
+  for (const d of devices.values()) d.stale = true;
+  setTimeout(() => {
+    if (source !== es) return;
+    for (const [id, d] of [...devices]) if (d.stale) drop(id);
+  }, SNAPSHOT_MS);
+}
+
 function connect(token) {
   // Another token (or the first): another view of the devices.
   if (source) clearDevices();
@@ -61,13 +72,7 @@ function connect(token) {
   source = es;
   es.onopen = () => {
     if (source !== es) return;
-    // The snapshot that follows lists every device the server has: those it does not name
-    // go once it has had its time.
-    for (const d of devices.values()) d.stale = true;
-    setTimeout(() => {
-      if (source !== es) return;
-      for (const [id, d] of [...devices]) if (d.stale) drop(id);
-    }, SNAPSHOT_MS);
+    expectSnapshot(es);
     setStatus('connected');
     if (!siteLoaded) loadSite(); // the server was down when the page loaded
   };
@@ -90,7 +95,7 @@ function connect(token) {
     if (source !== es) return;
     let n = '?';
     try { n = JSON.parse(ev.data).skipped ?? '?'; } catch { /* the count is only for the note */ }
-    clearDevices();
+    expectSnapshot(es);
     setStatus(`connected (this page fell behind and missed ${n} updates: the map was reloaded)`);
   });
 }
