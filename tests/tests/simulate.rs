@@ -452,3 +452,45 @@ fn cli_ablate_switches_sources_off_and_names_unknown_ones() {
     let sim = simulate(3, Scenario::ThesisTestbed, &o);
     assert_eq!(sim.truth.max_bend_rad, 0.0);
 }
+
+/// `simulate --runs` replays each walk at the cycle it was simulated with (a review saw
+/// `--cycle-s 1.6` walks replayed at 0.8 s beside a bound at 1.6 s), and its report says
+/// the cycle and what was ablated.
+#[test]
+fn monte_carlo_replays_at_the_simulated_cycle_and_names_its_setting() {
+    use tofu::cli::monte_carlo::{run, standard_modes};
+    use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
+    let o = SimOptions {
+        duration_s: Some(30.0),
+        cycle_s: 1.6,
+        ablate: tofu_core::sim::Ablation {
+            gyro_bias: true,
+            ..Default::default()
+        },
+        ..opts()
+    };
+    let modes: Vec<_> = standard_modes(1.5)
+        .into_iter()
+        .filter(|m| m.name == "fused")
+        .collect();
+    let rep = run(1, 1, Scenario::ThesisTestbed, &o, &modes, false).unwrap();
+    let sim = simulate(1, Scenario::ThesisTestbed, &o);
+    let at = |cycle_s| {
+        let opts = ReplayOptions {
+            mode: Mode::Fused,
+            filter: FilterKind::Ekf,
+            cycle_s,
+            ..Default::default()
+        };
+        let out = replay(&sim.events, &sim.site, &opts).unwrap();
+        tofu_core::evaluate::evaluate(&sim.events, &out.rows).mean_m
+    };
+    let (mc, at_1_6, at_0_8) = (rep.results[0].mean_m(), at(1.6), at(0.8));
+    assert!((mc - at_1_6).abs() < 1e-12, "{mc} vs {at_1_6} (at 0.8 s: {at_0_8})");
+    assert!((at_1_6 - at_0_8).abs() > 1e-6, "the cycle must matter here");
+    let head = rep.table().lines().next().unwrap().to_string();
+    assert!(head.contains("1.6 s cycles, without gyro-bias;"), "{head}");
+    let j = rep.to_json();
+    assert_eq!(j["cycle_s"], 1.6);
+    assert_eq!(j["ablated"]["gyro_bias"], true);
+}

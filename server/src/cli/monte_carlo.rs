@@ -6,6 +6,8 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use std::io::IsTerminal;
+
 use indicatif::{ProgressBar, ProgressStyle};
 use tofu_core::evaluate::evaluate;
 use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
@@ -78,6 +80,10 @@ pub fn standard_modes(threshold_m: f64) -> Vec<McMode> {
 pub struct McReport {
     /// Scenario.
     pub scenario: Scenario,
+    /// What `--ablate` switched off in every run.
+    pub ablate: tofu_core::sim::Ablation,
+    /// Ranging cycle of the walks and their replays, s.
+    pub cycle_s: f64,
     /// Seeds used.
     pub seeds: Vec<u64>,
     /// Per configuration.
@@ -129,6 +135,7 @@ pub fn run(
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message(format!("simulate {}", scenario.name()));
+    let (t0, every) = (std::time::Instant::now(), u64::from(runs / 10).max(1));
     // Bounds at every scored truth row of every run, pooled as the RMSEs are
     // (`sim::pcrb::pooled_rms`); and at every cycle's end.
     let (mut pc, mut pc0, mut pcu, mut pch) =
@@ -163,14 +170,32 @@ pub fn run(
             v
         });
         for (m, r) in modes.iter().zip(results.iter_mut()) {
-            let out = replay(&sim.events, &sim.site, &m.opts)?;
+            // Replayed at the cycle the walk was simulated and its bound computed with (a
+            // review saw `--cycle-s 1.6` walks replayed at the default 0.8 s).
+            let opts = ReplayOptions {
+                cycle_s: sim_opts.cycle_s,
+                ..m.opts.clone()
+            };
+            let out = replay(&sim.events, &sim.site, &opts)?;
             r.add(evaluate(&sim.events, &out.rows), &out.summary);
         }
         bar.inc(1);
+        // Where the bar cannot draw (standard error redirected to a log), a line now and
+        // then instead: a 20-run Monte Carlo was half a minute of silence.
+        let done = bar.position();
+        if progress && !std::io::stderr().is_terminal() && (done % every == 0 || done == u64::from(runs)) {
+            errln!(
+                "simulate {}: {done}/{runs} runs, {:.1} s",
+                scenario.name(),
+                t0.elapsed().as_secs_f64()
+            );
+        }
     }
     bar.finish_and_clear();
     Ok(McReport {
         scenario,
+        ablate: sim_opts.ablate,
+        cycle_s: sim_opts.cycle_s,
         seeds,
         results,
         pcrb_m: pooled_rms(&pc),
@@ -215,16 +240,32 @@ impl McReport {
         self.results.iter().find(|r| r.name == name)
     }
 
+    /// What sets this run apart from a default one, for the table's header: the cycle
+    /// when it is not the default, and what `--ablate` switched off (a saved table did not
+    /// say, a review).
+    fn setting(&self) -> String {
+        let mut s = String::new();
+        if self.cycle_s != ReplayOptions::default().cycle_s {
+            s += &format!(", {} s cycles", self.cycle_s);
+        }
+        let off = super::simulate::ablated_names(&self.ablate);
+        if !off.is_empty() {
+            s += &format!(", without {}", off.join(", "));
+        }
+        s
+    }
+
     /// A text table, with ratios to `tof` and to the PCRB.
     pub fn table(&self) -> String {
         let tof = self.get("tof").map_or(f64::NAN, |r| r.mean_m());
         let mut s = format!(
-            "{} Monte Carlo, {} runs (seeds {}..={}); PCRB RMSE bound at the scored truth rows, with the fixes' latency, {:.3} m (gait and hand offset unknown: {:.3} m; and the phone's heading from its gyro and compass: {}; no steps: {:.3} m; at the cycles' ends without latency: {})\n\
+            "{} Monte Carlo, {} runs (seeds {}..={}){}; PCRB RMSE bound at the scored truth rows, with the fixes' latency, {:.3} m (gait and hand offset unknown: {:.3} m; and the phone's heading from its gyro and compass: {}; no steps: {:.3} m; at the cycles' ends without latency: {})\n\
              mode                  mean_m  median  p90     rmse   ×tof   rmse×PCRB  (gait unknown)  (phone)  cycles used  2σ cover\n",
             self.scenario.name(),
             self.seeds.len(),
             self.seeds.first().unwrap_or(&0),
             self.seeds.last().unwrap_or(&0),
+            self.setting(),
             self.pcrb_m,
             self.pcrb_gait_unknown_m,
             fmt_m(self.pcrb_phone_m),
@@ -261,6 +302,8 @@ impl McReport {
         serde_json::json!({
             "scenario": self.scenario.name(),
             "seeds": self.seeds,
+            "cycle_s": self.cycle_s,
+            "ablated": super::simulate::ablation_json(&self.ablate),
             "pcrb_rmse_m": self.pcrb_m,
             "pcrb_no_pdr_rmse_m": self.pcrb_no_pdr_m,
             "pcrb_gait_unknown_rmse_m": self.pcrb_gait_unknown_m,

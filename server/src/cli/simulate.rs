@@ -131,13 +131,7 @@ pub fn summary_json(sim: &Simulation, bound: &PcrbResult) -> serde_json::Value {
         "duration_s": t.duration_s(),
         "distance_m": t.distance_m(),
         "steps": t.steps(),
-        "ablated": {
-            "mag_disturbance": t.options.ablate.mag_disturbance,
-            "gyro_bias": t.options.ablate.gyro_bias,
-            "hand_offset": t.options.ablate.hand_offset,
-            "accel_offset": t.options.ablate.accel_offset,
-            "pitch_wander": t.options.ablate.pitch_wander,
-        },
+        "ablated": ablation_json(&t.options.ablate),
         "events": sim.events.len(),
         "anchors": sim.site.anchors.len(),
         "gait": { "slope": t.walker.gait.slope, "intercept": t.walker.gait.intercept },
@@ -300,4 +294,30 @@ fn pct(a: u64, b: u64) -> f64 {
     } else {
         100.0 * a as f64 / b as f64
     }
+}
+
+/// What `--ablate` switched off, as the JSON outputs (one run, and a Monte Carlo) name it.
+pub fn ablation_json(a: &tofu_core::sim::Ablation) -> serde_json::Value {
+    serde_json::json!({
+        "mag_disturbance": a.mag_disturbance,
+        "gyro_bias": a.gyro_bias,
+        "hand_offset": a.hand_offset,
+        "accel_offset": a.accel_offset,
+        "pitch_wander": a.pitch_wander,
+    })
+}
+
+/// The `--ablate` names of what `a` switched off, in [`tofu_core::sim::ABLATION_NAMES`]'
+/// order.
+pub fn ablated_names(a: &tofu_core::sim::Ablation) -> Vec<&'static str> {
+    [
+        (a.mag_disturbance, "mag-disturbance"),
+        (a.gyro_bias, "gyro-bias"),
+        (a.hand_offset, "hand-offset"),
+        (a.accel_offset, "accel-offset"),
+        (a.pitch_wander, "pitch-wander"),
+    ]
+    .into_iter()
+    .filter_map(|(off, name)| off.then_some(name))
+    .collect()
 }
