@@ -1218,6 +1218,13 @@ fn a_gait_fit_from_a_few_steps_or_a_repeated_trace_is_refused() {
     // One walk named twice would count twice.
     let err = run(gait("t.jsonl", &["./t.jsonl"]), false);
     assert!(err.contains("are the same recording"), "{err}");
+    // And so would a copy of it.
+    std::fs::copy(p.join("t.jsonl"), p.join("copy.jsonl")).unwrap();
+    let err = run(gait("t.jsonl", &["copy.jsonl"]), false);
+    assert!(
+        err.contains("t.jsonl and copy.jsonl hold the same bytes (a copy of one recording)"),
+        "{err}"
+    );
     assert!(!p.join("g.json").exists());
 }
 

@@ -117,21 +117,37 @@ pub fn check_outputs(inputs: &[&Path], outputs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
-/// Refuses a recording given twice (by any name: a link, `./`), which a calibration would
-/// count twice.
+/// Refuses a recording given twice (by any name: a link, `./`, or a copy: files of the
+/// same bytes), which a calibration would count twice (three copies of one walk gave a
+/// gait "spread over 3 walks" of 0.5°, written into the site as the tracker's prior).
 pub fn refuse_repeated_inputs(inputs: &[&Path]) -> Result<()> {
     let meta: Vec<_> = inputs.iter().map(|p| std::fs::metadata(p).ok()).collect();
-    for (i, a) in meta.iter().enumerate() {
-        let Some(a) = a else { continue };
-        if let Some(j) = meta[i + 1..]
-            .iter()
-            .position(|b| b.as_ref().is_some_and(|b| same_file(a, b)))
-        {
-            bail!(
-                "{} and {} are the same recording: give each trace once",
-                inputs[i].display(),
-                inputs[i + 1 + j].display()
-            );
+    // A copy has the same length, then the same digest (each file read once at most).
+    let mut digests: Vec<Option<[u8; 32]>> = vec![None; inputs.len()];
+    let mut digest = |k: usize| -> Option<[u8; 32]> {
+        if digests[k].is_none() {
+            use sha2::Digest as _;
+            let bytes = std::fs::read(inputs[k]).ok()?;
+            digests[k] = Some(sha2::Sha256::digest(&bytes).into());
+        }
+        digests[k]
+    };
+    for i in 0..inputs.len() {
+        let Some(a) = &meta[i] else { continue };
+        for j in i + 1..inputs.len() {
+            let Some(b) = &meta[j] else { continue };
+            let (x, y) = (inputs[i].display(), inputs[j].display());
+            if same_file(a, b) {
+                bail!("{x} and {y} are the same recording: give each trace once");
+            }
+            if a.is_file()
+                && b.is_file()
+                && a.len() == b.len()
+                && digest(i).is_some()
+                && digest(i) == digest(j)
+            {
+                bail!("{x} and {y} hold the same bytes (a copy of one recording): give each trace once");
+            }
         }
     }
     Ok(())

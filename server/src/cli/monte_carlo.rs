@@ -183,7 +183,10 @@ pub fn run(
         // Where the bar cannot draw (standard error redirected to a log), a line now and
         // then instead: a 20-run Monte Carlo was half a minute of silence.
         let done = bar.position();
-        if progress && !std::io::stderr().is_terminal() && (done % every == 0 || done == u64::from(runs)) {
+        if progress
+            && !std::io::stderr().is_terminal()
+            && (done % every == 0 || done == u64::from(runs))
+        {
             errln!(
                 "simulate {}: {done}/{runs} runs, {:.1} s",
                 scenario.name(),
