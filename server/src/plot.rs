@@ -48,16 +48,33 @@ pub fn prepare_png(path: &Path) -> Result<()> {
             path.display()
         ));
     }
-    match path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        Some(dir) => std::fs::create_dir_all(dir).with_context(|| {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| {
             format!(
                 "cannot write {}: cannot create {}",
                 path.display(),
                 dir.display()
             )
-        }),
-        None => Ok(()),
+        })?;
     }
+    // Whether the file can be written at all, before the work whose plot it is: it failed
+    // only at the end (`/proc/x.png` after a whole Monte Carlo, or after `--ecdf-csv` was
+    // written), in the drawing backend's words. An existing file is opened, not truncated;
+    // a new one is created and removed again.
+    let probe = if path.exists() {
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map(drop)
+    } else {
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map(drop)
+            .and_then(|()| std::fs::remove_file(path))
+    };
+    probe.with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// One line of a plot: a label and its (x, y) points.

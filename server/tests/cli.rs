@@ -77,6 +77,53 @@ fn fixture() -> (tempfile::TempDir, PathBuf) {
 
 const REPLAY: [&str; 5] = ["replay", "--site", "s.json", "--trace", "t.jsonl"];
 
+/// A track that ends before the truth begins is refused (it was scored, its last row against
+/// every truth row), and a plot that cannot be written is refused before anything else is
+/// written (it failed at the end, in the drawing backend's words, after `--ecdf-csv`).
+#[test]
+fn evaluate_refuses_a_track_before_the_truth_and_an_unwritable_plot_first() {
+    let (_d, p) = fixture();
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "fused", "--out", "k.csv", "--summary", "k.json"]);
+    succeeds(&p, &args);
+    let text = std::fs::read_to_string(p.join("k.csv")).unwrap();
+    let mut early = String::new();
+    for (i, line) in text.lines().enumerate() {
+        if i == 0 {
+            early += line;
+        } else {
+            let (t, rest) = line.split_once(',').unwrap();
+            early += &format!("{},{rest}", t.parse::<f64>().unwrap() - 1000.0);
+        }
+        early += "\n";
+    }
+    std::fs::write(p.join("early.csv"), early).unwrap();
+    let e = fails(
+        &p,
+        &["evaluate", "--trace", "t.jsonl", "--track", "early.csv"],
+    );
+    assert!(
+        e.contains("before the first truth position") && e.contains("do not overlap in time"),
+        "{e}"
+    );
+    let e = fails(
+        &p,
+        &[
+            "evaluate",
+            "--trace",
+            "t.jsonl",
+            "--track",
+            "k.csv",
+            "--ecdf-csv",
+            "e.csv",
+            "--ecdf-png",
+            "/proc/e.png",
+        ],
+    );
+    assert!(e.contains("cannot write /proc/e.png"), "{e}");
+    assert!(!p.join("e.csv").exists());
+}
+
 /// An output that cannot be created is named as given, not by its temporary name, and the
 /// other output is not written either. (/proc takes no new files, even from root.)
 #[test]

@@ -123,14 +123,28 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
         .and(a.site.as_deref())
         .map(read_site)
         .transpose()?;
-    let e = evaluate_checked(&events, &rows).with_context(|| {
+    let truth = truth_positions(&events);
+    let scoring = || {
         format!(
             "scoring {} against {}",
             a.track.display(),
             a.trace.display()
         )
-    })?;
-    let truth = truth_positions(&events);
+    };
+    // A track that ends before the truth begins shares no time with it: its last row would
+    // be scored against every truth row (a review saw a track 1000 s early scored, with a
+    // warning only). The mirror case, a track after the truth, is refused by the core.
+    if let (Some(first), Some(last)) = (truth.first(), rows.last()) {
+        if last.t < first.0 {
+            return Err(anyhow::anyhow!(
+                "the track ends (t {} s) before the first truth position (t {} s): the track                  and the trace do not overlap in time",
+                last.t,
+                first.0
+            ))
+            .with_context(scoring);
+        }
+    }
+    let e = evaluate_checked(&events, &rows).with_context(scoring)?;
     warn_partial_track(&truth, &rows);
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&e.to_json())?);
