@@ -77,6 +77,9 @@ pub fn prepare_png(path: &Path) -> Result<()> {
     probe.with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// Series of at most this many points are drawn with a dot at each point.
+const MARKED_POINTS_MAX: usize = 50;
+
 /// One line of a plot: a label and its (x, y) points.
 pub struct Series<'a> {
     /// Legend label.
@@ -148,6 +151,13 @@ pub fn line_plot(
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
             });
+        // A series of a few points (a sweep's) gets a dot at each: a line of one point
+        // draws nothing, and a sweep of one threshold showed no ondemand point at all.
+        if s.points.len() <= MARKED_POINTS_MAX {
+            chart
+                .draw_series(s.points.iter().map(|&p| Circle::new(p, 4, color.filled())))
+                .map_err(|e| anyhow!("{e}"))?;
+        }
     }
     chart
         .configure_series_labels()

@@ -77,6 +77,46 @@ fn fixture() -> (tempfile::TempDir, PathBuf) {
 
 const REPLAY: [&str; 5] = ["replay", "--site", "s.json", "--trace", "t.jsonl"];
 
+/// A sweep needs truth to score and ranging to spend (it printed n/a or 0 % and exited 0),
+/// and its plot shows a series of one point (drawn as a line alone, it showed nothing).
+#[test]
+fn sweep_refuses_a_trace_without_truth_or_ranging_and_plots_single_points() {
+    let (_d, p) = fixture();
+    let text = std::fs::read_to_string(p.join("t.jsonl")).unwrap();
+    let keep = |f: &dyn Fn(&str) -> bool| {
+        text.lines().filter(|l| f(l)).collect::<Vec<_>>().join("\n") + "\n"
+    };
+    std::fs::write(p.join("nt.jsonl"), keep(&|l| !l.contains("\"truth\""))).unwrap();
+    std::fs::write(
+        p.join("nr.jsonl"),
+        keep(&|l| !l.contains("\"tof\"") && !l.contains("\"range\"")),
+    )
+    .unwrap();
+    let sweep = |trace: &'static str, extra: &[&'static str]| {
+        [&["sweep", "--site", "s.json", "--trace", trace][..], extra].concat()
+    };
+    let e = fails(&p, &sweep("nt.jsonl", &[]));
+    assert!(
+        e.contains("nt.jsonl: the trace has no truth positions"),
+        "{e}"
+    );
+    let e = fails(&p, &sweep("nr.jsonl", &[]));
+    assert!(e.contains("nr.jsonl: the trace has no ranging"), "{e}");
+    succeeds(
+        &p,
+        &sweep(
+            "t.jsonl",
+            &["--thresholds", "1", "--every-kth", "1", "--png", "one.png"],
+        ),
+    );
+    let (_, _, px) = read_png(&p.join("one.png"));
+    use plotters::style::{Color as _, Palette as _};
+    let c = plotters::style::Palette99::pick(0).to_rgba();
+    let ondemand = px.iter().filter(|&&q| q == [c.0, c.1, c.2]).count();
+    // The legend's line is ~20×2 px; a dot of radius 4 adds ~50 more.
+    assert!(ondemand > 60, "{ondemand} px of the ondemand colour");
+}
+
 /// A track that ends before the truth begins is refused (it was scored, its last row against
 /// every truth row), and a plot that cannot be written is refused before anything else is
 /// written (it failed at the end, in the drawing backend's words, after `--ecdf-csv`).

@@ -70,6 +70,25 @@ pub fn run(a: SweepArgs) -> Result<()> {
     }
     let site = read_site(&a.site)?;
     let events = read_trace(&a.trace)?;
+    // A sweep scores every run against the truth, and spends the ranging cycles: without
+    // either it has nothing to show (it printed n/a or 0 % everywhere and exited 0).
+    if tofu_core::evaluate::truth_positions(&events).is_empty() {
+        bail!(
+            "{}: the trace has no truth positions, so no run of the sweep can be scored              (`tofu replay` runs without them)",
+            a.trace.display()
+        );
+    }
+    if !events.iter().any(|e| {
+        matches!(
+            e.kind,
+            tofu_core::EventKind::Tof(_) | tofu_core::EventKind::Range(_)
+        )
+    }) {
+        bail!(
+            "{}: the trace has no ranging (`tof` or `range` events): there are no cycles to              sweep over",
+            a.trace.display()
+        );
+    }
     super::replay::warn_sample_rate(&a.trace, &events);
     super::replay::warn_repeated_events(&a.trace, &events);
     // Tof: the sweep's first run solves every cycle, so a site without enough anchors warns.
