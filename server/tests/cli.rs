@@ -529,6 +529,23 @@ fn bad_numbers_are_refused_with_the_flag() {
     let e = fails(&p, &["simulate", "--runs", "2", "--out", "never.jsonl"]);
     assert!(e.contains("--runs writes no trace"), "{e}");
     assert!(!p.join("never.jsonl").exists());
+    // One simulation draws no ECDF: the path is refused, not ignored.
+    let e = fails(
+        &p,
+        &[
+            "simulate",
+            "--duration-s",
+            "5",
+            "--out",
+            "o.jsonl",
+            "--site-out",
+            "o.json",
+            "--ecdf-png",
+            "o.png",
+        ],
+    );
+    assert!(e.contains("--ecdf-png plots a Monte Carlo's errors"), "{e}");
+    assert!(!p.join("o.jsonl").exists() && !p.join("o.png").exists());
     let e = fails(
         &p,
         &[

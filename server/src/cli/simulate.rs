@@ -175,7 +175,8 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         if a.out.is_some() || a.site_out.is_some() {
             bail!(
                 "--runs writes no trace or site (a Monte Carlo of {runs} seeds): drop --out \
-                 and --site-out, or drop --runs to write one simulation"
+                 (TOFU_OUT) and --site-out (TOFU_SITE_OUT), or drop --runs to write one \
+                 simulation"
             );
         }
         super::monte_carlo::last_seed(a.seed, runs)?;
@@ -200,6 +201,11 @@ pub fn run(a: SimulateArgs) -> Result<()> {
             rep.ecdf_png(p)?;
         }
         return Ok(());
+    }
+    // One simulation draws no ECDF (its errors come from the replays of a Monte Carlo): the
+    // path was accepted and nothing written.
+    if a.ecdf_png.is_some() {
+        bail!("--ecdf-png plots a Monte Carlo's errors: give --runs N, or drop --ecdf-png");
     }
     let (Some(site_out), Some(out)) = (&a.site_out, &a.out) else {
         bail!("--site-out and --out are required (or --runs N for a Monte Carlo)");
