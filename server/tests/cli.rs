@@ -77,6 +77,85 @@ fn fixture() -> (tempfile::TempDir, PathBuf) {
 
 const REPLAY: [&str; 5] = ["replay", "--site", "s.json", "--trace", "t.jsonl"];
 
+/// `calibrate tof` prints each rate's spread and refuses a ref0 moved by more than 100 m of
+/// range (truth in tenths of metres wrote 27840.8 for 27908 without a word).
+#[test]
+fn calibrate_tof_prints_the_spread_and_refuses_a_shift_of_units() {
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path();
+    succeeds(
+        p,
+        &[
+            "simulate",
+            "--seed",
+            "2",
+            "--scenario",
+            "thesis-testbed-miscal",
+            "--duration-s",
+            "40",
+            "--site-out",
+            "mis.json",
+            "--out",
+            "mis.jsonl",
+        ],
+    );
+    let out = succeeds(
+        p,
+        &[
+            "calibrate",
+            "tof",
+            "--site",
+            "mis.json",
+            "mis.jsonl",
+            "--out",
+            "cal.json",
+        ],
+    );
+    assert!(
+        out.starts_with("rate_mbps  ref0_before  ref0_after  spread  n\n"),
+        "{out}"
+    );
+    let row1 = out.lines().find(|l| l.starts_with("1 ")).unwrap();
+    let cols: Vec<f64> = row1
+        .split_whitespace()
+        .map(|c| c.parse().unwrap())
+        .collect();
+    assert!(
+        (cols[2] - 27920.0).abs() < 2.0 && cols[3] > 0.5 && cols[3] < 10.0,
+        "{row1}"
+    );
+    let text = std::fs::read_to_string(p.join("mis.jsonl")).unwrap();
+    let x10: String = text
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            if v["type"] == "truth" && v.get("x").is_some() {
+                v["x"] = serde_json::json!(v["x"].as_f64().unwrap() * 10.0);
+                v["y"] = serde_json::json!(v["y"].as_f64().unwrap() * 10.0);
+            }
+            v.to_string() + "\n"
+        })
+        .collect();
+    std::fs::write(p.join("x10.jsonl"), x10).unwrap();
+    let e = fails(
+        p,
+        &[
+            "calibrate",
+            "tof",
+            "--site",
+            "mis.json",
+            "x10.jsonl",
+            "--out",
+            "cal2.json",
+        ],
+    );
+    assert!(
+        e.contains("more than ±100 m") && e.contains("cal2.json not written"),
+        "{e}"
+    );
+    assert!(!p.join("cal2.json").exists());
+}
+
 /// A sweep needs truth to score and ranging to spend (it printed n/a or 0 % and exited 0),
 /// and its plot shows a series of one point (drawn as a line alone, it showed nothing).
 #[test]

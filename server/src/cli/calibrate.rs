@@ -184,7 +184,13 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             let mut samples = Vec::new();
             for p in &a.traces {
                 let ev = read_trace(p)?;
-                super::replay::warn_unusable(&a.site, &ev, &site, tofu_core::replay::Mode::Fused);
+                super::replay::warn_unusable(
+                    &a.site,
+                    &ev,
+                    &site,
+                    tofu_core::replay::Mode::Fused,
+                    false,
+                );
                 let s =
                     tofu_core::calibrate::range_bias::bias_samples(&ev, &site, a.device_height_m);
                 errln!(
@@ -242,7 +248,13 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
             let mut all: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
             for p in &a.traces {
                 let ev = read_trace(p)?;
-                super::replay::warn_unusable(&a.site, &ev, &site, tofu_core::replay::Mode::Fused);
+                super::replay::warn_unusable(
+                    &a.site,
+                    &ev,
+                    &site,
+                    tofu_core::replay::Mode::Fused,
+                    true,
+                );
                 for (rate, v) in
                     tofu_core::calibrate::range_bias::ref0_samples(&ev, &site, a.device_height_m)
                 {
@@ -260,7 +272,8 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                     a.out.display()
                 );
             }
-            outln!("rate_mbps  ref0_before  ref0_after  n");
+            let m_per_cycle = site.tof.metres_per_cycle();
+            outln!("rate_mbps  ref0_before  ref0_after  spread  n");
             for (rate, mut v) in all {
                 if v.len() < min {
                     errln!(
@@ -276,16 +289,38 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                     bail!("rate {rate}: the ref0 estimate is not a finite number of cycles");
                 };
                 let before = site.tof.ref0_cycles.get(&rate).copied();
+                // The spread (1.4826·MAD, as range-bias prints): what the user judges the
+                // estimate by.
+                let mut dev: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
+                let spread =
+                    1.4826 * tofu_core::calibrate::range_bias::median(&mut dev).unwrap_or(f64::NAN);
                 outln!(
-                    "{rate:<10} {:<12} {m:.1}  {n}",
+                    "{rate:<10} {:<12} {m:<11.1} {spread:<7.1} {n}",
                     before.map_or("-".into(), |b| format!("{b:.1}"))
                 );
+                // A ref0 moved by more than ±100 m of range (as `range-bias` bounds a bias)
+                // is a mistake of units, not a calibration: truth ×10 moved it 67 cycles.
+                if let Some(b) = before {
+                    let shift_m = (m - b) * m_per_cycle;
+                    if shift_m.abs() > MAX_REF0_SHIFT_M {
+                        bail!(
+                            "rate {rate}: ref0 would move from {b:.1} to {m:.1} cycles ({shift_m:+.0} m \
+                             of range, more than ±{MAX_REF0_SHIFT_M} m): are the truth positions \
+                             in metres and the echoes this site's? {} not written",
+                            a.out.display()
+                        );
+                    }
+                }
                 site.tof.ref0_cycles.insert(rate, m);
             }
             write_site(&a.out, &site, &a.site, &site_text)
         }
     }
 }
+
+/// Largest change of a ref0 that `calibrate tof` writes, in metres of range (the bound
+/// `calibrate range-bias` puts on a bias, `site::MAX_RANGE_BIAS_M`).
+const MAX_REF0_SHIFT_M: f64 = 100.0;
 
 /// The paths as `&Path`s.
 fn paths(v: &[PathBuf]) -> Vec<&Path> {

@@ -189,12 +189,15 @@ fn warn_accel_unit(trace_path: &std::path::Path, accel: &[(f64, [f64; 3])]) {
 }
 
 /// Warns on standard error about ranging events that the site cannot use (the replay
-/// drops them), and about a site with too few anchors for a position fix.
+/// drops them), and about a site with too few anchors for a position fix. `finding_ref0`:
+/// the command is `calibrate tof`, which estimates the ref0s, so echoes at rates without
+/// one are what it calibrates, not dropped.
 pub fn warn_unusable(
     site_path: &std::path::Path,
     events: &[tofu_core::Event],
     site: &tofu_core::Site,
     mode: Mode,
+    finding_ref0: bool,
 ) {
     let u = tofu_core::replay::unusable_ranging(events, site);
     let site_name = site_path.display();
@@ -263,7 +266,7 @@ pub fn warn_unusable(
             );
         }
     }
-    for (rate, n) in &u.rates_without_ref0 {
+    for (rate, n) in u.rates_without_ref0.iter().filter(|_| !finding_ref0) {
         errln!("warning: {n} echoes at {rate} Mb/s have no tof.ref0_cycles entry in {site_name}: ignored");
     }
     // A 2D fix needs dim + 1 = 3 anchors (`ranging::multilat`); the range-level EKF of the
@@ -347,7 +350,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
     warn_sample_rate(&a.trace, &events);
     warn_repeated_events(&a.trace, &events);
     if let (Some(path), true) = (&a.site, a.mode != Mode::Pdr) {
-        warn_unusable(path, &events, &site, a.mode);
+        warn_unusable(path, &events, &site, a.mode, false);
     }
     let out = replay(&events, &site, &opts)?;
     if let Some(path) = &a.site {

@@ -92,7 +92,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
     super::replay::warn_sample_rate(&a.trace, &events);
     super::replay::warn_repeated_events(&a.trace, &events);
     // Tof: the sweep's first run solves every cycle, so a site without enough anchors warns.
-    super::replay::warn_unusable(&a.site, &events, &site, Mode::Tof);
+    super::replay::warn_unusable(&a.site, &events, &site, Mode::Tof, false);
     // Above a kilometre a threshold never asks for a fix in any building.
     if a.thresholds
         .iter()
