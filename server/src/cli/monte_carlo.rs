@@ -174,7 +174,7 @@ pub fn run(
             // review saw `--cycle-s 1.6` walks replayed at the default 0.8 s).
             let opts = ReplayOptions {
                 cycle_s: sim_opts.cycle_s,
-                ..m.opts.clone()
+                ..m.opts
             };
             let out = replay(&sim.events, &sim.site, &opts)?;
             r.add(evaluate(&sim.events, &out.rows), &out.summary);
