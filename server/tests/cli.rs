@@ -243,6 +243,47 @@ fn evaluate_refuses_a_track_before_the_truth_and_an_unwritable_plot_first() {
     assert!(!p.join("e.csv").exists());
 }
 
+/// `TOFU_OUT` names replay's track, simulate's trace and calibrate's site alike: a file of
+/// another kind is not replaced (a review saw a TRACK.csv overwritten by a site).
+#[test]
+fn an_output_of_another_kind_is_not_replaced() {
+    let (_d, p) = fixture();
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "tof", "--out", "k.csv", "--summary", "k.json"]);
+    succeeds(&p, &args);
+    let track = std::fs::read_to_string(p.join("k.csv")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_tofu"))
+        .args([
+            "simulate",
+            "--seed",
+            "2",
+            "--duration-s",
+            "5",
+            "--site-out",
+            "s2.json",
+        ])
+        .current_dir(&p)
+        .env_clear()
+        .env("TOFU_OUT", "k.csv")
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        e.contains("--out (TOFU_OUT) k.csv holds a TRACK.csv, and this command would replace it with a trace"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read_to_string(p.join("k.csv")).unwrap(), track);
+    assert!(!p.join("s2.json").exists());
+    // The same kind is replaced as before: a replay over its own track.
+    succeeds(&p, &args);
+    let e = fails(
+        &p,
+        &[&REPLAY[..], &["--mode", "tof", "--out", "t.jsonl"]].concat(),
+    );
+    assert!(e.contains("it is the input t.jsonl"), "{e}");
+}
+
 /// An output that cannot be created is named as given, not by its temporary name, and the
 /// other output is not written either. (/proc takes no new files, even from root.)
 #[test]
@@ -511,7 +552,8 @@ fn aggregate_tables_show_n_a_for_nothing_scored() {
         .map(|l| format!("{l}\n"))
         .collect();
     std::fs::write(p.join("quiet.jsonl"), quiet).unwrap();
-    let out = succeeds(
+    // A sweep of it is refused: it has no cycles to spend (it printed n/a everywhere).
+    let e = fails(
         &p,
         &[
             "sweep",
@@ -525,9 +567,12 @@ fn aggregate_tables_show_n_a_for_nothing_scored() {
             "1",
         ],
     );
-    let tof = out.lines().find(|l| l.starts_with("tof")).unwrap();
-    assert!(tof.ends_with("n/a"), "{out}");
-    assert!(!out.contains("0.000"), "{out}");
+    assert!(
+        e.contains(
+            "the trace has no ranging (`tof` or `range` events): there are no cycles to sweep over"
+        ),
+        "{e}"
+    );
     let out = succeeds(
         &p,
         &["simulate", "--runs", "1", "--duration-s", "0.5", "--json"],
@@ -1003,8 +1048,10 @@ fn an_implausible_calibration_keeps_the_old_site() {
             "s.json",
         ],
     );
+    // Refused as a ref0 moved by thousands of metres of range, before the site's own check
+    // of a negative ref0.
     assert!(
-        e.contains("implausible") && e.contains("s.json was not written"),
+        e.contains("ref0 would move from 27908.0") && e.contains("s.json not written"),
         "{e}"
     );
     assert_eq!(std::fs::read(p.join("s.json")).unwrap(), site);

@@ -332,6 +332,7 @@ fn paths(v: &[PathBuf]) -> Vec<&Path> {
 /// the old file as it was.
 /// Fields of the `given` site file that Tofu does not know are kept (`site_fields`).
 fn write_site(out: &Path, site: &tofu_core::Site, given: &Path, given_text: &str) -> Result<()> {
+    super::files::refuse_other_kind(out, "--out (TOFU_OUT)", super::files::FileKind::Site)?;
     site.validate().map_err(|e| {
         anyhow::anyhow!(
             "the calibration is implausible, so {} was not written: {e}",

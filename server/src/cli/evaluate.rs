@@ -137,7 +137,8 @@ pub fn run(a: EvaluateArgs) -> Result<()> {
     if let (Some(first), Some(last)) = (truth.first(), rows.last()) {
         if last.t < first.0 {
             return Err(anyhow::anyhow!(
-                "the track ends (t {} s) before the first truth position (t {} s): the track                  and the trace do not overlap in time",
+                "the track ends (t {} s) before the first truth position (t {} s): the track \
+                 and the trace do not overlap in time",
                 last.t,
                 first.0
             ))

@@ -91,6 +91,73 @@ pub fn write_all(outputs: &[(&Path, &str)]) -> Result<()> {
     staged.commit()
 }
 
+/// The kinds of file the commands write, told apart by their first line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FileKind {
+    /// A site file (one JSON object).
+    Site,
+    /// A trace (JSON Lines of events).
+    Trace,
+    /// A TRACK.csv.
+    Track,
+}
+
+impl FileKind {
+    fn name(self) -> &'static str {
+        match self {
+            FileKind::Site => "a site file",
+            FileKind::Trace => "a trace",
+            FileKind::Track => "a TRACK.csv",
+        }
+    }
+
+    /// What an existing file's opening says it is, if one of these.
+    fn of(head: &str) -> Option<FileKind> {
+        let head = head.trim_start_matches('\u{feff}');
+        let first = head.lines().next().unwrap_or("").trim();
+        if first.starts_with("t,x,y") {
+            return Some(FileKind::Track);
+        }
+        // A trace's first line is a whole event; a site's is an opening brace, or a
+        // whole object that is no event.
+        match serde_json::from_str::<serde_json::Value>(first) {
+            Ok(v) if v.get("t").is_some() && v.get("type").is_some() => Some(FileKind::Trace),
+            Ok(v) if v.is_object() => Some(FileKind::Site),
+            _ if first == "{" || first.starts_with("{\"") && !first.ends_with('}') => {
+                Some(FileKind::Site)
+            }
+            _ => None,
+        }
+    }
+}
+
+/// Refuses to replace an existing file of another kind than `writing`: every flag reads
+/// `TOFU_<FLAG>`, and `TOFU_OUT` names replay's track, simulate's trace and calibrate's site
+/// alike, so one exported for one command had another write over its file (a review saw a
+/// TRACK.csv replaced by a site). A file of no known kind, or of this one, may be replaced.
+pub fn refuse_other_kind(path: &Path, flag: &str, writing: FileKind) -> Result<()> {
+    // Regular files only: reading `/dev/stdout` on a terminal would wait for a key.
+    if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+        return Ok(());
+    }
+    let Ok(mut f) = std::fs::File::open(path) else {
+        return Ok(());
+    };
+    let mut buf = vec![0u8; 4096];
+    let n = std::io::Read::read(&mut f, &mut buf).unwrap_or(0);
+    let head = String::from_utf8_lossy(&buf[..n]);
+    match FileKind::of(&head) {
+        Some(k) if k != writing => bail!(
+            "{flag} {} holds {}, and this command would replace it with {}: choose another \
+             path (is {flag} set in the environment for another command?)",
+            path.display(),
+            k.name(),
+            writing.name()
+        ),
+        _ => Ok(()),
+    }
+}
+
 /// Refuses, before anything is read or written, outputs that would destroy an input
 /// (`--out` naming the trace) or each other (`--out` and `--summary` naming one file).
 /// Open files and devices (`/dev/stdout`, `/dev/null`) may be named more than once.
@@ -509,5 +576,31 @@ mod tests {
         let a = stage(&good, &good, "a").unwrap();
         let b = stage(&json, &json, "b").unwrap();
         assert_ne!(a, b);
+    }
+}
+
+#[cfg(test)]
+mod kind_tests {
+    use super::FileKind;
+
+    #[test]
+    fn file_kinds_are_told_by_their_first_line() {
+        assert_eq!(FileKind::of("t,x,y,cov_xx\n1,2"), Some(FileKind::Track));
+        assert_eq!(FileKind::of("\u{feff}t,x,y\n"), Some(FileKind::Track));
+        assert_eq!(
+            FileKind::of("{\"t\":0.0,\"type\":\"accel\",\"x\":0,\"y\":0,\"z\":9.8}\n{\"t\":0.01"),
+            Some(FileKind::Trace)
+        );
+        assert_eq!(FileKind::of("{\n  \"anchors\": ["), Some(FileKind::Site));
+        assert_eq!(
+            FileKind::of("{\"anchors\": [], \"name\": \"x\"}"),
+            Some(FileKind::Site)
+        );
+        assert_eq!(
+            FileKind::of("{\"name\": \"x\",\n\"anchors\": []}"),
+            Some(FileKind::Site)
+        );
+        assert_eq!(FileKind::of("hello"), None);
+        assert_eq!(FileKind::of(""), None);
     }
 }

@@ -369,6 +369,9 @@ pub fn run(a: ReplayArgs) -> Result<()> {
             .into_iter()
             .filter_map(|(p, text)| p.map(|p| (p.as_path(), text.as_str())))
             .collect();
+    if let Some(out) = &a.out {
+        super::files::refuse_other_kind(out, "--out (TOFU_OUT)", super::files::FileKind::Track)?;
+    }
     write_all(&files)?;
     if a.summary.is_none() {
         errprint!("{summary}");

@@ -213,6 +213,9 @@ pub fn run(a: SimulateArgs) -> Result<()> {
     let sim = simulate(a.seed, a.scenario, &opts);
     // The site and the trace together or neither.
     let site_json = sim.site.to_json() + "\n";
+    use super::files::{refuse_other_kind, FileKind};
+    refuse_other_kind(site_out, "--site-out (TOFU_SITE_OUT)", FileKind::Site)?;
+    refuse_other_kind(out, "--out (TOFU_OUT)", FileKind::Trace)?;
     write_all(&[(site_out, &site_json), (out, &sim.trace_jsonl())])?;
     let bound = pcrb(&sim, opts.cycle_s);
     let s = summary_json(&sim, &bound);

@@ -74,7 +74,8 @@ pub fn run(a: SweepArgs) -> Result<()> {
     // either it has nothing to show (it printed n/a or 0 % everywhere and exited 0).
     if tofu_core::evaluate::truth_positions(&events).is_empty() {
         bail!(
-            "{}: the trace has no truth positions, so no run of the sweep can be scored              (`tofu replay` runs without them)",
+            "{}: the trace has no truth positions, so no run of the sweep can be scored \
+             (`tofu replay` runs without them)",
             a.trace.display()
         );
     }
@@ -85,7 +86,8 @@ pub fn run(a: SweepArgs) -> Result<()> {
         )
     }) {
         bail!(
-            "{}: the trace has no ranging (`tof` or `range` events): there are no cycles to              sweep over",
+            "{}: the trace has no ranging (`tof` or `range` events): there are no cycles to \
+             sweep over",
             a.trace.display()
         );
     }
