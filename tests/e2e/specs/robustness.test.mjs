@@ -363,6 +363,8 @@ test('sensors: no "Magnetometer missing" when the platform orientation gives the
 test('settings: a calibration distance that is no number is refused, not read as empty (GPS)', async (t) => {
   const { page } = await openPhone(br, srv.url);
   t.after(() => page.close());
+  // Earlier tests of this browser saved settings: start from none.
+  await page.evaluate(() => localStorage.removeItem('tofu.settings'));
   await page.click('details.settings summary');
   await page.fill('#s-caldist', '');
   // "-" is what a number field holds as no number: its value reads '' (badInput).
