@@ -486,7 +486,10 @@ fn monte_carlo_replays_at_the_simulated_cycle_and_names_its_setting() {
         tofu_core::evaluate::evaluate(&sim.events, &out.rows).mean_m
     };
     let (mc, at_1_6, at_0_8) = (rep.results[0].mean_m(), at(1.6), at(0.8));
-    assert!((mc - at_1_6).abs() < 1e-12, "{mc} vs {at_1_6} (at 0.8 s: {at_0_8})");
+    assert!(
+        (mc - at_1_6).abs() < 1e-12,
+        "{mc} vs {at_1_6} (at 0.8 s: {at_0_8})"
+    );
     assert!((at_1_6 - at_0_8).abs() > 1e-6, "the cycle must matter here");
     let head = rep.table().lines().next().unwrap().to_string();
     assert!(head.contains("1.6 s cycles, without gyro-bias;"), "{head}");

@@ -79,6 +79,12 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
     Some(crate::evaluate::percentile(v, 50.0))
 }
 
+/// The spread of a sample about `centre`: 1.4826·MAD, σ for Gaussian data (the scale the
+/// range pipeline gives its `spread_m`, `ranging::range`). None when empty.
+pub fn spread(v: &[f64], centre: f64) -> Option<f64> {
+    crate::ranging::stats::mad(v, centre).map(|m| crate::ranging::stats::MAD_TO_SIGMA * m)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod multilat;
 pub mod range;
-mod stats;
+pub(crate) mod stats;
 pub mod tof;
 
 /// One filtered range to one anchor over one ranging window.

@@ -291,9 +291,7 @@ pub fn run(c: CalibrateCommand) -> Result<()> {
                 let before = site.tof.ref0_cycles.get(&rate).copied();
                 // The spread (1.4826·MAD, as range-bias prints): what the user judges the
                 // estimate by.
-                let mut dev: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
-                let spread =
-                    1.4826 * tofu_core::calibrate::range_bias::median(&mut dev).unwrap_or(f64::NAN);
+                let spread = tofu_core::calibrate::range_bias::spread(&v, m).unwrap_or(f64::NAN);
                 outln!(
                     "{rate:<10} {:<12} {m:<11.1} {spread:<7.1} {n}",
                     before.map_or("-".into(), |b| format!("{b:.1}"))
