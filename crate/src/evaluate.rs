@@ -362,6 +362,16 @@ impl Evaluation {
 /// overflows the scores).
 pub const MAX_TRACK_COORD_M: f64 = 1e7;
 
+/// One field of a TRACK.csv line: trimmed, and without the double quotes a spreadsheet's
+/// export may put around every field (`"t","x",…`). Fields hold names and numbers, so a
+/// quoted comma (RFC 4180) never occurs in a valid track.
+fn csv_field(field: &str) -> &str {
+    let f = field.trim();
+    f.strip_prefix('"')
+        .and_then(|g| g.strip_suffix('"'))
+        .map_or(f, str::trim)
+}
+
 /// Parses TRACK.csv (header `t,x,y,cov_xx,cov_xy,cov_yy,source,steps`, more columns allowed;
 /// rows in time order).
 pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
@@ -376,6 +386,7 @@ pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
         .trim_start_matches('\u{feff}')
         .trim()
         .split(',')
+        .map(csv_field)
         .collect();
     let idx = |name: &str| {
         cols.iter()
@@ -398,7 +409,7 @@ pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
         if line.trim().is_empty() {
             continue;
         }
-        let f: Vec<&str> = line.trim().split(',').collect();
+        let f: Vec<&str> = line.trim().split(',').map(csv_field).collect();
         let get = |k: usize, name: &str| -> Result<f64, CoreError> {
             let s = f
                 .get(k)
@@ -418,8 +429,9 @@ pub fn parse_track_csv(text: &str) -> Result<Vec<TrackRow>, CoreError> {
             Some("step") => Source::Step,
             // DESIGN.md's list of sources is open ("step, fix, init, ..."): a row of
             // another source is a position like any other. An empty one is a broken row.
-            Some(other) if !other.trim().is_empty() => Source::Other,
-            _ => return Err(bad(line_no, "missing column `source`".into())),
+            Some(other) if !other.is_empty() => Source::Other,
+            Some(_) => return Err(bad(line_no, "`source` is empty".into())),
+            None => return Err(bad(line_no, "missing column `source`".into())),
         };
         let steps = get(isteps, "steps")?;
         if steps < 0.0 || steps.fract() != 0.0 || steps > u64::MAX as f64 {
@@ -630,7 +642,8 @@ mod tests {
             ("1,0,0,1,2,1,step,0", "not positive semi-definite"),
             ("1,1e300,0,1,0,1,step,0", "beyond ±10000000 m"),
             ("1,0,-2e7,1,0,1,step,0", "beyond ±10000000 m"),
-            ("1,0,0,1,0,1,,0", "missing column `source`"),
+            ("1,0,0,1,0,1,,0", "`source` is empty"),
+            ("1,0,0,1,0,1", "missing column `source`"),
             ("1,0,0,1,0,1,step,-3", "`steps` must be a whole number"),
             ("1,0,0,1,0,1,step,2.5", "`steps` must be a whole number"),
         ] {
@@ -665,6 +678,16 @@ mod tests {
         assert_eq!(parse_track_csv(&text).unwrap(), rows);
         // A byte-order mark before the header is skipped (it was "header lacks column `t`").
         assert_eq!(parse_track_csv(&format!("\u{feff}{text}")).unwrap(), rows);
+        // A spreadsheet's export that quotes every field reads the same (it was "header
+        // lacks column `t`").
+        let quoted: String = text
+            .lines()
+            .map(|l| {
+                let q: Vec<String> = l.split(',').map(|f| format!("\"{f}\"")).collect();
+                q.join(",") + "\r\n"
+            })
+            .collect();
+        assert_eq!(parse_track_csv(&quoted).unwrap(), rows);
         assert!(parse_track_csv("t,x\n").is_err());
         assert!(
             parse_track_csv("t,x,y,cov_xx,cov_xy,cov_yy,source,steps\n1,2,x,1,0,1,step,0\n")

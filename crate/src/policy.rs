@@ -3,6 +3,18 @@
 //! pending request counts as lost (dead reckoning goes on and the tracker may ask again).
 //! Whether the uncertainty calls for a fix is the filter's own question.
 
+/// Largest on-demand threshold on the 1-sigma semi-major axis, m: above a kilometre a
+/// threshold never asks for a fix in any building (only the first position is asked for).
+pub const MAX_THRESHOLD_M: f64 = 1000.0;
+
+/// True for a usable on-demand threshold, m: a number in (0, [`MAX_THRESHOLD_M`]].
+pub fn is_threshold_m(threshold_m: f64) -> bool {
+    threshold_m > 0.0 && threshold_m <= MAX_THRESHOLD_M
+}
+
+/// What a threshold must be, for error messages.
+pub const THRESHOLD_M_RULE: &str = "must be a positive number of metres, at most 1000";
+
 /// Bookkeeping of fix requests.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FixRequests {

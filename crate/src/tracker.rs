@@ -481,9 +481,10 @@ impl Tracker {
         self.fixes_applied
     }
 
-    /// The current threshold, m.
+    /// Sets the on-demand threshold on the 1-sigma semi-major axis, m; a value that is no
+    /// threshold ([`crate::policy::is_threshold_m`]) leaves the current one.
     pub fn set_threshold_m(&mut self, threshold_m: f64) {
-        if threshold_m.is_finite() && threshold_m > 0.0 {
+        if crate::policy::is_threshold_m(threshold_m) {
             self.cfg.threshold_m = threshold_m;
         }
     }

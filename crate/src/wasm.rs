@@ -330,8 +330,11 @@ impl WasmTracker {
         };
         let mut cfg = TrackerConfig::default();
         if let Some(th) = o.threshold_m {
-            if !(th.is_finite() && th > 0.0) {
-                return Err(js_error("threshold_m must be a positive number of metres"));
+            if !crate::policy::is_threshold_m(th) {
+                return Err(js_error(&format!(
+                    "threshold_m {}",
+                    crate::policy::THRESHOLD_M_RULE
+                )));
             }
             cfg.threshold_m = th;
         }

@@ -637,6 +637,58 @@ fn bad_numbers_are_refused_with_the_flag() {
         e.contains("--cycle-s (TOFU_CYCLE_S): must be") && e.contains("0.01"),
         "{e}"
     );
+    // A threshold above a kilometre never asks for a fix: refused alike by replay (it took
+    // 1e300 and used the first position's fix only), simulate and sweep.
+    let mut args = REPLAY.to_vec();
+    args.extend(["--mode", "ondemand", "--threshold-m", "1e300"]);
+    let e = fails(&p, &args);
+    assert!(
+        e.contains(
+            "--threshold-m (TOFU_THRESHOLD_M): must be a positive number of metres, at most 1000"
+        ),
+        "{e}"
+    );
+    let e = fails(&p, &["simulate", "--runs", "2", "--threshold-m", "0"]);
+    assert!(
+        e.contains("--threshold-m must be a positive number of metres, at most 1000"),
+        "{e}"
+    );
+    let e = fails(
+        &p,
+        &[
+            "sweep",
+            "--site",
+            "s.json",
+            "--trace",
+            "t.jsonl",
+            "--thresholds",
+            "1,1e300",
+        ],
+    );
+    assert!(
+        e.contains("--thresholds: 1e300 is no threshold: each must be"),
+        "{e}"
+    );
+    // A tiny threshold is one, printed with its exponent (it was 300 zeros wide).
+    let out = succeeds(
+        &p,
+        &[
+            "sweep",
+            "--site",
+            "s.json",
+            "--trace",
+            "t.jsonl",
+            "--thresholds",
+            "1e-300,0.85",
+            "--every-kth",
+            "1",
+        ],
+    );
+    assert!(
+        out.contains("ondemand    1e-300 m") && out.contains("ondemand    0.85  m"),
+        "{out}"
+    );
+    assert!(out.lines().all(|l| l.len() < 80), "{out}");
     let mut args = REPLAY.to_vec();
     args.extend(["--mode", "ondemand", "--network-delay-s", "1e20"]);
     let e = fails(&p, &args);

@@ -134,8 +134,8 @@ impl ReplayOptions {
                 message: m.into(),
             })
         };
-        if !(self.threshold_m.is_finite() && self.threshold_m > 0.0) {
-            return bad("threshold_m", "must be a positive number of metres");
+        if !crate::policy::is_threshold_m(self.threshold_m) {
+            return bad("threshold_m", crate::policy::THRESHOLD_M_RULE);
         }
         if !(self.cycle_s.is_finite() && self.cycle_s >= MIN_CYCLE_S) {
             return bad(

@@ -232,6 +232,17 @@ pub fn cell(v: f64, decimals: usize) -> String {
     }
 }
 
+/// A number the user gave, as short as it reads: `1`, `0.85` as written (Display), and one
+/// whose Display runs past 12 characters with an exponent (`1e-300`, not 300 zeros).
+pub fn short_number(v: f64) -> String {
+    let plain = v.to_string();
+    if plain.len() <= 12 {
+        plain
+    } else {
+        format!("{v:e}")
+    }
+}
+
 /// A JSON figure: None (null) for one that could not be computed.
 pub fn finite(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)

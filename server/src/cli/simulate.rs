@@ -183,8 +183,8 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         if let Some(p) = &a.ecdf_png {
             crate::plot::prepare_png(p)?;
         }
-        if !(a.threshold_m.is_finite() && a.threshold_m > 0.0) {
-            bail!("--threshold-m must be a positive number of metres");
+        if !tofu_core::policy::is_threshold_m(a.threshold_m) {
+            bail!("--threshold-m {}", tofu_core::policy::THRESHOLD_M_RULE);
         }
         let range_bias_std_m = super::replay::range_bias_std_m(a.range_bias_std_m)?;
         let mut modes = super::monte_carlo::standard_modes(a.threshold_m);

@@ -12,7 +12,7 @@ use tofu_core::evaluate::evaluate;
 use tofu_core::replay::{replay, FilterKind, Mode, ReplayOptions};
 
 use super::files::{read_site, read_trace};
-use super::monte_carlo::{cell, finite};
+use super::monte_carlo::{cell, finite, short_number};
 use crate::plot::{line_plot, Series};
 
 /// `tofu sweep --site SITE.json --trace TRACE.jsonl [--thresholds 0.5,1,2,4] [--png PATH]`
@@ -95,12 +95,16 @@ pub fn run(a: SweepArgs) -> Result<()> {
     super::replay::warn_repeated_events(&a.trace, &events);
     // Tof: the sweep's first run solves every cycle, so a site without enough anchors warns.
     super::replay::warn_unusable(&a.site, &events, &site, Mode::Tof, false);
-    // Above a kilometre a threshold never asks for a fix in any building.
-    if a.thresholds
+    if let Some(t) = a
+        .thresholds
         .iter()
-        .any(|t| !(t.is_finite() && *t > 0.0 && *t <= 1000.0))
+        .find(|t| !tofu_core::policy::is_threshold_m(**t))
     {
-        bail!("--thresholds must be positive numbers of metres, at most 1000");
+        bail!(
+            "--thresholds: {} is no threshold: each {}",
+            short_number(*t),
+            tofu_core::policy::THRESHOLD_M_RULE
+        );
     }
     if a.every_kth.contains(&0) {
         bail!("--every-kth must be whole numbers of cycles of at least 1 (1 uses every cycle)");
@@ -117,7 +121,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
         let out = replay(&events, &site, opts)?;
         let run = match opts.mode {
             Mode::Tof => "tof: ".to_string(),
-            Mode::Ondemand => format!("ondemand at {} m: ", opts.threshold_m),
+            Mode::Ondemand => format!("ondemand at {} m: ", short_number(opts.threshold_m)),
             _ => format!("fused every {}: ", opts.every_kth),
         };
         super::replay::warn_failed_fixes(&a.site, &out.summary, &run);
@@ -167,7 +171,8 @@ pub fn run(a: SweepArgs) -> Result<()> {
         );
         for (t, (f, m)) in &ondemand {
             outln!(
-                "ondemand    {t:<5} m      {:>9.1} %  {}",
+                "ondemand    {:<5} m      {:>9.1} %  {}",
+                short_number(*t),
                 100.0 * f,
                 cell(*m, 3)
             );
