@@ -3,7 +3,7 @@
 // the API is never cached.
 const CACHE = 'tofu-shell-v1';
 const SHELL = ['./', 'index.html', 'admin.html', 'css/app.css', 'js/app.js', 'js/map.js', 'js/sensors.js',
-  'js/net.js', 'js/log.js', 'js/admin.js', 'pkg/tofu_core.js', 'pkg/tofu_core_bg.wasm', 'manifest.webmanifest',
+  'js/net.js', 'js/log.js', 'js/queue_store.js', 'js/admin.js', 'pkg/tofu_core.js', 'pkg/tofu_core_bg.wasm', 'manifest.webmanifest',
   'icons/icon.svg', 'site-default.json'];
 
 self.addEventListener('install', (ev) => {

@@ -6,6 +6,7 @@ import { MapView } from './map.js';
 import { startSensors } from './sensors.js';
 import { Api } from './net.js';
 import { SessionLog } from './log.js';
+import { openQueueStore } from './queue_store.js';
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -14,6 +15,9 @@ const FIX_TIMEOUT_MS = 5000;
 /** Empty ranging cycles in a row retried at the policy's pace before backing off. */
 const EMPTY_CYCLES_AT_PACE = 5;
 const POSITIONS_EVERY_MS = 2000;
+/** The queue's changes are written to IndexedDB at most this long after they happen, ms (and
+ * at once when the page is hidden or left): one transaction a second, not one a position. */
+const PERSIST_EVERY_MS = 1000;
 /** Memory bounds of a long session (`window.tofu.limits`; tests lower them). `log_lines`:
  * lines of the session log kept for the trace export (~100 lines/s with four sensors at
  * 25 Hz, so about 50 min; older lines are dropped and the export says so); `fix_log`:
@@ -88,6 +92,9 @@ const app = {
   log: new SessionLog(limit('log_lines')), trail: [], truth: null, errSum: 0, errN: 0, lastFix: null, fixStatus: 'no fix',
   pending: false, backoff_ms: 0, nextTry_ms: 0, batch: [], batchDropped: 0, batchRefused: 0, uploadError: null, queueEpoch: 0, uploadNotBefore_ms: 0, chunkCap: Infinity, uploading: false, demoAbort: null, timers: [], registerError: null, noServerNote: false, session: 0, siteFallback: false, emptyCycles: 0,
   armed: false, statusBeforeMark: null, fixLog: [], settingsNote: loaded.note, releaseLock: null,
+  // The queue kept across reloads (queue_store.js): 'opening', 'ok' or 'failed' (memory only);
+  // `journal` holds the changes not yet written, `restored` the positions loaded at start.
+  store: null, storeState: 'opening', journal: { puts: [], dels: [] }, persistTimer: null, storeNoted: false, restored: 0, idleUpload: null,
 };
 
 /** The status line; with Settings open, also under its buttons (on a phone the status is a
@@ -339,6 +346,7 @@ async function reportPositions() {
         app.uploadError = `the server refused ${chunk.length} positions (HTTP ${r.status}${why})`;
         console.warn(`tofu: ${app.uploadError}`);
       }
+      persistDrop(chunk); // accepted (or refused): out of the kept queue too
     }
   } finally { app.uploading = false; }
 }
@@ -346,7 +354,104 @@ async function reportPositions() {
 /** Keeps the offline queue within `limits.queue`: the oldest positions go, and are counted. */
 function trimQueue() {
   const over = app.batch.length - limit('queue');
-  if (over > 0) { app.batch.splice(0, over); app.batchDropped += over; }
+  if (over > 0) { persistDrop(app.batch.splice(0, over)); app.batchDropped += over; }
+}
+
+// ------------------------------------------------------------------ the queue across reloads
+// The memory queue `app.batch` is the truth; IndexedDB (queue_store.js) keeps a copy, each
+// position tagged with the registration it was queued under, so that a reload (or a tab the
+// phone killed) does not lose what waited for the server. Its changes go in batches: a
+// position queued (`persistAdd`), one gone from the queue (accepted by the server, refused,
+// or the oldest dropped past `limits.queue`: `persistDrop`). A position restored and sent
+// again after a reload that came while its upload was in flight is stored once by the server
+// (it skips a device's position at the same time and place, server/src/serve/store.rs).
+
+/** Queues the writing of new position `p`, tagged with the registration held now. */
+function persistAdd(p) {
+  if (app.storeState === 'failed') return;
+  app.journal.puts.push({ reg: app.api.device?.id ?? '', p });
+  persistSoon();
+}
+
+/** Queues the deletion of positions that left the queue. */
+function persistDrop(list) {
+  if (app.storeState === 'failed' || !list.length) return;
+  for (const p of list) app.journal.dels.push(p);
+  persistSoon();
+}
+
+function persistSoon() {
+  if (app.persistTimer === null) app.persistTimer = setTimeout(flushQueue, PERSIST_EVERY_MS);
+}
+
+/** Writes the queue's changes since the last write, in one transaction. Before the store has
+ * opened they wait (the restore writes them when it is done). */
+function flushQueue() {
+  clearTimeout(app.persistTimer); app.persistTimer = null;
+  if (app.storeState !== 'ok') return;
+  const { puts, dels } = app.journal;
+  if (!puts.length && !dels.length) return;
+  app.journal = { puts: [], dels: [] };
+  app.store.write(puts, dels).catch((e) => storeFailed(e));
+}
+
+/** IndexedDB is missing or failed (private mode, quota, a security error): the queue goes on
+ * in memory, and the page says once that it is not kept across reloads. What the store
+ * still holds is deleted if it can be (it would be restored stale at the next load). */
+function storeFailed(e) {
+  const store = app.store;
+  app.storeState = 'failed'; app.store = null;
+  app.journal = { puts: [], dels: [] };
+  clearTimeout(app.persistTimer); app.persistTimer = null;
+  store?.clear().catch(() => { /* nothing more to do */ });
+  if (app.storeNoted) return;
+  app.storeNoted = true;
+  const why = e?.name && e.name !== 'Error' ? `${e.name}: ${e.message}` : e?.message || String(e);
+  console.warn(`tofu: the upload queue is kept in memory only (${why})`);
+  const text = `Positions waiting for the server are not kept across reloads in this browser (its storage failed: ${why}): reloading or closing the page while offline loses them.`;
+  // Shown now, beside what is shown, and again at the next Start (which clears the message).
+  app.settingsNote = app.settingsNote ? `${app.settingsNote} ${text}` : text;
+  const shown = $('message').hidden ? '' : $('message-text').textContent;
+  $('message').hidden = false;
+  $('message-text').textContent = shown && !shown.includes(text) ? `${shown} ${text}` : text;
+}
+
+/** At load: opens the store, puts the positions saved for the registration this page holds
+ * (and those queued before any) at the front of the queue, and deletes those of any other
+ * registration; with positions restored, the saved registration is taken up, so that they
+ * are sent once online, measuring or not. */
+async function restoreQueue() {
+  try {
+    app.store = await openQueueStore();
+    const saved = app.api.saved();
+    const { positions } = await app.store.load(saved?.id ?? '');
+    app.storeState = 'ok';
+    app.restored = positions.length;
+    if (positions.length) {
+      app.batch.unshift(...positions);
+      trimQueue();
+      if (saved && !app.api.device) app.api.device = saved;
+    }
+  } catch (e) { storeFailed(e); return; }
+  flushQueue(); // what was queued while it opened
+  retryWhileStopped(0);
+}
+
+/** While stopped, the queue is sent on its own, now and then again while positions remain:
+ * 2 s after an upload that sent some, doubling to 60 s while none go (the 'online' event
+ * alone is not enough: a page loaded offline may read `navigator.onLine` true, and a network
+ * without the server says online too, so no event comes when the server is reachable again). */
+function retryWhileStopped(delay_ms = POSITIONS_EVERY_MS) {
+  clearTimeout(app.idleUpload);
+  app.idleUpload = setTimeout(async () => {
+    app.idleUpload = null;
+    if (app.running || !app.batch.length || !app.api.device) return;
+    const before = app.batch.length;
+    await reportPositions();
+    if (!app.running && app.batch.length) {
+      retryWhileStopped(app.batch.length < before ? POSITIONS_EVERY_MS : Math.min(60000, Math.max(POSITIONS_EVERY_MS, delay_ms * 2)));
+    }
+  }, delay_ms);
 }
 
 function collectRows() {
@@ -355,8 +460,10 @@ function collectRows() {
     if (app.trail.length > 2000) app.trail.shift();
     // Unix time from the wall clock now, not from the page's start: performance.now() may
     // not advance while the phone sleeps, and the server keeps only a device's latest.
-    app.batch.push({ t: Date.now() / 1000 - (now() - r.t), x: r.x, y: r.y,
-      cov: [[r.cov_xx, r.cov_xy], [r.cov_xy, r.cov_yy]], source: r.source, steps: r.steps });
+    const p = { t: Date.now() / 1000 - (now() - r.t), x: r.x, y: r.y,
+      cov: [[r.cov_xx, r.cov_xy], [r.cov_xy, r.cov_yy]], source: r.source, steps: r.steps };
+    app.batch.push(p);
+    persistAdd(p);
   }
   trimQueue();
 }
@@ -563,7 +670,10 @@ window.addEventListener('online', () => {
 
 document.addEventListener('visibilitychange', () => {
   if (document.visibilityState === 'visible' && app.running && !(app.wakeLock && !app.wakeLock.released)) holdScreen();
+  // Hidden: the phone may kill the tab from here on without another event.
+  if (document.visibilityState === 'hidden') flushQueue();
 });
+window.addEventListener('pagehide', flushQueue);
 
 async function stop() {
   if (!app.running) return;
@@ -575,9 +685,10 @@ async function stop() {
   const lock = app.wakeLock;
   app.wakeLock = null;
   try { await lock?.release(); } catch { /* already released */ }
+  flushQueue();
   if (app.session !== session) return; // started again meanwhile
   $('r-screen').textContent = '–';
-  reportPositions();
+  retryWhileStopped(0);
 }
 
 // ------------------------------------------------------------------ demo walk
@@ -694,7 +805,8 @@ function render() {
   if (app.running && app.sensors) $('r-sensors').textContent = app.sensors.readout();
   const queued = (app.batch.length > 100 || app.batchDropped
     ? `, ${app.batch.length} positions queued${app.batchDropped ? `, ${app.batchDropped} oldest dropped while offline` : ''}` : '')
-    + (app.batchRefused ? `, ${app.batchRefused} refused by the server (last: ${app.uploadError})` : '');
+    + (app.batchRefused ? `, ${app.batchRefused} refused by the server (last: ${app.uploadError})` : '')
+    + (app.restored ? `, ${app.restored} positions restored from the last session` : '');
   $('r-req').textContent = `${app.api.requests} (${(app.api.bytes / 1024).toFixed(1)} kB)${queued}`;
   requestAnimationFrame(render);
 }
@@ -993,11 +1105,23 @@ async function forgetPhone() {
   // A registration, fix request or upload still in flight ends first, so that none
   // registers the phone again after, nor puts its positions back in the queue.
   for (let i = 0; (app.pending || app.uploading || app.api.registering) && i < 150; i++) await new Promise((r) => setTimeout(r, 100));
+  // The queue kept across reloads goes first, before the server is asked: a page that died
+  // with the DELETE in flight must not restore the forgotten phone's positions. Should the
+  // forget fail, they are written again below.
+  await app.storeReady;
+  if (app.storeState === 'ok') {
+    app.journal = { puts: [], dels: [] };
+    await app.store.clear().catch((e) => storeFailed(e));
+  }
   let code;
   try { code = await app.api.forget(); } catch (e) { code = -1; }
   // Positions still queued belong to the forgotten phone: they must not reach the server
   // under the next registration (a review saw 13 of them come back that way).
-  if ([0, 204, 401, 404].includes(code)) { app.batch = []; app.batchDropped = 0; app.batchRefused = 0; app.uploadError = null; app.queueEpoch += 1; }
+  if ([0, 204, 401, 404].includes(code)) {
+    app.batch = []; app.batchDropped = 0; app.batchRefused = 0; app.uploadError = null; app.queueEpoch += 1; app.restored = 0;
+  } else {
+    for (const p of app.batch) persistAdd(p);
+  }
   const said = { 0: 'this phone is not registered with the server', 204: 'the server forgot this phone: its fixes and positions there are deleted',
     401: 'the server had already forgotten this phone', 404: 'the server had already forgotten this phone' }[code];
   status(said ?? (code === -1 ? 'forget failed: no server' : `forget failed (HTTP ${code}): try again`));
@@ -1023,13 +1147,20 @@ window.tofu = {
   traceText: () => app.log.lines().join('\n'),
   /** Memory bounds of a session (see LIMITS_RT); tests lower them. */
   limits: LIMITS_RT,
-  /** Positions waiting for the server and those dropped from the queue while offline. */
-  queue: () => ({ queued: app.batch.length, dropped: app.batchDropped, refused: app.batchRefused, error: app.uploadError }),
+  /** Positions waiting for the server and those dropped from the queue while offline;
+   * `restored`: those of them loaded at start from the last session; `persistent`: whether
+   * the queue is kept across reloads (IndexedDB; null while it opens). */
+  queue: () => ({ queued: app.batch.length, dropped: app.batchDropped, refused: app.batchRefused, error: app.uploadError,
+    restored: app.restored, persistent: { ok: true, failed: false }[app.storeState] ?? null }),
   logDropped: () => app.log.dropped,
   /** The map's view box, site metres {x0, x1, y0, y1}. */
   view: () => ({ ...app.map.box }),
   Tracker: () => Tracker,
 };
+
+// The queue of the last session, if one was kept: restored beside the boot (Start does not
+// wait for it; a Forget does).
+app.storeReady = restoreQueue();
 
 const ready = (async () => {
   // Start waits for the core and the site: tapped before, it failed on the core's missing

@@ -91,6 +91,15 @@ export class Api {
     return this.device;
   }
 
+  /** The registration saved on this phone ({id, token} from localStorage), or null; the
+   * network is not asked. */
+  saved() {
+    try {
+      const d = JSON.parse(localStorage.getItem('tofu.device') || 'null');
+      return d && d.id && d.token ? d : null;
+    } catch { return null; }
+  }
+
   /** Drops the saved device, so that the next request registers anew. */
   dropDevice() { localStorage.removeItem('tofu.device'); this.device = null; }
 

@@ -10,6 +10,11 @@ import { serveDemo, launch, openPhone, feedTrace, walkLines } from '../lib.mjs';
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 const isPositions = (req) => req.method() === 'POST' && req.url().endsWith('/positions');
+/** Init script: the page without the service worker. Once the worker controls the page
+ * (it claims it soon after the first load), the requests it passes on to the network escape
+ * Playwright's routing and `request` events: the 429 test then saw one upload of two, and
+ * failed in a run of the whole file while it passed alone. */
+const noWorker = () => { delete Navigator.prototype.serviceWorker; };
 
 /** Counts the positions the server stored for device `id` (its admin track). */
 async function storedPositions(base, id) {
@@ -25,7 +30,7 @@ test('Forget with an upload in flight: none of the forgotten phone\'s positions 
   let br;
   try {
     br = await launch();
-    const { page } = await openPhone(br, base, { resting: true });
+    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] });
     assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
     await page.waitForFunction(() => window.tofu.device() !== null, null, { timeout: 20000 });
     const first = await page.evaluate(() => window.tofu.device().id);
@@ -71,7 +76,7 @@ test('an upload the server asks to wait (429) is kept and sent after Retry-After
   let br;
   try {
     br = await launch();
-    const { page } = await openPhone(br, base, { resting: true });
+    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] });
     const posts = [];
     let answered429 = 0;
     // The first upload is answered as the server's rate limiter answers (429, Retry-After 2).
@@ -169,6 +174,244 @@ test('two registrations at once share one request; the queue left after Stop is 
     // Back online, still stopped: the queue goes out (it waited for the next Start before).
     await br.context.setOffline(false);
     await page.waitForFunction(() => window.tofu.queue().queued === 0, null, { timeout: 10000, polling: 200 });
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
+
+// ------------------------------------------------------------------ the queue across reloads
+
+/** In the page: the records of the queue kept in IndexedDB (web/js/queue_store.js: database
+ * "tofu-queue", store "positions", each a position and its registration `reg`); [] when there
+ * is none (the database is then not created). */
+function keptQueue() {
+  return new Promise((resolve) => {
+    const rq = indexedDB.open('tofu-queue');
+    rq.onupgradeneeded = () => rq.transaction.abort(); // none yet: leave none
+    rq.onerror = () => resolve([]);
+    rq.onsuccess = () => {
+      const db = rq.result;
+      if (!db.objectStoreNames.contains('positions')) { db.close(); resolve([]); return; }
+      const all = db.transaction('positions').objectStore('positions').getAll();
+      all.onsuccess = () => { db.close(); resolve(all.result); };
+      all.onerror = () => { db.close(); resolve([]); };
+    };
+  });
+}
+
+/** Waits until `pred(await get())` holds (polling every 200 ms, at most `ms`); returns the last value. */
+async function until(get, pred, ms, what) {
+  const end = Date.now() + ms;
+  for (;;) {
+    const v = await get();
+    if (pred(v)) return v;
+    if (Date.now() > end) throw new Error(`${what}: still ${JSON.stringify(v)?.slice(0, 500)}`);
+    await sleep(200);
+  }
+}
+
+/** The times of the positions the server stored for device `id`. */
+async function storedTimes(base, id) {
+  const r = await fetch(new URL(`api/v1/devices/${id}/track`, base), { headers: { authorization: 'Bearer e2e-admin' } });
+  assert.equal(r.status, 200);
+  return (await r.json()).positions.map((p) => p.t);
+}
+
+/** Measuring, then offline: positions queue (a placed position makes rows); Stop; resolves
+ * to the queue's count once the kept queue holds as many (the page writes it in batches). */
+async function queueOffline(br, page) {
+  await br.context.setOffline(true);
+  await page.evaluate(() => window.tofu.place(2, 2, 3.0));
+  await sleep(3000);
+  await page.evaluate(() => window.tofu.stop());
+  const q = await page.evaluate(() => window.tofu.queue());
+  assert.ok(q.queued > 0, JSON.stringify(q));
+  await until(() => page.evaluate(keptQueue), (k) => k.length === q.queued, 5000, `the kept queue (${q.queued} queued)`);
+  return q.queued;
+}
+
+async function reloaded(page) {
+  await page.reload();
+  await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
+}
+
+test('positions queued offline survive a reload offline: restored, said, and each sent once back online', async () => {
+  const { base, stop } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const { page } = await openPhone(br, base, { resting: true });
+    // Controlled by the service worker, so that the page reloads offline (as indoors).
+    await page.evaluate(() => navigator.serviceWorker.ready);
+    await reloaded(page);
+    await page.waitForFunction(() => navigator.serviceWorker.controller !== null, null, { timeout: 15000 });
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const dev = await page.evaluate(() => window.tofu.device().id);
+    const n = await queueOffline(br, page);
+    const kept = await page.evaluate(keptQueue);
+    assert.ok(kept.every((r) => r.reg === dev), JSON.stringify(kept.slice(0, 2)));
+    const times = kept.map((r) => r.t);
+    // Reloaded offline: the queue comes back, and the page says so.
+    await reloaded(page);
+    const q = await page.evaluate(() => window.tofu.queue());
+    assert.equal(q.restored, n, JSON.stringify(q));
+    assert.equal(q.queued, n, JSON.stringify(q));
+    assert.equal(q.persistent, true, JSON.stringify(q));
+    assert.match(await page.textContent('#r-req'), new RegExp(`${n} positions restored from the last session`));
+    // Back online, still stopped: they go out, and leave the kept queue.
+    // (A page loaded offline may read navigator.onLine true, and then sees no 'online'
+    // event: the stopped page retries its queue by itself, 2 s doubling to 60 s.)
+    await br.context.setOffline(false);
+    await page.waitForFunction(() => window.tofu.queue().queued === 0, null, { timeout: 20000, polling: 200 });
+    await until(() => page.evaluate(keptQueue), (k) => k.length === 0, 5000, 'the kept queue after the upload');
+    const stored = await storedTimes(base, dev);
+    for (const t of times) assert.equal(stored.filter((s) => s === t).length, 1, `position at t ${t} stored once`);
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
+
+test('an upload whose answer was lost before a reload is sent again by the next page and stored once', async () => {
+  const { base, stop } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] }); // routed
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const dev = await page.evaluate(() => window.tofu.device().id);
+    const n = await queueOffline(br, page);
+    const times = (await page.evaluate(keptQueue)).map((r) => r.t);
+    // Back online: the upload reaches the server, but its answer is lost.
+    const posts = [];
+    page.on('request', (r) => { if (isPositions(r)) posts.push({ dev: r.url().split('/').at(-2), t: JSON.parse(r.postData()).positions.map((p) => p.t) }); });
+    let lostAnswer = null;
+    await page.route('**/positions', async (route) => {
+      if (lostAnswer) return route.continue();
+      lostAnswer = 'pending';
+      const res = await route.fetch();
+      lostAnswer = await res.json();
+      return route.abort('connectionreset');
+    });
+    await br.context.setOffline(false);
+    await until(() => lostAnswer, (a) => a && a !== 'pending', 10000, 'the first upload');
+    assert.deepEqual(lostAnswer, { stored: n });
+    await sleep(300);
+    const q = await page.evaluate(() => window.tofu.queue());
+    assert.equal(q.queued, n, `no answer: still queued, ${JSON.stringify(q)}`);
+    // The page goes before it sends them again: the next one sends them.
+    await reloaded(page);
+    assert.equal((await page.evaluate(() => window.tofu.queue())).restored, n);
+    await page.waitForFunction(() => window.tofu.queue().queued === 0, null, { timeout: 10000, polling: 200 });
+    await until(() => page.evaluate(keptQueue), (k) => k.length === 0, 5000, 'the kept queue after the upload');
+    assert.equal(posts.length, 2, JSON.stringify(posts.map((p) => p.t.length)));
+    for (const p of posts) assert.deepEqual([p.dev, p.t], [dev, times], 'the same positions twice, under the same device');
+    const stored = await storedTimes(base, dev);
+    for (const t of times) assert.equal(stored.filter((s) => s === t).length, 1, `position at t ${t} stored once`);
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
+
+test('Forget deletes the kept queue: after a reload nothing of the forgotten phone is restored or sent, nor what another registration left', async () => {
+  const { base, stop } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const { page } = await openPhone(br, base, { resting: true });
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const first = await page.evaluate(() => window.tofu.device().id);
+    const n = await queueOffline(br, page);
+    const times = (await page.evaluate(keptQueue)).map((r) => r.t);
+    assert.equal(times.length, n);
+    // Online, but every upload is lost on the way: Forget reaches the server with them queued.
+    await page.route('**/positions', (route) => route.abort('connectionreset'));
+    await br.context.setOffline(false);
+    await page.click('details.settings summary');
+    await page.click('#s-forget');
+    await page.waitForFunction(() => /the server forgot this phone/.test(document.getElementById('status').textContent), null, { timeout: 15000 });
+    assert.equal((await page.evaluate(() => window.tofu.queue())).queued, 0);
+    assert.deepEqual(await page.evaluate(keptQueue), [], 'Forget emptied the kept queue');
+    await page.unroute('**/positions');
+    // What a page killed mid-way could leave: a position of a registration this page no
+    // longer holds.
+    const leftover_t = await page.evaluate(() => new Promise((resolve, reject) => {
+      const t = Date.now() / 1000 - 5;
+      const rq = indexedDB.open('tofu-queue');
+      rq.onsuccess = () => {
+        const tx = rq.result.transaction('positions', 'readwrite');
+        tx.objectStore('positions').put({ t, x: 1, y: 1, cov: [[1, 0], [0, 1]], source: 'pdr', steps: 0, reg: 'dev-gone' });
+        tx.oncomplete = () => { rq.result.close(); resolve(t); };
+        tx.onerror = () => reject(tx.error);
+      };
+      rq.onerror = () => reject(rq.error);
+    }));
+    const sent = [];
+    page.on('request', (r) => { if (isPositions(r)) sent.push({ dev: r.url().split('/').at(-2), t: JSON.parse(r.postData()).positions.map((p) => p.t) }); });
+    await reloaded(page);
+    await sleep(1500);
+    const q = await page.evaluate(() => window.tofu.queue());
+    assert.equal(q.restored, 0, JSON.stringify(q));
+    assert.equal(q.queued, 0, JSON.stringify(q));
+    assert.deepEqual(await page.evaluate(keptQueue), [], 'the other registration\'s position was discarded');
+    assert.doesNotMatch(await page.textContent('#r-req'), /restored/);
+    // A new registration sends only its own positions.
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const second = await page.evaluate(() => window.tofu.device().id);
+    assert.notEqual(second, first);
+    await sleep(2500);
+    await page.evaluate(() => window.tofu.stop());
+    await page.waitForFunction(() => window.tofu.queue().queued === 0, null, { timeout: 10000, polling: 200 });
+    assert.ok(sent.length > 0 && sent.every((s) => s.dev === second), JSON.stringify(sent.map((s) => s.dev)));
+    const old = new Set([...times, leftover_t]);
+    assert.ok(sent.every((s) => s.t.every((t) => !old.has(t))), 'no position of before the Forget was sent');
+    assert.ok((await storedTimes(base, second)).every((t) => !old.has(t)));
+    assert.equal((await storedPositions(base, first)).status, 404, 'the first device stays forgotten');
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
+
+test('IndexedDB failing: the page goes on with its memory queue and says once that it is not kept across reloads', async () => {
+  const { base, stop } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const refuse = () => {
+      window.__errors = [];
+      addEventListener('error', (e) => window.__errors.push(String(e.message)));
+      addEventListener('unhandledrejection', (e) => window.__errors.push(String(e.reason?.message ?? e.reason)));
+      IDBFactory.prototype.open = function open() { throw new DOMException('refused by the test', 'SecurityError'); };
+    };
+    const { page } = await openPhone(br, base, { resting: true, initScripts: [refuse] });
+    const note = /not kept across reloads/g;
+    await page.waitForFunction(() => window.tofu.queue().persistent === false, null, { timeout: 10000 });
+    assert.equal(await page.locator('#message').isVisible(), true);
+    assert.match(await page.textContent('#message-text'), /SecurityError: refused by the test/);
+    assert.equal((await page.textContent('#message-text')).match(note).length, 1);
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    assert.equal((await page.textContent('#message-text')).match(note)?.length, 1, 'said once, still shown after Start');
+    // The memory queue works as before: kept offline, sent back online.
+    await br.context.setOffline(true);
+    await page.evaluate(() => window.tofu.place(2, 2, 3.0));
+    await sleep(2500);
+    const q = await page.evaluate(() => window.tofu.queue());
+    assert.ok(q.queued > 0 && q.restored === 0 && q.persistent === false, JSON.stringify(q));
+    await br.context.setOffline(false);
+    await page.waitForFunction(() => window.tofu.queue().queued === 0, null, { timeout: 10000, polling: 200 });
+    await page.evaluate(() => window.tofu.stop());
+    const dev = await page.evaluate(() => window.tofu.device().id);
+    assert.ok((await storedTimes(base, dev)).length >= q.queued);
+    assert.deepEqual(await page.evaluate(() => window.__errors), []);
+    assert.equal((await page.textContent('#message-text')).match(note)?.length ?? 0, 1, 'said once');
   } finally {
     await br?.close();
     stop();
