@@ -472,7 +472,14 @@ function collectRows() {
 
 async function ensureDevice() {
   if (app.api.device) return true;
-  try { await app.api.register(); app.registerError = null; return true; } catch (e) {
+  try {
+    await app.api.register(); app.registerError = null;
+    // Positions still queued from before (a server that lost this phone: 401, registered
+    // anew) are sent under the new registration, so the kept copy is tagged with it too: a
+    // reload would otherwise take them for another registration's and delete them unsent.
+    for (const p of app.batch) persistAdd(p);
+    return true;
+  } catch (e) {
     app.registerError = e;
     app.fixStatus = e.status ? `no fix (${e.message})` : e.timeout ? `no fix (the server gave ${e.message})` : 'no fix (no server)';
     return false;

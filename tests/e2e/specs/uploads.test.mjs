@@ -91,7 +91,9 @@ test('an upload the server asks to wait (429) is kept and sent after Retry-After
     assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
     await page.waitForFunction(() => window.tofu.device() !== null, null, { timeout: 20000 });
     await page.waitForFunction(() => window.tofu.state().x !== null, null, { timeout: 20000 });
-    await page.waitForFunction(() => window.tofu.queue().queued === 0, null, { timeout: 20000, polling: 200 });
+    // (A chunk in flight has left the queue: "queued 0" alone also holds while the first
+    // upload, the one answered 429, is on its way. It failed so on a loaded machine.)
+    await until(() => page.evaluate(() => window.tofu.queue().queued), (q) => q === 0 && posts.length >= 2, 20000, 'the retry after 429');
     assert.ok(answered429 === 1 && posts.length >= 2, JSON.stringify(posts));
     // The chunk came back: the retry carried at least the refused chunk's positions, no sooner than 2 s after.
     assert.ok(posts[1].n >= posts[0].n, JSON.stringify(posts));
@@ -412,6 +414,50 @@ test('IndexedDB failing: the page goes on with its memory queue and says once th
     assert.ok((await storedTimes(base, dev)).length >= q.queued);
     assert.deepEqual(await page.evaluate(() => window.__errors), []);
     assert.equal((await page.textContent('#message-text')).match(note)?.length ?? 0, 1, 'said once');
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
+
+test('a server that lost the phone: the kept queue follows the new registration, and a reload restores it', async () => {
+  const { base, stop } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] }); // routed
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const old = await page.evaluate(() => JSON.parse(localStorage.getItem('tofu.device')));
+    const n = await queueOffline(br, page);
+    const times = (await page.evaluate(keptQueue)).map((r) => r.t);
+    // The server loses the phone (as a server back with a new database): its uploads get 401.
+    const del = await fetch(new URL(`api/v1/devices/${old.id}`, base), { method: 'DELETE', headers: { authorization: `Bearer ${old.token}` } });
+    assert.equal(del.status, 204);
+    // Under the next registration the server fails every upload (503), so the queue stays.
+    await page.route('**/positions', (route) => (route.request().url().includes(old.id) ? route.continue()
+      : route.fulfill({ status: 503, contentType: 'application/json', body: '{"error":"down for a moment"}' })));
+    await br.context.setOffline(false);
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    await page.waitForFunction((id) => window.tofu.device() !== null && window.tofu.device().id !== id, old.id, { timeout: 20000 });
+    const dev = await page.evaluate(() => window.tofu.device().id);
+    await sleep(3000);
+    await page.evaluate(() => window.tofu.stop());
+    // Offline, no upload starts, and the one in flight (answered 503) comes back to the queue.
+    await br.context.setOffline(true);
+    await sleep(1000);
+    const q = await page.evaluate(() => window.tofu.queue());
+    assert.ok(q.queued >= n, JSON.stringify(q));
+    const kept = await until(() => page.evaluate(keptQueue), (k) => k.length === q.queued && k.every((r) => r.reg === dev), 5000,
+      `the kept queue (${q.queued} queued) all under the new registration ${dev}`);
+    for (const t of times) assert.ok(kept.some((r) => r.t === t), `position at t ${t} kept`);
+    // Reloaded: every one of them comes back (those of before the loss were deleted unsent).
+    await page.unroute('**/positions');
+    await page.route('**/positions', (route) => route.fulfill({ status: 503, contentType: 'application/json', body: '{"error":"down"}' }));
+    await br.context.setOffline(false); // (this page has no service worker to load offline)
+    await reloaded(page);
+    const r = await page.evaluate(() => window.tofu.queue());
+    assert.equal(r.restored, q.queued, JSON.stringify(r));
   } finally {
     await br?.close();
     stop();
