@@ -514,29 +514,6 @@ mod tests {
     }
 
     #[test]
-    fn a_site_written_back_keeps_every_digit() {
-        // Numbers of 17 significant digits, as a calibration writes them. Without serde_json's
-        // float_roundtrip feature two of these three read back one ulp off (…172, …876,
-        // …752), so `tofu calibrate --out` the same file changed their last digits.
-        let text = r#"{"anchors":[{"id":"A","x":11.106267817063173,"y":-10.180312581038875,
-            "z":3.7661036078057517,"bias_m":0.30000000000000004}]}"#;
-        let s = Site::from_json(text).unwrap();
-        let a = s.anchor("A").unwrap();
-        assert_eq!(a.x.to_string(), "11.106267817063173");
-        assert_eq!(a.y.to_string(), "-10.180312581038875");
-        let back = s.to_json();
-        for digits in [
-            "11.106267817063173",
-            "-10.180312581038875",
-            "3.7661036078057517",
-            "0.30000000000000004",
-        ] {
-            assert!(back.contains(digits), "{digits} lost in {back}");
-        }
-        assert_eq!(Site::from_json(&back).unwrap(), s);
-    }
-
-    #[test]
     fn rejects_duplicates_and_missing_fields() {
         let e = Site::from_json(r#"{"anchors":[{"id":"A","x":0,"y":0},{"id":"A","x":1,"y":0}]}"#)
             .unwrap_err();

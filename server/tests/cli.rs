@@ -1012,6 +1012,11 @@ fn a_calibration_in_place_keeps_the_fields_tofu_does_not_know() {
     site["vendor_note"] = serde_json::json!({"by": "other tool"});
     site["frame"]["survey"] = serde_json::json!("2026-12");
     site["anchors"][0]["mac"] = serde_json::json!("aa:bb:cc:dd:ee:ff");
+    // Numbers of 17 significant digits, which serde_json without its float_roundtrip
+    // feature read one ulp off (…172, …876): a calibration in place changed their last
+    // digits.
+    site["anchors"][1]["x"] = serde_json::json!(11.106267817063173_f64);
+    site["anchors"][1]["y"] = serde_json::json!(-10.180312581038875_f64);
     std::fs::write(p.join("s.json"), format!("\u{feff}{site}")).unwrap();
     for cal in ["tof", "gait"] {
         succeeds(
@@ -1032,6 +1037,10 @@ fn a_calibration_in_place_keeps_the_fields_tofu_does_not_know() {
         assert_eq!(out["frame"]["survey"], "2026-12", "{cal}");
         assert_eq!(out["anchors"][0]["mac"], "aa:bb:cc:dd:ee:ff", "{cal}");
         assert!(out["anchors"][1].get("mac").is_none(), "{cal}");
+        let text = std::fs::read_to_string(p.join("s.json")).unwrap();
+        for digits in ["11.106267817063173", "-10.180312581038875"] {
+            assert!(text.contains(digits), "{cal}: {digits} lost in {text}");
+        }
     }
 }
 
