@@ -22,6 +22,8 @@ export class Api {
      * clock is right): the server refuses position times more than 300 s ahead of its own,
      * so a phone whose clock ran fast lost every report (a known limit until December 2026). */
     this.clockOffset_ms = 0;
+    /** Whether an answer of this page has told the server's clock yet. */
+    this.clockKnown = false;
   }
 
   /** Learns the clock offset from an answer's Date header, read between `sent_ms` and now
@@ -30,6 +32,7 @@ export class Api {
   learnClock(date, sent_ms) {
     const server_ms = Date.parse(date ?? '');
     if (!Number.isFinite(server_ms)) return;
+    this.clockKnown = true;
     const off = server_ms + 500 - (sent_ms + Date.now()) / 2;
     if (Math.abs(off) > CLOCK_OFF_MS) this.clockOffset_ms = off;
     else if (Math.abs(off) < CLOCK_SAME_MS) this.clockOffset_ms = 0;
@@ -129,7 +132,13 @@ export class Api {
 
   /** Reports fused positions (batched) for the admin map; their times (Unix s by the
    * phone's clock) go out on the server's clock. */
-  positions(batch) {
+  async positions(batch) {
+    // A page that has had no answer yet learns the server's clock first (one small GET): a
+    // queue restored after a reload goes out before any other request, and a phone 10
+    // minutes fast sent it on its own clock, which the server refuses past 300 s ahead.
+    if (!this.clockKnown) {
+      try { await this.call('healthz', { auth: false }); } catch { /* the upload below fails alike */ }
+    }
     const off_s = this.clockOffset_ms / 1000;
     const positions = off_s ? batch.map((p) => ({ ...p, t: p.t + off_s })) : batch;
     return this.call(`api/v1/devices/${encodeURIComponent(this.device.id)}/positions`, { method: 'POST', body: { positions } });
