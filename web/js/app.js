@@ -94,7 +94,7 @@ const app = {
   armed: false, statusBeforeMark: null, fixLog: [], settingsNote: loaded.note, releaseLock: null,
   // The queue kept across reloads (queue_store.js): 'opening', 'ok' or 'failed' (memory only);
   // `journal` holds the changes not yet written, `restored` the positions loaded at start.
-  store: null, storeState: 'opening', journal: { puts: [], dels: [] }, persistTimer: null, storeNoted: false, restored: 0, idleUpload: null,
+  store: null, storeState: 'opening', journal: { puts: [], dels: [] }, persistTimer: null, storeNoted: false, restored: 0, idleUpload: null, forgetting: false,
 };
 
 /** The status line; with Settings open, also under its buttons (on a phone the status is a
@@ -242,6 +242,7 @@ async function policy() {
   let res;
   try { res = await app.api.fix(FIX_TIMEOUT_MS); } catch (e) { res = { kind: 'none', error: e }; }
   app.pending = false;
+  if ([401, 403, 404].includes(res.status) && !app.api.device) retagQueue(); // the server lost this phone
   // An answer to a request of an earlier session (Stop, then Start) belongs to another tracker.
   if (!app.running || app.session !== session) return;
   if (res.kind === 'none') {
@@ -311,7 +312,7 @@ async function policy() {
  * Forget are never sent: the queue's `epoch` changes there, and a chunk that comes back
  * from a request sent before it is dropped, not re-queued under the next registration. */
 async function reportPositions() {
-  if (app.uploading || !app.api.device || !app.batch.length || !navigator.onLine) return;
+  if (app.forgetting || app.uploading || !app.api.device || !app.batch.length || !navigator.onLine) return;
   if (performance.now() < app.uploadNotBefore_ms) return;
   app.uploading = true;
   const epoch = app.queueEpoch;
@@ -333,6 +334,7 @@ async function reportPositions() {
       if (r.status === 401 || r.status === 403 || r.status === 404) {
         app.batch.unshift(...chunk);
         app.api.dropDevice(); // register anew
+        retagQueue();
         break;
       }
       if (r.status === 413 && chunk.length > 1) {
@@ -371,6 +373,14 @@ function persistAdd(p) {
   if (app.storeState === 'failed') return;
   app.journal.puts.push({ reg: app.api.device?.id ?? '', p });
   persistSoon();
+}
+
+/** The server lost this phone's registration (401/403/404; it came back with a new
+ * database): the queue is kept as queued under no registration (''), so that a reload
+ * before the next registration restores it instead of deleting it as another
+ * registration's; the next registration tags it anew (`ensureDevice`). */
+function retagQueue() {
+  for (const p of app.batch) persistAdd(p);
 }
 
 /** Queues the deletion of positions that left the queue. */
@@ -428,7 +438,7 @@ async function restoreQueue() {
     app.storeState = 'ok';
     app.restored = positions.length;
     if (positions.length) {
-      app.batch.unshift(...positions);
+      app.batch = positions.concat(app.batch); // (not unshift(...): an argument per position)
       trimQueue();
       if (saved && !app.api.device) app.api.device = saved;
     }
@@ -445,9 +455,11 @@ function retryWhileStopped(delay_ms = POSITIONS_EVERY_MS) {
   clearTimeout(app.idleUpload);
   app.idleUpload = setTimeout(async () => {
     app.idleUpload = null;
-    if (app.running || !app.batch.length || !app.api.device) return;
+    if (app.running || app.forgetting || !app.batch.length) return;
     const before = app.batch.length;
-    await reportPositions();
+    // No registration (the server lost it, or the positions were queued before the first):
+    // register, so that they go out while stopped too.
+    if (app.api.device || await ensureDevice()) await reportPositions();
     if (!app.running && app.batch.length) {
       retryWhileStopped(app.batch.length < before ? POSITIONS_EVERY_MS : Math.min(60000, Math.max(POSITIONS_EVERY_MS, delay_ms * 2)));
     }
@@ -1109,6 +1121,15 @@ function resetGait() {
  * it; the next start registers a new device. The gait profile stays on the phone. */
 async function forgetPhone() {
   if (app.running) await stop();
+  // No upload starts until the forget is done (an upload begun meanwhile took its chunk out
+  // of the queue, and a failed forget wrote back only what was left).
+  app.forgetting = true;
+  clearTimeout(app.idleUpload); app.idleUpload = null;
+  try { await forgetNow(); } finally { app.forgetting = false; }
+  if (app.batch.length) retryWhileStopped(); // the forget failed: the queue is still this phone's
+}
+
+async function forgetNow() {
   // A registration, fix request or upload still in flight ends first, so that none
   // registers the phone again after, nor puts its positions back in the queue.
   for (let i = 0; (app.pending || app.uploading || app.api.registering) && i < 150; i++) await new Promise((r) => setTimeout(r, 100));

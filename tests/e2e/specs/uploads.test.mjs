@@ -48,6 +48,8 @@ test('Forget with an upload in flight: none of the forgotten phone\'s positions 
     const sent = [];
     page.on('request', (r) => { if (isPositions(r)) sent.push(r.url().split('/').at(-2)); });
     // Stop starts an upload (the route holds it); Forget comes while it is in flight.
+    await page.evaluate(() => window.tofu.stop());
+    await until(() => sent, (s) => s.includes(first), 5000, 'the upload after Stop');
     await page.click('details.settings summary');
     await page.click('#s-forget');
     await page.waitForFunction(() => /the server forgot this phone/.test(document.getElementById('status').textContent), null, { timeout: 15000 });
@@ -458,6 +460,101 @@ test('a server that lost the phone: the kept queue follows the new registration,
     await reloaded(page);
     const r = await page.evaluate(() => window.tofu.queue());
     assert.equal(r.restored, q.queued, JSON.stringify(r));
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
+
+test('a server that lost the phone while it is stopped: the kept queue survives a reload unregistered, and goes out under a new registration', async () => {
+  const { base, stop } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] }); // routed
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const old = await page.evaluate(() => JSON.parse(localStorage.getItem('tofu.device')));
+    const n = await queueOffline(br, page);
+    const times = (await page.evaluate(keptQueue)).map((r) => r.t);
+    const del = await fetch(new URL(`api/v1/devices/${old.id}`, base), { method: 'DELETE', headers: { authorization: `Bearer ${old.token}` } });
+    assert.equal(del.status, 204);
+    // Back online, stopped: the upload meets 401, and no new registration gets through (503).
+    let registrations = 0;
+    await page.route('**/api/v1/devices', (route) => { registrations += 1; return route.fulfill({ status: 503, contentType: 'application/json', body: '{"error":"busy"}' }); });
+    await br.context.setOffline(false);
+    await page.waitForFunction(() => window.tofu.device() === null, null, { timeout: 20000, polling: 100 });
+    await until(() => page.evaluate(keptQueue), (k) => k.length === n && k.every((r) => r.reg === ''), 5000, 'the kept queue under no registration');
+    // Reloaded before any registration: the queue comes back (it was deleted as another's).
+    await reloaded(page);
+    assert.equal((await page.evaluate(() => window.tofu.queue())).restored, n);
+    // Registrations get through again: the stopped page registers and sends the queue.
+    await page.unroute('**/api/v1/devices');
+    await page.waitForFunction(() => window.tofu.queue().queued === 0 && window.tofu.device() !== null, null, { timeout: 30000, polling: 200 });
+    assert.ok(registrations >= 1);
+    const dev = await page.evaluate(() => window.tofu.device().id);
+    assert.notEqual(dev, old.id);
+    const stored = await storedTimes(base, dev);
+    for (const t of times) assert.equal(stored.filter((s) => s === t).length, 1, `position at t ${t} stored once under the new device`);
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
+
+test('a Forget that fails keeps the whole queue across a reload, also a chunk that was due to go out', async () => {
+  const { base, stop } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] }); // routed
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    // The server is unreachable, slowly: an upload fails after 4 s, the forget after 3 s, so
+    // that the stopped page's next upload (2 s after the first failed) is on its way while
+    // the forget fails. Before the fix that chunk was missing from what the failed forget
+    // wrote back, and a reload lost it.
+    await page.route('**/positions', async (route) => { await sleep(4000); await route.abort('internetdisconnected').catch(() => {}); });
+    await page.route('**/api/v1/devices/*', async (route) => {
+      if (route.request().method() !== 'DELETE') return route.continue();
+      await sleep(3000); await route.abort('internetdisconnected').catch(() => {});
+    });
+    await page.evaluate(() => window.tofu.place(2, 2, 3.0));
+    await sleep(3000);
+    await page.click('details.settings summary');
+    await page.click('#s-forget');
+    await page.waitForFunction(() => /forget failed/.test(document.getElementById('status').textContent), null, { timeout: 30000 });
+    await br.context.setOffline(true); // no more uploads start; the one on its way comes back
+    await sleep(5500);
+    const q = await page.evaluate(() => window.tofu.queue());
+    assert.ok(q.queued > 0, JSON.stringify(q));
+    const kept = await until(() => page.evaluate(keptQueue), (k) => k.length >= q.queued, 5000, `the kept queue (${q.queued} queued)`);
+    assert.equal(kept.length, q.queued);
+    await br.context.setOffline(false); // (this page has no service worker to load offline)
+    await reloaded(page);
+    assert.equal((await page.evaluate(() => window.tofu.queue())).restored, q.queued);
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
+
+test('the service worker leaves /healthz to the network: no old Date header for the clock', async () => {
+  const { base, stop } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const { page } = await openPhone(br, base, { resting: true });
+    await page.evaluate(() => navigator.serviceWorker.ready);
+    await reloaded(page);
+    await page.waitForFunction(() => navigator.serviceWorker.controller !== null, null, { timeout: 15000 });
+    const r = await page.evaluate(async () => {
+      const res = await fetch('healthz', { cache: 'no-store' });
+      await new Promise((ok) => setTimeout(ok, 300));
+      const hit = await caches.match('healthz', { ignoreSearch: true });
+      return { status: res.status, cached: !!hit };
+    });
+    assert.deepEqual(r, { status: 200, cached: false });
   } finally {
     await br?.close();
     stop();
