@@ -9,6 +9,8 @@ export const REGISTER_TIMEOUT_MS = 15000;
  * taken as right (the Date header has 1 s steps), and between the two the last choice stays. */
 const CLOCK_OFF_MS = 5000;
 const CLOCK_SAME_MS = 2000;
+/** localStorage key of the clock offset learnt last (ms). */
+const CLOCK_KEY = 'tofu.clock_offset_ms';
 
 export class Api {
   constructor(base) {
@@ -21,7 +23,7 @@ export class Api {
     /** Server clock − phone clock, ms, from the answers' Date headers (0 while the phone's
      * clock is right): the server refuses position times more than 300 s ahead of its own,
      * so a phone whose clock ran fast lost every report (a known limit until December 2026). */
-    this.clockOffset_ms = 0;
+    this.clockOffset_ms = Number(localStorage.getItem(CLOCK_KEY)) || 0; // the last page's, until an answer
     /** Whether an answer of this page has told the server's clock yet. */
     this.clockKnown = false;
   }
@@ -34,8 +36,17 @@ export class Api {
     if (!Number.isFinite(server_ms)) return;
     this.clockKnown = true;
     const off = server_ms + 500 - (sent_ms + Date.now()) / 2;
-    if (Math.abs(off) > CLOCK_OFF_MS) this.clockOffset_ms = off;
-    else if (Math.abs(off) < CLOCK_SAME_MS) this.clockOffset_ms = 0;
+    // The offset kept moves only when an answer puts it more than CLOCK_SAME_MS away, and it
+    // is kept for the next page: every answer's own (±0.5 s) moved it, so a position re-sent
+    // after a reload went out at another time, and the server, which skips a position at the
+    // same time and place, stored it twice.
+    let next = this.clockOffset_ms;
+    if (Math.abs(off) > CLOCK_OFF_MS) { if (Math.abs(off - next) > CLOCK_SAME_MS) next = off; }
+    else if (Math.abs(off) < CLOCK_SAME_MS) next = 0;
+    if (next !== this.clockOffset_ms) {
+      this.clockOffset_ms = next;
+      try { localStorage.setItem(CLOCK_KEY, String(next)); } catch { /* kept for this page only */ }
+    }
   }
 
   url(path) { return new URL(path, this.base).href; }

@@ -560,3 +560,46 @@ test('the service worker leaves /healthz to the network: no old Date header for 
     stop();
   }
 });
+
+test('a phone clock 10 minutes fast: an upload whose answer was lost before a reload is stored once, at the same time', async () => {
+  const { base, stop } = await serveDemo();
+  let br;
+  try {
+    br = await launch();
+    const fast = (ms) => { const real = Date.now; Date.now = () => real() + ms; };
+    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker, [fast, 600000]] }); // routed
+    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const dev = await page.evaluate(() => window.tofu.device());
+    const n = await queueOffline(br, page);
+    // Back online: the upload reaches the server, its answer is lost, the page goes.
+    let lostAnswer = null;
+    await page.route('**/positions', async (route) => {
+      if (lostAnswer) return route.continue();
+      lostAnswer = 'pending';
+      const res = await route.fetch();
+      lostAnswer = await res.json();
+      return route.abort('connectionreset');
+    });
+    await br.context.setOffline(false);
+    await until(() => lostAnswer, (a) => a && a !== 'pending', 10000, 'the first upload');
+    assert.deepEqual(lostAnswer, { stored: n });
+    await reloaded(page);
+    assert.equal((await page.evaluate(() => window.tofu.queue())).restored, n);
+    await page.waitForFunction(() => window.tofu.queue().queued === 0, null, { timeout: 15000, polling: 200 });
+    // Each position once: the re-send went out at the time the first send gave it (the
+    // offset learnt from each answer moved by up to a second, and so did the times).
+    const r = await fetch(new URL(`api/v1/devices/${dev.id}/track`, base), { headers: { authorization: `Bearer ${dev.token}` } });
+    const positions = (await r.json()).positions;
+    const same = new Map();
+    for (const p of positions) {
+      const k = JSON.stringify([p.x, p.y, p.cov, p.source]);
+      same.set(k, (same.get(k) ?? 0) + 1);
+    }
+    const twice = [...same].filter(([, c]) => c > 1);
+    assert.deepEqual(twice, [], `positions stored more than once of ${positions.length}`);
+  } finally {
+    await br?.close();
+    stop();
+  }
+});
