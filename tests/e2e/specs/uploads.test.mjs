@@ -235,6 +235,21 @@ async function queueOffline(br, page) {
   return q.queued;
 }
 
+/** A phone page without the service worker (its requests are routed), measuring at rest
+ * with a position and a registration. */
+async function measuring(br, base) {
+  const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] });
+  assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
+  await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+  return page;
+}
+
+/** The server loses registration `dev` ({id, token}), as one back with a new database. */
+async function serverLoses(base, dev) {
+  const del = await fetch(new URL(`api/v1/devices/${dev.id}`, base), { method: 'DELETE', headers: { authorization: `Bearer ${dev.token}` } });
+  assert.equal(del.status, 204);
+}
+
 async function reloaded(page) {
   await page.reload();
   await page.waitForFunction(() => document.body.dataset.ready === 'true', null, { timeout: 30000 });
@@ -283,9 +298,7 @@ test('an upload whose answer was lost before a reload is sent again by the next 
   let br;
   try {
     br = await launch();
-    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] }); // routed
-    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
-    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const page = await measuring(br, base);
     const dev = await page.evaluate(() => window.tofu.device().id);
     const n = await queueOffline(br, page);
     const times = (await page.evaluate(keptQueue)).map((r) => r.t);
@@ -427,15 +440,12 @@ test('a server that lost the phone: the kept queue follows the new registration,
   let br;
   try {
     br = await launch();
-    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] }); // routed
-    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
-    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const page = await measuring(br, base);
     const old = await page.evaluate(() => JSON.parse(localStorage.getItem('tofu.device')));
     const n = await queueOffline(br, page);
     const times = (await page.evaluate(keptQueue)).map((r) => r.t);
     // The server loses the phone (as a server back with a new database): its uploads get 401.
-    const del = await fetch(new URL(`api/v1/devices/${old.id}`, base), { method: 'DELETE', headers: { authorization: `Bearer ${old.token}` } });
-    assert.equal(del.status, 204);
+    await serverLoses(base, old);
     // Under the next registration the server fails every upload (503), so the queue stays.
     await page.route('**/positions', (route) => (route.request().url().includes(old.id) ? route.continue()
       : route.fulfill({ status: 503, contentType: 'application/json', body: '{"error":"down for a moment"}' })));
@@ -471,14 +481,11 @@ test('a server that lost the phone while it is stopped: the kept queue survives 
   let br;
   try {
     br = await launch();
-    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] }); // routed
-    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
-    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const page = await measuring(br, base);
     const old = await page.evaluate(() => JSON.parse(localStorage.getItem('tofu.device')));
     const n = await queueOffline(br, page);
     const times = (await page.evaluate(keptQueue)).map((r) => r.t);
-    const del = await fetch(new URL(`api/v1/devices/${old.id}`, base), { method: 'DELETE', headers: { authorization: `Bearer ${old.token}` } });
-    assert.equal(del.status, 204);
+    await serverLoses(base, old);
     // Back online, stopped: the upload meets 401, and no new registration gets through (503).
     let registrations = 0;
     await page.route('**/api/v1/devices', (route) => { registrations += 1; return route.fulfill({ status: 503, contentType: 'application/json', body: '{"error":"busy"}' }); });
@@ -507,9 +514,7 @@ test('a Forget that fails keeps the whole queue across a reload, also a chunk th
   let br;
   try {
     br = await launch();
-    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] }); // routed
-    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
-    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const page = await measuring(br, base);
     // The server is unreachable, slowly: an upload fails after 4 s, the forget after 3 s, so
     // that the stopped page's next upload (2 s after the first failed) is on its way while
     // the forget fails. Before the fix that chunk was missing from what the failed forget
