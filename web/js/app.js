@@ -375,10 +375,10 @@ function persistAdd(p) {
   persistSoon();
 }
 
-/** The server lost this phone's registration (401/403/404; it came back with a new
- * database): the queue is kept as queued under no registration (''), so that a reload
- * before the next registration restores it instead of deleting it as another
- * registration's; the next registration tags it anew (`ensureDevice`). */
+/** Tags the kept queue with the registration held now. After the server lost this phone's
+ * (401/403/404: it came back with a new database) that is none (''), so that a reload
+ * before the next registration restores the queue instead of deleting it as another
+ * registration's; after a new registration (`ensureDevice`) it is the new one. */
 function retagQueue() {
   for (const p of app.batch) persistAdd(p);
 }
@@ -489,7 +489,7 @@ async function ensureDevice() {
     // Positions still queued from before (a server that lost this phone: 401, registered
     // anew) are sent under the new registration, so the kept copy is tagged with it too: a
     // reload would otherwise take them for another registration's and delete them unsent.
-    for (const p of app.batch) persistAdd(p);
+    retagQueue();
     return true;
   } catch (e) {
     app.registerError = e;
