@@ -237,11 +237,27 @@ async function queueOffline(br, page) {
 
 /** A phone page without the service worker (its requests are routed), measuring at rest
  * with a position and a registration. */
-async function measuring(br, base) {
-  const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker] });
+async function measuring(br, base, initScripts = []) {
+  const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker, ...initScripts] });
   assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
   await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
   return page;
+}
+
+/** Back online, the first upload (of the `n` positions queued) reaches the server, which
+ * stores them, but its answer is lost on the way back; later uploads go through. */
+async function loseFirstAnswer(br, page, n) {
+  let lostAnswer = null;
+  await page.route('**/positions', async (route) => {
+    if (lostAnswer) return route.continue();
+    lostAnswer = 'pending';
+    const res = await route.fetch();
+    lostAnswer = await res.json();
+    return route.abort('connectionreset');
+  });
+  await br.context.setOffline(false);
+  await until(() => lostAnswer, (a) => a && a !== 'pending', 10000, 'the first upload');
+  assert.deepEqual(lostAnswer, { stored: n });
 }
 
 /** The server loses registration `dev` ({id, token}), as one back with a new database. */
@@ -305,17 +321,7 @@ test('an upload whose answer was lost before a reload is sent again by the next 
     // Back online: the upload reaches the server, but its answer is lost.
     const posts = [];
     page.on('request', (r) => { if (isPositions(r)) posts.push({ dev: r.url().split('/').at(-2), t: JSON.parse(r.postData()).positions.map((p) => p.t) }); });
-    let lostAnswer = null;
-    await page.route('**/positions', async (route) => {
-      if (lostAnswer) return route.continue();
-      lostAnswer = 'pending';
-      const res = await route.fetch();
-      lostAnswer = await res.json();
-      return route.abort('connectionreset');
-    });
-    await br.context.setOffline(false);
-    await until(() => lostAnswer, (a) => a && a !== 'pending', 10000, 'the first upload');
-    assert.deepEqual(lostAnswer, { stored: n });
+    await loseFirstAnswer(br, page, n);
     await sleep(300);
     const q = await page.evaluate(() => window.tofu.queue());
     assert.equal(q.queued, n, `no answer: still queued, ${JSON.stringify(q)}`);
@@ -572,23 +578,11 @@ test('a phone clock 10 minutes fast: an upload whose answer was lost before a re
   try {
     br = await launch();
     const fast = (ms) => { const real = Date.now; Date.now = () => real() + ms; };
-    const { page } = await openPhone(br, base, { resting: true, initScripts: [noWorker, [fast, 600000]] }); // routed
-    assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
-    await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
+    const page = await measuring(br, base, [[fast, 600000]]);
     const dev = await page.evaluate(() => window.tofu.device());
     const n = await queueOffline(br, page);
     // Back online: the upload reaches the server, its answer is lost, the page goes.
-    let lostAnswer = null;
-    await page.route('**/positions', async (route) => {
-      if (lostAnswer) return route.continue();
-      lostAnswer = 'pending';
-      const res = await route.fetch();
-      lostAnswer = await res.json();
-      return route.abort('connectionreset');
-    });
-    await br.context.setOffline(false);
-    await until(() => lostAnswer, (a) => a && a !== 'pending', 10000, 'the first upload');
-    assert.deepEqual(lostAnswer, { stored: n });
+    await loseFirstAnswer(br, page, n);
     await reloaded(page);
     assert.equal((await page.evaluate(() => window.tofu.queue())).restored, n);
     await page.waitForFunction(() => window.tofu.queue().queued === 0, null, { timeout: 15000, polling: 200 });
