@@ -148,6 +148,14 @@ export function removeGenericSensors() {
     'RelativeOrientationSensor', 'AmbientLightSensor']) delete window[name];
 }
 
+/** Init script (for `openPhone`'s `initScripts`, with its argument: `[clockAhead, ms]`): the
+ * page's Date.now() runs `ms` ahead of the real clock, as a phone whose clock is set wrong. */
+export const clockAhead = (ms) => { const real = Date.now; Date.now = () => real() + ms; };
+/** Init script: the page without the service worker. Once the worker controls the page
+ * (it claims it soon after the first load), the requests it passes on to the network escape
+ * Playwright's routing and `request` events. */
+export const noWorker = () => { delete Navigator.prototype.serviceWorker; };
+
 /** Opens the phone view: a new page with `initScripts` ([fn, arg] or fn) and the given CDP
  * sensor overrides enabled before the page's listeners attach; waits until it is ready.
  * `resting`: the accelerometer then reads a phone lying still (gravity alone). */

@@ -11,6 +11,8 @@ const CLOCK_OFF_MS = 5000;
 const CLOCK_SAME_MS = 2000;
 /** localStorage key of the clock offset learnt last (ms). */
 const CLOCK_KEY = 'tofu.clock_offset_ms';
+/** localStorage key of this phone's registration ({id, token}). */
+const DEVICE_KEY = 'tofu.device';
 
 export class Api {
   constructor(base) {
@@ -90,8 +92,8 @@ export class Api {
   }
 
   async registerOnce() {
-    const saved = localStorage.getItem('tofu.device');
-    if (saved) { try { this.device = JSON.parse(saved); } catch { /* re-register */ } }
+    const saved = this.saved();
+    if (saved) this.device = saved;
     if (this.device && this.device.id) return this.device;
     const r = await this.call('api/v1/devices', { method: 'POST', body: {}, auth: false, timeout_ms: REGISTER_TIMEOUT_MS });
     if (r.status !== 201 && r.status !== 200) {
@@ -101,7 +103,7 @@ export class Api {
     }
     if (!r.json || !r.json.id || !r.json.token) throw new Error('registration answer has no id/token');
     this.device = { id: r.json.id, token: r.json.token };
-    localStorage.setItem('tofu.device', JSON.stringify(this.device));
+    localStorage.setItem(DEVICE_KEY, JSON.stringify(this.device));
     return this.device;
   }
 
@@ -109,19 +111,19 @@ export class Api {
    * network is not asked. */
   saved() {
     try {
-      const d = JSON.parse(localStorage.getItem('tofu.device') || 'null');
+      const d = JSON.parse(localStorage.getItem(DEVICE_KEY) || 'null');
       return d && d.id && d.token ? d : null;
     } catch { return null; }
   }
 
   /** Drops the saved device, so that the next request registers anew. */
-  dropDevice() { localStorage.removeItem('tofu.device'); this.device = null; }
+  dropDevice() { localStorage.removeItem(DEVICE_KEY); this.device = null; }
 
   /** Asks the server to forget this phone (DELETE /api/v1/devices/{id}): its token, fixes,
    * positions and echoes go there, and the saved device here. Resolves to the HTTP status
    * (0: no device registered; 401/404: the server had already forgotten it). */
   async forget() {
-    if (!this.device) { try { this.device = JSON.parse(localStorage.getItem('tofu.device')); } catch { /* none */ } }
+    if (!this.device) this.device = this.saved();
     if (!this.device || !this.device.id) { this.device = null; return 0; }
     const r = await this.call(`api/v1/devices/${encodeURIComponent(this.device.id)}`, { method: 'DELETE' });
     if (r.status === 204 || r.status === 401 || r.status === 404) this.dropDevice();

@@ -5,7 +5,7 @@
 // init script; the server is a real `tofu serve --demo`.
 import test from 'node:test';
 import assert from 'node:assert/strict';
-import { launch, openPhone, serveDemo } from '../lib.mjs';
+import { launch, openPhone, serveDemo, clockAhead, noWorker } from '../lib.mjs';
 
 const FAST_S = 600;
 
@@ -14,8 +14,7 @@ test('a phone clock 10 minutes fast still gets its positions stored, on the serv
   let br;
   try {
     br = await launch();
-    const fast = (ms) => { const real = Date.now; Date.now = () => real() + ms; };
-    const { page } = await openPhone(br, base, { resting: true, initScripts: [[fast, FAST_S * 1000]] });
+    const { page } = await openPhone(br, base, { resting: true, initScripts: [[clockAhead, FAST_S * 1000]] });
     const skew = await page.evaluate(() => Date.now() / 1000) - Date.now() / 1000;
     assert.ok(Math.abs(skew - FAST_S) < 5, `the page's clock is ${skew.toFixed(1)} s ahead`);
     const r = await page.evaluate(() => window.tofu.demo());
@@ -49,10 +48,8 @@ test('a phone clock 10 minutes fast: the queue kept across a reload goes out on 
   let br;
   try {
     br = await launch();
-    const fast = (ms) => { const real = Date.now; Date.now = () => real() + ms; };
     // Without the service worker, whose requests escape Playwright's routing.
-    const noWorker = () => { delete Navigator.prototype.serviceWorker; };
-    const { page } = await openPhone(br, base, { resting: true, initScripts: [[fast, FAST_S * 1000], noWorker] });
+    const { page } = await openPhone(br, base, { resting: true, initScripts: [[clockAhead, FAST_S * 1000], noWorker] });
     assert.equal((await page.evaluate(() => window.tofu.start())).ok, true);
     await page.waitForFunction(() => window.tofu.device() !== null && window.tofu.state().x !== null, null, { timeout: 20000 });
     const dev = await page.evaluate(() => window.tofu.device());

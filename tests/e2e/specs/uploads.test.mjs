@@ -6,15 +6,12 @@
 // (Playwright's request routing), to put the client in the state a real network would.
 import test from 'node:test';
 import assert from 'node:assert/strict';
-import { serveDemo, launch, openPhone, feedTrace, walkLines } from '../lib.mjs';
+import { serveDemo, launch, openPhone, feedTrace, walkLines, noWorker, clockAhead } from '../lib.mjs';
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 const isPositions = (req) => req.method() === 'POST' && req.url().endsWith('/positions');
-/** Init script: the page without the service worker. Once the worker controls the page
- * (it claims it soon after the first load), the requests it passes on to the network escape
- * Playwright's routing and `request` events: the 429 test then saw one upload of two, and
- * failed in a run of the whole file while it passed alone. */
-const noWorker = () => { delete Navigator.prototype.serviceWorker; };
+// (`noWorker`, lib.mjs: the 429 test saw one upload of two with the service worker, and
+// failed in a run of the whole file while it passed alone.)
 
 /** Counts the positions the server stored for device `id` (its admin track). */
 async function storedPositions(base, id) {
@@ -260,6 +257,16 @@ async function loseFirstAnswer(br, page, n) {
   assert.deepEqual(lostAnswer, { stored: n });
 }
 
+/** Positions queue offline (`queueOffline`), then the server loses this registration;
+ * resolves to the lost registration `old`, the queue's count `n` and the kept `times`. */
+async function queuedThenLost(br, base, page) {
+  const old = await page.evaluate(() => JSON.parse(localStorage.getItem('tofu.device')));
+  const n = await queueOffline(br, page);
+  const times = (await page.evaluate(keptQueue)).map((r) => r.t);
+  await serverLoses(base, old);
+  return { old, n, times };
+}
+
 /** The server loses registration `dev` ({id, token}), as one back with a new database. */
 async function serverLoses(base, dev) {
   const del = await fetch(new URL(`api/v1/devices/${dev.id}`, base), { method: 'DELETE', headers: { authorization: `Bearer ${dev.token}` } });
@@ -447,11 +454,8 @@ test('a server that lost the phone: the kept queue follows the new registration,
   try {
     br = await launch();
     const page = await measuring(br, base);
-    const old = await page.evaluate(() => JSON.parse(localStorage.getItem('tofu.device')));
-    const n = await queueOffline(br, page);
-    const times = (await page.evaluate(keptQueue)).map((r) => r.t);
     // The server loses the phone (as a server back with a new database): its uploads get 401.
-    await serverLoses(base, old);
+    const { old, n, times } = await queuedThenLost(br, base, page);
     // Under the next registration the server fails every upload (503), so the queue stays.
     await page.route('**/positions', (route) => (route.request().url().includes(old.id) ? route.continue()
       : route.fulfill({ status: 503, contentType: 'application/json', body: '{"error":"down for a moment"}' })));
@@ -488,10 +492,8 @@ test('a server that lost the phone while it is stopped: the kept queue survives 
   try {
     br = await launch();
     const page = await measuring(br, base);
-    const old = await page.evaluate(() => JSON.parse(localStorage.getItem('tofu.device')));
-    const n = await queueOffline(br, page);
-    const times = (await page.evaluate(keptQueue)).map((r) => r.t);
-    await serverLoses(base, old);
+    // The server loses the phone (as a server back with a new database): its uploads get 401.
+    const { old, n, times } = await queuedThenLost(br, base, page);
     // Back online, stopped: the upload meets 401, and no new registration gets through (503).
     let registrations = 0;
     await page.route('**/api/v1/devices', (route) => { registrations += 1; return route.fulfill({ status: 503, contentType: 'application/json', body: '{"error":"busy"}' }); });
@@ -577,8 +579,7 @@ test('a phone clock 10 minutes fast: an upload whose answer was lost before a re
   let br;
   try {
     br = await launch();
-    const fast = (ms) => { const real = Date.now; Date.now = () => real() + ms; };
-    const page = await measuring(br, base, [[fast, 600000]]);
+    const page = await measuring(br, base, [[clockAhead, 600000]]);
     const dev = await page.evaluate(() => window.tofu.device());
     const n = await queueOffline(br, page);
     // Back online: the upload reaches the server, its answer is lost, the page goes.
